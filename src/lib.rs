@@ -1,0 +1,2 @@
+//! marvel: verification-based safe policy synthesis.
+pub mod linalg;

@@ -1,0 +1,3 @@
+fn main() {
+    println!("marvel {}", env!("CARGO_PKG_VERSION"));
+}
