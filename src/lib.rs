@@ -1,2 +1,3 @@
 //! marvel: verification-based safe policy synthesis.
 pub mod linalg;
+pub mod policy;
