@@ -1,3 +1,5 @@
 //! marvel: verification-based safe policy synthesis.
 pub mod linalg;
 pub mod policy;
+pub mod sim;
+pub mod env;

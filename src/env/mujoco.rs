@@ -1,0 +1,572 @@
+//! The MuJoCo tasks: gym's reset noise, observation, reward and termination rules on top of a
+//! shared [`Model`] and a per-environment [`Data`].
+//!
+//! Rules follow gym's v2 tasks (see `models/*.xml` for the models): rewards of Reacher,
+//! Pusher and Thrower use the state *before* the step, as gym computes them; Hopper and the
+//! double pendulum use the state after it. Actions are passed to the controls unclipped
+//! (MuJoCo clamps them to the control range) and the control cost uses the raw action, as in
+//! gym. Body positions are body frame origins (`xpos`, what gym's `get_body_com` returns).
+
+use std::path::Path;
+use std::sync::Arc;
+
+use rand::{Rng, RngCore};
+use rand_distr::StandardNormal;
+
+use super::tasks::{find_task, TaskInfo, TaskKind};
+use super::{Env, EnvError, Transition};
+use crate::sim::{Data, Model, ObjKind, StepStatus};
+
+/// Loads the model of task `name`: the built-in MJCF text, or the file `model_path` when
+/// given (which must have the task's joints, actuators and named bodies).
+pub fn load_task_model(name: &str, model_path: Option<&Path>) -> Result<(&'static TaskInfo, Arc<Model>), EnvError> {
+    let info = find_task(name)?;
+    let model = match model_path {
+        Some(p) => Model::load(p)?,
+        None => Model::load_from_str(&format!("models/{}", info.model_file), info.model_xml)?,
+    };
+    check_model(info, &model)?;
+    Ok((info, model))
+}
+
+fn check_model(info: &TaskInfo, model: &Model) -> Result<(), EnvError> {
+    let mismatch = |reason: String| EnvError::ModelMismatch {
+        path: model.path().display().to_string(),
+        task: info.name.to_string(),
+        reason,
+    };
+    let got = (model.nq(), model.nv(), model.nu());
+    if got != (info.nq, info.nv, info.nu) {
+        return Err(mismatch(format!(
+            "expected nq={} nv={} nu={}, the model has nq={} nv={} nu={}",
+            info.nq, info.nv, info.nu, got.0, got.1, got.2
+        )));
+    }
+    Ids::lookup(info.kind, model).map_err(|e| mismatch(e.to_string()))?;
+    Ok(())
+}
+
+/// Ids of the named bodies and sites a task's rules use.
+#[derive(Debug, Clone, Copy, Default)]
+struct Ids {
+    a: usize,
+    b: usize,
+    c: usize,
+}
+
+impl Ids {
+    fn lookup(kind: TaskKind, m: &Model) -> Result<Ids, crate::sim::SimError> {
+        Ok(match kind {
+            TaskKind::Hopper => Ids::default(),
+            TaskKind::Reacher => Ids {
+                a: m.id(ObjKind::Body, "fingertip")?,
+                b: m.id(ObjKind::Body, "target")?,
+                c: 0,
+            },
+            TaskKind::Pusher => Ids {
+                a: m.id(ObjKind::Body, "tips_arm")?,
+                b: m.id(ObjKind::Body, "object")?,
+                c: m.id(ObjKind::Body, "goal")?,
+            },
+            TaskKind::Thrower => Ids {
+                a: m.id(ObjKind::Body, "r_wrist_roll_link")?,
+                b: m.id(ObjKind::Body, "ball")?,
+                c: m.id(ObjKind::Body, "goal")?,
+            },
+            TaskKind::DoublePendulum => Ids {
+                a: m.id(ObjKind::Site, "tip")?,
+                b: 0,
+                c: 0,
+            },
+        })
+    }
+}
+
+/// A MuJoCo task as an [`Env`].
+pub struct MujocoEnv {
+    info: &'static TaskInfo,
+    data: Data,
+    ids: Ids,
+    /// Environment step length in seconds (`timestep * frame_skip`).
+    dt: f64,
+    steps: usize,
+    /// Thrower: where the ball first dropped below z = -0.25 (gym's `ball_hit_location`).
+    ball_landing: Option<[f64; 3]>,
+}
+
+fn norm(v: &[f64]) -> f64 {
+    v.iter().map(|x| x * x).sum::<f64>().sqrt()
+}
+fn sub3(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+fn sq_norm(a: &[f64]) -> f64 {
+    a.iter().map(|x| x * x).sum()
+}
+fn uniform(rng: &mut dyn RngCore, low: f64, high: f64) -> f64 {
+    low + (high - low) * rng.gen::<f64>()
+}
+
+impl MujocoEnv {
+    /// A fresh environment of task `info` on `model` (already checked by `load_task_model`).
+    pub fn new(info: &'static TaskInfo, model: Arc<Model>) -> Result<MujocoEnv, EnvError> {
+        check_model(info, &model)?;
+        let ids = Ids::lookup(info.kind, &model)?;
+        let dt = model.timestep() * info.frame_skip as f64;
+        let data = Data::new(model)?;
+        Ok(MujocoEnv {
+            info,
+            data,
+            ids,
+            dt,
+            steps: 0,
+            ball_landing: None,
+        })
+    }
+
+    /// Loads task `name` (built-in model, or `model_path`) and makes one environment.
+    pub fn make(name: &str, model_path: Option<&Path>) -> Result<MujocoEnv, EnvError> {
+        let (info, model) = load_task_model(name, model_path)?;
+        MujocoEnv::new(info, model)
+    }
+
+    /// The simulation state (for rendering and for tests).
+    pub fn data(&self) -> &Data {
+        &self.data
+    }
+    /// Mutable simulation state (for rendering, which updates MuJoCo's scene from it).
+    pub fn data_mut(&mut self) -> &mut Data {
+        &mut self.data
+    }
+    /// Environment step length in seconds.
+    pub fn dt(&self) -> f64 {
+        self.dt
+    }
+
+    /// Hopper-v2's healthy rule, as a termination test on the current state.
+    fn hopper_terminated(&self) -> bool {
+        let (qpos, qvel) = (self.data.qpos(), self.data.qvel());
+        let finite = qpos.iter().chain(qvel).all(|x| x.is_finite());
+        let bounded = qpos[2..].iter().chain(qvel).all(|x| x.abs() < 100.0);
+        let (height, angle) = (qpos[1], qpos[2]);
+        !(finite && bounded && height > 0.7 && angle.abs() < 0.2)
+    }
+
+    /// Pre-step reward of Reacher, Pusher and Thrower (gym computes these before stepping).
+    fn pre_step_reward(&mut self, action: &[f64]) -> f64 {
+        let d = &self.data;
+        let ctrl_cost = sq_norm(action);
+        match self.info.kind {
+            TaskKind::Reacher => {
+                let v = sub3(d.xpos(self.ids.a), d.xpos(self.ids.b));
+                -norm(&v) - ctrl_cost
+            }
+            TaskKind::Pusher => {
+                let (tip, obj, goal) = (d.xpos(self.ids.a), d.xpos(self.ids.b), d.xpos(self.ids.c));
+                let near = -norm(&sub3(obj, tip));
+                let dist = -norm(&sub3(obj, goal));
+                dist + 0.1 * (-ctrl_cost) + 0.5 * near
+            }
+            TaskKind::Thrower => {
+                let (ball, goal) = (d.xpos(self.ids.b), d.xpos(self.ids.c));
+                if self.ball_landing.is_none() && ball[2] < -0.25 {
+                    self.ball_landing = Some(ball);
+                }
+                let at = self.ball_landing.unwrap_or(ball);
+                let dist = -norm(&[at[0] - goal[0], at[1] - goal[1]]);
+                dist - 0.002 * ctrl_cost
+            }
+            TaskKind::Hopper | TaskKind::DoublePendulum => 0.0,
+        }
+    }
+}
+
+impl Env for MujocoEnv {
+    fn info(&self) -> &'static TaskInfo {
+        self.info
+    }
+
+    fn reset(&mut self, rng: &mut dyn RngCore) -> Result<(), EnvError> {
+        self.data.reset()?;
+        self.steps = 0;
+        self.ball_landing = None;
+        let qpos0: Vec<f64> = self.data.model().qpos0().to_vec();
+        let nv = self.data.model().nv();
+        match self.info.kind {
+            TaskKind::Hopper => {
+                for (q, q0) in self.data.qpos_mut().iter_mut().zip(&qpos0) {
+                    *q = q0 + uniform(rng, -0.005, 0.005);
+                }
+                for v in self.data.qvel_mut() {
+                    *v = uniform(rng, -0.005, 0.005);
+                }
+            }
+            TaskKind::Reacher => {
+                let goal = loop {
+                    let g = [uniform(rng, -0.2, 0.2), uniform(rng, -0.2, 0.2)];
+                    if norm(&g) < 0.2 {
+                        break g;
+                    }
+                };
+                let qpos = self.data.qpos_mut();
+                for (q, q0) in qpos.iter_mut().zip(&qpos0) {
+                    *q = q0 + uniform(rng, -0.1, 0.1);
+                }
+                qpos[2] = goal[0];
+                qpos[3] = goal[1];
+                let qvel = self.data.qvel_mut();
+                for v in qvel.iter_mut() {
+                    *v = uniform(rng, -0.005, 0.005);
+                }
+                qvel[2] = 0.0;
+                qvel[3] = 0.0;
+            }
+            TaskKind::Pusher => {
+                let goal = [0.0, 0.0];
+                let cylinder = loop {
+                    let c = [uniform(rng, -0.3, 0.0), uniform(rng, -0.2, 0.2)];
+                    if norm(&[c[0] - goal[0], c[1] - goal[1]]) > 0.17 {
+                        break c;
+                    }
+                };
+                let qpos = self.data.qpos_mut();
+                qpos.copy_from_slice(&qpos0);
+                // gym writes these into the object's and goal's slides in XML order (y, x).
+                qpos[7] = cylinder[0];
+                qpos[8] = cylinder[1];
+                qpos[9] = goal[0];
+                qpos[10] = goal[1];
+                let qvel = self.data.qvel_mut();
+                for v in qvel.iter_mut() {
+                    *v = uniform(rng, -0.005, 0.005);
+                }
+                qvel[nv - 4..].iter_mut().for_each(|v| *v = 0.0);
+            }
+            TaskKind::Thrower => {
+                let goal = [uniform(rng, -0.3, 0.3), uniform(rng, -0.3, 0.3)];
+                let qpos = self.data.qpos_mut();
+                qpos.copy_from_slice(&qpos0);
+                qpos[7] = goal[0];
+                qpos[8] = goal[1];
+                let qvel = self.data.qvel_mut();
+                for v in qvel.iter_mut() {
+                    *v = uniform(rng, -0.005, 0.005);
+                }
+                qvel[7..].iter_mut().for_each(|v| *v = 0.0);
+            }
+            TaskKind::DoublePendulum => {
+                for (q, q0) in self.data.qpos_mut().iter_mut().zip(&qpos0) {
+                    *q = q0 + uniform(rng, -0.1, 0.1);
+                }
+                for v in self.data.qvel_mut() {
+                    let z: f64 = rng.sample(StandardNormal);
+                    *v = 0.1 * z;
+                }
+            }
+        }
+        self.data.forward()?;
+        Ok(())
+    }
+
+    fn observation(&self, out: &mut [f64]) {
+        assert_eq!(out.len(), self.info.obs_dim, "observation buffer length");
+        let d = &self.data;
+        let (qpos, qvel) = (d.qpos(), d.qvel());
+        match self.info.kind {
+            TaskKind::Hopper => {
+                out[..5].copy_from_slice(&qpos[1..]);
+                for (o, v) in out[5..].iter_mut().zip(qvel) {
+                    *o = v.clamp(-10.0, 10.0);
+                }
+            }
+            TaskKind::Reacher => {
+                out[0] = qpos[0].cos();
+                out[1] = qpos[1].cos();
+                out[2] = qpos[0].sin();
+                out[3] = qpos[1].sin();
+                out[4..6].copy_from_slice(&qpos[2..4]);
+                out[6..8].copy_from_slice(&qvel[..2]);
+                out[8..11].copy_from_slice(&sub3(d.xpos(self.ids.a), d.xpos(self.ids.b)));
+            }
+            TaskKind::Pusher | TaskKind::Thrower => {
+                out[..7].copy_from_slice(&qpos[..7]);
+                out[7..14].copy_from_slice(&qvel[..7]);
+                out[14..17].copy_from_slice(&d.xpos(self.ids.a));
+                out[17..20].copy_from_slice(&d.xpos(self.ids.b));
+                out[20..23].copy_from_slice(&d.xpos(self.ids.c));
+            }
+            TaskKind::DoublePendulum => {
+                out[0] = qpos[0];
+                out[1] = qpos[1].sin();
+                out[2] = qpos[2].sin();
+                out[3] = qpos[1].cos();
+                out[4] = qpos[2].cos();
+                for (o, v) in out[5..8].iter_mut().zip(qvel) {
+                    *o = v.clamp(-10.0, 10.0);
+                }
+                for (o, f) in out[8..11].iter_mut().zip(d.qfrc_constraint()) {
+                    *o = f.clamp(-10.0, 10.0);
+                }
+            }
+        }
+    }
+
+    fn verification_state(&self, out: &mut [f64]) {
+        assert_eq!(out.len(), self.info.verif_dim, "verification state buffer length");
+        let d = &self.data;
+        let (qpos, qvel) = (d.qpos(), d.qvel());
+        match self.info.kind {
+            // The observation without gym's velocity clipping: the verifier needs the physical
+            // state, and the clip is an observation artefact.
+            TaskKind::Hopper => {
+                out[..5].copy_from_slice(&qpos[1..]);
+                out[5..].copy_from_slice(qvel);
+            }
+            // The observation without the target coordinates qpos[2:4] (constant in an episode).
+            TaskKind::Reacher => {
+                out[0] = qpos[0].cos();
+                out[1] = qpos[1].cos();
+                out[2] = qpos[0].sin();
+                out[3] = qpos[1].sin();
+                out[4..6].copy_from_slice(&qvel[..2]);
+                out[6..9].copy_from_slice(&sub3(d.xpos(self.ids.a), d.xpos(self.ids.b)));
+            }
+            // The observation without the goal position, which never moves in Pusher.
+            TaskKind::Pusher => {
+                out[..7].copy_from_slice(&qpos[..7]);
+                out[7..14].copy_from_slice(&qvel[..7]);
+                out[14..17].copy_from_slice(&d.xpos(self.ids.a));
+                out[17..20].copy_from_slice(&d.xpos(self.ids.b));
+            }
+            // Arm joints, the ball and the goal's x-y (its height is constant).
+            TaskKind::Thrower => {
+                out[..7].copy_from_slice(&qpos[..7]);
+                out[7..14].copy_from_slice(&qvel[..7]);
+                out[14..17].copy_from_slice(&d.xpos(self.ids.b));
+                let goal = d.xpos(self.ids.c);
+                out[17] = goal[0];
+                out[18] = goal[1];
+            }
+            TaskKind::DoublePendulum => {
+                out[..3].copy_from_slice(qpos);
+                out[3..].copy_from_slice(qvel);
+            }
+        }
+    }
+
+    fn step(&mut self, action: &[f64]) -> Result<Transition, EnvError> {
+        if action.len() != self.info.act_dim {
+            return Err(EnvError::ActionShape {
+                task: self.info.name.to_string(),
+                got: action.len(),
+                expected: self.info.act_dim,
+            });
+        }
+        if action.iter().any(|a| !a.is_finite()) {
+            return Ok(Transition {
+                reward: 0.0,
+                terminated: false,
+                diverged: true,
+            });
+        }
+        let pre_reward = self.pre_step_reward(action);
+        let x_before = self.data.qpos()[0];
+        self.data.set_ctrl(action)?;
+        let status = self.data.step_n(self.info.frame_skip)?;
+        self.steps += 1;
+        let diverged = matches!(status, StepStatus::Diverged { .. });
+        let (reward, terminated) = match self.info.kind {
+            TaskKind::Hopper => {
+                let x_after = self.data.qpos()[0];
+                let reward = (x_after - x_before) / self.dt + 1.0 - 1e-3 * sq_norm(action);
+                (reward, self.hopper_terminated())
+            }
+            TaskKind::DoublePendulum => {
+                let tip = self.data.site_xpos(self.ids.a);
+                let (x, y) = (tip[0], tip[2]);
+                let qvel = self.data.qvel();
+                let dist_penalty = 0.01 * x * x + (y - 2.0) * (y - 2.0);
+                let vel_penalty = 1e-3 * qvel[1] * qvel[1] + 5e-3 * qvel[2] * qvel[2];
+                (10.0 - dist_penalty - vel_penalty, y <= 1.0)
+            }
+            TaskKind::Reacher | TaskKind::Pusher | TaskKind::Thrower => (pre_reward, false),
+        };
+        Ok(Transition {
+            reward,
+            terminated,
+            diverged,
+        })
+    }
+
+    fn steps(&self) -> usize {
+        self.steps
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::env::TASKS;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn every_task_has_gym_dimensions_and_the_papers_verification_dims() {
+        let expected = [
+            ("hopper", 11, 3, 11),
+            ("reacher", 11, 2, 9),
+            ("pusher", 23, 7, 20),
+            ("thrower", 23, 7, 19),
+            ("double-pendulum", 11, 1, 6),
+        ];
+        assert_eq!(TASKS.len(), expected.len());
+        for (name, obs, act, verif) in expected {
+            let mut env = MujocoEnv::make(name, None).unwrap();
+            let info = env.info();
+            assert_eq!((info.obs_dim, info.act_dim, info.verif_dim), (obs, act, verif), "{name}");
+            assert_eq!(info.verif_coords.len(), verif, "{name} documents each coordinate");
+            assert_eq!(env.data().model().nu(), act, "{name}: actuators");
+            let mut rng = ChaCha8Rng::seed_from_u64(1);
+            env.reset(&mut rng).unwrap();
+            let mut o = vec![f64::NAN; obs];
+            env.observation(&mut o);
+            assert!(o.iter().all(|x| x.is_finite()), "{name}: {o:?}");
+            let mut v = vec![f64::NAN; verif];
+            env.verification_state(&mut v);
+            assert!(v.iter().all(|x| x.is_finite()), "{name}: {v:?}");
+            let t = env.step(&vec![0.0; act]).unwrap();
+            assert!(t.reward.is_finite() && !t.diverged, "{name}: {t:?}");
+        }
+    }
+
+    #[test]
+    fn action_ranges_match_gym() {
+        let range = |name: &str| MujocoEnv::make(name, None).unwrap().data().model().ctrl_range();
+        assert_eq!(range("hopper"), vec![(-1.0, 1.0); 3]);
+        assert_eq!(range("reacher"), vec![(-1.0, 1.0); 2]);
+        assert_eq!(range("pusher"), vec![(-2.0, 2.0); 7]);
+        let thrower = range("thrower");
+        assert_eq!(&thrower[..4], &[(-10.0, 10.0); 4]);
+        assert_eq!(&thrower[4..], &[(-15.0, 15.0); 3]);
+        assert_eq!(range("double-pendulum"), vec![(-1.0, 1.0)]);
+    }
+
+    #[test]
+    fn hopper_reset_is_qpos0_plus_small_noise_and_healthy() {
+        let mut env = MujocoEnv::make("hopper", None).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        env.reset(&mut rng).unwrap();
+        let qpos = env.data().qpos().to_vec();
+        let q0 = [0.0, 1.25, 0.0, 0.0, 0.0, 0.0];
+        for (q, r) in qpos.iter().zip(q0) {
+            assert!((q - r).abs() <= 0.005, "{qpos:?}");
+        }
+        assert!(env.data().qvel().iter().all(|v| v.abs() <= 0.005));
+        assert!(!env.hopper_terminated());
+    }
+
+    #[test]
+    fn hopper_terminates_when_too_low_or_tilted_or_unbounded() {
+        let mut env = MujocoEnv::make("hopper", None).unwrap();
+        env.reset(&mut ChaCha8Rng::seed_from_u64(3)).unwrap();
+        let healthy = env.data().qpos().to_vec();
+        let mut check = |edit: &dyn Fn(&mut [f64], &mut [f64]), want: bool| {
+            env.data_mut().qpos_mut().copy_from_slice(&healthy);
+            env.data_mut().qvel_mut().iter_mut().for_each(|v| *v = 0.0);
+            let (q, v) = {
+                let d = env.data_mut();
+                let mut q = d.qpos().to_vec();
+                let mut v = d.qvel().to_vec();
+                edit(&mut q, &mut v);
+                (q, v)
+            };
+            env.data_mut().qpos_mut().copy_from_slice(&q);
+            env.data_mut().qvel_mut().copy_from_slice(&v);
+            assert_eq!(env.hopper_terminated(), want, "qpos {q:?} qvel {v:?}");
+        };
+        check(&|_, _| {}, false);
+        check(&|q, _| q[1] = 0.7, true); // height must be strictly above 0.7
+        check(&|q, _| q[1] = 0.71, false);
+        check(&|q, _| q[2] = 0.2, true); // |angle| < 0.2
+        check(&|q, _| q[2] = -0.21, true);
+        check(&|q, _| q[2] = 0.19, false);
+        check(&|_, v| v[3] = 100.0, true); // |state[2:]| < 100
+        check(&|_, v| v[0] = 99.0, false);
+        check(&|q, _| q[0] = 1000.0, false); // rootx is not bounded
+        check(&|_, v| v[1] = f64::NAN, true);
+    }
+
+    #[test]
+    fn hopper_with_zero_action_eventually_falls_and_terminates() {
+        let mut env = MujocoEnv::make("hopper", None).unwrap();
+        env.reset(&mut ChaCha8Rng::seed_from_u64(0)).unwrap();
+        let mut terminated_at = None;
+        for t in 0..1000 {
+            let tr = env.step(&[0.0; 3]).unwrap();
+            assert!(!tr.diverged);
+            if tr.terminated {
+                terminated_at = Some(t);
+                break;
+            }
+        }
+        let t = terminated_at.expect("an unactuated hopper falls over");
+        assert!(t > 5, "it does not fall instantly (t = {t})");
+        let height = env.data().qpos()[1];
+        let angle = env.data().qpos()[2];
+        assert!(height <= 0.7 || angle.abs() >= 0.2);
+    }
+
+    #[test]
+    fn hopper_reward_is_forward_velocity_plus_alive_bonus_minus_control_cost() {
+        let mut env = MujocoEnv::make("hopper", None).unwrap();
+        env.reset(&mut ChaCha8Rng::seed_from_u64(5)).unwrap();
+        let x0 = env.data().qpos()[0];
+        let a = [0.5, -0.3, 0.1];
+        let t = env.step(&a).unwrap();
+        let x1 = env.data().qpos()[0];
+        let want = (x1 - x0) / 0.008 + 1.0 - 1e-3 * (0.25 + 0.09 + 0.01);
+        assert!((t.reward - want).abs() < 1e-12, "{} vs {want}", t.reward);
+        assert_eq!(env.steps(), 1);
+        assert!((env.data().time() - 0.008).abs() < 1e-12, "frame skip 4 x 0.002 s");
+    }
+
+    #[test]
+    fn reacher_goal_is_inside_the_disc_and_target_velocity_is_zero() {
+        let mut env = MujocoEnv::make("reacher", None).unwrap();
+        for seed in 0..50 {
+            env.reset(&mut ChaCha8Rng::seed_from_u64(seed)).unwrap();
+            let q = env.data().qpos();
+            assert!((q[2] * q[2] + q[3] * q[3]).sqrt() < 0.2);
+            assert_eq!(&env.data().qvel()[2..], &[0.0, 0.0]);
+        }
+    }
+
+    #[test]
+    fn non_finite_action_marks_the_step_diverged() {
+        let mut env = MujocoEnv::make("hopper", None).unwrap();
+        env.reset(&mut ChaCha8Rng::seed_from_u64(0)).unwrap();
+        let t = env.step(&[f64::NAN, 0.0, 0.0]).unwrap();
+        assert!(t.diverged);
+    }
+
+    #[test]
+    fn exploding_simulation_is_reported_as_diverged() {
+        let mut env = MujocoEnv::make("double-pendulum", None).unwrap();
+        env.reset(&mut ChaCha8Rng::seed_from_u64(0)).unwrap();
+        env.data_mut().qvel_mut()[1] = 1e300;
+        let t = env.step(&[0.0]).unwrap();
+        assert!(t.diverged, "{t:?}");
+    }
+
+    #[test]
+    fn wrong_model_for_task_is_rejected_with_dimensions() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("reacher_as_hopper.xml");
+        std::fs::write(&p, TASKS[1].model_xml).unwrap();
+        let err = match MujocoEnv::make("hopper", Some(&p)) {
+            Err(e) => e.to_string(),
+            Ok(_) => panic!("a reacher model must not pass as hopper"),
+        };
+        assert!(err.contains("reacher_as_hopper.xml") && err.contains("nq=6"), "{err}");
+    }
+}

@@ -1,0 +1,245 @@
+//! The registry of MuJoCo tasks: names, gym dimensions, verification-state dimensions and
+//! their coordinates, model files, render cameras.
+
+use crate::sim::render::CameraSpec;
+
+/// Which task-specific rules an environment follows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TaskKind {
+    Hopper,
+    Reacher,
+    Pusher,
+    Thrower,
+    DoublePendulum,
+}
+
+/// Everything about a task that does not depend on a loaded model.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TaskInfo {
+    /// marvel's name (what the CLI takes).
+    pub name: &'static str,
+    pub kind: TaskKind,
+    /// The gym task it models.
+    pub gym_id: &'static str,
+    /// File name under `models/` (the text is also built into the binary).
+    pub model_file: &'static str,
+    pub model_xml: &'static str,
+    /// gym observation dimension.
+    pub obs_dim: usize,
+    /// Action dimension (number of actuators).
+    pub act_dim: usize,
+    /// Verification-state dimension (the paper's dimensions for Hopper, Reacher, Pusher,
+    /// Thrower).
+    pub verif_dim: usize,
+    /// What each verification-state coordinate is.
+    pub verif_coords: &'static [&'static str],
+    /// Physics steps per environment step.
+    pub frame_skip: usize,
+    /// gym's `max_episode_steps` (the default rollout horizon).
+    pub max_episode_steps: usize,
+    /// Expected `nq`, `nv`, `nu` of the model (checked when a model file is loaded).
+    pub nq: usize,
+    pub nv: usize,
+    pub nu: usize,
+    pub camera: CameraSpec,
+}
+
+const PUSHER_COORDS: [&str; 20] = [
+    "qpos r_shoulder_pan",
+    "qpos r_shoulder_lift",
+    "qpos r_upper_arm_roll",
+    "qpos r_elbow_flex",
+    "qpos r_forearm_roll",
+    "qpos r_wrist_flex",
+    "qpos r_wrist_roll",
+    "qvel r_shoulder_pan",
+    "qvel r_shoulder_lift",
+    "qvel r_upper_arm_roll",
+    "qvel r_elbow_flex",
+    "qvel r_forearm_roll",
+    "qvel r_wrist_flex",
+    "qvel r_wrist_roll",
+    "tips_arm x",
+    "tips_arm y",
+    "tips_arm z",
+    "object x",
+    "object y",
+    "object z",
+];
+const THROWER_COORDS: [&str; 19] = [
+    "qpos r_shoulder_pan",
+    "qpos r_shoulder_lift",
+    "qpos r_upper_arm_roll",
+    "qpos r_elbow_flex",
+    "qpos r_forearm_roll",
+    "qpos r_wrist_flex",
+    "qpos r_wrist_roll",
+    "qvel r_shoulder_pan",
+    "qvel r_shoulder_lift",
+    "qvel r_upper_arm_roll",
+    "qvel r_elbow_flex",
+    "qvel r_forearm_roll",
+    "qvel r_wrist_flex",
+    "qvel r_wrist_roll",
+    "ball x",
+    "ball y",
+    "ball z",
+    "goal x",
+    "goal y",
+];
+
+/// All tasks, in the order `marvel tasks` lists them.
+pub static TASKS: [TaskInfo; 5] = [
+    TaskInfo {
+        name: "hopper",
+        kind: TaskKind::Hopper,
+        gym_id: "Hopper-v2",
+        model_file: "hopper.xml",
+        model_xml: include_str!("../../models/hopper.xml"),
+        obs_dim: 11,
+        act_dim: 3,
+        verif_dim: 11,
+        verif_coords: &[
+            "qpos rootz (height)",
+            "qpos rooty (torso angle)",
+            "qpos thigh_joint",
+            "qpos leg_joint",
+            "qpos foot_joint",
+            "qvel rootx",
+            "qvel rootz",
+            "qvel rooty",
+            "qvel thigh_joint",
+            "qvel leg_joint",
+            "qvel foot_joint",
+        ],
+        frame_skip: 4,
+        max_episode_steps: 1000,
+        nq: 6,
+        nv: 6,
+        nu: 3,
+        camera: CameraSpec {
+            track_body: Some("torso"),
+            lookat: [0.0, 0.0, 1.0],
+            distance: 3.0,
+            azimuth: 90.0,
+            elevation: -15.0,
+        },
+    },
+    TaskInfo {
+        name: "reacher",
+        kind: TaskKind::Reacher,
+        gym_id: "Reacher-v2",
+        model_file: "reacher.xml",
+        model_xml: include_str!("../../models/reacher.xml"),
+        obs_dim: 11,
+        act_dim: 2,
+        verif_dim: 9,
+        verif_coords: &[
+            "cos joint0",
+            "cos joint1",
+            "sin joint0",
+            "sin joint1",
+            "qvel joint0",
+            "qvel joint1",
+            "fingertip - target x",
+            "fingertip - target y",
+            "fingertip - target z",
+        ],
+        frame_skip: 2,
+        max_episode_steps: 50,
+        nq: 4,
+        nv: 4,
+        nu: 2,
+        camera: CameraSpec {
+            track_body: None,
+            lookat: [0.0, 0.0, 0.0],
+            distance: 0.9,
+            azimuth: 90.0,
+            elevation: -60.0,
+        },
+    },
+    TaskInfo {
+        name: "pusher",
+        kind: TaskKind::Pusher,
+        gym_id: "Pusher-v2",
+        model_file: "pusher.xml",
+        model_xml: include_str!("../../models/pusher.xml"),
+        obs_dim: 23,
+        act_dim: 7,
+        verif_dim: 20,
+        verif_coords: &PUSHER_COORDS,
+        frame_skip: 5,
+        max_episode_steps: 100,
+        nq: 11,
+        nv: 11,
+        nu: 7,
+        camera: CameraSpec {
+            track_body: None,
+            lookat: [0.2, -0.2, -0.2],
+            distance: 2.2,
+            azimuth: 135.0,
+            elevation: -35.0,
+        },
+    },
+    TaskInfo {
+        name: "thrower",
+        kind: TaskKind::Thrower,
+        gym_id: "Thrower-v2",
+        model_file: "thrower.xml",
+        model_xml: include_str!("../../models/thrower.xml"),
+        obs_dim: 23,
+        act_dim: 7,
+        verif_dim: 19,
+        verif_coords: &THROWER_COORDS,
+        frame_skip: 5,
+        max_episode_steps: 100,
+        nq: 16,
+        nv: 15,
+        nu: 7,
+        camera: CameraSpec {
+            track_body: None,
+            lookat: [0.3, 0.0, -0.2],
+            distance: 2.8,
+            azimuth: 135.0,
+            elevation: -30.0,
+        },
+    },
+    TaskInfo {
+        name: "double-pendulum",
+        kind: TaskKind::DoublePendulum,
+        gym_id: "InvertedDoublePendulum-v2",
+        model_file: "double_pendulum.xml",
+        model_xml: include_str!("../../models/double_pendulum.xml"),
+        obs_dim: 11,
+        act_dim: 1,
+        verif_dim: 6,
+        verif_coords: &[
+            "qpos slider (cart x)",
+            "qpos hinge (lower pole angle)",
+            "qpos hinge2 (upper pole angle, relative)",
+            "qvel slider",
+            "qvel hinge",
+            "qvel hinge2",
+        ],
+        frame_skip: 5,
+        max_episode_steps: 1000,
+        nq: 3,
+        nv: 3,
+        nu: 1,
+        camera: CameraSpec {
+            track_body: None,
+            lookat: [0.0, 0.0, 0.6],
+            distance: 4.0,
+            azimuth: 90.0,
+            elevation: -10.0,
+        },
+    },
+];
+
+/// The task called `name`, or an error listing the known names.
+pub fn find_task(name: &str) -> Result<&'static TaskInfo, super::EnvError> {
+    TASKS.iter().find(|t| t.name == name).ok_or_else(|| super::EnvError::UnknownTask {
+        name: name.to_string(),
+        known: TASKS.iter().map(|t| t.name).collect::<Vec<_>>().join(", "),
+    })
+}
