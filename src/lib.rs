@@ -3,3 +3,5 @@ pub mod linalg;
 pub mod policy;
 pub mod sim;
 pub mod env;
+pub mod rollout;
+pub mod io;
