@@ -1,0 +1,373 @@
+//! Safety properties (paper Def. 3.1): Boolean combinations (`&&`, `||`, parentheses) of linear
+//! inequalities `a·s ≤ b` over named state variables, their text syntax, the concrete safety loss
+//! (Def. 4.5) and the abstract safety loss over an interval box (Def. 4.6) with its subgradient.
+//!
+//! Syntax (see docs/verification.md):
+//!
+//! ```text
+//! property   := or
+//! or         := and ( "||" and )*
+//! and        := primary ( "&&" primary )*
+//! primary    := "(" property ")" | comparison
+//! comparison := linear ( ("<=" | ">=" | "==") linear )+     chains: -0.5 <= x <= 0.5
+//! linear     := ["-"|"+"] term ( ("+"|"-") term )*
+//! term       := number ["*" ident] | ident ["*" number] | number ident
+//! ```
+//!
+//! Strict inequalities (`<`, `>`) are rejected: a box touching the bound would have loss 0 and be
+//! called safe, which a strict property does not allow. `a == b` is the conjunction of `<=` and
+//! `>=`. `true` is the property every state satisfies (its loss is 0).
+
+pub(crate) mod lex;
+mod parse;
+
+pub use parse::parse_property;
+
+/// A parse error with the 1-based column in the property text it points at.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("column {column}: {message}")]
+pub struct SpecError {
+    pub column: usize,
+    pub message: String,
+}
+
+/// One linear inequality `coeffs · s ≤ bound` over the state variables (in their declared order).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Atom {
+    pub coeffs: Vec<f64>,
+    pub bound: f64,
+}
+
+/// A safety property: a Boolean combination of atoms.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Property {
+    /// Always satisfied.
+    True,
+    Atom(Atom),
+    And(Vec<Property>),
+    Or(Vec<Property>),
+}
+
+/// `x + y` rounded upward: the nearest-rounded sum, moved one ulp up only when the exact sum is
+/// larger (found with Knuth's error-free TwoSum), so exact results stay exact.
+pub(crate) fn add_up(x: f64, y: f64) -> f64 {
+    let s = x + y;
+    let bb = s - x;
+    let err = (x - (s - bb)) + (y - bb);
+    if err > 0.0 {
+        s.next_up()
+    } else {
+        s
+    }
+}
+
+/// `x · y` rounded upward (error-free product through `mul_add`).
+pub(crate) fn mul_up(x: f64, y: f64) -> f64 {
+    let p = x * y;
+    if x.mul_add(y, -p) > 0.0 {
+        p.next_up()
+    } else {
+        p
+    }
+}
+
+impl Atom {
+    /// `a·s − b` at a concrete state.
+    pub fn violation(&self, state: &[f64]) -> f64 {
+        let mut sum = -self.bound;
+        for (a, s) in self.coeffs.iter().zip(state) {
+            sum += a * s;
+        }
+        sum
+    }
+
+    /// A sound upper bound of `max_{s ∈ [lower, upper]} a·s − b`: each coefficient picks the box
+    /// corner that maximises its term, and every product and sum is rounded up.
+    pub fn box_violation(&self, lower: &[f64], upper: &[f64]) -> f64 {
+        let mut sum = -self.bound;
+        for (i, &a) in self.coeffs.iter().enumerate() {
+            if a > 0.0 {
+                sum = add_up(sum, mul_up(a, upper[i]));
+            } else if a < 0.0 {
+                sum = add_up(sum, mul_up(a, lower[i]));
+            }
+        }
+        sum
+    }
+}
+
+impl Property {
+    /// The conjunction of `lower_i ≤ s_i ≤ upper_i` for every coordinate.
+    pub fn from_box(lower: &[f64], upper: &[f64]) -> Property {
+        let n = lower.len();
+        let mut parts = Vec::with_capacity(2 * n);
+        for i in 0..n {
+            let mut hi = vec![0.0; n];
+            hi[i] = 1.0;
+            parts.push(Property::Atom(Atom {
+                coeffs: hi,
+                bound: upper[i],
+            }));
+            let mut lo = vec![0.0; n];
+            lo[i] = -1.0;
+            parts.push(Property::Atom(Atom {
+                coeffs: lo,
+                bound: -lower[i],
+            }));
+        }
+        Property::And(parts)
+    }
+
+    /// The concrete safety loss `L(s, φ)` of Def. 4.5: `max(a·s − b, 0)` for an atom, `max` for
+    /// `&&`, `min` for `||`. It is 0 exactly when `s ⊨ φ`.
+    pub fn loss(&self, state: &[f64]) -> f64 {
+        match self {
+            Property::True => 0.0,
+            Property::Atom(atom) => atom.violation(state).max(0.0),
+            Property::And(parts) => parts.iter().map(|p| p.loss(state)).fold(0.0, f64::max),
+            Property::Or(parts) => parts
+                .iter()
+                .map(|p| p.loss(state))
+                .fold(f64::INFINITY, f64::min),
+        }
+    }
+
+    /// Whether a concrete state satisfies the property.
+    pub fn holds(&self, state: &[f64]) -> bool {
+        self.loss(state) == 0.0
+    }
+
+    /// The abstract safety loss `L_D` of Def. 4.6 over the box `[lower, upper]` (the interval
+    /// concretization of an abstract state). Computed with upward rounding, so a result of 0
+    /// proves every state of the box satisfies the property (Thm. 4.7).
+    pub fn box_loss(&self, lower: &[f64], upper: &[f64]) -> f64 {
+        match self {
+            Property::True => 0.0,
+            Property::Atom(atom) => {
+                let v = atom.box_violation(lower, upper);
+                // A NaN bound (a diverged abstraction) must never read as "safe".
+                if v.is_nan() {
+                    f64::INFINITY
+                } else {
+                    v.max(0.0)
+                }
+            }
+            Property::And(parts) => parts
+                .iter()
+                .map(|p| p.box_loss(lower, upper))
+                .fold(0.0, f64::max),
+            Property::Or(parts) => parts
+                .iter()
+                .map(|p| p.box_loss(lower, upper))
+                .fold(f64::INFINITY, f64::min),
+        }
+    }
+
+    /// The abstract loss together with its (sub)gradient w.r.t. the box: `d_lower[i] += scale ·
+    /// ∂L/∂lower_i`, `d_upper[i] += scale · ∂L/∂upper_i`. Through `max`/`min` the gradient is
+    /// that of the selected branch (the first one on ties); a hinge at 0 has gradient 0.
+    pub fn box_loss_grad(
+        &self,
+        lower: &[f64],
+        upper: &[f64],
+        scale: f64,
+        d_lower: &mut [f64],
+        d_upper: &mut [f64],
+    ) -> f64 {
+        let value = self.box_loss(lower, upper);
+        if value > 0.0 && scale != 0.0 {
+            self.accumulate_grad(lower, upper, scale, d_lower, d_upper);
+        }
+        value
+    }
+
+    fn accumulate_grad(
+        &self,
+        lower: &[f64],
+        upper: &[f64],
+        scale: f64,
+        d_lower: &mut [f64],
+        d_upper: &mut [f64],
+    ) {
+        match self {
+            Property::True => {}
+            Property::Atom(atom) => {
+                if atom.box_violation(lower, upper) > 0.0 {
+                    for (i, &a) in atom.coeffs.iter().enumerate() {
+                        if a > 0.0 {
+                            d_upper[i] += scale * a;
+                        } else if a < 0.0 {
+                            d_lower[i] += scale * a;
+                        }
+                    }
+                }
+            }
+            Property::And(parts) | Property::Or(parts) => {
+                let is_and = matches!(self, Property::And(_));
+                let mut best: Option<(usize, f64)> = None;
+                for (k, p) in parts.iter().enumerate() {
+                    let v = p.box_loss(lower, upper);
+                    let better = match best {
+                        None => true,
+                        Some((_, b)) => (is_and && v > b) || (!is_and && v < b),
+                    };
+                    if better {
+                        best = Some((k, v));
+                    }
+                }
+                if let Some((k, v)) = best {
+                    if v > 0.0 {
+                        parts[k].accumulate_grad(lower, upper, scale, d_lower, d_upper);
+                    }
+                }
+            }
+        }
+    }
+
+    /// If the property is a box (a conjunction of bounds on single variables, each variable bounded
+    /// above and below), its `(lower, upper)` corners. Used for S0 and to detect `φ_reach = S0`.
+    pub fn as_box(&self, dim: usize) -> Option<(Vec<f64>, Vec<f64>)> {
+        let mut lower = vec![f64::NEG_INFINITY; dim];
+        let mut upper = vec![f64::INFINITY; dim];
+        if !self.collect_box(&mut lower, &mut upper) {
+            return None;
+        }
+        if lower.iter().chain(&upper).any(|v| !v.is_finite()) {
+            return None;
+        }
+        Some((lower, upper))
+    }
+
+    fn collect_box(&self, lower: &mut [f64], upper: &mut [f64]) -> bool {
+        match self {
+            Property::True => true,
+            Property::Atom(atom) => {
+                let nonzero: Vec<usize> = (0..atom.coeffs.len())
+                    .filter(|&i| atom.coeffs[i] != 0.0)
+                    .collect();
+                if nonzero.len() != 1 {
+                    return false;
+                }
+                let i = nonzero[0];
+                let a = atom.coeffs[i];
+                let b = atom.bound / a;
+                if a > 0.0 {
+                    upper[i] = upper[i].min(b);
+                } else {
+                    lower[i] = lower[i].max(b);
+                }
+                true
+            }
+            Property::And(parts) => parts.iter().all(|p| p.collect_box(lower, upper)),
+            Property::Or(_) => false,
+        }
+    }
+
+    /// Largest variable index + 1 that any atom mentions with a non-zero coefficient.
+    pub fn dim(&self) -> usize {
+        match self {
+            Property::True => 0,
+            Property::Atom(a) => a.coeffs.len(),
+            Property::And(p) | Property::Or(p) => p.iter().map(Property::dim).max().unwrap_or(0),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    fn vars() -> Vec<String> {
+        ["x", "y", "theta"].iter().map(|s| s.to_string()).collect()
+    }
+
+    #[test]
+    fn chained_bounds_parse_to_a_conjunction_of_atoms() {
+        let p = parse_property("-0.5 <= x <= 0.5 && -0.21 <= theta <= 0.21", &vars()).unwrap();
+        assert!(p.holds(&[0.4, 100.0, 0.2]));
+        assert!(!p.holds(&[0.6, 0.0, 0.0]));
+        assert!(!p.holds(&[0.0, 0.0, -0.3]));
+        assert_eq!(
+            p.as_box(3).map(|b| b.0).is_none(),
+            true,
+            "y is unbounded, so not a box"
+        );
+    }
+
+    #[test]
+    fn concrete_loss_follows_definition_4_5() {
+        let p = parse_property("2*x - y <= 3 || x >= 10", &vars()).unwrap();
+        // 2*4 - 1 - 3 = 4 ; 10 - 4 = 6 ; min = 4
+        assert_eq!(p.loss(&[4.0, 1.0, 0.0]), 4.0);
+        let q = parse_property("(x <= 1 && y <= 1) || theta <= -5", &vars()).unwrap();
+        // max(2, 3) = 3 ; theta: 0 + 5 = 5 ; min = 3
+        assert_eq!(q.loss(&[3.0, 4.0, 0.0]), 3.0);
+        assert_eq!(q.loss(&[1.0, 1.0, 0.0]), 0.0);
+    }
+
+    #[test]
+    fn box_loss_bounds_the_concrete_loss_of_every_sampled_state() {
+        let p = parse_property(
+            "(-1 <= x - 0.5*y <= 1 && theta <= 0.3) || 2*theta + x >= 1.5",
+            &vars(),
+        )
+        .unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        for _ in 0..2000 {
+            let lower: Vec<f64> = (0..3).map(|_| rng.gen_range(-2.0..1.0)).collect();
+            let upper: Vec<f64> = lower.iter().map(|l| l + rng.gen_range(0.0..1.5)).collect();
+            let bound = p.box_loss(&lower, &upper);
+            for _ in 0..20 {
+                let s: Vec<f64> = (0..3).map(|i| rng.gen_range(lower[i]..=upper[i])).collect();
+                assert!(p.loss(&s) <= bound, "sampled loss above the box loss");
+            }
+        }
+    }
+
+    #[test]
+    fn box_loss_gradient_matches_finite_differences() {
+        let p = parse_property("(x - 0.5*y <= 1 && theta <= 0.3) || 2*theta >= 1.5", &vars())
+            .unwrap();
+        let lower = vec![0.1, -1.3, 0.2];
+        let upper = vec![1.7, 0.4, 0.9];
+        let mut dl = vec![0.0; 3];
+        let mut du = vec![0.0; 3];
+        p.box_loss_grad(&lower, &upper, 1.0, &mut dl, &mut du);
+        let h = 1e-6;
+        for i in 0..3 {
+            for (which, grad) in [(0, &dl), (1, &du)] {
+                let mut lp = lower.clone();
+                let mut up_ = upper.clone();
+                let mut lm = lower.clone();
+                let mut um = upper.clone();
+                if which == 0 {
+                    lp[i] += h;
+                    lm[i] -= h;
+                } else {
+                    up_[i] += h;
+                    um[i] -= h;
+                }
+                let fd = (p.box_loss(&lp, &up_) - p.box_loss(&lm, &um)) / (2.0 * h);
+                assert!((fd - grad[i]).abs() < 1e-6, "coordinate {i}: {fd} vs {}", grad[i]);
+            }
+        }
+    }
+
+    #[test]
+    fn box_property_round_trips_through_as_box() {
+        let p = parse_property("-1 <= x <= 1 && 0 <= y <= 2 && theta == 0.5", &vars()).unwrap();
+        let (l, u) = p.as_box(3).unwrap();
+        assert_eq!(l, vec![-1.0, 0.0, 0.5]);
+        assert_eq!(u, vec![1.0, 2.0, 0.5]);
+        assert_eq!(Property::from_box(&l, &u).as_box(3), Some((l, u)));
+    }
+
+    #[test]
+    fn box_loss_is_zero_only_when_the_box_is_inside() {
+        let p = parse_property("x <= 0.5", &vars()).unwrap();
+        assert_eq!(p.box_loss(&[0.0, 0.0, 0.0], &[0.5, 0.0, 0.0]), 0.0);
+        assert!(p.box_loss(&[0.0, 0.0, 0.0], &[0.5f64.next_up(), 0.0, 0.0]) > 0.0);
+    }
+}

@@ -1,0 +1,301 @@
+//! Recursive-descent parser for the property syntax of the module docs.
+
+use super::lex::{describe, tokenize, Tok, Token};
+use super::{Atom, Property, SpecError};
+
+/// Parses a property over the named state variables (coefficients are indexed in the order of
+/// `vars`). Errors carry the 1-based column of the offending token.
+pub fn parse_property(text: &str, vars: &[String]) -> Result<Property, SpecError> {
+    let tokens = tokenize(text).map_err(|e| SpecError {
+        column: e.column,
+        message: e.message,
+    })?;
+    let mut p = Parser {
+        tokens,
+        pos: 0,
+        vars,
+    };
+    if matches!(p.peek(), Tok::End) {
+        return Err(p.error("expected a property, found an empty text".into()));
+    }
+    let prop = p.or()?;
+    if !matches!(p.peek(), Tok::End) {
+        let found = describe(p.peek());
+        return Err(p.error(format!("expected `&&`, `||` or the end, found {found}")));
+    }
+    Ok(prop)
+}
+
+struct Parser<'a> {
+    tokens: Vec<Token>,
+    pos: usize,
+    vars: &'a [String],
+}
+
+/// A linear expression `coeffs · s + constant`.
+struct Linear {
+    coeffs: Vec<f64>,
+    constant: f64,
+}
+
+impl Parser<'_> {
+    fn peek(&self) -> &Tok {
+        &self.tokens[self.pos].tok
+    }
+
+    fn error(&self, message: String) -> SpecError {
+        SpecError {
+            column: self.tokens[self.pos].column,
+            message,
+        }
+    }
+
+    fn eat(&mut self, sym: &str) -> bool {
+        if matches!(self.peek(), Tok::Sym(s) if *s == sym) {
+            self.pos += 1;
+            true
+        } else {
+            false
+        }
+    }
+
+    fn or(&mut self) -> Result<Property, SpecError> {
+        let mut parts = vec![self.and()?];
+        while self.eat("||") {
+            parts.push(self.and()?);
+        }
+        Ok(if parts.len() == 1 {
+            parts.remove(0)
+        } else {
+            Property::Or(parts)
+        })
+    }
+
+    fn and(&mut self) -> Result<Property, SpecError> {
+        let mut parts = vec![self.primary()?];
+        while self.eat("&&") {
+            parts.push(self.primary()?);
+        }
+        Ok(if parts.len() == 1 {
+            parts.remove(0)
+        } else {
+            Property::And(parts)
+        })
+    }
+
+    fn primary(&mut self) -> Result<Property, SpecError> {
+        if self.eat("(") {
+            let inner = self.or()?;
+            if !self.eat(")") {
+                let found = describe(self.peek());
+                return Err(self.error(format!("expected `)`, found {found}")));
+            }
+            return Ok(inner);
+        }
+        if matches!(self.peek(), Tok::Ident(s) if s == "true") {
+            self.pos += 1;
+            return Ok(Property::True);
+        }
+        self.comparison()
+    }
+
+    fn comparison(&mut self) -> Result<Property, SpecError> {
+        let mut left = self.linear()?;
+        let mut atoms = Vec::new();
+        loop {
+            let op = match self.peek() {
+                Tok::Sym(s @ ("<=" | ">=" | "==")) => *s,
+                Tok::Sym(s @ ("<" | ">")) => {
+                    let s = *s;
+                    return Err(self.error(format!(
+                        "strict inequality `{s}` is not supported; write `{s}=` (the boundary \
+                         then counts as safe)"
+                    )));
+                }
+                Tok::Sym("=") => {
+                    return Err(self.error("expected `<=`, `>=` or `==`, found `=`".into()));
+                }
+                _ => break,
+            };
+            self.pos += 1;
+            let right = self.linear()?;
+            // left op right  ⇒  (left − right) op 0
+            let diff: Vec<f64> = left
+                .coeffs
+                .iter()
+                .zip(&right.coeffs)
+                .map(|(a, b)| a - b)
+                .collect();
+            let constant = left.constant - right.constant;
+            let le = Atom {
+                coeffs: diff.clone(),
+                bound: -constant,
+            };
+            let ge = Atom {
+                coeffs: diff.iter().map(|a| -a).collect(),
+                bound: constant,
+            };
+            match op {
+                "<=" => atoms.push(Property::Atom(le)),
+                ">=" => atoms.push(Property::Atom(ge)),
+                _ => {
+                    atoms.push(Property::Atom(le));
+                    atoms.push(Property::Atom(ge));
+                }
+            }
+            left = right;
+        }
+        if atoms.is_empty() {
+            let found = describe(self.peek());
+            return Err(self.error(format!(
+                "expected a comparison `<=`, `>=` or `==`, found {found}"
+            )));
+        }
+        Ok(if atoms.len() == 1 {
+            atoms.remove(0)
+        } else {
+            Property::And(atoms)
+        })
+    }
+
+    fn linear(&mut self) -> Result<Linear, SpecError> {
+        let mut lin = Linear {
+            coeffs: vec![0.0; self.vars.len()],
+            constant: 0.0,
+        };
+        let mut sign = 1.0;
+        if self.eat("-") {
+            sign = -1.0;
+        } else {
+            self.eat("+");
+        }
+        loop {
+            self.term(sign, &mut lin)?;
+            if self.eat("+") {
+                sign = 1.0;
+            } else if self.eat("-") {
+                sign = -1.0;
+            } else {
+                break;
+            }
+        }
+        Ok(lin)
+    }
+
+    fn variable(&mut self, name: &str) -> Result<usize, SpecError> {
+        match self.vars.iter().position(|v| v == name) {
+            Some(i) => {
+                self.pos += 1;
+                Ok(i)
+            }
+            None => Err(self.error(format!(
+                "unknown variable `{name}` (the state variables are {})",
+                self.vars.join(", ")
+            ))),
+        }
+    }
+
+    fn number(&mut self) -> Option<f64> {
+        if let Tok::Num(v) = *self.peek() {
+            self.pos += 1;
+            Some(v)
+        } else {
+            None
+        }
+    }
+
+    fn term(&mut self, sign: f64, lin: &mut Linear) -> Result<(), SpecError> {
+        if let Some(value) = self.number() {
+            let explicit = self.eat("*");
+            if let Tok::Ident(name) = self.peek().clone() {
+                let i = self.variable(&name)?;
+                lin.coeffs[i] += sign * value;
+            } else if explicit {
+                let found = describe(self.peek());
+                return Err(self.error(format!("expected a variable after `*`, found {found}")));
+            } else {
+                lin.constant += sign * value;
+            }
+            return Ok(());
+        }
+        if let Tok::Ident(name) = self.peek().clone() {
+            let i = self.variable(&name)?;
+            let mut value = 1.0;
+            if self.eat("*") {
+                value = self.number().ok_or_else(|| {
+                    let found = describe(self.peek());
+                    self.error(format!(
+                        "expected a number after `*` (properties are linear), found {found}"
+                    ))
+                })?;
+            }
+            lin.coeffs[i] += sign * value;
+            return Ok(());
+        }
+        let found = describe(self.peek());
+        Err(self.error(format!("expected a number or a variable, found {found}")))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn vars() -> Vec<String> {
+        vec!["x".into(), "y".into()]
+    }
+
+    #[test]
+    fn unknown_variable_error_points_at_its_column() {
+        let e = parse_property("x <= 1 && zz >= 2", &vars()).unwrap_err();
+        assert_eq!(e.column, 11);
+        assert!(e.message.contains("unknown variable `zz`"), "{}", e.message);
+    }
+
+    #[test]
+    fn syntax_errors_name_what_was_expected() {
+        let e = parse_property("x <= ", &vars()).unwrap_err();
+        assert_eq!(e.column, 6);
+        assert!(e.message.contains("end of input"));
+        let e = parse_property("(x <= 1", &vars()).unwrap_err();
+        assert!(e.message.contains("expected `)`"));
+        let e = parse_property("x < 1", &vars()).unwrap_err();
+        assert_eq!(e.column, 3);
+        assert!(e.message.contains("strict"));
+        let e = parse_property("x * y <= 1", &vars()).unwrap_err();
+        assert!(e.message.contains("linear"));
+        let e = parse_property("x + 1", &vars()).unwrap_err();
+        assert!(e.message.contains("comparison"));
+        let e = parse_property("x $ 1", &vars()).unwrap_err();
+        assert_eq!(e.column, 3);
+    }
+
+    #[test]
+    fn linear_terms_collect_on_one_side() {
+        let p = parse_property("2*x - y + 1 <= 3 + x", &vars()).unwrap();
+        assert_eq!(
+            p,
+            Property::Atom(Atom {
+                coeffs: vec![1.0, -1.0],
+                bound: 2.0
+            })
+        );
+        let p = parse_property("-x*2 >= -4", &vars()).unwrap();
+        assert_eq!(
+            p,
+            Property::Atom(Atom {
+                coeffs: vec![2.0, 0.0],
+                bound: 4.0
+            })
+        );
+    }
+
+    #[test]
+    fn or_binds_looser_than_and() {
+        let p = parse_property("x <= 0 || y <= 0 && x >= 5", &vars()).unwrap();
+        assert!(matches!(&p, Property::Or(parts) if parts.len() == 2));
+        assert!(p.holds(&[-1.0, 9.0]));
+        assert!(!p.holds(&[1.0, -1.0]));
+        assert!(p.holds(&[6.0, -1.0]));
+    }
+}
