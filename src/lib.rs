@@ -2,3 +2,4 @@
 pub mod linalg;
 pub mod policy;
 pub mod spec;
+pub mod dynamics;
