@@ -3,3 +3,4 @@ pub mod linalg;
 pub mod policy;
 pub mod spec;
 pub mod dynamics;
+pub mod benchmark;

@@ -1,0 +1,493 @@
+//! Benchmark files (TOML) for known-dynamics verification, and the registry of the files embedded
+//! in the binary (`benchmarks/*.toml`, through `include_str!`).
+//!
+//! A benchmark names the state and action variables, the dynamics (linear matrices or expression
+//! text with named constants), the action bounds, S0, φ_safe, optionally φ_reach, and the horizon
+//! T. The format is documented in docs/verification.md; the shortest valid file is
+//!
+//! ```toml
+//! name = "double-integrator"
+//! variables = ["x", "v"]
+//! actions = ["u"]
+//! horizon = 50
+//! s0 = "-0.1 <= x <= 0.1 && -0.1 <= v <= 0.1"
+//! safe = "-1 <= x <= 1"
+//! [dynamics]
+//! equations = "x' = x + 0.1*v; v' = v + 0.1*u"
+//! ```
+//!
+//! To add an embedded benchmark: put the file into `benchmarks/` and add one line to [`EMBEDDED`].
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use serde::Deserialize;
+use sha2::{Digest, Sha256};
+
+use crate::dynamics::{parse_dynamics, Discretization, LinearDynamics, SystemDynamics};
+use crate::linalg::{Matrix, Vector};
+use crate::spec::{parse_property, Property};
+
+/// The benchmark files compiled into the binary: `(name, file text)`.
+pub const EMBEDDED: &[(&str, &str)] = &[
+    (
+        "cartpole-linear",
+        include_str!("../../benchmarks/cartpole-linear.toml"),
+    ),
+    ("cartpole", include_str!("../../benchmarks/cartpole.toml")),
+    ("pendulum", include_str!("../../benchmarks/pendulum.toml")),
+];
+
+/// A parsed and checked benchmark.
+#[derive(Debug, Clone)]
+pub struct Benchmark {
+    pub name: String,
+    pub description: String,
+    pub variables: Vec<String>,
+    pub actions: Vec<String>,
+    pub dynamics: SystemDynamics,
+    /// Actuator limits: the closed loop clips every action to `[low, high]`.
+    pub action_bounds: Option<(Vec<f64>, Vec<f64>)>,
+    /// The initial box S0 as `(lower, upper)`.
+    pub s0: (Vec<f64>, Vec<f64>),
+    pub safe: Property,
+    /// `None`: no reach obligation, safety is checked at every step 1..=T.
+    pub reach: Option<Property>,
+    pub horizon: usize,
+    /// The file text, embedded in certificates so they can be re-checked from themselves.
+    pub source_text: String,
+}
+
+/// A benchmark-file error: the file, the field (or line/column) and what was expected.
+#[derive(Debug, thiserror::Error)]
+pub enum BenchmarkError {
+    #[error("{0}: cannot read benchmark file: {1}")]
+    Read(String, std::io::Error),
+    #[error("{file}: line {line}, column {column}: {message}")]
+    Toml {
+        file: String,
+        line: usize,
+        column: usize,
+        message: String,
+    },
+    #[error("{file}: field `{field}`: {message}")]
+    Field {
+        file: String,
+        field: String,
+        message: String,
+    },
+    #[error(
+        "`{0}` is neither a benchmark file nor an embedded benchmark (embedded: {names})",
+        names = EMBEDDED.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", ")
+    )]
+    Unknown(String),
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct BenchmarkFile {
+    name: String,
+    #[serde(default)]
+    description: String,
+    variables: Vec<String>,
+    actions: Vec<String>,
+    #[serde(default)]
+    action_low: Option<Vec<f64>>,
+    #[serde(default)]
+    action_high: Option<Vec<f64>>,
+    horizon: usize,
+    s0: String,
+    safe: PropertyField,
+    #[serde(default)]
+    reach: Option<PropertyField>,
+    dynamics: DynamicsFile,
+}
+
+/// A property as text, or as rows `a · s <= b` (a conjunction).
+#[derive(Deserialize)]
+#[serde(untagged)]
+enum PropertyField {
+    Text(String),
+    Rows { a: Vec<Vec<f64>>, b: Vec<f64> },
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct DynamicsFile {
+    /// Expression text (nonlinear systems).
+    #[serde(default)]
+    equations: Option<String>,
+    #[serde(default)]
+    constants: BTreeMap<String, f64>,
+    /// Linear systems.
+    #[serde(default, rename = "A")]
+    a: Option<Vec<Vec<f64>>>,
+    #[serde(default, rename = "B")]
+    b: Option<Vec<Vec<f64>>>,
+    #[serde(default)]
+    c: Option<Vec<f64>>,
+    /// `"discrete"` (default) or `"continuous"` (then `dt` and `discretization` apply).
+    #[serde(default)]
+    time: Option<String>,
+    #[serde(default)]
+    dt: Option<f64>,
+    /// `"euler"` (default) or `"exact"`.
+    #[serde(default)]
+    discretization: Option<String>,
+}
+
+impl Benchmark {
+    /// Resolves `spec` as a file path if such a file exists, else as an embedded benchmark name.
+    pub fn resolve(spec: &str) -> Result<Benchmark, BenchmarkError> {
+        let path = Path::new(spec);
+        if path.is_file() {
+            let text = std::fs::read_to_string(path)
+                .map_err(|e| BenchmarkError::Read(spec.to_string(), e))?;
+            return Benchmark::parse(&text, spec);
+        }
+        match EMBEDDED.iter().find(|(n, _)| *n == spec) {
+            Some((name, text)) => Benchmark::parse(text, &format!("<embedded {name}>")),
+            None => Err(BenchmarkError::Unknown(spec.to_string())),
+        }
+    }
+
+    /// SHA-256 of the file text, hex.
+    pub fn content_hash(&self) -> String {
+        hex(&Sha256::digest(self.source_text.as_bytes()))
+    }
+
+    /// Parses and checks a benchmark; `file` names it in errors.
+    pub fn parse(text: &str, file: &str) -> Result<Benchmark, BenchmarkError> {
+        let raw: BenchmarkFile = toml::from_str(text).map_err(|e| {
+            let (line, column) = e
+                .span()
+                .map(|s| line_col(text, s.start))
+                .unwrap_or((1, 1));
+            BenchmarkError::Toml {
+                file: file.to_string(),
+                line,
+                column,
+                message: e.message().to_string(),
+            }
+        })?;
+        let field = |field: &str, message: String| BenchmarkError::Field {
+            file: file.to_string(),
+            field: field.to_string(),
+            message,
+        };
+        let n = raw.variables.len();
+        let m = raw.actions.len();
+        if n == 0 {
+            return Err(field("variables", "expected at least one state variable".into()));
+        }
+        if m == 0 {
+            return Err(field("actions", "expected at least one action variable".into()));
+        }
+        check_names(&raw.variables, &raw.actions).map_err(|msg| field("variables", msg))?;
+        if raw.horizon == 0 {
+            return Err(field("horizon", "expected a positive number of steps".into()));
+        }
+        let action_bounds = match (raw.action_low, raw.action_high) {
+            (None, None) => None,
+            (Some(l), Some(h)) => {
+                if l.len() != m || h.len() != m {
+                    return Err(field(
+                        "action_low",
+                        format!("expected {m} numbers (one per action) in action_low and action_high"),
+                    ));
+                }
+                if let Some(i) = (0..m).find(|&i| !(l[i] <= h[i])) {
+                    return Err(field(
+                        "action_low",
+                        format!("action_low[{i}] = {} is not <= action_high[{i}] = {}", l[i], h[i]),
+                    ));
+                }
+                Some((l, h))
+            }
+            _ => {
+                return Err(field(
+                    "action_low",
+                    "give both action_low and action_high, or neither".into(),
+                ))
+            }
+        };
+        let s0_prop = parse_property(&raw.s0, &raw.variables)
+            .map_err(|e| field("s0", e.to_string()))?;
+        let s0 = s0_prop.as_box(n).ok_or_else(|| {
+            field(
+                "s0",
+                "expected a box: `lo <= v <= hi` for every state variable, joined by `&&`".into(),
+            )
+        })?;
+        if let Some(i) = (0..n).find(|&i| s0.0[i] > s0.1[i]) {
+            return Err(field(
+                "s0",
+                format!("the bounds of `{}` are empty", raw.variables[i]),
+            ));
+        }
+        let safe = property_field(&raw.safe, &raw.variables, "safe", file)?;
+        let reach = match &raw.reach {
+            None => None,
+            Some(PropertyField::Text(t)) if t.trim() == "S0" => {
+                Some(Property::from_box(&s0.0, &s0.1))
+            }
+            Some(p) => Some(property_field(p, &raw.variables, "reach", file)?),
+        };
+        let dynamics = build_dynamics(&raw.dynamics, &raw.variables, &raw.actions, file)?;
+        Ok(Benchmark {
+            name: raw.name,
+            description: raw.description,
+            variables: raw.variables,
+            actions: raw.actions,
+            dynamics,
+            action_bounds,
+            s0,
+            safe,
+            reach,
+            horizon: raw.horizon,
+            source_text: text.to_string(),
+        })
+    }
+
+    pub fn state_dim(&self) -> usize {
+        self.variables.len()
+    }
+
+    pub fn action_dim(&self) -> usize {
+        self.actions.len()
+    }
+
+    /// Whether φ_reach is the box S0 itself: then a verified rollout is an inductive proof of
+    /// safety for unbounded time (paper Sec. 2.1).
+    pub fn reach_is_s0(&self) -> bool {
+        match &self.reach {
+            Some(r) => r.as_box(self.state_dim()).as_ref() == Some(&self.s0),
+            None => false,
+        }
+    }
+}
+
+fn check_names(vars: &[String], actions: &[String]) -> Result<(), String> {
+    let mut all: Vec<&String> = vars.iter().chain(actions).collect();
+    for name in &all {
+        let ok = name.chars().next().is_some_and(|c| c.is_alphabetic() || c == '_')
+            && name.chars().all(|c| c.is_alphanumeric() || c == '_');
+        if !ok {
+            return Err(format!("`{name}` is not a name (letters, digits, `_`)"));
+        }
+    }
+    all.sort();
+    if let Some(w) = all.windows(2).find(|w| w[0] == w[1]) {
+        return Err(format!("`{}` is declared twice", w[0]));
+    }
+    Ok(())
+}
+
+fn property_field(
+    p: &PropertyField,
+    vars: &[String],
+    name: &str,
+    file: &str,
+) -> Result<Property, BenchmarkError> {
+    let err = |message: String| BenchmarkError::Field {
+        file: file.to_string(),
+        field: name.to_string(),
+        message,
+    };
+    match p {
+        PropertyField::Text(t) => parse_property(t, vars).map_err(|e| err(e.to_string())),
+        PropertyField::Rows { a, b } => {
+            if a.len() != b.len() {
+                return Err(err(format!(
+                    "{} rows in `a` but {} numbers in `b`",
+                    a.len(),
+                    b.len()
+                )));
+            }
+            let mut atoms = Vec::new();
+            for (i, row) in a.iter().enumerate() {
+                if row.len() != vars.len() {
+                    return Err(err(format!(
+                        "a[{i}] has {} numbers, expected {} (one per state variable)",
+                        row.len(),
+                        vars.len()
+                    )));
+                }
+                atoms.push(Property::Atom(crate::spec::Atom {
+                    coeffs: row.clone(),
+                    bound: b[i],
+                }));
+            }
+            Ok(Property::And(atoms))
+        }
+    }
+}
+
+fn matrix(rows: &[Vec<f64>], nrows: usize, ncols: usize, name: &str) -> Result<Matrix, String> {
+    if rows.len() != nrows || rows.iter().any(|r| r.len() != ncols) {
+        return Err(format!(
+            "expected a {nrows}x{ncols} matrix (list of {nrows} rows of {ncols} numbers) for `{name}`"
+        ));
+    }
+    Ok(Matrix::from_fn(nrows, ncols, |i, j| rows[i][j]))
+}
+
+fn build_dynamics(
+    d: &DynamicsFile,
+    vars: &[String],
+    actions: &[String],
+    file: &str,
+) -> Result<SystemDynamics, BenchmarkError> {
+    let err = |field: &str, message: String| BenchmarkError::Field {
+        file: file.to_string(),
+        field: format!("dynamics.{field}"),
+        message,
+    };
+    let (n, m) = (vars.len(), actions.len());
+    match (&d.equations, &d.a) {
+        (Some(text), None) => {
+            if d.b.is_some() || d.c.is_some() || d.time.is_some() || d.discretization.is_some() {
+                return Err(err(
+                    "equations",
+                    "expression dynamics take only `equations` and `constants`".into(),
+                ));
+            }
+            let mut constants: Vec<(String, f64)> =
+                d.constants.iter().map(|(k, v)| (k.clone(), *v)).collect();
+            if let Some(dt) = d.dt {
+                constants.push(("dt".into(), dt));
+            }
+            for (name, _) in &constants {
+                if vars.contains(name) || actions.contains(name) {
+                    return Err(err(
+                        "constants",
+                        format!("constant `{name}` has the name of a variable"),
+                    ));
+                }
+            }
+            parse_dynamics(text, vars, actions, &constants)
+                .map(SystemDynamics::Expr)
+                .map_err(|e| err("equations", e.to_string()))
+        }
+        (None, Some(a_rows)) => {
+            let a = matrix(a_rows, n, n, "A").map_err(|e| err("A", e))?;
+            let b_rows = d
+                .b
+                .as_ref()
+                .ok_or_else(|| err("B", "required with `A`".into()))?;
+            let b = matrix(b_rows, n, m, "B").map_err(|e| err("B", e))?;
+            let c = match &d.c {
+                Some(c) if c.len() != n => {
+                    return Err(err("c", format!("expected {n} numbers, found {}", c.len())))
+                }
+                Some(c) => Vector::from_vec(c.clone()),
+                None => Vector::zeros(n),
+            };
+            if a.iter().chain(b.iter()).chain(c.iter()).any(|v| !v.is_finite()) {
+                return Err(err("A", "expected finite numbers".into()));
+            }
+            match d.time.as_deref().unwrap_or("discrete") {
+                "discrete" => {
+                    if d.dt.is_some() || d.discretization.is_some() {
+                        return Err(err(
+                            "time",
+                            "`dt` and `discretization` need time = \"continuous\"".into(),
+                        ));
+                    }
+                    Ok(SystemDynamics::Linear(LinearDynamics::discrete(a, b, c)))
+                }
+                "continuous" => {
+                    let dt = d
+                        .dt
+                        .filter(|dt| *dt > 0.0 && dt.is_finite())
+                        .ok_or_else(|| err("dt", "a positive step is required".into()))?;
+                    let method = match d.discretization.as_deref().unwrap_or("euler") {
+                        "euler" => Discretization::Euler,
+                        "exact" => Discretization::Exact,
+                        other => {
+                            return Err(err(
+                                "discretization",
+                                format!("expected \"euler\" or \"exact\", found \"{other}\""),
+                            ))
+                        }
+                    };
+                    Ok(SystemDynamics::Linear(LinearDynamics::continuous(
+                        &a, &b, &c, dt, method,
+                    )))
+                }
+                other => Err(err(
+                    "time",
+                    format!("expected \"discrete\" or \"continuous\", found \"{other}\""),
+                )),
+            }
+        }
+        (Some(_), Some(_)) => Err(err(
+            "equations",
+            "give either `equations` or `A`/`B`, not both".into(),
+        )),
+        (None, None) => Err(err(
+            "equations",
+            "expected `equations = \"...\"` or the matrices `A` and `B`".into(),
+        )),
+    }
+}
+
+fn line_col(text: &str, offset: usize) -> (usize, usize) {
+    let before = &text[..offset.min(text.len())];
+    let line = before.matches('\n').count() + 1;
+    let column = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
+    (line, column)
+}
+
+fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_embedded_benchmark_parses() {
+        for (name, _) in EMBEDDED {
+            let b = Benchmark::resolve(name).unwrap_or_else(|e| panic!("{e}"));
+            assert_eq!(b.name, *name);
+            assert_eq!(b.dynamics.state_dim(), b.state_dim());
+        }
+        assert!(Benchmark::resolve("cartpole").unwrap().reach_is_s0());
+    }
+
+    const SMALL: &str = r#"
+name = "di"
+variables = ["x", "v"]
+actions = ["u"]
+horizon = 10
+s0 = "-0.1 <= x <= 0.1 && -0.1 <= v <= 0.1"
+safe = "-1 <= x <= 1"
+[dynamics]
+A = [[1, 0.1], [0, 1]]
+B = [[0], [0.1]]
+"#;
+
+    #[test]
+    fn a_minimal_linear_file_parses() {
+        let b = Benchmark::parse(SMALL, "small.toml").unwrap();
+        assert!(b.reach.is_none());
+        assert_eq!(b.s0.0, vec![-0.1, -0.1]);
+    }
+
+    #[test]
+    fn bad_files_name_the_field_and_position() {
+        let e = Benchmark::parse(&SMALL.replace("-1 <= x", "-1 <= q"), "f.toml").unwrap_err();
+        assert!(e.to_string().starts_with("f.toml: field `safe`: column 7: unknown variable `q`"), "{e}");
+        let e = Benchmark::parse(&SMALL.replace("[[0], [0.1]]", "[[0]]"), "f.toml").unwrap_err();
+        assert!(e.to_string().contains("field `dynamics.B`: expected a 2x1 matrix"), "{e}");
+        let e = Benchmark::parse(&SMALL.replace("horizon = 10", "horizon = \"x\""), "f.toml")
+            .unwrap_err();
+        assert!(e.to_string().starts_with("f.toml: line 5, column 11"), "{e}");
+        let e = Benchmark::parse(&SMALL.replace("&& -0.1 <= v <= 0.1", ""), "f.toml").unwrap_err();
+        assert!(e.to_string().contains("field `s0`: expected a box"), "{e}");
+        let e = Benchmark::resolve("no-such-bench").unwrap_err();
+        assert!(e.to_string().contains("embedded: cartpole-linear"), "{e}");
+    }
+}
