@@ -1,0 +1,103 @@
+//! The symbolic rollout safety loss of Def. 4.8, computed on the per-step interval boxes.
+//!
+//! With boxes `S_0 … S_T`, let `T'` be the first step `t ≥ 1` whose box satisfies φ_reach
+//! (abstract loss 0), or `T` if none does. The loss is
+//!
+//! `L = Σ_{t=1..T'} L_D(S_t, φ_safe) + L_D(S_T', φ_reach)`.
+//!
+//! Without φ_reach the loss is `Σ_{t=1..T} L_D(S_t, φ_safe)` (a pure safety benchmark: every step
+//! of the horizon is checked). A rollout satisfies the properties iff `L = 0` (Thm. 4.9).
+//! The safe loss is summed up to and including `T'` (the reading of Def. 4.8), so a part
+//! is only counted verified if its return step is safe too.
+
+use crate::absint::IntervalBox;
+use crate::spec::Property;
+
+/// The value of the rollout loss and where it was decided.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RolloutLoss {
+    pub total: f64,
+    /// `T'`: the first step whose box satisfies φ_reach, or the horizon.
+    pub t_prime: usize,
+    /// Whether φ_reach was met at `T'` (always false without φ_reach).
+    pub reached: bool,
+    /// `Σ_{t=1..T'} L_D(S_t, φ_safe)`.
+    pub safe_loss: f64,
+    /// `L_D(S_T', φ_reach)` (0 without φ_reach).
+    pub reach_loss: f64,
+}
+
+/// The first step `t ≥ 1` among `boxes[1..]` whose box satisfies `reach`.
+pub fn first_reach(boxes: &[IntervalBox], reach: &Property) -> Option<usize> {
+    (1..boxes.len()).find(|&t| {
+        reach.box_loss(boxes[t].lower.as_slice(), boxes[t].upper.as_slice()) == 0.0
+    })
+}
+
+/// The loss of Def. 4.8 over `boxes = [S_0, …, S_T]` (`boxes` may stop at `T'`).
+pub fn rollout_loss(
+    boxes: &[IntervalBox],
+    horizon: usize,
+    safe: &Property,
+    reach: Option<&Property>,
+) -> RolloutLoss {
+    rollout_loss_impl(boxes, horizon, safe, reach, None)
+}
+
+/// The loss and its gradient w.r.t. each box: `grads[t] = (∂L/∂lower_t, ∂L/∂upper_t)`, resized
+/// to the boxes' shape (entries beyond `T'` stay 0).
+pub fn rollout_loss_grad(
+    boxes: &[IntervalBox],
+    horizon: usize,
+    safe: &Property,
+    reach: Option<&Property>,
+    grads: &mut Vec<(Vec<f64>, Vec<f64>)>,
+) -> RolloutLoss {
+    grads.clear();
+    for b in boxes {
+        grads.push((vec![0.0; b.dims()], vec![0.0; b.dims()]));
+    }
+    rollout_loss_impl(boxes, horizon, safe, reach, Some(grads))
+}
+
+fn rollout_loss_impl(
+    boxes: &[IntervalBox],
+    horizon: usize,
+    safe: &Property,
+    reach: Option<&Property>,
+    mut grads: Option<&mut Vec<(Vec<f64>, Vec<f64>)>>,
+) -> RolloutLoss {
+    let last = horizon.min(boxes.len().saturating_sub(1));
+    let reached_at = reach.and_then(|r| first_reach(&boxes[..=last], r));
+    let t_prime = reached_at.unwrap_or(last);
+    let mut safe_loss = 0.0;
+    for (t, b) in boxes.iter().enumerate().take(t_prime + 1).skip(1) {
+        let (lo, hi) = (b.lower.as_slice(), b.upper.as_slice());
+        safe_loss += match grads.as_deref_mut() {
+            Some(g) => {
+                let (dl, du) = &mut g[t];
+                safe.box_loss_grad(lo, hi, 1.0, dl, du)
+            }
+            None => safe.box_loss(lo, hi),
+        };
+    }
+    let mut reach_loss = 0.0;
+    if let (Some(r), true) = (reach, t_prime >= 1) {
+        let b = &boxes[t_prime];
+        let (lo, hi) = (b.lower.as_slice(), b.upper.as_slice());
+        reach_loss = match grads.as_deref_mut() {
+            Some(g) => {
+                let (dl, du) = &mut g[t_prime];
+                r.box_loss_grad(lo, hi, 1.0, dl, du)
+            }
+            None => r.box_loss(lo, hi),
+        };
+    }
+    RolloutLoss {
+        total: safe_loss + reach_loss,
+        t_prime,
+        reached: reached_at.is_some(),
+        safe_loss,
+        reach_loss,
+    }
+}
