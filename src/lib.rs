@@ -1,3 +1,4 @@
 //! marvel: verification-based safe policy synthesis.
+pub mod absint;
 pub mod linalg;
 pub mod policy;

@@ -1,0 +1,464 @@
+//! Linear enclosures of scalar nonlinear functions: `f(x) ∈ λx + μ + β·ε_new` for `x ∈ [l, u]`.
+//!
+//! One [`UnaryOp`] per function, each with its concrete value, derivative and abstract bound side
+//! by side. The bound is built the same way for every function (min-range affine arithmetic,
+//! algorithms.md §2): pick a slope `λ(l, u)`, collect every point where the error
+//! `e(x) = f(x) − λx` can have an extremum on `[l, u]` (the endpoints, the interior points with
+//! `f'(x) = λ`, and the kinks of piecewise-linear functions), then
+//! `μ = ½(e_max + e_min)` and `β = ½(e_max − e_min)`.
+//!
+//! | op | slope λ | why |
+//! |---|---|---|
+//! | sin, cos | chord `(f(u) − f(l))/(u − l)`, computed stably as `f'(m)·sinc(h)` (`m`, `h` = midpoint, half-width) | Chebyshev-like: smallest β for wide ranges; interior candidates `±acos λ + 2kπ` (sin), `asin(−λ)`, `π − asin(−λ)` + 2kπ (cos) |
+//! | tanh | `min(g'(l), g'(u))` (DeepZ, §1b) | `e` is monotone, so the result's range is exactly `[g(l), g(u)]` |
+//! | exp | `exp(l)` (min-range) | same: range stays `[e^l, e^u]` |
+//! | square | `l + u` (chord = tangent at the midpoint) | smooth in `(l, u)`; β = `(u − l)²/8` |
+//! | recip | `−1/max(|l|,|u|)²` (min-range) | range stays `[1/u, 1/l]`; an error if `0 ∈ [l, u]` |
+//! | clip, relu | chord | exact when the range misses the kinks; DeepZ's ReLU in the mixed case |
+//!
+//! Gradients (Danskin): `e_max` is differentiated at the candidate that attains it, holding the
+//! choice fixed. With `x*` that candidate, `∂e_max/∂l = −x*·∂λ/∂l + [x* = l]·(f'(l) − λ)` and the
+//! same for `u`; interior and kink candidates contribute only through `λ` (`e'(x*) = 0` there, or
+//! the kink does not move).
+//!
+//! Soundness margin: `β` is widened by `8u·(max|f(x*)| + |λ|·max(|l|,|u|)) + 2u(|μ| + β) + 4η`,
+//! which covers the libm error of `f` (≤ 2 ulp), the rounding of `λx*`, `e`, `μ`, `β`, and the
+//! second-order error of interior candidates that are only approximately stationary. The margin has
+//! no derivative.
+
+use super::rounding::{up, ETA, UNIT_ROUNDOFF};
+use super::AbsintError;
+use std::f64::consts::{PI, TAU};
+
+/// `f(x) ∈ λ·x + μ + β·ε_new` for every `x ∈ [l, u]` and some `ε_new ∈ [−1, 1]`, with the
+/// partial derivatives of `λ, μ, β` in `(l, u)` (index 0: `∂/∂l`, 1: `∂/∂u`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LinearBound {
+    pub lambda: f64,
+    pub mu: f64,
+    /// Half-width of the error band, already including the rounding margin (≥ 0).
+    pub beta: f64,
+    pub d_lambda: [f64; 2],
+    pub d_mu: [f64; 2],
+    pub d_beta: [f64; 2],
+}
+
+/// A scalar function the abstract domains can enclose.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum UnaryOp {
+    Sin,
+    Cos,
+    Tanh,
+    Exp,
+    Square,
+    /// `1/x`; the range must exclude 0.
+    Recip,
+    /// `max(x, 0)`.
+    Relu,
+    /// `min(max(x, lo), hi)`.
+    Clip {
+        lo: f64,
+        hi: f64,
+    },
+}
+
+/// Which endpoint a candidate extremum is tied to (it moves with `l`, with `u`, or with neither).
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum At {
+    Lower,
+    Upper,
+    Fixed,
+}
+
+/// `sin(h)/h`, accurate near 0.
+fn sinc(h: f64) -> f64 {
+    if h.abs() < 1e-4 {
+        let h2 = h * h;
+        1.0 - h2 / 6.0 + h2 * h2 / 120.0
+    } else {
+        h.sin() / h
+    }
+}
+
+/// `d/dh sinc(h) = (h cos h − sin h)/h²`, accurate near 0.
+fn sinc_prime(h: f64) -> f64 {
+    if h.abs() < 1e-4 {
+        -h / 3.0 + h * h * h / 30.0
+    } else {
+        (h * h.cos() - h.sin()) / (h * h)
+    }
+}
+
+impl UnaryOp {
+    /// Short name for messages.
+    pub fn name(self) -> &'static str {
+        match self {
+            UnaryOp::Sin => "sin",
+            UnaryOp::Cos => "cos",
+            UnaryOp::Tanh => "tanh",
+            UnaryOp::Exp => "exp",
+            UnaryOp::Square => "square",
+            UnaryOp::Recip => "reciprocal",
+            UnaryOp::Relu => "relu",
+            UnaryOp::Clip { .. } => "clip",
+        }
+    }
+
+    /// The concrete function value.
+    pub fn eval(self, x: f64) -> f64 {
+        match self {
+            UnaryOp::Sin => x.sin(),
+            UnaryOp::Cos => x.cos(),
+            UnaryOp::Tanh => x.tanh(),
+            UnaryOp::Exp => x.exp(),
+            UnaryOp::Square => x * x,
+            UnaryOp::Recip => 1.0 / x,
+            UnaryOp::Relu => x.max(0.0),
+            UnaryOp::Clip { lo, hi } => x.max(lo).min(hi),
+        }
+    }
+
+    /// The derivative (one-sided choice at kinks: 0 at `x = lo`, `x = hi`, `x = 0` for relu).
+    pub fn derivative(self, x: f64) -> f64 {
+        match self {
+            UnaryOp::Sin => x.cos(),
+            UnaryOp::Cos => -x.sin(),
+            UnaryOp::Tanh => {
+                let t = x.tanh();
+                1.0 - t * t
+            }
+            UnaryOp::Exp => x.exp(),
+            UnaryOp::Square => 2.0 * x,
+            UnaryOp::Recip => -1.0 / (x * x),
+            UnaryOp::Relu => f64::from(x > 0.0),
+            UnaryOp::Clip { lo, hi } => f64::from(lo < x && x < hi),
+        }
+    }
+
+    /// The enclosure of `f` over `[l, u]` (requires `l ≤ u`, both finite).
+    pub fn bound(self, l: f64, u: f64) -> Result<LinearBound, AbsintError> {
+        debug_assert!(l <= u, "bound on [{l}, {u}]");
+        let x_abs = l.abs().max(u.abs());
+        let mut cands: [(f64, At); 8] = [(l, At::Lower); 8];
+        cands[1] = (u, At::Upper);
+        let mut n = 2;
+        let (lambda, d_lambda) = match self {
+            UnaryOp::Sin | UnaryOp::Cos => {
+                if !(x_abs < 1e6) || u - l > 64.0 * PI {
+                    return Ok(trivial_periodic_bound());
+                }
+                let (m, h) = (0.5 * (l + u), 0.5 * (u - l));
+                let (sm, cm) = m.sin_cos();
+                let (s, sp) = (sinc(h), sinc_prime(h));
+                // sin: λ = cos m · sinc h; cos: λ = −sin m · sinc h
+                let (lam, dm, dh) = if self == UnaryOp::Sin {
+                    (cm * s, -sm * s, cm * sp)
+                } else {
+                    (-sm * s, -cm * s, -sm * sp)
+                };
+                let dl = [0.5 * (dm - dh), 0.5 * (dm + dh)];
+                let lc = lam.clamp(-1.0, 1.0);
+                let bases = if self == UnaryOp::Sin {
+                    let r = lc.acos();
+                    [r, -r]
+                } else {
+                    let r = (-lc).asin();
+                    [r, PI - r]
+                };
+                let mut many: Vec<(f64, At)> = vec![(l, At::Lower), (u, At::Upper)];
+                for b in bases {
+                    let k0 = ((l - b) / TAU).ceil();
+                    let mut k = k0;
+                    loop {
+                        let x = b + k * TAU;
+                        if x > u {
+                            break;
+                        }
+                        if x >= l {
+                            many.push((x, At::Fixed));
+                        }
+                        k += 1.0;
+                    }
+                }
+                return Ok(from_candidates(self, l, u, lam, dl, &many));
+            }
+            UnaryOp::Tanh => {
+                let (gl, gu) = (self.derivative(l), self.derivative(u));
+                let g2 = |x: f64| {
+                    let t = x.tanh();
+                    -2.0 * t * (1.0 - t * t)
+                };
+                if gl <= gu {
+                    (gl, [g2(l), 0.0])
+                } else {
+                    (gu, [0.0, g2(u)])
+                }
+            }
+            UnaryOp::Exp => {
+                if !u.exp().is_finite() {
+                    return Err(AbsintError::Overflow {
+                        what: "exp",
+                        lo: l,
+                        hi: u,
+                    });
+                }
+                let el = l.exp();
+                (el, [el, 0.0])
+            }
+            UnaryOp::Square => {
+                cands[2] = (0.5 * (l + u), At::Fixed);
+                n = 3;
+                (l + u, [1.0, 1.0])
+            }
+            UnaryOp::Recip => {
+                if l <= 0.0 && 0.0 <= u {
+                    return Err(AbsintError::DivisionByZeroRange { lo: l, hi: u });
+                }
+                if l > 0.0 {
+                    (-1.0 / (u * u), [0.0, 2.0 / (u * u * u)])
+                } else {
+                    (-1.0 / (l * l), [2.0 / (l * l * l), 0.0])
+                }
+            }
+            UnaryOp::Relu | UnaryOp::Clip { .. } => {
+                let (lo, hi) = match self {
+                    UnaryOp::Clip { lo, hi } => (lo, hi),
+                    _ => (0.0, f64::INFINITY),
+                };
+                for kink in [lo, hi] {
+                    if l < kink && kink < u {
+                        cands[n] = (kink, At::Fixed);
+                        n += 1;
+                    }
+                }
+                let w = u - l;
+                if w > 0.0 {
+                    let lam = (self.eval(u) - self.eval(l)) / w;
+                    (
+                        lam,
+                        [
+                            (lam - self.derivative(l)) / w,
+                            (self.derivative(u) - lam) / w,
+                        ],
+                    )
+                } else {
+                    (self.derivative(l), [0.0, 0.0])
+                }
+            }
+        };
+        Ok(from_candidates(self, l, u, lambda, d_lambda, &cands[..n]))
+    }
+}
+
+/// `sin, cos ∈ [−1, 1]`: slope 0, no correlation, used for huge or far-away ranges.
+fn trivial_periodic_bound() -> LinearBound {
+    LinearBound {
+        lambda: 0.0,
+        mu: 0.0,
+        beta: 1.0,
+        d_lambda: [0.0; 2],
+        d_mu: [0.0; 2],
+        d_beta: [0.0; 2],
+    }
+}
+
+/// μ, β from the extremes of `e(x) = f(x) − λx` over the candidates, with Danskin derivatives.
+fn from_candidates(
+    op: UnaryOp,
+    l: f64,
+    u: f64,
+    lambda: f64,
+    d_lambda: [f64; 2],
+    cands: &[(f64, At)],
+) -> LinearBound {
+    let (mut e_max, mut e_min) = (f64::NEG_INFINITY, f64::INFINITY);
+    let (mut at_max, mut at_min) = (cands[0], cands[0]);
+    let mut f_abs: f64 = 0.0;
+    for &(x, at) in cands {
+        let fx = op.eval(x);
+        f_abs = f_abs.max(fx.abs());
+        let e = fx - lambda * x;
+        if e > e_max {
+            e_max = e;
+            at_max = (x, at);
+        }
+        if e < e_min {
+            e_min = e;
+            at_min = (x, at);
+        }
+    }
+    let de = |(x, at): (f64, At)| -> [f64; 2] {
+        let mut d = [-x * d_lambda[0], -x * d_lambda[1]];
+        match at {
+            At::Lower => d[0] += op.derivative(l) - lambda,
+            At::Upper => d[1] += op.derivative(u) - lambda,
+            At::Fixed => {}
+        }
+        d
+    };
+    let (dmax, dmin) = (de(at_max), de(at_min));
+    let mu = 0.5 * (e_max + e_min);
+    let beta = 0.5 * (e_max - e_min);
+    let x_abs = l.abs().max(u.abs());
+    let u8 = 8.0 * UNIT_ROUNDOFF;
+    let margin =
+        u8 * (f_abs + lambda.abs() * x_abs) + 2.0 * UNIT_ROUNDOFF * (mu.abs() + beta) + 4.0 * ETA;
+    LinearBound {
+        lambda,
+        mu,
+        beta: up(up(beta.max(0.0)) + up(margin)),
+        d_lambda,
+        d_mu: [0.5 * (dmax[0] + dmin[0]), 0.5 * (dmax[1] + dmin[1])],
+        d_beta: [0.5 * (dmax[0] - dmin[0]), 0.5 * (dmax[1] - dmin[1])],
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    pub(crate) const OPS: [UnaryOp; 9] = [
+        UnaryOp::Sin,
+        UnaryOp::Cos,
+        UnaryOp::Tanh,
+        UnaryOp::Exp,
+        UnaryOp::Square,
+        UnaryOp::Recip,
+        UnaryOp::Relu,
+        UnaryOp::Clip { lo: -0.5, hi: 0.7 },
+        UnaryOp::Clip { lo: 1.0, hi: 1.0 },
+    ];
+
+    /// Random ranges: wide, narrow, near-zero width, straddling 0 and ±π/2.
+    fn random_range(rng: &mut ChaCha8Rng) -> (f64, f64) {
+        let anchors = [
+            0.0,
+            std::f64::consts::FRAC_PI_2,
+            -std::f64::consts::FRAC_PI_2,
+            PI,
+            1.0,
+        ];
+        let c = if rng.gen_bool(0.5) {
+            anchors[rng.gen_range(0..anchors.len())] + rng.gen_range(-1e-3..1e-3)
+        } else {
+            rng.gen_range(-6.0..6.0)
+        };
+        let w = match rng.gen_range(0..4) {
+            0 => 0.0,
+            1 => 10f64.powf(rng.gen_range(-14.0..-6.0)),
+            2 => 10f64.powf(rng.gen_range(-6.0..0.0)),
+            _ => rng.gen_range(0.5..12.0),
+        };
+        let a = rng.gen_range(0.0..=1.0) * w;
+        (c - a, c - a + w)
+    }
+
+    #[test]
+    fn every_unary_bound_contains_f_on_sampled_points_of_its_range() {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let mut checked = 0;
+        for op in OPS {
+            for _ in 0..1500 {
+                let (l, u) = random_range(&mut rng);
+                let b = match op.bound(l, u) {
+                    Ok(b) => b,
+                    Err(_) => {
+                        assert!(matches!(op, UnaryOp::Recip) && l <= 0.0 && u >= 0.0);
+                        continue;
+                    }
+                };
+                assert!(b.beta >= 0.0);
+                for k in 0..20 {
+                    let x = match k {
+                        0 => l,
+                        1 => u,
+                        _ => rng.gen_range(l..=u),
+                    };
+                    let e = op.eval(x) - (b.lambda * x + b.mu);
+                    assert!(
+                        e.abs() <= b.beta,
+                        "{} on [{l}, {u}] at {x}: |e| = {} > beta = {}",
+                        op.name(),
+                        e.abs(),
+                        b.beta
+                    );
+                    checked += 1;
+                }
+            }
+        }
+        assert!(checked > 100_000);
+    }
+
+    #[test]
+    fn tanh_and_exp_keep_the_exact_range() {
+        // DeepZ / min-range: the enclosure's range equals [f(l), f(u)] up to the margin.
+        for (op, l, u) in [(UnaryOp::Tanh, -0.3, 1.2), (UnaryOp::Exp, -1.0, 2.0)] {
+            let b = op.bound(l, u).unwrap();
+            let lo = b.lambda * l + b.mu - b.beta;
+            let hi = b.lambda * u + b.mu + b.beta;
+            assert!((lo - op.eval(l)).abs() < 1e-12 && (hi - op.eval(u)).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn sin_chord_on_a_symmetric_quarter_period_has_the_hand_computed_error() {
+        // On [−π/2, π/2], chord slope 2/π; e(x) = sin x − 2x/π peaks at x = acos(2/π).
+        let b = UnaryOp::Sin.bound(-PI / 2.0, PI / 2.0).unwrap();
+        let lam = 2.0 / PI;
+        let xs = lam.acos();
+        let expected_beta = xs.sin() - lam * xs;
+        assert!((b.lambda - lam).abs() < 1e-15);
+        assert!(b.mu.abs() < 1e-15);
+        assert!((b.beta - expected_beta).abs() < 1e-14);
+    }
+
+    #[test]
+    fn reciprocal_of_a_range_containing_zero_is_an_error() {
+        assert!(matches!(
+            UnaryOp::Recip.bound(-0.1, 0.2),
+            Err(AbsintError::DivisionByZeroRange { .. })
+        ));
+        assert!(UnaryOp::Exp.bound(0.0, 800.0).is_err());
+    }
+
+    #[test]
+    fn bound_derivatives_match_central_differences_at_smooth_points() {
+        let h = 1e-6;
+        let cases: [(UnaryOp, f64, f64); 9] = [
+            (UnaryOp::Sin, 0.3, 1.1),
+            (UnaryOp::Sin, -2.0, 1.4),
+            (UnaryOp::Cos, -0.4, 2.5),
+            (UnaryOp::Tanh, -0.7, 0.4),
+            (UnaryOp::Tanh, 0.2, 0.9),
+            (UnaryOp::Exp, -0.5, 0.8),
+            (UnaryOp::Square, -0.3, 1.7),
+            (UnaryOp::Recip, 0.5, 2.0),
+            (UnaryOp::Clip { lo: -0.5, hi: 0.7 }, -1.0, 0.3),
+        ];
+        for (op, l, u) in cases {
+            let b = op.bound(l, u).unwrap();
+            let margin_free = |l: f64, u: f64| {
+                let b = op.bound(l, u).unwrap();
+                [b.lambda, b.mu, b.beta]
+            };
+            for (k, (dl, du)) in [(h, 0.0), (0.0, h)].into_iter().enumerate() {
+                let p = margin_free(l + dl, u + du);
+                let m = margin_free(l - dl, u - du);
+                let fd: Vec<f64> = (0..3).map(|i| (p[i] - m[i]) / (2.0 * h)).collect();
+                let an = [b.d_lambda[k], b.d_mu[k], b.d_beta[k]];
+                for i in 0..3 {
+                    let tol = 1e-5 * (1.0 + an[i].abs());
+                    assert!(
+                        (fd[i] - an[i]).abs() < tol,
+                        "{} [{l},{u}] param {i} wrt {k}: fd {} vs {}",
+                        op.name(),
+                        fd[i],
+                        an[i]
+                    );
+                }
+            }
+        }
+    }
+}
