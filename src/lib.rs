@@ -1,4 +1,5 @@
 //! marvel: verification-based safe policy synthesis.
+pub mod absint;
 pub mod linalg;
 pub mod policy;
 pub mod spec;
