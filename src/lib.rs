@@ -1,7 +1,11 @@
 //! marvel: verification-based safe policy synthesis.
+pub mod absint;
+pub mod benchmark;
+pub mod dynamics;
+pub mod env;
+pub mod io;
 pub mod linalg;
 pub mod policy;
-pub mod sim;
-pub mod env;
 pub mod rollout;
-pub mod io;
+pub mod sim;
+pub mod spec;
