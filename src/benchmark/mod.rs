@@ -25,6 +25,8 @@ use serde::Deserialize;
 use sha2::{Digest, Sha256};
 
 use crate::dynamics::{parse_dynamics, Discretization, LinearDynamics, SystemDynamics};
+#[cfg(test)]
+use crate::dynamics::Dynamics;
 use crate::linalg::{Matrix, Vector};
 use crate::spec::{parse_property, Property};
 

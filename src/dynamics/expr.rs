@@ -3,7 +3,12 @@
 //! Every operator has ONE definition, [`Op`], whose methods give its meanings side by side:
 //! the concrete value, the abstract (affine-form) transformer and that transformer's backward.
 
-use super::DynamicsError;
+use super::{Dynamics, DynamicsError};
+use crate::absint::affine_form::DivSaved;
+use crate::absint::{
+    AbsintError, AffineForm, FormAdjoint, ProductSaved, Symbols, UnaryOp, UnarySaved, Zonotope,
+    ZonotopeAdjoint,
+};
 
 /// One node of the DAG. Arguments are indices of earlier nodes, so the node list is already in
 /// topological order.
@@ -34,6 +39,42 @@ pub struct Node {
     pub column: usize,
 }
 
+/// What a node's abstract forward saved for its backward.
+#[derive(Debug, Clone, PartialEq)]
+pub enum NodeSaved {
+    /// Nothing (linear operations).
+    None,
+    /// A product by a constant argument (index `0` or `1` of the arguments): an exact scaling.
+    Scaled { constant_arg: usize },
+    Product(ProductSaved),
+    Unary(UnarySaved),
+    Div(DivSaved),
+}
+
+/// The three meanings of an operator. Arguments are given in [`Op::args`] order.
+pub enum Pass<'a> {
+    /// The concrete value: `args` are the argument values.
+    Concrete { args: &'a [f64], out: &'a mut f64 },
+    /// The abstract transformer on affine forms over shared symbols (new symbols from `symbols`).
+    Abstract {
+        args: &'a [&'a AffineForm],
+        symbols: &'a mut Symbols,
+        out: &'a mut Option<(AffineForm, NodeSaved)>,
+    },
+    /// The backward of the abstract transformer: accumulates `arg_adjs[k] +=` from `out_adj`.
+    Backward {
+        args: &'a [&'a AffineForm],
+        saved: &'a NodeSaved,
+        out_adj: &'a FormAdjoint,
+        arg_adjs: &'a mut [FormAdjoint],
+    },
+}
+
+/// A form that is a plain constant (no symbols, no rounding): multiplying by it is a scaling.
+fn as_constant(f: &AffineForm) -> Option<f64> {
+    (f.rounding == 0.0 && f.coeffs.iter().all(|&a| a == 0.0)).then_some(f.center)
+}
+
 impl Op {
     /// The argument node indices.
     pub fn args(&self) -> Vec<usize> {
@@ -50,25 +91,129 @@ impl Op {
         }
     }
 
-    /// The concrete meaning: `arg(k)` is the value of the k-th argument (in [`Op::args`] order).
-    /// `Input` has no concrete meaning of its own (the evaluator supplies inputs).
-    pub fn concrete(&self, arg: &dyn Fn(usize) -> f64) -> f64 {
+    /// The enclosure kind of a unary operator, for the ones the abstract domain encloses.
+    fn unary_op(&self) -> Option<UnaryOp> {
         match *self {
-            Op::Input(_) => f64::NAN,
-            Op::Const(v) => v,
-            Op::Add(..) => arg(0) + arg(1),
-            Op::Sub(..) => arg(0) - arg(1),
-            Op::Mul(..) => arg(0) * arg(1),
-            Op::Div(..) => arg(0) / arg(1),
-            Op::Neg(_) => -arg(0),
-            Op::Square(_) => arg(0) * arg(0),
-            Op::Sin(_) => arg(0).sin(),
-            Op::Cos(_) => arg(0).cos(),
-            Op::Tanh(_) => arg(0).tanh(),
-            Op::Exp(_) => arg(0).exp(),
-            Op::Clip(_, lo, hi) => arg(0).clamp(lo, hi),
+            Op::Square(_) => Some(UnaryOp::Square),
+            Op::Sin(_) => Some(UnaryOp::Sin),
+            Op::Cos(_) => Some(UnaryOp::Cos),
+            Op::Tanh(_) => Some(UnaryOp::Tanh),
+            Op::Exp(_) => Some(UnaryOp::Exp),
+            Op::Clip(_, lo, hi) => Some(UnaryOp::Clip { lo, hi }),
+            _ => None,
         }
     }
+
+    /// Runs one meaning of the operator: ONE match, the concrete, abstract and backward meaning
+    /// of each operator side by side. `Input` is supplied by the evaluator and does nothing here.
+    pub fn run(&self, pass: Pass<'_>) -> Result<(), AbsintError> {
+        match (self, pass) {
+            (Op::Input(_), _) => {}
+
+            (Op::Const(v), Pass::Concrete { out, .. }) => *out = *v,
+            (Op::Const(v), Pass::Abstract { out, .. }) => {
+                *out = Some((AffineForm::constant(*v), NodeSaved::None))
+            }
+            (Op::Const(_), Pass::Backward { .. }) => {}
+
+            (Op::Add(..), Pass::Concrete { args, out }) => *out = args[0] + args[1],
+            (Op::Add(..), Pass::Abstract { args, out, .. }) => {
+                *out = Some((args[0].add(args[1]), NodeSaved::None))
+            }
+            (Op::Add(..), Pass::Backward { out_adj, arg_adjs, .. }) => {
+                arg_adjs[0].add_scaled(1.0, out_adj);
+                arg_adjs[1].add_scaled(1.0, out_adj);
+            }
+
+            (Op::Sub(..), Pass::Concrete { args, out }) => *out = args[0] - args[1],
+            (Op::Sub(..), Pass::Abstract { args, out, .. }) => {
+                *out = Some((args[0].sub(args[1]), NodeSaved::None))
+            }
+            (Op::Sub(..), Pass::Backward { out_adj, arg_adjs, .. }) => {
+                arg_adjs[0].add_scaled(1.0, out_adj);
+                arg_adjs[1].add_scaled(-1.0, out_adj);
+            }
+
+            (Op::Neg(_), Pass::Concrete { args, out }) => *out = -args[0],
+            (Op::Neg(_), Pass::Abstract { args, out, .. }) => {
+                *out = Some((args[0].neg(), NodeSaved::None))
+            }
+            (Op::Neg(_), Pass::Backward { out_adj, arg_adjs, .. }) => {
+                arg_adjs[0].add_scaled(-1.0, out_adj)
+            }
+
+            (Op::Mul(..), Pass::Concrete { args, out }) => *out = args[0] * args[1],
+            (Op::Mul(..), Pass::Abstract { args, symbols, out }) => {
+                *out = Some(match (as_constant(args[0]), as_constant(args[1])) {
+                    (_, Some(k)) => (args[0].scale(k), NodeSaved::Scaled { constant_arg: 1 }),
+                    (Some(k), None) => (args[1].scale(k), NodeSaved::Scaled { constant_arg: 0 }),
+                    (None, None) => {
+                        let (f, saved) = args[0].mul(args[1], symbols);
+                        (f, NodeSaved::Product(saved))
+                    }
+                })
+            }
+            (Op::Mul(..), Pass::Backward { args, saved, out_adj, arg_adjs }) => match saved {
+                NodeSaved::Scaled { constant_arg } => {
+                    let k = args[*constant_arg].center;
+                    arg_adjs[1 - constant_arg].add_scaled(k, out_adj);
+                }
+                NodeSaved::Product(p) => {
+                    let (x_adj, y_adj) = arg_adjs.split_at_mut(1);
+                    AffineForm::mul_backward(args[0], args[1], p, out_adj, &mut x_adj[0], &mut y_adj[0]);
+                }
+                _ => {}
+            },
+
+            (Op::Div(..), Pass::Concrete { args, out }) => *out = args[0] / args[1],
+            (Op::Div(..), Pass::Abstract { args, symbols, out }) => {
+                let (f, saved) = args[0].div(args[1], symbols)?;
+                *out = Some((f, NodeSaved::Div(saved)));
+            }
+            (Op::Div(..), Pass::Backward { args, saved, out_adj, arg_adjs }) => {
+                if let NodeSaved::Div(d) = saved {
+                    let (x_adj, y_adj) = arg_adjs.split_at_mut(1);
+                    AffineForm::div_backward(args[0], args[1], d, out_adj, &mut x_adj[0], &mut y_adj[0]);
+                }
+            }
+
+            // Square, sin, cos, tanh, exp, clip: the enclosure `λx + μ + βε_new` of `UnaryOp`.
+            (op, Pass::Concrete { args, out }) => {
+                *out = op.unary_op().map_or(f64::NAN, |u| u.eval(args[0]))
+            }
+            (op, Pass::Abstract { args, symbols, out }) => {
+                if let Some(u) = op.unary_op() {
+                    let (f, saved) = args[0].unary(u, symbols)?;
+                    *out = Some((f, NodeSaved::Unary(saved)));
+                }
+            }
+            (_, Pass::Backward { args, saved, out_adj, arg_adjs }) => {
+                if let NodeSaved::Unary(u) = saved {
+                    AffineForm::unary_backward(args[0], u, out_adj, &mut arg_adjs[0]);
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The concrete value from the argument values (a convenience over [`Op::run`]).
+    pub fn concrete(&self, arg: &dyn Fn(usize) -> f64) -> f64 {
+        let args: Vec<f64> = (0..self.args().len()).map(arg).collect();
+        let mut out = f64::NAN;
+        // The concrete meaning never fails.
+        let _ = self.run(Pass::Concrete {
+            args: &args,
+            out: &mut out,
+        });
+        out
+    }
+}
+
+/// What the backward of one abstract DAG evaluation needs: every node's form and saved state.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ExprSaved {
+    pub forms: Vec<AffineForm>,
+    pub saved: Vec<NodeSaved>,
 }
 
 /// Dynamics `s' = f(s, u)` given by a DAG with one output node per state variable.
@@ -95,25 +240,45 @@ impl ExprDynamics {
         }
     }
 
-    pub fn state_dim(&self) -> usize {
+    /// The error for node `node` failing in the abstract domain.
+    pub(crate) fn node_error(&self, node: usize, message: String) -> DynamicsError {
+        DynamicsError::Abstract {
+            line: self.nodes[node].line,
+            column: self.nodes[node].column,
+            message,
+        }
+    }
+}
+
+impl Dynamics for ExprDynamics {
+    type Saved = ExprSaved;
+
+    fn state_dim(&self) -> usize {
         self.state_vars.len()
     }
 
-    pub fn action_dim(&self) -> usize {
+    fn action_dim(&self) -> usize {
         self.action_vars.len()
     }
 
-    /// One concrete step: evaluates every node once, in order.
-    pub fn step(&self, state: &[f64], action: &[f64], next: &mut [f64]) {
+    /// Evaluates every node once, in order.
+    fn step(&self, state: &[f64], action: &[f64], next: &mut [f64]) {
         let n = self.state_dim();
-        let mut values = Vec::with_capacity(self.nodes.len());
+        let mut values: Vec<f64> = Vec::with_capacity(self.nodes.len());
+        let mut args: Vec<f64> = Vec::with_capacity(2);
         for node in &self.nodes {
             let v = match node.op {
                 Op::Input(i) if i < n => state[i],
                 Op::Input(i) => action[i - n],
                 ref op => {
-                    let args = op.args();
-                    op.concrete(&|k| values[args[k]])
+                    args.clear();
+                    args.extend(op.args().iter().map(|&a| values[a]));
+                    let mut out = f64::NAN;
+                    let _ = op.run(Pass::Concrete {
+                        args: &args,
+                        out: &mut out,
+                    });
+                    out
                 }
             };
             values.push(v);
@@ -123,12 +288,95 @@ impl ExprDynamics {
         }
     }
 
-    /// The error for node `node` failing in the abstract domain.
-    pub(crate) fn node_error(&self, node: usize, message: String) -> DynamicsError {
-        DynamicsError::Abstract {
-            line: self.nodes[node].line,
-            column: self.nodes[node].column,
-            message,
+    /// Evaluates the DAG on affine forms: inputs are the rows of the state and action zonotopes
+    /// (shared symbols), new symbols are appended after the action's columns. A division whose
+    /// divisor range contains 0 (or an overflowing `exp`) is an error naming the node's position.
+    fn abstract_step(
+        &self,
+        state: &Zonotope,
+        action: &Zonotope,
+    ) -> Result<(Zonotope, ExprSaved), DynamicsError> {
+        let n = self.state_dim();
+        let mut symbols = Symbols::new(state.num_generators().max(action.num_generators()));
+        let mut forms: Vec<AffineForm> = Vec::with_capacity(self.nodes.len());
+        let mut saved = Vec::with_capacity(self.nodes.len());
+        for (k, node) in self.nodes.iter().enumerate() {
+            let (form, s) = match node.op {
+                Op::Input(i) if i < n => (state.row(i), NodeSaved::None),
+                Op::Input(i) => (action.row(i - n), NodeSaved::None),
+                ref op => {
+                    let idx = op.args();
+                    let args: Vec<&AffineForm> = idx.iter().map(|&a| &forms[a]).collect();
+                    let mut out = None;
+                    op.run(Pass::Abstract {
+                        args: &args,
+                        symbols: &mut symbols,
+                        out: &mut out,
+                    })
+                    .map_err(|e| self.node_error(k, e.to_string()))?;
+                    out.ok_or_else(|| self.node_error(k, "operator without abstract meaning".into()))?
+                }
+            };
+            forms.push(form);
+            saved.push(s);
+        }
+        let rows: Vec<AffineForm> = self.outputs.iter().map(|&o| forms[o].clone()).collect();
+        let z = Zonotope::from_rows(&rows, symbols.count());
+        Ok((z, ExprSaved { forms, saved }))
+    }
+
+    fn abstract_step_backward(
+        &self,
+        state: &Zonotope,
+        action: &Zonotope,
+        saved: &ExprSaved,
+        next_adj: &ZonotopeAdjoint,
+        state_adj: &mut ZonotopeAdjoint,
+        action_adj: &mut ZonotopeAdjoint,
+    ) {
+        let n = self.state_dim();
+        let mut adjs: Vec<FormAdjoint> = vec![FormAdjoint::default(); self.nodes.len()];
+        for (i, &o) in self.outputs.iter().enumerate() {
+            let row = FormAdjoint {
+                center: next_adj.center[i],
+                coeffs: next_adj.generators.row(i).iter().copied().collect(),
+            };
+            adjs[o].add_scaled(1.0, &row);
+        }
+        for k in (0..self.nodes.len()).rev() {
+            let out_adj = std::mem::take(&mut adjs[k]);
+            if out_adj.center == 0.0 && out_adj.coeffs.iter().all(|&c| c == 0.0) {
+                continue;
+            }
+            match self.nodes[k].op {
+                Op::Input(i) => {
+                    // Only the input's own symbols have a coefficient to receive an adjoint.
+                    let (adj, row, cols) = if i < n {
+                        (&mut *state_adj, i, state.num_generators())
+                    } else {
+                        (&mut *action_adj, i - n, action.num_generators())
+                    };
+                    adj.ensure_columns(cols);
+                    adj.center[row] += out_adj.center;
+                    for (j, c) in out_adj.coeffs.iter().enumerate().take(cols) {
+                        adj.generators[(row, j)] += c;
+                    }
+                }
+                ref op => {
+                    let idx = op.args();
+                    let args: Vec<&AffineForm> = idx.iter().map(|&a| &saved.forms[a]).collect();
+                    let mut arg_adjs = vec![FormAdjoint::default(); idx.len()];
+                    let _ = op.run(Pass::Backward {
+                        args: &args,
+                        saved: &saved.saved[k],
+                        out_adj: &out_adj,
+                        arg_adjs: &mut arg_adjs,
+                    });
+                    for (a, adj) in idx.iter().zip(&arg_adjs) {
+                        adjs[*a].add_scaled(1.0, adj);
+                    }
+                }
+            }
         }
     }
 }

@@ -1,6 +1,8 @@
 //! Linear dynamics `x' = A x + B u + c` in discrete time, built directly or by discretizing a
 //! continuous system `ẋ = A x + B u + c` with an Euler step or exactly (matrix exponential).
 
+use super::{Dynamics, DynamicsError};
+use crate::absint::{Zonotope, ZonotopeAdjoint};
 use crate::linalg::{Matrix, Vector};
 
 /// How a continuous-time linear system becomes a discrete step of length `dt`.
@@ -60,16 +62,20 @@ impl LinearDynamics {
         }
     }
 
-    pub fn state_dim(&self) -> usize {
+}
+
+impl Dynamics for LinearDynamics {
+    type Saved = ();
+
+    fn state_dim(&self) -> usize {
         self.a.nrows()
     }
 
-    pub fn action_dim(&self) -> usize {
+    fn action_dim(&self) -> usize {
         self.b.ncols()
     }
 
-    /// One concrete step.
-    pub fn step(&self, state: &[f64], action: &[f64], next: &mut [f64]) {
+    fn step(&self, state: &[f64], action: &[f64], next: &mut [f64]) {
         let n = self.state_dim();
         for (i, out) in next.iter_mut().enumerate().take(n) {
             let mut sum = self.c[i];
@@ -81,6 +87,34 @@ impl LinearDynamics {
             }
             *out = sum;
         }
+    }
+
+    /// `A Z + B U + c`: exact on the shared symbols, plus the rounding bound of the products.
+    fn abstract_step(
+        &self,
+        state: &Zonotope,
+        action: &Zonotope,
+    ) -> Result<(Zonotope, ()), DynamicsError> {
+        let mut out = Zonotope::new(Vector::zeros(0), Matrix::zeros(0, 0));
+        Zonotope::affine_sum_into(
+            &[(&self.a, state), (&self.b, action)],
+            Some(&self.c),
+            &mut out,
+        );
+        Ok((out, ()))
+    }
+
+    fn abstract_step_backward(
+        &self,
+        state: &Zonotope,
+        action: &Zonotope,
+        _saved: &(),
+        next_adj: &ZonotopeAdjoint,
+        state_adj: &mut ZonotopeAdjoint,
+        action_adj: &mut ZonotopeAdjoint,
+    ) {
+        state.affine_map_backward(&self.a, next_adj, Some(state_adj), None, None);
+        action.affine_map_backward(&self.b, next_adj, Some(action_adj), None, None);
     }
 }
 

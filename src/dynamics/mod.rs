@@ -7,9 +7,47 @@ pub mod expr;
 mod expr_parse;
 pub mod linear;
 
-pub use expr::{ExprDynamics, Op};
+pub use expr::{ExprDynamics, ExprSaved, Op};
 pub use expr_parse::parse_dynamics;
 pub use linear::{Discretization, LinearDynamics};
+
+use crate::absint::{Zonotope, ZonotopeAdjoint};
+
+/// A deterministic transition function with its abstract semantics and that semantics' backward.
+///
+/// Symbols: `state` has columns `0..m`, `action` has columns `0..m'` with `m' ≥ m` where the
+/// first `m` are the state's symbols (it was computed from the state by the policy). The result
+/// is over the same symbols plus any new ones the step appends.
+pub trait Dynamics {
+    /// What the backward of one abstract step needs.
+    type Saved;
+
+    fn state_dim(&self) -> usize;
+    fn action_dim(&self) -> usize;
+
+    /// One concrete step `next = F(state, action)`.
+    fn step(&self, state: &[f64], action: &[f64], next: &mut [f64]);
+
+    /// One abstract step: a zonotope containing `F(s, a)` for every `(s, a)` of the joint
+    /// zonotope `(state, action)` (sharing symbols).
+    fn abstract_step(
+        &self,
+        state: &Zonotope,
+        action: &Zonotope,
+    ) -> Result<(Zonotope, Self::Saved), DynamicsError>;
+
+    /// Backward of [`Dynamics::abstract_step`]: accumulates (`+=`) the state's and the action's
+    /// adjoints from the adjoint of the next state.
+    fn abstract_step_backward(
+        &self,
+        state: &Zonotope,
+        action: &Zonotope,
+        saved: &Self::Saved,
+        next_adj: &ZonotopeAdjoint,
+        state_adj: &mut ZonotopeAdjoint,
+        action_adj: &mut ZonotopeAdjoint,
+    );
+}
 
 /// An error in a dynamics definition or in its abstract evaluation. Positions are 1-based and
 /// refer to the dynamics text.
@@ -39,26 +77,70 @@ pub enum SystemDynamics {
     Expr(ExprDynamics),
 }
 
-impl SystemDynamics {
-    pub fn state_dim(&self) -> usize {
+/// The saved state of one abstract step of [`SystemDynamics`].
+#[derive(Debug, Clone)]
+pub enum SystemSaved {
+    Linear,
+    Expr(ExprSaved),
+}
+
+impl Dynamics for SystemDynamics {
+    type Saved = SystemSaved;
+
+    fn state_dim(&self) -> usize {
         match self {
             SystemDynamics::Linear(d) => d.state_dim(),
             SystemDynamics::Expr(d) => d.state_dim(),
         }
     }
 
-    pub fn action_dim(&self) -> usize {
+    fn action_dim(&self) -> usize {
         match self {
             SystemDynamics::Linear(d) => d.action_dim(),
             SystemDynamics::Expr(d) => d.action_dim(),
         }
     }
 
-    /// One concrete step `next = F(state, action)`.
-    pub fn step(&self, state: &[f64], action: &[f64], next: &mut [f64]) {
+    fn step(&self, state: &[f64], action: &[f64], next: &mut [f64]) {
         match self {
             SystemDynamics::Linear(d) => d.step(state, action, next),
             SystemDynamics::Expr(d) => d.step(state, action, next),
+        }
+    }
+
+    fn abstract_step(
+        &self,
+        state: &Zonotope,
+        action: &Zonotope,
+    ) -> Result<(Zonotope, SystemSaved), DynamicsError> {
+        match self {
+            SystemDynamics::Linear(d) => {
+                d.abstract_step(state, action).map(|(z, ())| (z, SystemSaved::Linear))
+            }
+            SystemDynamics::Expr(d) => d
+                .abstract_step(state, action)
+                .map(|(z, s)| (z, SystemSaved::Expr(s))),
+        }
+    }
+
+    fn abstract_step_backward(
+        &self,
+        state: &Zonotope,
+        action: &Zonotope,
+        saved: &SystemSaved,
+        next_adj: &ZonotopeAdjoint,
+        state_adj: &mut ZonotopeAdjoint,
+        action_adj: &mut ZonotopeAdjoint,
+    ) {
+        match (self, saved) {
+            (SystemDynamics::Linear(d), _) => {
+                d.abstract_step_backward(state, action, &(), next_adj, state_adj, action_adj)
+            }
+            (SystemDynamics::Expr(d), SystemSaved::Expr(s)) => {
+                d.abstract_step_backward(state, action, s, next_adj, state_adj, action_adj)
+            }
+            // A saved state from another system is a programming error; nothing flows back.
+            (SystemDynamics::Expr(_), SystemSaved::Linear) => {}
         }
     }
 }
@@ -166,5 +248,170 @@ mod tests {
             .nodes
             .iter()
             .any(|n| matches!(n.op, Op::Const(c) if (c - 1.2).abs() < 1e-15)));
+    }
+}
+
+#[cfg(test)]
+mod abstract_tests {
+    use super::*;
+    use crate::absint::Zonotope;
+    use crate::linalg::{Matrix, Vector};
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    fn names(v: &[&str]) -> Vec<String> {
+        v.iter().map(|s| s.to_string()).collect()
+    }
+
+    /// The gym cart-pole equations of `benchmarks/cartpole.toml`.
+    fn cartpole() -> ExprDynamics {
+        let b = crate::benchmark::Benchmark::resolve("cartpole").unwrap();
+        match b.dynamics {
+            SystemDynamics::Expr(e) => e,
+            SystemDynamics::Linear(_) => panic!("cartpole is nonlinear"),
+        }
+    }
+
+    /// A random state zonotope (n × m) and an action zonotope over its symbols plus one more.
+    fn random_pair(rng: &mut ChaCha8Rng, n: usize, p: usize, scale: f64) -> (Zonotope, Zonotope) {
+        let m = n + 2;
+        let c = Vector::from_fn(n, |_, _| rng.gen_range(-scale..scale));
+        let g = Matrix::from_fn(n, m, |_, _| rng.gen_range(-scale..scale) * 0.3);
+        let state = Zonotope::new(c, g);
+        let k = Matrix::from_fn(p, n, |_, _| rng.gen_range(-2.0..2.0));
+        let mut action = state.affine_map(&k, None).with_columns(m + 1);
+        for i in 0..p {
+            action.generators[(i, m)] = rng.gen_range(0.0..0.1);
+        }
+        (state, action)
+    }
+
+    fn eps(rng: &mut ChaCha8Rng, m: usize) -> Vec<f64> {
+        (0..m)
+            .map(|_| match rng.gen_range(0..4) {
+                0 => -1.0,
+                1 => 1.0,
+                _ => rng.gen_range(-1.0..=1.0),
+            })
+            .collect()
+    }
+
+    #[test]
+    fn abstract_cartpole_step_contains_sampled_concrete_steps() {
+        let d = cartpole();
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        for _ in 0..200 {
+            let (state, action) = random_pair(&mut rng, 4, 1, 0.3);
+            let (next, _) = d.abstract_step(&state, &action).unwrap();
+            let bx = next.concretize();
+            for _ in 0..50 {
+                let e = eps(&mut rng, action.num_generators());
+                let s = state.eval(&e);
+                let a = action.eval(&e);
+                let mut out = [0.0; 4];
+                d.step(s.as_slice(), a.as_slice(), &mut out);
+                assert!(bx.contains(&out), "{out:?} outside {bx:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn abstract_linear_step_contains_sampled_concrete_steps() {
+        let a = Matrix::from_row_slice(2, 2, &[0.9, 0.2, -0.3, 1.1]);
+        let b = Matrix::from_row_slice(2, 1, &[0.0, 0.5]);
+        let d = LinearDynamics::discrete(a, b, Vector::from_vec(vec![0.1, -0.2]));
+        let mut rng = ChaCha8Rng::seed_from_u64(12);
+        for _ in 0..200 {
+            let (state, action) = random_pair(&mut rng, 2, 1, 2.0);
+            let (next, ()) = d.abstract_step(&state, &action).unwrap();
+            let bx = next.concretize();
+            for _ in 0..50 {
+                let e = eps(&mut rng, action.num_generators());
+                let mut out = [0.0; 2];
+                d.step(state.eval(&e).as_slice(), action.eval(&e).as_slice(), &mut out);
+                assert!(bx.contains(&out));
+            }
+        }
+    }
+
+    /// A smooth scalar of the next zonotope: a weighted sum of its center and generators.
+    fn scalar(z: &Zonotope, w: &Zonotope) -> f64 {
+        z.center.dot(&w.center)
+            + z.generators
+                .iter()
+                .zip(w.generators.iter())
+                .map(|(a, b)| a * b)
+                .sum::<f64>()
+    }
+
+    #[test]
+    fn expression_step_backward_matches_finite_differences() {
+        let d = cartpole();
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let (state, action) = random_pair(&mut rng, 4, 1, 0.2);
+        let (next, saved) = d.abstract_step(&state, &action).unwrap();
+        let w = Zonotope::new(
+            Vector::from_fn(4, |_, _| rng.gen_range(-1.0..1.0)),
+            Matrix::from_fn(4, next.num_generators(), |_, _| rng.gen_range(-1.0..1.0)),
+        );
+        let out_adj = ZonotopeAdjoint {
+            center: w.center.clone(),
+            generators: w.generators.clone(),
+        };
+        let mut s_adj = ZonotopeAdjoint::zeros_like(&state);
+        let mut a_adj = ZonotopeAdjoint::zeros_like(&action);
+        d.abstract_step_backward(&state, &action, &saved, &out_adj, &mut s_adj, &mut a_adj);
+        let f = |s: &Zonotope, a: &Zonotope| scalar(&d.abstract_step(s, a).unwrap().0, &w);
+        let h = 1e-6;
+        let mut worst: f64 = 0.0;
+        for i in 0..4 {
+            for j in 0..state.num_generators() + 1 {
+                let (mut sp, mut sm) = (state.clone(), state.clone());
+                if j == state.num_generators() {
+                    sp.center[i] += h;
+                    sm.center[i] -= h;
+                } else {
+                    sp.generators[(i, j)] += h;
+                    sm.generators[(i, j)] -= h;
+                }
+                let fd = (f(&sp, &action) - f(&sm, &action)) / (2.0 * h);
+                let an = if j == state.num_generators() {
+                    s_adj.center[i]
+                } else {
+                    s_adj.generators[(i, j)]
+                };
+                worst = worst.max((fd - an).abs() / (1.0 + fd.abs()));
+            }
+        }
+        for j in 0..action.num_generators() {
+            let (mut ap, mut am) = (action.clone(), action.clone());
+            ap.generators[(0, j)] += h;
+            am.generators[(0, j)] -= h;
+            let fd = (f(&state, &ap) - f(&state, &am)) / (2.0 * h);
+            worst = worst.max((fd - a_adj.generators[(0, j)]).abs() / (1.0 + fd.abs()));
+        }
+        assert!(worst < 1e-5, "worst relative error {worst}");
+    }
+
+    #[test]
+    fn unboundable_division_is_an_error_with_its_position() {
+        let d = parse_dynamics(
+            "x' = x + 1 / v\nv' = v",
+            &names(&["x", "v"]),
+            &names(&["u"]),
+            &[],
+        )
+        .unwrap();
+        let state = Zonotope::new(
+            Vector::from_vec(vec![0.0, 0.0]),
+            Matrix::from_row_slice(2, 2, &[1.0, 0.0, 0.0, 1.0]),
+        );
+        let action = Zonotope::new(Vector::zeros(1), Matrix::zeros(1, 2));
+        let e = d.abstract_step(&state, &action).unwrap_err();
+        assert!(
+            matches!(e, DynamicsError::Abstract { line: 1, column: 12, .. }),
+            "{e:?}"
+        );
+        assert!(e.to_string().contains("contains 0"), "{e}");
     }
 }
