@@ -5,3 +5,4 @@ pub mod sim;
 pub mod env;
 pub mod rollout;
 pub mod io;
+pub mod cli;
