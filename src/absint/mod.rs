@@ -21,20 +21,78 @@
 //! adjoint.
 
 pub mod affine_form;
-// deeppoly: next commit
-// deepz: next commit
+pub mod deeppoly;
+pub mod deepz;
 pub mod interval;
 pub mod nonlinear;
 pub mod reduce;
 pub mod rounding;
 pub mod zonotope;
 
+#[cfg(test)]
+pub(crate) mod testutil;
+
 pub use affine_form::{AffineForm, FormAdjoint, ProductSaved, Symbols, UnarySaved};
+pub use deeppoly::{deeppoly, DeepPolySaved};
+pub use deepz::{deepz, DeepZSaved};
 
 pub use interval::{Interval, IntervalBox};
 pub use nonlinear::{LinearBound, UnaryOp};
 pub use reduce::Reduction;
 pub use zonotope::{ElementwiseSaved, Zonotope, ZonotopeAdjoint};
+
+/// The adjoint of one policy layer's parameters (`∂L/∂W`, `∂L/∂b`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct LayerAdjoint {
+    pub weight: crate::linalg::Matrix,
+    pub bias: crate::linalg::Vector,
+}
+
+impl LayerAdjoint {
+    /// Zero adjoints shaped like `layers`.
+    pub fn zeros_like(layers: &[crate::policy::Layer]) -> Vec<LayerAdjoint> {
+        layers
+            .iter()
+            .map(|l| LayerAdjoint {
+                weight: crate::linalg::Matrix::zeros(l.weight.nrows(), l.weight.ncols()),
+                bias: crate::linalg::Vector::zeros(l.bias.len()),
+            })
+            .collect()
+    }
+}
+
+/// Checks that `layers` chain from `input_dim` (and is non-empty).
+pub(crate) fn check_layers(
+    layers: &[crate::policy::Layer],
+    input_dim: usize,
+) -> Result<(), AbsintError> {
+    if layers.is_empty() {
+        return Err(AbsintError::DimensionMismatch {
+            what: "network layers (count)",
+            expected: 1,
+            found: 0,
+        });
+    }
+    let mut d = input_dim;
+    for l in layers {
+        if l.weight.ncols() != d {
+            return Err(AbsintError::DimensionMismatch {
+                what: "layer input width",
+                expected: d,
+                found: l.weight.ncols(),
+            });
+        }
+        if l.bias.len() != l.weight.nrows() {
+            return Err(AbsintError::DimensionMismatch {
+                what: "layer bias length",
+                expected: l.weight.nrows(),
+                found: l.bias.len(),
+            });
+        }
+        d = l.weight.nrows();
+    }
+    Ok(())
+}
 
 /// Why an abstract transformer could not produce a sound result.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

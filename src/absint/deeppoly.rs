@@ -1,0 +1,889 @@
+//! DeepPoly (Singh et al. POPL 2019; ELINA `fppoly`) for MLP policies whose input is a state
+//! zonotope (algorithms.md §1a, §1d).
+//!
+//! **Input.** The state is `s = c + Gε + δ` (a [`Zonotope`]); its noise symbols `ε ∈ [−1, 1]^m`
+//! are DeepPoly's input variables. The first affine layer is exactly the zonotope
+//! `x₀ = (W₁G)ε + (W₁c + b₁)` (with its rounding term), so back-substitution ends at `ε`.
+//!
+//! **Neurons.** Every tanh / ReLU neuron `y = g(x)`, `x ∈ [l, u]`, gets a lower and an upper line
+//! `a_L x + b_L ≤ y ≤ a_U x + b_U`:
+//!
+//! | case | lower | upper |
+//! |---|---|---|
+//! | `u − l ≤ 1e-9·(1 + |l| + |u|)` | `g(l)` (slope 0) | `g(u)` (slope 0) |
+//! | tanh, `0 ≤ l` | chord through `(l, g(l))` | tangent at `u` |
+//! | tanh, `u ≤ 0` | tangent at `l` | chord through `(u, g(u))` |
+//! | tanh, `l < 0 < u` | slope `λ' = min(g'(l), g'(u))` through `(l, g(l))` | slope `λ'` through `(u, g(u))` |
+//! | relu, `0 ≤ l` / `u ≤ 0` | identity / zero | identity / zero |
+//! | relu, mixed | `y ≥ x` if `u > −l`, else `y ≥ 0` | chord `u(x − l)/(u − l)` |
+//!
+//! **Bounds.** The concrete bounds of layer k ≥ 1 come from full back-substitution to `ε`
+//! (upper line where the running coefficient is ≥ 0, lower line where it is < 0, and the other way
+//! round for a lower bound), intersected with the interval (IBP) bound of the layer from the
+//! previous layer's concrete bounds, as ELINA does. So every concrete bound is at least as tight
+//! as interval propagation on the same network.
+//!
+//! **Output.** Back-substituting the output gives `A_L ε + b_L ≤ π(s) ≤ A_U ε + b_U`, which becomes
+//! the action zonotope `½(A_L + A_U)ε + ½(b_L + b_U) + r ⊙ ε_new`,
+//! `r = ½(|A_U − A_L|·1 + b_U − b_L)`: the first m columns are the state's symbols, then one
+//! new symbol per action (then one more per action if clipped).
+//!
+//! **Rounding.** Each line's intercept is widened by a bound on the f64 error of the line
+//! (libm ≤ 2 ulp, chord/tangent slope, intercept). Each back-substitution step adds to a per-row
+//! slack the error of its f64 products (times the magnitude bound of the variables it multiplies)
+//! and the rounding of the bias sums, and the input's rounding term enters as `|Λ|·δ`. The
+//! gradient ignores the slacks.
+//!
+//! **Gradient.** The backward pass reverses every back-substitution as matrix products
+//! (`Λ ← ΛW`: `∂Λ = ∂Λ' Wᵀ`, `∂W += Λᵀ ∂Λ'`), sends the adjoints of the line coefficients to the
+//! neuron's `(l, u)` through the formulas of the chosen case (not through the case choice), and
+//! `(l, u)` to whichever of back-substitution and IBP was the tighter.
+
+use super::deepz::clip_rows;
+use super::rounding::{dot_error, down, gamma, inflate, up, up_n, ETA, LIBM_ULPS, UNIT_ROUNDOFF};
+use super::zonotope::{sign, ElementwiseSaved, Zonotope, ZonotopeAdjoint};
+use super::{check_layers, AbsintError, IntervalBox, LayerAdjoint};
+use crate::linalg::{Matrix, Vector};
+use crate::policy::{Activation, Layer};
+
+/// Which endpoint a relaxation line passes through.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Anchor {
+    Lower,
+    Upper,
+}
+
+/// One relaxation line `y ⋚ s·x + (g(p) − s·p)` through `(p, g(p))`, `p` the anchor endpoint.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Line {
+    slope: f64,
+    anchor: Anchor,
+    /// `∂s/∂l`, `∂s/∂u`.
+    ds: [f64; 2],
+}
+
+/// The two lines of every neuron of one nonlinear layer, as vectors for the matrix steps.
+#[derive(Debug, Clone)]
+struct Relaxation {
+    a_l: Vector,
+    b_l: Vector,
+    a_u: Vector,
+    b_u: Vector,
+    lines: Vec<(Line, Line)>,
+}
+
+/// Saved interval-propagation bound of one layer.
+#[derive(Debug, Clone)]
+struct IbpSaved {
+    mid: Vector,
+    rad: Vector,
+}
+
+/// One back-substitution chain (to `ε`), with every intermediate coefficient matrix.
+#[derive(Debug, Clone)]
+struct Chain {
+    upper: bool,
+    /// The layer whose post-activation the chain starts over.
+    start: usize,
+    /// `lam_act[j]`: coefficients over `y_j` before the activation step (nonlinear layers only).
+    lam_act: Vec<Option<Matrix>>,
+    /// `lam_aff[j]`: coefficients over `x_j` before the affine step (or the final step at j = 0).
+    lam_aff: Vec<Matrix>,
+    /// Result: coefficients over `ε` and the bias (without slack).
+    a: Matrix,
+    bias: Vector,
+    slack: Vector,
+}
+
+impl Chain {
+    /// The sound bias: `bias ± slack`.
+    fn sound_bias(&self) -> Vector {
+        if self.upper {
+            Vector::from_fn(self.bias.len(), |i, _| up(self.bias[i] + self.slack[i]))
+        } else {
+            Vector::from_fn(self.bias.len(), |i, _| down(self.bias[i] - self.slack[i]))
+        }
+    }
+
+    /// The concrete bound `max/min over ε` of each row, rounded outward.
+    fn concrete(&self) -> Vector {
+        let m = self.a.ncols();
+        let b = self.sound_bias();
+        Vector::from_fn(self.bias.len(), |i, _| {
+            let s: f64 = self.a.row(i).iter().map(|x| x.abs()).sum();
+            let s = inflate(s, m);
+            if self.upper {
+                up(b[i] + s)
+            } else {
+                down(b[i] - s)
+            }
+        })
+    }
+}
+
+/// How the output expressions were obtained.
+#[derive(Debug, Clone)]
+enum Output {
+    /// One linear layer: the action is the zonotope `x₀` itself.
+    Exact,
+    /// Last layer linear: its pre-activation chains are the output expressions.
+    LayerChains,
+    /// Last layer nonlinear: chains from the identity over its post-activation.
+    OwnChains(Box<(Chain, Chain)>),
+}
+
+/// What [`deeppoly`]'s backward needs.
+#[derive(Debug, Clone)]
+pub struct DeepPolySaved {
+    /// `x₀ = W₁ s + b₁` as a zonotope over the state's symbols.
+    first: Zonotope,
+    /// Concrete pre-activation bounds of every layer (as returned by [`DeepPolySaved::bounds`]).
+    bounds: Vec<IntervalBox>,
+    relax: Vec<Option<Relaxation>>,
+    /// Upper and lower chains of every layer k ≥ 1 (index k − 1).
+    chains: Vec<(Chain, Chain)>,
+    ibp: Vec<Option<IbpSaved>>,
+    /// Per layer k ≥ 1 and neuron: whether back-substitution (true) or IBP (false) gave the lower
+    /// / upper bound.
+    chosen: Vec<(Vec<bool>, Vec<bool>)>,
+    output: Output,
+    /// The unclipped output and the clip's enclosures, when clipping.
+    clip: Option<(Zonotope, ElementwiseSaved)>,
+}
+
+impl DeepPolySaved {
+    /// Concrete pre-activation bounds of every layer (the last one: the network output).
+    pub fn bounds(&self) -> &[IntervalBox] {
+        &self.bounds
+    }
+}
+
+fn tanh_d(x: f64) -> f64 {
+    let t = x.tanh();
+    1.0 - t * t
+}
+
+fn tanh_dd(x: f64) -> f64 {
+    let t = x.tanh();
+    -2.0 * t * (1.0 - t * t)
+}
+
+fn act_eval(a: Activation, x: f64) -> f64 {
+    a.apply(x)
+}
+
+fn act_d(a: Activation, x: f64) -> f64 {
+    match a {
+        Activation::Tanh => tanh_d(x),
+        Activation::Relu => f64::from(x > 0.0),
+        Activation::Linear => 1.0,
+    }
+}
+
+/// The two lines of a neuron with pre-activation range `[l, u]`.
+fn neuron_lines(act: Activation, l: f64, u: f64) -> (Line, Line) {
+    let w = u - l;
+    let flat = (
+        Line {
+            slope: 0.0,
+            anchor: Anchor::Lower,
+            ds: [0.0; 2],
+        },
+        Line {
+            slope: 0.0,
+            anchor: Anchor::Upper,
+            ds: [0.0; 2],
+        },
+    );
+    let chord = |anchor| {
+        let s = (act_eval(act, u) - act_eval(act, l)) / w;
+        Line {
+            slope: s,
+            anchor,
+            ds: [(s - act_d(act, l)) / w, (act_d(act, u) - s) / w],
+        }
+    };
+    match act {
+        Activation::Linear => (
+            Line {
+                slope: 1.0,
+                anchor: Anchor::Lower,
+                ds: [0.0; 2],
+            },
+            Line {
+                slope: 1.0,
+                anchor: Anchor::Upper,
+                ds: [0.0; 2],
+            },
+        ),
+        _ if w <= 1e-9 * (1.0 + l.abs() + u.abs()) => flat,
+        Activation::Tanh => {
+            let tangent = |at_upper: bool| {
+                let (p, anchor) = if at_upper {
+                    (u, Anchor::Upper)
+                } else {
+                    (l, Anchor::Lower)
+                };
+                let ds = if at_upper {
+                    [0.0, tanh_dd(u)]
+                } else {
+                    [tanh_dd(l), 0.0]
+                };
+                Line {
+                    slope: tanh_d(p),
+                    anchor,
+                    ds,
+                }
+            };
+            if l >= 0.0 {
+                (chord(Anchor::Lower), tangent(true))
+            } else if u <= 0.0 {
+                (tangent(false), chord(Anchor::Upper))
+            } else {
+                let (gl, gu) = (tanh_d(l), tanh_d(u));
+                let (s, ds) = if gl <= gu {
+                    (gl, [tanh_dd(l), 0.0])
+                } else {
+                    (gu, [0.0, tanh_dd(u)])
+                };
+                (
+                    Line {
+                        slope: s,
+                        anchor: Anchor::Lower,
+                        ds,
+                    },
+                    Line {
+                        slope: s,
+                        anchor: Anchor::Upper,
+                        ds,
+                    },
+                )
+            }
+        }
+        Activation::Relu => {
+            if l >= 0.0 {
+                (
+                    Line {
+                        slope: 1.0,
+                        anchor: Anchor::Lower,
+                        ds: [0.0; 2],
+                    },
+                    Line {
+                        slope: 1.0,
+                        anchor: Anchor::Upper,
+                        ds: [0.0; 2],
+                    },
+                )
+            } else if u <= 0.0 {
+                flat
+            } else {
+                let lower = if u > -l {
+                    Line {
+                        slope: 1.0,
+                        anchor: Anchor::Upper,
+                        ds: [0.0; 2],
+                    }
+                } else {
+                    Line {
+                        slope: 0.0,
+                        anchor: Anchor::Lower,
+                        ds: [0.0; 2],
+                    }
+                };
+                (lower, chord(Anchor::Upper))
+            }
+        }
+    }
+}
+
+/// Intercept `g(p) − s·p` of a line.
+fn intercept(act: Activation, line: &Line, l: f64, u: f64) -> f64 {
+    let p = if line.anchor == Anchor::Lower { l } else { u };
+    act_eval(act, p) - line.slope * p
+}
+
+/// `∂intercept/∂(l, u)`: `[p = q](g'(p) − s) − p·∂s/∂q`.
+fn intercept_d(act: Activation, line: &Line, l: f64, u: f64) -> [f64; 2] {
+    let (p, q) = if line.anchor == Anchor::Lower {
+        (l, 0)
+    } else {
+        (u, 1)
+    };
+    let mut d = [-p * line.ds[0], -p * line.ds[1]];
+    d[q] += act_d(act, p) - line.slope;
+    d
+}
+
+fn relax_layer(act: Activation, b: &IntervalBox) -> Relaxation {
+    let n = b.dims();
+    let mut r = Relaxation {
+        a_l: Vector::zeros(n),
+        b_l: Vector::zeros(n),
+        a_u: Vector::zeros(n),
+        b_u: Vector::zeros(n),
+        lines: Vec::with_capacity(n),
+    };
+    for i in 0..n {
+        let (l, u) = (b.lower[i], b.upper[i]);
+        let (lo, hi) = neuron_lines(act, l, u);
+        let (gl, gu) = (act_eval(act, l), act_eval(act, u));
+        // f64 error of a line: libm, slope, product, intercept (see module docs).
+        let slack = |s: f64| {
+            8.0 * UNIT_ROUNDOFF * (gl.abs() + gu.abs() + s.abs() * (l.abs() + u.abs())) + 4.0 * ETA
+        };
+        r.a_l[i] = lo.slope;
+        r.b_l[i] = down(intercept(act, &lo, l, u) - slack(lo.slope));
+        r.a_u[i] = hi.slope;
+        r.b_u[i] = up(intercept(act, &hi, l, u) + slack(hi.slope));
+        r.lines.push((lo, hi));
+    }
+    r
+}
+
+/// Outward bounds of the post-activation of a monotone activation.
+fn post_bounds(act: Activation, b: &IntervalBox) -> IntervalBox {
+    let n = b.dims();
+    let lower = Vector::from_fn(n, |i, _| {
+        let v = act_eval(act, b.lower[i]);
+        match act {
+            Activation::Linear => v,
+            _ => down(down(v)),
+        }
+    });
+    let upper = Vector::from_fn(n, |i, _| {
+        let v = act_eval(act, b.upper[i]);
+        match act {
+            Activation::Linear => v,
+            _ => up_n(v, LIBM_ULPS),
+        }
+    });
+    IntervalBox { lower, upper }
+}
+
+/// `max(|lower|, |upper|)` per coordinate.
+fn magnitude(b: &IntervalBox) -> Vector {
+    Vector::from_fn(b.dims(), |i, _| b.lower[i].abs().max(b.upper[i].abs()))
+}
+
+struct Net<'a> {
+    layers: &'a [Layer],
+    first: &'a Zonotope,
+    first_abs_rows: Vector,
+    relax: &'a [Option<Relaxation>],
+    /// Magnitude bounds of every pre-activation and post-activation.
+    pre_mag: &'a [Vector],
+    post_mag: &'a [Vector],
+}
+
+impl Net<'_> {
+    /// Back-substitutes `lam·y_start + bias` down to `ε` (upper bound if `upper`).
+    fn chain(&self, start: usize, lam: Matrix, bias: Vector, upper: bool) -> Chain {
+        let rows = lam.nrows();
+        let mut lam = lam;
+        let mut bias = bias;
+        let mut slack = Vector::zeros(rows);
+        let mut lam_act = vec![None; start + 1];
+        let mut lam_aff = Vec::with_capacity(start + 1);
+        for j in (0..=start).rev() {
+            // Activation step over y_j → x_j.
+            let lam_x = match &self.relax[j] {
+                Some(r) => {
+                    let p = lam.ncols();
+                    let mut lx = Matrix::zeros(rows, p);
+                    for c in 0..p {
+                        let (a_pos, b_pos, a_neg, b_neg) = if upper {
+                            (r.a_u[c], r.b_u[c], r.a_l[c], r.b_l[c])
+                        } else {
+                            (r.a_l[c], r.b_l[c], r.a_u[c], r.b_u[c])
+                        };
+                        let mag = self.pre_mag[j][c];
+                        for i in 0..rows {
+                            let v = lam[(i, c)];
+                            let (a, b) = if v >= 0.0 {
+                                (a_pos, b_pos)
+                            } else {
+                                (a_neg, b_neg)
+                            };
+                            lx[(i, c)] = v * a;
+                            let prod = v * b;
+                            bias[i] += prod;
+                            slack[i] += UNIT_ROUNDOFF * (lx[(i, c)].abs() * mag + 2.0 * prod.abs())
+                                + UNIT_ROUNDOFF * bias[i].abs();
+                        }
+                    }
+                    lam_act[j] = Some(lam);
+                    lx
+                }
+                None => lam,
+            };
+            if j == 0 {
+                // Final step over x₀ = c₀ + G₀ε + δ₀.
+                let f = self.first;
+                let a = &lam_x * &f.generators;
+                let n0 = f.dims();
+                for i in 0..rows {
+                    let mut abs_g = 0.0;
+                    let mut abs_c = bias[i].abs();
+                    let mut prop = 0.0;
+                    for k in 0..n0 {
+                        let w = lam_x[(i, k)].abs();
+                        abs_g += w * self.first_abs_rows[k];
+                        abs_c += w * f.center[k].abs();
+                        prop += w * f.rounding[k];
+                    }
+                    slack[i] += gamma(n0 + 2) * (abs_g + abs_c)
+                        + prop
+                        + (n0 * (a.ncols() + 2)) as f64 * ETA;
+                }
+                let mut b = bias;
+                b.gemv(1.0, &lam_x, &f.center, 1.0);
+                lam_aff.push(lam_x);
+                lam_aff.reverse();
+                let slack = Vector::from_fn(rows, |i, _| inflate(slack[i], 8 * (start + 2)));
+                return Chain {
+                    upper,
+                    start,
+                    lam_act,
+                    lam_aff,
+                    a,
+                    bias: b,
+                    slack,
+                };
+            }
+            // Affine step over x_j = W_j y_{j−1} + b_j.
+            let layer = &self.layers[j];
+            let next = &lam_x * &layer.weight;
+            let nj = layer.weight.ncols();
+            let mag = &self.post_mag[j - 1];
+            for i in 0..rows {
+                let mut abs_w = 0.0;
+                let mut abs_b = bias[i].abs();
+                for k in 0..lam_x.ncols() {
+                    let w = lam_x[(i, k)].abs();
+                    abs_b += w * layer.bias[k].abs();
+                    for l in 0..nj {
+                        abs_w += w * layer.weight[(k, l)].abs() * mag[l];
+                    }
+                }
+                slack[i] += gamma(lam_x.ncols() + 2) * (abs_w + abs_b)
+                    + (lam_x.ncols() * (nj + 2)) as f64 * ETA;
+            }
+            bias.gemv(1.0, &lam_x, &layer.bias, 1.0);
+            lam_aff.push(lam_x);
+            lam = next;
+        }
+        unreachable!("the loop returns at j = 0")
+    }
+}
+
+/// DeepPoly image of the state zonotope `input` under the MLP `layers` (optionally clipped to
+/// `clip = (low, high)`), as an action zonotope sharing `input`'s symbols. Errors on shapes that
+/// do not chain.
+pub fn deeppoly(
+    layers: &[Layer],
+    input: &Zonotope,
+    clip: Option<&(Vector, Vector)>,
+) -> Result<(Zonotope, DeepPolySaved), AbsintError> {
+    check_layers(layers, input.dims())?;
+    let nl = layers.len();
+    let first = input.affine_map(&layers[0].weight, Some(&layers[0].bias));
+    let m = first.num_generators();
+    let first_abs_rows = first.abs_row_sums();
+    let mut bounds = vec![first.concretize()];
+    let mut relax: Vec<Option<Relaxation>> = Vec::with_capacity(nl);
+    let mut post: Vec<IntervalBox> = Vec::with_capacity(nl);
+    let mut pre_mag: Vec<Vector> = Vec::with_capacity(nl);
+    let mut post_mag: Vec<Vector> = Vec::with_capacity(nl);
+    let mut chains = Vec::with_capacity(nl.saturating_sub(1));
+    let mut ibp = vec![None];
+    let mut chosen = vec![(Vec::new(), Vec::new())];
+    for k in 0..nl {
+        if k > 0 {
+            let layer = &layers[k];
+            let net = Net {
+                layers,
+                first: &first,
+                first_abs_rows: first_abs_rows.clone(),
+                relax: &relax,
+                pre_mag: &pre_mag,
+                post_mag: &post_mag,
+            };
+            let cu = net.chain(k - 1, layer.weight.clone(), layer.bias.clone(), true);
+            let cl = net.chain(k - 1, layer.weight.clone(), layer.bias.clone(), false);
+            let (bs_hi, bs_lo) = (cu.concrete(), cl.concrete());
+            // Interval bound from the previous layer's concrete post-activation bounds.
+            let pb = &post[k - 1];
+            let p = pb.dims();
+            let mid = Vector::from_fn(p, |i, _| 0.5 * (pb.lower[i] + pb.upper[i]));
+            let rad = Vector::from_fn(p, |i, _| {
+                up(pb.upper[i] - mid[i]).max(up(mid[i] - pb.lower[i]))
+            });
+            let c = &layer.weight * &mid + &layer.bias;
+            let rows = layer.weight.nrows();
+            let (mut lo, mut hi) = (Vector::zeros(rows), Vector::zeros(rows));
+            let (mut ch_lo, mut ch_hi) = (vec![true; rows], vec![true; rows]);
+            for i in 0..rows {
+                let mut r = 0.0;
+                let mut abs_c = layer.bias[i].abs();
+                for j in 0..p {
+                    r += layer.weight[(i, j)].abs() * rad[j];
+                    abs_c += (layer.weight[(i, j)] * mid[j]).abs();
+                }
+                let r = up(inflate(r, p) + dot_error(p + 1, abs_c));
+                let (ib_lo, ib_hi) = (down(c[i] - r), up(c[i] + r));
+                ch_lo[i] = bs_lo[i] >= ib_lo;
+                ch_hi[i] = bs_hi[i] <= ib_hi;
+                lo[i] = bs_lo[i].max(ib_lo);
+                hi[i] = bs_hi[i].min(ib_hi);
+            }
+            bounds.push(IntervalBox {
+                lower: lo,
+                upper: hi,
+            });
+            chains.push((cu, cl));
+            ibp.push(Some(IbpSaved { mid, rad }));
+            chosen.push((ch_lo, ch_hi));
+        }
+        let act = layers[k].activation;
+        relax.push(match act {
+            Activation::Linear => None,
+            _ => Some(relax_layer(act, &bounds[k])),
+        });
+        let pb = post_bounds(act, &bounds[k]);
+        pre_mag.push(magnitude(&bounds[k]));
+        post_mag.push(magnitude(&pb));
+        post.push(pb);
+    }
+    // Output expressions.
+    let last = nl - 1;
+    let (output, out) = if layers[last].activation == Activation::Linear {
+        if nl == 1 {
+            (Output::Exact, first.clone())
+        } else {
+            let (cu, cl) = &chains[last - 1];
+            (Output::LayerChains, action_zonotope(cu, cl, m))
+        }
+    } else {
+        let p = layers[last].weight.nrows();
+        let net = Net {
+            layers,
+            first: &first,
+            first_abs_rows: first_abs_rows.clone(),
+            relax: &relax,
+            pre_mag: &pre_mag,
+            post_mag: &post_mag,
+        };
+        let cu = net.chain(last, Matrix::identity(p, p), Vector::zeros(p), true);
+        let cl = net.chain(last, Matrix::identity(p, p), Vector::zeros(p), false);
+        let z = action_zonotope(&cu, &cl, m);
+        (Output::OwnChains(Box::new((cu, cl))), z)
+    };
+    let (out, clip_saved) = match clip {
+        Some(c) => {
+            let (clipped, s) = clip_rows(&out, c)?;
+            (clipped, Some((out, s)))
+        }
+        None => (out, None),
+    };
+    Ok((
+        out,
+        DeepPolySaved {
+            first,
+            bounds,
+            relax,
+            chains,
+            ibp,
+            chosen,
+            output,
+            clip: clip_saved,
+        },
+    ))
+}
+
+/// `½(A_L + A_U)ε + ½(b_L + b_U) + r ⊙ ε_new` with a sound radius `r`.
+fn action_zonotope(cu: &Chain, cl: &Chain, m: usize) -> Zonotope {
+    let p = cu.bias.len();
+    let (bu, bl) = (cu.sound_bias(), cl.sound_bias());
+    let mut g = Matrix::zeros(p, m + p);
+    let mut center = Vector::zeros(p);
+    for i in 0..p {
+        center[i] = 0.5 * (bu[i] + bl[i]);
+        let (mut du, mut dl) = (0.0, 0.0);
+        for j in 0..m {
+            let mid = 0.5 * (cu.a[(i, j)] + cl.a[(i, j)]);
+            g[(i, j)] = mid;
+            du += (cu.a[(i, j)] - mid).abs();
+            dl += (mid - cl.a[(i, j)]).abs();
+        }
+        let ru = inflate(du, 2 * m + 2) + up(bu[i] - center[i]).abs();
+        let rl = inflate(dl, 2 * m + 2) + up(center[i] - bl[i]).abs();
+        g[(i, m + i)] = up(up(ru.max(rl)) * (1.0 + 4.0 * UNIT_ROUNDOFF));
+    }
+    Zonotope::new(center, g)
+}
+
+/// Adjoints of one layer's relaxation coefficients.
+#[derive(Debug, Clone)]
+struct RelaxAdjoint {
+    a_l: Vector,
+    b_l: Vector,
+    a_u: Vector,
+    b_u: Vector,
+}
+
+struct Adjoints<'a> {
+    relax: Vec<Option<RelaxAdjoint>>,
+    first: ZonotopeAdjoint,
+    layer: &'a mut [LayerAdjoint],
+}
+
+impl DeepPolySaved {
+    /// Back-propagates a chain: `a_adj`, `bias_adj` are the adjoints of its result.
+    fn chain_backward(
+        &self,
+        layers: &[Layer],
+        chain: &Chain,
+        a_adj: &Matrix,
+        bias_adj: &Vector,
+        adj: &mut Adjoints,
+    ) -> Matrix {
+        let f = &self.first;
+        // Final step: A = Λx G₀, bias += Λx c₀.
+        let lx = &chain.lam_aff[0];
+        let mut lam_x_adj = a_adj * f.generators.transpose();
+        lam_x_adj.ger(1.0, bias_adj, &f.center, 1.0);
+        adj.first.generators.gemm_tr(1.0, lx, a_adj, 1.0);
+        adj.first.center.gemv_tr(1.0, lx, bias_adj, 1.0);
+        let mut j = 0;
+        loop {
+            // Activation step j (backward): Λx = Λ⁺ a_pos + Λ⁻ a_neg; bias += Λ⁺ b_pos + Λ⁻ b_neg.
+            let lam_adj = match (&chain.lam_act[j], &self.relax[j], &mut adj.relax[j]) {
+                (Some(lam), Some(r), Some(ra)) => {
+                    let (rows, p) = lam.shape();
+                    let mut la = Matrix::zeros(rows, p);
+                    for c in 0..p {
+                        for i in 0..rows {
+                            let v = lam[(i, c)];
+                            let pos = v >= 0.0;
+                            let use_upper = pos == chain.upper;
+                            let (a, b) = if use_upper {
+                                (r.a_u[c], r.b_u[c])
+                            } else {
+                                (r.a_l[c], r.b_l[c])
+                            };
+                            la[(i, c)] = lam_x_adj[(i, c)] * a + bias_adj[i] * b;
+                            if use_upper {
+                                ra.a_u[c] += lam_x_adj[(i, c)] * v;
+                                ra.b_u[c] += bias_adj[i] * v;
+                            } else {
+                                ra.a_l[c] += lam_x_adj[(i, c)] * v;
+                                ra.b_l[c] += bias_adj[i] * v;
+                            }
+                        }
+                    }
+                    la
+                }
+                _ => lam_x_adj,
+            };
+            if j == chain.start {
+                return lam_adj;
+            }
+            // Affine step j + 1: Λ_{j} = Λx_{j+1} W_{j+1}, bias += Λx_{j+1} b_{j+1}.
+            let lx = &chain.lam_aff[j + 1];
+            let w = &layers[j + 1].weight;
+            let la = &mut adj.layer[j + 1];
+            la.weight.gemm_tr(1.0, lx, &lam_adj, 1.0);
+            la.bias.gemv_tr(1.0, lx, bias_adj, 1.0);
+            lam_x_adj = &lam_adj * w.transpose();
+            lam_x_adj.ger(1.0, bias_adj, &layers[j + 1].bias, 1.0);
+            j += 1;
+        }
+    }
+
+    /// Backward of [`deeppoly`]: accumulates `∂L/∂(input center, generators)` into `in_adj` (if
+    /// given) and `∂L/∂(W_k, b_k)` into `layer_adj[k]`.
+    pub fn backward(
+        &self,
+        layers: &[Layer],
+        input: &Zonotope,
+        out_adj: &ZonotopeAdjoint,
+        in_adj: Option<&mut ZonotopeAdjoint>,
+        layer_adj: &mut [LayerAdjoint],
+    ) {
+        let nl = layers.len();
+        let m = self.first.num_generators();
+        let mut out_adj = out_adj.clone();
+        if let Some((unclipped, s)) = &self.clip {
+            let mut a = ZonotopeAdjoint::zeros_like(unclipped);
+            unclipped.elementwise_backward(s, &out_adj, &mut a);
+            out_adj = a;
+        }
+        let mut adj = Adjoints {
+            relax: self
+                .relax
+                .iter()
+                .map(|r| {
+                    r.as_ref().map(|r| {
+                        let n = r.a_l.len();
+                        RelaxAdjoint {
+                            a_l: Vector::zeros(n),
+                            b_l: Vector::zeros(n),
+                            a_u: Vector::zeros(n),
+                            b_u: Vector::zeros(n),
+                        }
+                    })
+                })
+                .collect(),
+            first: ZonotopeAdjoint::zeros_like(&self.first),
+            layer: layer_adj,
+        };
+        // Adjoints of every layer's concrete (lower, upper) bounds.
+        let mut bound_adj: Vec<(Vector, Vector)> = self
+            .bounds
+            .iter()
+            .map(|b| (Vector::zeros(b.dims()), Vector::zeros(b.dims())))
+            .collect();
+        // Adjoints of the chain results of layer k ≥ 1 (upper A, upper bias, lower A, lower bias).
+        let mut chain_adj: Vec<(Matrix, Vector, Matrix, Vector)> = self
+            .chains
+            .iter()
+            .map(|(cu, _)| {
+                let (r, c) = cu.a.shape();
+                (
+                    Matrix::zeros(r, c),
+                    Vector::zeros(r),
+                    Matrix::zeros(r, c),
+                    Vector::zeros(r),
+                )
+            })
+            .collect();
+        // Output: center = ½(b_U + b_L), mid = ½(A_U + A_L), r = ½(Σ|A_U − A_L| + b_U − b_L).
+        let output_chain_adj = |cu: &Chain, cl: &Chain| {
+            let (p, _) = cu.a.shape();
+            let mut au = Matrix::zeros(p, m);
+            let mut al = Matrix::zeros(p, m);
+            let mut bu = Vector::zeros(p);
+            let mut bl = Vector::zeros(p);
+            for i in 0..p {
+                let r_adj = out_adj.generators[(i, m + i)];
+                bu[i] = 0.5 * (out_adj.center[i] + r_adj);
+                bl[i] = 0.5 * (out_adj.center[i] - r_adj);
+                for j in 0..m {
+                    let g = 0.5 * out_adj.generators[(i, j)];
+                    let s = 0.5 * r_adj * sign(cu.a[(i, j)] - cl.a[(i, j)]);
+                    au[(i, j)] = g + s;
+                    al[(i, j)] = g - s;
+                }
+            }
+            (au, bu, al, bl)
+        };
+        match &self.output {
+            Output::Exact => {
+                Zonotope::add_backward(&out_adj, &mut adj.first);
+            }
+            Output::LayerChains => {
+                let (cu, cl) = &self.chains[nl - 2];
+                chain_adj[nl - 2] = output_chain_adj(cu, cl);
+            }
+            Output::OwnChains(c) => {
+                let (cu, cl) = c.as_ref();
+                let (au, bu, al, bl) = output_chain_adj(cu, cl);
+                self.chain_backward(layers, cu, &au, &bu, &mut adj);
+                self.chain_backward(layers, cl, &al, &bl, &mut adj);
+            }
+        }
+        for k in (0..nl).rev() {
+            // Relaxation k → its bounds (l, u).
+            if let (Some(r), Some(ra)) = (&self.relax[k], &adj.relax[k]) {
+                let act = layers[k].activation;
+                let b = &self.bounds[k];
+                for (i, (lo_line, hi_line)) in r.lines.iter().enumerate() {
+                    let (l, u) = (b.lower[i], b.upper[i]);
+                    let dl = intercept_d(act, lo_line, l, u);
+                    let du = intercept_d(act, hi_line, l, u);
+                    for q in 0..2 {
+                        let v = ra.a_l[i] * lo_line.ds[q]
+                            + ra.b_l[i] * dl[q]
+                            + ra.a_u[i] * hi_line.ds[q]
+                            + ra.b_u[i] * du[q];
+                        if q == 0 {
+                            bound_adj[k].0[i] += v;
+                        } else {
+                            bound_adj[k].1[i] += v;
+                        }
+                    }
+                }
+            }
+            let (lo_adj, hi_adj) = bound_adj[k].clone();
+            if k == 0 {
+                self.first
+                    .concretize_backward(&lo_adj, &hi_adj, &mut adj.first);
+                break;
+            }
+            // Bounds of layer k: back-substitution or IBP, whichever was chosen.
+            let (ch_lo, ch_hi) = &self.chosen[k];
+            let (cu, cl) = &self.chains[k - 1];
+            let ca = &mut chain_adj[k - 1];
+            let rows = lo_adj.len();
+            let mut ibp_c = Vector::zeros(rows);
+            let mut ibp_r = Vector::zeros(rows);
+            for i in 0..rows {
+                if ch_hi[i] {
+                    ca.1[i] += hi_adj[i];
+                    for j in 0..m {
+                        ca.0[(i, j)] += hi_adj[i] * sign(cu.a[(i, j)]);
+                    }
+                } else {
+                    ibp_c[i] += hi_adj[i];
+                    ibp_r[i] += hi_adj[i];
+                }
+                if ch_lo[i] {
+                    ca.3[i] += lo_adj[i];
+                    for j in 0..m {
+                        ca.2[(i, j)] -= lo_adj[i] * sign(cl.a[(i, j)]);
+                    }
+                } else {
+                    ibp_c[i] += lo_adj[i];
+                    ibp_r[i] -= lo_adj[i];
+                }
+            }
+            if let Some(ib) = &self.ibp[k] {
+                if ibp_c.iter().chain(ibp_r.iter()).any(|v| *v != 0.0) {
+                    let w = &layers[k].weight;
+                    let la = &mut adj.layer[k];
+                    la.bias += &ibp_c;
+                    la.weight.ger(1.0, &ibp_c, &ib.mid, 1.0);
+                    for i in 0..w.nrows() {
+                        for j in 0..w.ncols() {
+                            la.weight[(i, j)] += ibp_r[i] * sign(w[(i, j)]) * ib.rad[j];
+                        }
+                    }
+                    let mid_adj = w.transpose() * &ibp_c;
+                    let rad_adj = w.abs().transpose() * &ibp_r;
+                    let act = layers[k - 1].activation;
+                    let pb = &self.bounds[k - 1];
+                    for j in 0..w.ncols() {
+                        let ylo_adj = 0.5 * (mid_adj[j] - rad_adj[j]);
+                        let yhi_adj = 0.5 * (mid_adj[j] + rad_adj[j]);
+                        bound_adj[k - 1].0[j] += ylo_adj * act_d(act, pb.lower[j]);
+                        bound_adj[k - 1].1[j] += yhi_adj * act_d(act, pb.upper[j]);
+                    }
+                }
+            }
+            let (au, bu, al, bl) = chain_adj[k - 1].clone();
+            let lam_u = self.chain_backward(layers, cu, &au, &bu, &mut adj);
+            let lam_l = self.chain_backward(layers, cl, &al, &bl, &mut adj);
+            // The chain started from Λ = W_k, bias = b_k.
+            let la = &mut adj.layer[k];
+            la.weight += lam_u + lam_l;
+            la.bias += bu + bl;
+        }
+        input.affine_map_backward(
+            &layers[0].weight,
+            &adj.first,
+            in_adj,
+            Some(&mut adj.layer[0].weight),
+            Some(&mut adj.layer[0].bias),
+        );
+    }
+}

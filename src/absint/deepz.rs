@@ -1,0 +1,162 @@
+//! DeepZ (Singh et al. NeurIPS 2018): an MLP run layer by layer on zonotopes.
+//!
+//! Each dense layer is an exact [`Zonotope::affine_map`]; each tanh / ReLU layer is the
+//! elementwise enclosure of [`nonlinear`](super::nonlinear) (tanh slope `min(g'(l), g'(u))`,
+//! ReLU the chord `u/(u − l)` in the mixed case), which appends one new symbol per neuron. The
+//! output shares the input's symbols: with m input columns and hidden nonlinear neurons
+//! `h_1 + … + h_k`, it has `m + Σ h_i` columns (`+ p` with the output clip), in that order.
+//!
+//! This is the cheaper, usually looser alternative to [`deeppoly`](super::deeppoly); both take
+//! and return the same shapes so a closed loop can switch between them.
+
+use super::nonlinear::UnaryOp;
+use super::zonotope::{ElementwiseSaved, Zonotope, ZonotopeAdjoint};
+use super::{check_layers, AbsintError, LayerAdjoint};
+use crate::linalg::Vector;
+use crate::policy::{Activation, Layer};
+
+/// What [`deepz`]'s backward needs: every intermediate zonotope and enclosure.
+#[derive(Debug, Clone)]
+pub struct DeepZSaved {
+    /// Pre-activation zonotope of every layer.
+    pub pre: Vec<Zonotope>,
+    /// Post-activation zonotope of every layer but the last (the next layer's input).
+    pub post: Vec<Zonotope>,
+    /// The enclosures of every nonlinear layer (`None` for linear ones).
+    pub act: Vec<Option<ElementwiseSaved>>,
+    /// The unclipped output and the clip's enclosures, when clipping.
+    pub clip: Option<(Zonotope, ElementwiseSaved)>,
+}
+
+/// The elementwise op of an activation (`None`: identity).
+pub(crate) fn activation_op(a: Activation) -> Option<UnaryOp> {
+    match a {
+        Activation::Tanh => Some(UnaryOp::Tanh),
+        Activation::Relu => Some(UnaryOp::Relu),
+        Activation::Linear => None,
+    }
+}
+
+/// Clips every row of `z` to `[low_i, high_i]` with the clip enclosure.
+pub(crate) fn clip_rows(
+    z: &Zonotope,
+    clip: &(Vector, Vector),
+) -> Result<(Zonotope, ElementwiseSaved), AbsintError> {
+    let (low, high) = clip;
+    if low.len() != z.dims() || high.len() != z.dims() {
+        return Err(AbsintError::DimensionMismatch {
+            what: "action clip bounds",
+            expected: z.dims(),
+            found: low.len().min(high.len()),
+        });
+    }
+    let ops: Vec<UnaryOp> = (0..z.dims())
+        .map(|i| UnaryOp::Clip {
+            lo: low[i],
+            hi: high[i],
+        })
+        .collect();
+    z.elementwise(&ops)
+}
+
+/// DeepZ image of the state zonotope `input` under the MLP `layers`, optionally clipped to
+/// `clip = (low, high)`. Errors on shapes that do not chain.
+pub fn deepz(
+    layers: &[Layer],
+    input: &Zonotope,
+    clip: Option<&(Vector, Vector)>,
+) -> Result<(Zonotope, DeepZSaved), AbsintError> {
+    check_layers(layers, input.dims())?;
+    let mut pre = Vec::with_capacity(layers.len());
+    let mut post: Vec<Zonotope> = Vec::with_capacity(layers.len());
+    let mut act = Vec::with_capacity(layers.len());
+    let mut out = None;
+    for (k, layer) in layers.iter().enumerate() {
+        let x_in = if k == 0 { input } else { &post[k - 1] };
+        let x = x_in.affine_map(&layer.weight, Some(&layer.bias));
+        let (y, saved) = match activation_op(layer.activation) {
+            Some(op) => {
+                let ops = vec![op; x.dims()];
+                let (y, s) = x.elementwise(&ops)?;
+                (y, Some(s))
+            }
+            None => (x.clone(), None),
+        };
+        pre.push(x);
+        act.push(saved);
+        if k + 1 < layers.len() {
+            post.push(y);
+        } else {
+            out = Some(y);
+        }
+    }
+    let mut out = out.unwrap_or_else(|| input.clone());
+    let mut clip_saved = None;
+    if let Some(c) = clip {
+        let (clipped, s) = clip_rows(&out, c)?;
+        clip_saved = Some((out, s));
+        out = clipped;
+    }
+    Ok((
+        out,
+        DeepZSaved {
+            pre,
+            post,
+            act,
+            clip: clip_saved,
+        },
+    ))
+}
+
+impl DeepZSaved {
+    /// Backward of [`deepz`]: accumulates `∂L/∂(input center, generators)` into `in_adj` (if
+    /// given) and `∂L/∂(W_k, b_k)` into `layer_adj[k]`.
+    pub fn backward(
+        &self,
+        layers: &[Layer],
+        input: &Zonotope,
+        out_adj: &ZonotopeAdjoint,
+        in_adj: Option<&mut ZonotopeAdjoint>,
+        layer_adj: &mut [LayerAdjoint],
+    ) {
+        let mut adj = out_adj.clone();
+        if let Some((unclipped, s)) = &self.clip {
+            let mut a = ZonotopeAdjoint::zeros_like(unclipped);
+            unclipped.elementwise_backward(s, &adj, &mut a);
+            adj = a;
+        }
+        let mut in_adj = in_adj;
+        for k in (0..layers.len()).rev() {
+            let x = &self.pre[k];
+            let x_adj = match &self.act[k] {
+                Some(s) => {
+                    let mut a = ZonotopeAdjoint::zeros_like(x);
+                    x.elementwise_backward(s, &adj, &mut a);
+                    a
+                }
+                None => adj,
+            };
+            let la = &mut layer_adj[k];
+            if k == 0 {
+                input.affine_map_backward(
+                    &layers[0].weight,
+                    &x_adj,
+                    in_adj.as_deref_mut(),
+                    Some(&mut la.weight),
+                    Some(&mut la.bias),
+                );
+                return;
+            }
+            let x_in = &self.post[k - 1];
+            let mut next = ZonotopeAdjoint::zeros_like(x_in);
+            x_in.affine_map_backward(
+                &layers[k].weight,
+                &x_adj,
+                Some(&mut next),
+                Some(&mut la.weight),
+                Some(&mut la.bias),
+            );
+            adj = next;
+        }
+    }
+}
