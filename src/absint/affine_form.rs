@@ -401,3 +401,215 @@ pub struct DivSaved {
     pub recip_saved: UnarySaved,
     pub product: ProductSaved,
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::absint::testutil::*;
+    use rand::Rng;
+
+    fn random_form(r: &mut rand_chacha::ChaCha8Rng, m: usize) -> AffineForm {
+        let z = random_zonotope(r, 1, m);
+        z.row(0)
+    }
+
+    /// `|y − (center + Σ_{j<m} a_j ε_j)| ≤ Σ_{j≥m} |a_j| + rounding`.
+    fn assert_form_contains(out: &AffineForm, m: usize, eps: &[f64], y: Dd, what: &str) {
+        let mut s = Dd::new(out.center);
+        for (j, e) in eps.iter().enumerate().take(m) {
+            s = s.add(Dd::new(out.coeff(j)).mul_f(*e));
+        }
+        let dev = y.sub(s).to_f64().abs();
+        let y = y.to_f64();
+        let new_r: f64 = out.coeffs.iter().skip(m).map(|a| a.abs()).sum::<f64>() + out.rounding;
+        assert!(
+            dev <= new_r * (1.0 + 1e-12),
+            "{what}: deviation {dev:e} > {new_r:e}"
+        );
+        assert!(out.range().contains(y), "{what}: {y} outside range");
+    }
+
+    #[test]
+    fn form_arithmetic_contains_every_sampled_concrete_result() {
+        let mut r = rng(31);
+        let ops = [
+            UnaryOp::Sin,
+            UnaryOp::Cos,
+            UnaryOp::Tanh,
+            UnaryOp::Exp,
+            UnaryOp::Square,
+            UnaryOp::Recip,
+            UnaryOp::Relu,
+            UnaryOp::Clip { lo: -1.0, hi: 0.5 },
+        ];
+        let mut divisions_refused = 0;
+        for t in 0..600 {
+            let m = r.gen_range(1..5);
+            let x = random_form(&mut r, m);
+            let y = random_form(&mut r, m);
+            let mut sym = Symbols::new(m);
+            let sum = x.add(&y);
+            let diff = x.sub(&y);
+            let sc = x.scale(-1.7).add_const(0.3);
+            let (prod, _) = x.mul(&y, &mut sym);
+            let op = ops[t % ops.len()];
+            let un = x.unary(op, &mut sym);
+            let quot = x.div(&y, &mut sym);
+            let dd = |f: &AffineForm, eps: &[f64]| {
+                let z = crate::absint::Zonotope::from_rows(std::slice::from_ref(f), m);
+                dd_eval(&z, eps)[0]
+            };
+            for k in 0..25 {
+                let eps = sample_eps(&mut r, m, k);
+                let (xd, yd) = (dd(&x, &eps), dd(&y, &eps));
+                assert_form_contains(&sum, m, &eps, xd.add(yd), "add");
+                assert_form_contains(&diff, m, &eps, xd.sub(yd), "sub");
+                assert_form_contains(&sc, m, &eps, xd.mul_f(-1.7).add_f(0.3), "scale");
+                assert_form_contains(&prod, m, &eps, xd.mul(yd), "mul");
+                let fx = xd.apply(|v| op.eval(v), |v| op.derivative(v));
+                match &un {
+                    Ok((f, _)) => assert_form_contains(f, m, &eps, fx, op.name()),
+                    Err(_) => assert!(x.range().contains_zero()),
+                }
+                match &quot {
+                    Ok((q, _)) => {
+                        let qd = xd.mul(yd.apply(|v| 1.0 / v, |v| -1.0 / (v * v)));
+                        assert_form_contains(q, m, &eps, qd, "div")
+                    }
+                    Err(e) => {
+                        assert!(matches!(e, AbsintError::DivisionByZeroRange { .. }));
+                        assert!(y.range().contains_zero());
+                        divisions_refused += 1;
+                    }
+                }
+            }
+        }
+        assert!(divisions_refused > 0);
+    }
+
+    fn check_form_gradient(
+        x: &AffineForm,
+        adj: &FormAdjoint,
+        f: &mut dyn FnMut(&AffineForm) -> f64,
+        what: &str,
+    ) {
+        let h = 1e-6;
+        let mut g = |v: f64| {
+            let mut xx = x.clone();
+            xx.center = v;
+            f(&xx)
+        };
+        assert_close(
+            central_diff(&mut g, x.center, h),
+            adj.center,
+            &format!("{what} center"),
+        );
+        for j in 0..x.coeffs.len() {
+            let mut g = |v: f64| {
+                let mut xx = x.clone();
+                xx.coeffs[j] = v;
+                f(&xx)
+            };
+            assert_close(
+                central_diff(&mut g, x.coeffs[j], h),
+                adj.coeff(j),
+                &format!("{what} a{j}"),
+            );
+        }
+    }
+
+    fn functional(r: &mut rand_chacha::ChaCha8Rng, n: usize) -> FormAdjoint {
+        FormAdjoint {
+            center: r.gen_range(-1.0..1.0),
+            coeffs: (0..n).map(|_| r.gen_range(-1.0..1.0)).collect(),
+        }
+    }
+
+    fn apply(w: &FormAdjoint, f: &AffineForm) -> f64 {
+        w.center * f.center
+            + f.coeffs
+                .iter()
+                .enumerate()
+                .map(|(j, a)| a * w.coeff(j))
+                .sum::<f64>()
+    }
+
+    #[test]
+    fn product_unary_and_division_backward_match_finite_differences() {
+        let mut r = rng(32);
+        let ops = [
+            UnaryOp::Sin,
+            UnaryOp::Cos,
+            UnaryOp::Tanh,
+            UnaryOp::Exp,
+            UnaryOp::Square,
+        ];
+        for t in 0..30 {
+            let m = 3;
+            let x = AffineForm::new(
+                r.gen_range(-1.0..1.0),
+                (0..m).map(|_| r.gen_range(-0.3..0.3)).collect(),
+            );
+            let y = AffineForm::new(
+                r.gen_range(1.5..2.5),
+                (0..m).map(|_| r.gen_range(-0.3..0.3)).collect(),
+            );
+            let w = functional(&mut r, m + 2);
+            // product
+            let (p, ps) = x.mul(&y, &mut Symbols::new(m));
+            let (mut xa, mut ya) = (FormAdjoint::zeros(m), FormAdjoint::zeros(m));
+            AffineForm::mul_backward(&x, &y, &ps, &w, &mut xa, &mut ya);
+            let _ = p;
+            check_form_gradient(
+                &x,
+                &xa,
+                &mut |xx| apply(&w, &xx.mul(&y, &mut Symbols::new(m)).0),
+                "mul x",
+            );
+            check_form_gradient(
+                &y,
+                &ya,
+                &mut |yy| apply(&w, &x.mul(yy, &mut Symbols::new(m)).0),
+                "mul y",
+            );
+            // unary
+            let op = ops[t % ops.len()];
+            let (_, us) = x.unary(op, &mut Symbols::new(m)).unwrap();
+            let mut xa = FormAdjoint::zeros(m);
+            AffineForm::unary_backward(&x, &us, &w, &mut xa);
+            check_form_gradient(
+                &x,
+                &xa,
+                &mut |xx| apply(&w, &xx.unary(op, &mut Symbols::new(m)).unwrap().0),
+                op.name(),
+            );
+            // division
+            let (_, ds) = x.div(&y, &mut Symbols::new(m)).unwrap();
+            let (mut xa, mut ya) = (FormAdjoint::zeros(m), FormAdjoint::zeros(m));
+            AffineForm::div_backward(&x, &y, &ds, &w, &mut xa, &mut ya);
+            check_form_gradient(
+                &x,
+                &xa,
+                &mut |xx| apply(&w, &xx.div(&y, &mut Symbols::new(m)).unwrap().0),
+                "div x",
+            );
+            check_form_gradient(
+                &y,
+                &ya,
+                &mut |yy| apply(&w, &x.div(yy, &mut Symbols::new(m)).unwrap().0),
+                "div y",
+            );
+        }
+    }
+
+    #[test]
+    fn symbols_are_allocated_in_order_and_shared() {
+        let mut sym = Symbols::new(2);
+        let x = AffineForm::new(1.0, vec![0.5, 0.0]);
+        let (a, sa) = x.unary(UnaryOp::Tanh, &mut sym).unwrap();
+        let (b, sb) = a.mul(&x, &mut sym);
+        assert_eq!((sa.symbol, sb.symbol, sym.count()), (2, 3, 4));
+        assert_eq!(b.coeffs.len(), 4);
+        assert!(a.coeff(0) > 0.0 && a.coeff(2) > 0.0);
+    }
+}

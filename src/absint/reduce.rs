@@ -119,3 +119,92 @@ impl Zonotope {
         )
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::absint::testutil::*;
+    use crate::linalg::Vector;
+    use rand::Rng;
+
+    #[test]
+    fn girard_reduction_contains_the_input_with_the_same_kept_symbols() {
+        let mut r = rng(21);
+        for _ in 0..300 {
+            let n = r.gen_range(1..5);
+            let order = r.gen_range(1..4);
+            let m = r.gen_range(0..(n * order + 8));
+            let z = random_zonotope(&mut r, n, m);
+            let (red, map) = z.reduce_girard(order);
+            assert!(red.num_generators() <= (n * order).max(m.min(n * order)));
+            assert_eq!(red.num_generators(), map.output_columns(n));
+            if m <= n * order {
+                assert!(map.is_identity() && red == z);
+                continue;
+            }
+            assert_eq!(red.num_generators(), n * order);
+            for k in 0..40 {
+                let eps = sample_eps(&mut r, m, k);
+                // The same point, written over the reduced symbols: kept ε stay, the boxed part
+                // must fit in the diagonal box.
+                let kept_eps: Vec<f64> = map.kept.iter().map(|&j| eps[j]).collect();
+                let x = dd_eval(&z, &eps);
+                assert_shared_containment_dd(&red, map.kept.len(), &kept_eps, &x, "girard");
+            }
+        }
+    }
+
+    #[test]
+    fn girard_keeps_the_least_axis_aligned_generators() {
+        // Columns: (1, 0) axis-aligned h = 0; (1, 1) h = 1; (2, −1) h = 1; (0.1, 0.1) h = 0.1.
+        let g = Matrix::from_column_slice(2, 4, &[1.0, 0.0, 1.0, 1.0, 2.0, -1.0, 0.1, 0.1]);
+        let z = Zonotope::new(Vector::zeros(2), g);
+        let (red, map) = z.reduce_girard(2);
+        assert_eq!(
+            red.num_generators(),
+            4,
+            "n·ρ = 4 columns: no reduction needed"
+        );
+        assert!(map.is_identity());
+        let (red, map) = z.reduce_girard(1);
+        assert_eq!(map.kept, Vec::<usize>::new());
+        assert_eq!(red.num_generators(), 2);
+        // order 1 is the interval hull.
+        assert!((red.generators[(0, 0)] - 4.1).abs() < 1e-12);
+        assert!((red.generators[(1, 1)] - 2.1).abs() < 1e-12);
+        let g3 =
+            Matrix::from_column_slice(2, 5, &[1.0, 0.0, 1.0, 1.0, 2.0, -1.0, 0.1, 0.1, 0.0, 3.0]);
+        let (red, map) = Zonotope::new(Vector::zeros(2), g3).reduce_girard(2);
+        assert_eq!(map.kept, vec![1, 2], "the two generators with h = 1");
+        assert_eq!(red.num_generators(), 4);
+    }
+
+    #[test]
+    fn girard_backward_matches_finite_differences() {
+        let mut r = rng(22);
+        for _ in 0..20 {
+            let z = crate::absint::Zonotope::new(
+                random_vector(&mut r, 3, 1.0),
+                random_matrix(&mut r, 3, 11, 1.0),
+            );
+            let (red, map) = z.reduce_girard(2);
+            let fun = Functional::random(&mut r, 3, red.num_generators());
+            let mut adj = crate::absint::ZonotopeAdjoint::zeros_like(&z);
+            map.backward(&z, &fun.adj, &mut adj);
+            for i in 0..3 {
+                for j in 0..11 {
+                    let mut f = |v: f64| {
+                        let mut zz = z.clone();
+                        zz.generators[(i, j)] = v;
+                        // hold the column choice fixed, as the adjoint does
+                        let (out, m2) = zz.reduce_girard(2);
+                        assert_eq!(m2.kept, map.kept);
+                        fun.value(&out)
+                    };
+                    let fd = central_diff(&mut f, z.generators[(i, j)], 1e-7);
+                    assert_close(fd, adj.generators[(i, j)], "girard");
+                }
+            }
+        }
+    }
+}

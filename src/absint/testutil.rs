@@ -47,6 +47,18 @@ impl Dd {
         Dd::two_sum(p, lo)
     }
 
+    /// `self · o`.
+    pub fn mul(self, o: Dd) -> Dd {
+        let p = self.hi * o.hi;
+        let e = self.hi.mul_add(o.hi, -p) + self.hi * o.lo + self.lo * o.hi;
+        Dd::two_sum(p, e)
+    }
+
+    /// `f(self)` to first order: `f(hi) + f'(hi)·lo` (the reference for a libm function).
+    pub fn apply(self, f: impl Fn(f64) -> f64, df: impl Fn(f64) -> f64) -> Dd {
+        Dd::new(f(self.hi)).add_f(df(self.hi) * self.lo)
+    }
+
     pub fn sub(self, o: Dd) -> Dd {
         self.add(Dd {
             hi: -o.hi,
@@ -156,12 +168,20 @@ pub fn net_eval(layers: &[Layer], x: &[f64]) -> Vec<f64> {
 /// Checks that the concrete value `y` can be written as `center + G_shared ε + (new part)` with
 /// the given shared symbols: `|y − (c + G[:, :m] ε)| ≤ Σ_{j ≥ m} |G_j| + rounding` per row.
 pub fn assert_shared_containment(out: &Zonotope, m: usize, eps: &[f64], y: &[f64], what: &str) {
-    for (i, &yi) in y.iter().enumerate() {
+    let y: Vec<Dd> = y.iter().map(|v| Dd::new(*v)).collect();
+    assert_shared_containment_dd(out, m, eps, &y, what);
+}
+
+/// [`assert_shared_containment`] with a double-double reference value.
+pub fn assert_shared_containment_dd(out: &Zonotope, m: usize, eps: &[f64], y: &[Dd], what: &str) {
+    let b = out.concretize();
+    for (i, yd) in y.iter().enumerate() {
+        let yi = yd.to_f64();
         let mut s = Dd::new(out.center[i]);
         for (j, e) in eps.iter().enumerate().take(m) {
             s = s.add(Dd::new(out.generators[(i, j)]).mul_f(*e));
         }
-        let dev = Dd::new(yi).sub(s).to_f64().abs();
+        let dev = yd.sub(s).to_f64().abs();
         let new_r: f64 = (m..out.num_generators())
             .map(|j| out.generators[(i, j)].abs())
             .sum::<f64>()

@@ -510,3 +510,291 @@ impl Zonotope {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::absint::testutil::*;
+    use rand::Rng;
+
+    #[test]
+    fn affine_sum_contains_the_exact_image_of_every_sampled_point() {
+        let mut r = rng(11);
+        let mut checked = 0;
+        for _ in 0..300 {
+            let n = r.gen_range(1..5);
+            let p = r.gen_range(1..5);
+            let (m1, m2) = (r.gen_range(0..6), r.gen_range(0..6));
+            let x = random_zonotope(&mut r, n, m1);
+            let u = random_zonotope(&mut r, 2, m2);
+            let a = random_matrix(&mut r, p, n, 3.0);
+            let bm = random_matrix(&mut r, p, 2, 3.0);
+            let c = random_vector(&mut r, p, 1.0);
+            let mut out = Zonotope::point(&Vector::zeros(0));
+            Zonotope::affine_sum_into(&[(&a, &x), (&bm, &u)], Some(&c), &mut out);
+            assert_eq!(out.num_generators(), m1.max(m2));
+            let m = out.num_generators();
+            for k in 0..30 {
+                let eps = sample_eps(&mut r, m, k);
+                // Exact (double-double) image A x + B u + c, with x, u at the same ε.
+                let xv = dd_eval(&x, &eps);
+                let uv = dd_eval(&u, &eps);
+                let ax = dd_affine(&a, &xv, Some(&c));
+                let bu = dd_affine(&bm, &uv, None);
+                let exact: Vec<Dd> = ax.iter().zip(&bu).map(|(p, q)| p.add(*q)).collect();
+                let ours = dd_eval(&out, &eps);
+                for i in 0..p {
+                    let dev = exact[i].sub(ours[i]).to_f64().abs();
+                    assert!(
+                        dev <= out.rounding[i],
+                        "row {i}: {dev:e} > {:e}",
+                        out.rounding[i]
+                    );
+                }
+                let b = out.concretize();
+                let y: Vec<f64> = exact.iter().map(|d| d.to_f64()).collect();
+                assert!(b.contains(&y));
+                checked += 1;
+            }
+        }
+        assert!(checked >= 9000);
+    }
+
+    #[test]
+    fn rotation_of_a_box_is_exact() {
+        // Rotating [−1, 1] × [−2, 2] by θ: the true bounding box has half-widths
+        // |cos θ|·1 + |sin θ|·2 and |sin θ|·1 + |cos θ|·2, and every corner maps inside.
+        for &theta in &[0.3f64, 1.0, 2.5, -0.7] {
+            let bx = IntervalBox::new(
+                Vector::from_vec(vec![-1.0, -2.0]),
+                Vector::from_vec(vec![1.0, 2.0]),
+            )
+            .unwrap();
+            let z = Zonotope::from_box(&bx);
+            let (s, c) = theta.sin_cos();
+            let rot = Matrix::from_row_slice(2, 2, &[c, -s, s, c]);
+            let out = z.affine_map(&rot, None).concretize();
+            let hw = [c.abs() + 2.0 * s.abs(), s.abs() + 2.0 * c.abs()];
+            for i in 0..2 {
+                assert!(out.upper[i] >= hw[i] && out.upper[i] - hw[i] < 1e-14);
+                assert!(out.lower[i] <= -hw[i] && -hw[i] - out.lower[i] < 1e-14);
+            }
+            // The extreme points are attained by corners: the hull is not loose.
+            let corner = rot.clone() * Vector::from_vec(vec![c.signum(), -2.0 * s.signum()]);
+            assert!((corner[0] - hw[0]).abs() < 1e-14);
+        }
+    }
+
+    #[test]
+    fn naive_concretization_misses_an_ulp_that_the_rounding_term_keeps() {
+        // x = (1, 2^-60); y = x₁ + x₂ chained three times through W = [[1, 1], [0, 1]].
+        // Exactly y₁ = 1 + 3·2^-60 > 1, but f64 computes exactly 1.0 at every step.
+        let tiny = 2f64.powi(-60);
+        let x = Zonotope::point(&Vector::from_vec(vec![1.0, tiny]));
+        let w = Matrix::from_row_slice(2, 2, &[1.0, 1.0, 0.0, 1.0]);
+        let mut z = x;
+        let mut naive = Vector::from_vec(vec![1.0, tiny]);
+        for _ in 0..3 {
+            z = z.affine_map(&w, None);
+            naive = &w * naive;
+        }
+        let exact = Dd::new(1.0).add_f(3.0 * tiny); // 1 + 3·2^-60, exact in double-double
+        assert_eq!(naive[0], 1.0, "f64 rounds the tiny part away");
+        assert!(
+            Dd::new(naive[0]).sub(exact).to_f64() < 0.0,
+            "naive box is unsound"
+        );
+        let b = z.concretize();
+        assert!(
+            Dd::new(b.upper[0]).sub(exact).to_f64() >= 0.0,
+            "ours contains the exact value"
+        );
+        assert!(Dd::new(b.lower[0]).sub(exact).to_f64() <= 0.0);
+        assert!(b.upper[0] - 1.0 < 1e-14, "and stays tight");
+    }
+
+    #[test]
+    fn elementwise_transformers_keep_the_shared_symbols_sound() {
+        let mut r = rng(12);
+        let ops = [
+            UnaryOp::Sin,
+            UnaryOp::Cos,
+            UnaryOp::Tanh,
+            UnaryOp::Exp,
+            UnaryOp::Square,
+            UnaryOp::Relu,
+            UnaryOp::Clip { lo: -0.3, hi: 0.4 },
+        ];
+        for _ in 0..400 {
+            let n = r.gen_range(1..4);
+            let m = r.gen_range(1..5);
+            let mut z = random_zonotope(&mut r, n, m);
+            if r.gen_bool(0.3) {
+                z.center[0] = std::f64::consts::FRAC_PI_2; // straddle π/2
+            }
+            let row_ops: Vec<UnaryOp> = (0..n).map(|_| ops[r.gen_range(0..ops.len())]).collect();
+            let (out, saved) = z.elementwise(&row_ops).unwrap();
+            assert_eq!(out.num_generators(), m + n);
+            assert_eq!(saved.first_symbol, m);
+            for k in 0..30 {
+                let eps = sample_eps(&mut r, m, k);
+                let x = dd_eval(&z, &eps);
+                let y: Vec<Dd> = (0..n)
+                    .map(|i| x[i].apply(|v| row_ops[i].eval(v), |v| row_ops[i].derivative(v)))
+                    .collect();
+                assert_shared_containment_dd(&out, m, &eps, &y, "elementwise");
+            }
+        }
+    }
+
+    #[test]
+    fn recip_of_a_zonotope_straddling_zero_is_an_error() {
+        let z = Zonotope::new(Vector::from_vec(vec![0.1]), Matrix::from_element(1, 1, 0.5));
+        assert!(matches!(
+            z.elementwise(&[UnaryOp::Recip]),
+            Err(AbsintError::DivisionByZeroRange { .. })
+        ));
+    }
+
+    /// FD check of a backward: `f(z)` is a scalar loss of the input, `adj` its analytic gradient.
+    fn check_input_gradient(
+        z: &Zonotope,
+        adj: &ZonotopeAdjoint,
+        f: &mut dyn FnMut(&Zonotope) -> f64,
+        what: &str,
+    ) {
+        let h = 1e-6;
+        for i in 0..z.dims() {
+            let mut g = |v: f64| {
+                let mut zz = z.clone();
+                zz.center[i] = v;
+                f(&zz)
+            };
+            let fd = central_diff(&mut g, z.center[i], h);
+            assert_close(fd, adj.center[i], &format!("{what} center {i}"));
+            for j in 0..z.num_generators() {
+                let mut g = |v: f64| {
+                    let mut zz = z.clone();
+                    zz.generators[(i, j)] = v;
+                    f(&zz)
+                };
+                let fd = central_diff(&mut g, z.generators[(i, j)], h);
+                assert_close(fd, adj.generators[(i, j)], &format!("{what} G[{i},{j}]"));
+            }
+        }
+    }
+
+    #[test]
+    fn affine_map_backward_matches_finite_differences() {
+        let mut r = rng(13);
+        for _ in 0..20 {
+            let (n, p, m) = (3, 2, 4);
+            let z = random_zonotope(&mut r, n, m);
+            let w = random_matrix(&mut r, p, n, 2.0);
+            let b = random_vector(&mut r, p, 1.0);
+            let fun = Functional::random(&mut r, p, m);
+            let mut in_adj = ZonotopeAdjoint::zeros_like(&z);
+            let mut w_adj = Matrix::zeros(p, n);
+            let mut b_adj = Vector::zeros(p);
+            z.affine_map_backward(
+                &w,
+                &fun.adj,
+                Some(&mut in_adj),
+                Some(&mut w_adj),
+                Some(&mut b_adj),
+            );
+            check_input_gradient(
+                &z,
+                &in_adj,
+                &mut |zz| fun.value(&zz.affine_map(&w, Some(&b))),
+                "affine",
+            );
+            for i in 0..p {
+                for k in 0..n {
+                    let mut g = |v: f64| {
+                        let mut ww = w.clone();
+                        ww[(i, k)] = v;
+                        fun.value(&z.affine_map(&ww, Some(&b)))
+                    };
+                    assert_close(central_diff(&mut g, w[(i, k)], 1e-6), w_adj[(i, k)], "W");
+                }
+                assert!((b_adj[i] - fun.adj.center[i]).abs() < 1e-15);
+            }
+        }
+    }
+
+    #[test]
+    fn concretize_and_elementwise_backward_match_finite_differences() {
+        let mut r = rng(14);
+        let ops = [
+            UnaryOp::Sin,
+            UnaryOp::Cos,
+            UnaryOp::Tanh,
+            UnaryOp::Exp,
+            UnaryOp::Square,
+        ];
+        for t in 0..40 {
+            let (n, m) = (3, 3);
+            let z = Zonotope::new(
+                random_vector(&mut r, n, 1.0),
+                random_matrix(&mut r, n, m, 0.4),
+            );
+            // concretize: L = ⟨a, lower⟩ + ⟨b, upper⟩
+            let (wl, wu) = (random_vector(&mut r, n, 1.0), random_vector(&mut r, n, 1.0));
+            let mut adj = ZonotopeAdjoint::zeros_like(&z);
+            z.concretize_backward(&wl, &wu, &mut adj);
+            check_input_gradient(
+                &z,
+                &adj,
+                &mut |zz| {
+                    let b = zz.concretize();
+                    wl.dot(&b.lower) + wu.dot(&b.upper)
+                },
+                "concretize",
+            );
+            let row_ops: Vec<UnaryOp> = (0..n).map(|i| ops[(t + i) % ops.len()]).collect();
+            let (out, saved) = z.elementwise(&row_ops).unwrap();
+            let fun = Functional::random(&mut r, n, out.num_generators());
+            let mut adj = ZonotopeAdjoint::zeros_like(&z);
+            z.elementwise_backward(&saved, &fun.adj, &mut adj);
+            check_input_gradient(
+                &z,
+                &adj,
+                &mut |zz| fun.value(&zz.elementwise(&row_ops).unwrap().0),
+                "elementwise",
+            );
+        }
+    }
+
+    #[test]
+    fn stack_add_and_rows_round_trip() {
+        let mut r = rng(15);
+        let a = random_zonotope(&mut r, 2, 3);
+        let b = random_zonotope(&mut r, 1, 5);
+        let s = a.stack(&b);
+        assert_eq!((s.dims(), s.num_generators()), (3, 5));
+        assert_eq!(s.rows(0, 2).generators.columns(0, 3), a.generators);
+        let rows: Vec<AffineForm> = (0..3).map(|i| s.row(i)).collect();
+        assert_eq!(Zonotope::from_rows(&rows, 5), s);
+        let sum = a.add(&b.stack(&b));
+        assert_eq!(sum.num_generators(), 5);
+        assert_eq!(
+            sum.center,
+            &a.center + Vector::from_vec(vec![b.center[0]; 2])
+        );
+        let mut out_adj = ZonotopeAdjoint::zeros(3, 5);
+        out_adj.center[2] = 1.0;
+        out_adj.generators[(0, 4)] = 2.0;
+        let (mut ta, mut tb) = (
+            ZonotopeAdjoint::zeros_like(&a),
+            ZonotopeAdjoint::zeros_like(&b),
+        );
+        Zonotope::stack_backward(&out_adj, &mut ta, &mut tb);
+        assert_eq!(tb.center[0], 1.0);
+        assert_eq!(
+            ta.generators.sum(),
+            0.0,
+            "column 4 is not one of a's symbols"
+        );
+    }
+}
