@@ -5,6 +5,7 @@ pub mod cli;
 pub mod dynamics;
 pub mod env;
 pub mod io;
+pub mod learn;
 pub mod linalg;
 pub mod policy;
 pub mod rollout;

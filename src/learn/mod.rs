@@ -1,0 +1,10 @@
+//! Learning policies on known dynamics: the NPG baseline, Marvel's CEGIS loop (paper Sec. 4.1.3)
+//! and the run directory both write to.
+
+pub mod native_env;
+pub mod npg;
+pub mod policy_init;
+pub mod training;
+
+pub use native_env::{BenchmarkEnv, Episode};
+pub use training::{PolicyShape, RewardSpec, TrainingSpec};

@@ -1,0 +1,222 @@
+//! The `[training]` table of a benchmark file: the policy shape, the shaped reward that both the
+//! NPG baseline and Marvel's reward steps optimise, and the learners' settings.
+//!
+//! ```toml
+//! [training]
+//! policy = "mlp"            # or "linear"
+//! hidden = [4, 4]           # tanh hidden layers of the MLP (paper Sec. 5.1: 4 x 4)
+//! # reward r(s, u, s') = alive - sum_i q_i |s'_i - c_i| - sum_j r_j |u_j|
+//! #                      - safety_weight * L(s', phi_safe) - unsafe_penalty * [s' violates phi_safe]
+//! alive = 0.0
+//! state_weights = [1.0, 1.0]
+//! target = [0.0, 0.0]
+//! action_weights = [0.0]
+//! safety_weight = 10.0
+//! unsafe_penalty = 100.0
+//! terminate_unsafe = true   # an episode ends when it leaves phi_safe (as in VRL)
+//! learning_rate = 0.01      # Marvel's Adam step on the abstract loss
+//! max_parts = 64            # cap on the partition of S0
+//! ```
+//!
+//! Every field is optional; the defaults are the ones above (`state_weights` 1 and `target` 0 per
+//! state variable, `action_weights` 0). The reward is shaped with a penalty for leaving φ_safe, as
+//! the paper does for both methods (Sec. 5): the concrete safety loss of Def. 4.5 measures how far.
+
+use serde::Deserialize;
+
+use crate::benchmark::Benchmark;
+
+/// The policy architecture trained on a benchmark.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum PolicyShape {
+    /// `a = K s + k`.
+    Linear,
+    /// tanh hidden layers of these widths, then a linear output layer.
+    Mlp { hidden: Vec<usize> },
+}
+
+/// The shaped reward of a benchmark.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RewardSpec {
+    pub alive: f64,
+    pub state_weights: Vec<f64>,
+    pub target: Vec<f64>,
+    pub action_weights: Vec<f64>,
+    pub safety_weight: f64,
+    pub unsafe_penalty: f64,
+    pub terminate_unsafe: bool,
+}
+
+/// Everything `[training]` says, with defaults filled in.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrainingSpec {
+    pub policy: PolicyShape,
+    pub reward: RewardSpec,
+    pub learning_rate: f64,
+    pub max_parts: usize,
+}
+
+#[derive(Deserialize)]
+struct Outer {
+    #[serde(default)]
+    training: Option<TrainingFile>,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct TrainingFile {
+    policy: Option<String>,
+    hidden: Option<Vec<usize>>,
+    alive: Option<f64>,
+    state_weights: Option<Vec<f64>>,
+    target: Option<Vec<f64>>,
+    action_weights: Option<Vec<f64>>,
+    safety_weight: Option<f64>,
+    unsafe_penalty: Option<f64>,
+    terminate_unsafe: Option<bool>,
+    learning_rate: Option<f64>,
+    max_parts: Option<usize>,
+}
+
+/// A `[training]` error, naming the benchmark and the field.
+#[derive(Debug, thiserror::Error)]
+#[error("benchmark {benchmark}: field `training.{field}`: {message}")]
+pub struct TrainingError {
+    pub benchmark: String,
+    pub field: String,
+    pub message: String,
+}
+
+impl TrainingSpec {
+    /// Reads `[training]` from the benchmark's file text.
+    pub fn of(benchmark: &Benchmark) -> Result<TrainingSpec, TrainingError> {
+        let err = |field: &str, message: String| TrainingError {
+            benchmark: benchmark.name.clone(),
+            field: field.to_string(),
+            message,
+        };
+        let outer: Outer = toml::from_str(&benchmark.source_text)
+            .map_err(|e| err("*", e.message().to_string()))?;
+        let t = outer.training.unwrap_or_default();
+        let (n, m) = (benchmark.state_dim(), benchmark.action_dim());
+        let policy = match t.policy.as_deref().unwrap_or("mlp") {
+            "linear" => {
+                if t.hidden.is_some() {
+                    return Err(err("hidden", "a linear policy has no hidden layers".into()));
+                }
+                PolicyShape::Linear
+            }
+            "mlp" => {
+                let hidden = t.hidden.clone().unwrap_or_else(|| vec![4, 4]);
+                if hidden.is_empty() || hidden.contains(&0) {
+                    return Err(err("hidden", "expected positive layer widths, e.g. [4, 4]".into()));
+                }
+                PolicyShape::Mlp { hidden }
+            }
+            other => {
+                return Err(err(
+                    "policy",
+                    format!("expected \"linear\" or \"mlp\", found \"{other}\""),
+                ))
+            }
+        };
+        let vector = |v: &Option<Vec<f64>>, len: usize, default: f64, field: &str| {
+            match v {
+                None => Ok(vec![default; len]),
+                Some(v) if v.len() != len => Err(err(
+                    field,
+                    format!("expected {len} numbers, found {}", v.len()),
+                )),
+                Some(v) if v.iter().any(|x| !x.is_finite()) => {
+                    Err(err(field, "expected finite numbers".into()))
+                }
+                Some(v) => Ok(v.clone()),
+            }
+        };
+        let nonneg = |v: Option<f64>, default: f64, field: &str| match v {
+            None => Ok(default),
+            Some(x) if x.is_finite() && x >= 0.0 => Ok(x),
+            Some(x) => Err(err(field, format!("expected a number >= 0, found {x}"))),
+        };
+        let reward = RewardSpec {
+            alive: match t.alive {
+                Some(a) if !a.is_finite() => return Err(err("alive", "expected a finite number".into())),
+                a => a.unwrap_or(0.0),
+            },
+            state_weights: vector(&t.state_weights, n, 1.0, "state_weights")?,
+            target: vector(&t.target, n, 0.0, "target")?,
+            action_weights: vector(&t.action_weights, m, 0.0, "action_weights")?,
+            safety_weight: nonneg(t.safety_weight, 10.0, "safety_weight")?,
+            unsafe_penalty: nonneg(t.unsafe_penalty, 100.0, "unsafe_penalty")?,
+            terminate_unsafe: t.terminate_unsafe.unwrap_or(true),
+        };
+        let learning_rate = match t.learning_rate {
+            None => 0.01,
+            Some(x) if x.is_finite() && x > 0.0 => x,
+            Some(x) => return Err(err("learning_rate", format!("expected a number > 0, found {x}"))),
+        };
+        let max_parts = match t.max_parts {
+            None => 64,
+            Some(0) => return Err(err("max_parts", "expected at least 1".into())),
+            Some(p) => p,
+        };
+        Ok(TrainingSpec {
+            policy,
+            reward,
+            learning_rate,
+            max_parts,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const BASE: &str = r#"
+name = "di"
+variables = ["x", "v"]
+actions = ["u"]
+horizon = 10
+s0 = "-0.1 <= x <= 0.1 && -0.1 <= v <= 0.1"
+safe = "-1 <= x <= 1"
+[dynamics]
+A = [[1, 0.1], [0, 1]]
+B = [[0], [0.1]]
+"#;
+
+    #[test]
+    fn a_file_without_training_gets_the_defaults() {
+        let b = Benchmark::parse(BASE, "di.toml").unwrap();
+        let t = TrainingSpec::of(&b).unwrap();
+        assert_eq!(t.policy, PolicyShape::Mlp { hidden: vec![4, 4] });
+        assert_eq!(t.reward.state_weights, vec![1.0, 1.0]);
+        assert_eq!(t.reward.action_weights, vec![0.0]);
+        assert_eq!(t.max_parts, 64);
+    }
+
+    #[test]
+    fn bad_training_fields_are_named() {
+        let text = format!("{BASE}\n[training]\npolicy = \"rnn\"\n");
+        let b = Benchmark::parse(&text, "di.toml").unwrap();
+        let e = TrainingSpec::of(&b).unwrap_err().to_string();
+        assert!(e.contains("field `training.policy`: expected \"linear\" or \"mlp\""), "{e}");
+        let text = format!("{BASE}\n[training]\nstate_weights = [1.0]\n");
+        let b = Benchmark::parse(&text, "di.toml").unwrap();
+        let e = TrainingSpec::of(&b).unwrap_err().to_string();
+        assert!(e.contains("training.state_weights`: expected 2 numbers, found 1"), "{e}");
+        let text = format!("{BASE}\n[training]\nlearning_rat = 0.1\n");
+        let b = Benchmark::parse(&text, "di.toml").unwrap();
+        assert!(TrainingSpec::of(&b).unwrap_err().to_string().contains("learning_rat"));
+    }
+
+    #[test]
+    fn every_embedded_benchmark_has_a_valid_training_table() {
+        for (name, _) in crate::benchmark::EMBEDDED {
+            let b = Benchmark::resolve(name).unwrap();
+            TrainingSpec::of(&b).unwrap_or_else(|e| panic!("{e}"));
+        }
+        let acc = Benchmark::resolve("acc").unwrap();
+        assert_eq!(TrainingSpec::of(&acc).unwrap().policy, PolicyShape::Linear);
+    }
+}
