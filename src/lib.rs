@@ -5,3 +5,5 @@ pub mod policy;
 pub mod spec;
 pub mod dynamics;
 pub mod benchmark;
+pub mod grad;
+pub mod verify;

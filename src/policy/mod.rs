@@ -23,6 +23,10 @@
 //! row-major then the bias; for `Mlp` each layer's weight row-major then its bias, layer by layer.
 //! `log_std` is not part of θ: it is exploration noise, handled by the learners.
 
+pub mod abstract_forward;
+
+pub use abstract_forward::{PolicyDomain, PolicySaved};
+
 use std::path::Path;
 
 use rand::Rng;

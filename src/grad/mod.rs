@@ -1,0 +1,86 @@
+//! Gradients of the symbolic rollout safety loss (Sec. 4.1.3).
+//!
+//! White box: [`rollout_loss_gradient`] runs the taped symbolic rollout, takes the loss's
+//! subgradient w.r.t. every step's box (`spec`), and walks the steps backwards, chaining the
+//! per-operator backwards of `absint` (concretization, order reduction, dynamics, clip, policy)
+//! into `∂L/∂θ` and `∂L/∂(S0 center, radii)`. Reverse mode: one backward sweep costs a small
+//! multiple of the forward, whatever the number of parameters.
+//!
+//! Black box: [`random_search_gradient`], the two-sided random-search estimate.
+
+pub mod random_search;
+
+pub use random_search::random_search_gradient;
+
+use crate::absint::{IntervalBox, Zonotope, ZonotopeAdjoint};
+use crate::linalg::Vector;
+use crate::spec::Property;
+use crate::verify::closed_loop::ClosedLoop;
+use crate::verify::loss::{rollout_loss_grad, RolloutLoss};
+use crate::verify::VerifyError;
+
+/// The rollout loss of one S0 box with its gradients.
+#[derive(Debug, Clone)]
+pub struct RolloutGradient {
+    pub loss: RolloutLoss,
+    /// The boxes `S_0 … S_T'`.
+    pub boxes: Vec<IntervalBox>,
+    /// `∂L/∂θ` in the order of `Policy::params`.
+    pub theta: Vec<f64>,
+    /// `∂L/∂c` of the S0 box center.
+    pub s0_center: Vec<f64>,
+    /// `∂L/∂r` of the S0 box half-widths.
+    pub s0_radius: Vec<f64>,
+}
+
+/// Loss (Def. 4.8) and its reverse-mode gradient for the rollout of `closed_loop` from `s0`.
+/// A zero loss has a zero gradient, and the backward sweep is skipped.
+pub fn rollout_loss_gradient(
+    closed_loop: &ClosedLoop<'_>,
+    s0: &IntervalBox,
+    horizon: usize,
+    safe: &Property,
+    reach: Option<&Property>,
+) -> Result<RolloutGradient, VerifyError> {
+    let rollout = closed_loop.symbolic_rollout(s0, horizon, reach, true)?;
+    let mut box_grads = Vec::new();
+    let loss = rollout_loss_grad(&rollout.boxes, horizon, safe, reach, &mut box_grads);
+    let n = s0.dims();
+    let mut theta = vec![0.0; closed_loop.policy.num_params()];
+    if loss.total == 0.0 {
+        return Ok(RolloutGradient {
+            loss,
+            boxes: rollout.boxes,
+            theta,
+            s0_center: vec![0.0; n],
+            s0_radius: vec![0.0; n],
+        });
+    }
+    let to_vec = |v: &[f64]| Vector::from_column_slice(v);
+    let steps = rollout.tape.len();
+    let mut adj = ZonotopeAdjoint::zeros_like(&rollout.last);
+    let (dl, du) = &box_grads[steps];
+    rollout
+        .last
+        .concretize_backward(&to_vec(dl), &to_vec(du), &mut adj);
+    for t in (0..steps).rev() {
+        let entry = &rollout.tape[t];
+        let mut state_adj = ZonotopeAdjoint::zeros_like(&entry.state);
+        closed_loop.abstract_step_backward(entry, &adj, &mut state_adj, &mut theta);
+        let (dl, du) = &box_grads[t];
+        if dl.iter().chain(du.iter()).any(|&g| g != 0.0) {
+            entry
+                .state
+                .concretize_backward(&to_vec(dl), &to_vec(du), &mut state_adj);
+        }
+        adj = state_adj;
+    }
+    let (dc, dr) = Zonotope::from_center_radius_backward(&adj);
+    Ok(RolloutGradient {
+        loss,
+        boxes: rollout.boxes,
+        theta,
+        s0_center: dc.iter().copied().collect(),
+        s0_radius: dr.iter().copied().collect(),
+    })
+}

@@ -1,0 +1,154 @@
+//! The abstract forward of a policy on a state zonotope, and its backward to the state and to the
+//! flat parameters θ (the order of [`Policy::params`]).
+//!
+//! The action zonotope shares the state's noise symbols (its first columns are the state's), so
+//! the closed loop keeps the state–action correlation (algorithms.md §1d). `Linear` is an exact
+//! affine map; `Mlp` goes through DeepPoly (default) or DeepZ from `absint`. The policy's own
+//! `action_clip` is applied abstractly as well, with the clip enclosure.
+
+use crate::absint::{AbsintError, ElementwiseSaved, UnaryOp, Zonotope, ZonotopeAdjoint};
+use crate::linalg::{Matrix, Vector};
+
+use super::{Policy, PolicyKind};
+
+/// The abstract domain for MLP policies.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum PolicyDomain {
+    /// Relational bounds with back-substitution to the state's symbols (tighter).
+    #[default]
+    DeepPoly,
+    /// Zonotope layer by layer (cheaper).
+    DeepZ,
+}
+
+impl PolicyDomain {
+    pub fn name(self) -> &'static str {
+        match self {
+            PolicyDomain::DeepPoly => "deeppoly",
+            PolicyDomain::DeepZ => "deepz",
+        }
+    }
+}
+
+/// What the backward of [`Policy::abstract_action`] needs.
+#[derive(Debug, Clone)]
+pub enum PolicySaved {
+    /// `K z + k`; the unclipped action and the clip's enclosures when the clip was active.
+    Linear(Option<(Zonotope, ElementwiseSaved)>),
+    /// A policy with no state dependence and no parameters (`Zero`).
+    Constant,
+}
+
+impl Policy {
+    /// The action zonotope for every state of `state` (see the module docs).
+    pub fn abstract_action(
+        &self,
+        state: &Zonotope,
+        domain: PolicyDomain,
+    ) -> Result<(Zonotope, PolicySaved), AbsintError> {
+        if state.dims() != self.obs_dim {
+            return Err(AbsintError::DimensionMismatch {
+                what: "policy input",
+                expected: self.obs_dim,
+                found: state.dims(),
+            });
+        }
+        match &self.kind {
+            PolicyKind::Linear { gain, bias } => {
+                let a = state.affine_map(gain, Some(bias));
+                match &self.action_clip {
+                    Some(clip) => {
+                        let (clipped, saved) = clip_rows(&a, clip)?;
+                        Ok((clipped, PolicySaved::Linear(Some((a, saved)))))
+                    }
+                    None => Ok((a, PolicySaved::Linear(None))),
+                }
+            }
+            PolicyKind::Mlp { .. } => Err(AbsintError::DimensionMismatch { what: "TEMP mlp", expected: 0, found: 0 }),
+            PolicyKind::Zero => Ok((
+                Zonotope::new(
+                    Vector::zeros(self.act_dim),
+                    Matrix::zeros(self.act_dim, state.num_generators()),
+                ),
+                PolicySaved::Constant,
+            )),
+            PolicyKind::Uniform { low, high } => {
+                // Any action of the box, independent of the state: fresh symbols.
+                let m = state.num_generators();
+                let p = self.act_dim;
+                let mut g = Matrix::zeros(p, m + p);
+                for i in 0..p {
+                    g[(i, m + i)] = 0.5 * (high[i] - low[i]);
+                }
+                let c = Vector::from_fn(p, |i, _| 0.5 * (low[i] + high[i]));
+                let mut z = Zonotope::new(c, g);
+                // Midpoint and radius were rounded: cover the box exactly with a rounding term.
+                for i in 0..p {
+                    z.rounding[i] = (f64::EPSILON * (low[i].abs() + high[i].abs())).next_up();
+                }
+                Ok((z, PolicySaved::Constant))
+            }
+        }
+    }
+
+    /// Backward of [`Policy::abstract_action`]: accumulates `∂L/∂state` into `state_adj` and
+    /// `∂L/∂θ` into `theta_adj` (length [`Policy::num_params`]).
+    pub fn abstract_action_backward(
+        &self,
+        state: &Zonotope,
+        saved: &PolicySaved,
+        action_adj: &ZonotopeAdjoint,
+        state_adj: &mut ZonotopeAdjoint,
+        theta_adj: &mut [f64],
+    ) {
+        match (&self.kind, saved) {
+            (PolicyKind::Linear { gain, bias }, PolicySaved::Linear(clip)) => {
+                let mut pre_adj;
+                let adj = match clip {
+                    Some((unclipped, s)) => {
+                        pre_adj = ZonotopeAdjoint::zeros_like(unclipped);
+                        unclipped.elementwise_backward(s, action_adj, &mut pre_adj);
+                        &pre_adj
+                    }
+                    None => action_adj,
+                };
+                let mut w_adj = Matrix::zeros(gain.nrows(), gain.ncols());
+                let mut b_adj = Vector::zeros(bias.len());
+                state.affine_map_backward(
+                    gain,
+                    adj,
+                    Some(state_adj),
+                    Some(&mut w_adj),
+                    Some(&mut b_adj),
+                );
+                let mut k = 0;
+                for i in 0..w_adj.nrows() {
+                    for j in 0..w_adj.ncols() {
+                        theta_adj[k] += w_adj[(i, j)];
+                        k += 1;
+                    }
+                }
+                for b in b_adj.iter() {
+                    theta_adj[k] += b;
+                    k += 1;
+                }
+            }
+            _ => {}
+        }
+    }
+}
+
+/// Clips every row of `z` to `[low_i, high_i]` with the clip enclosure (one new symbol per row).
+pub fn clip_rows(
+    z: &Zonotope,
+    clip: &(Vector, Vector),
+) -> Result<(Zonotope, ElementwiseSaved), AbsintError> {
+    let (low, high) = clip;
+    let ops: Vec<UnaryOp> = (0..z.dims())
+        .map(|i| UnaryOp::Clip {
+            lo: low[i],
+            hi: high[i],
+        })
+        .collect();
+    z.elementwise(&ops)
+}

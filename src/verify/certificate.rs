@@ -1,0 +1,363 @@
+//! Verification certificates (JSON) and their independent re-check.
+//!
+//! A certificate holds everything needed to redo the proof: the benchmark file text (and its
+//! SHA-256), the policy (and the SHA-256 of its JSON text), the abstract-domain settings, the
+//! partition of S0, and per part its loss, `K = T'` and every step's box. `check` recomputes the
+//! symbolic rollout of every part from the certificate alone and confirms the claim only if
+//! (1) the benchmark text matches its hash, (2) the parts are a bisection partition of S0 that
+//! covers it exactly, (3) every recomputed part has loss 0 with the recorded `K`, and every
+//! recomputed box lies inside the recorded one. The format is documented in docs/verification.md.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+
+use super::{closed_loop, s0_box, VerifyOptions, Verification};
+use crate::absint::IntervalBox;
+use crate::benchmark::Benchmark;
+use crate::linalg::Vector;
+use crate::policy::{Policy, PolicyDomain};
+use crate::verify::loss::rollout_loss;
+
+/// Format tag of this certificate version.
+pub const FORMAT: &str = "marvel-certificate/1";
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BoxRecord {
+    pub lower: Vec<f64>,
+    pub upper: Vec<f64>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BenchmarkRecord {
+    pub name: String,
+    pub sha256: String,
+    /// The whole benchmark file.
+    pub text: String,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PartRecord {
+    pub s0: BoxRecord,
+    /// `None` when the abstraction failed.
+    pub loss: Option<f64>,
+    /// `T'`: the step at which φ_reach was met (the return time K when φ_reach = S0), or T.
+    pub k: Option<usize>,
+    pub reached: bool,
+    pub failure: Option<String>,
+    /// The boxes `S_0 … S_K` (empty if some bound is not finite).
+    pub boxes: Vec<BoxRecord>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Certificate {
+    pub format: String,
+    pub marvel_version: String,
+    pub benchmark: BenchmarkRecord,
+    /// The policy in marvel's policy JSON format.
+    pub policy: serde_json::Value,
+    pub policy_sha256: String,
+    /// `"deeppoly"` or `"deepz"`.
+    pub domain: String,
+    /// Girard order ρ.
+    pub order: usize,
+    pub max_parts: usize,
+    /// Probabilistic coverage of a learned model; `null` for deterministic dynamics.
+    pub coverage: Option<f64>,
+    pub verified: bool,
+    /// φ_reach = S0: a verified result holds for unbounded time.
+    pub inductive: bool,
+    pub s0_safe: bool,
+    /// Mean loss over the parts (`null` if a part failed).
+    pub loss: Option<f64>,
+    pub max_k: Option<usize>,
+    pub parts: Vec<PartRecord>,
+}
+
+/// Errors reading or writing a certificate.
+#[derive(Debug, thiserror::Error)]
+pub enum CertificateError {
+    #[error("{0}: cannot read certificate: {1}")]
+    Read(String, std::io::Error),
+    #[error("{path}: line {line}, column {column}: not a valid certificate: {message}")]
+    Json {
+        path: String,
+        line: usize,
+        column: usize,
+        message: String,
+    },
+    #[error("{0}: cannot write certificate: {1}")]
+    Write(String, std::io::Error),
+}
+
+fn sha256_hex(text: &str) -> String {
+    Sha256::digest(text.as_bytes())
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
+}
+
+fn record(b: &IntervalBox) -> BoxRecord {
+    BoxRecord {
+        lower: b.lower.iter().copied().collect(),
+        upper: b.upper.iter().copied().collect(),
+    }
+}
+
+fn to_box(r: &BoxRecord) -> IntervalBox {
+    IntervalBox {
+        lower: Vector::from_vec(r.lower.clone()),
+        upper: Vector::from_vec(r.upper.clone()),
+    }
+}
+
+fn finite(b: &IntervalBox) -> bool {
+    b.lower.iter().chain(b.upper.iter()).all(|v| v.is_finite())
+}
+
+fn finite_or_none(x: f64) -> Option<f64> {
+    x.is_finite().then_some(x)
+}
+
+impl Certificate {
+    /// The certificate of a verification run.
+    pub fn new(
+        benchmark: &Benchmark,
+        policy: &Policy,
+        options: &VerifyOptions,
+        v: &Verification,
+    ) -> Certificate {
+        let policy_text = policy.to_json_string();
+        let parts = v
+            .parts
+            .iter()
+            .map(|p| {
+                let boxes = if p.boxes.iter().all(finite) {
+                    p.boxes.iter().map(record).collect()
+                } else {
+                    Vec::new()
+                };
+                PartRecord {
+                    s0: record(&p.s0),
+                    loss: p.loss.as_ref().and_then(|l| finite_or_none(l.total)),
+                    k: p.loss.as_ref().map(|l| l.t_prime),
+                    reached: p.loss.as_ref().is_some_and(|l| l.reached),
+                    failure: p.failure.clone(),
+                    boxes,
+                }
+            })
+            .collect();
+        Certificate {
+            format: FORMAT.to_string(),
+            marvel_version: env!("CARGO_PKG_VERSION").to_string(),
+            benchmark: BenchmarkRecord {
+                name: benchmark.name.clone(),
+                sha256: benchmark.content_hash(),
+                text: benchmark.source_text.clone(),
+            },
+            policy: serde_json::from_str(&policy_text).unwrap_or(serde_json::Value::Null),
+            policy_sha256: sha256_hex(&policy_text),
+            domain: options.domain.name().to_string(),
+            order: options.order,
+            max_parts: options.max_parts,
+            coverage: None,
+            verified: v.verified,
+            inductive: v.inductive,
+            s0_safe: v.s0_safe,
+            loss: finite_or_none(v.loss),
+            max_k: v.max_k(),
+            parts,
+        }
+    }
+
+    /// Reads a certificate file.
+    pub fn load(path: &Path) -> Result<Certificate, CertificateError> {
+        let name = path.display().to_string();
+        let text =
+            std::fs::read_to_string(path).map_err(|e| CertificateError::Read(name.clone(), e))?;
+        serde_json::from_str(&text).map_err(|e| CertificateError::Json {
+            path: name,
+            line: e.line(),
+            column: e.column(),
+            message: e.to_string().split(" at line ").next().unwrap_or("").to_string(),
+        })
+    }
+
+    /// Writes the certificate through a temporary file renamed into place.
+    pub fn save(&self, path: &Path) -> Result<(), CertificateError> {
+        let name = path.display().to_string();
+        let text = serde_json::to_string_pretty(self).unwrap_or_default() + "\n";
+        let mut tmp_name = path.file_name().map(|n| n.to_os_string()).unwrap_or_default();
+        tmp_name.push(format!(".tmp{}", std::process::id()));
+        let tmp = path.with_file_name(tmp_name);
+        std::fs::write(&tmp, text).map_err(|e| CertificateError::Write(name.clone(), e))?;
+        std::fs::rename(&tmp, path).map_err(|e| {
+            let _ = std::fs::remove_file(&tmp);
+            CertificateError::Write(name, e)
+        })
+    }
+
+    /// Re-checks the certificate from its own contents (see the module docs). `Ok(())` confirms
+    /// that the policy is verified on the benchmark; `Err(reasons)` refutes the certificate.
+    pub fn check(&self) -> Result<CheckReport, Vec<String>> {
+        let mut problems = Vec::new();
+        if self.format != FORMAT {
+            return Err(vec![format!(
+                "unknown certificate format `{}` (expected `{FORMAT}`)",
+                self.format
+            )]);
+        }
+        if sha256_hex(&self.benchmark.text) != self.benchmark.sha256 {
+            problems.push("the benchmark text does not match its recorded SHA-256".to_string());
+        }
+        let benchmark = match Benchmark::parse(&self.benchmark.text, "<certificate benchmark>") {
+            Ok(b) => b,
+            Err(e) => return Err(vec![format!("the embedded benchmark is invalid: {e}")]),
+        };
+        if benchmark.name != self.benchmark.name {
+            problems.push(format!(
+                "benchmark name `{}` differs from the embedded file's `{}`",
+                self.benchmark.name, benchmark.name
+            ));
+        }
+        let policy_text = self.policy.to_string();
+        let policy = match Policy::from_json_str(&policy_text, "<certificate policy>") {
+            Ok(p) => p,
+            Err(e) => return Err(vec![format!("the embedded policy is invalid: {e}")]),
+        };
+        if sha256_hex(&policy.to_json_string()) != self.policy_sha256 {
+            problems.push("the policy does not match its recorded SHA-256".to_string());
+        }
+        let domain = match self.domain.as_str() {
+            "deeppoly" => PolicyDomain::DeepPoly,
+            "deepz" => PolicyDomain::DeepZ,
+            other => return Err(vec![format!("unknown domain `{other}`")]),
+        };
+        if !self.verified {
+            problems.push("the certificate does not claim the policy verified".to_string());
+        }
+        let s0 = s0_box(&benchmark);
+        let parts: Vec<IntervalBox> = self.parts.iter().map(|p| to_box(&p.s0)).collect();
+        if parts.iter().any(|p| p.dims() != s0.dims() || p.upper.len() != s0.dims()) {
+            return Err(vec!["a part has the wrong dimension".to_string()]);
+        }
+        if !covers(&s0, &parts) {
+            problems.push("the parts are not a bisection partition covering S0".to_string());
+        }
+        if benchmark.safe.box_loss(&benchmark.s0.0, &benchmark.s0.1) != 0.0 {
+            problems.push("S0 is not inside φ_safe".to_string());
+        }
+        let options = VerifyOptions {
+            domain,
+            order: self.order,
+            max_parts: self.max_parts,
+        };
+        let cl = match closed_loop(&benchmark, &policy, &options) {
+            Ok(cl) => cl,
+            Err(e) => return Err(vec![e.to_string()]),
+        };
+        let mut max_k = 0;
+        for (i, (part, rec)) in parts.iter().zip(&self.parts).enumerate() {
+            let rollout = match cl.symbolic_rollout(
+                part,
+                benchmark.horizon,
+                benchmark.reach.as_ref(),
+                false,
+            ) {
+                Ok(r) => r,
+                Err(e) => {
+                    problems.push(format!("part {i}: {e}"));
+                    continue;
+                }
+            };
+            let loss = rollout_loss(
+                &rollout.boxes,
+                benchmark.horizon,
+                &benchmark.safe,
+                benchmark.reach.as_ref(),
+            );
+            if loss.total != 0.0 {
+                problems.push(format!("part {i}: recomputed loss is {} (not 0)", loss.total));
+            }
+            if rec.k != Some(loss.t_prime) {
+                problems.push(format!(
+                    "part {i}: recorded K = {:?} but the recomputed rollout gives {}",
+                    rec.k, loss.t_prime
+                ));
+            }
+            if rec.boxes.len() != rollout.boxes.len() {
+                problems.push(format!(
+                    "part {i}: {} recorded boxes, {} recomputed",
+                    rec.boxes.len(),
+                    rollout.boxes.len()
+                ));
+            } else if let Some(t) = (0..rec.boxes.len())
+                .find(|&t| !to_box(&rec.boxes[t]).contains_box(&rollout.boxes[t]))
+            {
+                problems.push(format!(
+                    "part {i}: the recomputed box of step {t} is not inside the recorded one"
+                ));
+            }
+            max_k = max_k.max(loss.t_prime);
+        }
+        if problems.is_empty() {
+            Ok(CheckReport {
+                parts: parts.len(),
+                inductive: benchmark.reach_is_s0(),
+                max_k,
+                horizon: benchmark.horizon,
+            })
+        } else {
+            Err(problems)
+        }
+    }
+}
+
+/// What a confirmed certificate proves.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CheckReport {
+    pub parts: usize,
+    pub inductive: bool,
+    pub max_k: usize,
+    pub horizon: usize,
+}
+
+/// Whether `parts` is a partition of `b` by repeated midpoint bisection (exact, no volume
+/// arithmetic): either one part equals `b`, or some dimension's midpoint splits no part and both
+/// halves are covered. If no part straddles a midpoint, the parts inside each half must cover it,
+/// so the first such dimension can be taken without backtracking.
+pub fn covers(b: &IntervalBox, parts: &[IntervalBox]) -> bool {
+    let inside: Vec<&IntervalBox> = parts.iter().filter(|p| b.contains_box(p)).collect();
+    covers_rec(b, &inside, 0)
+}
+
+fn covers_rec(b: &IntervalBox, parts: &[&IntervalBox], depth: usize) -> bool {
+    if parts.is_empty() || depth > 200 {
+        return false;
+    }
+    if parts.len() == 1 {
+        return *parts[0] == *b;
+    }
+    for d in 0..b.dims() {
+        if b.lower[d] >= b.upper[d] {
+            continue;
+        }
+        let (left, right) = b.bisect(d);
+        let mid = left.upper[d];
+        if parts.iter().any(|p| p.lower[d] < mid && mid < p.upper[d]) {
+            continue;
+        }
+        let l: Vec<&IntervalBox> = parts.iter().copied().filter(|p| p.upper[d] <= mid).collect();
+        let r: Vec<&IntervalBox> = parts.iter().copied().filter(|p| p.lower[d] >= mid).collect();
+        if l.is_empty() || r.is_empty() {
+            continue;
+        }
+        return covers_rec(&left, &l, depth + 1) && covers_rec(&right, &r, depth + 1);
+    }
+    false
+}

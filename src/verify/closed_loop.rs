@@ -1,0 +1,262 @@
+//! The closed loop `F[π]` (Def. 4.1): one step is `s' = F(s, clip(π(s)))`, concretely and on
+//! zonotopes; and the symbolic rollout (Def. 4.3) that records every step's interval box.
+//!
+//! One abstract step from the state zonotope `Z_t` (columns = noise symbols):
+//! 1. `U = π^D(Z_t)`: the policy's abstract forward (shares `Z_t`'s symbols, may append new ones);
+//! 2. the actuator limits of the benchmark clip `U` (skipped when `U`'s box already lies inside:
+//!    the clip is then the identity, and no symbol is spent);
+//! 3. `Z' = F^D(Z_t, U)`: the dynamics' abstract step;
+//! 4. Girard order reduction of `Z'` to at most `n·order` generators;
+//! 5. `S_{t+1} = γ_I(Z_{t+1})`, the interval concretization (rounded outward).
+
+use crate::absint::{ElementwiseSaved, IntervalBox, Reduction, Zonotope, ZonotopeAdjoint};
+use crate::dynamics::{Dynamics, SystemDynamics, SystemSaved};
+use crate::linalg::{Matrix, Vector};
+use crate::policy::abstract_forward::clip_rows;
+use crate::policy::{Policy, PolicyDomain, PolicySaved};
+use crate::spec::Property;
+
+use super::VerifyError;
+
+/// Default Girard order ρ: at most `n·ρ` generators after each step (algorithms.md §2 suggests
+/// ρ ≈ 20 for small n).
+pub const DEFAULT_ORDER: usize = 20;
+
+/// Relative size of a row's rounding term (w.r.t. `|c_i| + Σ_j |G_ij|`) above which the rounding
+/// terms become generators (step 4 of the module docs).
+pub const ROUNDING_TO_SYMBOLS: f64 = 1e-9;
+
+/// Turns the rounding terms of `z` into fresh generators if some row's term is large (see the
+/// module docs). Returns whether it did. The set is unchanged.
+pub fn symbolize_rounding(z: &mut Zonotope) -> bool {
+    let (n, m) = z.generators.shape();
+    let large = (0..n).any(|i| {
+        let mag = z.center[i].abs() + (0..m).map(|j| z.generators[(i, j)].abs()).sum::<f64>();
+        z.rounding[i] > ROUNDING_TO_SYMBOLS * mag
+    });
+    if !large {
+        return false;
+    }
+    let g = std::mem::replace(&mut z.generators, Matrix::zeros(0, 0));
+    let mut g = g.resize_horizontally(m + n, 0.0);
+    for i in 0..n {
+        g[(i, m + i)] = z.rounding[i];
+        z.rounding[i] = 0.0;
+    }
+    z.generators = g;
+    true
+}
+
+/// A policy deployed on known dynamics, with the abstract-domain settings.
+#[derive(Debug, Clone)]
+pub struct ClosedLoop<'a> {
+    pub dynamics: &'a SystemDynamics,
+    pub policy: &'a Policy,
+    /// Actuator limits `(low, high)` applied to every action.
+    pub action_bounds: Option<(Vector, Vector)>,
+    pub domain: PolicyDomain,
+    /// Girard order ρ.
+    pub order: usize,
+}
+
+/// Everything the backward of one abstract step needs.
+#[derive(Debug, Clone)]
+pub struct StepTape {
+    /// `Z_t`.
+    pub state: Zonotope,
+    pub policy_saved: PolicySaved,
+    /// The policy's action before the actuator clip, and the clip's enclosures when it acted.
+    pub actuator_clip: Option<(Zonotope, ElementwiseSaved)>,
+    /// The action fed to the dynamics.
+    pub action: Zonotope,
+    pub dynamics_saved: SystemSaved,
+    /// Columns of `F^D(Z_t, U)` before its rounding terms became generators.
+    pub dynamics_columns: usize,
+    /// `F^D(Z_t, U)` (rounding symbolized) before order reduction.
+    pub unreduced: Zonotope,
+    pub reduction: Reduction,
+}
+
+/// A symbolic rollout: the boxes `S_0 … S_T'` (and, when taped, each step's saved state).
+#[derive(Debug, Clone)]
+pub struct SymbolicRollout {
+    /// `S_0` is the box of the initial zonotope (it contains the given S0 box).
+    pub boxes: Vec<IntervalBox>,
+    /// The initial zonotope `Z_0`.
+    pub initial: Zonotope,
+    /// One entry per step when taped (empty otherwise).
+    pub tape: Vec<StepTape>,
+    /// The last zonotope `Z_T'` (its box is the last of `boxes`).
+    pub last: Zonotope,
+    /// Step at which φ_reach was first met, when the rollout stopped there.
+    pub reached_at: Option<usize>,
+}
+
+impl ClosedLoop<'_> {
+    /// Checks that policy, dynamics and bounds fit together.
+    pub fn check(&self) -> Result<(), VerifyError> {
+        let (n, p) = (self.dynamics.state_dim(), self.dynamics.action_dim());
+        self.policy
+            .check_dims(n, p)
+            .map_err(|e| VerifyError::Policy(e.to_string()))?;
+        if let Some((l, h)) = &self.action_bounds {
+            if l.len() != p || h.len() != p {
+                return Err(VerifyError::Policy(format!(
+                    "action bounds have {} entries, the system takes {p} actions",
+                    l.len()
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    /// One concrete step of `F[π]`.
+    pub fn concrete_step(&self, state: &[f64], next: &mut [f64]) {
+        let mut action = vec![0.0; self.dynamics.action_dim()];
+        self.policy.mean_action(state, &mut action);
+        if let Some((l, h)) = &self.action_bounds {
+            for (i, a) in action.iter_mut().enumerate() {
+                *a = a.clamp(l[i], h[i]);
+            }
+        }
+        self.dynamics.step(state, &action, next);
+    }
+
+    /// The concrete rollout `s_0, …, s_T` from one initial state.
+    pub fn concrete_rollout(&self, s0: &[f64], horizon: usize) -> Vec<Vec<f64>> {
+        let mut states = vec![s0.to_vec()];
+        for _ in 0..horizon {
+            let mut next = vec![0.0; s0.len()];
+            self.concrete_step(states.last().map_or(s0, |s| s.as_slice()), &mut next);
+            states.push(next);
+        }
+        states
+    }
+
+    /// One abstract step `Z_t ↦ Z_{t+1}`; returns the tape entry too when `taped`.
+    pub fn abstract_step(
+        &self,
+        state: Zonotope,
+        taped: bool,
+    ) -> Result<(Zonotope, Option<StepTape>), VerifyError> {
+        let (action, policy_saved) = self.policy.abstract_action(&state, self.domain)?;
+        let mut actuator_clip = None;
+        let action = match &self.action_bounds {
+            Some(bounds) => {
+                let b = action.concretize();
+                let inside = (0..action.dims())
+                    .all(|i| bounds.0[i] <= b.lower[i] && b.upper[i] <= bounds.1[i]);
+                if inside {
+                    action
+                } else {
+                    let (clipped, saved) = clip_rows(&action, bounds)?;
+                    actuator_clip = Some((action, saved));
+                    clipped
+                }
+            }
+            None => action,
+        };
+        let (mut unreduced, dynamics_saved) = self.dynamics.abstract_step(&state, &action)?;
+        let dynamics_columns = unreduced.num_generators();
+        symbolize_rounding(&mut unreduced);
+        let (next, reduction) = unreduced.reduce_girard(self.order);
+        let tape = taped.then(|| StepTape {
+            state,
+            policy_saved,
+            actuator_clip,
+            action,
+            dynamics_saved,
+            dynamics_columns,
+            unreduced,
+            reduction,
+        });
+        Ok((next, tape))
+    }
+
+    /// The symbolic rollout from the box `s0` for up to `horizon` steps, stopping at the first
+    /// step whose box satisfies `stop_at` (φ_reach), if given. A box with a NaN bound ends the
+    /// rollout with an error (the abstraction diverged; nothing can be claimed).
+    pub fn symbolic_rollout(
+        &self,
+        s0: &IntervalBox,
+        horizon: usize,
+        stop_at: Option<&Property>,
+        taped: bool,
+    ) -> Result<SymbolicRollout, VerifyError> {
+        let initial = Zonotope::from_box(s0);
+        let mut boxes = Vec::with_capacity(horizon + 1);
+        boxes.push(initial.concretize());
+        let mut tape = Vec::new();
+        let mut z = initial.clone();
+        let mut reached_at = None;
+        for t in 1..=horizon {
+            let (next, entry) = self.abstract_step(z, taped)?;
+            if let Some(e) = entry {
+                tape.push(e);
+            }
+            let b = next.concretize();
+            if b.lower.iter().chain(b.upper.iter()).any(|v| v.is_nan()) {
+                return Err(VerifyError::Diverged { step: t });
+            }
+            let stop = stop_at.is_some_and(|r| {
+                r.box_loss(b.lower.as_slice(), b.upper.as_slice()) == 0.0
+            });
+            boxes.push(b);
+            z = next;
+            if stop {
+                reached_at = Some(t);
+                break;
+            }
+        }
+        Ok(SymbolicRollout {
+            boxes,
+            initial,
+            tape,
+            last: z,
+            reached_at,
+        })
+    }
+
+    /// Backward of one taped step: from `∂L/∂Z_{t+1}` to `∂L/∂Z_t` (accumulated into
+    /// `state_adj`) and `∂L/∂θ` (accumulated into `theta_adj`).
+    pub fn abstract_step_backward(
+        &self,
+        tape: &StepTape,
+        next_adj: &ZonotopeAdjoint,
+        state_adj: &mut ZonotopeAdjoint,
+        theta_adj: &mut [f64],
+    ) {
+        let mut unreduced_adj = ZonotopeAdjoint::zeros_like(&tape.unreduced);
+        tape.reduction
+            .backward(&tape.unreduced, next_adj, &mut unreduced_adj);
+        // The rounding generators are constants: drop their adjoint.
+        if unreduced_adj.generators.ncols() > tape.dynamics_columns {
+            let g = std::mem::replace(&mut unreduced_adj.generators, Matrix::zeros(0, 0));
+            unreduced_adj.generators = g.columns(0, tape.dynamics_columns).into_owned();
+        }
+        let mut action_adj = ZonotopeAdjoint::zeros_like(&tape.action);
+        self.dynamics.abstract_step_backward(
+            &tape.state,
+            &tape.action,
+            &tape.dynamics_saved,
+            &unreduced_adj,
+            state_adj,
+            &mut action_adj,
+        );
+        let policy_adj = match &tape.actuator_clip {
+            Some((unclipped, saved)) => {
+                let mut a = ZonotopeAdjoint::zeros_like(unclipped);
+                unclipped.elementwise_backward(saved, &action_adj, &mut a);
+                a
+            }
+            None => action_adj,
+        };
+        self.policy.abstract_action_backward(
+            &tape.state,
+            &tape.policy_saved,
+            &policy_adj,
+            state_adj,
+            theta_adj,
+        );
+    }
+}

@@ -1,0 +1,280 @@
+//! End-to-end tests of symbolic rollouts, verification, gradients and certificates.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use super::*;
+use crate::benchmark::Benchmark;
+use crate::grad::rollout_loss_gradient;
+use crate::linalg::{Matrix, Vector};
+use crate::policy::{Activation, Layer, Policy, PolicyDomain};
+
+/// LQR gain (Q = diag(100, 1, 1, 1), R = 1) of the Euler-discretized linear cart-pole.
+pub(crate) fn lqr_cartpole_linear() -> Policy {
+    Policy::linear(
+        Matrix::from_row_slice(1, 4, &[9.403, 9.534, -57.299, -14.788]),
+        Vector::zeros(1),
+    )
+}
+
+/// LQR gain of the gym cart-pole linearized at the origin (tau = 0.02).
+pub(crate) fn lqr_cartpole_gym() -> Policy {
+    Policy::linear(
+        Matrix::from_row_slice(1, 4, &[0.910, 2.132, 30.59, 7.842]),
+        Vector::zeros(1),
+    )
+}
+
+/// A 2×(4×4) tanh MLP with a linear 1-output layer, seeded.
+pub(crate) fn mlp_policy(seed: u64, out_scale: f64) -> Policy {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut layer = |rows: usize, cols: usize, act: Activation, s: f64| Layer {
+        weight: Matrix::from_fn(rows, cols, |_, _| rng.gen_range(-s..s)),
+        bias: Vector::from_fn(rows, |_, _| rng.gen_range(-0.1..0.1)),
+        activation: act,
+    };
+    Policy::mlp(vec![
+        layer(4, 4, Activation::Tanh, 1.0),
+        layer(4, 4, Activation::Tanh, 1.0),
+        layer(1, 4, Activation::Linear, out_scale),
+    ])
+}
+
+/// Initial states: every corner of S0 and uniform samples.
+fn sample_initial_states(s0: &IntervalBox, count: usize, rng: &mut ChaCha8Rng) -> Vec<Vec<f64>> {
+    let n = s0.dims();
+    let mut out = Vec::new();
+    for mask in 0..(1usize << n) {
+        out.push(
+            (0..n)
+                .map(|i| if mask >> i & 1 == 1 { s0.upper[i] } else { s0.lower[i] })
+                .collect(),
+        );
+    }
+    for _ in 0..count {
+        out.push((0..n).map(|i| rng.gen_range(s0.lower[i]..=s0.upper[i])).collect());
+    }
+    out
+}
+
+/// Every sampled concrete rollout stays inside every step's box of the symbolic rollout.
+fn assert_rollouts_inside_boxes(bench: &Benchmark, policy: &Policy, domain: PolicyDomain) -> usize {
+    let options = VerifyOptions {
+        domain,
+        ..VerifyOptions::default()
+    };
+    let cl = closed_loop(bench, policy, &options).unwrap();
+    let s0 = s0_box(bench);
+    let rollout = cl.symbolic_rollout(&s0, bench.horizon, None, false).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(99);
+    for init in sample_initial_states(&s0, 300, &mut rng) {
+        let states = cl.concrete_rollout(&init, rollout.boxes.len() - 1);
+        for (t, s) in states.iter().enumerate() {
+            assert!(
+                rollout.boxes[t].contains(s),
+                "step {t}: {s:?} outside {:?}",
+                rollout.boxes[t]
+            );
+        }
+    }
+    rollout.boxes.len() - 1
+}
+
+#[test]
+fn concrete_rollouts_stay_in_the_boxes_linear_system_linear_policy() {
+    let bench = Benchmark::resolve("cartpole-linear").unwrap();
+    assert_eq!(assert_rollouts_inside_boxes(&bench, &lqr_cartpole_linear(), PolicyDomain::DeepPoly), 200);
+}
+
+#[test]
+fn concrete_rollouts_stay_in_the_boxes_nonlinear_system_linear_policy() {
+    let mut bench = Benchmark::resolve("cartpole").unwrap();
+    bench.horizon = 100;
+    assert_eq!(assert_rollouts_inside_boxes(&bench, &lqr_cartpole_gym(), PolicyDomain::DeepPoly), 100);
+}
+
+#[test]
+fn lqr_policy_is_verified_inductively_on_the_linear_cartpole() {
+    let bench = Benchmark::resolve("cartpole-linear").unwrap();
+    let v = verify(&bench, &lqr_cartpole_linear(), &VerifyOptions::default()).unwrap();
+    assert!(v.verified, "loss {}", v.loss);
+    assert!(v.inductive);
+    assert_eq!(v.parts.len(), 1);
+    let k = v.max_k().unwrap();
+    assert!((150..=170).contains(&k), "K = {k}");
+}
+
+#[test]
+fn an_unsafe_policy_is_reported_unsafe() {
+    let bench = Benchmark::resolve("cartpole-linear").unwrap();
+    // No feedback: the pole falls. A concrete rollout from a corner of S0 leaves φ_safe...
+    let policy = Policy::linear(Matrix::zeros(1, 4), Vector::zeros(1));
+    let cl = closed_loop(&bench, &policy, &VerifyOptions::default()).unwrap();
+    let states = cl.concrete_rollout(&[0.05, 0.1, 0.05, 0.05], bench.horizon);
+    assert!(states.iter().any(|s| !bench.safe.holds(s)));
+    // ...and verification, even with partitioning, does not call it verified.
+    let options = VerifyOptions {
+        max_parts: 8,
+        ..VerifyOptions::default()
+    };
+    let v = verify(&bench, &policy, &options).unwrap();
+    assert!(!v.verified);
+    assert!(v.loss > 0.0);
+    assert_eq!(v.parts.len(), 8);
+}
+
+/// A linear cart-pole with a tight safe box and no reach: the loss is positive and smooth.
+fn tight_benchmark(horizon: usize) -> Benchmark {
+    let text = Benchmark::resolve("cartpole-linear")
+        .unwrap()
+        .source_text
+        .replace("horizon = 200", &format!("horizon = {horizon}"))
+        .replace("reach = \"S0\"\n", "")
+        .replace(
+            "safe = \"-0.3 <= x <= 0.3 && -0.5 <= x_dot <= 0.5 && -0.3 <= theta <= 0.3 && -0.5 <= theta_dot <= 0.5\"",
+            "safe = \"-0.07 <= x <= 0.07 && -0.2 <= x_dot <= 0.2 && -0.06 <= theta <= 0.06 && -0.2 <= theta_dot <= 0.2\"",
+        );
+    Benchmark::parse(&text, "tight").unwrap()
+}
+
+fn loss_of(bench: &Benchmark, policy: &Policy, domain: PolicyDomain) -> f64 {
+    let options = VerifyOptions {
+        domain,
+        ..VerifyOptions::default()
+    };
+    let cl = closed_loop(bench, policy, &options).unwrap();
+    let r = cl.symbolic_rollout(&s0_box(bench), bench.horizon, None, false).unwrap();
+    rollout_loss(&r.boxes, bench.horizon, &bench.safe, None).total
+}
+
+/// Reverse-mode `∂L/∂θ` against central differences; returns the worst relative error.
+fn gradient_error(bench: &Benchmark, policy: &Policy, domain: PolicyDomain) -> f64 {
+    let options = VerifyOptions {
+        domain,
+        ..VerifyOptions::default()
+    };
+    let cl = closed_loop(bench, policy, &options).unwrap();
+    let g = rollout_loss_gradient(&cl, &s0_box(bench), bench.horizon, &bench.safe, None).unwrap();
+    assert!(g.loss.total > 0.0, "the test needs a positive loss");
+    let theta = policy.params();
+    let norm = g.theta.iter().map(|v| v * v).sum::<f64>().sqrt();
+    let mut worst: f64 = 0.0;
+    for i in 0..theta.len() {
+        let h = 1e-6 * (1.0 + theta[i].abs());
+        let mut p = policy.clone();
+        let mut t = theta.clone();
+        t[i] += h;
+        p.set_params(t.as_slice());
+        let up = loss_of(bench, &p, domain);
+        t[i] -= 2.0 * h;
+        p.set_params(t.as_slice());
+        let down = loss_of(bench, &p, domain);
+        let fd = (up - down) / (2.0 * h);
+        worst = worst.max((fd - g.theta[i]).abs() / norm.max(1e-12));
+    }
+    worst
+}
+
+#[test]
+fn gradient_matches_finite_differences_linear_policy_60_steps() {
+    let bench = tight_benchmark(60);
+    // A non-zero bias: with a symmetric box the upper and lower atoms tie (a kink).
+    let mut policy = lqr_cartpole_linear();
+    let mut theta = policy.params();
+    theta[4] = 0.3;
+    policy.set_params(theta.as_slice());
+    let err = gradient_error(&bench, &policy, PolicyDomain::DeepPoly);
+    assert!(err < 1e-5, "relative error {err}");
+}
+
+#[test]
+fn s0_radius_gradient_matches_finite_differences() {
+    let bench = tight_benchmark(50);
+    let policy = lqr_cartpole_linear();
+    let cl = closed_loop(&bench, &policy, &VerifyOptions::default()).unwrap();
+    let s0 = s0_box(&bench);
+    let g = rollout_loss_gradient(&cl, &s0, bench.horizon, &bench.safe, None).unwrap();
+    let loss = |b: &IntervalBox| {
+        let r = cl.symbolic_rollout(b, bench.horizon, None, false).unwrap();
+        rollout_loss(&r.boxes, bench.horizon, &bench.safe, None).total
+    };
+    let norm = g.s0_radius.iter().map(|v| v * v).sum::<f64>().sqrt();
+    for i in 0..4 {
+        let h = 1e-7;
+        let (mut p, mut m) = (s0.clone(), s0.clone());
+        p.lower[i] -= h;
+        p.upper[i] += h;
+        m.lower[i] += h;
+        m.upper[i] -= h;
+        let fd = (loss(&p) - loss(&m)) / (2.0 * h);
+        assert!((fd - g.s0_radius[i]).abs() < 1e-5 * norm, "dim {i}: {fd} vs {}", g.s0_radius[i]);
+    }
+}
+
+#[test]
+fn certificate_round_trips_and_is_confirmed() {
+    let bench = Benchmark::resolve("cartpole-linear").unwrap();
+    let policy = lqr_cartpole_linear();
+    let options = VerifyOptions::default();
+    let v = verify(&bench, &policy, &options).unwrap();
+    let cert = certificate::Certificate::new(&bench, &policy, &options, &v);
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("cert.json");
+    cert.save(&path).unwrap();
+    let loaded = certificate::Certificate::load(&path).unwrap();
+    assert_eq!(loaded, cert);
+    let report = loaded.check().unwrap();
+    assert!(report.inductive);
+    assert_eq!(Some(report.max_k), v.max_k());
+}
+
+#[test]
+fn tampered_certificates_are_refuted() {
+    let bench = Benchmark::resolve("cartpole-linear").unwrap();
+    let policy = lqr_cartpole_linear();
+    let options = VerifyOptions::default();
+    let v = verify(&bench, &policy, &options).unwrap();
+    let cert = certificate::Certificate::new(&bench, &policy, &options, &v);
+
+    // A weaker policy with the old claim.
+    let mut bad = cert.clone();
+    let mut weak = policy.clone();
+    weak.set_params(&[0.0, 0.0, 0.0, 0.0, 0.0]);
+    bad.policy = serde_json::from_str(&weak.to_json_string()).unwrap();
+    assert!(bad.check().is_err());
+
+    // A part removed: S0 is no longer covered.
+    let mut bad = cert.clone();
+    let half = s0_box(&bench).bisect(0).0;
+    bad.parts[0].s0 = certificate::BoxRecord {
+        lower: half.lower.iter().copied().collect(),
+        upper: half.upper.iter().copied().collect(),
+    };
+    let reasons = bad.check().unwrap_err();
+    assert!(reasons.iter().any(|r| r.contains("covering S0")), "{reasons:?}");
+
+    // A shrunk recorded box.
+    let mut bad = cert.clone();
+    bad.parts[0].boxes[10].upper[0] -= 1e-3;
+    let reasons = bad.check().unwrap_err();
+    assert!(reasons.iter().any(|r| r.contains("step 10")), "{reasons:?}");
+
+    // A changed benchmark text.
+    let mut bad = cert;
+    bad.benchmark.text = bad.benchmark.text.replace("horizon = 200", "horizon = 180");
+    assert!(bad.check().is_err());
+}
+
+#[test]
+fn bisection_partitions_cover_their_box_exactly() {
+    let b = IntervalBox {
+        lower: Vector::from_vec(vec![0.0, 0.0]),
+        upper: Vector::from_vec(vec![1.0, 1.0]),
+    };
+    let (l, r) = b.bisect(0);
+    let (rl, rr) = r.bisect(1);
+    assert!(certificate::covers(&b, &[l.clone(), rl.clone(), rr.clone()]));
+    assert!(!certificate::covers(&b, &[l.clone(), rl.clone()]));
+    assert!(!certificate::covers(&b, &[l, rl.clone(), rl]));
+}
+
