@@ -187,10 +187,9 @@ pub fn assert_shared_containment_dd(out: &Zonotope, m: usize, eps: &[f64], y: &[
             .sum::<f64>()
             + out.rounding[i];
         assert!(
-            dev <= new_r * (1.0 + 1e-12),
+            dev <= new_r * (1.0 + 1e-14),
             "{what}: row {i}: deviation {dev:e} exceeds new-symbol radius {new_r:e}"
         );
-        let b = out.concretize();
         assert!(
             b.lower[i] <= yi && yi <= b.upper[i],
             "{what}: row {i}: {yi} outside concretization"
