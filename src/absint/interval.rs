@@ -232,7 +232,10 @@ impl IntervalBox {
             });
         }
         for i in 0..lower.len() {
-            if !(lower[i] <= upper[i]) {
+            if lower[i]
+                .partial_cmp(&upper[i])
+                .is_none_or(|o| o == std::cmp::Ordering::Greater)
+            {
                 return Err(AbsintError::EmptyBox {
                     dim: i,
                     lo: lower[i],

@@ -20,6 +20,9 @@
 //! [`FormAdjoint`] is center + coefficients). Rounding terms are for soundness only; they carry no
 //! adjoint.
 
+// Index loops over rows and columns read like the formulas they implement.
+#![allow(clippy::needless_range_loop)]
+
 pub mod affine_form;
 pub mod deeppoly;
 pub mod deepz;

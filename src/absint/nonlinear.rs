@@ -144,7 +144,7 @@ impl UnaryOp {
         let mut n = 2;
         let (lambda, d_lambda) = match self {
             UnaryOp::Sin | UnaryOp::Cos => {
-                if !(x_abs < 1e6) || u - l > 64.0 * PI {
+                if x_abs.is_nan() || x_abs >= 1e6 || u - l > 64.0 * PI {
                     return Ok(trivial_periodic_bound());
                 }
                 let (m, h) = (0.5 * (l + u), 0.5 * (u - l));

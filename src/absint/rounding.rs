@@ -20,7 +20,7 @@
 pub const UNIT_ROUNDOFF: f64 = f64::EPSILON / 2.0;
 
 /// Smallest positive subnormal f64 (`2^-1074`), the absolute error unit below the normal range.
-pub const ETA: f64 = 4.940_656_458_412_465_4e-324;
+pub const ETA: f64 = f64::from_bits(1);
 
 /// How many ulps a libm value is widened by before it bounds a set.
 pub const LIBM_ULPS: u32 = 2;
