@@ -6,7 +6,10 @@
 //! affine map; `Mlp` goes through DeepPoly (default) or DeepZ from `absint`. The policy's own
 //! `action_clip` is applied abstractly as well, with the clip enclosure.
 
-use crate::absint::{AbsintError, ElementwiseSaved, UnaryOp, Zonotope, ZonotopeAdjoint};
+use crate::absint::{
+    deeppoly, deepz, AbsintError, DeepPolySaved, DeepZSaved, ElementwiseSaved, LayerAdjoint,
+    UnaryOp, Zonotope, ZonotopeAdjoint,
+};
 use crate::linalg::{Matrix, Vector};
 
 use super::{Policy, PolicyKind};
@@ -35,6 +38,8 @@ impl PolicyDomain {
 pub enum PolicySaved {
     /// `K z + k`; the unclipped action and the clip's enclosures when the clip was active.
     Linear(Option<(Zonotope, ElementwiseSaved)>),
+    DeepPoly(DeepPolySaved),
+    DeepZ(DeepZSaved),
     /// A policy with no state dependence and no parameters (`Zero`).
     Constant,
 }
@@ -64,7 +69,16 @@ impl Policy {
                     None => Ok((a, PolicySaved::Linear(None))),
                 }
             }
-            PolicyKind::Mlp { .. } => Err(AbsintError::DimensionMismatch { what: "TEMP mlp", expected: 0, found: 0 }),
+            PolicyKind::Mlp { layers } => match domain {
+                PolicyDomain::DeepPoly => {
+                    let (a, s) = deeppoly(layers, state, self.action_clip.as_ref())?;
+                    Ok((a, PolicySaved::DeepPoly(s)))
+                }
+                PolicyDomain::DeepZ => {
+                    let (a, s) = deepz(layers, state, self.action_clip.as_ref())?;
+                    Ok((a, PolicySaved::DeepZ(s)))
+                }
+            },
             PolicyKind::Zero => Ok((
                 Zonotope::new(
                     Vector::zeros(self.act_dim),
@@ -131,6 +145,31 @@ impl Policy {
                 for b in b_adj.iter() {
                     theta_adj[k] += b;
                     k += 1;
+                }
+            }
+            (PolicyKind::Mlp { layers }, PolicySaved::DeepPoly(_) | PolicySaved::DeepZ(_)) => {
+                let mut layer_adj = LayerAdjoint::zeros_like(layers);
+                match saved {
+                    PolicySaved::DeepPoly(s) => {
+                        s.backward(layers, state, action_adj, Some(state_adj), &mut layer_adj)
+                    }
+                    PolicySaved::DeepZ(s) => {
+                        s.backward(layers, state, action_adj, Some(state_adj), &mut layer_adj)
+                    }
+                    _ => {}
+                }
+                let mut k = 0;
+                for la in &layer_adj {
+                    for i in 0..la.weight.nrows() {
+                        for j in 0..la.weight.ncols() {
+                            theta_adj[k] += la.weight[(i, j)];
+                            k += 1;
+                        }
+                    }
+                    for b in la.bias.iter() {
+                        theta_adj[k] += b;
+                        k += 1;
+                    }
                 }
             }
             _ => {}

@@ -278,3 +278,48 @@ fn bisection_partitions_cover_their_box_exactly() {
     assert!(!certificate::covers(&b, &[l, rl.clone(), rl]));
 }
 
+
+#[test]
+fn concrete_rollouts_stay_in_the_boxes_linear_system_mlp_policy() {
+    let mut bench = Benchmark::resolve("cartpole-linear").unwrap();
+    bench.horizon = 60;
+    for domain in [PolicyDomain::DeepPoly, PolicyDomain::DeepZ] {
+        assert_eq!(assert_rollouts_inside_boxes(&bench, &mlp_policy(1, 0.5), domain), 60);
+    }
+}
+
+#[test]
+fn concrete_rollouts_stay_in_the_boxes_nonlinear_system_mlp_policy() {
+    let mut bench = Benchmark::resolve("cartpole").unwrap();
+    bench.horizon = 40;
+    for domain in [PolicyDomain::DeepPoly, PolicyDomain::DeepZ] {
+        assert_eq!(assert_rollouts_inside_boxes(&bench, &mlp_policy(2, 0.5), domain), 40);
+    }
+}
+
+#[test]
+fn gradient_matches_finite_differences_mlp_policy_60_steps() {
+    let bench = tight_benchmark(60);
+    for domain in [PolicyDomain::DeepPoly, PolicyDomain::DeepZ] {
+        let err = gradient_error(&bench, &mlp_policy(3, 0.3), domain);
+        assert!(err < 1e-5, "{domain:?}: relative error {err}");
+    }
+}
+
+#[test]
+fn gradient_matches_finite_differences_nonlinear_system_linear_policy() {
+    let mut bench = Benchmark::resolve("cartpole").unwrap();
+    bench.horizon = 50;
+    bench.reach = None;
+    bench.safe = crate::spec::parse_property(
+        "-0.06 <= x <= 0.06 && -0.055 <= theta <= 0.055",
+        &bench.variables,
+    )
+    .unwrap();
+    let mut policy = lqr_cartpole_gym();
+    let mut theta = policy.params();
+    theta[4] = 0.2;
+    policy.set_params(theta.as_slice());
+    let err = gradient_error(&bench, &policy, PolicyDomain::DeepPoly);
+    assert!(err < 1e-5, "relative error {err}");
+}
