@@ -7,3 +7,4 @@ pub mod dynamics;
 pub mod benchmark;
 pub mod grad;
 pub mod verify;
+pub mod cli;

@@ -1,0 +1,165 @@
+//! `marvel bench verify`: the speed of one symbolic rollout with its loss, and of the same with
+//! the reverse-mode gradient, on the linearized cart-pole (4 states, T = 200), with a linear
+//! policy and with a 2×(4×4) tanh MLP (DeepPoly and DeepZ). Run it from a release build; it
+//! uses one core.
+//!
+//! Each configuration reports, measured in the same run:
+//! * **baseline**: the concrete closed-loop rollout of the same policy for T steps from the center
+//!   of S0 (what one simulated episode costs);
+//! * **rollout + loss**: the symbolic rollout (zonotopes, policy abstraction, concretization of
+//!   every step) and the loss of Def. 4.8;
+//! * **rollout + loss + gradient**: the same, taped, plus the backward sweep to ∂L/∂θ and ∂L/∂S0.
+//!
+//! and the ratios gradient/rollout (reverse mode: the goal is < 5) and rollout/baseline. Every
+//! time is the best of `--rounds` rounds (filters out other processes on a shared machine).
+//! The policies are chosen so that the rollout runs the full 200 steps with a positive loss (a
+//! zero loss would skip the backward sweep).
+
+use std::hint::black_box;
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context};
+
+use crate::benchmark::Benchmark;
+use crate::grad::rollout_loss_gradient;
+use crate::linalg::{Matrix, Vector};
+use crate::policy::{Activation, Layer, Policy, PolicyDomain};
+use crate::verify::{closed_loop, rollout_loss, s0_box, VerifyOptions};
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Repetitions of each measurement; the best counts.
+    #[arg(long, default_value_t = 5)]
+    pub rounds: usize,
+    /// Minimum duration of one round, in milliseconds.
+    #[arg(long, default_value_t = 200)]
+    pub round_ms: u64,
+}
+
+/// LQR gain of the Euler cart-pole with Q = I, R = 1: stabilizing, but its box does not return
+/// into S0 within 200 steps, so the rollout runs the whole horizon with a positive loss.
+const GAIN: [f64; 4] = [0.953, 2.215, -31.255, -8.018];
+
+fn linear_policy() -> Policy {
+    Policy::linear(Matrix::from_row_slice(1, 4, &GAIN), Vector::zeros(1))
+}
+
+/// A 2×(4×4) tanh MLP that acts like the linear gain near the origin:
+/// `a = 10 K tanh(tanh(0.1 s))`.
+fn mlp_policy() -> Policy {
+    Policy::mlp(vec![
+        Layer {
+            weight: Matrix::identity(4, 4) * 0.1,
+            bias: Vector::zeros(4),
+            activation: Activation::Tanh,
+        },
+        Layer {
+            weight: Matrix::identity(4, 4),
+            bias: Vector::zeros(4),
+            activation: Activation::Tanh,
+        },
+        Layer {
+            weight: Matrix::from_row_slice(1, 4, &GAIN) * 10.0,
+            bias: Vector::zeros(1),
+            activation: Activation::Linear,
+        },
+    ])
+}
+
+/// Best time per call of `f` over `rounds` rounds of at least `round` each.
+fn time_per_call(rounds: usize, round: Duration, mut f: impl FnMut()) -> Duration {
+    f();
+    let mut best = Duration::MAX;
+    for _ in 0..rounds.max(1) {
+        let start = Instant::now();
+        let mut calls = 0u32;
+        while start.elapsed() < round {
+            f();
+            calls += 1;
+        }
+        best = best.min(start.elapsed() / calls.max(1));
+    }
+    best
+}
+
+fn micros(d: Duration) -> f64 {
+    d.as_secs_f64() * 1e6
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    if cfg!(debug_assertions) {
+        println!("warning: debug build; run `cargo run --release -- bench verify` for real numbers");
+    }
+    let bench = Benchmark::resolve("cartpole-linear")?;
+    let s0 = s0_box(&bench);
+    let round = Duration::from_millis(args.round_ms);
+    let center: Vec<f64> = s0.center().iter().copied().collect();
+    println!(
+        "marvel bench verify: {} (4 states, T = {}), one core, best of {} rounds",
+        bench.name, bench.horizon, args.rounds
+    );
+    println!(
+        "{:<22} {:>12} {:>14} {:>18} {:>10} {:>12} {:>8}",
+        "policy", "baseline µs", "rollout µs", "rollout+grad µs", "grad/roll", "roll/base", "goal"
+    );
+    let configs = [
+        ("linear", linear_policy(), PolicyDomain::DeepPoly, 50.0),
+        ("mlp 2x(4x4) deeppoly", mlp_policy(), PolicyDomain::DeepPoly, 2000.0),
+        ("mlp 2x(4x4) deepz", mlp_policy(), PolicyDomain::DeepZ, 2000.0),
+    ];
+    for (name, policy, domain, goal_us) in configs {
+        let options = VerifyOptions {
+            domain,
+            ..VerifyOptions::default()
+        };
+        let cl = closed_loop(&bench, &policy, &options)?;
+        let probe = rollout_loss_gradient(&cl, &s0, bench.horizon, &bench.safe, bench.reach.as_ref())
+            .with_context(|| format!("{name}: symbolic rollout failed"))?;
+        if probe.loss.total <= 0.0 || probe.boxes.len() != bench.horizon + 1 {
+            bail!(
+                "{name}: the benchmark policy must run all {} steps with a positive loss",
+                bench.horizon
+            );
+        }
+        let baseline = time_per_call(args.rounds, round, || {
+            black_box(cl.concrete_rollout(black_box(&center), bench.horizon));
+        });
+        let mut failed = false;
+        let rollout = time_per_call(args.rounds, round, || {
+            match cl.symbolic_rollout(&s0, bench.horizon, bench.reach.as_ref(), false) {
+                Ok(r) => {
+                    black_box(rollout_loss(&r.boxes, bench.horizon, &bench.safe, bench.reach.as_ref()));
+                }
+                Err(_) => failed = true,
+            }
+        });
+        let gradient = time_per_call(args.rounds, round, || {
+            match rollout_loss_gradient(&cl, &s0, bench.horizon, &bench.safe, bench.reach.as_ref()) {
+                Ok(g) => {
+                    black_box(g);
+                }
+                Err(_) => failed = true,
+            }
+        });
+        if failed {
+            bail!("{name}: a symbolic rollout failed during the measurement");
+        }
+        let (b, r, g) = (micros(baseline), micros(rollout), micros(gradient));
+        let verdict = if g < goal_us { "met" } else { "missed" };
+        println!(
+            "{:<22} {:>12.2} {:>14.1} {:>18.1} {:>10.2} {:>12.1} {:>8}",
+            name,
+            b,
+            r,
+            g,
+            g / r,
+            r / b,
+            format!("{verdict} (<{goal_us} µs)")
+        );
+    }
+    println!(
+        "reference (issue 3, PyTorch autodiff): linear 6.9 ms forward / 34.6 ms with gradient; \
+         MLP DeepZ 33.7 ms / 177 ms"
+    );
+    Ok(())
+}
