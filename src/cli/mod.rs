@@ -2,9 +2,12 @@
 //! binary only parses and dispatches.
 
 pub mod bench;
+pub mod bench_verify;
+pub mod check_certificate;
 pub mod render;
 pub mod rollout;
 pub mod tasks;
+pub mod verify;
 
 use std::path::Path;
 
