@@ -25,6 +25,10 @@ enum Command {
     Verify(cli::verify::Args),
     /// Recompute a verification certificate from itself and confirm or refute it.
     CheckCertificate(cli::check_certificate::Args),
+    /// Train a verified policy (Marvel) or the NPG baseline into a run directory.
+    Train(cli::train::Args),
+    /// List the embedded benchmark files.
+    Benchmarks(cli::benchmarks::Args),
     /// Benchmarks (speed ratios measured in the same run).
     Bench(cli::bench::Args),
 }
@@ -37,6 +41,8 @@ fn main() -> ExitCode {
         Command::Render(a) => cli::render::run(a),
         Command::Verify(a) => cli::verify::run(a),
         Command::CheckCertificate(a) => cli::check_certificate::run(a),
+        Command::Train(a) => cli::train::run(a),
+        Command::Benchmarks(a) => cli::benchmarks::run(a),
         Command::Bench(a) => cli::bench::run(a),
     };
     match result {

@@ -2,11 +2,13 @@
 //! binary only parses and dispatches.
 
 pub mod bench;
+pub mod benchmarks;
 pub mod bench_verify;
 pub mod check_certificate;
 pub mod render;
 pub mod rollout;
 pub mod tasks;
+pub mod train;
 pub mod verify;
 
 use std::path::Path;

@@ -1,9 +1,13 @@
-//! Learning policies on known dynamics: the NPG baseline, Marvel's CEGIS loop (paper Sec. 4.1.3)
+//! Learning policies on known dynamics: the NPG baseline, Marvel's CEGIS loop (paper Sec. 4.1.3),
 //! and the run directory both write to.
 
+pub mod cegis;
 pub mod native_env;
 pub mod npg;
+pub mod plot;
 pub mod policy_init;
+pub mod run_dir;
+pub mod train;
 pub mod training;
 
 pub use native_env::{BenchmarkEnv, Episode};

@@ -1,0 +1,47 @@
+//! `marvel benchmarks`: the embedded benchmark files with their dimensions, horizon, policy
+//! shape and description. Any of the names (or a path to a TOML file) is a `BENCH` argument.
+
+use crate::benchmark::{Benchmark, EMBEDDED};
+use crate::learn::{PolicyShape, TrainingSpec};
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Print this benchmark's file text instead of the list.
+    pub show: Option<String>,
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    if let Some(name) = args.show {
+        print!("{}", Benchmark::resolve(&name)?.source_text);
+        return Ok(());
+    }
+    println!("{:<16} {:>4} {:>4} {:>4}  {:<8} {:<10} description", "name", "dim", "act", "T", "policy", "reach");
+    for (name, _) in EMBEDDED {
+        let b = Benchmark::resolve(name)?;
+        let policy = match TrainingSpec::of(&b)?.policy {
+            PolicyShape::Linear => "linear".to_string(),
+            PolicyShape::Mlp { hidden } => format!(
+                "mlp {}",
+                hidden.iter().map(|h| h.to_string()).collect::<Vec<_>>().join("x")
+            ),
+        };
+        let reach = if b.reach_is_s0() {
+            "S0 (ind.)"
+        } else if b.reach.is_some() {
+            "reach"
+        } else {
+            "-"
+        };
+        println!(
+            "{:<16} {:>4} {:>4} {:>4}  {:<8} {:<10} {}",
+            name,
+            b.state_dim(),
+            b.action_dim(),
+            b.horizon,
+            policy,
+            reach,
+            b.description
+        );
+    }
+    Ok(())
+}

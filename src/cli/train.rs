@@ -1,0 +1,183 @@
+//! `marvel train [BENCH] [--method marvel|npg] [--seed S] [--iters N] --out RUN_DIR` and
+//! `marvel train --resume RUN_DIR [--iters N]`: train a policy in a run directory (layout in
+//! `learn::run_dir`). Without BENCH it trains the embedded default, CartPole. Ctrl-C stops after
+//! the current iteration and leaves a directory `--resume` continues from.
+
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, OnceLock};
+
+use anyhow::bail;
+use indicatif::{ProgressBar, ProgressStyle};
+
+use crate::benchmark::Benchmark;
+use crate::learn::cegis::Gradient;
+use crate::learn::run_dir::{Method, RunDir, Summary};
+use crate::learn::train::{run as run_training, start, Outcome, TrainSettings};
+use crate::policy::PolicyDomain;
+
+/// The benchmark `marvel train` trains when none is named.
+pub const DEFAULT_BENCHMARK: &str = "cartpole";
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum GradientArg {
+    /// Reverse mode through the abstract transformers.
+    WhiteBox,
+    /// Two-sided random search (Sec. 4.1.3).
+    BlackBox,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum DomainArg {
+    Deeppoly,
+    Deepz,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Benchmark file (TOML) or embedded benchmark name (see `marvel benchmarks`); default
+    /// cartpole.
+    pub bench: Option<String>,
+    /// Marvel's CEGIS loop or the NPG baseline.
+    #[arg(long, value_enum, default_value_t = Method::Marvel)]
+    pub method: Method,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Iteration budget (with --resume: the new budget).
+    #[arg(long)]
+    pub iters: Option<usize>,
+    /// The run directory to create.
+    #[arg(long, required_unless_present = "resume")]
+    pub out: Option<PathBuf>,
+    /// Continue the run in this directory.
+    #[arg(long, conflicts_with_all = ["bench", "out"])]
+    pub resume: Option<PathBuf>,
+    /// How Marvel gets the gradient of the abstract loss.
+    #[arg(long, value_enum, default_value_t = GradientArg::WhiteBox)]
+    pub gradient: GradientArg,
+    /// Random-search directions per iteration (black-box gradient).
+    #[arg(long, default_value_t = 8)]
+    pub directions: usize,
+    /// Random-search perturbation scale ν (black-box gradient).
+    #[arg(long, default_value_t = 0.01)]
+    pub nu: f64,
+    /// Adam learning rate (default: the benchmark's `training.learning_rate`).
+    #[arg(long)]
+    pub learning_rate: Option<f64>,
+    /// Cap on the number of parts of S0 (default: the benchmark's `training.max_parts`).
+    #[arg(long)]
+    pub max_parts: Option<usize>,
+    /// Iterations without 1 % improvement before the partition is refined.
+    #[arg(long, default_value_t = 10)]
+    pub patience: usize,
+    /// Make every K-th Marvel iteration an NPG reward step.
+    #[arg(long)]
+    pub npg_every: Option<usize>,
+    /// Abstract domain for MLP policies.
+    #[arg(long, value_enum, default_value_t = DomainArg::Deeppoly)]
+    pub domain: DomainArg,
+    /// Hide the progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// The Ctrl-C flag, installed once per process.
+pub fn interrupt_flag() -> Arc<AtomicBool> {
+    static FLAG: OnceLock<Arc<AtomicBool>> = OnceLock::new();
+    FLAG.get_or_init(|| {
+        let flag = Arc::new(AtomicBool::new(false));
+        let f = flag.clone();
+        // Without a handler (e.g. one is already installed) Ctrl-C kills the process, which the
+        // atomic writes also survive.
+        let _ = ctrlc::set_handler(move || f.store(true, Ordering::SeqCst));
+        flag
+    })
+    .clone()
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let (dir, iters) = match (&args.resume, &args.out) {
+        (Some(dir), _) => (RunDir::open(dir)?, args.iters),
+        (None, Some(out)) => {
+            let name = args.bench.as_deref().unwrap_or(DEFAULT_BENCHMARK);
+            let bench = Benchmark::resolve(name)?;
+            if args.directions == 0 || !(args.nu > 0.0) {
+                bail!("--directions must be at least 1 and --nu positive");
+            }
+            let mut s = TrainSettings::new(args.method, args.seed, args.iters.unwrap_or(2000));
+            s.gradient = match args.gradient {
+                GradientArg::WhiteBox => Gradient::WhiteBox,
+                GradientArg::BlackBox => Gradient::BlackBox {
+                    directions: args.directions,
+                    nu: args.nu,
+                },
+            };
+            s.learning_rate = args.learning_rate;
+            s.max_parts = args.max_parts;
+            s.patience = args.patience;
+            s.npg_every = args.npg_every;
+            s.domain = match args.domain {
+                DomainArg::Deeppoly => PolicyDomain::DeepPoly,
+                DomainArg::Deepz => PolicyDomain::DeepZ,
+            };
+            (start(&bench, &s, out)?, None)
+        }
+        (None, None) => bail!("give --out RUN_DIR for a new run or --resume RUN_DIR"),
+    };
+    let stop = interrupt_flag();
+    let bar = if args.quiet { ProgressBar::hidden() } else { ProgressBar::new_spinner() };
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} {prefix} iteration {pos} {msg} [{elapsed}]")
+            .unwrap_or_else(|_| ProgressStyle::default_spinner()),
+    );
+    bar.set_prefix(dir.root.display().to_string());
+    let (outcome, state) = run_training(&dir, iters, &stop, &mut |row| {
+        bar.set_position(row.iteration as u64 + 1);
+        bar.set_message(format!("loss {:.4e} parts {} reward {:.2}", row.abstract_loss, row.parts, row.reward));
+    })?;
+    bar.finish_and_clear();
+    match outcome {
+        Outcome::Interrupted => {
+            println!(
+                "interrupted after {} iterations; continue with: marvel train --resume {}",
+                state.iteration,
+                dir.root.display()
+            );
+            return Ok(());
+        }
+        Outcome::Verified | Outcome::BudgetUsed => {}
+    }
+    let summary: Summary = dir.read_json("summary.json")?;
+    print_summary(&summary, &dir);
+    Ok(())
+}
+
+fn print_summary(s: &Summary, dir: &RunDir) {
+    if s.verified {
+        println!(
+            "{} ({}, seed {}): VERIFIED after {} iterations, {} parts, K = {}, {:.2} s; certificate {} ({}); sampling check: {} violations in {} rollouts",
+            s.benchmark,
+            s.method.name(),
+            s.seed,
+            s.iterations,
+            s.parts,
+            s.k.map_or("-".to_string(), |k| k.to_string()),
+            s.seconds,
+            dir.path("certificate.json").display(),
+            if s.certificate_confirmed { "re-checked: confirmed" } else { "re-check FAILED" },
+            s.sample_violations,
+            s.sampled
+        );
+    } else {
+        println!(
+            "{} ({}, seed {}): not verified after {} iterations; best abstract loss {:.4}, reward {:.2}, {:.2} s",
+            s.benchmark,
+            s.method.name(),
+            s.seed,
+            s.iterations,
+            s.best_abstract_loss,
+            s.final_reward,
+            s.seconds
+        );
+    }
+}
