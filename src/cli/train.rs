@@ -70,6 +70,9 @@ pub struct Args {
     /// Iterations without 1 % improvement before the partition is refined.
     #[arg(long, default_value_t = 10)]
     pub patience: usize,
+    /// Tightening δ of the training specification (default: the benchmark's `training.margin`).
+    #[arg(long)]
+    pub margin: Option<f64>,
     /// Make every K-th Marvel iteration an NPG reward step.
     #[arg(long)]
     pub npg_every: Option<usize>,
@@ -116,6 +119,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             s.max_parts = args.max_parts;
             s.patience = args.patience;
             s.npg_every = args.npg_every;
+            s.margin = args.margin;
             s.domain = match args.domain {
                 DomainArg::Deeppoly => PolicyDomain::DeepPoly,
                 DomainArg::Deepz => PolicyDomain::DeepZ,

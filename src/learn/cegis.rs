@@ -14,7 +14,12 @@
 //!    `max_parts` parts. A part whose abstraction fails (e.g. an unboundable division) is split
 //!    at once.
 //!
-//! Choices the paper leaves open: the step is Adam (β = 0.9, 0.999) rather than plain
+//! Choices the paper leaves open: the gradient is taken on the loss of a *tightened*
+//! specification (every atom `a·s ≤ b` of φ_safe and φ_reach becomes `a·s ≤ b − δ Σ_i |a_i| w_i`,
+//! with `w` the half-widths of S0 and δ = `margin`), while the verdict uses the true one. With
+//! the hinge loss of Def. 4.5 a box that just touches the boundary has zero gradient and is pushed
+//! back out by the other parts; the margin makes the optimiser leave room, which removes that
+//! oscillation at the end of training. The step is Adam (β = 0.9, 0.999) rather than plain
 //! `θ − η∇L`, because the rollout loss spans orders of magnitude between the first iterations
 //! (boxes far outside φ_safe) and the last (a few boxes just outside), and a fixed η is either
 //! too slow at the end or divergent at the start. Optionally every `npg_every`-th iteration is an
@@ -31,6 +36,7 @@ use crate::benchmark::Benchmark;
 use crate::grad::{random_search_gradient, rollout_loss_gradient};
 use crate::linalg::Vector;
 use crate::policy::Policy;
+use crate::spec::{Atom, Property};
 use crate::verify::loss::rollout_loss;
 use crate::verify::partition::split_dimension;
 use crate::verify::{closed_loop, PartResult, VerifyError, VerifyOptions};
@@ -54,6 +60,37 @@ pub struct CegisConfig {
     pub patience: usize,
     /// Every `npg_every`-th iteration is an NPG reward step (`None`: never).
     pub npg_every: Option<usize>,
+    /// δ of the tightened training specification (0: train on the true one).
+    pub margin: f64,
+}
+
+/// `property` with every atom `a·s ≤ b` tightened to `a·s ≤ b − δ Σ_i |a_i| w_i`.
+pub fn tighten(property: &Property, delta: f64, widths: &[f64]) -> Property {
+    match property {
+        Property::True => Property::True,
+        Property::Atom(a) => {
+            let scale: f64 = a.coeffs.iter().zip(widths).map(|(c, w)| c.abs() * w).sum();
+            Property::Atom(Atom {
+                coeffs: a.coeffs.clone(),
+                bound: a.bound - delta * scale,
+            })
+        }
+        Property::And(ps) => Property::And(ps.iter().map(|p| tighten(p, delta, widths)).collect()),
+        Property::Or(ps) => Property::Or(ps.iter().map(|p| tighten(p, delta, widths)).collect()),
+    }
+}
+
+/// The benchmark the gradient is taken on: φ_safe and φ_reach tightened by `delta` (see the
+/// module docs).
+pub fn training_benchmark(benchmark: &Benchmark, delta: f64) -> Benchmark {
+    if delta <= 0.0 {
+        return benchmark.clone();
+    }
+    let widths: Vec<f64> = benchmark.s0.0.iter().zip(&benchmark.s0.1).map(|(l, h)| 0.5 * (h - l)).collect();
+    let mut b = benchmark.clone();
+    b.safe = tighten(&benchmark.safe, delta, &widths);
+    b.reach = benchmark.reach.as_ref().map(|r| tighten(r, delta, &widths));
+    b
 }
 
 /// The learner's state between iterations (what `--resume` restores; θ lives in the policy).
@@ -75,7 +112,7 @@ impl CegisState {
             adam_v: vec![0.0; num_params],
             adam_t: 0,
             parts: vec![benchmark.s0.clone()],
-            best_loss: f64::INFINITY,
+            best_loss: f64::MAX,
             stall: 0,
         }
     }
@@ -94,7 +131,10 @@ impl CegisState {
 /// One part's evaluation.
 #[derive(Debug, Clone)]
 pub struct PartEval {
+    /// The part's evaluation against the true specification.
     pub result: PartResult,
+    /// The loss against the training specification (+∞ on failure).
+    pub train_loss: f64,
     /// `∂L/∂θ` (zero in black-box mode and on failure).
     pub theta_grad: Vec<f64>,
     pub radius_grad: Vec<f64>,
@@ -104,15 +144,21 @@ pub struct PartEval {
 #[derive(Debug, Clone)]
 pub struct Evaluation {
     pub parts: Vec<PartEval>,
-    /// `1/N Σ_i L_i` (+∞ if a part failed).
+    /// `1/N Σ_i L_i` against the true specification (+∞ if a part failed).
     pub loss: f64,
+    /// The same against the training specification.
+    pub train_loss: f64,
     /// Every part has loss 0 and S0 ⊆ φ_safe.
     pub verified: bool,
 }
 
-/// Evaluates `policy` on every part; with `with_gradient` also `∂L/∂θ` and `∂L/∂r`.
+/// Evaluates `policy` on every part: the symbolic rollout runs against `train` (the same
+/// dynamics, the training specification), and the true loss of `benchmark` is read from the same
+/// boxes (φ_reach of `train` implies that of `benchmark`, so the true `T'` is among them). With
+/// `with_gradient` also `∂L/∂θ` and `∂L/∂r` of the training loss.
 pub fn evaluate(
     benchmark: &Benchmark,
+    train: &Benchmark,
     policy: &Policy,
     parts: &[IntervalBox],
     options: &VerifyOptions,
@@ -130,34 +176,27 @@ pub fn evaluate(
                     boxes: Vec::new(),
                     failure: Some(e.to_string()),
                 },
+                train_loss: f64::INFINITY,
                 theta_grad: vec![0.0; p],
                 radius_grad: vec![0.0; part.dims()],
             };
             if with_gradient {
-                match rollout_loss_gradient(&cl, part, benchmark.horizon, &benchmark.safe, benchmark.reach.as_ref()) {
+                match rollout_loss_gradient(&cl, part, train.horizon, &train.safe, train.reach.as_ref()) {
                     Ok(g) => PartEval {
-                        result: PartResult {
-                            s0: part.clone(),
-                            loss: Some(g.loss),
-                            boxes: g.boxes,
-                            failure: None,
-                        },
+                        result: true_result(benchmark, part, g.boxes),
+                        train_loss: g.loss.total,
                         theta_grad: g.theta,
                         radius_grad: g.s0_radius,
                     },
                     Err(e) => failed(e),
                 }
             } else {
-                match cl.symbolic_rollout(part, benchmark.horizon, benchmark.reach.as_ref(), false) {
+                match cl.symbolic_rollout(part, train.horizon, train.reach.as_ref(), false) {
                     Ok(r) => {
-                        let loss = rollout_loss(&r.boxes, benchmark.horizon, &benchmark.safe, benchmark.reach.as_ref());
+                        let train_loss = rollout_loss(&r.boxes, train.horizon, &train.safe, train.reach.as_ref()).total;
                         PartEval {
-                            result: PartResult {
-                                s0: part.clone(),
-                                loss: Some(loss),
-                                boxes: r.boxes,
-                                failure: None,
-                            },
+                            result: true_result(benchmark, part, r.boxes),
+                            train_loss,
                             theta_grad: vec![0.0; p],
                             radius_grad: vec![0.0; part.dims()],
                         }
@@ -172,18 +211,37 @@ pub fn evaluate(
     } else {
         evals.iter().map(|e| e.result.loss_value()).sum::<f64>() / evals.len() as f64
     };
+    let train_loss = if evals.is_empty() {
+        f64::INFINITY
+    } else {
+        evals.iter().map(|e| e.train_loss).sum::<f64>() / evals.len() as f64
+    };
     let s0_safe = benchmark.safe.box_loss(&benchmark.s0.0, &benchmark.s0.1) == 0.0;
     let verified = s0_safe && !evals.is_empty() && evals.iter().all(|e| e.result.verified());
     Ok(Evaluation {
         parts: evals,
         loss,
+        train_loss,
         verified,
     })
 }
 
-/// The mean partition loss of `policy` (the black-box objective); +∞ when a part fails.
-fn partition_loss(benchmark: &Benchmark, policy: &Policy, parts: &[IntervalBox], options: &VerifyOptions) -> f64 {
-    evaluate(benchmark, policy, parts, options, false).map_or(f64::INFINITY, |e| e.loss)
+/// A part's result against the true specification, from boxes that may run past its `T'`.
+fn true_result(benchmark: &Benchmark, part: &IntervalBox, mut boxes: Vec<IntervalBox>) -> PartResult {
+    let loss = rollout_loss(&boxes, benchmark.horizon, &benchmark.safe, benchmark.reach.as_ref());
+    boxes.truncate(loss.t_prime + 1);
+    PartResult {
+        s0: part.clone(),
+        loss: Some(loss),
+        boxes,
+        failure: None,
+    }
+}
+
+/// The mean training loss of `policy` over `parts` (the black-box objective); +∞ when a part
+/// fails.
+fn partition_loss(benchmark: &Benchmark, train: &Benchmark, policy: &Policy, parts: &[IntervalBox], options: &VerifyOptions) -> f64 {
+    evaluate(benchmark, train, policy, parts, options, false).map_or(f64::INFINITY, |e| e.train_loss)
 }
 
 /// What one CEGIS iteration found (before its step).
@@ -199,6 +257,7 @@ pub struct CegisIteration {
 /// `rng_seed` seeds the black-box directions of this iteration.
 pub fn cegis_step(
     benchmark: &Benchmark,
+    train: &Benchmark,
     policy: &mut Policy,
     state: &mut CegisState,
     config: &CegisConfig,
@@ -207,7 +266,7 @@ pub fn cegis_step(
 ) -> Result<CegisIteration, VerifyError> {
     let boxes = state.boxes();
     let white = matches!(config.gradient, Gradient::WhiteBox);
-    let evaluation = evaluate(benchmark, policy, &boxes, options, white)?;
+    let evaluation = evaluate(benchmark, train, policy, &boxes, options, white)?;
     let parts = boxes.len();
     if evaluation.verified {
         return Ok(CegisIteration {
@@ -233,7 +292,7 @@ pub fn cegis_step(
             let mut probe = policy.clone();
             random_search_gradient(theta.as_slice(), nu, directions, &mut rng, |t| {
                 probe.set_params(t);
-                let l = partition_loss(benchmark, &probe, &boxes, options);
+                let l = partition_loss(benchmark, train, &probe, &boxes, options);
                 // A perturbation whose abstraction fails counts as a very large loss.
                 Ok::<f64, VerifyError>(if l.is_finite() { l } else { 1e12 })
             })?
@@ -242,8 +301,8 @@ pub fn cegis_step(
     adam_step(policy, state, &grad, config.learning_rate);
     // Refinement where the loss stays high.
     let mut refine = evaluation.parts.iter().any(|e| e.result.failure.is_some());
-    if evaluation.loss < state.best_loss * 0.99 {
-        state.best_loss = evaluation.loss;
+    if evaluation.train_loss < state.best_loss * 0.99 {
+        state.best_loss = evaluation.train_loss;
         state.stall = 0;
     } else {
         state.stall += 1;
@@ -257,7 +316,7 @@ pub fn cegis_step(
         let mut budget = config.max_parts - parts;
         for e in &evaluation.parts {
             let b = &e.result.s0;
-            let positive = e.result.loss_value() > 0.0;
+            let positive = e.train_loss > 0.0;
             let dim = if positive && budget > 0 { split_dimension(b, &e.radius_grad) } else { None };
             match dim {
                 Some(d) => {
@@ -273,7 +332,7 @@ pub fn cegis_step(
         state.parts = next;
         state.stall = 0;
         // The loss of a finer partition is not comparable with the coarser one's.
-        state.best_loss = f64::INFINITY;
+        state.best_loss = f64::MAX;
     }
     Ok(CegisIteration {
         evaluation,

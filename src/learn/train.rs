@@ -15,7 +15,7 @@ use rayon::prelude::*;
 use rand::Rng;
 
 use crate::benchmark::Benchmark;
-use crate::learn::cegis::{cegis_step, evaluate, CegisConfig, CegisState, Gradient};
+use crate::learn::cegis::{cegis_step, evaluate, training_benchmark, CegisConfig, CegisState, Gradient};
 use crate::learn::native_env::BenchmarkEnv;
 use crate::learn::npg::{initial_state, npg_step, NpgConfig};
 use crate::learn::plot::plot_losses;
@@ -40,6 +40,8 @@ pub struct TrainSettings {
     pub max_parts: Option<usize>,
     pub patience: usize,
     pub npg_every: Option<usize>,
+    /// Overrides the benchmark's `training.margin`.
+    pub margin: Option<f64>,
     pub npg: NpgConfig,
     pub domain: PolicyDomain,
 }
@@ -55,6 +57,7 @@ impl TrainSettings {
             max_parts: None,
             patience: 10,
             npg_every: None,
+            margin: None,
             npg: NpgConfig::default(),
             domain: PolicyDomain::DeepPoly,
         }
@@ -98,6 +101,8 @@ fn parse_domain(name: &str, dir: &RunDir) -> Result<PolicyDomain, RunDirError> {
 /// Everything a run works with, rebuilt from `config.json`.
 struct Context {
     benchmark: Benchmark,
+    /// The benchmark with the tightened training specification.
+    train: Benchmark,
     spec: TrainingSpec,
     options: VerifyOptions,
 }
@@ -112,15 +117,19 @@ fn context(config: &RunConfig, dir: &RunDir) -> anyhow::Result<Context> {
         max_parts: config.cegis.max_parts,
     };
     Ok(Context {
+        train: training_benchmark(&benchmark, config.cegis.margin),
         benchmark,
         spec,
         options,
     })
 }
 
-fn the_policy(ctx: &Context, config: &RunConfig, theta: &[f64]) -> anyhow::Result<Policy> {
+fn the_policy(ctx: &Context, config: &RunConfig, theta: Option<&[f64]>) -> anyhow::Result<Policy> {
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
     let mut policy = initial_policy(&ctx.spec.policy, ctx.benchmark.state_dim(), ctx.benchmark.action_dim(), &mut rng);
+    let Some(theta) = theta else {
+        return Ok(policy);
+    };
     if theta.len() != policy.num_params() {
         anyhow::bail!(
             "state.json: field `theta`: expected {} parameters for the benchmark's policy, found {}",
@@ -128,9 +137,7 @@ fn the_policy(ctx: &Context, config: &RunConfig, theta: &[f64]) -> anyhow::Resul
             theta.len()
         );
     }
-    if !theta.is_empty() {
-        policy.set_params(theta);
-    }
+    policy.set_params(theta);
     Ok(policy)
 }
 
@@ -155,6 +162,7 @@ pub fn start(benchmark: &Benchmark, settings: &TrainSettings, out: &std::path::P
             max_parts: settings.max_parts.unwrap_or(spec.max_parts),
             patience: settings.patience.max(1),
             npg_every: settings.npg_every.filter(|k| *k >= 2),
+            margin: settings.margin.unwrap_or(spec.margin),
         },
         npg: settings.npg,
         domain: domain_name(settings.domain),
@@ -163,7 +171,7 @@ pub fn start(benchmark: &Benchmark, settings: &TrainSettings, out: &std::path::P
         reward_episodes: 20,
     };
     let ctx = context(&config, &dir)?;
-    let policy = the_policy(&ctx, &config, &[])?;
+    let policy = the_policy(&ctx, &config, None)?;
     let env = BenchmarkEnv {
         benchmark: &ctx.benchmark,
         reward: &ctx.spec.reward,
@@ -220,7 +228,7 @@ pub fn run(
         dir.write_json("config.json", &config)?;
     }
     let ctx = context(&config, dir)?;
-    let mut policy = the_policy(&ctx, &config, &state.theta)?;
+    let mut policy = the_policy(&ctx, &config, Some(&state.theta))?;
     let env = BenchmarkEnv {
         benchmark: &ctx.benchmark,
         reward: &ctx.spec.reward,
@@ -236,7 +244,7 @@ pub fn run(
             Method::Marvel => {
                 let npg_turn = config.cegis.npg_every.is_some_and(|k| i % k == k - 1);
                 if npg_turn {
-                    let e = evaluate(&ctx.benchmark, &policy, &state.cegis.boxes(), &ctx.options, false)?;
+                    let e = evaluate(&ctx.benchmark, &ctx.train, &policy, &state.cegis.boxes(), &ctx.options, false)?;
                     let parts = state.cegis.parts.len();
                     if !e.verified {
                         npg_step(&env, &mut policy, &mut state.npg, &config.npg, mix(config.seed, i as u64));
@@ -245,6 +253,7 @@ pub fn run(
                 } else {
                     let it = cegis_step(
                         &ctx.benchmark,
+                        &ctx.train,
                         &mut policy,
                         &mut state.cegis,
                         &config.cegis,
@@ -255,7 +264,7 @@ pub fn run(
                 }
             }
             Method::Npg => {
-                let e = evaluate(&ctx.benchmark, &policy, &s0, &ctx.options, false)?;
+                let e = evaluate(&ctx.benchmark, &ctx.benchmark, &policy, &s0, &ctx.options, false)?;
                 npg_step(&env, &mut policy, &mut state.npg, &config.npg, mix(config.seed, i as u64));
                 (e.loss, 1, e.verified)
             }
@@ -264,8 +273,9 @@ pub fn run(
         state.best_abstract_loss = state.best_abstract_loss.min(if loss.is_finite() { loss } else { f64::MAX });
         let row = ProgressRow {
             iteration: i,
-            abstract_loss: loss,
-            reward,
+            // JSON has no infinity: a failed abstraction is recorded as f64::MAX.
+            abstract_loss: if loss.is_finite() { loss } else { f64::MAX },
+            reward: if reward.is_finite() { reward } else { f64::MIN },
             parts,
             seconds: state.seconds,
         };
@@ -311,7 +321,7 @@ fn finish(dir: &RunDir, config: &RunConfig, ctx: &Context, policy: &Policy, stat
     let (verification, parts) = match config.method {
         Method::Marvel => {
             let boxes = state.cegis.boxes();
-            let e = evaluate(&ctx.benchmark, &policy, &boxes, &ctx.options, false)?;
+            let e = evaluate(&ctx.benchmark, &ctx.benchmark, &policy, &boxes, &ctx.options, false)?;
             let n = boxes.len();
             (summarize(&ctx.benchmark, e.parts.into_iter().map(|p| p.result).collect()), n)
         }

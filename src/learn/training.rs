@@ -14,7 +14,8 @@
 //! safety_weight = 10.0
 //! unsafe_penalty = 100.0
 //! terminate_unsafe = true   # an episode ends when it leaves phi_safe (as in VRL)
-//! learning_rate = 0.01      # Marvel's Adam step on the abstract loss
+//! learning_rate = 0.1       # Marvel's Adam step on the abstract loss
+//! margin = 0.02             # tightening of the training specification (learn::cegis)
 //! max_parts = 64            # cap on the partition of S0
 //! ```
 //!
@@ -53,6 +54,7 @@ pub struct TrainingSpec {
     pub policy: PolicyShape,
     pub reward: RewardSpec,
     pub learning_rate: f64,
+    pub margin: f64,
     pub max_parts: usize,
 }
 
@@ -75,6 +77,7 @@ struct TrainingFile {
     unsafe_penalty: Option<f64>,
     terminate_unsafe: Option<bool>,
     learning_rate: Option<f64>,
+    margin: Option<f64>,
     max_parts: Option<usize>,
 }
 
@@ -151,7 +154,7 @@ impl TrainingSpec {
             terminate_unsafe: t.terminate_unsafe.unwrap_or(true),
         };
         let learning_rate = match t.learning_rate {
-            None => 0.01,
+            None => 0.1,
             Some(x) if x.is_finite() && x > 0.0 => x,
             Some(x) => return Err(err("learning_rate", format!("expected a number > 0, found {x}"))),
         };
@@ -164,6 +167,7 @@ impl TrainingSpec {
             policy,
             reward,
             learning_rate,
+            margin: nonneg(t.margin, 0.02, "margin")?,
             max_parts,
         })
     }
