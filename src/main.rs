@@ -27,6 +27,8 @@ enum Command {
     CheckCertificate(cli::check_certificate::Args),
     /// Train a verified policy (Marvel) or the NPG baseline into a run directory.
     Train(cli::train::Args),
+    /// Reproduce an experiment of the paper (table1: Table 1 and ACC, Marvel against NPG).
+    Experiment(cli::experiment::Args),
     /// List the embedded benchmark files.
     Benchmarks(cli::benchmarks::Args),
     /// Benchmarks (speed ratios measured in the same run).
@@ -42,6 +44,7 @@ fn main() -> ExitCode {
         Command::Verify(a) => cli::verify::run(a),
         Command::CheckCertificate(a) => cli::check_certificate::run(a),
         Command::Train(a) => cli::train::run(a),
+        Command::Experiment(a) => cli::experiment::run(a),
         Command::Benchmarks(a) => cli::benchmarks::run(a),
         Command::Bench(a) => cli::bench::run(a),
     };

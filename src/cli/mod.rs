@@ -5,6 +5,7 @@ pub mod bench;
 pub mod benchmarks;
 pub mod bench_verify;
 pub mod check_certificate;
+pub mod experiment;
 pub mod render;
 pub mod rollout;
 pub mod tasks;

@@ -12,7 +12,8 @@
 //!    by 1 % for `patience` iterations, every part with a positive loss is bisected along
 //!    `argmax_i |∂L/∂r_i| r_i` (algorithms.md §7; the widest dimension in black-box mode), up to
 //!    `max_parts` parts. A part whose abstraction fails (e.g. an unboundable division) is split
-//!    at once.
+//!    at once. Once the partition is at its cap, a stall halves the learning rate instead (down
+//!    to 1/64 of it).
 //!
 //! Choices the paper leaves open: the gradient is taken on the loss of a *tightened*
 //! specification (every atom `a·s ≤ b` of φ_safe and φ_reach becomes `a·s ≤ b − δ Σ_i |a_i| w_i`,
@@ -103,6 +104,8 @@ pub struct CegisState {
     pub parts: Vec<(Vec<f64>, Vec<f64>)>,
     pub best_loss: f64,
     pub stall: usize,
+    /// Factor on the learning rate: halved when the loss stalls and the partition is at its cap.
+    pub lr_scale: f64,
 }
 
 impl CegisState {
@@ -114,6 +117,7 @@ impl CegisState {
             parts: vec![benchmark.s0.clone()],
             best_loss: f64::MAX,
             stall: 0,
+            lr_scale: 1.0,
         }
     }
 
@@ -298,7 +302,7 @@ pub fn cegis_step(
             })?
         }
     };
-    adam_step(policy, state, &grad, config.learning_rate);
+    adam_step(policy, state, &grad, config.learning_rate * state.lr_scale);
     // Refinement where the loss stays high.
     let mut refine = evaluation.parts.iter().any(|e| e.result.failure.is_some());
     if evaluation.train_loss < state.best_loss * 0.99 {
@@ -311,6 +315,12 @@ pub fn cegis_step(
         }
     }
     let mut refined = false;
+    if refine && parts >= config.max_parts && state.stall >= config.patience {
+        // The partition is as fine as allowed: take smaller steps instead.
+        state.lr_scale = (state.lr_scale * 0.5).max(1.0 / 64.0);
+        state.stall = 0;
+        state.best_loss = evaluation.train_loss;
+    }
     if refine && parts < config.max_parts {
         let mut next: Vec<(Vec<f64>, Vec<f64>)> = Vec::with_capacity(parts * 2);
         let mut budget = config.max_parts - parts;

@@ -403,3 +403,108 @@ pub fn sampling_check(
         .sum();
     Ok((n, violations))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn satellite() -> Benchmark {
+        Benchmark::resolve("satellite").unwrap()
+    }
+
+    fn never() -> AtomicBool {
+        AtomicBool::new(false)
+    }
+
+    #[test]
+    fn marvel_verifies_the_satellite_quickly_and_the_policy_passes_the_sampling_check() {
+        let tmp = tempfile::tempdir().unwrap();
+        let out = tmp.path().join("run");
+        let dir = start(&satellite(), &TrainSettings::new(Method::Marvel, 0, 400), &out).unwrap();
+        let (outcome, state) = run(&dir, None, &never(), &mut |_| {}).unwrap();
+        assert_eq!(outcome, Outcome::Verified);
+        let summary: Summary = dir.read_json("summary.json").unwrap();
+        assert!(summary.verified && summary.iterations < 400, "{summary:?}");
+        assert_eq!(state.history.last().unwrap().abstract_loss, 0.0);
+        assert!(summary.certificate_confirmed);
+        assert_eq!((summary.sampled, summary.sample_violations), (100_000, 0));
+        // The verified policy file is the one the certificate is about.
+        let cert = Certificate::load(&dir.path("certificate.json")).unwrap();
+        assert!(cert.check().is_ok());
+        let verified = Policy::load(&dir.path("verified_policy.json")).unwrap();
+        let (n, bad) = sampling_check(&satellite(), &verified, &VerifyOptions::default(), 1000, 7).unwrap();
+        assert_eq!((n, bad), (1000, 0));
+        assert!(dir.path("plots/loss.png").is_file());
+    }
+
+    #[test]
+    fn the_zero_policy_fails_the_sampling_check_on_the_unstable_satellite() {
+        let b = satellite();
+        let zero = Policy::linear(crate::linalg::Matrix::zeros(1, 2), crate::linalg::Vector::zeros(1));
+        let (n, bad) = sampling_check(&b, &zero, &VerifyOptions::default(), 1000, 1).unwrap();
+        assert_eq!(n, 1000);
+        assert!(bad > 500, "{bad}");
+    }
+
+    fn bits(state: &RunState) -> Vec<u64> {
+        state.theta.iter().map(|x| x.to_bits()).collect()
+    }
+
+    #[test]
+    fn an_interrupted_and_resumed_run_ends_with_the_same_policy_as_an_uninterrupted_one() {
+        let tmp = tempfile::tempdir().unwrap();
+        for method in [Method::Marvel, Method::Npg] {
+            let settings = TrainSettings::new(method, 3, 25);
+            let a = start(&satellite(), &settings, &tmp.path().join(format!("a-{}", method.name()))).unwrap();
+            let (_, whole) = run(&a, None, &never(), &mut |_| {}).unwrap();
+            let b = start(&satellite(), &settings, &tmp.path().join(format!("b-{}", method.name()))).unwrap();
+            // Ctrl-C during iteration 9: the run stops after it, with a consistent directory.
+            let stop = AtomicBool::new(false);
+            let (outcome, part) = run(&b, None, &stop, &mut |row| {
+                if row.iteration == 9 {
+                    stop.store(true, Ordering::SeqCst);
+                }
+            })
+            .unwrap();
+            assert_eq!(outcome, Outcome::Interrupted);
+            assert_eq!(part.iteration, 10);
+            let reopened = RunDir::open(&b.root).unwrap();
+            let (resumed_outcome, resumed) = run(&reopened, None, &never(), &mut |_| {}).unwrap();
+            assert_ne!(resumed_outcome, Outcome::Interrupted);
+            assert_eq!(bits(&whole), bits(&resumed), "{}", method.name());
+            let losses = |s: &RunState| s.history.iter().map(|r| r.abstract_loss.to_bits()).collect::<Vec<_>>();
+            assert_eq!(losses(&whole), losses(&resumed));
+            assert_eq!(whole.cegis, resumed.cegis);
+        }
+    }
+
+    #[test]
+    fn same_seed_gives_the_same_policy_with_one_or_two_threads() {
+        let tmp = tempfile::tempdir().unwrap();
+        let mut results = Vec::new();
+        for threads in [1, 2] {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            let out = tmp.path().join(format!("t{threads}"));
+            let state = pool.install(|| {
+                let dir = start(&satellite(), &TrainSettings::new(Method::Marvel, 5, 30), &out).unwrap();
+                run(&dir, None, &never(), &mut |_| {}).unwrap().1
+            });
+            results.push(bits(&state));
+        }
+        assert_eq!(results[0], results[1]);
+    }
+
+    #[test]
+    fn a_corrupt_or_missing_run_directory_is_a_clear_error() {
+        let tmp = tempfile::tempdir().unwrap();
+        let e = RunDir::open(&tmp.path().join("missing")).unwrap_err().to_string();
+        assert!(e.contains("missing: not a run directory"), "{e}");
+        let dir = start(&satellite(), &TrainSettings::new(Method::Marvel, 0, 5), &tmp.path().join("r")).unwrap();
+        std::fs::write(dir.path("state.json"), "{\"iteration\": 2, \"theta\": [1.0,").unwrap();
+        let e = run(&dir, None, &never(), &mut |_| {}).unwrap_err().to_string();
+        assert!(e.contains("state.json: line 1, column") && e.contains("corrupt run file"), "{e}");
+        std::fs::remove_file(dir.path("state.json")).unwrap();
+        let e = run(&dir, None, &never(), &mut |_| {}).unwrap_err().to_string();
+        assert!(e.contains("state.json: cannot read"), "{e}");
+    }
+}
