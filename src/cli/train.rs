@@ -67,9 +67,10 @@ pub struct Args {
     /// Cap on the number of parts of S0 (default: the benchmark's `training.max_parts`).
     #[arg(long)]
     pub max_parts: Option<usize>,
-    /// Iterations without 1 % improvement before the partition is refined.
-    #[arg(long, default_value_t = 10)]
-    pub patience: usize,
+    /// Iterations without 1 % improvement before the partition is refined (default: the
+    /// benchmark's `training.patience`).
+    #[arg(long)]
+    pub patience: Option<usize>,
     /// Tightening δ of the training specification (default: the benchmark's `training.margin`).
     #[arg(long)]
     pub margin: Option<f64>,

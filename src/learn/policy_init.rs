@@ -9,14 +9,20 @@ use crate::learn::training::PolicyShape;
 use crate::linalg::{Matrix, Vector};
 use crate::policy::{Activation, Layer, Policy, PolicyKind};
 
-/// The initial policy: a linear policy starts at zero (mjrl scales its initial weights by 1e-2;
-/// zero is the same up to that noise and keeps the start independent of the seed); an MLP gets
+/// The initial policy: a linear policy gets mjrl's initialisation, gains `1e-2 · N(0, 1)` and a
+/// zero bias (so the start depends on the seed, as mjrl's does); an MLP gets
 /// tanh hidden layers with weights `N(0, 1/fan_in)` and biases 0, and an output layer scaled by
 /// 1e-2 (as mjrl's policies), so the first actions are close to 0 and the tanh units are in their
 /// linear range.
 pub fn initial_policy(shape: &PolicyShape, obs_dim: usize, act_dim: usize, rng: &mut ChaCha8Rng) -> Policy {
     match shape {
-        PolicyShape::Linear => Policy::linear(Matrix::zeros(act_dim, obs_dim), Vector::zeros(act_dim)),
+        PolicyShape::Linear => {
+            let gain = Matrix::from_fn(act_dim, obs_dim, |_, _| {
+                let z: f64 = rng.sample(StandardNormal);
+                1e-2 * z
+            });
+            Policy::linear(gain, Vector::zeros(act_dim))
+        }
         PolicyShape::Mlp { hidden } => {
             let mut widths = vec![obs_dim];
             widths.extend(hidden.iter().copied());

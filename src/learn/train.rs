@@ -38,7 +38,8 @@ pub struct TrainSettings {
     pub learning_rate: Option<f64>,
     /// Overrides the benchmark's `training.max_parts`.
     pub max_parts: Option<usize>,
-    pub patience: usize,
+    /// Overrides the benchmark's `training.patience`.
+    pub patience: Option<usize>,
     pub npg_every: Option<usize>,
     /// Overrides the benchmark's `training.margin`.
     pub margin: Option<f64>,
@@ -55,7 +56,7 @@ impl TrainSettings {
             gradient: Gradient::WhiteBox,
             learning_rate: None,
             max_parts: None,
-            patience: 10,
+            patience: None,
             npg_every: None,
             margin: None,
             npg: NpgConfig::default(),
@@ -160,7 +161,7 @@ pub fn start(benchmark: &Benchmark, settings: &TrainSettings, out: &std::path::P
             gradient: settings.gradient,
             learning_rate: settings.learning_rate.unwrap_or(spec.learning_rate),
             max_parts: settings.max_parts.unwrap_or(spec.max_parts),
-            patience: settings.patience.max(1),
+            patience: settings.patience.unwrap_or(spec.patience).max(1),
             npg_every: settings.npg_every.filter(|k| *k >= 2),
             margin: settings.margin.unwrap_or(spec.margin),
         },

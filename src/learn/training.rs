@@ -17,6 +17,7 @@
 //! learning_rate = 0.1       # Marvel's Adam step on the abstract loss
 //! margin = 0.02             # tightening of the training specification (learn::cegis)
 //! max_parts = 64            # cap on the partition of S0
+//! patience = 10             # iterations without 1 % improvement before refining
 //! ```
 //!
 //! Every field is optional; the defaults are the ones above (`state_weights` 1 and `target` 0 per
@@ -56,6 +57,7 @@ pub struct TrainingSpec {
     pub learning_rate: f64,
     pub margin: f64,
     pub max_parts: usize,
+    pub patience: usize,
 }
 
 #[derive(Deserialize)]
@@ -79,6 +81,7 @@ struct TrainingFile {
     learning_rate: Option<f64>,
     margin: Option<f64>,
     max_parts: Option<usize>,
+    patience: Option<usize>,
 }
 
 /// A `[training]` error, naming the benchmark and the field.
@@ -169,6 +172,10 @@ impl TrainingSpec {
             learning_rate,
             margin: nonneg(t.margin, 0.02, "margin")?,
             max_parts,
+            patience: match t.patience {
+                Some(0) => return Err(err("patience", "expected at least 1".into())),
+                p => p.unwrap_or(10),
+            },
         })
     }
 }
