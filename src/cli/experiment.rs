@@ -31,14 +31,70 @@ pub struct PaperRow {
 
 /// The paper's published numbers (Table 1; ACC from Sec. 5.1, Fig. 4).
 pub const PAPER: &[PaperRow] = &[
-    PaperRow { paper_name: "MagneticSup", bench: "magnetic-sup", dims: 2, abs_loss: Some(33.78), k: Some(1), iters: 352 },
-    PaperRow { paper_name: "Pendulum", bench: "lin-pendulum", dims: 2, abs_loss: Some(2.03), k: Some(3), iters: 400 },
-    PaperRow { paper_name: "Satellite", bench: "satellite", dims: 2, abs_loss: Some(6.17), k: Some(3), iters: 224 },
-    PaperRow { paper_name: "Helicopter", bench: "helicopter", dims: 3, abs_loss: Some(0.43), k: Some(3), iters: 574 },
-    PaperRow { paper_name: "MagneticPtr", bench: "magnetic-ptr", dims: 3, abs_loss: Some(0.47), k: Some(9), iters: 859 },
-    PaperRow { paper_name: "InverPendulum", bench: "inver-pendulum", dims: 4, abs_loss: Some(0.31), k: Some(3), iters: 1738 },
-    PaperRow { paper_name: "4CarPlatoon", bench: "car-platoon-4", dims: 8, abs_loss: Some(1.33), k: Some(10), iters: 121 },
-    PaperRow { paper_name: "ACC", bench: "acc", dims: 6, abs_loss: None, k: None, iters: 63 },
+    PaperRow {
+        paper_name: "MagneticSup",
+        bench: "magnetic-sup",
+        dims: 2,
+        abs_loss: Some(33.78),
+        k: Some(1),
+        iters: 352,
+    },
+    PaperRow {
+        paper_name: "Pendulum",
+        bench: "lin-pendulum",
+        dims: 2,
+        abs_loss: Some(2.03),
+        k: Some(3),
+        iters: 400,
+    },
+    PaperRow {
+        paper_name: "Satellite",
+        bench: "satellite",
+        dims: 2,
+        abs_loss: Some(6.17),
+        k: Some(3),
+        iters: 224,
+    },
+    PaperRow {
+        paper_name: "Helicopter",
+        bench: "helicopter",
+        dims: 3,
+        abs_loss: Some(0.43),
+        k: Some(3),
+        iters: 574,
+    },
+    PaperRow {
+        paper_name: "MagneticPtr",
+        bench: "magnetic-ptr",
+        dims: 3,
+        abs_loss: Some(0.47),
+        k: Some(9),
+        iters: 859,
+    },
+    PaperRow {
+        paper_name: "InverPendulum",
+        bench: "inver-pendulum",
+        dims: 4,
+        abs_loss: Some(0.31),
+        k: Some(3),
+        iters: 1738,
+    },
+    PaperRow {
+        paper_name: "4CarPlatoon",
+        bench: "car-platoon-4",
+        dims: 8,
+        abs_loss: Some(1.33),
+        k: Some(10),
+        iters: 121,
+    },
+    PaperRow {
+        paper_name: "ACC",
+        bench: "acc",
+        dims: 6,
+        abs_loss: None,
+        k: None,
+        iters: 63,
+    },
 ];
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -75,12 +131,19 @@ struct Job {
 }
 
 fn run_one(out: &Path, job: &Job) -> anyhow::Result<(Summary, RunState)> {
-    let dir_path = out.join("runs").join(job.bench).join(format!("{}-s{}", job.method.name(), job.seed));
+    let dir_path =
+        out.join("runs")
+            .join(job.bench)
+            .join(format!("{}-s{}", job.method.name(), job.seed));
     let dir = if dir_path.join("config.json").is_file() {
         RunDir::open(&dir_path)?
     } else {
         let bench = Benchmark::resolve(job.bench)?;
-        start(&bench, &TrainSettings::new(job.method, job.seed, job.iters), &dir_path)?
+        start(
+            &bench,
+            &TrainSettings::new(job.method, job.seed, job.iters),
+            &dir_path,
+        )?
     };
     let (_, state) = load(&dir)?;
     if !state.done {
@@ -99,7 +162,11 @@ fn median(mut v: Vec<f64>) -> Option<f64> {
     }
     v.sort_by(|a, b| a.total_cmp(b));
     let n = v.len();
-    Some(if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) })
+    Some(if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    })
 }
 
 fn fmt_opt(x: Option<f64>, digits: usize) -> String {
@@ -130,12 +197,27 @@ fn table1(args: Args) -> anyhow::Result<()> {
     let mut jobs = Vec::new();
     for r in &rows {
         for seed in 0..args.seeds {
-            jobs.push(Job { bench: r.bench, method: Method::Marvel, seed, iters: args.iters });
-            jobs.push(Job { bench: r.bench, method: Method::Npg, seed, iters: args.npg_iters });
+            jobs.push(Job {
+                bench: r.bench,
+                method: Method::Marvel,
+                seed,
+                iters: args.iters,
+            });
+            jobs.push(Job {
+                bench: r.bench,
+                method: Method::Npg,
+                seed,
+                iters: args.npg_iters,
+            });
         }
     }
-    eprintln!("running {} training runs under {}", jobs.len(), args.out.display());
-    let results: Vec<anyhow::Result<(Summary, RunState)>> = jobs.par_iter().map(|j| run_one(&args.out, j)).collect();
+    eprintln!(
+        "running {} training runs under {}",
+        jobs.len(),
+        args.out.display()
+    );
+    let results: Vec<anyhow::Result<(Summary, RunState)>> =
+        jobs.par_iter().map(|j| run_one(&args.out, j)).collect();
     let mut done = Vec::new();
     for (j, r) in jobs.iter().zip(results) {
         match r {
@@ -151,18 +233,30 @@ fn table1(args: Args) -> anyhow::Result<()> {
     );
     for r in &rows {
         let of = |m: Method| -> Vec<&(Summary, RunState)> {
-            done.iter().filter(|(j, _)| j.bench == r.bench && j.method == m).map(|(_, x)| x).collect()
+            done.iter()
+                .filter(|(j, _)| j.bench == r.bench && j.method == m)
+                .map(|(_, x)| x)
+                .collect()
         };
         let marvel = of(Method::Marvel);
         let npg = of(Method::Npg);
-        let verified: Vec<&&(Summary, RunState)> = marvel.iter().filter(|(s, _)| s.verified).collect();
+        let verified: Vec<&&(Summary, RunState)> =
+            marvel.iter().filter(|(s, _)| s.verified).collect();
         let iters = median(verified.iter().map(|(s, _)| s.iterations as f64).collect());
         let secs = median(verified.iter().map(|(s, _)| s.seconds).collect());
-        let k = median(verified.iter().filter_map(|(s, _)| s.k.map(|k| k as f64)).collect());
+        let k = median(
+            verified
+                .iter()
+                .filter_map(|(s, _)| s.k.map(|k| k as f64))
+                .collect(),
+        );
         let npg_loss = median(npg.iter().map(|(s, _)| s.best_abstract_loss).collect());
         let marvel_reward = median(marvel.iter().map(|(s, _)| s.final_reward).collect());
         let npg_reward = median(npg.iter().map(|(s, _)| s.final_reward).collect());
-        let confirmed = verified.iter().filter(|(s, _)| s.certificate_confirmed).count();
+        let confirmed = verified
+            .iter()
+            .filter(|(s, _)| s.certificate_confirmed)
+            .count();
         let sampled: usize = verified.iter().map(|(s, _)| s.sampled).sum();
         let violations: usize = verified.iter().map(|(s, _)| s.sample_violations).sum();
         let dims = marvel.first().map_or(0, |(s, _)| s.dims);
@@ -212,7 +306,12 @@ fn table1(args: Args) -> anyhow::Result<()> {
         let curve = |xs: &[&(Summary, RunState)]| -> Vec<(f64, f64)> {
             xs.iter()
                 .find(|(s, _)| s.seed == 0)
-                .map(|(_, st)| st.history.iter().map(|h| (h.iteration as f64, h.abstract_loss)).collect())
+                .map(|(_, st)| {
+                    st.history
+                        .iter()
+                        .map(|h| (h.iteration as f64, h.abstract_loss))
+                        .collect()
+                })
                 .unwrap_or_default()
         };
         let (mc, nc) = (curve(&marvel), curve(&npg));

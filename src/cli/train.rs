@@ -77,6 +77,12 @@ pub struct Args {
     /// Make every K-th Marvel iteration an NPG reward step.
     #[arg(long)]
     pub npg_every: Option<usize>,
+    /// NPG's normalized step size δ (KL budget per step).
+    #[arg(long)]
+    pub npg_step_size: Option<f64>,
+    /// NPG episodes per iteration.
+    #[arg(long)]
+    pub npg_episodes: Option<usize>,
     /// Abstract domain for MLP policies.
     #[arg(long, value_enum, default_value_t = DomainArg::Deeppoly)]
     pub domain: DomainArg,
@@ -105,7 +111,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         (None, Some(out)) => {
             let name = args.bench.as_deref().unwrap_or(DEFAULT_BENCHMARK);
             let bench = Benchmark::resolve(name)?;
-            if args.directions == 0 || !(args.nu > 0.0) {
+            if args.directions == 0 || args.nu.is_nan() || args.nu <= 0.0 {
                 bail!("--directions must be at least 1 and --nu positive");
             }
             let mut s = TrainSettings::new(args.method, args.seed, args.iters.unwrap_or(2000));
@@ -121,6 +127,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             s.patience = args.patience;
             s.npg_every = args.npg_every;
             s.margin = args.margin;
+            if let Some(d) = args.npg_step_size {
+                if d.is_nan() || d <= 0.0 {
+                    bail!("--npg-step-size must be positive");
+                }
+                s.npg.step_size = d;
+            }
+            if let Some(n) = args.npg_episodes {
+                if n == 0 {
+                    bail!("--npg-episodes must be at least 1");
+                }
+                s.npg.episodes = n;
+            }
             s.domain = match args.domain {
                 DomainArg::Deeppoly => PolicyDomain::DeepPoly,
                 DomainArg::Deepz => PolicyDomain::DeepZ,
@@ -130,7 +148,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         (None, None) => bail!("give --out RUN_DIR for a new run or --resume RUN_DIR"),
     };
     let stop = interrupt_flag();
-    let bar = if args.quiet { ProgressBar::hidden() } else { ProgressBar::new_spinner() };
+    let bar = if args.quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new_spinner()
+    };
     bar.set_style(
         ProgressStyle::with_template("{spinner} {prefix} iteration {pos} {msg} [{elapsed}]")
             .unwrap_or_else(|_| ProgressStyle::default_spinner()),
@@ -138,7 +160,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     bar.set_prefix(dir.root.display().to_string());
     let (outcome, state) = run_training(&dir, iters, &stop, &mut |row| {
         bar.set_position(row.iteration as u64 + 1);
-        bar.set_message(format!("loss {:.4e} parts {} reward {:.2}", row.abstract_loss, row.parts, row.reward));
+        bar.set_message(format!(
+            "loss {:.4e} parts {} reward {:.2}",
+            row.abstract_loss, row.parts, row.reward
+        ));
     })?;
     bar.finish_and_clear();
     match outcome {

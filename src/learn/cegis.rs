@@ -87,7 +87,13 @@ pub fn training_benchmark(benchmark: &Benchmark, delta: f64) -> Benchmark {
     if delta <= 0.0 {
         return benchmark.clone();
     }
-    let widths: Vec<f64> = benchmark.s0.0.iter().zip(&benchmark.s0.1).map(|(l, h)| 0.5 * (h - l)).collect();
+    let widths: Vec<f64> = benchmark
+        .s0
+        .0
+        .iter()
+        .zip(&benchmark.s0.1)
+        .map(|(l, h)| 0.5 * (h - l))
+        .collect();
     let mut b = benchmark.clone();
     b.safe = tighten(&benchmark.safe, delta, &widths);
     b.reach = benchmark.reach.as_ref().map(|r| tighten(r, delta, &widths));
@@ -185,7 +191,13 @@ pub fn evaluate(
                 radius_grad: vec![0.0; part.dims()],
             };
             if with_gradient {
-                match rollout_loss_gradient(&cl, part, train.horizon, &train.safe, train.reach.as_ref()) {
+                match rollout_loss_gradient(
+                    &cl,
+                    part,
+                    train.horizon,
+                    &train.safe,
+                    train.reach.as_ref(),
+                ) {
                     Ok(g) => PartEval {
                         result: true_result(benchmark, part, g.boxes),
                         train_loss: g.loss.total,
@@ -197,7 +209,13 @@ pub fn evaluate(
             } else {
                 match cl.symbolic_rollout(part, train.horizon, train.reach.as_ref(), false) {
                     Ok(r) => {
-                        let train_loss = rollout_loss(&r.boxes, train.horizon, &train.safe, train.reach.as_ref()).total;
+                        let train_loss = rollout_loss(
+                            &r.boxes,
+                            train.horizon,
+                            &train.safe,
+                            train.reach.as_ref(),
+                        )
+                        .total;
                         PartEval {
                             result: true_result(benchmark, part, r.boxes),
                             train_loss,
@@ -231,8 +249,17 @@ pub fn evaluate(
 }
 
 /// A part's result against the true specification, from boxes that may run past its `T'`.
-fn true_result(benchmark: &Benchmark, part: &IntervalBox, mut boxes: Vec<IntervalBox>) -> PartResult {
-    let loss = rollout_loss(&boxes, benchmark.horizon, &benchmark.safe, benchmark.reach.as_ref());
+fn true_result(
+    benchmark: &Benchmark,
+    part: &IntervalBox,
+    mut boxes: Vec<IntervalBox>,
+) -> PartResult {
+    let loss = rollout_loss(
+        &boxes,
+        benchmark.horizon,
+        &benchmark.safe,
+        benchmark.reach.as_ref(),
+    );
     boxes.truncate(loss.t_prime + 1);
     PartResult {
         s0: part.clone(),
@@ -244,8 +271,15 @@ fn true_result(benchmark: &Benchmark, part: &IntervalBox, mut boxes: Vec<Interva
 
 /// The mean training loss of `policy` over `parts` (the black-box objective); +∞ when a part
 /// fails.
-fn partition_loss(benchmark: &Benchmark, train: &Benchmark, policy: &Policy, parts: &[IntervalBox], options: &VerifyOptions) -> f64 {
-    evaluate(benchmark, train, policy, parts, options, false).map_or(f64::INFINITY, |e| e.train_loss)
+fn partition_loss(
+    benchmark: &Benchmark,
+    train: &Benchmark,
+    policy: &Policy,
+    parts: &[IntervalBox],
+    options: &VerifyOptions,
+) -> f64 {
+    evaluate(benchmark, train, policy, parts, options, false)
+        .map_or(f64::INFINITY, |e| e.train_loss)
 }
 
 /// What one CEGIS iteration found (before its step).
@@ -327,16 +361,29 @@ pub fn cegis_step(
         for e in &evaluation.parts {
             let b = &e.result.s0;
             let positive = e.train_loss > 0.0;
-            let dim = if positive && budget > 0 { split_dimension(b, &e.radius_grad) } else { None };
+            let dim = if positive && budget > 0 {
+                split_dimension(b, &e.radius_grad)
+            } else {
+                None
+            };
             match dim {
                 Some(d) => {
                     let (l, r) = b.bisect(d);
-                    next.push((l.lower.iter().copied().collect(), l.upper.iter().copied().collect()));
-                    next.push((r.lower.iter().copied().collect(), r.upper.iter().copied().collect()));
+                    next.push((
+                        l.lower.iter().copied().collect(),
+                        l.upper.iter().copied().collect(),
+                    ));
+                    next.push((
+                        r.lower.iter().copied().collect(),
+                        r.upper.iter().copied().collect(),
+                    ));
                     budget -= 1;
                     refined = true;
                 }
-                None => next.push((b.lower.iter().copied().collect(), b.upper.iter().copied().collect())),
+                None => next.push((
+                    b.lower.iter().copied().collect(),
+                    b.upper.iter().copied().collect(),
+                )),
             }
         }
         state.parts = next;

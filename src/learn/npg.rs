@@ -3,13 +3,14 @@
 //! `log_std` is learned, GAE advantages with mjrl's linear baseline, and a natural-gradient step
 //! normalized to a KL budget.
 //!
-//! The Fisher matrix is computed analytically instead of by conjugate gradient on KL
-//! Hessian-vector products: for a Gaussian with mean `μ_θ(s)` and log standard deviations `ω`,
-//! `F_θθ = E[J(s)ᵀ diag(σ⁻²) J(s)]` with `J = ∂μ/∂θ`, `F_ωω = 2 I`, and no cross terms. That is
-//! the exact matrix mjrl's CG approximates (its HVP is of the same mean KL); our policies have at
-//! most a few hundred parameters, so a Cholesky solve of `(F + damping I) x = g` is exact and
-//! cheap. Defaults: γ = 0.995, λ = 0.97, damping 1e-4 (mjrl), KL step δ = 0.05 (mjrl's default
-//! 0.01 is for long MuJoCo episodes; its examples use 0.1), 40 episodes per iteration.
+//! The Fisher matrix is computed analytically instead of by KL Hessian-vector products: for a
+//! Gaussian with mean `μ_θ(s)` and log standard deviations `ω`, `F_θθ = E[J(s)ᵀ diag(σ⁻²) J(s)]`
+//! with `J = ∂μ/∂θ`, `F_ωω = 2 I`, and no cross terms; that is the matrix mjrl's HVP multiplies
+//! by (the Hessian of the same mean KL). `(F + damping I) x = g` is then solved as mjrl does, by
+//! 10 conjugate-gradient iterations warm-started at `g` (an exact solve diverges on MLPs, see
+//! [`conjugate_gradient`]). Defaults (mjrl's): γ = 0.995, λ = 0.97, damping 1e-4, normalized
+//! step δ = 0.01 (larger steps, e.g. its examples' 0.1, make the MLP policies of Table 1
+//! diverge), 40 episodes per iteration.
 
 use serde::{Deserialize, Serialize};
 
@@ -36,7 +37,7 @@ impl Default for NpgConfig {
             episodes: 40,
             gamma: 0.995,
             gae_lambda: 0.97,
-            step_size: 0.05,
+            step_size: 0.01,
             damping: 1e-4,
             min_log_std: -3.0,
         }
@@ -63,7 +64,11 @@ impl LinearBaseline {
         if self.weights.is_empty() {
             return 0.0;
         }
-        features(s, t).iter().zip(&self.weights).map(|(a, b)| a * b).sum()
+        features(s, t)
+            .iter()
+            .zip(&self.weights)
+            .map(|(a, b)| a * b)
+            .sum()
     }
 
     /// Fits the returns of `episodes` (regularization 1e-5, ×10 until the solve is finite).
@@ -125,9 +130,15 @@ fn discounted(rewards: &[f64], gamma: f64) -> Vec<f64> {
 /// GAE advantages of one episode under `baseline`.
 fn gae(e: &Episode, baseline: &LinearBaseline, gamma: f64, lambda: f64) -> Vec<f64> {
     let len = e.len();
-    let mut values: Vec<f64> = (0..len).map(|t| baseline.predict(&e.states[t], t)).collect();
+    let mut values: Vec<f64> = (0..len)
+        .map(|t| baseline.predict(&e.states[t], t))
+        .collect();
     // mjrl: the value after the last step is 0 if the path terminated, else the last value.
-    let last = if e.terminated || len == 0 { 0.0 } else { values[len - 1] };
+    let last = if e.terminated || len == 0 {
+        0.0
+    } else {
+        values[len - 1]
+    };
     values.push(last);
     let mut adv = vec![0.0; len];
     let mut acc = 0.0;
@@ -165,6 +176,34 @@ pub fn initial_state(env: &BenchmarkEnv<'_>) -> NpgState {
     }
 }
 
+/// mjrl's `cg_solve`: `iters` conjugate-gradient iterations on `a x = b`, warm-started at
+/// `x₀ = b`, stopping when the squared residual is below `tol`. Truncated CG is what keeps the
+/// step sane where the Fisher matrix is ill-conditioned (an MLP whose output layer is near 0
+/// gives its first layer an almost singular block): an exact solve would take huge steps there.
+fn conjugate_gradient(a: &Matrix, b: &Vector, iters: usize, tol: f64) -> Vector {
+    let mut x = b.clone();
+    let mut r = b - a * &x;
+    let mut p = r.clone();
+    let mut rr = r.dot(&r);
+    for _ in 0..iters {
+        if rr < tol {
+            break;
+        }
+        let ap = a * &p;
+        let pap = p.dot(&ap);
+        if pap.is_nan() || pap <= 0.0 {
+            break;
+        }
+        let alpha = rr / pap;
+        x += &p * alpha;
+        r -= &ap * alpha;
+        let next = r.dot(&r);
+        p = &r + &p * (next / rr);
+        rr = next;
+    }
+    x
+}
+
 /// One NPG iteration: sample `config.episodes` episodes with `seed`, step `policy`'s parameters
 /// and `state.log_std` along the natural gradient, refit the baseline.
 pub fn npg_step(
@@ -176,8 +215,12 @@ pub fn npg_step(
 ) -> NpgStats {
     let noisy = gaussian(policy, state);
     let episodes = env.sample(&noisy, config.episodes, seed);
-    let mean_return = episodes.iter().map(Episode::total_reward).sum::<f64>() / episodes.len().max(1) as f64;
-    let returns: Vec<Vec<f64>> = episodes.iter().map(|e| discounted(&e.rewards, config.gamma)).collect();
+    let mean_return =
+        episodes.iter().map(Episode::total_reward).sum::<f64>() / episodes.len().max(1) as f64;
+    let returns: Vec<Vec<f64>> = episodes
+        .iter()
+        .map(|e| discounted(&e.rewards, config.gamma))
+        .collect();
     let mut advantages: Vec<Vec<f64>> = episodes
         .iter()
         .map(|e| gae(e, &state.baseline, config.gamma, config.gae_lambda))
@@ -185,12 +228,23 @@ pub fn npg_step(
     // Whiten the advantages (mean 0, std + 1e-6).
     let count: usize = advantages.iter().map(Vec::len).sum();
     if count == 0 {
-        return NpgStats { mean_return, alpha: 0.0 };
+        return NpgStats {
+            mean_return,
+            alpha: 0.0,
+        };
     }
     let mean = advantages.iter().flatten().sum::<f64>() / count as f64;
-    let var = advantages.iter().flatten().map(|a| (a - mean).powi(2)).sum::<f64>() / count as f64;
+    let var = advantages
+        .iter()
+        .flatten()
+        .map(|a| (a - mean).powi(2))
+        .sum::<f64>()
+        / count as f64;
     let std = var.sqrt() + 1e-6;
-    advantages.iter_mut().flatten().for_each(|a| *a = (*a - mean) / std);
+    advantages
+        .iter_mut()
+        .flatten()
+        .for_each(|a| *a = (*a - mean) / std);
 
     let p = policy.num_params();
     let m = policy.act_dim;
@@ -211,8 +265,8 @@ pub fn npg_step(
             }
             // F_θθ += Jᵀ diag(σ⁻²) J.
             let mut scaled = jac.clone();
-            for k in 0..m {
-                scaled.row_mut(k).scale_mut(inv_var[k]);
+            for (k, w) in inv_var.iter().enumerate() {
+                scaled.row_mut(k).scale_mut(*w);
             }
             fisher.gemm_tr(1.0, &jac, &scaled, 1.0);
         }
@@ -221,10 +275,8 @@ pub fn npg_step(
     fisher /= count as f64;
     let mut direction = Vector::zeros(p + m);
     let fd = fisher + Matrix::identity(p, p) * config.damping;
-    if let Some(ch) = fd.cholesky() {
-        let x = ch.solve(&g.rows(0, p).into_owned());
-        direction.rows_mut(0, p).copy_from(&x);
-    }
+    let x = conjugate_gradient(&fd, &g.rows(0, p).into_owned(), 10, 1e-10);
+    direction.rows_mut(0, p).copy_from(&x);
     for k in 0..m {
         direction[p + k] = g[p + k] / (2.0 + config.damping);
     }
@@ -237,7 +289,8 @@ pub fn npg_step(
     if theta.iter().all(|x| x.is_finite()) {
         policy.set_params(theta.as_slice());
         for k in 0..m {
-            state.log_std[k] = (state.log_std[k] + alpha * direction[p + k]).max(config.min_log_std);
+            state.log_std[k] =
+                (state.log_std[k] + alpha * direction[p + k]).max(config.min_log_std);
         }
     }
     state.baseline.fit(&episodes, &returns);
