@@ -1,0 +1,108 @@
+//! End-to-end: `marvel train` writes a verified policy whose certificate `marvel
+//! check-certificate` confirms; `--resume` of a missing or corrupt directory is a one-line error.
+
+use std::process::Command;
+
+fn marvel(args: &[&str]) -> (bool, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_marvel"))
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn train_writes_a_verified_policy_that_check_certificate_confirms() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("sat");
+    let run_s = run.to_str().unwrap();
+    let (ok, stdout, stderr) = marvel(&[
+        "train",
+        "satellite",
+        "--iters",
+        "400",
+        "--quiet",
+        "--out",
+        run_s,
+    ]);
+    assert!(ok, "{stderr}");
+    assert!(
+        stdout.contains("VERIFIED") && stdout.contains("0 violations in 100000"),
+        "{stdout}"
+    );
+    for f in [
+        "config.json",
+        "state.json",
+        "progress.csv",
+        "policy.json",
+        "verified_policy.json",
+        "certificate.json",
+        "summary.json",
+        "plots/loss.png",
+    ] {
+        assert!(run.join(f).is_file(), "{f} missing");
+    }
+    let cert = run.join("certificate.json");
+    let (ok, stdout, stderr) = marvel(&["check-certificate", cert.to_str().unwrap()]);
+    assert!(ok && stdout.starts_with("confirmed"), "{stdout}{stderr}");
+    // Resuming a finished run changes nothing and says it is verified.
+    let (ok, stdout, _) = marvel(&["train", "--resume", run_s]);
+    assert!(ok && stdout.contains("VERIFIED"), "{stdout}");
+    // A second run into the same directory is refused.
+    let (ok, _, stderr) = marvel(&["train", "satellite", "--out", run_s]);
+    assert!(!ok && stderr.contains("already holds a run"), "{stderr}");
+}
+
+#[test]
+fn resuming_a_missing_or_corrupt_run_directory_is_a_one_line_error() {
+    let tmp = tempfile::tempdir().unwrap();
+    let missing = tmp.path().join("nothing");
+    let (ok, _, stderr) = marvel(&["train", "--resume", missing.to_str().unwrap()]);
+    assert!(!ok);
+    assert!(
+        stderr.contains("not a run directory (no config.json)"),
+        "{stderr}"
+    );
+    assert_eq!(stderr.trim_end().lines().count(), 1, "{stderr}");
+    let run = tmp.path().join("r");
+    let (ok, _, stderr) = marvel(&[
+        "train",
+        "satellite",
+        "--iters",
+        "2",
+        "--quiet",
+        "--out",
+        run.to_str().unwrap(),
+    ]);
+    assert!(ok, "{stderr}");
+    std::fs::write(run.join("config.json"), "not json").unwrap();
+    let (ok, _, stderr) = marvel(&["train", "--resume", run.to_str().unwrap()]);
+    assert!(
+        !ok && stderr.contains("config.json: line 1, column 2: corrupt run file"),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn benchmarks_lists_every_table_1_system() {
+    let (ok, stdout, _) = marvel(&["benchmarks"]);
+    assert!(ok);
+    for name in [
+        "magnetic-sup",
+        "lin-pendulum",
+        "satellite",
+        "helicopter",
+        "magnetic-ptr",
+        "inver-pendulum",
+        "car-platoon-4",
+        "acc",
+        "single-pendulum",
+        "cartpole",
+    ] {
+        assert!(stdout.contains(name), "{name} missing from {stdout}");
+    }
+}
