@@ -253,9 +253,15 @@ impl RunDir {
     pub fn write_progress(&self, history: &[ProgressRow]) -> Result<(), RunDirError> {
         let mut csv = String::from("iteration,abstract_loss,reward,parts,seconds\n");
         for r in history {
+            // A failed abstraction is stored as f64::MAX (JSON has no infinity); CSV says inf.
+            let loss = if r.abstract_loss == f64::MAX {
+                "inf".to_string()
+            } else {
+                r.abstract_loss.to_string()
+            };
             csv.push_str(&format!(
                 "{},{},{},{},{:.3}\n",
-                r.iteration, r.abstract_loss, r.reward, r.parts, r.seconds
+                r.iteration, loss, r.reward, r.parts, r.seconds
             ));
         }
         self.write_text("progress.csv", &csv)
