@@ -27,6 +27,7 @@ pub mod affine_form;
 pub mod deeppoly;
 pub mod deepz;
 pub mod interval;
+mod kernels;
 pub mod nonlinear;
 pub mod reduce;
 pub mod rounding;

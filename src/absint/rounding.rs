@@ -3,8 +3,9 @@
 //! Every bound the domains report must hold for the *real* result of the f64 computation, not
 //! only for an idealised real-arithmetic one. The tools here are:
 //!
-//! - [`up`] / [`down`]: the next representable f64 above / below. A round-to-nearest result is
-//!   within half an ulp of the exact value, so stepping one float outward yields a sound bound.
+//! - [`up`] / [`down`]: a float one or two ulps above / below. A round-to-nearest result is
+//!   within half an ulp of the exact value, so stepping at least one float outward yields a
+//!   sound bound.
 //! - [`gamma`]: Higham's `γ_n = n·u / (1 − n·u)` with `u = 2^-53`, the relative error bound of any
 //!   n-term f64 dot product or sum, whatever the summation order and with or without FMA.
 //! - [`dot_error`]: an absolute bound on `|fl(Σ x_k y_k) − Σ x_k y_k|` from `Σ |x_k y_k|`,
@@ -25,28 +26,26 @@ pub const ETA: f64 = f64::from_bits(1);
 /// How many ulps a libm value is widened by before it bounds a set.
 pub const LIBM_ULPS: u32 = 2;
 
-/// The next f64 above `x` (`+∞` stays `+∞`, NaN stays NaN). Same as `f64::next_up`, written out
-/// so the crate keeps its minimum supported Rust version.
+/// A float strictly above `x` by at least one ulp (at most two): `x + (|x|·2^-52 + η)`.
+/// Round-to-nearest of that sum is at least the next float above `x`, because the exact sum is.
+/// Non-finite values are returned unchanged. Branch-light, for the hot loops.
 #[inline]
 pub fn up(x: f64) -> f64 {
-    if x.is_nan() || x == f64::INFINITY {
-        return x;
-    }
-    if x == 0.0 {
-        return ETA;
-    }
-    let bits = x.to_bits();
-    if x > 0.0 {
-        f64::from_bits(bits + 1)
+    if x.is_finite() {
+        x + (x.abs() * f64::EPSILON + ETA)
     } else {
-        f64::from_bits(bits - 1)
+        x
     }
 }
 
-/// The next f64 below `x` (`−∞` stays `−∞`, NaN stays NaN).
+/// A float strictly below `x` by at least one ulp (at most two); see [`up`].
 #[inline]
 pub fn down(x: f64) -> f64 {
-    -up(-x)
+    if x.is_finite() {
+        x - (x.abs() * f64::EPSILON + ETA)
+    } else {
+        x
+    }
 }
 
 /// `x` moved `n` floats upward.
@@ -71,7 +70,11 @@ pub fn down_n(mut x: f64, n: u32) -> f64 {
 #[inline]
 pub fn gamma(n: usize) -> f64 {
     let nu = n as f64 * UNIT_ROUNDOFF; // exact: u is a power of two and n < 2^53
-    up(nu / down(1.0 - nu))
+    if nu > 0.25 {
+        return f64::INFINITY;
+    }
+    // 1/(1 − ν) ≤ 1 + 2ν for ν ≤ 1/2, so ν(1 + 2ν) ≥ γ_n; `up` covers the two roundings.
+    up(up(nu * (1.0 + 2.0 * nu)))
 }
 
 /// Upper bound on `|fl(Σ_{k<n} x_k·y_k) − Σ x_k·y_k|` when `abs_sum` is the f64-computed
@@ -94,16 +97,32 @@ mod tests {
     use super::*;
 
     #[test]
-    fn up_and_down_step_exactly_one_float() {
-        for &x in &[1.0, -1.0, 0.0, 1e-310, -1e-310, 3.5e300, f64::MIN_POSITIVE] {
-            let u = up(x);
-            let d = down(x);
+    fn up_and_down_step_one_or_two_floats_outward() {
+        for &x in &[
+            1.0,
+            -1.0,
+            0.0,
+            1.5,
+            1e-310,
+            -1e-310,
+            3.5e300,
+            f64::MIN_POSITIVE,
+        ] {
+            let (u, d) = (up(x), down(x));
             assert!(u > x && d < x, "{x}");
-            assert!(down(u) == x || x == 0.0, "{x}");
-            assert!(up(d) == x || x == 0.0, "{x}");
+            let next_up = f64::from_bits(if x >= 0.0 {
+                x.to_bits() + 1
+            } else {
+                x.to_bits() - 1
+            });
+            let x_ = if x == 0.0 { 0.0 } else { x };
+            assert!(u >= next_up || x_ == 0.0 && u > 0.0, "{x}");
+            // at most two ulps: stepping back twice from u reaches x or below
+            assert!(down(down(u)) <= x, "{x}");
         }
         assert_eq!(up(1.0), 1.0 + f64::EPSILON);
         assert_eq!(up(f64::INFINITY), f64::INFINITY);
+        assert!(up(f64::NAN).is_nan());
     }
 
     #[test]

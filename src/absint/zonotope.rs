@@ -12,6 +12,7 @@
 
 use super::affine_form::AffineForm;
 use super::interval::IntervalBox;
+use super::kernels;
 use super::nonlinear::{LinearBound, UnaryOp};
 use super::rounding::{down, gamma, inflate, up, ETA, UNIT_ROUNDOFF};
 use super::AbsintError;
@@ -71,6 +72,31 @@ pub struct ElementwiseSaved {
     pub bounds: Vec<LinearBound>,
     /// Row `i`'s new symbol is column `first_symbol + i`.
     pub first_symbol: usize,
+}
+
+/// A zeroed scratch buffer of `n` floats: on the stack for small `n`, else on the heap.
+pub(crate) struct Scratch {
+    stack: [f64; 16],
+    heap: Vec<f64>,
+    n: usize,
+}
+
+impl Scratch {
+    pub(crate) fn new(n: usize) -> Scratch {
+        Scratch {
+            stack: [0.0; 16],
+            heap: if n > 16 { vec![0.0; n] } else { Vec::new() },
+            n,
+        }
+    }
+
+    pub(crate) fn get(&mut self) -> &mut [f64] {
+        if self.n <= 16 {
+            &mut self.stack[..self.n]
+        } else {
+            &mut self.heap
+        }
+    }
 }
 
 #[inline]
@@ -158,11 +184,11 @@ impl Zonotope {
 
     /// Per-row `Σ_j |G_ij|` (round to nearest).
     pub fn abs_row_sums(&self) -> Vector {
-        let (n, m) = self.generators.shape();
+        let n = self.dims();
         let mut s = Vector::zeros(n);
-        for j in 0..m {
+        for col in self.generators.as_slice().chunks_exact(n.max(1)) {
             for i in 0..n {
-                s[i] += self.generators[(i, j)].abs();
+                s[i] += col[i].abs();
             }
         }
         s
@@ -170,17 +196,34 @@ impl Zonotope {
 
     /// Interval hull `c ± (Σ_j |G_ij| + rounding_i)`, rounded outward.
     pub fn concretize(&self) -> IntervalBox {
+        let mut b = IntervalBox {
+            lower: Vector::zeros(self.dims()),
+            upper: Vector::zeros(self.dims()),
+        };
+        self.concretize_into(&mut b);
+        b
+    }
+
+    /// [`Zonotope::concretize`] into an existing box (reused when the dimension matches).
+    pub fn concretize_into(&self, out: &mut IntervalBox) {
         let n = self.dims();
         let m = self.num_generators();
-        let s = self.abs_row_sums();
-        let mut lower = Vector::zeros(n);
-        let mut upper = Vector::zeros(n);
-        for i in 0..n {
-            let r = up(inflate(s[i], m) + self.rounding[i]);
-            lower[i] = down(self.center[i] - r);
-            upper[i] = up(self.center[i] + r);
+        if out.lower.len() != n {
+            out.lower = Vector::zeros(n);
+            out.upper = Vector::zeros(n);
         }
-        IntervalBox { lower, upper }
+        // Σ|G_ij| accumulated in `upper`, then turned into the bounds.
+        let acc = &mut out.upper.as_mut_slice()[..n];
+        acc.fill(0.0);
+        kernels::abs_row_sums_acc(n, self.generators.as_slice(), acc);
+        let fac = 1.0 + gamma(m + 2);
+        let lower = &mut out.lower.as_mut_slice()[..n];
+        let (c, e) = (&self.center.as_slice()[..n], &self.rounding.as_slice()[..n]);
+        for i in 0..n {
+            let r = up(up(acc[i] * fac) + e[i]);
+            lower[i] = down(c[i] - r);
+            acc[i] = up(c[i] + r);
+        }
     }
 
     /// Backward of [`Zonotope::concretize`]: with `lower = c − Σ|G|`, `upper = c + Σ|G|`,
@@ -191,15 +234,27 @@ impl Zonotope {
         upper_adj: &Vector,
         adj: &mut ZonotopeAdjoint,
     ) {
-        let (n, m) = self.generators.shape();
-        adj.ensure_columns(m);
+        let n = self.dims();
+        adj.ensure_columns(self.num_generators());
+        let mut d_stack = [0.0f64; 16];
+        let mut d_heap = Vec::new();
+        let d: &mut [f64] = if n <= d_stack.len() {
+            &mut d_stack[..n]
+        } else {
+            d_heap.resize(n, 0.0);
+            &mut d_heap
+        };
         for i in 0..n {
             adj.center[i] += lower_adj[i] + upper_adj[i];
+            d[i] = upper_adj[i] - lower_adj[i];
         }
-        for j in 0..m {
-            for i in 0..n {
-                adj.generators[(i, j)] +=
-                    (upper_adj[i] - lower_adj[i]) * sign(self.generators[(i, j)]);
+        let g = self.generators.as_slice();
+        let a = adj.generators.as_mut_slice();
+        if n > 0 {
+            for (gc, ac) in g.chunks_exact(n).zip(a.chunks_exact_mut(n)) {
+                for ((av, &gv), &dv) in ac.iter_mut().zip(gc).zip(d.iter()) {
+                    *av += dv * sign(gv);
+                }
             }
         }
     }
@@ -245,7 +300,12 @@ impl Zonotope {
     }
 
     /// `Σ_t W_t z_t + b` over zonotopes sharing symbols (each padded to the widest), written into
-    /// `out` (its buffers are reused when the shapes match). One rounding bound for the whole sum.
+    /// `out` (its buffers are reused when the shapes match, so a closed loop allocates nothing).
+    ///
+    /// Rounding: every output entry is an f64 dot product of `N = Σ_t n_t + 1` terms, so its error
+    /// is at most `γ_N·Σ|terms|`. Summed over a row's center and generators that is at most
+    /// `γ_N·(|b_i| + Σ_t Σ_k |W_t,ik|·(|c_t,k| + Σ_j |G_t,kj|))`, which is added to the row's
+    /// rounding term together with the propagated `Σ_t |W_t| rounding_t`.
     ///
     /// Its backward is [`Zonotope::affine_map_backward`] called once per term with the same output
     /// adjoint, plus `∂L/∂b += out_adj.center`.
@@ -261,59 +321,77 @@ impl Zonotope {
         if out.generators.shape() != (p, m) {
             out.generators = Matrix::zeros(p, m);
         } else {
-            out.generators.fill(0.0);
+            out.generators.as_mut_slice().fill(0.0);
         }
         if out.center.len() != p {
             out.center = Vector::zeros(p);
+        }
+        if out.rounding.len() != p {
             out.rounding = Vector::zeros(p);
         }
+        let mut scratch = Scratch::new(p);
+        let prop = scratch.get();
+        // `abs` (kept in out.rounding until the end) accumulates the Σ|terms| bound per row.
+        let abs = out.rounding.as_mut_slice();
+        let c_out = out.center.as_mut_slice();
         match b {
-            Some(b) => out.center.copy_from(b),
-            None => out.center.fill(0.0),
+            Some(b) => {
+                c_out.copy_from_slice(b.as_slice());
+                for (a, bi) in abs.iter_mut().zip(b.as_slice()) {
+                    *a = bi.abs();
+                }
+            }
+            None => {
+                c_out.fill(0.0);
+                abs.fill(0.0);
+            }
         }
-        // Error bookkeeping: for row i, abs_c = Σ|W||c| + |b|, abs_g = Σ_k |W_ik| S_k, prop = |W| e.
-        let mut abs_c = Vector::zeros(p);
-        let mut abs_g = Vector::zeros(p);
-        let mut prop = Vector::zeros(p);
+        let g_out = out.generators.as_mut_slice();
         let mut n_total = 1usize;
-        if let Some(b) = b {
-            abs_c
-                .iter_mut()
-                .zip(b.iter())
-                .for_each(|(a, b)| *a = b.abs());
-        }
         for (w, z) in terms {
             debug_assert_eq!(w.nrows(), p);
             debug_assert_eq!(w.ncols(), z.dims());
-            let mz = z.num_generators();
-            n_total += z.dims();
-            out.center.gemv(1.0, w, &z.center, 1.0);
-            if mz > 0 {
-                let mut view = out.generators.columns_mut(0, mz);
-                view.gemm(1.0, w, &z.generators, 1.0);
+            let n = z.dims();
+            n_total += n;
+            if p == 0 || n == 0 {
+                continue;
             }
-            let s = z.abs_row_sums();
-            for k in 0..z.dims() {
-                let (ck, sk, ek) = (z.center[k].abs(), s[k], z.rounding[k]);
-                for i in 0..p {
-                    let wik = w[(i, k)].abs();
-                    abs_c[i] += wik * ck;
-                    abs_g[i] += wik * sk;
-                    prop[i] += wik * ek;
+            let ws = w.as_slice();
+            let zg = z.generators.as_slice();
+            kernels::gemm_acc(p, n, ws, zg, &mut g_out[..p * z.num_generators()]);
+            // Center and error bookkeeping, with S_k = Σ_j |G_kj|.
+            let mut s_scratch = Scratch::new(n);
+            let sk = s_scratch.get();
+            kernels::abs_row_sums_acc(n, zg, sk);
+            let (zc, ze) = (z.center.as_slice(), z.rounding.as_slice());
+            for (wcol, ((&ck, &ek), &s)) in ws.chunks_exact(p).zip(zc.iter().zip(ze).zip(sk.iter()))
+            {
+                let mag = ck.abs() + s;
+                for ((o, (a, e)), &wik) in c_out
+                    .iter_mut()
+                    .zip(abs.iter_mut().zip(prop.iter_mut()))
+                    .zip(wcol)
+                {
+                    *o += wik * ck;
+                    let wa = wik.abs();
+                    *a += wa * mag;
+                    *e += wa * ek;
                 }
             }
         }
-        let g = gamma(n_total + 2);
-        let tiny = (n_total * (m + 1)) as f64 * ETA;
-        for i in 0..p {
-            let err = g * (abs_c[i] + abs_g[i]) + prop[i] + tiny;
-            out.rounding[i] = inflate(err, n_total + 4);
+        // abs and prop are sums of ≤ n_total·(m + 2) non-negative rounded terms (relative error
+        // ≤ γ of that count); `fac` covers that and the roundings of the final expression.
+        let g = gamma(n_total);
+        let fac = 1.0 + 2.0 * gamma(n_total * (m + 2) + 4);
+        let tiny = (n_total * (m + 1) + 1) as f64 * ETA;
+        for (a, e) in abs.iter_mut().zip(prop.iter()) {
+            *a = up((g * *a + *e) * fac + tiny);
         }
     }
 
     /// Backward of `W z (+ b)` for one term: `∂L/∂c_z += Wᵀ ∂L/∂c`, `∂L/∂G_z += Wᵀ ∂L/∂G`
     /// (first m_z columns of the output adjoint), `∂L/∂W += ∂L/∂c c_zᵀ + ∂L/∂G G_zᵀ`, and,
-    /// if asked, `∂L/∂b += ∂L/∂c`. All matrix products, no scalar tape.
+    /// if asked, `∂L/∂b += ∂L/∂c`. Dense small-matrix loops, no scalar tape, no allocation.
     pub fn affine_map_backward(
         &self,
         w: &Matrix,
@@ -322,21 +400,21 @@ impl Zonotope {
         w_adj: Option<&mut Matrix>,
         b_adj: Option<&mut Vector>,
     ) {
-        let mz = self.num_generators();
-        let og = out_adj
-            .generators
-            .columns(0, mz.min(out_adj.generators.ncols()));
+        let (p, n) = w.shape();
+        let mz = self.num_generators().min(out_adj.generators.ncols());
+        let ws = w.as_slice();
+        let oc = out_adj.center.as_slice();
+        let og = &out_adj.generators.as_slice()[..p * mz];
         if let Some(in_adj) = in_adj {
-            in_adj.ensure_columns(mz);
-            in_adj.center.gemv_tr(1.0, w, &out_adj.center, 1.0);
-            let cols = og.ncols();
-            let mut view = in_adj.generators.columns_mut(0, cols);
-            view.gemm_tr(1.0, w, &og, 1.0);
+            in_adj.ensure_columns(self.num_generators());
+            kernels::gemm_tn_acc(p, n, ws, oc, in_adj.center.as_mut_slice());
+            let ig = &mut in_adj.generators.as_mut_slice()[..n * mz];
+            kernels::gemm_tn_acc(p, n, ws, og, ig);
         }
         if let Some(w_adj) = w_adj {
-            w_adj.ger(1.0, &out_adj.center, &self.center, 1.0);
-            let cols = og.ncols();
-            w_adj.gemm(1.0, &og, &self.generators.columns(0, cols).transpose(), 1.0);
+            let wa = w_adj.as_mut_slice();
+            kernels::gemm_nt_acc(p, n, oc, self.center.as_slice(), wa);
+            kernels::gemm_nt_acc(p, n, og, &self.generators.as_slice()[..n * mz], wa);
         }
         if let Some(b_adj) = b_adj {
             *b_adj += &out_adj.center;
