@@ -18,7 +18,7 @@ use crate::policy::{Activation, Layer};
 /// What [`deepz`]'s backward needs: every intermediate zonotope and enclosure.
 #[derive(Debug, Clone)]
 pub struct DeepZSaved {
-    /// Pre-activation zonotope of every layer.
+    /// Pre-activation zonotope of every nonlinear layer (an empty placeholder for linear ones).
     pub pre: Vec<Zonotope>,
     /// Post-activation zonotope of every layer but the last (the next layer's input).
     pub post: Vec<Zonotope>,
@@ -74,15 +74,20 @@ pub fn deepz(
     for (k, layer) in layers.iter().enumerate() {
         let x_in = if k == 0 { input } else { &post[k - 1] };
         let x = x_in.affine_map(&layer.weight, Some(&layer.bias));
+        // A linear layer's output is its pre-activation; its backward never reads `pre[k]`,
+        // which then holds an empty placeholder instead of a copy.
         let (y, saved) = match activation_op(layer.activation) {
             Some(op) => {
                 let ops = vec![op; x.dims()];
                 let (y, s) = x.elementwise(&ops)?;
+                pre.push(x);
                 (y, Some(s))
             }
-            None => (x.clone(), None),
+            None => {
+                pre.push(Zonotope::point(&Vector::zeros(0)));
+                (x, None)
+            }
         };
-        pre.push(x);
         act.push(saved);
         if k + 1 < layers.len() {
             post.push(y);
@@ -127,9 +132,9 @@ impl DeepZSaved {
         }
         let mut in_adj = in_adj;
         for k in (0..layers.len()).rev() {
-            let x = &self.pre[k];
             let x_adj = match &self.act[k] {
                 Some(s) => {
+                    let x = &self.pre[k];
                     let mut a = ZonotopeAdjoint::zeros_like(x);
                     x.elementwise_backward(s, &adj, &mut a);
                     a

@@ -165,7 +165,8 @@ impl UnaryOp {
                     let r = (-lc).asin();
                     [r, PI - r]
                 };
-                let mut many: Vec<(f64, At)> = vec![(l, At::Lower), (u, At::Upper)];
+                let mut many: Vec<(f64, At)> = Vec::with_capacity(8);
+                many.extend([(l, At::Lower), (u, At::Upper)]);
                 for b in bases {
                     let k0 = ((l - b) / TAU).ceil();
                     let mut k = k0;
@@ -182,18 +183,7 @@ impl UnaryOp {
                 }
                 return Ok(from_candidates(self, l, u, lam, dl, &many));
             }
-            UnaryOp::Tanh => {
-                let (gl, gu) = (self.derivative(l), self.derivative(u));
-                let g2 = |x: f64| {
-                    let t = x.tanh();
-                    -2.0 * t * (1.0 - t * t)
-                };
-                if gl <= gu {
-                    (gl, [g2(l), 0.0])
-                } else {
-                    (gu, [0.0, g2(u)])
-                }
-            }
+            UnaryOp::Tanh => return Ok(tanh_bound(l, u)),
             UnaryOp::Exp => {
                 if !u.exp().is_finite() {
                     return Err(AbsintError::Overflow {
@@ -271,11 +261,34 @@ fn from_candidates(
     d_lambda: [f64; 2],
     cands: &[(f64, At)],
 ) -> LinearBound {
+    let mut vals = [(0.0, 0.0, At::Fixed); 8];
+    let mut many = Vec::new();
+    let vals: &mut [(f64, f64, At)] = if cands.len() <= vals.len() {
+        &mut vals[..cands.len()]
+    } else {
+        many.resize(cands.len(), (0.0, 0.0, At::Fixed));
+        &mut many
+    };
+    for (v, &(x, at)) in vals.iter_mut().zip(cands) {
+        *v = (x, op.eval(x), at);
+    }
+    let slopes = [op.derivative(l), op.derivative(u)];
+    from_values(l, u, lambda, d_lambda, slopes, vals)
+}
+
+/// [`from_candidates`] with the function values `(x, f(x), anchor)` and `f'(l), f'(u)` given.
+fn from_values(
+    l: f64,
+    u: f64,
+    lambda: f64,
+    d_lambda: [f64; 2],
+    slopes: [f64; 2],
+    vals: &[(f64, f64, At)],
+) -> LinearBound {
     let (mut e_max, mut e_min) = (f64::NEG_INFINITY, f64::INFINITY);
-    let (mut at_max, mut at_min) = (cands[0], cands[0]);
+    let (mut at_max, mut at_min) = ((vals[0].0, vals[0].2), (vals[0].0, vals[0].2));
     let mut f_abs: f64 = 0.0;
-    for &(x, at) in cands {
-        let fx = op.eval(x);
+    for &(x, fx, at) in vals {
         f_abs = f_abs.max(fx.abs());
         let e = fx - lambda * x;
         if e > e_max {
@@ -290,8 +303,8 @@ fn from_candidates(
     let de = |(x, at): (f64, At)| -> [f64; 2] {
         let mut d = [-x * d_lambda[0], -x * d_lambda[1]];
         match at {
-            At::Lower => d[0] += op.derivative(l) - lambda,
-            At::Upper => d[1] += op.derivative(u) - lambda,
+            At::Lower => d[0] += slopes[0] - lambda,
+            At::Upper => d[1] += slopes[1] - lambda,
             At::Fixed => {}
         }
         d
@@ -311,6 +324,25 @@ fn from_candidates(
         d_mu: [0.5 * (dmax[0] + dmin[0]), 0.5 * (dmax[1] + dmin[1])],
         d_beta: [0.5 * (dmax[0] - dmin[0]), 0.5 * (dmax[1] - dmin[1])],
     }
+}
+
+/// The DeepZ tanh enclosure with two libm calls (the policy hot path).
+fn tanh_bound(l: f64, u: f64) -> LinearBound {
+    let (tl, tu) = (l.tanh(), u.tanh());
+    let (gl, gu) = (1.0 - tl * tl, 1.0 - tu * tu);
+    let (lambda, d_lambda) = if gl <= gu {
+        (gl, [-2.0 * tl * gl, 0.0])
+    } else {
+        (gu, [0.0, -2.0 * tu * gu])
+    };
+    from_values(
+        l,
+        u,
+        lambda,
+        d_lambda,
+        [gl, gu],
+        &[(l, tl, At::Lower), (u, tu, At::Upper)],
+    )
 }
 
 #[cfg(test)]

@@ -83,27 +83,39 @@ impl Zonotope {
             );
         }
         let keep_count = n * (order - 1);
-        let mut h: Vec<(f64, usize)> = (0..m)
-            .map(|j| {
-                let col = self.generators.column(j);
-                let l1: f64 = col.iter().map(|x| x.abs()).sum();
-                let linf = col.iter().fold(0.0f64, |a, x| a.max(x.abs()));
+        let gs = self.generators.as_slice();
+        let mut h: Vec<(f64, usize)> = gs
+            .chunks_exact(n)
+            .enumerate()
+            .map(|(j, col)| {
+                let (l1, linf) = col
+                    .iter()
+                    .fold((0.0f64, 0.0f64), |(s, mx), x| (s + x.abs(), mx.max(x.abs())));
                 (l1 - linf, j)
             })
             .collect();
-        // Largest h first; ties by column index.
-        h.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+        // Largest h first; ties by column index (a total order, so the choice is deterministic).
+        let order_desc = |a: &(f64, usize), b: &(f64, usize)| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1));
+        if keep_count > 0 {
+            h.select_nth_unstable_by(keep_count - 1, order_desc);
+        }
         let mut kept: Vec<usize> = h[..keep_count].iter().map(|x| x.1).collect();
         let mut boxed: Vec<usize> = h[keep_count..].iter().map(|x| x.1).collect();
         kept.sort_unstable();
         boxed.sort_unstable();
         let mut g = Matrix::zeros(n, keep_count + n);
+        let out = g.as_mut_slice();
         for (i, &j) in kept.iter().enumerate() {
-            g.set_column(i, &self.generators.column(j));
+            out[i * n..(i + 1) * n].copy_from_slice(&gs[j * n..(j + 1) * n]);
         }
-        for r in 0..n {
-            let d: f64 = boxed.iter().map(|&j| self.generators[(r, j)].abs()).sum();
-            g[(r, keep_count + r)] = inflate(d, boxed.len());
+        let mut d = vec![0.0; n];
+        for &j in &boxed {
+            for (dr, x) in d.iter_mut().zip(&gs[j * n..(j + 1) * n]) {
+                *dr += x.abs();
+            }
+        }
+        for (r, dr) in d.iter().enumerate() {
+            out[(keep_count + r) * n + r] = inflate(*dr, boxed.len());
         }
         (
             Zonotope {

@@ -74,6 +74,14 @@ pub struct ElementwiseSaved {
     pub first_symbol: usize,
 }
 
+/// Outward bounds `c ± (abs_sum·fac + rounding)` of one row (`fac = 1 + γ_{m+2}` covers the
+/// rounding of the f64 row sum `abs_sum` of m terms).
+#[inline]
+fn row_bounds(c: f64, abs_sum: f64, rounding: f64, fac: f64) -> (f64, f64) {
+    let r = up(up(abs_sum * fac) + rounding);
+    (down(c - r), up(c + r))
+}
+
 /// A zeroed scratch buffer of `n` floats: on the stack for small `n`, else on the heap.
 pub(crate) struct Scratch {
     stack: [f64; 16],
@@ -220,9 +228,9 @@ impl Zonotope {
         let lower = &mut out.lower.as_mut_slice()[..n];
         let (c, e) = (&self.center.as_slice()[..n], &self.rounding.as_slice()[..n]);
         for i in 0..n {
-            let r = up(up(acc[i] * fac) + e[i]);
-            lower[i] = down(c[i] - r);
-            acc[i] = up(c[i] + r);
+            let (lo, hi) = row_bounds(c[i], acc[i], e[i], fac);
+            lower[i] = lo;
+            acc[i] = hi;
         }
     }
 
@@ -525,26 +533,38 @@ impl Zonotope {
     ) -> Result<(Zonotope, ElementwiseSaved), AbsintError> {
         let (n, m) = self.generators.shape();
         debug_assert_eq!(ops.len(), n);
-        let bx = self.concretize();
+        let mut sums = Scratch::new(n);
+        let s = sums.get();
+        kernels::abs_row_sums_acc(n, self.generators.as_slice(), s);
+        let fac = 1.0 + gamma(m + 2);
         let mut bounds = Vec::with_capacity(n);
         for (i, op) in ops.iter().enumerate() {
-            bounds.push(op.bound(bx.lower[i], bx.upper[i])?);
+            let (lo, hi) = row_bounds(self.center[i], s[i], self.rounding[i], fac);
+            bounds.push(op.bound(lo, hi)?);
         }
-        let s = self.abs_row_sums();
         let mut g = Matrix::zeros(n, m + n);
         let mut center = Vector::zeros(n);
         let mut rounding = Vector::zeros(n);
         for (i, b) in bounds.iter().enumerate() {
             center[i] = b.lambda * self.center[i] + b.mu;
-            g[(i, m + i)] = b.beta;
             let err = UNIT_ROUNDOFF
                 * (2.0 * (b.lambda * self.center[i]).abs() + b.mu.abs() + b.lambda.abs() * s[i])
                 + b.lambda.abs() * self.rounding[i];
             rounding[i] = inflate(err, m + 4);
         }
-        for j in 0..m {
+        if n > 0 {
+            let gs = g.as_mut_slice();
+            let (gs_old, gs_new) = gs.split_at_mut(n * m);
+            for (ocol, icol) in gs_old
+                .chunks_exact_mut(n)
+                .zip(self.generators.as_slice().chunks_exact(n))
+            {
+                for ((o, &x), b) in ocol.iter_mut().zip(icol).zip(&bounds) {
+                    *o = b.lambda * x;
+                }
+            }
             for (i, b) in bounds.iter().enumerate() {
-                g[(i, j)] = b.lambda * self.generators[(i, j)];
+                gs_new[i * n + i] = b.beta;
             }
         }
         Ok((
@@ -570,20 +590,43 @@ impl Zonotope {
     ) {
         let (n, m) = self.generators.shape();
         in_adj.ensure_columns(m);
-        for (i, b) in saved.bounds.iter().enumerate().take(n) {
-            let mut lam_adj = out_adj.center[i] * self.center[i];
-            for j in 0..m {
-                lam_adj += out_adj.generators[(i, j)] * self.generators[(i, j)];
+        if n == 0 {
+            return;
+        }
+        let mut lam_scratch = Scratch::new(n);
+        let lam_adj = lam_scratch.get();
+        let og = out_adj.generators.as_slice();
+        let ig = self.generators.as_slice();
+        for (ocol, icol) in og.chunks_exact(n).zip(ig.chunks_exact(n)).take(m) {
+            for ((la, &o), &x) in lam_adj.iter_mut().zip(ocol).zip(icol) {
+                *la += o * x;
             }
+        }
+        let mut d_scratch = Scratch::new(n);
+        let d = d_scratch.get();
+        for (i, b) in saved.bounds.iter().enumerate().take(n) {
+            let lam_adj = lam_adj[i] + out_adj.center[i] * self.center[i];
             let mu_adj = out_adj.center[i];
-            let beta_adj = out_adj.generators[(i, saved.first_symbol + i)];
+            let beta_adj = og[(saved.first_symbol + i) * n + i];
             let l_adj = lam_adj * b.d_lambda[0] + mu_adj * b.d_mu[0] + beta_adj * b.d_beta[0];
             let u_adj = lam_adj * b.d_lambda[1] + mu_adj * b.d_mu[1] + beta_adj * b.d_beta[1];
             in_adj.center[i] += b.lambda * out_adj.center[i] + l_adj + u_adj;
-            let d = u_adj - l_adj;
-            for j in 0..m {
-                in_adj.generators[(i, j)] +=
-                    b.lambda * out_adj.generators[(i, j)] + d * sign(self.generators[(i, j)]);
+            d[i] = u_adj - l_adj;
+        }
+        let ia = in_adj.generators.as_mut_slice();
+        for ((acol, ocol), icol) in ia
+            .chunks_exact_mut(n)
+            .zip(og.chunks_exact(n))
+            .zip(ig.chunks_exact(n))
+            .take(m)
+        {
+            for (((a, &o), &x), (b, &dv)) in acol
+                .iter_mut()
+                .zip(ocol)
+                .zip(icol)
+                .zip(saved.bounds.iter().zip(d.iter()))
+            {
+                *a += b.lambda * o + dv * sign(x);
             }
         }
     }
