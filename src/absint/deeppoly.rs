@@ -40,7 +40,10 @@
 //! `(l, u)` to whichever of back-substitution and IBP was the tighter.
 
 use super::deepz::clip_rows;
-use super::rounding::{dot_error, down, gamma, inflate, up, up_n, ETA, LIBM_ULPS, UNIT_ROUNDOFF};
+use super::rounding::{
+    dot_error, down, down_n, gamma, inflate, up, up_n, ETA, LIBM_ULPS, UNIT_ROUNDOFF,
+};
+use super::kernels;
 use super::zonotope::{sign, ElementwiseSaved, Zonotope, ZonotopeAdjoint};
 use super::{check_layers, AbsintError, IntervalBox, LayerAdjoint};
 use crate::linalg::{Matrix, Vector};
@@ -49,8 +52,8 @@ use crate::policy::{Activation, Layer};
 /// Which endpoint a relaxation line passes through.
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Anchor {
-    Lower,
-    Upper,
+    Lower = 0,
+    Upper = 1,
 }
 
 /// One relaxation line `y ⋚ s·x + (g(p) − s·p)` through `(p, g(p))`, `p` the anchor endpoint.
@@ -70,6 +73,7 @@ struct Relaxation {
     a_u: Vector,
     b_u: Vector,
     lines: Vec<(Line, Line)>,
+    ends: Vec<Endpoints>,
 }
 
 /// Saved interval-propagation bound of one layer.
@@ -107,11 +111,12 @@ impl Chain {
 
     /// The concrete bound `max/min over ε` of each row, rounded outward.
     fn concrete(&self) -> Vector {
-        let m = self.a.ncols();
+        let (rows, m) = self.a.shape();
         let b = self.sound_bias();
-        Vector::from_fn(self.bias.len(), |i, _| {
-            let s: f64 = self.a.row(i).iter().map(|x| x.abs()).sum();
-            let s = inflate(s, m);
+        let mut s = vec![0.0; rows];
+        kernels::abs_row_sums_acc(rows, self.a.as_slice(), &mut s);
+        Vector::from_fn(rows, |i, _| {
+            let s = inflate(s[i], m);
             if self.upper {
                 up(b[i] + s)
             } else {
@@ -158,137 +163,84 @@ impl DeepPolySaved {
     }
 }
 
-fn tanh_d(x: f64) -> f64 {
-    let t = x.tanh();
-    1.0 - t * t
+/// A neuron's activation values at its range endpoints, computed once (two libm calls for tanh):
+/// `g`, `g'`, `g''` at `l` (index 0) and `u` (index 1).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Endpoints {
+    x: [f64; 2],
+    g: [f64; 2],
+    d: [f64; 2],
+    dd: [f64; 2],
 }
 
-fn tanh_dd(x: f64) -> f64 {
-    let t = x.tanh();
-    -2.0 * t * (1.0 - t * t)
-}
-
-fn act_eval(a: Activation, x: f64) -> f64 {
-    a.apply(x)
-}
-
-fn act_d(a: Activation, x: f64) -> f64 {
-    match a {
-        Activation::Tanh => tanh_d(x),
-        Activation::Relu => f64::from(x > 0.0),
-        Activation::Linear => 1.0,
+impl Endpoints {
+    fn new(act: Activation, l: f64, u: f64) -> Endpoints {
+        let one = |x: f64| match act {
+            Activation::Tanh => {
+                let t = x.tanh();
+                let d = 1.0 - t * t;
+                (t, d, -2.0 * t * d)
+            }
+            Activation::Relu => (x.max(0.0), f64::from(x > 0.0), 0.0),
+            Activation::Linear => (x, 1.0, 0.0),
+        };
+        let (gl, dl, ddl) = one(l);
+        let (gu, du, ddu) = one(u);
+        Endpoints {
+            x: [l, u],
+            g: [gl, gu],
+            d: [dl, du],
+            dd: [ddl, ddu],
+        }
     }
 }
 
-/// The two lines of a neuron with pre-activation range `[l, u]`.
-fn neuron_lines(act: Activation, l: f64, u: f64) -> (Line, Line) {
+/// The two lines of a neuron with pre-activation range `[l, u]` (the §1a table).
+fn neuron_lines(act: Activation, e: &Endpoints) -> (Line, Line) {
+    let [l, u] = e.x;
     let w = u - l;
+    let line = |slope: f64, anchor: Anchor, ds: [f64; 2]| Line { slope, anchor, ds };
     let flat = (
-        Line {
-            slope: 0.0,
-            anchor: Anchor::Lower,
-            ds: [0.0; 2],
-        },
-        Line {
-            slope: 0.0,
-            anchor: Anchor::Upper,
-            ds: [0.0; 2],
-        },
+        line(0.0, Anchor::Lower, [0.0; 2]),
+        line(0.0, Anchor::Upper, [0.0; 2]),
+    );
+    let identity = (
+        line(1.0, Anchor::Lower, [0.0; 2]),
+        line(1.0, Anchor::Upper, [0.0; 2]),
     );
     let chord = |anchor| {
-        let s = (act_eval(act, u) - act_eval(act, l)) / w;
-        Line {
-            slope: s,
-            anchor,
-            ds: [(s - act_d(act, l)) / w, (act_d(act, u) - s) / w],
-        }
+        let s = (e.g[1] - e.g[0]) / w;
+        line(s, anchor, [(s - e.d[0]) / w, (e.d[1] - s) / w])
     };
     match act {
-        Activation::Linear => (
-            Line {
-                slope: 1.0,
-                anchor: Anchor::Lower,
-                ds: [0.0; 2],
-            },
-            Line {
-                slope: 1.0,
-                anchor: Anchor::Upper,
-                ds: [0.0; 2],
-            },
-        ),
+        Activation::Linear => identity,
         _ if w <= 1e-9 * (1.0 + l.abs() + u.abs()) => flat,
         Activation::Tanh => {
-            let tangent = |at_upper: bool| {
-                let (p, anchor) = if at_upper {
-                    (u, Anchor::Upper)
-                } else {
-                    (l, Anchor::Lower)
-                };
-                let ds = if at_upper {
-                    [0.0, tanh_dd(u)]
-                } else {
-                    [tanh_dd(l), 0.0]
-                };
-                Line {
-                    slope: tanh_d(p),
-                    anchor,
-                    ds,
-                }
-            };
+            let tangent_u = line(e.d[1], Anchor::Upper, [0.0, e.dd[1]]);
+            let tangent_l = line(e.d[0], Anchor::Lower, [e.dd[0], 0.0]);
             if l >= 0.0 {
-                (chord(Anchor::Lower), tangent(true))
+                (chord(Anchor::Lower), tangent_u)
             } else if u <= 0.0 {
-                (tangent(false), chord(Anchor::Upper))
+                (tangent_l, chord(Anchor::Upper))
             } else {
-                let (gl, gu) = (tanh_d(l), tanh_d(u));
-                let (s, ds) = if gl <= gu {
-                    (gl, [tanh_dd(l), 0.0])
+                let (s, ds) = if e.d[0] <= e.d[1] {
+                    (e.d[0], [e.dd[0], 0.0])
                 } else {
-                    (gu, [0.0, tanh_dd(u)])
+                    (e.d[1], [0.0, e.dd[1]])
                 };
-                (
-                    Line {
-                        slope: s,
-                        anchor: Anchor::Lower,
-                        ds,
-                    },
-                    Line {
-                        slope: s,
-                        anchor: Anchor::Upper,
-                        ds,
-                    },
-                )
+                (line(s, Anchor::Lower, ds), line(s, Anchor::Upper, ds))
             }
         }
         Activation::Relu => {
             if l >= 0.0 {
-                (
-                    Line {
-                        slope: 1.0,
-                        anchor: Anchor::Lower,
-                        ds: [0.0; 2],
-                    },
-                    Line {
-                        slope: 1.0,
-                        anchor: Anchor::Upper,
-                        ds: [0.0; 2],
-                    },
-                )
+                identity
             } else if u <= 0.0 {
                 flat
             } else {
                 let lower = if u > -l {
-                    Line {
-                        slope: 1.0,
-                        anchor: Anchor::Upper,
-                        ds: [0.0; 2],
-                    }
+                    line(1.0, Anchor::Upper, [0.0; 2])
                 } else {
-                    Line {
-                        slope: 0.0,
-                        anchor: Anchor::Lower,
-                        ds: [0.0; 2],
-                    }
+                    line(0.0, Anchor::Lower, [0.0; 2])
                 };
                 (lower, chord(Anchor::Upper))
             }
@@ -297,20 +249,17 @@ fn neuron_lines(act: Activation, l: f64, u: f64) -> (Line, Line) {
 }
 
 /// Intercept `g(p) − s·p` of a line.
-fn intercept(act: Activation, line: &Line, l: f64, u: f64) -> f64 {
-    let p = if line.anchor == Anchor::Lower { l } else { u };
-    act_eval(act, p) - line.slope * p
+fn intercept(line: &Line, e: &Endpoints) -> f64 {
+    let q = line.anchor as usize;
+    e.g[q] - line.slope * e.x[q]
 }
 
 /// `∂intercept/∂(l, u)`: `[p = q](g'(p) − s) − p·∂s/∂q`.
-fn intercept_d(act: Activation, line: &Line, l: f64, u: f64) -> [f64; 2] {
-    let (p, q) = if line.anchor == Anchor::Lower {
-        (l, 0)
-    } else {
-        (u, 1)
-    };
+fn intercept_d(line: &Line, e: &Endpoints) -> [f64; 2] {
+    let q = line.anchor as usize;
+    let p = e.x[q];
     let mut d = [-p * line.ds[0], -p * line.ds[1]];
-    d[q] += act_d(act, p) - line.slope;
+    d[q] += e.d[q] - line.slope;
     d
 }
 
@@ -322,42 +271,40 @@ fn relax_layer(act: Activation, b: &IntervalBox) -> Relaxation {
         a_u: Vector::zeros(n),
         b_u: Vector::zeros(n),
         lines: Vec::with_capacity(n),
+        ends: Vec::with_capacity(n),
     };
     for i in 0..n {
         let (l, u) = (b.lower[i], b.upper[i]);
-        let (lo, hi) = neuron_lines(act, l, u);
-        let (gl, gu) = (act_eval(act, l), act_eval(act, u));
+        let e = Endpoints::new(act, l, u);
+        let (lo, hi) = neuron_lines(act, &e);
+        let (gl, gu) = (e.g[0], e.g[1]);
         // f64 error of a line: libm, slope, product, intercept (see module docs).
         let slack = |s: f64| {
             8.0 * UNIT_ROUNDOFF * (gl.abs() + gu.abs() + s.abs() * (l.abs() + u.abs())) + 4.0 * ETA
         };
         r.a_l[i] = lo.slope;
-        r.b_l[i] = down(intercept(act, &lo, l, u) - slack(lo.slope));
+        r.b_l[i] = down(intercept(&lo, &e) - slack(lo.slope));
         r.a_u[i] = hi.slope;
-        r.b_u[i] = up(intercept(act, &hi, l, u) + slack(hi.slope));
+        r.b_u[i] = up(intercept(&hi, &e) + slack(hi.slope));
         r.lines.push((lo, hi));
+        r.ends.push(e);
     }
     r
 }
 
-/// Outward bounds of the post-activation of a monotone activation.
-fn post_bounds(act: Activation, b: &IntervalBox) -> IntervalBox {
-    let n = b.dims();
-    let lower = Vector::from_fn(n, |i, _| {
-        let v = act_eval(act, b.lower[i]);
-        match act {
-            Activation::Linear => v,
-            _ => down(down(v)),
+/// Outward bounds of the post-activation of a monotone activation (`relax` holds the values at
+/// the endpoints for nonlinear layers).
+fn post_bounds(b: &IntervalBox, relax: Option<&Relaxation>) -> IntervalBox {
+    match relax {
+        None => b.clone(),
+        Some(r) => {
+            let n = b.dims();
+            IntervalBox {
+                lower: Vector::from_fn(n, |i, _| down_n(r.ends[i].g[0], LIBM_ULPS)),
+                upper: Vector::from_fn(n, |i, _| up_n(r.ends[i].g[1], LIBM_ULPS)),
+            }
         }
-    });
-    let upper = Vector::from_fn(n, |i, _| {
-        let v = act_eval(act, b.upper[i]);
-        match act {
-            Activation::Linear => v,
-            _ => up_n(v, LIBM_ULPS),
-        }
-    });
-    IntervalBox { lower, upper }
+    }
 }
 
 /// `max(|lower|, |upper|)` per coordinate.
@@ -377,6 +324,11 @@ struct Net<'a> {
 
 impl Net<'_> {
     /// Back-substitutes `lam·y_start + bias` down to `ε` (upper bound if `upper`).
+    ///
+    /// Slack per step (the f64 error of the step, as a bound on the error of the inequality it
+    /// asserts): an activation step's coefficients are single products, off by `u·|Λx|` times the
+    /// magnitude of the variable; an affine step `Λx W` is off by `γ_p (|Λx||W|)` times the
+    /// magnitudes of the previous layer's outputs; the bias sums by `γ` of their absolute terms.
     fn chain(&self, start: usize, lam: Matrix, bias: Vector, upper: bool) -> Chain {
         let rows = lam.nrows();
         let mut lam = lam;
@@ -390,6 +342,9 @@ impl Net<'_> {
                 Some(r) => {
                     let p = lam.ncols();
                     let mut lx = Matrix::zeros(rows, p);
+                    let (bs, ss) = (bias.as_mut_slice(), slack.as_mut_slice());
+                    let ls = lam.as_slice();
+                    let lxs = lx.as_mut_slice();
                     for c in 0..p {
                         let (a_pos, b_pos, a_neg, b_neg) = if upper {
                             (r.a_u[c], r.b_u[c], r.a_l[c], r.b_l[c])
@@ -397,18 +352,16 @@ impl Net<'_> {
                             (r.a_l[c], r.b_l[c], r.a_u[c], r.b_u[c])
                         };
                         let mag = self.pre_mag[j][c];
+                        let col = &ls[c * rows..(c + 1) * rows];
+                        let ocol = &mut lxs[c * rows..(c + 1) * rows];
                         for i in 0..rows {
-                            let v = lam[(i, c)];
-                            let (a, b) = if v >= 0.0 {
-                                (a_pos, b_pos)
-                            } else {
-                                (a_neg, b_neg)
-                            };
-                            lx[(i, c)] = v * a;
+                            let v = col[i];
+                            let (a, b) = if v >= 0.0 { (a_pos, b_pos) } else { (a_neg, b_neg) };
+                            let x = v * a;
+                            ocol[i] = x;
                             let prod = v * b;
-                            bias[i] += prod;
-                            slack[i] += UNIT_ROUNDOFF * (lx[(i, c)].abs() * mag + 2.0 * prod.abs())
-                                + UNIT_ROUNDOFF * bias[i].abs();
+                            bs[i] += prod;
+                            ss[i] += UNIT_ROUNDOFF * (x.abs() * mag + 2.0 * prod.abs() + bs[i].abs());
                         }
                     }
                     lam_act[j] = Some(lam);
@@ -416,59 +369,69 @@ impl Net<'_> {
                 }
                 None => lam,
             };
+            let p = lam_x.ncols();
+            let lxs = lam_x.as_slice();
             if j == 0 {
                 // Final step over x₀ = c₀ + G₀ε + δ₀.
                 let f = self.first;
-                let a = &lam_x * &f.generators;
-                let n0 = f.dims();
-                for i in 0..rows {
-                    let mut abs_g = 0.0;
-                    let mut abs_c = bias[i].abs();
-                    let mut prop = 0.0;
-                    for k in 0..n0 {
-                        let w = lam_x[(i, k)].abs();
-                        abs_g += w * self.first_abs_rows[k];
-                        abs_c += w * f.center[k].abs();
-                        prop += w * f.rounding[k];
+                let m = f.num_generators();
+                let mut a = Matrix::zeros(rows, m);
+                kernels::gemm_acc(rows, p, lxs, f.generators.as_slice(), a.as_mut_slice());
+                let g = gamma(p + 2);
+                let tiny = (p * (m + 2)) as f64 * ETA;
+                let (bs, ss) = (bias.as_mut_slice(), slack.as_mut_slice());
+                let mut abs = vec![0.0; rows];
+                let mut prop = vec![0.0; rows];
+                for k in 0..p {
+                    let col = &lxs[k * rows..(k + 1) * rows];
+                    let (ck, mk, ek) = (f.center[k], self.first_abs_rows[k] + f.center[k].abs(), f.rounding[k]);
+                    for i in 0..rows {
+                        let w = col[i];
+                        bs[i] += w * ck;
+                        abs[i] += w.abs() * mk;
+                        prop[i] += w.abs() * ek;
                     }
-                    slack[i] += gamma(n0 + 2) * (abs_g + abs_c)
-                        + prop
-                        + (n0 * (a.ncols() + 2)) as f64 * ETA;
                 }
-                let mut b = bias;
-                b.gemv(1.0, &lam_x, &f.center, 1.0);
+                for i in 0..rows {
+                    ss[i] += g * (abs[i] + bs[i].abs()) + prop[i] + tiny;
+                }
                 lam_aff.push(lam_x);
                 lam_aff.reverse();
-                let slack = Vector::from_fn(rows, |i, _| inflate(slack[i], 8 * (start + 2)));
+                let slack = Vector::from_fn(rows, |i, _| inflate(slack[i], 8 * (start + 2) + m));
                 return Chain {
                     upper,
                     start,
                     lam_act,
                     lam_aff,
                     a,
-                    bias: b,
+                    bias,
                     slack,
                 };
             }
             // Affine step over x_j = W_j y_{j−1} + b_j.
             let layer = &self.layers[j];
-            let next = &lam_x * &layer.weight;
             let nj = layer.weight.ncols();
+            let mut next = Matrix::zeros(rows, nj);
+            kernels::gemm_acc(rows, p, lxs, layer.weight.as_slice(), next.as_mut_slice());
             let mag = &self.post_mag[j - 1];
-            for i in 0..rows {
-                let mut abs_w = 0.0;
-                let mut abs_b = bias[i].abs();
-                for k in 0..lam_x.ncols() {
-                    let w = lam_x[(i, k)].abs();
-                    abs_b += w * layer.bias[k].abs();
-                    for l in 0..nj {
-                        abs_w += w * layer.weight[(k, l)].abs() * mag[l];
-                    }
+            let ws = layer.weight.as_slice();
+            let g = gamma(p + 2);
+            let tiny = (p * (nj + 2)) as f64 * ETA;
+            let (bs, ss) = (bias.as_mut_slice(), slack.as_mut_slice());
+            for k in 0..p {
+                // Σ_l |W_kl|·mag_l and |b_k|, shared by every row.
+                let wm: f64 = (0..nj).map(|l| ws[l * p + k].abs() * mag[l]).sum::<f64>()
+                    + layer.bias[k].abs();
+                let bk = layer.bias[k];
+                let col = &lxs[k * rows..(k + 1) * rows];
+                for i in 0..rows {
+                    bs[i] += col[i] * bk;
+                    ss[i] += g * col[i].abs() * wm;
                 }
-                slack[i] += gamma(lam_x.ncols() + 2) * (abs_w + abs_b)
-                    + (lam_x.ncols() * (nj + 2)) as f64 * ETA;
             }
-            bias.gemv(1.0, &lam_x, &layer.bias, 1.0);
+            for i in 0..rows {
+                ss[i] += g * bs[i].abs() + tiny;
+            }
             lam_aff.push(lam_x);
             lam = next;
         }
@@ -549,7 +512,7 @@ pub fn deeppoly(
             Activation::Linear => None,
             _ => Some(relax_layer(act, &bounds[k])),
         });
-        let pb = post_bounds(act, &bounds[k]);
+        let pb = post_bounds(&bounds[k], relax[k].as_ref());
         pre_mag.push(magnitude(&bounds[k]));
         post_mag.push(magnitude(&pb));
         post.push(pb);
@@ -795,12 +758,10 @@ impl DeepPolySaved {
         for k in (0..nl).rev() {
             // Relaxation k → its bounds (l, u).
             if let (Some(r), Some(ra)) = (&self.relax[k], &adj.relax[k]) {
-                let act = layers[k].activation;
-                let b = &self.bounds[k];
                 for (i, (lo_line, hi_line)) in r.lines.iter().enumerate() {
-                    let (l, u) = (b.lower[i], b.upper[i]);
-                    let dl = intercept_d(act, lo_line, l, u);
-                    let du = intercept_d(act, hi_line, l, u);
+                    let e = &r.ends[i];
+                    let dl = intercept_d(lo_line, e);
+                    let du = intercept_d(hi_line, e);
                     for q in 0..2 {
                         let v = ra.a_l[i] * lo_line.ds[q]
                             + ra.b_l[i] * dl[q]
@@ -860,13 +821,13 @@ impl DeepPolySaved {
                     }
                     let mid_adj = w.transpose() * &ibp_c;
                     let rad_adj = w.abs().transpose() * &ibp_r;
-                    let act = layers[k - 1].activation;
-                    let pb = &self.bounds[k - 1];
+                    let prev = self.relax[k - 1].as_ref();
                     for j in 0..w.ncols() {
                         let ylo_adj = 0.5 * (mid_adj[j] - rad_adj[j]);
                         let yhi_adj = 0.5 * (mid_adj[j] + rad_adj[j]);
-                        bound_adj[k - 1].0[j] += ylo_adj * act_d(act, pb.lower[j]);
-                        bound_adj[k - 1].1[j] += yhi_adj * act_d(act, pb.upper[j]);
+                        let (dl, du) = prev.map_or((1.0, 1.0), |r| (r.ends[j].d[0], r.ends[j].d[1]));
+                        bound_adj[k - 1].0[j] += ylo_adj * dl;
+                        bound_adj[k - 1].1[j] += yhi_adj * du;
                     }
                 }
             }
