@@ -191,6 +191,25 @@ impl AffineForm {
         }
     }
 
+    /// Backward of [`AffineForm::lin2`] (`add` is `a = b = 1`, `sub` is `a = 1, b = −1`):
+    /// `∂x += a·∂out`, `∂y += b·∂out`.
+    pub fn lin2_backward(
+        a: f64,
+        b: f64,
+        out_adj: &FormAdjoint,
+        x_adj: &mut FormAdjoint,
+        y_adj: &mut FormAdjoint,
+    ) {
+        x_adj.add_scaled(a, out_adj);
+        y_adj.add_scaled(b, out_adj);
+    }
+
+    /// Backward of [`AffineForm::scale`] (`s`), [`AffineForm::neg`] (`−1`) and
+    /// [`AffineForm::add_const`] (`1`): `∂x += s·∂out`.
+    pub fn scale_backward(s: f64, out_adj: &FormAdjoint, x_adj: &mut FormAdjoint) {
+        x_adj.add_scaled(s, out_adj);
+    }
+
     /// `−self` (exact).
     pub fn neg(&self) -> AffineForm {
         AffineForm {
@@ -598,6 +617,30 @@ mod tests {
                 &ya,
                 &mut |yy| apply(&w, &x.div(yy, &mut Symbols::new(m)).unwrap().0),
                 "div y",
+            );
+        }
+    }
+
+    #[test]
+    fn linear_form_ops_backward_match_finite_differences() {
+        let mut r = rng(33);
+        for _ in 0..10 {
+            let m = 3;
+            let x = random_form(&mut r, m);
+            let y = random_form(&mut r, m);
+            let w = functional(&mut r, m);
+            let (a, b) = (r.gen_range(-2.0..2.0), r.gen_range(-2.0..2.0));
+            let (mut xa, mut ya) = (FormAdjoint::zeros(m), FormAdjoint::zeros(m));
+            AffineForm::lin2_backward(a, b, &w, &mut xa, &mut ya);
+            check_form_gradient(&x, &xa, &mut |xx| apply(&w, &xx.lin2(a, &y, b)), "lin2 x");
+            check_form_gradient(&y, &ya, &mut |yy| apply(&w, &x.lin2(a, yy, b)), "lin2 y");
+            let mut xa = FormAdjoint::zeros(m);
+            AffineForm::scale_backward(a, &w, &mut xa);
+            check_form_gradient(
+                &x,
+                &xa,
+                &mut |xx| apply(&w, &xx.scale(a).add_const(b)),
+                "scale",
             );
         }
     }

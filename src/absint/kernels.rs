@@ -119,6 +119,66 @@ fn gemm_nt_acc_fixed<const P: usize>(n: usize, a: &[f64], g: &[f64], w_adj: &mut
     }
 }
 
+/// The center part of an affine map with its error bookkeeping, for row vectors of length p:
+/// `c_out += W c`, `abs += |W|(|c| + s)`, `prop += |W| e` (`W` is p × n; `c`, `e`, `s` length n).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn center_acc(
+    p: usize,
+    n: usize,
+    w: &[f64],
+    c: &[f64],
+    e: &[f64],
+    s: &[f64],
+    c_out: &mut [f64],
+    abs: &mut [f64],
+    prop: &mut [f64],
+) {
+    macro_rules! fixed {
+        ($P:literal) => {{
+            let mut co = [0.0f64; $P];
+            let mut ab = [0.0f64; $P];
+            let mut pr = [0.0f64; $P];
+            co.copy_from_slice(&c_out[..$P]);
+            ab.copy_from_slice(&abs[..$P]);
+            pr.copy_from_slice(&prop[..$P]);
+            for (k, wcol) in w.chunks_exact($P).enumerate().take(n) {
+                let (ck, mk, ek) = (c[k], c[k].abs() + s[k], e[k]);
+                for i in 0..$P {
+                    let wa = wcol[i].abs();
+                    co[i] += wcol[i] * ck;
+                    ab[i] += wa * mk;
+                    pr[i] += wa * ek;
+                }
+            }
+            c_out[..$P].copy_from_slice(&co);
+            abs[..$P].copy_from_slice(&ab);
+            prop[..$P].copy_from_slice(&pr);
+        }};
+    }
+    match p {
+        0 => {}
+        1 => fixed!(1),
+        2 => fixed!(2),
+        3 => fixed!(3),
+        4 => fixed!(4),
+        5 => fixed!(5),
+        6 => fixed!(6),
+        7 => fixed!(7),
+        8 => fixed!(8),
+        _ => {
+            for (k, wcol) in w.chunks_exact(p).enumerate().take(n) {
+                let (ck, mk, ek) = (c[k], c[k].abs() + s[k], e[k]);
+                for i in 0..p {
+                    let wa = wcol[i].abs();
+                    c_out[i] += wcol[i] * ck;
+                    abs[i] += wa * mk;
+                    prop[i] += wa * ek;
+                }
+            }
+        }
+    }
+}
+
 /// Per-row `Σ_j |g_ij|` of an n × m column-major matrix, added into `out` (length n).
 pub(crate) fn abs_row_sums_acc(n: usize, g: &[f64], out: &mut [f64]) {
     if n == 0 {

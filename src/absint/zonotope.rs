@@ -371,21 +371,17 @@ impl Zonotope {
             let mut s_scratch = Scratch::new(n);
             let sk = s_scratch.get();
             kernels::abs_row_sums_acc(n, zg, sk);
-            let (zc, ze) = (z.center.as_slice(), z.rounding.as_slice());
-            for (wcol, ((&ck, &ek), &s)) in ws.chunks_exact(p).zip(zc.iter().zip(ze).zip(sk.iter()))
-            {
-                let mag = ck.abs() + s;
-                for ((o, (a, e)), &wik) in c_out
-                    .iter_mut()
-                    .zip(abs.iter_mut().zip(prop.iter_mut()))
-                    .zip(wcol)
-                {
-                    *o += wik * ck;
-                    let wa = wik.abs();
-                    *a += wa * mag;
-                    *e += wa * ek;
-                }
-            }
+            kernels::center_acc(
+                p,
+                n,
+                ws,
+                z.center.as_slice(),
+                z.rounding.as_slice(),
+                sk,
+                c_out,
+                abs,
+                prop,
+            );
         }
         // abs and prop are sums of ≤ n_total·(m + 2) non-negative rounded terms (relative error
         // ≤ γ of that count); `fac` covers that and the roundings of the final expression.
@@ -395,6 +391,53 @@ impl Zonotope {
         for (a, e) in abs.iter_mut().zip(prop.iter()) {
             *a = up((g * *a + *e) * fac + tiny);
         }
+    }
+
+    /// `W' z + b'` for every matrix `W'` with `|W' − w| ≤ w_err` and offset `|b' − b| ≤ b_err`
+    /// (entrywise): the map of [`Zonotope::affine_map`] by `w`, plus
+    /// `w_err·(|c| + Σ_j|G_·j| + rounding) + b_err` in the rounding term.
+    ///
+    /// This lets a linear closed loop `x' = A x + B(Kx + k) + c` run as one map per step by the
+    /// fused `M = A + BK` (see [`Zonotope::fused_matrix`]) while staying sound for the exact
+    /// `A + BK`. Its backward is [`Zonotope::affine_map_backward`] with `w`.
+    pub fn affine_map_uncertain_into(
+        &self,
+        w: &Matrix,
+        w_err: &Matrix,
+        b: Option<&Vector>,
+        b_err: Option<&Vector>,
+        out: &mut Zonotope,
+    ) {
+        Zonotope::affine_sum_into(&[(w, self)], b, out);
+        let (p, n) = w.shape();
+        let mut sums = Scratch::new(n);
+        let s = sums.get();
+        kernels::abs_row_sums_acc(n, self.generators.as_slice(), s);
+        for (k, sk) in s.iter_mut().enumerate() {
+            *sk = up(up(*sk * (1.0 + gamma(self.num_generators() + 2))) + self.center[k].abs())
+                + self.rounding[k];
+        }
+        let es = w_err.as_slice();
+        for i in 0..p {
+            let mut extra = b_err.map_or(0.0, |e| e[i].abs());
+            for k in 0..n {
+                extra += es[k * p + i].abs() * s[k];
+            }
+            out.rounding[i] = up(out.rounding[i] + inflate(extra, n + 2));
+        }
+    }
+
+    /// `M = A + B·K` computed in f64, with an entrywise bound `E ≥ |M − (A + BK)|` on its
+    /// rounding error (`γ_{q+1}(|A| + |B||K|)`, q the inner dimension), for
+    /// [`Zonotope::affine_map_uncertain_into`].
+    pub fn fused_matrix(a: &Matrix, b: &Matrix, k: &Matrix) -> (Matrix, Matrix) {
+        let m = a + b * k;
+        let abs_bk = b.abs() * k.abs();
+        let g = gamma(b.ncols() + 2);
+        let e = Matrix::from_fn(a.nrows(), a.ncols(), |i, j| {
+            inflate(g * (a[(i, j)].abs() + abs_bk[(i, j)]), b.ncols() + 2) + ETA
+        });
+        (m, e)
     }
 
     /// Backward of `W z (+ b)` for one term: `∂L/∂c_z += Wᵀ ∂L/∂c`, `∂L/∂G_z += Wᵀ ∂L/∂G`
@@ -679,6 +722,37 @@ mod tests {
             }
         }
         assert!(checked >= 9000);
+    }
+
+    #[test]
+    fn fused_closed_loop_map_contains_the_exact_two_step_image() {
+        let mut r = rng(16);
+        for _ in 0..200 {
+            let x = random_zonotope(&mut r, 4, 4);
+            let a = random_matrix(&mut r, 4, 4, 1.5);
+            let b = random_matrix(&mut r, 4, 1, 1.0);
+            let k = random_matrix(&mut r, 1, 4, 2.0);
+            let (m, e) = Zonotope::fused_matrix(&a, &b, &k);
+            let mut out = Zonotope::point(&Vector::zeros(0));
+            x.affine_map_uncertain_into(&m, &e, None, None, &mut out);
+            for t in 0..30 {
+                let eps = sample_eps(&mut r, 4, t);
+                // exact A x + B (K x), in double-double
+                let xv = dd_eval(&x, &eps);
+                let u = dd_affine(&k, &xv, None);
+                let ax = dd_affine(&a, &xv, None);
+                let bu = dd_affine(&b, &u, None);
+                let ours = dd_eval(&out, &eps);
+                for i in 0..4 {
+                    let dev = ax[i].add(bu[i]).sub(ours[i]).to_f64().abs();
+                    assert!(
+                        dev <= out.rounding[i],
+                        "row {i}: {dev:e} > {:e}",
+                        out.rounding[i]
+                    );
+                }
+            }
+        }
     }
 
     #[test]
