@@ -620,12 +620,24 @@ impl DeepPolySaved {
         adj: &mut Adjoints,
     ) -> Matrix {
         let f = &self.first;
+        let rows = bias_adj.len();
+        let n0 = f.dims();
+        let ba = bias_adj.as_slice();
         // Final step: A = Λx G₀, bias += Λx c₀.
         let lx = &chain.lam_aff[0];
-        let mut lam_x_adj = a_adj * f.generators.transpose();
-        lam_x_adj.ger(1.0, bias_adj, &f.center, 1.0);
-        adj.first.generators.gemm_tr(1.0, lx, a_adj, 1.0);
-        adj.first.center.gemv_tr(1.0, lx, bias_adj, 1.0);
+        let mut lam_x_adj = Matrix::zeros(rows, n0);
+        let lxa = lam_x_adj.as_mut_slice();
+        kernels::gemm_nt_acc(rows, n0, a_adj.as_slice(), f.generators.as_slice(), lxa);
+        kernels::gemm_nt_acc(rows, n0, ba, f.center.as_slice(), lxa);
+        adj.first.ensure_columns(a_adj.ncols());
+        kernels::gemm_tn_acc(
+            rows,
+            n0,
+            lx.as_slice(),
+            a_adj.as_slice(),
+            &mut adj.first.generators.as_mut_slice()[..n0 * a_adj.ncols()],
+        );
+        kernels::gemm_tn_acc(rows, n0, lx.as_slice(), ba, adj.first.center.as_mut_slice());
         let mut j = 0;
         loop {
             // Activation step j (backward): Λx = Λ⁺ a_pos + Λ⁻ a_neg; bias += Λ⁺ b_pos + Λ⁻ b_neg.
@@ -661,13 +673,16 @@ impl DeepPolySaved {
                 return lam_adj;
             }
             // Affine step j + 1: Λ_{j} = Λx_{j+1} W_{j+1}, bias += Λx_{j+1} b_{j+1}.
-            let lx = &chain.lam_aff[j + 1];
+            let lx = chain.lam_aff[j + 1].as_slice();
             let w = &layers[j + 1].weight;
+            let pj1 = w.nrows();
             let la = &mut adj.layer[j + 1];
-            la.weight.gemm_tr(1.0, lx, &lam_adj, 1.0);
-            la.bias.gemv_tr(1.0, lx, bias_adj, 1.0);
-            lam_x_adj = &lam_adj * w.transpose();
-            lam_x_adj.ger(1.0, bias_adj, &layers[j + 1].bias, 1.0);
+            kernels::gemm_tn_acc(rows, pj1, lx, lam_adj.as_slice(), la.weight.as_mut_slice());
+            kernels::gemm_tn_acc(rows, pj1, lx, ba, la.bias.as_mut_slice());
+            lam_x_adj = Matrix::zeros(rows, pj1);
+            let lxa = lam_x_adj.as_mut_slice();
+            kernels::gemm_nt_acc(rows, pj1, lam_adj.as_slice(), w.as_slice(), lxa);
+            kernels::gemm_nt_acc(rows, pj1, ba, layers[j + 1].bias.as_slice(), lxa);
             j += 1;
         }
     }

@@ -120,12 +120,14 @@ fn gemm_nt_acc_fixed<const P: usize>(n: usize, a: &[f64], g: &[f64], w_adj: &mut
 }
 
 /// The center part of an affine map with its error bookkeeping, for row vectors of length p:
-/// `c_out += W c`, `abs += |W|(|c| + s)`, `prop += |W| e` (`W` is p × n; `c`, `e`, `s` length n).
+/// `c_out += W c`, `abs += |W|(|c| + s)`, `prop += |W| e` (`W` is p × n; `c`, `e`, `s` length n),
+/// and with an uncertain matrix also `prop += W_err (|c| + s + e)`.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn center_acc(
     p: usize,
     n: usize,
     w: &[f64],
+    w_err: Option<&[f64]>,
     c: &[f64],
     e: &[f64],
     s: &[f64],
@@ -133,6 +135,14 @@ pub(crate) fn center_acc(
     abs: &mut [f64],
     prop: &mut [f64],
 ) {
+    if let Some(we) = w_err {
+        for (k, wcol) in we.chunks_exact(p.max(1)).enumerate().take(n) {
+            let mk = c[k].abs() + s[k] + e[k];
+            for (pr, x) in prop.iter_mut().zip(wcol) {
+                *pr += x.abs() * mk;
+            }
+        }
+    }
     macro_rules! fixed {
         ($P:literal) => {{
             let mut co = [0.0f64; $P];

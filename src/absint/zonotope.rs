@@ -107,15 +107,10 @@ impl Scratch {
     }
 }
 
+/// `sign(x) ∈ {−1, 0, 1}` (0 at 0, the subgradient the adjoints use for `|x|`), branch-free.
 #[inline]
 pub(crate) fn sign(x: f64) -> f64 {
-    if x > 0.0 {
-        1.0
-    } else if x < 0.0 {
-        -1.0
-    } else {
-        0.0
-    }
+    f64::from(u8::from(x > 0.0)) - f64::from(u8::from(x < 0.0))
 }
 
 impl Zonotope {
@@ -318,6 +313,18 @@ impl Zonotope {
     /// Its backward is [`Zonotope::affine_map_backward`] called once per term with the same output
     /// adjoint, plus `∂L/∂b += out_adj.center`.
     pub fn affine_sum_into(terms: &[(&Matrix, &Zonotope)], b: Option<&Vector>, out: &mut Zonotope) {
+        Zonotope::affine_sum_impl(terms, None, b, None, out);
+    }
+
+    /// [`Zonotope::affine_sum_into`] with optional entrywise error bounds of the first term's
+    /// matrix and of the offset.
+    fn affine_sum_impl(
+        terms: &[(&Matrix, &Zonotope)],
+        w0_err: Option<&Matrix>,
+        b: Option<&Vector>,
+        b_err: Option<&Vector>,
+        out: &mut Zonotope,
+    ) {
         let p = terms
             .first()
             .map_or_else(|| b.map_or(0, |b| b.len()), |t| t.0.nrows());
@@ -354,9 +361,14 @@ impl Zonotope {
                 abs.fill(0.0);
             }
         }
+        if let Some(be) = b_err {
+            for (e, x) in prop.iter_mut().zip(be.as_slice()) {
+                *e += x.abs();
+            }
+        }
         let g_out = out.generators.as_mut_slice();
         let mut n_total = 1usize;
-        for (w, z) in terms {
+        for (t, (w, z)) in terms.iter().enumerate() {
             debug_assert_eq!(w.nrows(), p);
             debug_assert_eq!(w.ncols(), z.dims());
             let n = z.dims();
@@ -371,10 +383,12 @@ impl Zonotope {
             let mut s_scratch = Scratch::new(n);
             let sk = s_scratch.get();
             kernels::abs_row_sums_acc(n, zg, sk);
+            let w_err = if t == 0 { w0_err.map(|e| e.as_slice()) } else { None };
             kernels::center_acc(
                 p,
                 n,
                 ws,
+                w_err,
                 z.center.as_slice(),
                 z.rounding.as_slice(),
                 sk,
@@ -408,23 +422,8 @@ impl Zonotope {
         b_err: Option<&Vector>,
         out: &mut Zonotope,
     ) {
-        Zonotope::affine_sum_into(&[(w, self)], b, out);
-        let (p, n) = w.shape();
-        let mut sums = Scratch::new(n);
-        let s = sums.get();
-        kernels::abs_row_sums_acc(n, self.generators.as_slice(), s);
-        for (k, sk) in s.iter_mut().enumerate() {
-            *sk = up(up(*sk * (1.0 + gamma(self.num_generators() + 2))) + self.center[k].abs())
-                + self.rounding[k];
-        }
-        let es = w_err.as_slice();
-        for i in 0..p {
-            let mut extra = b_err.map_or(0.0, |e| e[i].abs());
-            for k in 0..n {
-                extra += es[k * p + i].abs() * s[k];
-            }
-            out.rounding[i] = up(out.rounding[i] + inflate(extra, n + 2));
-        }
+        debug_assert_eq!(w.shape(), w_err.shape());
+        Zonotope::affine_sum_impl(&[(w, self)], Some(w_err), b, b_err, out);
     }
 
     /// `M = A + B·K` computed in f64, with an entrywise bound `E ≥ |M − (A + BK)|` on its
