@@ -4,10 +4,10 @@
 //! Three measurements on the same model, each repeated `--rounds` times (the best round
 //! counts, which filters out interference from other processes on a shared machine):
 //!
-//! * **plain loop**: one thread, raw FFI, no marvel code: for each rollout of the batch,
-//!   `mj_resetData`, then for each of its steps copy the batch's action into `ctrl` and call
-//!   `mj_step` `frame_skip` times. Same physics work as the batch (same episode lengths and
-//!   controls), nothing recorded;
+//! * **plain loop**: one thread, raw FFI: for each rollout of the batch, reset to the same
+//!   initial state (untimed), then for each of its steps copy the batch's action into `ctrl`
+//!   and call `mj_step` `frame_skip` times (timed). The replay must end in the batch's final
+//!   states bit for bit, which proves the physics work is identical; nothing is recorded;
 //! * **marvel, 1 thread**: `rollout::sample` with the policy evaluated, reset noise, rewards,
 //!   termination, divergence checks and the whole batch recorded;
 //! * **marvel, 2 threads**: the same batch on two threads.
@@ -19,11 +19,11 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use crate::env::mujoco::load_task_model;
-use crate::env::{MujocoEnv, TaskInfo};
+use crate::env::{Env, MujocoEnv, TaskInfo};
 use crate::linalg::{Matrix, Vector};
 use crate::policy::Policy;
-use crate::rollout::{sample, Batch, RolloutConfig};
-use crate::sim::{ffi, Model};
+use crate::rollout::{rollout_rng, sample, Batch, RolloutConfig};
+use crate::sim::ffi;
 
 /// Benchmarks.
 #[derive(Debug, clap::Args)]
@@ -52,10 +52,13 @@ pub struct RolloutArgs {
     #[arg(long)]
     pub horizon: Option<usize>,
     /// Repetitions of each measurement; the best counts.
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, default_value_t = 5)]
     pub rounds: usize,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Run every rollout to the horizon (longer episodes, fewer resets).
+    #[arg(long)]
+    pub ignore_termination: bool,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -75,29 +78,35 @@ fn default_policy(info: &TaskInfo, ctrl_range: &[(f64, f64)]) -> Policy {
     p
 }
 
-/// The plain loop: raw MuJoCo on one thread replaying the batch's controls.
-fn plain_loop(model: &Model, batch: &Batch, frame_skip: usize) -> anyhow::Result<f64> {
-    let m = model.raw();
-    // SAFETY: a valid model; the data is freed below; ctrl has nu = act_dim entries (the
-    // task check guarantees it).
-    unsafe {
-        let d = ffi::mj_makeData(m);
-        anyhow::ensure!(!d.is_null(), "mj_makeData failed");
+/// The plain loop: raw `mj_step` on one thread replaying the batch's controls from the same
+/// initial states (the episode resets are marvel's, so the physics work is exactly the
+/// batch's; only the stepping loop is timed raw). Returns the seconds taken and whether every
+/// replayed episode ended in the batch's final state (it must: same start, same controls).
+fn plain_loop(env: &mut MujocoEnv, batch: &Batch, frame_skip: usize) -> anyhow::Result<(f64, bool)> {
+    let m = env.data().model().raw();
+    let mut state = vec![0.0; batch.state_dim];
+    let mut same = true;
+    let mut secs = 0.0;
+    for i in 0..batch.n {
+        env.reset(&mut rollout_rng(batch.seed, i))?;
+        let d = env.data_mut().raw();
         let start = Instant::now();
-        for i in 0..batch.n {
-            ffi::mj_resetData(m, d);
-            for t in 0..batch.lengths[i] {
-                let a = batch.action(i, t);
+        for t in 0..batch.lengths[i] {
+            let a = batch.action(i, t);
+            // SAFETY: a valid model/data pair; ctrl has nu = act_dim entries (checked when
+            // the task's model was loaded).
+            unsafe {
                 std::ptr::copy_nonoverlapping(a.as_ptr(), (*d).ctrl, a.len());
                 for _ in 0..frame_skip {
                     ffi::mj_step(m, d);
                 }
             }
         }
-        let secs = start.elapsed().as_secs_f64();
-        ffi::mj_deleteData(d);
-        Ok(secs)
+        secs += start.elapsed().as_secs_f64();
+        env.verification_state(&mut state);
+        same &= state.as_slice() == batch.state(i, batch.lengths[i]);
     }
+    Ok((secs, same))
 }
 
 fn bench_rollout(args: RolloutArgs) -> anyhow::Result<()> {
@@ -114,6 +123,7 @@ fn bench_rollout(args: RolloutArgs) -> anyhow::Result<()> {
         horizon,
         seed: args.seed,
         threads,
+        ignore_termination: args.ignore_termination,
     };
     let run_marvel = |threads| -> anyhow::Result<(f64, Batch)> {
         let start = Instant::now();
@@ -124,9 +134,12 @@ fn bench_rollout(args: RolloutArgs) -> anyhow::Result<()> {
     let (_, reference) = run_marvel(1)?;
     let steps = reference.total_steps();
     anyhow::ensure!(steps > 0, "the batch has no steps to time");
+    let mut replay_env = MujocoEnv::new(info, model.clone())?;
     let (mut plain, mut one, mut two) = (f64::INFINITY, f64::INFINITY, f64::INFINITY);
     for round in 0..args.rounds {
-        plain = plain.min(plain_loop(&model, &reference, info.frame_skip)?);
+        let (t0, same) = plain_loop(&mut replay_env, &reference, info.frame_skip)?;
+        anyhow::ensure!(same, "round {round}: the plain loop did not reproduce the batch's final states");
+        plain = plain.min(t0);
         let (t1, b1) = run_marvel(1)?;
         let (t2, b2) = run_marvel(2)?;
         anyhow::ensure!(b1 == reference && b2 == reference, "round {round}: batches differ between runs");

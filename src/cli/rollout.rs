@@ -32,6 +32,10 @@ pub struct Args {
     /// Output HDF5 file.
     #[arg(long)]
     pub out: PathBuf,
+    /// Run every rollout to the horizon even after the task's termination rule fires (the
+    /// `terminated` flag then says whether it fired at any step).
+    #[arg(long)]
+    pub ignore_termination: bool,
     /// Use this MJCF file instead of the built-in model of the task.
     #[arg(long)]
     pub model: Option<PathBuf>,
@@ -57,6 +61,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             horizon,
             seed: args.seed,
             threads,
+            ignore_termination: args.ignore_termination,
         },
         &|| bar.inc(1),
     )?;

@@ -22,6 +22,10 @@ pub struct RolloutConfig {
     pub horizon: usize,
     pub seed: u64,
     pub threads: usize,
+    /// Keep stepping to the horizon after the task's termination rule fires (fixed-horizon
+    /// rollouts, as the verifier's model fitting uses). `terminated` then records whether the
+    /// rule fired at any step. Divergence always ends a rollout.
+    pub ignore_termination: bool,
 }
 
 /// The random-number generator of rollout `index` in a batch seeded with `seed`.
@@ -113,6 +117,7 @@ fn run_rollout<E: Env>(
     policy: &Policy,
     rng: &mut ChaCha8Rng,
     horizon: usize,
+    ignore_termination: bool,
     rows: RolloutRows<'_>,
 ) -> Result<RolloutEnd, EnvError> {
     let info = env.info();
@@ -130,10 +135,15 @@ fn run_rollout<E: Env>(
         env.observation(&mut rows.observations[(t + 1) * od..(t + 2) * od]);
         env.verification_state(&mut rows.states[(t + 1) * sd..(t + 2) * sd]);
         end.length = t + 1;
-        if tr.diverged || tr.terminated {
-            end.terminated = tr.terminated && !tr.diverged;
-            end.diverged = tr.diverged;
+        if tr.diverged {
+            end.diverged = true;
             break;
+        }
+        if tr.terminated {
+            end.terminated = true;
+            if !ignore_termination {
+                break;
+            }
         }
     }
     Ok(end)
@@ -158,7 +168,13 @@ where
     policy
         .check_dims(info.obs_dim, info.act_dim)
         .map_err(|e| EnvError::Sim(crate::sim::SimError::Invalid(e.to_string())))?;
-    let RolloutConfig { n, horizon, seed, threads } = config;
+    let RolloutConfig {
+        n,
+        horizon,
+        seed,
+        threads,
+        ignore_termination,
+    } = config;
     let (sd, od, ad) = (info.verif_dim, info.obs_dim, info.act_dim);
     let mut batch = Batch {
         task: info.name.to_string(),
@@ -211,7 +227,7 @@ where
                         actions,
                         rewards,
                     };
-                    *end = run_rollout(env, policy, &mut rng, horizon, rows).inspect_err(|_| failed.store(true, Ordering::Relaxed))?;
+                    *end = run_rollout(env, policy, &mut rng, horizon, ignore_termination, rows).inspect_err(|_| failed.store(true, Ordering::Relaxed))?;
                     on_rollout_done();
                     Ok(())
                 },
@@ -254,7 +270,13 @@ mod tests {
         sample(
             || MujocoEnv::new(info, model.clone()),
             &hopper_policy(),
-            RolloutConfig { n, horizon, seed, threads },
+            RolloutConfig {
+                n,
+                horizon,
+                seed,
+                threads,
+                ignore_termination: false,
+            },
             &|| {},
         )
         .unwrap()
@@ -310,10 +332,38 @@ mod tests {
     }
 
     #[test]
+    fn ignoring_termination_runs_every_rollout_to_the_horizon() {
+        let (info, model) = load("hopper");
+        let config = RolloutConfig {
+            n: 4,
+            horizon: 150,
+            seed: 3,
+            threads: 2,
+            ignore_termination: true,
+        };
+        let b = sample(|| MujocoEnv::new(info, model.clone()), &hopper_policy(), config, &|| {}).unwrap();
+        assert_eq!(b.lengths, vec![150; 4]);
+        // The termination rule fires at the same steps as in a normal batch, and the flag says so.
+        let stopped = sample_hopper(4, 150, 3, 2);
+        assert_eq!(b.terminated, stopped.terminated);
+        assert!(b.terminated.iter().any(|&t| t), "some hopper falls within 150 steps");
+        for i in 0..4 {
+            let l = stopped.lengths[i];
+            assert_eq!(b.state(i, l), stopped.state(i, l), "identical up to the end of the normal rollout");
+        }
+    }
+
+    #[test]
     fn policy_of_the_wrong_shape_is_refused_before_sampling() {
         let (info, model) = load("hopper");
         let p = Policy::zero(5, 3);
-        let err = sample(|| MujocoEnv::new(info, model.clone()), &p, RolloutConfig { n: 2, horizon: 3, seed: 0, threads: 1 }, &|| {})
+        let err = sample(|| MujocoEnv::new(info, model.clone()), &p, RolloutConfig {
+                n: 2,
+                horizon: 3,
+                seed: 0,
+                threads: 1,
+                ignore_termination: false,
+            }, &|| {})
             .unwrap_err()
             .to_string();
         assert!(err.contains("dimension 5") && err.contains("11"), "{err}");
