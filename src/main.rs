@@ -1,3 +1,59 @@
-fn main() {
-    println!("marvel {}", env!("CARGO_PKG_VERSION"));
+//! The `marvel` command line: parse, dispatch to `marvel::cli`, print one-line errors.
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+use marvel::cli;
+
+/// marvel: verification-based safe policy synthesis on MuJoCo and native control tasks.
+#[derive(Debug, Parser)]
+#[command(name = "marvel", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// List the MuJoCo tasks with observation, action and verification-state dimensions.
+    Tasks(cli::tasks::Args),
+    /// Sample rollouts of a policy in parallel and write them to an HDF5 file.
+    Rollout(cli::rollout::Args),
+    /// Render rollouts of a policy to a video, headless (OSMesa).
+    Render(cli::render::Args),
+    /// Benchmarks (speed ratios measured in the same run).
+    Bench(cli::bench::Args),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Tasks(a) => cli::tasks::run(a),
+        Command::Rollout(a) => cli::rollout::run(a),
+        Command::Render(a) => cli::render::run(a),
+        Command::Bench(a) => cli::bench::run(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("marvel: error: {}", one_line(&e));
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// The error and its causes on one line, joined by ": ", leaving out a cause whose text the
+/// message already contains (errors that embed their source would otherwise repeat it).
+fn one_line(e: &anyhow::Error) -> String {
+    let mut text = String::new();
+    for cause in e.chain() {
+        let part = cause.to_string();
+        if !text.contains(&part) {
+            if !text.is_empty() {
+                text.push_str(": ");
+            }
+            text.push_str(&part);
+        }
+    }
+    text.replace('\n', " ")
 }
