@@ -1,8 +1,8 @@
 //! marvel: verification-based safe policy synthesis.
+pub mod cli;
+pub mod env;
+pub mod io;
 pub mod linalg;
 pub mod policy;
-pub mod sim;
-pub mod env;
 pub mod rollout;
-pub mod io;
-pub mod cli;
+pub mod sim;

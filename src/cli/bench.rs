@@ -69,9 +69,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 
 /// Zero-mean linear-Gaussian policy with σ = 0.1 · (half the control range).
 fn default_policy(info: &TaskInfo, ctrl_range: &[(f64, f64)]) -> Policy {
-    let mut p = Policy::linear(Matrix::zeros(info.act_dim, info.obs_dim), Vector::zeros(info.act_dim));
+    let mut p = Policy::linear(
+        Matrix::zeros(info.act_dim, info.obs_dim),
+        Vector::zeros(info.act_dim),
+    );
     let log_std = ctrl_range.iter().map(|(lo, hi)| {
-        let half = if lo.is_finite() && hi.is_finite() { 0.5 * (hi - lo) } else { 1.0 };
+        let half = if lo.is_finite() && hi.is_finite() {
+            0.5 * (hi - lo)
+        } else {
+            1.0
+        };
         (0.1 * half).ln()
     });
     p.log_std = Some(Vector::from_iterator(info.act_dim, log_std));
@@ -82,7 +89,11 @@ fn default_policy(info: &TaskInfo, ctrl_range: &[(f64, f64)]) -> Policy {
 /// initial states (the episode resets are marvel's, so the physics work is exactly the
 /// batch's; only the stepping loop is timed raw). Returns the seconds taken and whether every
 /// replayed episode ended in the batch's final state (it must: same start, same controls).
-fn plain_loop(env: &mut MujocoEnv, batch: &Batch, frame_skip: usize) -> anyhow::Result<(f64, bool)> {
+fn plain_loop(
+    env: &mut MujocoEnv,
+    batch: &Batch,
+    frame_skip: usize,
+) -> anyhow::Result<(f64, bool)> {
     let m = env.data().model().raw();
     let mut state = vec![0.0; batch.state_dim];
     let mut same = true;
@@ -110,7 +121,10 @@ fn plain_loop(env: &mut MujocoEnv, batch: &Batch, frame_skip: usize) -> anyhow::
 }
 
 fn bench_rollout(args: RolloutArgs) -> anyhow::Result<()> {
-    anyhow::ensure!(args.n >= 1 && args.rounds >= 1, "--n and --rounds must be at least 1");
+    anyhow::ensure!(
+        args.n >= 1 && args.rounds >= 1,
+        "--n and --rounds must be at least 1"
+    );
     let (info, model) = load_task_model(&args.task, None)?;
     let policy = match &args.policy {
         Some(_) => super::load_policy(args.policy.as_deref(), info, &model.ctrl_range())?.0,
@@ -127,7 +141,12 @@ fn bench_rollout(args: RolloutArgs) -> anyhow::Result<()> {
     };
     let run_marvel = |threads| -> anyhow::Result<(f64, Batch)> {
         let start = Instant::now();
-        let batch = sample(|| MujocoEnv::new(info, model.clone()), &policy, config(threads), &|| {})?;
+        let batch = sample(
+            || MujocoEnv::new(info, model.clone()),
+            &policy,
+            config(threads),
+            &|| {},
+        )?;
         Ok((start.elapsed().as_secs_f64(), batch))
     };
     // Warm-up (page faults, thread start) and the batch whose controls the plain loop replays.
@@ -138,11 +157,17 @@ fn bench_rollout(args: RolloutArgs) -> anyhow::Result<()> {
     let (mut plain, mut one, mut two) = (f64::INFINITY, f64::INFINITY, f64::INFINITY);
     for round in 0..args.rounds {
         let (t0, same) = plain_loop(&mut replay_env, &reference, info.frame_skip)?;
-        anyhow::ensure!(same, "round {round}: the plain loop did not reproduce the batch's final states");
+        anyhow::ensure!(
+            same,
+            "round {round}: the plain loop did not reproduce the batch's final states"
+        );
         plain = plain.min(t0);
         let (t1, b1) = run_marvel(1)?;
         let (t2, b2) = run_marvel(2)?;
-        anyhow::ensure!(b1 == reference && b2 == reference, "round {round}: batches differ between runs");
+        anyhow::ensure!(
+            b1 == reference && b2 == reference,
+            "round {round}: batches differ between runs"
+        );
         one = one.min(t1);
         two = two.min(t2);
     }
@@ -151,10 +176,26 @@ fn bench_rollout(args: RolloutArgs) -> anyhow::Result<()> {
         "bench rollout {}: {} rollouts x horizon {} = {} env steps ({} physics steps each), best of {} rounds",
         info.name, args.n, horizon, steps, info.frame_skip, args.rounds
     );
-    println!("  plain mj_step loop, 1 thread : {:>10.0} env steps/s ({:.0} physics steps/s)", rate(plain), rate(plain) * info.frame_skip as f64);
-    println!("  marvel rollout,     1 thread : {:>10.0} env steps/s", rate(one));
-    println!("  marvel rollout,     2 threads: {:>10.0} env steps/s", rate(two));
-    println!("  per-thread ratio marvel(1)/plain    = {:.3} (goal >= 0.9)", plain / one);
-    println!("  scaling ratio    marvel(2)/marvel(1) = {:.3} (goal >= 1.8)", one / two);
+    println!(
+        "  plain mj_step loop, 1 thread : {:>10.0} env steps/s ({:.0} physics steps/s)",
+        rate(plain),
+        rate(plain) * info.frame_skip as f64
+    );
+    println!(
+        "  marvel rollout,     1 thread : {:>10.0} env steps/s",
+        rate(one)
+    );
+    println!(
+        "  marvel rollout,     2 threads: {:>10.0} env steps/s",
+        rate(two)
+    );
+    println!(
+        "  per-thread ratio marvel(1)/plain    = {:.3} (goal >= 0.9)",
+        plain / one
+    );
+    println!(
+        "  scaling ratio    marvel(2)/marvel(1) = {:.3} (goal >= 1.8)",
+        one / two
+    );
     Ok(())
 }

@@ -134,10 +134,11 @@ impl Data {
 
     fn new_warning(&mut self) -> StepStatus {
         let mut status = StepStatus::Ok;
-        for i in 0..self.seen.len() {
-            let now = self.d().warning[i].number;
-            if now != self.seen[i] {
-                self.seen[i] = now;
+        // SAFETY: valid and exclusively owned.
+        let counters = unsafe { &self.ptr.as_ref().warning };
+        for (i, (seen, counter)) in self.seen.iter_mut().zip(counters.iter()).enumerate() {
+            if counter.number != *seen {
+                *seen = counter.number;
                 // Contact/constraint buffer overflows degrade accuracy but do not make the
                 // state meaningless; still, the rollout no longer follows MuJoCo's model, so
                 // any warning counts as divergence.
@@ -229,7 +230,10 @@ impl Data {
     pub fn site_xpos(&self, site: usize) -> [f64; 3] {
         // SAFETY: the model's nsite bounds the index; site_xpos has 3*nsite entries.
         unsafe {
-            assert!(site < (*self.model.raw()).nsite as usize, "site id out of range");
+            assert!(
+                site < (*self.model.raw()).nsite as usize,
+                "site id out of range"
+            );
             let p = self.d().site_xpos.add(3 * site);
             [*p, *p.add(1), *p.add(2)]
         }
