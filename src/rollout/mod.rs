@@ -401,6 +401,50 @@ mod tests {
     }
 
     #[test]
+    fn rollouts_whose_simulation_blows_up_are_marked_diverged_and_stop() {
+        // Hopper with absurd motor gears: MuJoCo's bad-qacc/qvel warnings fire within a few
+        // steps; the per-data warning counters mark the rollout diverged.
+        let info = crate::env::find_task("hopper").unwrap();
+        let xml = info.model_xml.replace("gear=\"200\"", "gear=\"1e200\"");
+        let model = crate::sim::Model::load_from_str("exploding_hopper.xml", &xml).unwrap();
+        let mut policy = Policy::zero(11, 3);
+        policy.kind = crate::policy::PolicyKind::Linear {
+            gain: Matrix::zeros(3, 11),
+            bias: Vector::from_element(3, 1.0),
+        };
+        let config = RolloutConfig {
+            n: 3,
+            horizon: 100,
+            seed: 0,
+            threads: 2,
+            ignore_termination: true,
+        };
+        let b = sample(|| MujocoEnv::new(info, model.clone()), &policy, config, &|| {}).unwrap();
+        assert_eq!(b.diverged, vec![true; 3]);
+        assert!(b.lengths.iter().all(|&l| l < 100), "{:?}", b.lengths);
+    }
+
+    #[test]
+    fn non_finite_actions_mark_the_rollout_diverged() {
+        let (info, model) = load("hopper");
+        let mut gain = Matrix::zeros(3, 11);
+        gain[(0, 0)] = f64::MAX; // times the height 1.25: +inf
+        let mut policy = Policy::linear(gain, Vector::zeros(3));
+        policy.log_std = None;
+        let config = RolloutConfig {
+            n: 2,
+            horizon: 10,
+            seed: 0,
+            threads: 1,
+            ignore_termination: false,
+        };
+        let b = sample(|| MujocoEnv::new(info, model.clone()), &policy, config, &|| {}).unwrap();
+        assert_eq!(b.diverged, vec![true, true]);
+        assert_eq!(b.lengths, vec![1, 1]);
+        assert_eq!(b.terminated, vec![false, false]);
+    }
+
+    #[test]
     fn policy_of_the_wrong_shape_is_refused_before_sampling() {
         let (info, model) = load("hopper");
         let p = Policy::zero(5, 3);

@@ -246,3 +246,26 @@ impl Drop for Data {
         unsafe { ffi::mj_deleteData(self.ptr.as_ptr()) };
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn mujoco_error_inside_the_engine_becomes_an_error_and_the_data_recovers_after_reset() {
+        let info = crate::env::find_task("hopper").unwrap();
+        let model = Model::load_from_str("hopper.xml", info.model_xml).unwrap();
+        let mut data = Data::new(model).unwrap();
+        let d = data.raw();
+        // Asking the engine's stack allocator for more than the stack holds makes MuJoCo call
+        // mju_error from inside mj_stackAlloc ("Stack overflow"); our handler unwinds out.
+        // SAFETY: valid data; the call never returns normally.
+        let err = guarded(|| unsafe { ffi::mj_stackAlloc(d, i32::MAX / 2) }).unwrap_err();
+        assert!(err.to_string().contains("Stack overflow"), "{err}");
+        data.needs_reset = true; // what Data's own wrappers do after an error
+        assert!(data.step().is_err(), "unusable until reset");
+        data.reset().unwrap();
+        assert_eq!(data.step().unwrap(), StepStatus::Ok);
+        assert!(data.time() > 0.0);
+    }
+}

@@ -105,11 +105,7 @@ pub fn init() -> Result<(), SimError> {
     static INIT: OnceLock<Result<(), SimError>> = OnceLock::new();
     INIT.get_or_init(|| {
         // SAFETY: mj_version has no preconditions.
-        let library = unsafe { ffi::mj_version() };
-        let header = ffi::mjVERSION_HEADER as i32;
-        if library != header {
-            return Err(SimError::VersionMismatch { library, header });
-        }
+        check_version(unsafe { ffi::mj_version() }, ffi::mjVERSION_HEADER as i32)?;
         // SAFETY: the hooks are plain function-pointer globals; they are written once here,
         // under the OnceLock, before any other MuJoCo call of this process can run.
         unsafe {
@@ -119,6 +115,16 @@ pub fn init() -> Result<(), SimError> {
         Ok(())
     })
     .clone()
+}
+
+/// Refuses a library whose version differs from the headers the bindings came from: the
+/// struct layouts (mjModel, mjData) change between MuJoCo versions.
+pub fn check_version(library: i32, header: i32) -> Result<(), SimError> {
+    if library == header {
+        Ok(())
+    } else {
+        Err(SimError::VersionMismatch { library, header })
+    }
 }
 
 /// Runs `f` (which calls into MuJoCo) and turns a MuJoCo fatal error into [`SimError::Mujoco`].
@@ -149,6 +155,16 @@ mod tests {
         // A second error on the same thread still works (nothing was left poisoned).
         let r2 = guarded(|| unsafe { ffi::mju_error(msg.as_ptr()) });
         assert!(matches!(r2, Err(SimError::Mujoco(_))));
+    }
+
+    #[test]
+    fn the_linked_library_is_2_2_2_and_other_versions_are_refused() {
+        init().unwrap();
+        // SAFETY: no preconditions.
+        assert_eq!(unsafe { ffi::mj_version() }, 222);
+        assert!(check_version(222, 222).is_ok());
+        let msg = check_version(231, 222).unwrap_err().to_string();
+        assert!(msg.contains("231") && msg.contains("222") && msg.contains("libmujoco"), "{msg}");
     }
 
     #[test]
