@@ -41,6 +41,17 @@ pub struct Args {
     pub model: Option<PathBuf>,
 }
 
+const GIB: f64 = 1024.0 * 1024.0 * 1024.0;
+/// Largest batch held in memory (the machine class marvel targets has 24 GiB).
+const MAX_BATCH_BYTES: f64 = 16.0 * GIB;
+
+/// Bytes of a batch's arrays: states and observations `[N, T+1, .]`, actions and rewards
+/// `[N, T, .]`.
+fn batch_bytes(n: usize, horizon: usize, per_state: usize, act_dim: usize) -> f64 {
+    8.0 * n as f64
+        * ((horizon as f64 + 1.0) * per_state as f64 + horizon as f64 * (act_dim as f64 + 1.0))
+}
+
 pub fn run(args: Args) -> anyhow::Result<()> {
     let (info, model) = load_task_model(&args.task, args.model.as_deref())?;
     let (policy, policy_file, policy_sha256) =
@@ -50,6 +61,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     anyhow::ensure!(args.n >= 1, "--n must be at least 1");
     let threads = args.threads.unwrap_or_else(super::default_threads);
     anyhow::ensure!(threads >= 1, "--threads must be at least 1");
+    let bytes = batch_bytes(args.n, horizon, info.verif_dim + info.obs_dim, info.act_dim);
+    anyhow::ensure!(
+        bytes <= MAX_BATCH_BYTES,
+        "--n {} x --horizon {horizon} needs {:.1} GiB of memory for the batch (limit {} GiB); sample fewer or shorter rollouts",
+        args.n,
+        bytes / GIB,
+        MAX_BATCH_BYTES / GIB
+    );
     // Reserve the output first: an unwritable path fails before any sampling.
     let out = AtomicOutput::new(&args.out)?;
     let bar = super::progress(args.n as u64, "rollouts");

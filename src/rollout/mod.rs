@@ -419,7 +419,13 @@ mod tests {
             threads: 2,
             ignore_termination: true,
         };
-        let b = sample(|| MujocoEnv::new(info, model.clone()), &policy, config, &|| {}).unwrap();
+        let b = sample(
+            || MujocoEnv::new(info, model.clone()),
+            &policy,
+            config,
+            &|| {},
+        )
+        .unwrap();
         assert_eq!(b.diverged, vec![true; 3]);
         assert!(b.lengths.iter().all(|&l| l < 100), "{:?}", b.lengths);
     }
@@ -438,7 +444,13 @@ mod tests {
             threads: 1,
             ignore_termination: false,
         };
-        let b = sample(|| MujocoEnv::new(info, model.clone()), &policy, config, &|| {}).unwrap();
+        let b = sample(
+            || MujocoEnv::new(info, model.clone()),
+            &policy,
+            config,
+            &|| {},
+        )
+        .unwrap();
         assert_eq!(b.diverged, vec![true, true]);
         assert_eq!(b.lengths, vec![1, 1]);
         assert_eq!(b.terminated, vec![false, false]);

@@ -164,7 +164,10 @@ mod tests {
         assert_eq!(unsafe { ffi::mj_version() }, 222);
         assert!(check_version(222, 222).is_ok());
         let msg = check_version(231, 222).unwrap_err().to_string();
-        assert!(msg.contains("231") && msg.contains("222") && msg.contains("libmujoco"), "{msg}");
+        assert!(
+            msg.contains("231") && msg.contains("222") && msg.contains("libmujoco"),
+            "{msg}"
+        );
     }
 
     #[test]
