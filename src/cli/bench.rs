@@ -85,6 +85,72 @@ fn default_policy(info: &TaskInfo, ctrl_range: &[(f64, f64)]) -> Policy {
     p
 }
 
+/// The 1-minute load average (other processes compete for the cores on a shared machine).
+fn load_average() -> String {
+    std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .and_then(|s| s.split_whitespace().next().map(str::to_string))
+        .unwrap_or_else(|| "?".into())
+}
+
+/// Wall-clock and process CPU time. CPU time (all threads of the process) is what another
+/// process on a shared machine cannot inflate, so it measures marvel's overhead per step
+/// robustly; wall time is what the thread scaling is about.
+#[derive(Debug, Clone, Copy)]
+struct Times {
+    wall: f64,
+    cpu: f64,
+}
+
+fn process_cpu_seconds() -> f64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: a valid timespec out-pointer; CLOCK_PROCESS_CPUTIME_ID always exists on Linux.
+    unsafe { libc::clock_gettime(libc::CLOCK_PROCESS_CPUTIME_ID, &mut ts) };
+    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
+}
+
+struct Stopwatch {
+    wall: Instant,
+    cpu: f64,
+}
+
+impl Stopwatch {
+    fn start() -> Stopwatch {
+        Stopwatch {
+            wall: Instant::now(),
+            cpu: process_cpu_seconds(),
+        }
+    }
+    fn stop(&self) -> Times {
+        Times {
+            wall: self.wall.elapsed().as_secs_f64(),
+            cpu: process_cpu_seconds() - self.cpu,
+        }
+    }
+}
+
+impl Times {
+    const NONE: Times = Times {
+        wall: f64::INFINITY,
+        cpu: f64::INFINITY,
+    };
+    fn add(self, other: Times) -> Times {
+        Times {
+            wall: self.wall + other.wall,
+            cpu: self.cpu + other.cpu,
+        }
+    }
+    fn best(self, other: Times) -> Times {
+        Times {
+            wall: self.wall.min(other.wall),
+            cpu: self.cpu.min(other.cpu),
+        }
+    }
+}
+
 /// The plain loop: raw `mj_step` on one thread replaying the batch's controls from the same
 /// initial states (the episode resets are marvel's, so the physics work is exactly the
 /// batch's; only the stepping loop is timed raw). Returns the seconds taken and whether every
@@ -93,15 +159,18 @@ fn plain_loop(
     env: &mut MujocoEnv,
     batch: &Batch,
     frame_skip: usize,
-) -> anyhow::Result<(f64, bool)> {
+) -> anyhow::Result<(Times, bool)> {
     let m = env.data().model().raw();
     let mut state = vec![0.0; batch.state_dim];
     let mut same = true;
-    let mut secs = 0.0;
+    let mut secs = Times {
+        wall: 0.0,
+        cpu: 0.0,
+    };
     for i in 0..batch.n {
         env.reset(&mut rollout_rng(batch.seed, i))?;
         let d = env.data_mut().raw();
-        let start = Instant::now();
+        let watch = Stopwatch::start();
         for t in 0..batch.lengths[i] {
             let a = batch.action(i, t);
             // SAFETY: a valid model/data pair; ctrl has nu = act_dim entries (checked when
@@ -113,7 +182,7 @@ fn plain_loop(
                 }
             }
         }
-        secs += start.elapsed().as_secs_f64();
+        secs = secs.add(watch.stop());
         env.verification_state(&mut state);
         same &= state.as_slice() == batch.state(i, batch.lengths[i]);
     }
@@ -125,6 +194,7 @@ fn bench_rollout(args: RolloutArgs) -> anyhow::Result<()> {
         args.n >= 1 && args.rounds >= 1,
         "--n and --rounds must be at least 1"
     );
+    let load_before = load_average();
     let (info, model) = load_task_model(&args.task, None)?;
     let policy = match &args.policy {
         Some(_) => super::load_policy(args.policy.as_deref(), info, &model.ctrl_range())?.0,
@@ -139,63 +209,71 @@ fn bench_rollout(args: RolloutArgs) -> anyhow::Result<()> {
         threads,
         ignore_termination: args.ignore_termination,
     };
-    let run_marvel = |threads| -> anyhow::Result<(f64, Batch)> {
-        let start = Instant::now();
+    let run_marvel = |threads| -> anyhow::Result<(Times, Batch)> {
+        let watch = Stopwatch::start();
         let batch = sample(
             || MujocoEnv::new(info, model.clone()),
             &policy,
             config(threads),
             &|| {},
         )?;
-        Ok((start.elapsed().as_secs_f64(), batch))
+        Ok((watch.stop(), batch))
     };
     // Warm-up (page faults, thread start) and the batch whose controls the plain loop replays.
     let (_, reference) = run_marvel(1)?;
     let steps = reference.total_steps();
     anyhow::ensure!(steps > 0, "the batch has no steps to time");
     let mut replay_env = MujocoEnv::new(info, model.clone())?;
-    let (mut plain, mut one, mut two) = (f64::INFINITY, f64::INFINITY, f64::INFINITY);
+    let (mut plain, mut one, mut two) = (Times::NONE, Times::NONE, Times::NONE);
     for round in 0..args.rounds {
         let (t0, same) = plain_loop(&mut replay_env, &reference, info.frame_skip)?;
         anyhow::ensure!(
             same,
             "round {round}: the plain loop did not reproduce the batch's final states"
         );
-        plain = plain.min(t0);
+        plain = plain.best(t0);
         let (t1, b1) = run_marvel(1)?;
         let (t2, b2) = run_marvel(2)?;
         anyhow::ensure!(
             b1 == reference && b2 == reference,
             "round {round}: batches differ between runs"
         );
-        one = one.min(t1);
-        two = two.min(t2);
+        one = one.best(t1);
+        two = two.best(t2);
     }
     let rate = |secs: f64| steps as f64 / secs;
     println!(
         "bench rollout {}: {} rollouts x horizon {} = {} env steps ({} physics steps each), best of {} rounds",
         info.name, args.n, horizon, steps, info.frame_skip, args.rounds
     );
+    println!("                                    wall clock         process CPU time");
+    let row = |name: &str, t: Times| {
+        println!(
+            "  {name:<30} {:>9.0} env steps/s {:>9.0} env steps/CPU-s",
+            rate(t.wall),
+            rate(t.cpu)
+        )
+    };
+    row("plain mj_step loop, 1 thread", plain);
+    row("marvel rollout, 1 thread", one);
+    row("marvel rollout, 2 threads", two);
     println!(
-        "  plain mj_step loop, 1 thread : {:>10.0} env steps/s ({:.0} physics steps/s)",
-        rate(plain),
-        rate(plain) * info.frame_skip as f64
+        "  plain loop: {:.0} physics steps/s",
+        rate(plain.wall) * info.frame_skip as f64
     );
     println!(
-        "  marvel rollout,     1 thread : {:>10.0} env steps/s",
-        rate(one)
+        "  per-thread ratio marvel(1)/plain    = {:.3} wall, {:.3} CPU (goal >= 0.9)",
+        plain.wall / one.wall,
+        plain.cpu / one.cpu
     );
     println!(
-        "  marvel rollout,     2 threads: {:>10.0} env steps/s",
-        rate(two)
+        "  scaling ratio    marvel(2)/marvel(1) = {:.3} wall (goal >= 1.8); CPU per step 2 vs 1 thread = {:.3}",
+        one.wall / two.wall,
+        two.cpu / one.cpu
     );
     println!(
-        "  per-thread ratio marvel(1)/plain    = {:.3} (goal >= 0.9)",
-        plain / one
-    );
-    println!(
-        "  scaling ratio    marvel(2)/marvel(1) = {:.3} (goal >= 1.8)",
-        one / two
+        "  1-minute load average before/after: {load_before} / {}",
+        load_average()
     );
     Ok(())
 }
