@@ -55,7 +55,7 @@ const MAX_SIDE: usize = 16384;
 pub struct Renderer {
     osmesa: ffi::OSMesaContext,
     /// OSMesa's default framebuffer; must outlive the context.
-    _gl_buffer: Vec<u8>,
+    gl_buffer: Vec<u8>,
     /// A private copy of the model whose off-screen buffer size is set to the image size.
     model: NonNull<ffi::mjModel>,
     scene: Box<ffi::mjvScene>,
@@ -125,7 +125,7 @@ impl Renderer {
             (*model_copy.as_ptr()).vis.global.offheight = h as i32;
             let mut r = Renderer {
                 osmesa,
-                _gl_buffer: gl_buffer,
+                gl_buffer: gl_buffer,
                 model: model_copy,
                 scene: Box::new(std::mem::zeroed()),
                 context: Box::new(std::mem::zeroed()),
@@ -213,7 +213,7 @@ impl Renderer {
             &mut *self.scene as *mut ffi::mjvScene,
             &*self.context as *const ffi::mjrContext,
         );
-        let (viewport, osmesa, buf) = (self.viewport, self.osmesa, self._gl_buffer.as_ptr());
+        let (viewport, osmesa, buf) = (self.viewport, self.osmesa, self.gl_buffer.as_ptr());
         let pixels = self.bottom_up.as_mut_ptr();
         // SAFETY: all pointers are owned by this renderer and valid; the pixel buffer holds
         // width*height*3 bytes, which is what mjr_readPixels writes.
@@ -258,7 +258,7 @@ impl Drop for Renderer {
         unsafe {
             ffi::OSMesaMakeCurrent(
                 self.osmesa,
-                self._gl_buffer.as_mut_ptr().cast(),
+                self.gl_buffer.as_mut_ptr().cast(),
                 ffi::GL_UNSIGNED_BYTE,
                 self.viewport.width,
                 self.viewport.height,
