@@ -6,6 +6,7 @@ pub mod dynamics;
 pub mod env;
 pub mod grad;
 pub mod io;
+pub mod learn;
 pub mod linalg;
 pub mod policy;
 pub mod rollout;
