@@ -34,6 +34,9 @@ pub struct Args {
     /// Minimum duration of one round, in milliseconds.
     #[arg(long, default_value_t = 200)]
     pub round_ms: u64,
+    /// Run only the configurations whose name contains this text (e.g. `linear`, `deepz`).
+    #[arg(long)]
+    pub only: Option<String>,
 }
 
 /// LQR gain of the Euler cart-pole with Q = I, R = 1: stabilizing, but its box does not return
@@ -88,7 +91,9 @@ fn micros(d: Duration) -> f64 {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     if cfg!(debug_assertions) {
-        println!("warning: debug build; run `cargo run --release -- bench verify` for real numbers");
+        println!(
+            "warning: debug build; run `cargo run --release -- bench verify` for real numbers"
+        );
     }
     let bench = Benchmark::resolve("cartpole-linear")?;
     let s0 = s0_box(&bench);
@@ -104,17 +109,35 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     );
     let configs = [
         ("linear", linear_policy(), PolicyDomain::DeepPoly, 50.0),
-        ("mlp 2x(4x4) deeppoly", mlp_policy(), PolicyDomain::DeepPoly, 2000.0),
-        ("mlp 2x(4x4) deepz", mlp_policy(), PolicyDomain::DeepZ, 2000.0),
+        (
+            "mlp 2x(4x4) deeppoly",
+            mlp_policy(),
+            PolicyDomain::DeepPoly,
+            2000.0,
+        ),
+        (
+            "mlp 2x(4x4) deepz",
+            mlp_policy(),
+            PolicyDomain::DeepZ,
+            2000.0,
+        ),
     ];
     for (name, policy, domain, goal_us) in configs {
+        if args
+            .only
+            .as_ref()
+            .is_some_and(|o| !name.contains(o.as_str()))
+        {
+            continue;
+        }
         let options = VerifyOptions {
             domain,
             ..VerifyOptions::default()
         };
         let cl = closed_loop(&bench, &policy, &options)?;
-        let probe = rollout_loss_gradient(&cl, &s0, bench.horizon, &bench.safe, bench.reach.as_ref())
-            .with_context(|| format!("{name}: symbolic rollout failed"))?;
+        let probe =
+            rollout_loss_gradient(&cl, &s0, bench.horizon, &bench.safe, bench.reach.as_ref())
+                .with_context(|| format!("{name}: symbolic rollout failed"))?;
         if probe.loss.total <= 0.0 || probe.boxes.len() != bench.horizon + 1 {
             bail!(
                 "{name}: the benchmark policy must run all {} steps with a positive loss",
@@ -128,13 +151,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let rollout = time_per_call(args.rounds, round, || {
             match cl.symbolic_rollout(&s0, bench.horizon, bench.reach.as_ref(), false) {
                 Ok(r) => {
-                    black_box(rollout_loss(&r.boxes, bench.horizon, &bench.safe, bench.reach.as_ref()));
+                    black_box(rollout_loss(
+                        &r.boxes,
+                        bench.horizon,
+                        &bench.safe,
+                        bench.reach.as_ref(),
+                    ));
                 }
                 Err(_) => failed = true,
             }
         });
         let gradient = time_per_call(args.rounds, round, || {
-            match rollout_loss_gradient(&cl, &s0, bench.horizon, &bench.safe, bench.reach.as_ref()) {
+            match rollout_loss_gradient(&cl, &s0, bench.horizon, &bench.safe, bench.reach.as_ref())
+            {
                 Ok(g) => {
                     black_box(g);
                 }

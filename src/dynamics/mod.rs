@@ -114,9 +114,9 @@ impl Dynamics for SystemDynamics {
         action: &Zonotope,
     ) -> Result<(Zonotope, SystemSaved), DynamicsError> {
         match self {
-            SystemDynamics::Linear(d) => {
-                d.abstract_step(state, action).map(|(z, ())| (z, SystemSaved::Linear))
-            }
+            SystemDynamics::Linear(d) => d
+                .abstract_step(state, action)
+                .map(|(z, ())| (z, SystemSaved::Linear)),
             SystemDynamics::Expr(d) => d
                 .abstract_step(state, action)
                 .map(|(z, s)| (z, SystemSaved::Expr(s))),
@@ -328,7 +328,11 @@ mod abstract_tests {
             for _ in 0..50 {
                 let e = eps(&mut rng, action.num_generators());
                 let mut out = [0.0; 2];
-                d.step(state.eval(&e).as_slice(), action.eval(&e).as_slice(), &mut out);
+                d.step(
+                    state.eval(&e).as_slice(),
+                    action.eval(&e).as_slice(),
+                    &mut out,
+                );
                 assert!(bx.contains(&out));
             }
         }
@@ -409,7 +413,14 @@ mod abstract_tests {
         let action = Zonotope::new(Vector::zeros(1), Matrix::zeros(1, 2));
         let e = d.abstract_step(&state, &action).unwrap_err();
         assert!(
-            matches!(e, DynamicsError::Abstract { line: 1, column: 12, .. }),
+            matches!(
+                e,
+                DynamicsError::Abstract {
+                    line: 1,
+                    column: 12,
+                    ..
+                }
+            ),
             "{e:?}"
         );
         assert!(e.to_string().contains("contains 0"), "{e}");

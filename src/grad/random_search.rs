@@ -65,7 +65,12 @@ mod tests {
         let exact: Vec<f64> = (0..4)
             .map(|i| w[i] * theta[i] + if i == 0 { theta[0].cos() } else { 0.0 })
             .collect();
-        let err: f64 = g.iter().zip(&exact).map(|(a, b)| (a - b).powi(2)).sum::<f64>().sqrt();
+        let err: f64 = g
+            .iter()
+            .zip(&exact)
+            .map(|(a, b)| (a - b).powi(2))
+            .sum::<f64>()
+            .sqrt();
         let norm: f64 = exact.iter().map(|v| v * v).sum::<f64>().sqrt();
         assert!(err < 0.05 * norm, "estimate {g:?} vs {exact:?}");
     }

@@ -98,7 +98,8 @@ impl Policy {
                 let mut z = Zonotope::new(c, g);
                 // Midpoint and radius were rounded: cover the box exactly with a rounding term.
                 for i in 0..p {
-                    z.rounding[i] = (f64::EPSILON * (low[i].abs() + high[i].abs())).next_up();
+                    z.rounding[i] =
+                        crate::absint::rounding::up(f64::EPSILON * (low[i].abs() + high[i].abs()));
                 }
                 Ok((z, PolicySaved::Constant))
             }

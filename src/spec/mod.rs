@@ -55,7 +55,7 @@ pub(crate) fn add_up(x: f64, y: f64) -> f64 {
     let bb = s - x;
     let err = (x - (s - bb)) + (y - bb);
     if err > 0.0 {
-        s.next_up()
+        crate::absint::rounding::up(s)
     } else {
         s
     }
@@ -65,7 +65,7 @@ pub(crate) fn add_up(x: f64, y: f64) -> f64 {
 pub(crate) fn mul_up(x: f64, y: f64) -> f64 {
     let p = x * y;
     if x.mul_add(y, -p) > 0.0 {
-        p.next_up()
+        crate::absint::rounding::up(p)
     } else {
         p
     }
@@ -86,11 +86,19 @@ impl Atom {
     pub fn box_violation(&self, lower: &[f64], upper: &[f64]) -> f64 {
         let mut sum = -self.bound;
         for (i, &a) in self.coeffs.iter().enumerate() {
-            if a > 0.0 {
-                sum = add_up(sum, mul_up(a, upper[i]));
+            // Products by ±1 are exact (the common case: bounds on single variables).
+            let term = if a == 1.0 {
+                upper[i]
+            } else if a == -1.0 {
+                -lower[i]
+            } else if a > 0.0 {
+                mul_up(a, upper[i])
             } else if a < 0.0 {
-                sum = add_up(sum, mul_up(a, lower[i]));
-            }
+                mul_up(a, lower[i])
+            } else {
+                continue;
+            };
+            sum = add_up(sum, term);
         }
         sum
     }
@@ -174,25 +182,11 @@ impl Property {
         d_lower: &mut [f64],
         d_upper: &mut [f64],
     ) -> f64 {
-        let value = self.box_loss(lower, upper);
-        if value > 0.0 && scale != 0.0 {
-            self.accumulate_grad(lower, upper, scale, d_lower, d_upper);
-        }
-        value
-    }
-
-    fn accumulate_grad(
-        &self,
-        lower: &[f64],
-        upper: &[f64],
-        scale: f64,
-        d_lower: &mut [f64],
-        d_upper: &mut [f64],
-    ) {
         match self {
-            Property::True => {}
+            Property::True => 0.0,
             Property::Atom(atom) => {
-                if atom.box_violation(lower, upper) > 0.0 {
+                let value = self.box_loss(lower, upper);
+                if value > 0.0 && value.is_finite() {
                     for (i, &a) in atom.coeffs.iter().enumerate() {
                         if a > 0.0 {
                             d_upper[i] += scale * a;
@@ -201,8 +195,10 @@ impl Property {
                         }
                     }
                 }
+                value
             }
             Property::And(parts) | Property::Or(parts) => {
+                // One evaluation per branch; the selected branch (first on ties) gets the gradient.
                 let is_and = matches!(self, Property::And(_));
                 let mut best: Option<(usize, f64)> = None;
                 for (k, p) in parts.iter().enumerate() {
@@ -215,9 +211,17 @@ impl Property {
                         best = Some((k, v));
                     }
                 }
-                if let Some((k, v)) = best {
-                    if v > 0.0 {
-                        parts[k].accumulate_grad(lower, upper, scale, d_lower, d_upper);
+                match best {
+                    Some((k, v)) if v > 0.0 => {
+                        parts[k].box_loss_grad(lower, upper, scale, d_lower, d_upper)
+                    }
+                    Some((_, v)) => v.max(0.0),
+                    None => {
+                        if is_and {
+                            0.0
+                        } else {
+                            f64::INFINITY
+                        }
                     }
                 }
             }
@@ -289,11 +293,7 @@ mod tests {
         assert!(p.holds(&[0.4, 100.0, 0.2]));
         assert!(!p.holds(&[0.6, 0.0, 0.0]));
         assert!(!p.holds(&[0.0, 0.0, -0.3]));
-        assert_eq!(
-            p.as_box(3).map(|b| b.0).is_none(),
-            true,
-            "y is unbounded, so not a box"
-        );
+        assert!(p.as_box(3).is_none(), "y is unbounded, so not a box");
     }
 
     #[test]
@@ -328,8 +328,11 @@ mod tests {
 
     #[test]
     fn box_loss_gradient_matches_finite_differences() {
-        let p = parse_property("(x - 0.5*y <= 1 && theta <= 0.3) || 2*theta >= 1.5", &vars())
-            .unwrap();
+        let p = parse_property(
+            "(x - 0.5*y <= 1 && theta <= 0.3) || 2*theta >= 1.5",
+            &vars(),
+        )
+        .unwrap();
         let lower = vec![0.1, -1.3, 0.2];
         let upper = vec![1.7, 0.4, 0.9];
         let mut dl = vec![0.0; 3];
@@ -350,7 +353,11 @@ mod tests {
                     um[i] -= h;
                 }
                 let fd = (p.box_loss(&lp, &up_) - p.box_loss(&lm, &um)) / (2.0 * h);
-                assert!((fd - grad[i]).abs() < 1e-6, "coordinate {i}: {fd} vs {}", grad[i]);
+                assert!(
+                    (fd - grad[i]).abs() < 1e-6,
+                    "coordinate {i}: {fd} vs {}",
+                    grad[i]
+                );
             }
         }
     }
@@ -368,6 +375,11 @@ mod tests {
     fn box_loss_is_zero_only_when_the_box_is_inside() {
         let p = parse_property("x <= 0.5", &vars()).unwrap();
         assert_eq!(p.box_loss(&[0.0, 0.0, 0.0], &[0.5, 0.0, 0.0]), 0.0);
-        assert!(p.box_loss(&[0.0, 0.0, 0.0], &[0.5f64.next_up(), 0.0, 0.0]) > 0.0);
+        assert!(
+            p.box_loss(
+                &[0.0, 0.0, 0.0],
+                &[crate::absint::rounding::up(0.5), 0.0, 0.0]
+            ) > 0.0
+        );
     }
 }

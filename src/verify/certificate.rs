@@ -13,7 +13,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
-use super::{closed_loop, s0_box, VerifyOptions, Verification};
+use super::{closed_loop, s0_box, Verification, VerifyOptions};
 use crate::absint::IntervalBox;
 use crate::benchmark::Benchmark;
 use crate::linalg::Vector;
@@ -184,7 +184,12 @@ impl Certificate {
             path: name,
             line: e.line(),
             column: e.column(),
-            message: e.to_string().split(" at line ").next().unwrap_or("").to_string(),
+            message: e
+                .to_string()
+                .split(" at line ")
+                .next()
+                .unwrap_or("")
+                .to_string(),
         })
     }
 
@@ -192,7 +197,10 @@ impl Certificate {
     pub fn save(&self, path: &Path) -> Result<(), CertificateError> {
         let name = path.display().to_string();
         let text = serde_json::to_string_pretty(self).unwrap_or_default() + "\n";
-        let mut tmp_name = path.file_name().map(|n| n.to_os_string()).unwrap_or_default();
+        let mut tmp_name = path
+            .file_name()
+            .map(|n| n.to_os_string())
+            .unwrap_or_default();
         tmp_name.push(format!(".tmp{}", std::process::id()));
         let tmp = path.with_file_name(tmp_name);
         std::fs::write(&tmp, text).map_err(|e| CertificateError::Write(name.clone(), e))?;
@@ -243,7 +251,10 @@ impl Certificate {
         }
         let s0 = s0_box(&benchmark);
         let parts: Vec<IntervalBox> = self.parts.iter().map(|p| to_box(&p.s0)).collect();
-        if parts.iter().any(|p| p.dims() != s0.dims() || p.upper.len() != s0.dims()) {
+        if parts
+            .iter()
+            .any(|p| p.dims() != s0.dims() || p.upper.len() != s0.dims())
+        {
             return Err(vec!["a part has the wrong dimension".to_string()]);
         }
         if !covers(&s0, &parts) {
@@ -263,18 +274,15 @@ impl Certificate {
         };
         let mut max_k = 0;
         for (i, (part, rec)) in parts.iter().zip(&self.parts).enumerate() {
-            let rollout = match cl.symbolic_rollout(
-                part,
-                benchmark.horizon,
-                benchmark.reach.as_ref(),
-                false,
-            ) {
-                Ok(r) => r,
-                Err(e) => {
-                    problems.push(format!("part {i}: {e}"));
-                    continue;
-                }
-            };
+            let rollout =
+                match cl.symbolic_rollout(part, benchmark.horizon, benchmark.reach.as_ref(), false)
+                {
+                    Ok(r) => r,
+                    Err(e) => {
+                        problems.push(format!("part {i}: {e}"));
+                        continue;
+                    }
+                };
             let loss = rollout_loss(
                 &rollout.boxes,
                 benchmark.horizon,
@@ -282,7 +290,10 @@ impl Certificate {
                 benchmark.reach.as_ref(),
             );
             if loss.total != 0.0 {
-                problems.push(format!("part {i}: recomputed loss is {} (not 0)", loss.total));
+                problems.push(format!(
+                    "part {i}: recomputed loss is {} (not 0)",
+                    loss.total
+                ));
             }
             if rec.k != Some(loss.t_prime) {
                 problems.push(format!(
@@ -352,8 +363,16 @@ fn covers_rec(b: &IntervalBox, parts: &[&IntervalBox], depth: usize) -> bool {
         if parts.iter().any(|p| p.lower[d] < mid && mid < p.upper[d]) {
             continue;
         }
-        let l: Vec<&IntervalBox> = parts.iter().copied().filter(|p| p.upper[d] <= mid).collect();
-        let r: Vec<&IntervalBox> = parts.iter().copied().filter(|p| p.lower[d] >= mid).collect();
+        let l: Vec<&IntervalBox> = parts
+            .iter()
+            .copied()
+            .filter(|p| p.upper[d] <= mid)
+            .collect();
+        let r: Vec<&IntervalBox> = parts
+            .iter()
+            .copied()
+            .filter(|p| p.lower[d] >= mid)
+            .collect();
         if l.is_empty() || r.is_empty() {
             continue;
         }

@@ -9,6 +9,7 @@
 //! 4. Girard order reduction of `Z'` to at most `n·order` generators;
 //! 5. `S_{t+1} = γ_I(Z_{t+1})`, the interval concretization (rounded outward).
 
+use crate::absint::rounding::{down, inflate, up};
 use crate::absint::{ElementwiseSaved, IntervalBox, Reduction, Zonotope, ZonotopeAdjoint};
 use crate::dynamics::{Dynamics, SystemDynamics, SystemSaved};
 use crate::linalg::{Matrix, Vector};
@@ -72,9 +73,9 @@ pub struct StepTape {
     pub dynamics_saved: SystemSaved,
     /// Columns of `F^D(Z_t, U)` before its rounding terms became generators.
     pub dynamics_columns: usize,
-    /// `F^D(Z_t, U)` (rounding symbolized) before order reduction.
-    pub unreduced: Zonotope,
-    pub reduction: Reduction,
+    /// `F^D(Z_t, U)` (rounding symbolized) before order reduction, with the reduction's column
+    /// map; `None` when the reduction was the identity (then nothing is stored or copied).
+    pub reduced_from: Option<(Zonotope, Reduction)>,
 }
 
 /// A symbolic rollout: the boxes `S_0 … S_T'` (and, when taped, each step's saved state).
@@ -90,6 +91,17 @@ pub struct SymbolicRollout {
     pub last: Zonotope,
     /// Step at which φ_reach was first met, when the rollout stopped there.
     pub reached_at: Option<usize>,
+}
+
+/// Whether every row's concretization `c_i ± (Σ_j |G_ij| + rounding_i)` (rounded outward as in
+/// `Zonotope::concretize`) lies inside `[low_i, high_i]`. Allocation-free: it runs every step.
+fn rows_inside(z: &Zonotope, (low, high): &(Vector, Vector)) -> bool {
+    let m = z.num_generators();
+    (0..z.dims()).all(|i| {
+        let s: f64 = (0..m).map(|j| z.generators[(i, j)].abs()).sum();
+        let r = up(inflate(s, m) + z.rounding[i]);
+        low[i] <= down(z.center[i] - r) && up(z.center[i] + r) <= high[i]
+    })
 }
 
 impl ClosedLoop<'_> {
@@ -143,10 +155,7 @@ impl ClosedLoop<'_> {
         let mut actuator_clip = None;
         let action = match &self.action_bounds {
             Some(bounds) => {
-                let b = action.concretize();
-                let inside = (0..action.dims())
-                    .all(|i| bounds.0[i] <= b.lower[i] && b.upper[i] <= bounds.1[i]);
-                if inside {
+                if rows_inside(&action, bounds) {
                     action
                 } else {
                     let (clipped, saved) = clip_rows(&action, bounds)?;
@@ -159,16 +168,21 @@ impl ClosedLoop<'_> {
         let (mut unreduced, dynamics_saved) = self.dynamics.abstract_step(&state, &action)?;
         let dynamics_columns = unreduced.num_generators();
         symbolize_rounding(&mut unreduced);
-        let (next, reduction) = unreduced.reduce_girard(self.order);
-        let tape = taped.then(|| StepTape {
+        let (next, reduced_from) =
+            if unreduced.num_generators() <= unreduced.dims() * self.order.max(1) {
+                (unreduced, None)
+            } else {
+                let (next, reduction) = unreduced.reduce_girard(self.order);
+                (next, Some((unreduced, reduction)))
+            };
+        let tape = taped.then_some(StepTape {
             state,
             policy_saved,
             actuator_clip,
             action,
             dynamics_saved,
             dynamics_columns,
-            unreduced,
-            reduction,
+            reduced_from,
         });
         Ok((next, tape))
     }
@@ -198,9 +212,8 @@ impl ClosedLoop<'_> {
             if b.lower.iter().chain(b.upper.iter()).any(|v| v.is_nan()) {
                 return Err(VerifyError::Diverged { step: t });
             }
-            let stop = stop_at.is_some_and(|r| {
-                r.box_loss(b.lower.as_slice(), b.upper.as_slice()) == 0.0
-            });
+            let stop =
+                stop_at.is_some_and(|r| r.box_loss(b.lower.as_slice(), b.upper.as_slice()) == 0.0);
             boxes.push(b);
             z = next;
             if stop {
@@ -226,20 +239,28 @@ impl ClosedLoop<'_> {
         state_adj: &mut ZonotopeAdjoint,
         theta_adj: &mut [f64],
     ) {
-        let mut unreduced_adj = ZonotopeAdjoint::zeros_like(&tape.unreduced);
-        tape.reduction
-            .backward(&tape.unreduced, next_adj, &mut unreduced_adj);
-        // The rounding generators are constants: drop their adjoint.
-        if unreduced_adj.generators.ncols() > tape.dynamics_columns {
-            let g = std::mem::replace(&mut unreduced_adj.generators, Matrix::zeros(0, 0));
-            unreduced_adj.generators = g.columns(0, tape.dynamics_columns).into_owned();
+        let mut owned = None;
+        if let Some((unreduced, reduction)) = &tape.reduced_from {
+            let mut a = ZonotopeAdjoint::zeros_like(unreduced);
+            reduction.backward(unreduced, next_adj, &mut a);
+            owned = Some(a);
         }
+        // The rounding generators are constants: drop their adjoint.
+        let cols = owned.as_ref().unwrap_or(next_adj).generators.ncols();
+        if cols > tape.dynamics_columns {
+            let a = owned.as_ref().unwrap_or(next_adj);
+            owned = Some(ZonotopeAdjoint {
+                center: a.center.clone(),
+                generators: a.generators.columns(0, tape.dynamics_columns).into_owned(),
+            });
+        }
+        let unreduced_adj = owned.as_ref().unwrap_or(next_adj);
         let mut action_adj = ZonotopeAdjoint::zeros_like(&tape.action);
         self.dynamics.abstract_step_backward(
             &tape.state,
             &tape.action,
             &tape.dynamics_saved,
-            &unreduced_adj,
+            unreduced_adj,
             state_adj,
             &mut action_adj,
         );

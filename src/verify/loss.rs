@@ -29,9 +29,8 @@ pub struct RolloutLoss {
 
 /// The first step `t ≥ 1` among `boxes[1..]` whose box satisfies `reach`.
 pub fn first_reach(boxes: &[IntervalBox], reach: &Property) -> Option<usize> {
-    (1..boxes.len()).find(|&t| {
-        reach.box_loss(boxes[t].lower.as_slice(), boxes[t].upper.as_slice()) == 0.0
-    })
+    (1..boxes.len())
+        .find(|&t| reach.box_loss(boxes[t].lower.as_slice(), boxes[t].upper.as_slice()) == 0.0)
 }
 
 /// The loss of Def. 4.8 over `boxes = [S_0, …, S_T]` (`boxes` may stop at `T'`).
@@ -85,7 +84,7 @@ fn rollout_loss_impl(
     if let (Some(r), true) = (reach, t_prime >= 1) {
         let b = &boxes[t_prime];
         let (lo, hi) = (b.lower.as_slice(), b.upper.as_slice());
-        reach_loss = match grads.as_deref_mut() {
+        reach_loss = match grads {
             Some(g) => {
                 let (dl, du) = &mut g[t_prime];
                 r.box_loss_grad(lo, hi, 1.0, dl, du)

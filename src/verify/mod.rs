@@ -196,10 +196,7 @@ pub fn verify(
 
 /// The verdict over evaluated parts.
 pub fn summarize(benchmark: &Benchmark, parts: Vec<PartResult>) -> Verification {
-    let s0_safe = benchmark
-        .safe
-        .box_loss(&benchmark.s0.0, &benchmark.s0.1)
-        == 0.0;
+    let s0_safe = benchmark.safe.box_loss(&benchmark.s0.0, &benchmark.s0.1) == 0.0;
     let loss = if parts.is_empty() {
         f64::INFINITY
     } else {

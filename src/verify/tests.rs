@@ -47,12 +47,22 @@ fn sample_initial_states(s0: &IntervalBox, count: usize, rng: &mut ChaCha8Rng) -
     for mask in 0..(1usize << n) {
         out.push(
             (0..n)
-                .map(|i| if mask >> i & 1 == 1 { s0.upper[i] } else { s0.lower[i] })
+                .map(|i| {
+                    if mask >> i & 1 == 1 {
+                        s0.upper[i]
+                    } else {
+                        s0.lower[i]
+                    }
+                })
                 .collect(),
         );
     }
     for _ in 0..count {
-        out.push((0..n).map(|i| rng.gen_range(s0.lower[i]..=s0.upper[i])).collect());
+        out.push(
+            (0..n)
+                .map(|i| rng.gen_range(s0.lower[i]..=s0.upper[i]))
+                .collect(),
+        );
     }
     out
 }
@@ -65,7 +75,9 @@ fn assert_rollouts_inside_boxes(bench: &Benchmark, policy: &Policy, domain: Poli
     };
     let cl = closed_loop(bench, policy, &options).unwrap();
     let s0 = s0_box(bench);
-    let rollout = cl.symbolic_rollout(&s0, bench.horizon, None, false).unwrap();
+    let rollout = cl
+        .symbolic_rollout(&s0, bench.horizon, None, false)
+        .unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(99);
     for init in sample_initial_states(&s0, 300, &mut rng) {
         let states = cl.concrete_rollout(&init, rollout.boxes.len() - 1);
@@ -83,14 +95,20 @@ fn assert_rollouts_inside_boxes(bench: &Benchmark, policy: &Policy, domain: Poli
 #[test]
 fn concrete_rollouts_stay_in_the_boxes_linear_system_linear_policy() {
     let bench = Benchmark::resolve("cartpole-linear").unwrap();
-    assert_eq!(assert_rollouts_inside_boxes(&bench, &lqr_cartpole_linear(), PolicyDomain::DeepPoly), 200);
+    assert_eq!(
+        assert_rollouts_inside_boxes(&bench, &lqr_cartpole_linear(), PolicyDomain::DeepPoly),
+        200
+    );
 }
 
 #[test]
 fn concrete_rollouts_stay_in_the_boxes_nonlinear_system_linear_policy() {
     let mut bench = Benchmark::resolve("cartpole").unwrap();
     bench.horizon = 100;
-    assert_eq!(assert_rollouts_inside_boxes(&bench, &lqr_cartpole_gym(), PolicyDomain::DeepPoly), 100);
+    assert_eq!(
+        assert_rollouts_inside_boxes(&bench, &lqr_cartpole_gym(), PolicyDomain::DeepPoly),
+        100
+    );
 }
 
 #[test]
@@ -143,7 +161,9 @@ fn loss_of(bench: &Benchmark, policy: &Policy, domain: PolicyDomain) -> f64 {
         ..VerifyOptions::default()
     };
     let cl = closed_loop(bench, policy, &options).unwrap();
-    let r = cl.symbolic_rollout(&s0_box(bench), bench.horizon, None, false).unwrap();
+    let r = cl
+        .symbolic_rollout(&s0_box(bench), bench.horizon, None, false)
+        .unwrap();
     rollout_loss(&r.boxes, bench.horizon, &bench.safe, None).total
 }
 
@@ -207,7 +227,11 @@ fn s0_radius_gradient_matches_finite_differences() {
         m.lower[i] += h;
         m.upper[i] -= h;
         let fd = (loss(&p) - loss(&m)) / (2.0 * h);
-        assert!((fd - g.s0_radius[i]).abs() < 1e-5 * norm, "dim {i}: {fd} vs {}", g.s0_radius[i]);
+        assert!(
+            (fd - g.s0_radius[i]).abs() < 1e-5 * norm,
+            "dim {i}: {fd} vs {}",
+            g.s0_radius[i]
+        );
     }
 }
 
@@ -251,7 +275,10 @@ fn tampered_certificates_are_refuted() {
         upper: half.upper.iter().copied().collect(),
     };
     let reasons = bad.check().unwrap_err();
-    assert!(reasons.iter().any(|r| r.contains("covering S0")), "{reasons:?}");
+    assert!(
+        reasons.iter().any(|r| r.contains("covering S0")),
+        "{reasons:?}"
+    );
 
     // A shrunk recorded box.
     let mut bad = cert.clone();
@@ -273,18 +300,23 @@ fn bisection_partitions_cover_their_box_exactly() {
     };
     let (l, r) = b.bisect(0);
     let (rl, rr) = r.bisect(1);
-    assert!(certificate::covers(&b, &[l.clone(), rl.clone(), rr.clone()]));
+    assert!(certificate::covers(
+        &b,
+        &[l.clone(), rl.clone(), rr.clone()]
+    ));
     assert!(!certificate::covers(&b, &[l.clone(), rl.clone()]));
     assert!(!certificate::covers(&b, &[l, rl.clone(), rl]));
 }
-
 
 #[test]
 fn concrete_rollouts_stay_in_the_boxes_linear_system_mlp_policy() {
     let mut bench = Benchmark::resolve("cartpole-linear").unwrap();
     bench.horizon = 60;
     for domain in [PolicyDomain::DeepPoly, PolicyDomain::DeepZ] {
-        assert_eq!(assert_rollouts_inside_boxes(&bench, &mlp_policy(1, 0.5), domain), 60);
+        assert_eq!(
+            assert_rollouts_inside_boxes(&bench, &mlp_policy(1, 0.5), domain),
+            60
+        );
     }
 }
 
@@ -293,7 +325,10 @@ fn concrete_rollouts_stay_in_the_boxes_nonlinear_system_mlp_policy() {
     let mut bench = Benchmark::resolve("cartpole").unwrap();
     bench.horizon = 40;
     for domain in [PolicyDomain::DeepPoly, PolicyDomain::DeepZ] {
-        assert_eq!(assert_rollouts_inside_boxes(&bench, &mlp_policy(2, 0.5), domain), 40);
+        assert_eq!(
+            assert_rollouts_inside_boxes(&bench, &mlp_policy(2, 0.5), domain),
+            40
+        );
     }
 }
 
