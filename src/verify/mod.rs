@@ -32,7 +32,7 @@ pub use loss::{rollout_loss, RolloutLoss};
 pub enum VerifyError {
     #[error("abstract interpretation failed: {0}")]
     Absint(#[from] AbsintError),
-    #[error("dynamics: {0}")]
+    #[error("dynamics equations, {0}")]
     Dynamics(#[from] DynamicsError),
     #[error("policy does not fit the benchmark: {0}")]
     Policy(String),
