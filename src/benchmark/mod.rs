@@ -495,6 +495,23 @@ B = [[0], [0.1]]
     }
 
     #[test]
+    fn properties_can_be_given_as_rows() {
+        let text = SMALL.replace(
+            "safe = \"-1 <= x <= 1\"",
+            "safe = { a = [[1, 0], [-1, 0]], b = [1, 1] }",
+        );
+        let b = Benchmark::parse(&text, "rows.toml").unwrap();
+        assert!(b.safe.holds(&[0.9, 5.0]) && !b.safe.holds(&[-1.1, 0.0]));
+        let bad = SMALL.replace("safe = \"-1 <= x <= 1\"", "safe = { a = [[1]], b = [1] }");
+        let e = Benchmark::parse(&bad, "rows.toml").unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("field `safe`: a[0] has 1 numbers, expected 2"),
+            "{e}"
+        );
+    }
+
+    #[test]
     fn bad_files_name_the_field_and_position() {
         let e = Benchmark::parse(&SMALL.replace("-1 <= x", "-1 <= q"), "f.toml").unwrap_err();
         assert!(
