@@ -1,4 +1,15 @@
 //! marvel: verification-based safe policy synthesis.
 pub mod absint;
+pub mod benchmark;
+pub mod cli;
+pub mod dynamics;
+pub mod env;
+pub mod grad;
+pub mod io;
+pub mod learn;
 pub mod linalg;
 pub mod policy;
+pub mod rollout;
+pub mod sim;
+pub mod spec;
+pub mod verify;
