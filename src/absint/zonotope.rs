@@ -383,7 +383,11 @@ impl Zonotope {
             let mut s_scratch = Scratch::new(n);
             let sk = s_scratch.get();
             kernels::abs_row_sums_acc(n, zg, sk);
-            let w_err = if t == 0 { w0_err.map(|e| e.as_slice()) } else { None };
+            let w_err = if t == 0 {
+                w0_err.map(|e| e.as_slice())
+            } else {
+                None
+            };
             kernels::center_acc(
                 p,
                 n,
