@@ -315,7 +315,7 @@ fn magnitude(b: &IntervalBox) -> Vector {
 struct Net<'a> {
     layers: &'a [Layer],
     first: &'a Zonotope,
-    first_abs_rows: Vector,
+    first_abs_rows: &'a Vector,
     relax: &'a [Option<Relaxation>],
     /// Magnitude bounds of every pre-activation and post-activation.
     pre_mag: &'a [Vector],
@@ -475,7 +475,7 @@ pub fn deeppoly(
             let net = Net {
                 layers,
                 first: &first,
-                first_abs_rows: first_abs_rows.clone(),
+                first_abs_rows: &first_abs_rows,
                 relax: &relax,
                 pre_mag: &pre_mag,
                 post_mag: &post_mag,
@@ -540,7 +540,7 @@ pub fn deeppoly(
         let net = Net {
             layers,
             first: &first,
-            first_abs_rows: first_abs_rows.clone(),
+            first_abs_rows: &first_abs_rows,
             relax: &relax,
             pre_mag: &pre_mag,
             post_mag: &post_mag,
@@ -799,7 +799,8 @@ impl DeepPolySaved {
                     }
                 }
             }
-            let (lo_adj, hi_adj) = bound_adj[k].clone();
+            let (lo_adj, hi_adj) =
+                std::mem::replace(&mut bound_adj[k], (Vector::zeros(0), Vector::zeros(0)));
             if k == 0 {
                 self.first
                     .concretize_backward(&lo_adj, &hi_adj, &mut adj.first);
@@ -856,13 +857,21 @@ impl DeepPolySaved {
                     }
                 }
             }
-            let (au, bu, al, bl) = chain_adj[k - 1].clone();
+            let empty = (
+                Matrix::zeros(0, 0),
+                Vector::zeros(0),
+                Matrix::zeros(0, 0),
+                Vector::zeros(0),
+            );
+            let (au, bu, al, bl) = std::mem::replace(&mut chain_adj[k - 1], empty);
             let lam_u = self.chain_backward(layers, cu, &au, &bu, &mut adj);
             let lam_l = self.chain_backward(layers, cl, &al, &bl, &mut adj);
             // The chain started from Λ = W_k, bias = b_k.
             let la = &mut adj.layer[k];
-            la.weight += lam_u + lam_l;
-            la.bias += bu + bl;
+            la.weight += &lam_u;
+            la.weight += &lam_l;
+            la.bias += &bu;
+            la.bias += &bl;
         }
         input.affine_map_backward(
             &layers[0].weight,
