@@ -369,8 +369,13 @@ impl Zonotope {
         let g_out = out.generators.as_mut_slice();
         let mut n_total = 1usize;
         for (t, (w, z)) in terms.iter().enumerate() {
-            debug_assert_eq!(w.nrows(), p);
-            debug_assert_eq!(w.ncols(), z.dims());
+            // A shape mismatch is a programming error; failing loudly beats a silently
+            // truncated (unsound) product.
+            assert_eq!(
+                w.shape(),
+                (p, z.dims()),
+                "affine map: matrix vs zonotope shape"
+            );
             let n = z.dims();
             n_total += n;
             if p == 0 || n == 0 {
@@ -426,7 +431,11 @@ impl Zonotope {
         b_err: Option<&Vector>,
         out: &mut Zonotope,
     ) {
-        debug_assert_eq!(w.shape(), w_err.shape());
+        assert_eq!(
+            w.shape(),
+            w_err.shape(),
+            "uncertain affine map: error matrix shape"
+        );
         Zonotope::affine_sum_impl(&[(w, self)], Some(w_err), b, b_err, out);
     }
 
@@ -455,6 +464,16 @@ impl Zonotope {
         b_adj: Option<&mut Vector>,
     ) {
         let (p, n) = w.shape();
+        assert_eq!(
+            n,
+            self.dims(),
+            "affine map backward: matrix vs zonotope shape"
+        );
+        assert_eq!(
+            p,
+            out_adj.center.len(),
+            "affine map backward: matrix vs adjoint shape"
+        );
         let mz = self.num_generators().min(out_adj.generators.ncols());
         let ws = w.as_slice();
         let oc = out_adj.center.as_slice();
