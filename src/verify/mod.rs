@@ -14,6 +14,7 @@
 
 pub mod certificate;
 pub mod closed_loop;
+pub mod linear_loop;
 pub mod loss;
 pub mod partition;
 
