@@ -11,7 +11,8 @@
 //! * **rollout + loss + gradient**: the same, taped, plus the backward sweep to ∂L/∂θ and ∂L/∂S0.
 //!
 //! and the ratios gradient/rollout (reverse mode: the goal is < 5) and rollout/baseline. Every
-//! time is the best of `--rounds` rounds (filters out other processes on a shared machine).
+//! time is thread CPU time (`CLOCK_THREAD_CPUTIME_ID`), the best of `--rounds` rounds, which
+//! filters out other processes on a shared machine.
 //! The policies are chosen so that the rollout runs the full 200 steps with a positive loss (a
 //! zero loss would skip the backward sweep).
 
@@ -69,18 +70,34 @@ fn mlp_policy() -> Policy {
     ])
 }
 
-/// Best time per call of `f` over `rounds` rounds of at least `round` each.
+/// CPU time of the calling thread (excludes time the thread waits for a core, so that numbers
+/// stay meaningful on a machine shared with other work).
+fn thread_cpu_time() -> Duration {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `clock_gettime` writes into the valid `timespec` we pass.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    if rc != 0 {
+        return Duration::ZERO;
+    }
+    Duration::new(ts.tv_sec as u64, ts.tv_nsec as u32)
+}
+
+/// Best thread-CPU time per call of `f` over `rounds` rounds of at least `round` (wall) each.
 fn time_per_call(rounds: usize, round: Duration, mut f: impl FnMut()) -> Duration {
     f();
     let mut best = Duration::MAX;
     for _ in 0..rounds.max(1) {
         let start = Instant::now();
+        let cpu = thread_cpu_time();
         let mut calls = 0u32;
         while start.elapsed() < round {
             f();
             calls += 1;
         }
-        best = best.min(start.elapsed() / calls.max(1));
+        best = best.min((thread_cpu_time() - cpu) / calls.max(1));
     }
     best
 }

@@ -105,6 +105,8 @@ impl<'a> LinearLoop<'a> {
         for (w, z) in terms {
             let nz = z.center.len();
             n_total += nz;
+            // Column-major: W[(i, k)] = ws[k * p + i].
+            let ws = w.as_slice();
             for kk in 0..nz {
                 let ck = z.center[kk];
                 let col = &z.g[kk..];
@@ -114,7 +116,7 @@ impl<'a> LinearLoop<'a> {
                 }
                 let ek = z.rounding[kk];
                 for i in 0..p {
-                    let wik = w[(i, kk)];
+                    let wik = ws[kk * p + i];
                     out.center[i] += wik * ck;
                     let wa = wik.abs();
                     acc[i][0] += wa * ck.abs();
@@ -126,8 +128,10 @@ impl<'a> LinearLoop<'a> {
                 for kk in 0..nz {
                     let gkj = z.g[j * nz + kk];
                     if gkj != 0.0 {
-                        for i in 0..p {
-                            out.g[j * p + i] += w[(i, kk)] * gkj;
+                        let wcol = &ws[kk * p..(kk + 1) * p];
+                        let gcol = &mut out.g[j * p..(j + 1) * p];
+                        for (o, wik) in gcol.iter_mut().zip(wcol) {
+                            *o += wik * gkj;
                         }
                     }
                 }
