@@ -405,3 +405,63 @@ fn allocation_free_linear_loop_agrees_with_the_generic_path() {
     assert!(close(&gf.s0_radius, &gg.s0_radius));
     assert!(close(&gf.s0_center, &gg.s0_center));
 }
+
+/// `a = 10 K tanh(tanh(0.1 s))` with the LQR gain: an MLP that acts like the LQR near 0.
+fn lqr_like_mlp() -> Policy {
+    let gain = [9.403, 9.534, -57.299, -14.788];
+    Policy::mlp(vec![
+        Layer {
+            weight: Matrix::identity(4, 4) * 0.1,
+            bias: Vector::zeros(4),
+            activation: Activation::Tanh,
+        },
+        Layer {
+            weight: Matrix::identity(4, 4),
+            bias: Vector::zeros(4),
+            activation: Activation::Tanh,
+        },
+        Layer {
+            weight: Matrix::from_row_slice(1, 4, &gain) * 10.0,
+            bias: Vector::zeros(1),
+            activation: Activation::Linear,
+        },
+    ])
+}
+
+#[test]
+fn an_mlp_policy_is_verified_inductively_with_deeppoly_and_deepz() {
+    let bench = Benchmark::resolve("cartpole-linear").unwrap();
+    let mut ks = Vec::new();
+    for domain in [PolicyDomain::DeepPoly, PolicyDomain::DeepZ] {
+        let options = VerifyOptions {
+            domain,
+            ..VerifyOptions::default()
+        };
+        let v = verify(&bench, &lqr_like_mlp(), &options).unwrap();
+        assert!(v.verified, "{domain:?}: loss {}", v.loss);
+        let cert = certificate::Certificate::new(&bench, &lqr_like_mlp(), &options, &v);
+        assert!(cert.check().is_ok());
+        ks.push(v.max_k().unwrap());
+    }
+    // On this net DeepPoly's tighter boxes return into S0 no later than DeepZ's.
+    assert!(ks[0] <= ks[1], "K deeppoly {} vs deepz {}", ks[0], ks[1]);
+}
+
+#[test]
+fn a_nonlinear_pendulum_is_verified_over_its_horizon() {
+    let bench = Benchmark::resolve("pendulum").unwrap();
+    let policy = Policy::linear(
+        Matrix::from_row_slice(1, 2, &[-2.0, -1.0]),
+        Vector::zeros(1),
+    );
+    let v = verify(&bench, &policy, &VerifyOptions::default()).unwrap();
+    assert!(v.verified && !v.inductive);
+    assert_eq!(v.parts[0].boxes.len(), bench.horizon + 1);
+    // With the opposite sign the pendulum falls over: not verified.
+    let bad = Policy::linear(Matrix::from_row_slice(1, 2, &[2.0, 1.0]), Vector::zeros(1));
+    assert!(
+        !verify(&bench, &bad, &VerifyOptions::default())
+            .unwrap()
+            .verified
+    );
+}
