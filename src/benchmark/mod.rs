@@ -40,6 +40,9 @@ pub const EMBEDDED: &[(&str, &str)] = &[
     ("pendulum", include_str!("../../benchmarks/pendulum.toml")),
 ];
 
+/// Longest horizon accepted (the rollout stores one box per step).
+pub const MAX_HORIZON: usize = 1_000_000;
+
 /// A parsed and checked benchmark.
 #[derive(Debug, Clone)]
 pub struct Benchmark {
@@ -189,10 +192,10 @@ impl Benchmark {
             ));
         }
         check_names(&raw.variables, &raw.actions).map_err(|msg| field("variables", msg))?;
-        if raw.horizon == 0 {
+        if raw.horizon == 0 || raw.horizon > MAX_HORIZON {
             return Err(field(
                 "horizon",
-                "expected a positive number of steps".into(),
+                format!("expected a number of steps from 1 to {MAX_HORIZON}"),
             ));
         }
         let action_bounds = match (raw.action_low, raw.action_high) {
@@ -533,6 +536,13 @@ B = [[0], [0.1]]
         );
         let e = Benchmark::parse(&SMALL.replace("&& -0.1 <= v <= 0.1", ""), "f.toml").unwrap_err();
         assert!(e.to_string().contains("field `s0`: expected a box"), "{e}");
+        let e =
+            Benchmark::parse(&SMALL.replace("horizon = 10", "horizon = 0"), "f.toml").unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("field `horizon`: expected a number of steps"),
+            "{e}"
+        );
         let e = Benchmark::resolve("no-such-bench").unwrap_err();
         assert!(e.to_string().contains("embedded: cartpole-linear"), "{e}");
     }

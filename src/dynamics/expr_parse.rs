@@ -42,6 +42,7 @@ pub fn parse_dynamics(
         state_vars,
         action_vars,
         constants,
+        depth: 0,
     };
     for i in 0..state_vars.len() + action_vars.len() {
         p.nodes.push(Node {
@@ -89,9 +90,22 @@ struct Parser<'a> {
     state_vars: &'a [String],
     action_vars: &'a [String],
     constants: &'a [(String, f64)],
+    /// Nesting depth of parentheses, calls and unary minus (bounded: no stack exhaustion).
+    depth: usize,
 }
 
+/// Deepest nesting accepted.
+const MAX_DEPTH: usize = 100;
+
 impl Parser<'_> {
+    fn enter(&mut self) -> Result<(), DynamicsError> {
+        self.depth += 1;
+        if self.depth > MAX_DEPTH {
+            return Err(self.error(format!("expression nested deeper than {MAX_DEPTH}")));
+        }
+        Ok(())
+    }
+
     fn peek(&self) -> &Tok {
         &self.tokens[self.pos].tok
     }
@@ -235,7 +249,9 @@ impl Parser<'_> {
     fn unary(&mut self) -> Result<usize, DynamicsError> {
         let token = self.pos;
         if self.eat("-") {
+            self.enter()?;
             let inner = self.unary()?;
+            self.depth -= 1;
             return Ok(self.push(Op::Neg(inner), token));
         }
         self.power()
@@ -265,7 +281,9 @@ impl Parser<'_> {
             }
             Tok::Sym("(") => {
                 self.pos += 1;
+                self.enter()?;
                 let inner = self.expr()?;
+                self.depth -= 1;
                 if !self.eat(")") {
                     return Err(self.expected("`)`"));
                 }
@@ -317,10 +335,12 @@ impl Parser<'_> {
 
     fn call(&mut self, name: &str, token: usize) -> Result<usize, DynamicsError> {
         self.pos += 1; // "("
+        self.enter()?;
         let mut args = vec![self.expr()?];
         while self.eat(",") {
             args.push(self.expr()?);
         }
+        self.depth -= 1;
         if !self.eat(")") {
             return Err(self.expected("`,` or `)`"));
         }

@@ -236,6 +236,14 @@ mod tests {
     }
 
     #[test]
+    fn deep_nesting_is_an_error_not_a_stack_overflow() {
+        let deep = format!("x' = {}x{}; v' = v", "(".repeat(50_000), ")".repeat(50_000));
+        assert!(err(&deep).to_string().contains("nested deeper"));
+        let negs = format!("x' = {}x; v' = v", "-".repeat(50_000));
+        assert!(err(&negs).to_string().contains("nested deeper"));
+    }
+
+    #[test]
     fn constant_subexpressions_are_folded() {
         let d = parse_dynamics(
             "x' = x + (2*dt + 1)*v; v' = v",

@@ -14,6 +14,7 @@ pub fn parse_property(text: &str, vars: &[String]) -> Result<Property, SpecError
         tokens,
         pos: 0,
         vars,
+        depth: 0,
     };
     if matches!(p.peek(), Tok::End) {
         return Err(p.error("expected a property, found an empty text".into()));
@@ -30,7 +31,12 @@ struct Parser<'a> {
     tokens: Vec<Token>,
     pos: usize,
     vars: &'a [String],
+    /// Nesting depth of parentheses (bounded, so that hostile input cannot exhaust the stack).
+    depth: usize,
 }
+
+/// Deepest parenthesis nesting accepted.
+pub(crate) const MAX_DEPTH: usize = 100;
 
 /// A linear expression `coeffs · s + constant`.
 struct Linear {
@@ -85,7 +91,12 @@ impl Parser<'_> {
 
     fn primary(&mut self) -> Result<Property, SpecError> {
         if self.eat("(") {
+            self.depth += 1;
+            if self.depth > MAX_DEPTH {
+                return Err(self.error(format!("parentheses nested deeper than {MAX_DEPTH}")));
+            }
             let inner = self.or()?;
+            self.depth -= 1;
             if !self.eat(")") {
                 let found = describe(self.peek());
                 return Err(self.error(format!("expected `)`, found {found}")));
@@ -268,6 +279,13 @@ mod tests {
         assert!(e.message.contains("comparison"));
         let e = parse_property("x $ 1", &vars()).unwrap_err();
         assert_eq!(e.column, 3);
+    }
+
+    #[test]
+    fn deep_nesting_is_an_error_not_a_stack_overflow() {
+        let text = "(".repeat(100_000) + "x <= 1" + &")".repeat(100_000);
+        let e = parse_property(&text, &vars()).unwrap_err();
+        assert!(e.message.contains("nested deeper"), "{}", e.message);
     }
 
     #[test]
