@@ -208,7 +208,7 @@ fn gradient_matches_finite_differences_linear_policy_60_steps() {
 }
 
 #[test]
-fn s0_radius_gradient_matches_finite_differences() {
+fn s0_center_and_radius_gradients_match_finite_differences() {
     let bench = tight_benchmark(50);
     let policy = lqr_cartpole_linear();
     let cl = closed_loop(&bench, &policy, &VerifyOptions::default()).unwrap();
@@ -231,6 +231,31 @@ fn s0_radius_gradient_matches_finite_differences() {
             (fd - g.s0_radius[i]).abs() < 1e-5 * norm,
             "dim {i}: {fd} vs {}",
             g.s0_radius[i]
+        );
+    }
+
+    // The center: on an off-center box (a centered one sits on the kink where the upper and the
+    // lower bound of a coordinate violate equally).
+    let mut shifted = s0.clone();
+    for i in 0..4 {
+        shifted.lower[i] += 0.004 * (i as f64 + 1.0);
+        shifted.upper[i] += 0.004 * (i as f64 + 1.0);
+    }
+    let g = rollout_loss_gradient(&cl, &shifted, bench.horizon, &bench.safe, None).unwrap();
+    let norm = g.s0_center.iter().map(|v| v * v).sum::<f64>().sqrt();
+    assert!(norm > 0.0);
+    for i in 0..4 {
+        let h = 1e-7;
+        let (mut p, mut m) = (shifted.clone(), shifted.clone());
+        p.lower[i] += h;
+        p.upper[i] += h;
+        m.lower[i] -= h;
+        m.upper[i] -= h;
+        let fd = (loss(&p) - loss(&m)) / (2.0 * h);
+        assert!(
+            (fd - g.s0_center[i]).abs() < 1e-5 * norm,
+            "dim {i}: {fd} vs {}",
+            g.s0_center[i]
         );
     }
 }
