@@ -5,7 +5,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 use marvel::cli;
 
-/// marvel: verification-based safe policy synthesis.
+/// marvel: verification-based safe policy synthesis on MuJoCo and native control tasks.
 #[derive(Debug, Parser)]
 #[command(name = "marvel", version, about)]
 struct Cli {
@@ -15,10 +15,20 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// List the MuJoCo tasks with observation, action and verification-state dimensions.
+    Tasks(cli::tasks::Args),
+    /// Sample rollouts of a policy in parallel and write them to an HDF5 file.
+    Rollout(cli::rollout::Args),
+    /// Render rollouts of a policy to a video, headless (OSMesa).
+    Render(cli::render::Args),
     /// Verify a policy on a known-dynamics benchmark; print the verdict and write a certificate.
     Verify(cli::verify::Args),
     /// Recompute a verification certificate from itself and confirm or refute it.
     CheckCertificate(cli::check_certificate::Args),
+    /// Train a verified policy (Marvel) or the NPG baseline into a run directory.
+    Train(cli::train::Args),
+    /// List the embedded benchmark files.
+    Benchmarks(cli::benchmarks::Args),
     /// Benchmarks (speed ratios measured in the same run).
     Bench(cli::bench::Args),
 }
@@ -26,8 +36,13 @@ enum Command {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Tasks(a) => cli::tasks::run(a),
+        Command::Rollout(a) => cli::rollout::run(a),
+        Command::Render(a) => cli::render::run(a),
         Command::Verify(a) => cli::verify::run(a),
         Command::CheckCertificate(a) => cli::check_certificate::run(a),
+        Command::Train(a) => cli::train::run(a),
+        Command::Benchmarks(a) => cli::benchmarks::run(a),
         Command::Bench(a) => cli::bench::run(a),
     };
     match result {
@@ -40,7 +55,7 @@ fn main() -> ExitCode {
 }
 
 /// The error and its causes on one line, joined by ": ", leaving out a cause whose text the
-/// message already contains.
+/// message already contains (errors that embed their source would otherwise repeat it).
 fn one_line(e: &anyhow::Error) -> String {
     let mut text = String::new();
     for cause in e.chain() {
