@@ -16,7 +16,6 @@ use crate::absint::{IntervalBox, Zonotope, ZonotopeAdjoint};
 use crate::linalg::Vector;
 use crate::spec::Property;
 use crate::verify::closed_loop::ClosedLoop;
-use crate::verify::linear_loop::{LinearLoop, LinearTape};
 use crate::verify::loss::{rollout_loss_grad, RolloutLoss};
 use crate::verify::VerifyError;
 
@@ -35,41 +34,8 @@ pub struct RolloutGradient {
 }
 
 /// Loss (Def. 4.8) and its reverse-mode gradient for the rollout of `closed_loop` from `s0`.
-/// A zero loss has a zero gradient, and the backward sweep is skipped. A linear loop takes the
-/// allocation-free path of `verify::linear_loop` (same transformers) while it applies.
+/// A zero loss has a zero gradient, and the backward sweep is skipped.
 pub fn rollout_loss_gradient(
-    closed_loop: &ClosedLoop<'_>,
-    s0: &IntervalBox,
-    horizon: usize,
-    safe: &Property,
-    reach: Option<&Property>,
-) -> Result<RolloutGradient, VerifyError> {
-    if let Some(fast) = LinearLoop::of(closed_loop) {
-        let mut tape = LinearTape::default();
-        if let Some((boxes, _, _)) = fast.rollout(s0, horizon, reach, Some(&mut tape)) {
-            let mut box_grads = Vec::new();
-            let loss = rollout_loss_grad(&boxes, horizon, safe, reach, &mut box_grads);
-            let mut theta = vec![0.0; closed_loop.policy.num_params()];
-            let (s0_center, s0_radius) = if loss.total == 0.0 {
-                (vec![0.0; s0.dims()], vec![0.0; s0.dims()])
-            } else {
-                fast.backward(&tape, &box_grads, &mut theta)
-            };
-            return Ok(RolloutGradient {
-                loss,
-                boxes,
-                theta,
-                s0_center,
-                s0_radius,
-            });
-        }
-    }
-    generic_rollout_loss_gradient(closed_loop, s0, horizon, safe, reach)
-}
-
-/// [`rollout_loss_gradient`] through the generic taped path (every closed loop), chaining the
-/// per-operator backwards of `absint`, `dynamics` and `policy`.
-pub fn generic_rollout_loss_gradient(
     closed_loop: &ClosedLoop<'_>,
     s0: &IntervalBox,
     horizon: usize,

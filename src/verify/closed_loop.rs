@@ -17,7 +17,6 @@ use crate::policy::abstract_forward::clip_rows;
 use crate::policy::{Policy, PolicyDomain, PolicySaved};
 use crate::spec::Property;
 
-use super::linear_loop::LinearLoop;
 use super::VerifyError;
 
 /// Default Girard order ρ: at most `n·ρ` generators after each step (algorithms.md §2 suggests
@@ -191,8 +190,6 @@ impl ClosedLoop<'_> {
     /// The symbolic rollout from the box `s0` for up to `horizon` steps, stopping at the first
     /// step whose box satisfies `stop_at` (φ_reach), if given. A box with a NaN bound ends the
     /// rollout with an error (the abstraction diverged; nothing can be claimed).
-    /// A linear loop (linear dynamics, linear policy) runs allocation-free (`linear_loop`) while
-    /// it can, with the same transformers.
     pub fn symbolic_rollout(
         &self,
         s0: &IntervalBox,
@@ -201,19 +198,6 @@ impl ClosedLoop<'_> {
         taped: bool,
     ) -> Result<SymbolicRollout, VerifyError> {
         let initial = Zonotope::from_box(s0);
-        if !taped {
-            if let Some(fast) = LinearLoop::of(self) {
-                if let Some((boxes, reached_at, last)) = fast.rollout(s0, horizon, stop_at, None) {
-                    return Ok(SymbolicRollout {
-                        boxes,
-                        initial,
-                        tape: Vec::new(),
-                        last,
-                        reached_at,
-                    });
-                }
-            }
-        }
         let mut boxes = Vec::with_capacity(horizon + 1);
         boxes.push(initial.concretize());
         let mut tape = Vec::new();

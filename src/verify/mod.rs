@@ -14,7 +14,6 @@
 
 pub mod certificate;
 pub mod closed_loop;
-pub mod linear_loop;
 pub mod loss;
 pub mod partition;
 

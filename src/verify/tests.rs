@@ -384,53 +384,6 @@ fn gradient_matches_finite_differences_nonlinear_system_linear_policy() {
     assert!(err < 1e-5, "relative error {err}");
 }
 
-#[test]
-fn allocation_free_linear_loop_agrees_with_the_generic_path() {
-    use crate::grad::generic_rollout_loss_gradient;
-    let bench = tight_benchmark(200);
-    let mut policy = lqr_cartpole_linear();
-    let mut theta = policy.params();
-    theta[4] = 0.3;
-    policy.set_params(theta.as_slice());
-    let cl = closed_loop(&bench, &policy, &VerifyOptions::default()).unwrap();
-    let s0 = s0_box(&bench);
-    let fast_loop = linear_loop::LinearLoop::of(&cl).unwrap();
-    let (_, _, last) = fast_loop.rollout(&s0, bench.horizon, None, None).unwrap();
-    assert!(
-        last.num_generators() > 4,
-        "the rounding became generators at least once"
-    );
-    let fast = cl
-        .symbolic_rollout(&s0, bench.horizon, None, false)
-        .unwrap();
-    let generic = cl.symbolic_rollout(&s0, bench.horizon, None, true).unwrap();
-    assert_eq!(fast.boxes.len(), generic.boxes.len());
-    for (a, b) in fast.boxes.iter().zip(&generic.boxes) {
-        for i in 0..4 {
-            let scale = 1e-12 * (1.0 + b.upper[i].abs());
-            assert!(
-                (a.lower[i] - b.lower[i]).abs() < scale && (a.upper[i] - b.upper[i]).abs() < scale
-            );
-        }
-    }
-    let gf = rollout_loss_gradient(&cl, &s0, bench.horizon, &bench.safe, None).unwrap();
-    let gg = generic_rollout_loss_gradient(&cl, &s0, bench.horizon, &bench.safe, None).unwrap();
-    assert!(gf.loss.total > 0.0);
-    assert!((gf.loss.total - gg.loss.total).abs() < 1e-9 * gg.loss.total);
-    let close = |a: &[f64], b: &[f64]| {
-        let norm = b.iter().map(|v| v * v).sum::<f64>().sqrt();
-        a.iter().zip(b).all(|(x, y)| (x - y).abs() <= 1e-9 * norm)
-    };
-    assert!(
-        close(&gf.theta, &gg.theta),
-        "{:?} vs {:?}",
-        gf.theta,
-        gg.theta
-    );
-    assert!(close(&gf.s0_radius, &gg.s0_radius));
-    assert!(close(&gf.s0_center, &gg.s0_center));
-}
-
 /// `a = 10 K tanh(tanh(0.1 s))` with the LQR gain: an MLP that acts like the LQR near 0.
 fn lqr_like_mlp() -> Policy {
     let gain = [9.403, 9.534, -57.299, -14.788];
