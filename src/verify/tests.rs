@@ -208,7 +208,7 @@ fn gradient_matches_finite_differences_linear_policy_60_steps() {
 }
 
 #[test]
-fn s0_radius_gradient_matches_finite_differences() {
+fn s0_center_and_radius_gradients_match_finite_differences() {
     let bench = tight_benchmark(50);
     let policy = lqr_cartpole_linear();
     let cl = closed_loop(&bench, &policy, &VerifyOptions::default()).unwrap();
@@ -231,6 +231,31 @@ fn s0_radius_gradient_matches_finite_differences() {
             (fd - g.s0_radius[i]).abs() < 1e-5 * norm,
             "dim {i}: {fd} vs {}",
             g.s0_radius[i]
+        );
+    }
+
+    // The center: on an off-center box (a centered one sits on the kink where the upper and the
+    // lower bound of a coordinate violate equally).
+    let mut shifted = s0.clone();
+    for i in 0..4 {
+        shifted.lower[i] += 0.004 * (i as f64 + 1.0);
+        shifted.upper[i] += 0.004 * (i as f64 + 1.0);
+    }
+    let g = rollout_loss_gradient(&cl, &shifted, bench.horizon, &bench.safe, None).unwrap();
+    let norm = g.s0_center.iter().map(|v| v * v).sum::<f64>().sqrt();
+    assert!(norm > 0.0);
+    for i in 0..4 {
+        let h = 1e-7;
+        let (mut p, mut m) = (shifted.clone(), shifted.clone());
+        p.lower[i] += h;
+        p.upper[i] += h;
+        m.lower[i] -= h;
+        m.upper[i] -= h;
+        let fd = (loss(&p) - loss(&m)) / (2.0 * h);
+        assert!(
+            (fd - g.s0_center[i]).abs() < 1e-5 * norm,
+            "dim {i}: {fd} vs {}",
+            g.s0_center[i]
         );
     }
 }
@@ -357,4 +382,64 @@ fn gradient_matches_finite_differences_nonlinear_system_linear_policy() {
     policy.set_params(theta.as_slice());
     let err = gradient_error(&bench, &policy, PolicyDomain::DeepPoly);
     assert!(err < 1e-5, "relative error {err}");
+}
+
+/// `a = 10 K tanh(tanh(0.1 s))` with the LQR gain: an MLP that acts like the LQR near 0.
+fn lqr_like_mlp() -> Policy {
+    let gain = [9.403, 9.534, -57.299, -14.788];
+    Policy::mlp(vec![
+        Layer {
+            weight: Matrix::identity(4, 4) * 0.1,
+            bias: Vector::zeros(4),
+            activation: Activation::Tanh,
+        },
+        Layer {
+            weight: Matrix::identity(4, 4),
+            bias: Vector::zeros(4),
+            activation: Activation::Tanh,
+        },
+        Layer {
+            weight: Matrix::from_row_slice(1, 4, &gain) * 10.0,
+            bias: Vector::zeros(1),
+            activation: Activation::Linear,
+        },
+    ])
+}
+
+#[test]
+fn an_mlp_policy_is_verified_inductively_with_deeppoly_and_deepz() {
+    let bench = Benchmark::resolve("cartpole-linear").unwrap();
+    let mut ks = Vec::new();
+    for domain in [PolicyDomain::DeepPoly, PolicyDomain::DeepZ] {
+        let options = VerifyOptions {
+            domain,
+            ..VerifyOptions::default()
+        };
+        let v = verify(&bench, &lqr_like_mlp(), &options).unwrap();
+        assert!(v.verified, "{domain:?}: loss {}", v.loss);
+        let cert = certificate::Certificate::new(&bench, &lqr_like_mlp(), &options, &v);
+        assert!(cert.check().is_ok());
+        ks.push(v.max_k().unwrap());
+    }
+    // On this net DeepPoly's tighter boxes return into S0 no later than DeepZ's.
+    assert!(ks[0] <= ks[1], "K deeppoly {} vs deepz {}", ks[0], ks[1]);
+}
+
+#[test]
+fn a_nonlinear_pendulum_is_verified_over_its_horizon() {
+    let bench = Benchmark::resolve("pendulum").unwrap();
+    let policy = Policy::linear(
+        Matrix::from_row_slice(1, 2, &[-2.0, -1.0]),
+        Vector::zeros(1),
+    );
+    let v = verify(&bench, &policy, &VerifyOptions::default()).unwrap();
+    assert!(v.verified && !v.inductive);
+    assert_eq!(v.parts[0].boxes.len(), bench.horizon + 1);
+    // With the opposite sign the pendulum falls over: not verified.
+    let bad = Policy::linear(Matrix::from_row_slice(1, 2, &[2.0, 1.0]), Vector::zeros(1));
+    assert!(
+        !verify(&bench, &bad, &VerifyOptions::default())
+            .unwrap()
+            .verified
+    );
 }
