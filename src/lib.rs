@@ -1,6 +1,7 @@
 //! marvel: verification-based safe policy synthesis.
 pub mod absint;
 pub mod benchmark;
+pub mod cli;
 pub mod dynamics;
 pub mod env;
 pub mod io;
