@@ -9,7 +9,8 @@ use std::env;
 use std::path::PathBuf;
 
 fn main() {
-    let manifest = PathBuf::from(env::var("CARGO_MANIFEST_DIR").expect("cargo sets CARGO_MANIFEST_DIR"));
+    let manifest =
+        PathBuf::from(env::var("CARGO_MANIFEST_DIR").expect("cargo sets CARGO_MANIFEST_DIR"));
     let include = manifest.join("vendor-headers");
     println!("cargo:rerun-if-changed=vendor-headers/mujoco");
     println!("cargo:rerun-if-changed=build.rs");

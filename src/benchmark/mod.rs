@@ -24,9 +24,9 @@ use std::path::Path;
 use serde::Deserialize;
 use sha2::{Digest, Sha256};
 
-use crate::dynamics::{parse_dynamics, Discretization, LinearDynamics, SystemDynamics};
 #[cfg(test)]
 use crate::dynamics::Dynamics;
+use crate::dynamics::{parse_dynamics, Discretization, LinearDynamics, SystemDynamics};
 use crate::linalg::{Matrix, Vector};
 use crate::spec::{parse_property, Property};
 
@@ -161,10 +161,7 @@ impl Benchmark {
     /// Parses and checks a benchmark; `file` names it in errors.
     pub fn parse(text: &str, file: &str) -> Result<Benchmark, BenchmarkError> {
         let raw: BenchmarkFile = toml::from_str(text).map_err(|e| {
-            let (line, column) = e
-                .span()
-                .map(|s| line_col(text, s.start))
-                .unwrap_or((1, 1));
+            let (line, column) = e.span().map(|s| line_col(text, s.start)).unwrap_or((1, 1));
             BenchmarkError::Toml {
                 file: file.to_string(),
                 line,
@@ -180,14 +177,23 @@ impl Benchmark {
         let n = raw.variables.len();
         let m = raw.actions.len();
         if n == 0 {
-            return Err(field("variables", "expected at least one state variable".into()));
+            return Err(field(
+                "variables",
+                "expected at least one state variable".into(),
+            ));
         }
         if m == 0 {
-            return Err(field("actions", "expected at least one action variable".into()));
+            return Err(field(
+                "actions",
+                "expected at least one action variable".into(),
+            ));
         }
         check_names(&raw.variables, &raw.actions).map_err(|msg| field("variables", msg))?;
         if raw.horizon == 0 {
-            return Err(field("horizon", "expected a positive number of steps".into()));
+            return Err(field(
+                "horizon",
+                "expected a positive number of steps".into(),
+            ));
         }
         let action_bounds = match (raw.action_low, raw.action_high) {
             (None, None) => None,
@@ -195,13 +201,18 @@ impl Benchmark {
                 if l.len() != m || h.len() != m {
                     return Err(field(
                         "action_low",
-                        format!("expected {m} numbers (one per action) in action_low and action_high"),
+                        format!(
+                            "expected {m} numbers (one per action) in action_low and action_high"
+                        ),
                     ));
                 }
                 if let Some(i) = (0..m).find(|&i| !(l[i] <= h[i])) {
                     return Err(field(
                         "action_low",
-                        format!("action_low[{i}] = {} is not <= action_high[{i}] = {}", l[i], h[i]),
+                        format!(
+                            "action_low[{i}] = {} is not <= action_high[{i}] = {}",
+                            l[i], h[i]
+                        ),
                     ));
                 }
                 Some((l, h))
@@ -213,8 +224,8 @@ impl Benchmark {
                 ))
             }
         };
-        let s0_prop = parse_property(&raw.s0, &raw.variables)
-            .map_err(|e| field("s0", e.to_string()))?;
+        let s0_prop =
+            parse_property(&raw.s0, &raw.variables).map_err(|e| field("s0", e.to_string()))?;
         let s0 = s0_prop.as_box(n).ok_or_else(|| {
             field(
                 "s0",
@@ -272,7 +283,10 @@ impl Benchmark {
 fn check_names(vars: &[String], actions: &[String]) -> Result<(), String> {
     let mut all: Vec<&String> = vars.iter().chain(actions).collect();
     for name in &all {
-        let ok = name.chars().next().is_some_and(|c| c.is_alphabetic() || c == '_')
+        let ok = name
+            .chars()
+            .next()
+            .is_some_and(|c| c.is_alphabetic() || c == '_')
             && name.chars().all(|c| c.is_alphanumeric() || c == '_');
         if !ok {
             return Err(format!("`{name}` is not a name (letters, digits, `_`)"));
@@ -373,10 +387,9 @@ fn build_dynamics(
         }
         (None, Some(a_rows)) => {
             let a = matrix(a_rows, n, n, "A").map_err(|e| err("A", e))?;
-            let b_rows = d
-                .b
-                .as_ref()
-                .ok_or_else(|| err("B", "required with `A`".into()))?;
+            let b_rows =
+                d.b.as_ref()
+                    .ok_or_else(|| err("B", "required with `A`".into()))?;
             let b = matrix(b_rows, n, m, "B").map_err(|e| err("B", e))?;
             let c = match &d.c {
                 Some(c) if c.len() != n => {
@@ -385,7 +398,11 @@ fn build_dynamics(
                 Some(c) => Vector::from_vec(c.clone()),
                 None => Vector::zeros(n),
             };
-            if a.iter().chain(b.iter()).chain(c.iter()).any(|v| !v.is_finite()) {
+            if a.iter()
+                .chain(b.iter())
+                .chain(c.iter())
+                .any(|v| !v.is_finite())
+            {
                 return Err(err("A", "expected finite numbers".into()));
             }
             match d.time.as_deref().unwrap_or("discrete") {
@@ -399,10 +416,9 @@ fn build_dynamics(
                     Ok(SystemDynamics::Linear(LinearDynamics::discrete(a, b, c)))
                 }
                 "continuous" => {
-                    let dt = d
-                        .dt
-                        .filter(|dt| *dt > 0.0 && dt.is_finite())
-                        .ok_or_else(|| err("dt", "a positive step is required".into()))?;
+                    let dt =
+                        d.dt.filter(|dt| *dt > 0.0 && dt.is_finite())
+                            .ok_or_else(|| err("dt", "a positive step is required".into()))?;
                     let method = match d.discretization.as_deref().unwrap_or("euler") {
                         "euler" => Discretization::Euler,
                         "exact" => Discretization::Exact,
@@ -481,12 +497,23 @@ B = [[0], [0.1]]
     #[test]
     fn bad_files_name_the_field_and_position() {
         let e = Benchmark::parse(&SMALL.replace("-1 <= x", "-1 <= q"), "f.toml").unwrap_err();
-        assert!(e.to_string().starts_with("f.toml: field `safe`: column 7: unknown variable `q`"), "{e}");
+        assert!(
+            e.to_string()
+                .starts_with("f.toml: field `safe`: column 7: unknown variable `q`"),
+            "{e}"
+        );
         let e = Benchmark::parse(&SMALL.replace("[[0], [0.1]]", "[[0]]"), "f.toml").unwrap_err();
-        assert!(e.to_string().contains("field `dynamics.B`: expected a 2x1 matrix"), "{e}");
+        assert!(
+            e.to_string()
+                .contains("field `dynamics.B`: expected a 2x1 matrix"),
+            "{e}"
+        );
         let e = Benchmark::parse(&SMALL.replace("horizon = 10", "horizon = \"x\""), "f.toml")
             .unwrap_err();
-        assert!(e.to_string().starts_with("f.toml: line 5, column 11"), "{e}");
+        assert!(
+            e.to_string().starts_with("f.toml: line 5, column 11"),
+            "{e}"
+        );
         let e = Benchmark::parse(&SMALL.replace("&& -0.1 <= v <= 0.1", ""), "f.toml").unwrap_err();
         assert!(e.to_string().contains("field `s0`: expected a box"), "{e}");
         let e = Benchmark::resolve("no-such-bench").unwrap_err();

@@ -66,9 +66,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 
 /// Zero-mean linear-Gaussian policy with σ = 0.1 · (half the control range).
 fn default_policy(info: &TaskInfo, ctrl_range: &[(f64, f64)]) -> Policy {
-    let mut p = Policy::linear(Matrix::zeros(info.act_dim, info.obs_dim), Vector::zeros(info.act_dim));
+    let mut p = Policy::linear(
+        Matrix::zeros(info.act_dim, info.obs_dim),
+        Vector::zeros(info.act_dim),
+    );
     let log_std = ctrl_range.iter().map(|(lo, hi)| {
-        let half = if lo.is_finite() && hi.is_finite() { 0.5 * (hi - lo) } else { 1.0 };
+        let half = if lo.is_finite() && hi.is_finite() {
+            0.5 * (hi - lo)
+        } else {
+            1.0
+        };
         (0.1 * half).ln()
     });
     p.log_std = Some(Vector::from_iterator(info.act_dim, log_std));
@@ -101,7 +108,10 @@ fn plain_loop(model: &Model, batch: &Batch, frame_skip: usize) -> anyhow::Result
 }
 
 fn bench_rollout(args: RolloutArgs) -> anyhow::Result<()> {
-    anyhow::ensure!(args.n >= 1 && args.rounds >= 1, "--n and --rounds must be at least 1");
+    anyhow::ensure!(
+        args.n >= 1 && args.rounds >= 1,
+        "--n and --rounds must be at least 1"
+    );
     let (info, model) = load_task_model(&args.task, None)?;
     let policy = match &args.policy {
         Some(_) => super::load_policy(args.policy.as_deref(), info, &model.ctrl_range())?.0,
@@ -117,7 +127,12 @@ fn bench_rollout(args: RolloutArgs) -> anyhow::Result<()> {
     };
     let run_marvel = |threads| -> anyhow::Result<(f64, Batch)> {
         let start = Instant::now();
-        let batch = sample(|| MujocoEnv::new(info, model.clone()), &policy, config(threads), &|| {})?;
+        let batch = sample(
+            || MujocoEnv::new(info, model.clone()),
+            &policy,
+            config(threads),
+            &|| {},
+        )?;
         Ok((start.elapsed().as_secs_f64(), batch))
     };
     // Warm-up (page faults, thread start) and the batch whose controls the plain loop replays.
@@ -129,7 +144,10 @@ fn bench_rollout(args: RolloutArgs) -> anyhow::Result<()> {
         plain = plain.min(plain_loop(&model, &reference, info.frame_skip)?);
         let (t1, b1) = run_marvel(1)?;
         let (t2, b2) = run_marvel(2)?;
-        anyhow::ensure!(b1 == reference && b2 == reference, "round {round}: batches differ between runs");
+        anyhow::ensure!(
+            b1 == reference && b2 == reference,
+            "round {round}: batches differ between runs"
+        );
         one = one.min(t1);
         two = two.min(t2);
     }
@@ -138,10 +156,26 @@ fn bench_rollout(args: RolloutArgs) -> anyhow::Result<()> {
         "bench rollout {}: {} rollouts x horizon {} = {} env steps ({} physics steps each), best of {} rounds",
         info.name, args.n, horizon, steps, info.frame_skip, args.rounds
     );
-    println!("  plain mj_step loop, 1 thread : {:>10.0} env steps/s ({:.0} physics steps/s)", rate(plain), rate(plain) * info.frame_skip as f64);
-    println!("  marvel rollout,     1 thread : {:>10.0} env steps/s", rate(one));
-    println!("  marvel rollout,     2 threads: {:>10.0} env steps/s", rate(two));
-    println!("  per-thread ratio marvel(1)/plain    = {:.3} (goal >= 0.9)", plain / one);
-    println!("  scaling ratio    marvel(2)/marvel(1) = {:.3} (goal >= 1.8)", one / two);
+    println!(
+        "  plain mj_step loop, 1 thread : {:>10.0} env steps/s ({:.0} physics steps/s)",
+        rate(plain),
+        rate(plain) * info.frame_skip as f64
+    );
+    println!(
+        "  marvel rollout,     1 thread : {:>10.0} env steps/s",
+        rate(one)
+    );
+    println!(
+        "  marvel rollout,     2 threads: {:>10.0} env steps/s",
+        rate(two)
+    );
+    println!(
+        "  per-thread ratio marvel(1)/plain    = {:.3} (goal >= 0.9)",
+        plain / one
+    );
+    println!(
+        "  scaling ratio    marvel(2)/marvel(1) = {:.3} (goal >= 1.8)",
+        one / two
+    );
     Ok(())
 }

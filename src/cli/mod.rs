@@ -18,15 +18,30 @@ use crate::policy::{Policy, PolicyKind};
 /// The policy a command runs: the file given with `--policy`, or gym's `action_space.sample()`
 /// (uniform over the control range) when none is given. Returns the policy and its
 /// provenance: the file name and the SHA-256 of its bytes (of its JSON text for the default).
-pub fn load_policy(path: Option<&Path>, info: &TaskInfo, ctrl_range: &[(f64, f64)]) -> anyhow::Result<(Policy, String, String)> {
+pub fn load_policy(
+    path: Option<&Path>,
+    info: &TaskInfo,
+    ctrl_range: &[(f64, f64)],
+) -> anyhow::Result<(Policy, String, String)> {
     match path {
         Some(p) => {
             let policy = Policy::load(p)?;
             policy
                 .check_dims(info.obs_dim, info.act_dim)
-                .with_context(|| format!("policy file {} does not fit task {}", p.display(), info.name))?;
-            let bytes = std::fs::read(p).with_context(|| format!("cannot read policy file {}", p.display()))?;
-            Ok((policy, p.display().to_string(), crate::io::hdf5_log::sha256_hex(&bytes)))
+                .with_context(|| {
+                    format!(
+                        "policy file {} does not fit task {}",
+                        p.display(),
+                        info.name
+                    )
+                })?;
+            let bytes = std::fs::read(p)
+                .with_context(|| format!("cannot read policy file {}", p.display()))?;
+            Ok((
+                policy,
+                p.display().to_string(),
+                crate::io::hdf5_log::sha256_hex(&bytes),
+            ))
         }
         None => {
             let low = Vector::from_iterator(ctrl_range.len(), ctrl_range.iter().map(|r| r.0));
@@ -39,7 +54,11 @@ pub fn load_policy(path: Option<&Path>, info: &TaskInfo, ctrl_range: &[(f64, f64
                 log_std: None,
             };
             let json = policy.to_json_string();
-            Ok((policy, "(uniform random over the action range)".into(), crate::io::hdf5_log::sha256_hex(json.as_bytes())))
+            Ok((
+                policy,
+                "(uniform random over the action range)".into(),
+                crate::io::hdf5_log::sha256_hex(json.as_bytes()),
+            ))
         }
     }
 }
@@ -47,13 +66,17 @@ pub fn load_policy(path: Option<&Path>, info: &TaskInfo, ctrl_range: &[(f64, f64
 /// A progress bar on stderr (hidden when stderr is not a terminal).
 pub fn progress(len: u64, what: &str) -> ProgressBar {
     let bar = ProgressBar::new(len);
-    let style = ProgressStyle::with_template(&format!("{{spinner}} {what} [{{bar:30}}] {{pos}}/{{len}} ({{eta}})"))
-        .unwrap_or_else(|_| ProgressStyle::default_bar());
+    let style = ProgressStyle::with_template(&format!(
+        "{{spinner}} {what} [{{bar:30}}] {{pos}}/{{len}} ({{eta}})"
+    ))
+    .unwrap_or_else(|_| ProgressStyle::default_bar());
     bar.set_style(style);
     bar
 }
 
 /// The default thread count: all available cores.
 pub fn default_threads() -> usize {
-    std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+    std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1)
 }

@@ -56,7 +56,11 @@ pub struct Args {
 pub fn run(args: Args) -> anyhow::Result<()> {
     let (info, model) = load_task_model(&args.task, args.model.as_deref())?;
     let (policy, _, _) = super::load_policy(args.policy.as_deref(), info, &model.ctrl_range())?;
-    anyhow::ensure!(args.fps.is_finite() && args.fps > 0.0, "--fps must be a positive number, got {}", args.fps);
+    anyhow::ensure!(
+        args.fps.is_finite() && args.fps > 0.0,
+        "--fps must be a positive number, got {}",
+        args.fps
+    );
     let steps = args.steps.unwrap_or(info.max_episode_steps);
     anyhow::ensure!(steps >= 1, "--steps must be at least 1");
     let options = RenderOptions {
@@ -67,7 +71,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let mut renderer = Renderer::new(&model, &options, &info.camera)?;
     if let Some(dir) = &args.frames {
-        std::fs::create_dir_all(dir).with_context(|| format!("cannot create frame directory {}", dir.display()))?;
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("cannot create frame directory {}", dir.display()))?;
     }
     let (mut video, target) = VideoWriter::create(&args.out, args.width, args.height, args.fps)?;
     let mut env = MujocoEnv::new(info, model.clone())?;
@@ -76,10 +81,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut action = vec![0.0; info.act_dim];
     let bar = super::progress(steps as u64, "steps");
     let (mut shown, mut episode, mut frame_index) = (0usize, 0usize, 0usize);
-    let mut emit = |renderer: &mut Renderer, env: &mut MujocoEnv, video: &mut VideoWriter| -> anyhow::Result<()> {
+    let mut emit = |renderer: &mut Renderer,
+                    env: &mut MujocoEnv,
+                    video: &mut VideoWriter|
+     -> anyhow::Result<()> {
         let rgb = renderer.render(env.data_mut())?;
         if let Some(dir) = &args.frames {
-            write_png(&dir.join(format!("frame_{frame_index:05}.png")), args.width, args.height, rgb)?;
+            write_png(
+                &dir.join(format!("frame_{frame_index:05}.png")),
+                args.width,
+                args.height,
+                rgb,
+            )?;
         }
         video.push(rgb)?;
         frame_index += 1;
@@ -103,7 +116,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     next_frame_time += frame_period;
                 }
             }
-            if tr.terminated || tr.diverged || shown >= steps || env.steps() >= info.max_episode_steps {
+            if tr.terminated
+                || tr.diverged
+                || shown >= steps
+                || env.steps() >= info.max_episode_steps
+            {
                 break;
             }
         }

@@ -39,7 +39,8 @@ pub struct Args {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let (info, model) = load_task_model(&args.task, args.model.as_deref())?;
-    let (policy, policy_file, policy_sha256) = super::load_policy(args.policy.as_deref(), info, &model.ctrl_range())?;
+    let (policy, policy_file, policy_sha256) =
+        super::load_policy(args.policy.as_deref(), info, &model.ctrl_range())?;
     let horizon = args.horizon.unwrap_or(info.max_episode_steps);
     anyhow::ensure!(horizon >= 1, "--horizon must be at least 1");
     anyhow::ensure!(args.n >= 1, "--n must be at least 1");

@@ -20,14 +20,27 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 let dt = timestep(t.model_xml) * t.frame_skip as f64;
                 println!(
                     "{:<16} {:<26} {:>4} {:>4} {:>6} {:>5} {:>7} {:>8}",
-                    t.name, t.gym_id, t.obs_dim, t.act_dim, t.verif_dim, t.frame_skip, dt, t.max_episode_steps
+                    t.name,
+                    t.gym_id,
+                    t.obs_dim,
+                    t.act_dim,
+                    t.verif_dim,
+                    t.frame_skip,
+                    dt,
+                    t.max_episode_steps
                 );
             }
         }
         Some(name) => {
             let t = find_task(&name)?;
-            println!("{} (models {}, file models/{})", t.name, t.gym_id, t.model_file);
-            println!("observation {}, action {}, frame skip {}, horizon {}", t.obs_dim, t.act_dim, t.frame_skip, t.max_episode_steps);
+            println!(
+                "{} (models {}, file models/{})",
+                t.name, t.gym_id, t.model_file
+            );
+            println!(
+                "observation {}, action {}, frame skip {}, horizon {}",
+                t.obs_dim, t.act_dim, t.frame_skip, t.max_episode_steps
+            );
             println!("verification state ({}):", t.verif_dim);
             for (i, c) in t.verif_coords.iter().enumerate() {
                 println!("  {i:>2}  {c}");

@@ -45,7 +45,9 @@ pub enum NodeSaved {
     /// Nothing (linear operations).
     None,
     /// A product by a constant argument (index `0` or `1` of the arguments): an exact scaling.
-    Scaled { constant_arg: usize },
+    Scaled {
+        constant_arg: usize,
+    },
     Product(ProductSaved),
     Unary(UnarySaved),
     Div(DivSaved),
@@ -120,7 +122,12 @@ impl Op {
             (Op::Add(..), Pass::Abstract { args, out, .. }) => {
                 *out = Some((args[0].add(args[1]), NodeSaved::None))
             }
-            (Op::Add(..), Pass::Backward { out_adj, arg_adjs, .. }) => {
+            (
+                Op::Add(..),
+                Pass::Backward {
+                    out_adj, arg_adjs, ..
+                },
+            ) => {
                 arg_adjs[0].add_scaled(1.0, out_adj);
                 arg_adjs[1].add_scaled(1.0, out_adj);
             }
@@ -129,7 +136,12 @@ impl Op {
             (Op::Sub(..), Pass::Abstract { args, out, .. }) => {
                 *out = Some((args[0].sub(args[1]), NodeSaved::None))
             }
-            (Op::Sub(..), Pass::Backward { out_adj, arg_adjs, .. }) => {
+            (
+                Op::Sub(..),
+                Pass::Backward {
+                    out_adj, arg_adjs, ..
+                },
+            ) => {
                 arg_adjs[0].add_scaled(1.0, out_adj);
                 arg_adjs[1].add_scaled(-1.0, out_adj);
             }
@@ -138,9 +150,12 @@ impl Op {
             (Op::Neg(_), Pass::Abstract { args, out, .. }) => {
                 *out = Some((args[0].neg(), NodeSaved::None))
             }
-            (Op::Neg(_), Pass::Backward { out_adj, arg_adjs, .. }) => {
-                arg_adjs[0].add_scaled(-1.0, out_adj)
-            }
+            (
+                Op::Neg(_),
+                Pass::Backward {
+                    out_adj, arg_adjs, ..
+                },
+            ) => arg_adjs[0].add_scaled(-1.0, out_adj),
 
             (Op::Mul(..), Pass::Concrete { args, out }) => *out = args[0] * args[1],
             (Op::Mul(..), Pass::Abstract { args, symbols, out }) => {
@@ -153,14 +168,29 @@ impl Op {
                     }
                 })
             }
-            (Op::Mul(..), Pass::Backward { args, saved, out_adj, arg_adjs }) => match saved {
+            (
+                Op::Mul(..),
+                Pass::Backward {
+                    args,
+                    saved,
+                    out_adj,
+                    arg_adjs,
+                },
+            ) => match saved {
                 NodeSaved::Scaled { constant_arg } => {
                     let k = args[*constant_arg].center;
                     arg_adjs[1 - constant_arg].add_scaled(k, out_adj);
                 }
                 NodeSaved::Product(p) => {
                     let (x_adj, y_adj) = arg_adjs.split_at_mut(1);
-                    AffineForm::mul_backward(args[0], args[1], p, out_adj, &mut x_adj[0], &mut y_adj[0]);
+                    AffineForm::mul_backward(
+                        args[0],
+                        args[1],
+                        p,
+                        out_adj,
+                        &mut x_adj[0],
+                        &mut y_adj[0],
+                    );
                 }
                 _ => {}
             },
@@ -170,10 +200,25 @@ impl Op {
                 let (f, saved) = args[0].div(args[1], symbols)?;
                 *out = Some((f, NodeSaved::Div(saved)));
             }
-            (Op::Div(..), Pass::Backward { args, saved, out_adj, arg_adjs }) => {
+            (
+                Op::Div(..),
+                Pass::Backward {
+                    args,
+                    saved,
+                    out_adj,
+                    arg_adjs,
+                },
+            ) => {
                 if let NodeSaved::Div(d) = saved {
                     let (x_adj, y_adj) = arg_adjs.split_at_mut(1);
-                    AffineForm::div_backward(args[0], args[1], d, out_adj, &mut x_adj[0], &mut y_adj[0]);
+                    AffineForm::div_backward(
+                        args[0],
+                        args[1],
+                        d,
+                        out_adj,
+                        &mut x_adj[0],
+                        &mut y_adj[0],
+                    );
                 }
             }
 
@@ -187,7 +232,15 @@ impl Op {
                     *out = Some((f, NodeSaved::Unary(saved)));
                 }
             }
-            (_, Pass::Backward { args, saved, out_adj, arg_adjs }) => {
+            (
+                _,
+                Pass::Backward {
+                    args,
+                    saved,
+                    out_adj,
+                    arg_adjs,
+                },
+            ) => {
                 if let NodeSaved::Unary(u) = saved {
                     AffineForm::unary_backward(args[0], u, out_adj, &mut arg_adjs[0]);
                 }
@@ -314,7 +367,9 @@ impl Dynamics for ExprDynamics {
                         out: &mut out,
                     })
                     .map_err(|e| self.node_error(k, e.to_string()))?;
-                    out.ok_or_else(|| self.node_error(k, "operator without abstract meaning".into()))?
+                    out.ok_or_else(|| {
+                        self.node_error(k, "operator without abstract meaning".into())
+                    })?
                 }
             };
             forms.push(form);

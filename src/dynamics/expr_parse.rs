@@ -145,10 +145,7 @@ impl Parser<'_> {
                 ));
             };
             if outputs[i].is_some() {
-                return Err(self.error_at(
-                    name_token,
-                    format!("second equation for `{name}'`"),
-                ));
+                return Err(self.error_at(name_token, format!("second equation for `{name}'`")));
             }
             outputs[i] = Some(value);
         } else {
@@ -177,7 +174,9 @@ impl Parser<'_> {
         // Constant folding: an operation on constants is a constant.
         let args = op.args();
         if !matches!(op, Op::Const(_) | Op::Input(_))
-            && args.iter().all(|&a| matches!(self.nodes[a].op, Op::Const(_)))
+            && args
+                .iter()
+                .all(|&a| matches!(self.nodes[a].op, Op::Const(_)))
         {
             let values: Vec<f64> = args
                 .iter()

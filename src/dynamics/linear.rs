@@ -61,7 +61,6 @@ impl LinearDynamics {
             }
         }
     }
-
 }
 
 impl Dynamics for LinearDynamics {

@@ -5,11 +5,16 @@
 
 pub mod expr;
 mod expr_parse;
+pub mod gmm;
 pub mod linear;
+pub mod tvlg;
 
 pub use expr::{ExprDynamics, ExprSaved, Op};
 pub use expr_parse::parse_dynamics;
 pub use linear::{Discretization, LinearDynamics};
+pub use tvlg::{
+    FitOptions, FittedController, PriorOptions, Trajectories, Tvlg, TvlgError, TvlgStep,
+};
 
 use crate::absint::{Zonotope, ZonotopeAdjoint};
 
@@ -114,9 +119,9 @@ impl Dynamics for SystemDynamics {
         action: &Zonotope,
     ) -> Result<(Zonotope, SystemSaved), DynamicsError> {
         match self {
-            SystemDynamics::Linear(d) => {
-                d.abstract_step(state, action).map(|(z, ())| (z, SystemSaved::Linear))
-            }
+            SystemDynamics::Linear(d) => d
+                .abstract_step(state, action)
+                .map(|(z, ())| (z, SystemSaved::Linear)),
             SystemDynamics::Expr(d) => d
                 .abstract_step(state, action)
                 .map(|(z, s)| (z, SystemSaved::Expr(s))),
@@ -328,7 +333,11 @@ mod abstract_tests {
             for _ in 0..50 {
                 let e = eps(&mut rng, action.num_generators());
                 let mut out = [0.0; 2];
-                d.step(state.eval(&e).as_slice(), action.eval(&e).as_slice(), &mut out);
+                d.step(
+                    state.eval(&e).as_slice(),
+                    action.eval(&e).as_slice(),
+                    &mut out,
+                );
                 assert!(bx.contains(&out));
             }
         }
@@ -409,7 +418,14 @@ mod abstract_tests {
         let action = Zonotope::new(Vector::zeros(1), Matrix::zeros(1, 2));
         let e = d.abstract_step(&state, &action).unwrap_err();
         assert!(
-            matches!(e, DynamicsError::Abstract { line: 1, column: 12, .. }),
+            matches!(
+                e,
+                DynamicsError::Abstract {
+                    line: 1,
+                    column: 12,
+                    ..
+                }
+            ),
             "{e:?}"
         );
         assert!(e.to_string().contains("contains 0"), "{e}");

@@ -22,10 +22,18 @@ pub enum EnvError {
     UnknownTask { name: String, known: String },
     /// The model file does not fit the task (wrong number of joints, actuators, missing body).
     #[error("model {path} does not fit task {task}: {reason}")]
-    ModelMismatch { path: String, task: String, reason: String },
+    ModelMismatch {
+        path: String,
+        task: String,
+        reason: String,
+    },
     /// An action of the wrong length.
     #[error("action has {got} values, task {task} expects {expected}")]
-    ActionShape { task: String, got: usize, expected: usize },
+    ActionShape {
+        task: String,
+        got: usize,
+        expected: usize,
+    },
     #[error(transparent)]
     Sim(#[from] SimError),
 }

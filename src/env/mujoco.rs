@@ -19,7 +19,10 @@ use crate::sim::{Data, Model, ObjKind, StepStatus};
 
 /// Loads the model of task `name`: the built-in MJCF text, or the file `model_path` when
 /// given (which must have the task's joints, actuators and named bodies).
-pub fn load_task_model(name: &str, model_path: Option<&Path>) -> Result<(&'static TaskInfo, Arc<Model>), EnvError> {
+pub fn load_task_model(
+    name: &str,
+    model_path: Option<&Path>,
+) -> Result<(&'static TaskInfo, Arc<Model>), EnvError> {
     let info = find_task(name)?;
     let model = match model_path {
         Some(p) => Model::load(p)?,
@@ -312,7 +315,11 @@ impl Env for MujocoEnv {
     }
 
     fn verification_state(&self, out: &mut [f64]) {
-        assert_eq!(out.len(), self.info.verif_dim, "verification state buffer length");
+        assert_eq!(
+            out.len(),
+            self.info.verif_dim,
+            "verification state buffer length"
+        );
         let d = &self.data;
         let (qpos, qvel) = (d.qpos(), d.qvel());
         match self.info.kind {
@@ -423,8 +430,16 @@ mod tests {
         for (name, obs, act, verif) in expected {
             let mut env = MujocoEnv::make(name, None).unwrap();
             let info = env.info();
-            assert_eq!((info.obs_dim, info.act_dim, info.verif_dim), (obs, act, verif), "{name}");
-            assert_eq!(info.verif_coords.len(), verif, "{name} documents each coordinate");
+            assert_eq!(
+                (info.obs_dim, info.act_dim, info.verif_dim),
+                (obs, act, verif),
+                "{name}"
+            );
+            assert_eq!(
+                info.verif_coords.len(),
+                verif,
+                "{name} documents each coordinate"
+            );
             assert_eq!(env.data().model().nu(), act, "{name}: actuators");
             let mut rng = ChaCha8Rng::seed_from_u64(1);
             env.reset(&mut rng).unwrap();
@@ -441,7 +456,13 @@ mod tests {
 
     #[test]
     fn action_ranges_match_gym() {
-        let range = |name: &str| MujocoEnv::make(name, None).unwrap().data().model().ctrl_range();
+        let range = |name: &str| {
+            MujocoEnv::make(name, None)
+                .unwrap()
+                .data()
+                .model()
+                .ctrl_range()
+        };
         assert_eq!(range("hopper"), vec![(-1.0, 1.0); 3]);
         assert_eq!(range("reacher"), vec![(-1.0, 1.0); 2]);
         assert_eq!(range("pusher"), vec![(-2.0, 2.0); 7]);
@@ -527,7 +548,10 @@ mod tests {
         let want = (x1 - x0) / 0.008 + 1.0 - 1e-3 * (0.25 + 0.09 + 0.01);
         assert!((t.reward - want).abs() < 1e-12, "{} vs {want}", t.reward);
         assert_eq!(env.steps(), 1);
-        assert!((env.data().time() - 0.008).abs() < 1e-12, "frame skip 4 x 0.002 s");
+        assert!(
+            (env.data().time() - 0.008).abs() < 1e-12,
+            "frame skip 4 x 0.002 s"
+        );
     }
 
     #[test]
@@ -567,6 +591,9 @@ mod tests {
             Err(e) => e.to_string(),
             Ok(_) => panic!("a reacher model must not pass as hopper"),
         };
-        assert!(err.contains("reacher_as_hopper.xml") && err.contains("nq=6"), "{err}");
+        assert!(
+            err.contains("reacher_as_hopper.xml") && err.contains("nq=6"),
+            "{err}"
+        );
     }
 }

@@ -238,8 +238,11 @@ pub static TASKS: [TaskInfo; 5] = [
 
 /// The task called `name`, or an error listing the known names.
 pub fn find_task(name: &str) -> Result<&'static TaskInfo, super::EnvError> {
-    TASKS.iter().find(|t| t.name == name).ok_or_else(|| super::EnvError::UnknownTask {
-        name: name.to_string(),
-        known: TASKS.iter().map(|t| t.name).collect::<Vec<_>>().join(", "),
-    })
+    TASKS
+        .iter()
+        .find(|t| t.name == name)
+        .ok_or_else(|| super::EnvError::UnknownTask {
+            name: name.to_string(),
+            known: TASKS.iter().map(|t| t.name).collect::<Vec<_>>().join(", "),
+        })
 }

@@ -56,7 +56,13 @@ fn put_u64(file: &hdf5::File, name: &str, value: u64, path: &Path) -> Result<(),
         .map_err(h5err(path))
 }
 
-fn put_data<T: hdf5::H5Type>(file: &hdf5::File, name: &str, shape: &[usize], data: &[T], path: &Path) -> Result<(), IoError> {
+fn put_data<T: hdf5::H5Type>(
+    file: &hdf5::File,
+    name: &str,
+    shape: &[usize],
+    data: &[T],
+    path: &Path,
+) -> Result<(), IoError> {
     file.new_dataset::<T>()
         .shape(shape)
         .create(name)
@@ -72,9 +78,27 @@ pub fn write_batch(out: AtomicOutput, batch: &Batch, meta: &BatchMeta) -> Result
     {
         let file = hdf5::File::create(out.temp_path()).map_err(h5err(path))?;
         let (n, t) = (batch.n, batch.horizon);
-        put_data(&file, "states", &[n, t + 1, batch.state_dim], &batch.states, path)?;
-        put_data(&file, "observations", &[n, t + 1, batch.obs_dim], &batch.observations, path)?;
-        put_data(&file, "actions", &[n, t, batch.act_dim], &batch.actions, path)?;
+        put_data(
+            &file,
+            "states",
+            &[n, t + 1, batch.state_dim],
+            &batch.states,
+            path,
+        )?;
+        put_data(
+            &file,
+            "observations",
+            &[n, t + 1, batch.obs_dim],
+            &batch.observations,
+            path,
+        )?;
+        put_data(
+            &file,
+            "actions",
+            &[n, t, batch.act_dim],
+            &batch.actions,
+            path,
+        )?;
         put_data(&file, "rewards", &[n, t], &batch.rewards, path)?;
         let lengths: Vec<u64> = batch.lengths.iter().map(|&l| l as u64).collect();
         put_data(&file, "lengths", &[n], &lengths, path)?;
@@ -114,13 +138,28 @@ pub fn read_batch(path: &Path) -> Result<(Batch, BatchMeta), IoError> {
     let obs_ds = ds("observations")?;
     let act_ds = ds("actions")?;
     let (obs_dim, act_dim) = (
-        *obs_ds.shape().get(2).ok_or_else(|| bad("observations must be 3-D"))?,
-        *act_ds.shape().get(2).ok_or_else(|| bad("actions must be 3-D"))?,
+        *obs_ds
+            .shape()
+            .get(2)
+            .ok_or_else(|| bad("observations must be 3-D"))?,
+        *act_ds
+            .shape()
+            .get(2)
+            .ok_or_else(|| bad("actions must be 3-D"))?,
     );
     let str_attr = |name: &str| -> Result<String, IoError> {
-        Ok(file.attr(name).and_then(|a| a.read_scalar::<VarLenUnicode>()).map_err(rerr)?.as_str().to_string())
+        Ok(file
+            .attr(name)
+            .and_then(|a| a.read_scalar::<VarLenUnicode>())
+            .map_err(rerr)?
+            .as_str()
+            .to_string())
     };
-    let u64_attr = |name: &str| file.attr(name).and_then(|a| a.read_scalar::<u64>()).map_err(rerr);
+    let u64_attr = |name: &str| {
+        file.attr(name)
+            .and_then(|a| a.read_scalar::<u64>())
+            .map_err(rerr)
+    };
     let to_bool = |v: Vec<u8>| v.into_iter().map(|b| b != 0).collect::<Vec<bool>>();
     let batch = Batch {
         task: str_attr("task")?,
@@ -134,7 +173,12 @@ pub fn read_batch(path: &Path) -> Result<(Batch, BatchMeta), IoError> {
         observations: obs_ds.read_raw().map_err(rerr)?,
         actions: act_ds.read_raw().map_err(rerr)?,
         rewards: ds("rewards")?.read_raw().map_err(rerr)?,
-        lengths: ds("lengths")?.read_raw::<u64>().map_err(rerr)?.into_iter().map(|l| l as usize).collect(),
+        lengths: ds("lengths")?
+            .read_raw::<u64>()
+            .map_err(rerr)?
+            .into_iter()
+            .map(|l| l as usize)
+            .collect(),
         terminated: to_bool(ds("terminated")?.read_raw().map_err(rerr)?),
         diverged: to_bool(ds("diverged")?.read_raw().map_err(rerr)?),
     };
@@ -142,7 +186,11 @@ pub fn read_batch(path: &Path) -> Result<(Batch, BatchMeta), IoError> {
     let meta = BatchMeta {
         policy_file: str_attr("policy_file")?,
         policy_sha256: str_attr("policy_sha256")?,
-        state_coords: if coords.is_empty() { vec![] } else { coords.split(';').map(str::to_string).collect() },
+        state_coords: if coords.is_empty() {
+            vec![]
+        } else {
+            coords.split(';').map(str::to_string).collect()
+        },
     };
     Ok((batch, meta))
 }
@@ -150,7 +198,10 @@ pub fn read_batch(path: &Path) -> Result<(Batch, BatchMeta), IoError> {
 /// Hex SHA-256 of some bytes (the policy file's provenance hash).
 pub fn sha256_hex(bytes: &[u8]) -> String {
     use sha2::{Digest, Sha256};
-    Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
+    Sha256::digest(bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
 }
 
 #[cfg(test)]
@@ -192,11 +243,18 @@ mod tests {
         let (b2, meta2) = read_batch(&p).unwrap();
         assert_eq!(b, b2);
         assert_eq!(meta, meta2);
-        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1, "no temporary left");
+        assert_eq!(
+            std::fs::read_dir(dir.path()).unwrap().count(),
+            1,
+            "no temporary left"
+        );
     }
 
     #[test]
     fn sha256_matches_a_known_vector() {
-        assert_eq!(sha256_hex(b"abc"), "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad");
+        assert_eq!(
+            sha256_hex(b"abc"),
+            "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad"
+        );
     }
 }

@@ -112,6 +112,9 @@ mod tests {
     #[test]
     fn missing_directory_is_reported_with_the_path() {
         let err = AtomicOutput::new(Path::new("/nonexistent-marvel-dir/x.h5")).unwrap_err();
-        assert!(err.to_string().contains("/nonexistent-marvel-dir/x.h5"), "{err}");
+        assert!(
+            err.to_string().contains("/nonexistent-marvel-dir/x.h5"),
+            "{err}"
+        );
     }
 }

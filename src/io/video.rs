@@ -20,7 +20,10 @@ pub fn ffmpeg_available() -> bool {
 }
 
 enum Encoder {
-    Ffmpeg { child: Child, stdin: Option<ChildStdin> },
+    Ffmpeg {
+        child: Child,
+        stdin: Option<ChildStdin>,
+    },
     Gif(Box<gif::Encoder<BufWriter<std::fs::File>>>),
 }
 
@@ -45,19 +48,53 @@ impl VideoWriter {
     /// Starts a video at `path`: MP4 (H.264) when the name ends in `.mp4` and ffmpeg is
     /// installed, else an animated GIF. Returns the writer and the path that will be written
     /// (an `.mp4` request without ffmpeg becomes the same name with `.gif`).
-    pub fn create(path: &Path, width: usize, height: usize, fps: f64) -> Result<(VideoWriter, PathBuf), IoError> {
+    pub fn create(
+        path: &Path,
+        width: usize,
+        height: usize,
+        fps: f64,
+    ) -> Result<(VideoWriter, PathBuf), IoError> {
         if !(fps.is_finite() && fps > 0.0) {
             return Err(werr(path, format!("frame rate {fps} must be positive")));
         }
-        let want_mp4 = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("mp4"));
+        let want_mp4 = path
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("mp4"));
         let use_ffmpeg = want_mp4 && ffmpeg_available();
-        let target = if want_mp4 && !use_ffmpeg { path.with_extension("gif") } else { path.to_path_buf() };
+        let target = if want_mp4 && !use_ffmpeg {
+            path.with_extension("gif")
+        } else {
+            path.to_path_buf()
+        };
         let out = AtomicOutput::new(&target)?;
         let encoder = if use_ffmpeg {
             let mut child = Command::new("ffmpeg")
-                .args(["-hide_banner", "-loglevel", "error", "-y", "-f", "rawvideo", "-pix_fmt", "rgb24"])
-                .args(["-s", &format!("{width}x{height}"), "-r", &format!("{fps}"), "-i", "-"])
-                .args(["-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2", "-c:v", "libx264", "-pix_fmt", "yuv420p"])
+                .args([
+                    "-hide_banner",
+                    "-loglevel",
+                    "error",
+                    "-y",
+                    "-f",
+                    "rawvideo",
+                    "-pix_fmt",
+                    "rgb24",
+                ])
+                .args([
+                    "-s",
+                    &format!("{width}x{height}"),
+                    "-r",
+                    &format!("{fps}"),
+                    "-i",
+                    "-",
+                ])
+                .args([
+                    "-vf",
+                    "pad=ceil(iw/2)*2:ceil(ih/2)*2",
+                    "-c:v",
+                    "libx264",
+                    "-pix_fmt",
+                    "yuv420p",
+                ])
                 .args(["-movflags", "+faststart", "-f", "mp4"])
                 .arg(out.temp_path())
                 .stdin(Stdio::piped())
@@ -69,12 +106,17 @@ impl VideoWriter {
             Encoder::Ffmpeg { child, stdin }
         } else {
             if width > u16::MAX as usize || height > u16::MAX as usize {
-                return Err(werr(&target, "GIF frames are at most 65535 pixels per side"));
+                return Err(werr(
+                    &target,
+                    "GIF frames are at most 65535 pixels per side",
+                ));
             }
-            let file = std::fs::File::create(out.temp_path()).map_err(|e| werr(&target, e.to_string()))?;
+            let file =
+                std::fs::File::create(out.temp_path()).map_err(|e| werr(&target, e.to_string()))?;
             let mut enc = gif::Encoder::new(BufWriter::new(file), width as u16, height as u16, &[])
                 .map_err(|e| werr(&target, e.to_string()))?;
-            enc.set_repeat(gif::Repeat::Infinite).map_err(|e| werr(&target, e.to_string()))?;
+            enc.set_repeat(gif::Repeat::Infinite)
+                .map_err(|e| werr(&target, e.to_string()))?;
             Encoder::Gif(Box::new(enc))
         };
         Ok((
@@ -94,17 +136,29 @@ impl VideoWriter {
     pub fn push(&mut self, rgb: &[u8]) -> Result<(), IoError> {
         let target = self.out.target().to_path_buf();
         if rgb.len() != self.width * self.height * 3 {
-            return Err(werr(&target, format!("frame has {} bytes, expected {}", rgb.len(), self.width * self.height * 3)));
+            return Err(werr(
+                &target,
+                format!(
+                    "frame has {} bytes, expected {}",
+                    rgb.len(),
+                    self.width * self.height * 3
+                ),
+            ));
         }
         match &mut self.encoder {
             Encoder::Ffmpeg { stdin, .. } => {
-                let pipe = stdin.as_mut().ok_or_else(|| werr(&target, "ffmpeg's input is closed"))?;
-                pipe.write_all(rgb).map_err(|e| werr(&target, format!("ffmpeg stopped reading frames: {e}")))?;
+                let pipe = stdin
+                    .as_mut()
+                    .ok_or_else(|| werr(&target, "ffmpeg's input is closed"))?;
+                pipe.write_all(rgb)
+                    .map_err(|e| werr(&target, format!("ffmpeg stopped reading frames: {e}")))?;
             }
             Encoder::Gif(enc) => {
-                let mut frame = gif::Frame::from_rgb_speed(self.width as u16, self.height as u16, rgb, 10);
+                let mut frame =
+                    gif::Frame::from_rgb_speed(self.width as u16, self.height as u16, rgb, 10);
                 frame.delay = (100.0 / self.fps).round().max(1.0) as u16;
-                enc.write_frame(&frame).map_err(|e| werr(&target, e.to_string()))?;
+                enc.write_frame(&frame)
+                    .map_err(|e| werr(&target, e.to_string()))?;
             }
         }
         self.frames += 1;
@@ -134,7 +188,9 @@ impl VideoWriter {
             }
             Encoder::Gif(enc) => {
                 let writer = enc.into_inner().map_err(|e| werr(&target, e.to_string()))?;
-                let file = writer.into_inner().map_err(|e| werr(&target, e.to_string()))?;
+                let file = writer
+                    .into_inner()
+                    .map_err(|e| werr(&target, e.to_string()))?;
                 file.sync_all().map_err(|e| werr(&target, e.to_string()))?;
             }
         }
@@ -151,7 +207,8 @@ pub fn write_png(path: &Path, width: usize, height: usize, rgb: &[u8]) -> Result
         enc.set_color(png::ColorType::Rgb);
         enc.set_depth(png::BitDepth::Eight);
         let mut w = enc.write_header().map_err(|e| werr(path, e.to_string()))?;
-        w.write_image_data(rgb).map_err(|e| werr(path, e.to_string()))?;
+        w.write_image_data(rgb)
+            .map_err(|e| werr(path, e.to_string()))?;
         w.finish().map_err(|e| werr(path, e.to_string()))?;
     }
     out.commit()
@@ -175,7 +232,9 @@ mod tests {
             v.push(&frame(16, 8, k + 1)).unwrap();
         }
         v.finish().unwrap();
-        let mut dec = gif::DecodeOptions::new().read_info(std::fs::File::open(&p).unwrap()).unwrap();
+        let mut dec = gif::DecodeOptions::new()
+            .read_info(std::fs::File::open(&p).unwrap())
+            .unwrap();
         assert_eq!((dec.width(), dec.height()), (16, 8));
         let mut n = 0;
         while dec.read_next_frame().unwrap().is_some() {
@@ -209,6 +268,9 @@ mod tests {
         }
         v.finish().unwrap();
         let bytes = std::fs::read(&p).unwrap();
-        assert!(bytes.len() > 100 && &bytes[4..8] == b"ftyp", "an MP4 container");
+        assert!(
+            bytes.len() > 100 && &bytes[4..8] == b"ftyp",
+            "an MP4 container"
+        );
     }
 }

@@ -87,7 +87,9 @@ impl Batch {
     }
     /// Undiscounted return of rollout `i`.
     pub fn episode_return(&self, i: usize) -> f64 {
-        self.rewards[i * self.horizon..i * self.horizon + self.lengths[i]].iter().sum()
+        self.rewards[i * self.horizon..i * self.horizon + self.lengths[i]]
+            .iter()
+            .sum()
     }
 }
 
@@ -158,7 +160,12 @@ where
     policy
         .check_dims(info.obs_dim, info.act_dim)
         .map_err(|e| EnvError::Sim(crate::sim::SimError::Invalid(e.to_string())))?;
-    let RolloutConfig { n, horizon, seed, threads } = config;
+    let RolloutConfig {
+        n,
+        horizon,
+        seed,
+        threads,
+    } = config;
     let (sd, od, ad) = (info.verif_dim, info.obs_dim, info.act_dim);
     let mut batch = Batch {
         task: info.name.to_string(),
@@ -180,13 +187,21 @@ where
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads.max(1))
         .build()
-        .map_err(|e| EnvError::Sim(crate::sim::SimError::Invalid(format!("cannot start {threads} threads: {e}"))))?;
+        .map_err(|e| {
+            EnvError::Sim(crate::sim::SimError::Invalid(format!(
+                "cannot start {threads} threads: {e}"
+            )))
+        })?;
     let failed = AtomicBool::new(false);
     let result: Result<(), EnvError> = pool.install(|| {
         batch
             .states
             .par_chunks_mut(((horizon + 1) * sd).max(1))
-            .zip(batch.observations.par_chunks_mut(((horizon + 1) * od).max(1)))
+            .zip(
+                batch
+                    .observations
+                    .par_chunks_mut(((horizon + 1) * od).max(1)),
+            )
             .zip(batch.actions.par_chunks_mut((horizon * ad).max(1)))
             .zip(batch.rewards.par_chunks_mut(horizon.max(1)))
             .zip(ends.par_iter_mut())
@@ -211,7 +226,8 @@ where
                         actions,
                         rewards,
                     };
-                    *end = run_rollout(env, policy, &mut rng, horizon, rows).inspect_err(|_| failed.store(true, Ordering::Relaxed))?;
+                    *end = run_rollout(env, policy, &mut rng, horizon, rows)
+                        .inspect_err(|_| failed.store(true, Ordering::Relaxed))?;
                     on_rollout_done();
                     Ok(())
                 },
@@ -254,7 +270,12 @@ mod tests {
         sample(
             || MujocoEnv::new(info, model.clone()),
             &hopper_policy(),
-            RolloutConfig { n, horizon, seed, threads },
+            RolloutConfig {
+                n,
+                horizon,
+                seed,
+                threads,
+            },
             &|| {},
         )
         .unwrap()
@@ -265,7 +286,14 @@ mod tests {
         let one = sample_hopper(16, 200, 42, 1);
         let two = sample_hopper(16, 200, 42, 2);
         let four = sample_hopper(16, 200, 42, 4);
-        let bits = |b: &Batch| b.states.iter().chain(&b.actions).chain(&b.rewards).map(|x| x.to_bits()).collect::<Vec<_>>();
+        let bits = |b: &Batch| {
+            b.states
+                .iter()
+                .chain(&b.actions)
+                .chain(&b.rewards)
+                .map(|x| x.to_bits())
+                .collect::<Vec<_>>()
+        };
         assert_eq!(bits(&one), bits(&two));
         assert_eq!(bits(&one), bits(&four));
         assert_eq!(one, two);
@@ -277,7 +305,10 @@ mod tests {
 
     #[test]
     fn another_seed_gives_another_batch() {
-        assert_ne!(sample_hopper(4, 50, 1, 1).states, sample_hopper(4, 50, 2, 1).states);
+        assert_ne!(
+            sample_hopper(4, 50, 1, 1).states,
+            sample_hopper(4, 50, 2, 1).states
+        );
     }
 
     #[test]
@@ -289,10 +320,19 @@ mod tests {
             // A Hopper rollout ends early only by termination (it never diverges here).
             assert!(!b.diverged[i]);
             if len < b.horizon {
-                assert!(b.terminated[i], "rollout {i} ended at {len} without terminating");
+                assert!(
+                    b.terminated[i],
+                    "rollout {i} ended at {len} without terminating"
+                );
                 let s = b.state(i, len);
-                assert!(s[0] <= 0.7 || s[1].abs() >= 0.2, "final state is unhealthy: {s:?}");
-                assert!(b.state(i, len + 1).iter().all(|&x| x == 0.0), "padding is zero");
+                assert!(
+                    s[0] <= 0.7 || s[1].abs() >= 0.2,
+                    "final state is unhealthy: {s:?}"
+                );
+                assert!(
+                    b.state(i, len + 1).iter().all(|&x| x == 0.0),
+                    "padding is zero"
+                );
                 assert_eq!(b.reward(i, len), 0.0);
             }
             // The first state is the reset state: qpos0 + noise.
@@ -302,7 +342,11 @@ mod tests {
             for t in 0..=len {
                 let (s, o) = (b.state(i, t), b.observation(i, t));
                 for k in 0..11 {
-                    let want = if k >= 5 { s[k].clamp(-10.0, 10.0) } else { s[k] };
+                    let want = if k >= 5 {
+                        s[k].clamp(-10.0, 10.0)
+                    } else {
+                        s[k]
+                    };
                     assert_eq!(o[k], want);
                 }
             }
@@ -313,9 +357,19 @@ mod tests {
     fn policy_of_the_wrong_shape_is_refused_before_sampling() {
         let (info, model) = load("hopper");
         let p = Policy::zero(5, 3);
-        let err = sample(|| MujocoEnv::new(info, model.clone()), &p, RolloutConfig { n: 2, horizon: 3, seed: 0, threads: 1 }, &|| {})
-            .unwrap_err()
-            .to_string();
+        let err = sample(
+            || MujocoEnv::new(info, model.clone()),
+            &p,
+            RolloutConfig {
+                n: 2,
+                horizon: 3,
+                seed: 0,
+                threads: 1,
+            },
+            &|| {},
+        )
+        .unwrap_err()
+        .to_string();
         assert!(err.contains("dimension 5") && err.contains("11"), "{err}");
     }
 }

@@ -229,7 +229,10 @@ impl Data {
     pub fn site_xpos(&self, site: usize) -> [f64; 3] {
         // SAFETY: the model's nsite bounds the index; site_xpos has 3*nsite entries.
         unsafe {
-            assert!(site < (*self.model.raw()).nsite as usize, "site id out of range");
+            assert!(
+                site < (*self.model.raw()).nsite as usize,
+                "site id out of range"
+            );
             let p = self.d().site_xpos.add(3 * site);
             [*p, *p.add(1), *p.add(2)]
         }

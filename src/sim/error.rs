@@ -82,7 +82,9 @@ fn message_from(msg: *const c_char) -> String {
         return "(no message)".to_string();
     }
     // SAFETY: MuJoCo passes a NUL-terminated C string that lives for the call.
-    unsafe { CStr::from_ptr(msg) }.to_string_lossy().into_owned()
+    unsafe { CStr::from_ptr(msg) }
+        .to_string_lossy()
+        .into_owned()
 }
 
 /// The replacement for MuJoCo's fatal error handler: never returns, unwinds to [`guarded`].

@@ -62,10 +62,11 @@ impl Model {
             path: path.to_path_buf(),
             message: e.to_string(),
         })?;
-        let c_path = CString::new(path.as_os_str().as_encoded_bytes()).map_err(|_| SimError::Load {
-            path: path.to_path_buf(),
-            message: "the path contains a NUL byte".into(),
-        })?;
+        let c_path =
+            CString::new(path.as_os_str().as_encoded_bytes()).map_err(|_| SimError::Load {
+                path: path.to_path_buf(),
+                message: "the path contains a NUL byte".into(),
+            })?;
         Self::compile(path, &c_path, std::ptr::null())
     }
 
@@ -78,9 +79,12 @@ impl Model {
             path: PathBuf::from(name),
             message,
         };
-        let c_name = CString::new(name).map_err(|_| load_err("the name contains a NUL byte".into()))?;
+        let c_name =
+            CString::new(name).map_err(|_| load_err("the name contains a NUL byte".into()))?;
         if name.len() >= ffi::mjMAXVFSNAME as usize {
-            return Err(load_err("the name is too long for MuJoCo's virtual file system".into()));
+            return Err(load_err(
+                "the name is too long for MuJoCo's virtual file system".into(),
+            ));
         }
         let mut vfs = zeroed_vfs();
         // SAFETY: a zeroed mjVFS is valid plain data; mj_defaultVFS initialises it.
@@ -92,7 +96,9 @@ impl Model {
             let status = ffi::mj_makeEmptyFileVFS(&mut *vfs, c_name.as_ptr(), bytes.len() as i32);
             let index = ffi::mj_findFileVFS(&*vfs, c_name.as_ptr());
             if status != 0 || index < 0 {
-                Err(load_err("MuJoCo's virtual file system refused the file".into()))
+                Err(load_err(
+                    "MuJoCo's virtual file system refused the file".into(),
+                ))
             } else {
                 let dst = vfs.filedata[index as usize] as *mut u8;
                 std::ptr::copy_nonoverlapping(bytes.as_ptr(), dst, bytes.len());
@@ -104,7 +110,11 @@ impl Model {
         result
     }
 
-    fn compile(path: &Path, c_path: &CString, vfs: *const ffi::mjVFS) -> Result<Arc<Model>, SimError> {
+    fn compile(
+        path: &Path,
+        c_path: &CString,
+        vfs: *const ffi::mjVFS,
+    ) -> Result<Arc<Model>, SimError> {
         let load_err = |message: String| SimError::Load {
             path: path.to_path_buf(),
             message,
@@ -114,8 +124,15 @@ impl Model {
             let _guard = LOAD_LOCK.lock().unwrap_or_else(|p| p.into_inner());
             // SAFETY: c_path is NUL-terminated, err_buf has the size we pass, vfs is null or
             // initialised.
-            guarded(|| unsafe { ffi::mj_loadXML(c_path.as_ptr(), vfs, err_buf.as_mut_ptr(), err_buf.len() as i32) })
-                .map_err(|e| load_err(e.to_string()))?
+            guarded(|| unsafe {
+                ffi::mj_loadXML(
+                    c_path.as_ptr(),
+                    vfs,
+                    err_buf.as_mut_ptr(),
+                    err_buf.len() as i32,
+                )
+            })
+            .map_err(|e| load_err(e.to_string()))?
         };
         match NonNull::new(raw) {
             Some(ptr) => Ok(Arc::new(Model {

@@ -69,7 +69,11 @@ pub struct Renderer {
 
 impl Renderer {
     /// Creates the OSMesa context and MuJoCo's scene and render context for `model`.
-    pub fn new(model: &Model, options: &RenderOptions, camera: &CameraSpec) -> Result<Renderer, SimError> {
+    pub fn new(
+        model: &Model,
+        options: &RenderOptions,
+        camera: &CameraSpec,
+    ) -> Result<Renderer, SimError> {
         init()?;
         let (w, h) = (options.width, options.height);
         if w == 0 || h == 0 || w > MAX_SIDE || h > MAX_SIDE {
@@ -83,13 +87,23 @@ impl Renderer {
         };
         let mut gl_buffer = vec![0u8; w * h * 4];
         // SAFETY: plain constructor; a null result is handled.
-        let osmesa = unsafe { ffi::OSMesaCreateContextExt(ffi::OSMESA_RGBA, 24, 8, 0, std::ptr::null_mut()) };
+        let osmesa = unsafe {
+            ffi::OSMesaCreateContextExt(ffi::OSMESA_RGBA, 24, 8, 0, std::ptr::null_mut())
+        };
         if osmesa.is_null() {
-            return Err(SimError::Render("OSMesaCreateContextExt failed (is libosmesa6 installed?)".into()));
+            return Err(SimError::Render(
+                "OSMesaCreateContextExt failed (is libosmesa6 installed?)".into(),
+            ));
         }
         // SAFETY: the buffer holds w*h RGBA bytes and is kept alive in the Renderer.
         let ok = unsafe {
-            ffi::OSMesaMakeCurrent(osmesa, gl_buffer.as_mut_ptr().cast(), ffi::GL_UNSIGNED_BYTE, w as i32, h as i32)
+            ffi::OSMesaMakeCurrent(
+                osmesa,
+                gl_buffer.as_mut_ptr().cast(),
+                ffi::GL_UNSIGNED_BYTE,
+                w as i32,
+                h as i32,
+            )
         };
         if ok == 0 {
             // SAFETY: the context was created above.
@@ -117,7 +131,12 @@ impl Renderer {
                 context: Box::new(std::mem::zeroed()),
                 option: Box::new(std::mem::zeroed()),
                 camera: std::mem::zeroed(),
-                viewport: ffi::mjrRect { left: 0, bottom: 0, width: w as i32, height: h as i32 },
+                viewport: ffi::mjrRect {
+                    left: 0,
+                    bottom: 0,
+                    width: w as i32,
+                    height: h as i32,
+                },
                 bottom_up: vec![0u8; w * h * 3],
                 rgb: vec![0u8; w * h * 3],
             };
@@ -128,7 +147,8 @@ impl Renderer {
             r
         };
         let m = renderer.model.as_ptr();
-        let (scene, context): (*mut ffi::mjvScene, *mut ffi::mjrContext) = (&mut *renderer.scene, &mut *renderer.context);
+        let (scene, context): (*mut ffi::mjvScene, *mut ffi::mjrContext) =
+            (&mut *renderer.scene, &mut *renderer.context);
         // SAFETY: valid model copy and default-initialised scene/context; a GL context is
         // current. Errors (e.g. "OpenGL version 1.5 or higher required") unwind to `guarded`;
         // Drop then frees whatever was made (MuJoCo's free functions accept default structs).
@@ -139,7 +159,9 @@ impl Renderer {
         })
         .map_err(|e| SimError::Render(e.to_string()))?;
         if renderer.context.currentBuffer != ffi::mjFB_OFFSCREEN as i32 {
-            return Err(SimError::Render("the off-screen framebuffer is not supported by this OpenGL".into()));
+            return Err(SimError::Render(
+                "the off-screen framebuffer is not supported by this OpenGL".into(),
+            ));
         }
         renderer.scene.flags[ffi::mjRND_SHADOW as usize] = u8::from(options.shadows);
         renderer.scene.flags[ffi::mjRND_REFLECTION as usize] = u8::from(options.reflection);
@@ -179,7 +201,9 @@ impl Renderer {
             a.nq == b.nq && a.nv == b.nv && a.nbody == b.nbody && a.ngeom == b.ngeom
         };
         if !same {
-            return Err(SimError::Invalid("render: data belongs to another model".into()));
+            return Err(SimError::Invalid(
+                "render: data belongs to another model".into(),
+            ));
         }
         let m = self.model.as_ptr();
         let d = data.raw();
@@ -201,14 +225,26 @@ impl Renderer {
                 viewport.width,
                 viewport.height,
             );
-            ffi::mjv_updateScene(m, d, opt, std::ptr::null(), cam, ffi::mjCAT_ALL as i32, scene);
+            ffi::mjv_updateScene(
+                m,
+                d,
+                opt,
+                std::ptr::null(),
+                cam,
+                ffi::mjCAT_ALL as i32,
+                scene,
+            );
             ffi::mjr_render(viewport, scene, context);
             ffi::mjr_readPixels(pixels, std::ptr::null_mut(), viewport, context);
         })
         .map_err(|e| SimError::Render(e.to_string()))?;
         // OpenGL's rows come bottom-up; images are stored top-down.
         let row = self.width() * 3;
-        for (dst, src) in self.rgb.chunks_exact_mut(row).zip(self.bottom_up.chunks_exact(row).rev()) {
+        for (dst, src) in self
+            .rgb
+            .chunks_exact_mut(row)
+            .zip(self.bottom_up.chunks_exact(row).rev())
+        {
             dst.copy_from_slice(src);
         }
         Ok(&self.rgb)
@@ -256,7 +292,8 @@ mod tests {
     #[test]
     fn rendered_hopper_frame_is_not_blank_and_follows_the_robot() {
         let mut env = MujocoEnv::make("hopper", None).unwrap();
-        env.reset(&mut rand_chacha::ChaCha8Rng::seed_from_u64(0)).unwrap();
+        env.reset(&mut rand_chacha::ChaCha8Rng::seed_from_u64(0))
+            .unwrap();
         let opts = RenderOptions {
             width: 160,
             height: 120,
@@ -268,7 +305,10 @@ mod tests {
         assert_eq!(first.len(), 160 * 120 * 3);
         let (colours, off_background) = colour_stats(&first);
         assert!(colours > 50, "a real scene has many colours, got {colours}");
-        assert!(off_background > 0.2, "only {off_background} of the image differs from one colour");
+        assert!(
+            off_background > 0.2,
+            "only {off_background} of the image differs from one colour"
+        );
 
         // Bend the thigh: the tracked robot's picture must change.
         env.data_mut().qpos_mut()[3] = -1.2;
@@ -286,7 +326,9 @@ mod tests {
             height: 10,
             ..RenderOptions::default()
         };
-        let err = Renderer::new(env.data().model(), &opts, &env.info().camera).err().unwrap();
+        let err = Renderer::new(env.data().model(), &opts, &env.info().camera)
+            .err()
+            .unwrap();
         assert!(err.to_string().contains("0x10"), "{err}");
     }
 }

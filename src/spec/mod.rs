@@ -328,8 +328,11 @@ mod tests {
 
     #[test]
     fn box_loss_gradient_matches_finite_differences() {
-        let p = parse_property("(x - 0.5*y <= 1 && theta <= 0.3) || 2*theta >= 1.5", &vars())
-            .unwrap();
+        let p = parse_property(
+            "(x - 0.5*y <= 1 && theta <= 0.3) || 2*theta >= 1.5",
+            &vars(),
+        )
+        .unwrap();
         let lower = vec![0.1, -1.3, 0.2];
         let upper = vec![1.7, 0.4, 0.9];
         let mut dl = vec![0.0; 3];
@@ -350,7 +353,11 @@ mod tests {
                     um[i] -= h;
                 }
                 let fd = (p.box_loss(&lp, &up_) - p.box_loss(&lm, &um)) / (2.0 * h);
-                assert!((fd - grad[i]).abs() < 1e-6, "coordinate {i}: {fd} vs {}", grad[i]);
+                assert!(
+                    (fd - grad[i]).abs() < 1e-6,
+                    "coordinate {i}: {fd} vs {}",
+                    grad[i]
+                );
             }
         }
     }

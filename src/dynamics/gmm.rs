@@ -1,0 +1,478 @@
+//! The Gaussian mixture model behind the TVLG dynamics prior of Guided Policy Search
+//! (Levine & Abbeel 2014; `cbfinn/gps: python/gps/utility/gmm.py` and
+//! `dynamics_prior_gmm.py`, summarised in `reference/algorithms.md` §3).
+//!
+//! The GMM is fitted by EM to all `(x_t, u_t, x_{t+1})` triples of all rollouts, pooled over
+//! time. Queried at one time step's triples it returns a normal-inverse-Wishart prior
+//! `(μ₀, Φ, m, n₀)` for that step's joint Gaussian, which is what lets a per-step linear
+//! regression from fewer rollouts than state dimensions be well-posed.
+//!
+//! EM follows GPS's `GMM.update` step for step:
+//! - a random hard initial assignment (seeded, so the fit is deterministic): every point goes to
+//!   the nearest of K random anchor points, and each cluster starts at its members' mean and
+//!   covariance `+ 2e-6·I`. This is the one deliberate difference from GPS, which draws every
+//!   label uniformly and scales the scatter by `1/K`: that starts all clusters at the global
+//!   mean (a saddle of the likelihood) with covariances `|cluster|/K` times too wide, and GPS's
+//!   relative stop rule then fires before the clusters separate (`em_separates_…` fails that way);
+//! - E-step in log space; the log-likelihood `Σ_i log Σ_k π_k N(y_i | μ_k, Σ_k)`;
+//! - stop when the log-likelihood drops or changes by less than `1e-5` relative;
+//! - M-step with per-cluster weights normalised over the points, clusters of mass `< 1e-4/K`
+//!   "rebooted" with uniform weights `1/P`, covariances symmetrised plus `1e-6·I`;
+//! - an optional warm start from a previous fit with the same `K`.
+//!
+//! Speed: each cluster's E- and M-step is two dense products over the `P × D` point matrix
+//! (whitening by the inverse Cholesky factor, and the weighted scatter), run in parallel over
+//! clusters with rayon. Every reduction over clusters is done in a fixed order afterwards, so the
+//! result does not depend on the thread count.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::linalg::{Matrix, Vector};
+
+/// Added to every initial cluster covariance (GPS).
+const INIT_COV_REG: f64 = 2e-6;
+/// Added to every M-step cluster covariance (GPS).
+const MSTEP_COV_REG: f64 = 1e-6;
+/// Relative log-likelihood change below which EM stops (GPS).
+const EM_TOLERANCE: f64 = 1e-5;
+/// Clusters whose mass falls below `REBOOT_MASS / K` get uniform weights (GPS).
+const REBOOT_MASS: f64 = 1e-4;
+
+/// A Gaussian mixture over `D`-dimensional points.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Gmm {
+    /// Mixing weights `π_k` (sum to 1).
+    pub mass: Vec<f64>,
+    /// Cluster means `μ_k` (D).
+    pub means: Vec<Vector>,
+    /// Cluster covariances `Σ_k` (D × D, SPD).
+    pub covariances: Vec<Matrix>,
+    /// How many points the mixture was fitted to (GPS's `N`, which sets the prior's strength).
+    pub num_points: usize,
+    /// EM iterations that ran in the last fit.
+    pub iterations: usize,
+    /// Log-likelihood of the data at the last E-step.
+    pub log_likelihood: f64,
+}
+
+/// The normal-inverse-Wishart prior `(μ₀, Φ, m, n₀)` for one joint Gaussian.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NiwPrior {
+    pub mu0: Vector,
+    /// The prior scatter matrix (already multiplied by `m`, as GPS's `eval` does).
+    pub phi: Matrix,
+    pub m: f64,
+    pub n0: f64,
+}
+
+/// One cluster's Gaussian in the form the E-step needs: its inverse Cholesky factor and
+/// log-normaliser.
+struct Whitener {
+    mean: Vector,
+    /// `L⁻¹` with `Σ = L Lᵀ` (lower triangular).
+    l_inv: Matrix,
+    /// `−½ (D log 2π + log det Σ)`.
+    log_norm: f64,
+}
+
+impl Whitener {
+    fn new(mean: &Vector, cov: &Matrix) -> Whitener {
+        let d = mean.len();
+        let l = cholesky_with_jitter(cov);
+        let log_det: f64 = 2.0 * (0..d).map(|i| l[(i, i)].ln()).sum::<f64>();
+        let l_inv = l
+            .solve_lower_triangular(&Matrix::identity(d, d))
+            .unwrap_or_else(|| Matrix::identity(d, d));
+        Whitener {
+            mean: mean.clone(),
+            l_inv,
+            log_norm: -0.5 * (d as f64 * (2.0 * std::f64::consts::PI).ln() + log_det),
+        }
+    }
+
+    /// `log N(y_i | μ, Σ)` for every row `y_i` of `points` (P × D), written into `out`.
+    fn log_density(&self, points: &Matrix, out: &mut [f64]) {
+        let centered = center_rows(points, &self.mean);
+        // Y = (X − 1μᵀ) L⁻ᵀ: row i is L⁻¹(y_i − μ).
+        let whitened = centered * self.l_inv.transpose();
+        let (p, d) = whitened.shape();
+        out.iter_mut().for_each(|o| *o = 0.0);
+        for j in 0..d {
+            let col = whitened.column(j);
+            for i in 0..p {
+                out[i] += col[i] * col[i];
+            }
+        }
+        for o in out.iter_mut() {
+            *o = self.log_norm - 0.5 * *o;
+        }
+    }
+}
+
+/// `X − 1 μᵀ`.
+fn center_rows(points: &Matrix, mean: &Vector) -> Matrix {
+    let mut c = points.clone();
+    for (j, mut col) in c.column_iter_mut().enumerate() {
+        col.add_scalar_mut(-mean[j]);
+    }
+    c
+}
+
+/// The lower Cholesky factor of `cov`, adding `10^k · 1e-9 · I` jitter (k = 0, 1, …) if the
+/// matrix is not numerically positive definite. GPS would raise; a fit must not die on a
+/// nearly degenerate dimension (e.g. a coordinate that is constant in every rollout).
+pub(crate) fn cholesky_with_jitter(cov: &Matrix) -> Matrix {
+    let d = cov.nrows();
+    if let Some(c) = nalgebra::Cholesky::new(cov.clone()) {
+        return c.l();
+    }
+    let scale = (0..d)
+        .map(|i| cov[(i, i)].abs())
+        .fold(0.0, f64::max)
+        .max(1.0);
+    let mut jitter = 1e-12 * scale;
+    loop {
+        let m = cov + Matrix::identity(d, d) * jitter;
+        if let Some(c) = nalgebra::Cholesky::new(m) {
+            return c.l();
+        }
+        jitter *= 10.0;
+        if !jitter.is_finite() || jitter > 1e12 * scale {
+            return Matrix::identity(d, d) * scale.sqrt();
+        }
+    }
+}
+
+/// `log Σ_i exp(v_i)`, stable.
+fn log_sum_exp(v: &[f64]) -> f64 {
+    let max = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    if !max.is_finite() {
+        return max;
+    }
+    max + v.iter().map(|x| (x - max).exp()).sum::<f64>().ln()
+}
+
+impl Gmm {
+    /// Fits a `k`-cluster mixture to the rows of `points` (P × D) by EM with at most
+    /// `max_iterations` iterations. `warm` (a previous fit with the same `k` and dimension) is
+    /// used as the starting point instead of a random assignment.
+    pub fn fit(
+        points: &Matrix,
+        k: usize,
+        max_iterations: usize,
+        seed: u64,
+        warm: Option<&Gmm>,
+    ) -> Gmm {
+        let (p, d) = points.shape();
+        let k = k.max(1);
+        let mut gmm = match warm {
+            Some(w) if w.mass.len() == k && w.means.first().is_some_and(|m| m.len() == d) => {
+                let mut g = w.clone();
+                g.num_points = p;
+                g
+            }
+            _ => Gmm::random_init(points, k, seed),
+        };
+        let mut log_obs = Matrix::zeros(p, k);
+        let mut prev_ll = f64::NEG_INFINITY;
+        gmm.iterations = 0;
+        for _ in 0..max_iterations {
+            gmm.iterations += 1;
+            gmm.e_step(points, &mut log_obs);
+            let mut row = vec![0.0; k];
+            let mut ll = 0.0;
+            let mut row_lse = vec![0.0; p];
+            for (i, lse) in row_lse.iter_mut().enumerate() {
+                for (kk, r) in row.iter_mut().enumerate() {
+                    *r = log_obs[(i, kk)];
+                }
+                *lse = log_sum_exp(&row);
+                ll += *lse;
+            }
+            gmm.log_likelihood = ll;
+            if ll < prev_ll || (ll - prev_ll).abs() < EM_TOLERANCE * prev_ll.abs() {
+                break;
+            }
+            prev_ll = ll;
+            // Posterior log-responsibilities, then per-cluster weights normalised over points.
+            let mut log_w = log_obs.clone();
+            for i in 0..p {
+                for kk in 0..k {
+                    log_w[(i, kk)] -= row_lse[i];
+                }
+            }
+            let col_lse: Vec<f64> = (0..k)
+                .map(|kk| log_sum_exp(log_w.column(kk).as_slice()))
+                .collect();
+            let total = log_sum_exp(&col_lse);
+            gmm.mass = col_lse.iter().map(|c| (c - total).exp()).collect();
+            let reboot = REBOOT_MASS / k as f64;
+            let weights: Vec<Vec<f64>> = (0..k)
+                .map(|kk| {
+                    if gmm.mass[kk] < reboot {
+                        vec![1.0 / p as f64; p]
+                    } else {
+                        (0..p)
+                            .map(|i| (log_w[(i, kk)] - col_lse[kk]).exp())
+                            .collect()
+                    }
+                })
+                .collect();
+            let fitted: Vec<(Vector, Matrix)> = weights
+                .par_iter()
+                .map(|w| weighted_moments(points, w, MSTEP_COV_REG, 1.0))
+                .collect();
+            for (kk, (mu, sigma)) in fitted.into_iter().enumerate() {
+                gmm.means[kk] = mu;
+                gmm.covariances[kk] = sigma;
+            }
+        }
+        gmm
+    }
+
+    /// The random hard initial assignment (see the module docs).
+    fn random_init(points: &Matrix, k: usize, seed: u64) -> Gmm {
+        let (p, d) = points.shape();
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        // K random anchor points (seeded); every point goes to its nearest anchor, distances
+        // measured in per-dimension standard units.
+        let scale: Vec<f64> = (0..d)
+            .map(|j| {
+                let col = points.column(j);
+                let mean = col.mean();
+                let var =
+                    col.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / p.max(1) as f64;
+                if var > 0.0 {
+                    1.0 / var.sqrt()
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        let anchors: Vec<usize> = (0..k).map(|_| rng.gen_range(0..p.max(1))).collect();
+        let assignment: Vec<usize> = (0..p)
+            .map(|i| {
+                let dist = |a: usize| -> f64 {
+                    (0..d)
+                        .map(|j| ((points[(i, j)] - points[(a, j)]) * scale[j]).powi(2))
+                        .sum()
+                };
+                (0..k)
+                    .min_by(|&x, &y| dist(anchors[x]).total_cmp(&dist(anchors[y])))
+                    .unwrap_or(0)
+            })
+            .collect();
+        let mut means = Vec::with_capacity(k);
+        let mut covariances = Vec::with_capacity(k);
+        for kk in 0..k {
+            let members: Vec<usize> = (0..p).filter(|&i| assignment[i] == kk).collect();
+            if members.is_empty() {
+                // An empty cluster (possible with tiny P): start it at the global moments.
+                let (mu, sigma) =
+                    weighted_moments(points, &vec![1.0 / p as f64; p], INIT_COV_REG, 1.0);
+                means.push(mu);
+                covariances.push(sigma);
+                continue;
+            }
+            let mut w = vec![0.0; p];
+            let inv = 1.0 / members.len() as f64;
+            for &i in &members {
+                w[i] = inv;
+            }
+            // The members' own covariance. (GPS writes `(1/K)·scatter`, which is `|cluster|/K`
+            // times that: for 25 000 points and 20 clusters, ~60× too wide, and EM then stalls
+            // under the relative stop rule before the clusters separate.)
+            let (mu, sigma) = weighted_moments(points, &w, INIT_COV_REG, 1.0);
+            means.push(mu);
+            covariances.push(sigma);
+        }
+        Gmm {
+            mass: vec![1.0 / k as f64; k],
+            means,
+            covariances,
+            num_points: p,
+            iterations: 0,
+            log_likelihood: f64::NEG_INFINITY,
+        }
+    }
+
+    /// `log π_k + log N(y_i | μ_k, Σ_k)` into `log_obs` (P × K), clusters in parallel.
+    fn e_step(&self, points: &Matrix, log_obs: &mut Matrix) {
+        let p = points.nrows();
+        let columns: Vec<Vec<f64>> = (0..self.mass.len())
+            .into_par_iter()
+            .map(|kk| {
+                let wh = Whitener::new(&self.means[kk], &self.covariances[kk]);
+                let mut out = vec![0.0; p];
+                wh.log_density(points, &mut out);
+                let lm = self.mass[kk].ln();
+                out.iter_mut().for_each(|o| *o += lm);
+                out
+            })
+            .collect();
+        for (kk, col) in columns.iter().enumerate() {
+            log_obs.column_mut(kk).copy_from_slice(col);
+        }
+    }
+
+    /// The mean posterior responsibility of each cluster over the query points.
+    pub fn cluster_weights(&self, query: &Matrix) -> Vec<f64> {
+        let (q, k) = (query.nrows(), self.mass.len());
+        if q == 0 {
+            return self.mass.clone();
+        }
+        let mut log_obs = Matrix::zeros(q, k);
+        self.e_step(query, &mut log_obs);
+        let mut row = vec![0.0; k];
+        let mut log_w = Matrix::zeros(q, k);
+        for i in 0..q {
+            for (kk, r) in row.iter_mut().enumerate() {
+                *r = log_obs[(i, kk)];
+            }
+            let lse = log_sum_exp(&row);
+            for kk in 0..k {
+                log_w[(i, kk)] = log_obs[(i, kk)] - lse;
+            }
+        }
+        (0..k)
+            .map(|kk| (log_sum_exp(log_w.column(kk).as_slice()) - (q as f64).ln()).exp())
+            .collect()
+    }
+
+    /// GPS's `GMM.inference` followed by `DynamicsPriorGMM.eval`: the NIW prior for the joint
+    /// Gaussian of the query points. `μ₀ = Σ w_k μ_k`, `Φ = Σ w_k (Σ_k + (μ_k − μ₀)(μ_k − μ₀)ᵀ)`,
+    /// `m = 1`, `n₀ = (P − 2 − D)/P`, both times `strength`, and `Φ ← m·Φ`.
+    pub fn niw_prior(&self, query: &Matrix, strength: f64) -> NiwPrior {
+        let w = self.cluster_weights(query);
+        let d = self.means[0].len();
+        let mut mu0 = Vector::zeros(d);
+        for (wk, mk) in w.iter().zip(&self.means) {
+            mu0.axpy(*wk, mk, 1.0);
+        }
+        let mut phi = Matrix::zeros(d, d);
+        for ((wk, mk), sk) in w.iter().zip(&self.means).zip(&self.covariances) {
+            let diff = mk - &mu0;
+            phi += sk * *wk;
+            phi.ger(*wk, &diff, &diff, 1.0);
+        }
+        let n = self.num_points.max(1) as f64;
+        let m = strength;
+        let n0 = strength * (n - 2.0 - d as f64) / n;
+        NiwPrior {
+            mu0,
+            phi: phi * m,
+            m,
+            n0,
+        }
+    }
+}
+
+/// Weighted mean `μ = Σ w_i y_i` and covariance `scale·Σ w_i (y_i − μ)(y_i − μ)ᵀ`, symmetrised,
+/// plus `reg·I`. The weights are used as given (they sum to 1 in every caller).
+pub(crate) fn weighted_moments(
+    points: &Matrix,
+    w: &[f64],
+    reg: f64,
+    scale: f64,
+) -> (Vector, Matrix) {
+    let (p, d) = points.shape();
+    let wv = Vector::from_column_slice(w);
+    let mu: Vector = points.tr_mul(&wv);
+    let mut scaled = center_rows(points, &mu);
+    for mut col in scaled.column_iter_mut() {
+        for i in 0..p {
+            col[i] *= w[i].max(0.0).sqrt();
+        }
+    }
+    let mut sigma = scaled.tr_mul(&scaled) * scale;
+    symmetrize(&mut sigma);
+    for i in 0..d {
+        sigma[(i, i)] += reg;
+    }
+    (mu, sigma)
+}
+
+/// `Σ ← ½(Σ + Σᵀ)`.
+pub(crate) fn symmetrize(m: &mut Matrix) {
+    let n = m.nrows();
+    for i in 0..n {
+        for j in (i + 1)..n {
+            let v = 0.5 * (m[(i, j)] + m[(j, i)]);
+            m[(i, j)] = v;
+            m[(j, i)] = v;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand_distr::{Distribution, StandardNormal};
+
+    fn two_blobs(p: usize, seed: u64) -> Matrix {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        Matrix::from_fn(p, 2, |i, _| {
+            let z: f64 = StandardNormal.sample(&mut rng);
+            let offset = if i % 2 == 0 { -5.0 } else { 5.0 };
+            offset + 0.5 * z
+        })
+    }
+
+    #[test]
+    fn em_separates_two_well_separated_blobs() {
+        let pts = two_blobs(400, 1);
+        let g = Gmm::fit(&pts, 2, 100, 7, None);
+        let mut centers: Vec<f64> = g.means.iter().map(|m| m[0]).collect();
+        centers.sort_by(f64::total_cmp);
+        assert!(
+            (centers[0] + 5.0).abs() < 0.2 && (centers[1] - 5.0).abs() < 0.2,
+            "{centers:?} after {} iterations, ll {}",
+            g.iterations,
+            g.log_likelihood
+        );
+        for m in &g.mass {
+            assert!((m - 0.5).abs() < 0.05, "{:?}", g.mass);
+        }
+        for s in &g.covariances {
+            assert!((s[(0, 0)] - 0.25).abs() < 0.08, "{s}");
+        }
+    }
+
+    #[test]
+    fn em_is_deterministic_given_the_seed() {
+        let pts = two_blobs(300, 2);
+        let a = Gmm::fit(&pts, 3, 50, 11, None);
+        let b = Gmm::fit(&pts, 3, 50, 11, None);
+        assert_eq!(a, b);
+    }
+
+    #[test]
+    fn em_log_likelihood_does_not_decrease_over_iterations() {
+        let pts = two_blobs(300, 3);
+        let mut last = f64::NEG_INFINITY;
+        for iters in 1..8 {
+            let g = Gmm::fit(&pts, 3, iters, 5, None);
+            assert!(
+                g.log_likelihood >= last - 1e-9 * last.abs(),
+                "{iters}: {} < {last}",
+                g.log_likelihood
+            );
+            last = g.log_likelihood;
+        }
+    }
+
+    #[test]
+    fn niw_prior_of_one_cluster_is_the_data_moments() {
+        let pts = two_blobs(200, 4);
+        let g = Gmm::fit(&pts, 1, 10, 1, None);
+        let prior = g.niw_prior(&pts, 1.0);
+        let (mu, sigma) = weighted_moments(&pts, &vec![1.0 / 200.0; 200], MSTEP_COV_REG, 1.0);
+        assert!((prior.mu0 - mu).norm() < 1e-9);
+        assert!((prior.phi - sigma).norm() < 1e-9);
+        assert_eq!(prior.m, 1.0);
+        assert!((prior.n0 - (200.0 - 2.0 - 2.0) / 200.0).abs() < 1e-12);
+    }
+}

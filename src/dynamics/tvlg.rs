@@ -1,0 +1,764 @@
+//! Time-varying linear-Gaussian (TVLG) models `s_{t+1} ~ N(A_t s_t + B_t a_t + c_t, Σ_t)`
+//! (paper Sec. 2.2, Def. 4.10) fitted from rollouts, and the covariance propagation of Eq. 4.
+//!
+//! **Fit** (paper Sec. 4.2.1, GPS `DynamicsLRPrior.fit`, `reference/algorithms.md` §3). For each
+//! step `t`, the `N_t` rollouts still running at `t` give points `y = [x_t; u_t; x_{t+1}]`. With
+//! their empirical mean `μ̂` and (1/N_t) covariance `Σ̂`, and the GMM's normal-inverse-Wishart
+//! prior `(μ₀, Φ, m, n₀)` queried at the same points, the MAP joint covariance is
+//!
+//! `Σ = [N_t Σ̂ + Φ + (N_t m/(N_t + m)) (μ̂ − μ₀)(μ̂ − μ₀)ᵀ] / (N_t + n₀)`, mean `μ̂` (not shrunk),
+//!
+//! symmetrised, plus `regularization·I` on the `[x, u]` block only. Conditioning
+//! `x_{t+1} | [x_t; u_t]` gives `F = (Σ_{xu,xu}⁻¹ Σ_{xu,x'})ᵀ = [A_t B_t]`, `c_t = μ_{x'} − F μ_{xu}`
+//! and `Σ_t = Σ_{x'x'} − F Σ_{xu,xu} Fᵀ` (symmetrised). Without a prior the same formulas run with
+//! `Φ = 0, m = n₀ = 0` (plain least squares plus the regulariser).
+//!
+//! **Which rollouts count at step t.** A rollout contributes the transition `t` if it took step
+//! `t` and that step did not diverge (a diverged step's state is not meaningful). The model's
+//! horizon is the first step with fewer than [`FitOptions::min_step_samples`] contributing
+//! rollouts (with a prior 1 is enough; without, the fit is only as good as the regulariser).
+//!
+//! **The GMM's data.** All contributing triples of the last `max_samples` rollouts (VELM's
+//! setting: all of them), `K = max(2, min(max_clusters, ⌊#triples / min_samples_per_cluster⌋))`.
+//! GPS keeps one rollout fewer than `max_samples` (an off-by-one in `DynamicsPriorGMM.update`);
+//! we keep exactly `max_samples`.
+//!
+//! **Eq. 4** propagates the state covariance under a linear-Gaussian policy
+//! `a = K s + k + N(0, S)`: `Ω_{t+1} = Σ_t + [A_t B_t] Δ_t [A_t B_t]ᵀ` with
+//! `Δ_t = [[Ω_t, Ω_t Kᵀ], [K Ω_t, K Ω_t Kᵀ + S]]`, computed as
+//! `Σ_t + (A_t + B_t K) Ω_t (A_t + B_t K)ᵀ + B_t S B_tᵀ` (the same matrix, fewer products).
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use super::gmm::{cholesky_with_jitter, symmetrize, Gmm, NiwPrior};
+use crate::linalg::{Matrix, Vector};
+use crate::rollout::Batch;
+
+/// One step of a TVLG model.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TvlgStep {
+    /// `A_t` (n × n).
+    pub a: Matrix,
+    /// `B_t` (n × m).
+    pub b: Matrix,
+    /// `c_t` (n).
+    pub c: Vector,
+    /// `Σ_t` (n × n), the transition noise covariance.
+    pub sigma: Matrix,
+    /// How many rollouts the step was fitted from.
+    pub samples: usize,
+}
+
+/// A fitted TVLG model: `steps[t]` maps step `t` to step `t + 1`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Tvlg {
+    pub state_dim: usize,
+    pub action_dim: usize,
+    pub steps: Vec<TvlgStep>,
+    /// How it was fitted (kept with the model so a saved model says where it came from).
+    pub fit: FitOptions,
+}
+
+/// The GMM prior's settings (`DYN_PRIOR_GMM` in GPS; defaults are VELM's, the closest public
+/// relative of Marvel: 20 clusters, 40 samples per cluster, all rollouts, strength 1).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PriorOptions {
+    pub max_clusters: usize,
+    pub min_samples_per_cluster: usize,
+    /// Only the last `max_samples` rollouts feed the GMM (`None`: all).
+    pub max_samples: Option<usize>,
+    pub strength: f64,
+    /// EM iteration cap (GPS: 100).
+    pub max_iterations: usize,
+}
+
+impl Default for PriorOptions {
+    fn default() -> PriorOptions {
+        PriorOptions {
+            max_clusters: 20,
+            min_samples_per_cluster: 40,
+            max_samples: None,
+            strength: 1.0,
+            max_iterations: 100,
+        }
+    }
+}
+
+/// Settings of [`Tvlg::fit`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct FitOptions {
+    /// The GMM prior (`None`: per-step least squares only).
+    pub prior: Option<PriorOptions>,
+    /// `sig_reg` on the `[x, u]` block (GPS / VELM: 1e-6).
+    pub regularization: f64,
+    /// Steps with fewer contributing rollouts end the model.
+    pub min_step_samples: usize,
+    /// Seed of the GMM's random initial assignment.
+    pub seed: u64,
+}
+
+impl Default for FitOptions {
+    fn default() -> FitOptions {
+        FitOptions {
+            prior: Some(PriorOptions::default()),
+            regularization: 1e-6,
+            min_step_samples: 1,
+            seed: 0,
+        }
+    }
+}
+
+/// Rollout data for a fit: states `[n, T+1, state_dim]`, actions `[n, T, action_dim]`, flat
+/// row-major, and how many transitions of each rollout are usable.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Trajectories<'a> {
+    pub n: usize,
+    pub horizon: usize,
+    pub state_dim: usize,
+    pub action_dim: usize,
+    pub states: &'a [f64],
+    pub actions: &'a [f64],
+    /// Usable transitions per rollout (`≤ horizon`).
+    pub lengths: Vec<usize>,
+}
+
+impl<'a> Trajectories<'a> {
+    /// Full-length rollouts from plain arrays. Errors if the array lengths do not fit.
+    pub fn new(
+        n: usize,
+        horizon: usize,
+        state_dim: usize,
+        action_dim: usize,
+        states: &'a [f64],
+        actions: &'a [f64],
+    ) -> Result<Trajectories<'a>, TvlgError> {
+        if states.len() != n * (horizon + 1) * state_dim {
+            return Err(TvlgError::Shape(format!(
+                "states have {} values, expected n·(T+1)·state_dim = {}",
+                states.len(),
+                n * (horizon + 1) * state_dim
+            )));
+        }
+        if actions.len() != n * horizon * action_dim {
+            return Err(TvlgError::Shape(format!(
+                "actions have {} values, expected n·T·action_dim = {}",
+                actions.len(),
+                n * horizon * action_dim
+            )));
+        }
+        Ok(Trajectories {
+            n,
+            horizon,
+            state_dim,
+            action_dim,
+            states,
+            actions,
+            lengths: vec![horizon; n],
+        })
+    }
+
+    /// The verification states and actions of a rollout batch. A diverged rollout's last
+    /// transition is left out.
+    pub fn from_batch(batch: &'a Batch) -> Trajectories<'a> {
+        let lengths = batch
+            .lengths
+            .iter()
+            .zip(&batch.diverged)
+            .map(|(&l, &d)| if d { l.saturating_sub(1) } else { l })
+            .collect();
+        Trajectories {
+            n: batch.n,
+            horizon: batch.horizon,
+            state_dim: batch.state_dim,
+            action_dim: batch.act_dim,
+            states: &batch.states,
+            actions: &batch.actions,
+            lengths,
+        }
+    }
+
+    /// State `t` of rollout `i`.
+    pub fn state(&self, i: usize, t: usize) -> &[f64] {
+        let off = (i * (self.horizon + 1) + t) * self.state_dim;
+        &self.states[off..off + self.state_dim]
+    }
+
+    /// Action `t` of rollout `i`.
+    pub fn action(&self, i: usize, t: usize) -> &[f64] {
+        let off = (i * self.horizon + t) * self.action_dim;
+        &self.actions[off..off + self.action_dim]
+    }
+
+    /// The rollouts that contribute transition `t`.
+    pub fn at_step(&self, t: usize) -> Vec<usize> {
+        (0..self.n).filter(|&i| self.lengths[i] > t).collect()
+    }
+
+    /// The points `[x_t; u_t; x_{t+1}]` of `rollouts` at step `t`, one per row.
+    pub fn triples(&self, t: usize, rollouts: &[usize]) -> Matrix {
+        let (n, m) = (self.state_dim, self.action_dim);
+        let mut y = Matrix::zeros(rollouts.len(), 2 * n + m);
+        for (r, &i) in rollouts.iter().enumerate() {
+            for (j, v) in self.state(i, t).iter().enumerate() {
+                y[(r, j)] = *v;
+            }
+            for (j, v) in self.action(i, t).iter().enumerate() {
+                y[(r, n + j)] = *v;
+            }
+            for (j, v) in self.state(i, t + 1).iter().enumerate() {
+                y[(r, n + m + j)] = *v;
+            }
+        }
+        y
+    }
+
+    /// Every usable triple of the rollouts `first..n`, pooled over time.
+    pub fn pooled_triples(&self, first: usize) -> Matrix {
+        let (n, m) = (self.state_dim, self.action_dim);
+        let total: usize = self.lengths[first..].iter().sum();
+        let mut y = Matrix::zeros(total, 2 * n + m);
+        let mut r = 0;
+        for i in first..self.n {
+            for t in 0..self.lengths[i] {
+                for (j, v) in self.state(i, t).iter().enumerate() {
+                    y[(r, j)] = *v;
+                }
+                for (j, v) in self.action(i, t).iter().enumerate() {
+                    y[(r, n + j)] = *v;
+                }
+                for (j, v) in self.state(i, t + 1).iter().enumerate() {
+                    y[(r, n + m + j)] = *v;
+                }
+                r += 1;
+            }
+        }
+        y
+    }
+}
+
+/// Why a fit or a model file failed.
+#[derive(Debug, thiserror::Error)]
+pub enum TvlgError {
+    #[error("rollout data: {0}")]
+    Shape(String),
+    #[error("no step has enough rollouts to fit (need {needed} at step 0, have {have})")]
+    NoData { needed: usize, have: usize },
+    #[error("the fit produced a non-finite value at step {step}")]
+    NonFinite { step: usize },
+    #[error("{path}: {message}")]
+    File { path: String, message: String },
+}
+
+/// The joint-Gaussian MAP fit and conditioning of one step (GPS `gauss_fit_joint_prior`).
+/// `points` has rows `[input; output]` with `input_dim` input columns; returns
+/// `(F, f, Σ_out|in)` with `output ≈ F input + f`.
+pub fn gauss_fit_joint_prior(
+    points: &Matrix,
+    input_dim: usize,
+    prior: Option<&NiwPrior>,
+    regularization: f64,
+) -> (Matrix, Vector, Matrix) {
+    let (n_pts, d) = points.shape();
+    let out_dim = d - input_dim;
+    let nf = n_pts as f64;
+    let w = vec![1.0 / nf; n_pts];
+    let (mu, emp) = super::gmm::weighted_moments(points, &w, 0.0, 1.0);
+    let mut sigma = match prior {
+        Some(p) => {
+            let diff = &mu - &p.mu0;
+            let mut s = &emp * nf + &p.phi;
+            s.ger(nf * p.m / (nf + p.m), &diff, &diff, 1.0);
+            s / (nf + p.n0)
+        }
+        None => emp,
+    };
+    symmetrize(&mut sigma);
+    for i in 0..input_dim {
+        sigma[(i, i)] += regularization;
+    }
+    let s_in = sigma.view((0, 0), (input_dim, input_dim)).into_owned();
+    let s_in_out = sigma
+        .view((0, input_dim), (input_dim, out_dim))
+        .into_owned();
+    let l = cholesky_with_jitter(&s_in);
+    let chol = nalgebra::Cholesky::pack_dirty(l);
+    // F = (Σ_in⁻¹ Σ_in,out)ᵀ.
+    let f_mat = chol.solve(&s_in_out).transpose();
+    let mu_in = mu.rows(0, input_dim).into_owned();
+    let f_vec = mu.rows(input_dim, out_dim) - &f_mat * &mu_in;
+    let s_out = sigma
+        .view((input_dim, input_dim), (out_dim, out_dim))
+        .into_owned();
+    let mut cond = s_out - &f_mat * &s_in * f_mat.transpose();
+    symmetrize(&mut cond);
+    (f_mat, f_vec, cond)
+}
+
+impl Tvlg {
+    /// Fits the model to `data` (see the module docs).
+    pub fn fit(data: &Trajectories<'_>, options: &FitOptions) -> Result<Tvlg, TvlgError> {
+        let (n, m) = (data.state_dim, data.action_dim);
+        let need = options.min_step_samples.max(1);
+        let have = data.at_step(0).len();
+        if have < need {
+            return Err(TvlgError::NoData { needed: need, have });
+        }
+        let gmm = match &options.prior {
+            Some(p) => {
+                let first = p.max_samples.map_or(0, |ms| data.n.saturating_sub(ms));
+                let pooled = data.pooled_triples(first);
+                let k = (pooled.nrows() / p.min_samples_per_cluster.max(1))
+                    .min(p.max_clusters)
+                    .max(2);
+                Some((
+                    Gmm::fit(&pooled, k, p.max_iterations, options.seed, None),
+                    p.strength,
+                ))
+            }
+            None => None,
+        };
+        let mut steps = Vec::new();
+        for t in 0..data.horizon {
+            let rollouts = data.at_step(t);
+            if rollouts.len() < need {
+                break;
+            }
+            let y = data.triples(t, &rollouts);
+            let prior = gmm.as_ref().map(|(g, s)| g.niw_prior(&y, *s));
+            let (f, c, sigma) =
+                gauss_fit_joint_prior(&y, n + m, prior.as_ref(), options.regularization);
+            if f.iter()
+                .chain(c.iter())
+                .chain(sigma.iter())
+                .any(|v| !v.is_finite())
+            {
+                return Err(TvlgError::NonFinite { step: t });
+            }
+            steps.push(TvlgStep {
+                a: f.columns(0, n).into_owned(),
+                b: f.columns(n, m).into_owned(),
+                c,
+                sigma,
+                samples: rollouts.len(),
+            });
+        }
+        Ok(Tvlg {
+            state_dim: n,
+            action_dim: m,
+            steps,
+            fit: *options,
+        })
+    }
+
+    /// The model's horizon (number of steps).
+    pub fn horizon(&self) -> usize {
+        self.steps.len()
+    }
+
+    /// Eq. 4 for a time-invariant policy `a = K s + k + N(0, S)` from `Ω_0`: returns
+    /// `Ω_0 … Ω_T`.
+    pub fn propagate_covariance(
+        &self,
+        gain: &Matrix,
+        action_cov: &Matrix,
+        omega0: &Matrix,
+    ) -> Vec<Matrix> {
+        self.propagate_covariance_tv(|_| (gain, action_cov), omega0)
+    }
+
+    /// Eq. 4 with a per-step controller: `controller(t) = (K_t, S_t)`.
+    pub fn propagate_covariance_tv<'c>(
+        &self,
+        controller: impl Fn(usize) -> (&'c Matrix, &'c Matrix),
+        omega0: &Matrix,
+    ) -> Vec<Matrix> {
+        let mut out = Vec::with_capacity(self.steps.len() + 1);
+        out.push(omega0.clone());
+        for (t, s) in self.steps.iter().enumerate() {
+            let (k, cov) = controller(t);
+            let closed = &s.a + &s.b * k;
+            let prev = &out[t];
+            let mut next =
+                &s.sigma + &closed * prev * closed.transpose() + &s.b * cov * s.b.transpose();
+            symmetrize(&mut next);
+            out.push(next);
+        }
+        out
+    }
+
+    /// Writes the model as JSON, atomically (temporary file, then rename).
+    pub fn save(&self, path: &Path) -> Result<(), TvlgError> {
+        let err = |message: String| TvlgError::File {
+            path: path.display().to_string(),
+            message,
+        };
+        let out = crate::io::AtomicOutput::new(path).map_err(|e| err(e.to_string()))?;
+        let text = serde_json::to_string(self).map_err(|e| err(e.to_string()))?;
+        std::fs::write(out.temp_path(), text).map_err(|e| err(e.to_string()))?;
+        out.commit().map_err(|e| err(e.to_string()))
+    }
+
+    /// Reads a model written by [`Tvlg::save`], checking every step's shapes.
+    pub fn load(path: &Path) -> Result<Tvlg, TvlgError> {
+        let name = path.display().to_string();
+        let err = |message: String| TvlgError::File {
+            path: name.clone(),
+            message,
+        };
+        let text = std::fs::read_to_string(path).map_err(|e| err(format!("cannot read: {e}")))?;
+        let model: Tvlg = serde_json::from_str(&text).map_err(|e| {
+            err(format!(
+                "line {}, column {}: {} (expected a TVLG model written by marvel)",
+                e.line(),
+                e.column(),
+                e
+            ))
+        })?;
+        let (n, m) = (model.state_dim, model.action_dim);
+        for (t, s) in model.steps.iter().enumerate() {
+            let checks = [
+                ("a", s.a.shape(), (n, n)),
+                ("b", s.b.shape(), (n, m)),
+                ("c", (s.c.len(), 1), (n, 1)),
+                ("sigma", s.sigma.shape(), (n, n)),
+            ];
+            for (field, got, want) in checks {
+                if got != want {
+                    return Err(err(format!(
+                        "field `steps[{t}].{field}`: shape {got:?}, expected {want:?} for state_dim {n}, action_dim {m}"
+                    )));
+                }
+            }
+        }
+        Ok(model)
+    }
+}
+
+/// A time-varying linear-Gaussian controller `u_t ~ N(K_t x_t + k_t, S_t)` fitted to the
+/// actions a policy actually took (VELM's `ControllerPriorGMM` with one cluster: the prior is the
+/// Gaussian of all `(x, u)` pairs pooled over time). It stands in for a policy that is not
+/// linear in the verification state (an MLP, or a policy that sees gym observations).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FittedController {
+    pub gains: Vec<Matrix>,
+    pub biases: Vec<Vector>,
+    pub covariances: Vec<Matrix>,
+}
+
+impl FittedController {
+    /// Fits `K_t, k_t, S_t` for every step `0..horizon` of `data` that has rollouts.
+    pub fn fit(data: &Trajectories<'_>, horizon: usize, regularization: f64) -> FittedController {
+        let (n, m) = (data.state_dim, data.action_dim);
+        let pooled = data.pooled_triples(0);
+        let xu = pooled.columns(0, n + m).into_owned();
+        let prior = if xu.nrows() > 0 {
+            Some(Gmm::fit(&xu, 1, 1, 0, None).niw_prior(&xu, 1.0))
+        } else {
+            None
+        };
+        let mut out = FittedController {
+            gains: Vec::new(),
+            biases: Vec::new(),
+            covariances: Vec::new(),
+        };
+        for t in 0..horizon {
+            let rollouts = data.at_step(t);
+            let y = data.triples(t, &rollouts).columns(0, n + m).into_owned();
+            let (k, b, s) = gauss_fit_joint_prior(&y, n, prior.as_ref(), regularization);
+            out.gains.push(k);
+            out.biases.push(b);
+            out.covariances.push(s);
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+    use rand_distr::{Distribution, StandardNormal};
+
+    /// A known time-varying linear-Gaussian system and a linear-Gaussian policy.
+    pub(crate) struct Truth {
+        pub steps: Vec<TvlgStep>,
+        pub gain: Matrix,
+        pub bias: Vector,
+        pub action_std: Vector,
+        /// An open-loop excitation added to the action at each step (zero unless a test sets it).
+        pub drive: Vec<Vector>,
+    }
+
+    pub(crate) fn truth(n: usize, m: usize, horizon: usize, seed: u64) -> Truth {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut normal = || -> f64 { StandardNormal.sample(&mut rng) };
+        let base_a = Matrix::from_fn(n, n, |i, j| if i == j { 0.9 } else { 0.0 });
+        let pert = Matrix::from_fn(n, n, |_, _| 0.1 * normal());
+        let b = Matrix::from_fn(n, m, |_, _| 0.3 * normal());
+        let noise_l = Matrix::from_fn(n, n, |i, j| {
+            if j <= i {
+                0.02 * normal() + if i == j { 0.05 } else { 0.0 }
+            } else {
+                0.0
+            }
+        });
+        let steps = (0..horizon)
+            .map(|t| {
+                let s = (t as f64 * 0.3).sin();
+                TvlgStep {
+                    a: &base_a + &pert * s,
+                    b: b.clone() * (1.0 + 0.2 * s),
+                    c: Vector::from_fn(n, |i, _| 0.01 * (i as f64 + 1.0) * s),
+                    sigma: &noise_l * noise_l.transpose(),
+                    samples: 0,
+                }
+            })
+            .collect();
+        let gain = Matrix::from_fn(m, n, |_, _| 0.2 * normal());
+        let bias = Vector::from_fn(m, |_, _| 0.1 * normal());
+        Truth {
+            steps,
+            gain,
+            bias,
+            action_std: Vector::from_element(m, 0.3),
+            drive: vec![Vector::zeros(m); horizon],
+        }
+    }
+
+    /// `count` rollouts of the true system from uniform `x_0 ∈ [−r, r]^n`.
+    pub(crate) fn simulate(tr: &Truth, count: usize, r: f64, seed: u64) -> (Vec<f64>, Vec<f64>) {
+        let n = tr.steps[0].a.nrows();
+        let m = tr.steps[0].b.ncols();
+        let horizon = tr.steps.len();
+        let chols: Vec<Matrix> = tr
+            .steps
+            .iter()
+            .map(|s| cholesky_with_jitter(&s.sigma))
+            .collect();
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut states = Vec::with_capacity(count * (horizon + 1) * n);
+        let mut actions = Vec::with_capacity(count * horizon * m);
+        for _ in 0..count {
+            let mut x =
+                Vector::from_fn(n, |_, _| r * (2.0 * rand::Rng::gen::<f64>(&mut rng) - 1.0));
+            states.extend(x.iter());
+            for (t, s) in tr.steps.iter().enumerate() {
+                let z = Vector::from_fn(m, |_, _| StandardNormal.sample(&mut rng));
+                let u = &tr.gain * &x + &tr.bias + &tr.drive[t] + z.component_mul(&tr.action_std);
+                actions.extend(u.iter());
+                let w = Vector::from_fn(n, |_, _| StandardNormal.sample(&mut rng));
+                x = &s.a * &x + &s.b * &u + &s.c + &chols[t] * w;
+                states.extend(x.iter());
+            }
+        }
+        (states, actions)
+    }
+
+    /// Mean squared error of the predicted next-state mean on `fresh` rollouts, divided by the
+    /// true noise variance `tr Σ_t` (1 = as large as the noise itself).
+    pub(crate) fn prediction_error(model: &Tvlg, tr: &Truth, fresh: &Trajectories<'_>) -> f64 {
+        let mut total = 0.0;
+        let mut count = 0.0;
+        for (t, (fit, want)) in model.steps.iter().zip(&tr.steps).enumerate() {
+            for i in 0..fresh.n {
+                let x = Vector::from_column_slice(fresh.state(i, t));
+                let u = Vector::from_column_slice(fresh.action(i, t));
+                let d = (&fit.a - &want.a) * &x + (&fit.b - &want.b) * &u + (&fit.c - &want.c);
+                total += d.norm_squared() / want.sigma.trace();
+                count += 1.0;
+            }
+        }
+        total / count
+    }
+
+    fn rel_err(a: &Matrix, b: &Matrix) -> f64 {
+        (a - b).norm() / b.norm().max(1e-12)
+    }
+
+    #[test]
+    fn fit_recovers_a_known_linear_gaussian_system() {
+        let (n, m, horizon) = (3, 2, 6);
+        let tr = truth(n, m, horizon, 1);
+        let count = 4000;
+        let (s, a) = simulate(&tr, count, 1.0, 2);
+        let data = Trajectories::new(count, horizon, n, m, &s, &a).unwrap();
+        let opts = FitOptions {
+            prior: None,
+            ..FitOptions::default()
+        };
+        let model = Tvlg::fit(&data, &opts).unwrap();
+        assert_eq!(model.horizon(), horizon);
+        for (t, (fit, want)) in model.steps.iter().zip(&tr.steps).enumerate() {
+            assert!(
+                rel_err(&fit.a, &want.a) < 0.03,
+                "A_{t}: {} vs {}",
+                fit.a,
+                want.a
+            );
+            assert!(
+                rel_err(&fit.b, &want.b) < 0.05,
+                "B_{t}: {} vs {}",
+                fit.b,
+                want.b
+            );
+            assert!(
+                (&fit.c - &want.c).amax() < 0.01,
+                "c_{t}: {} vs {}",
+                fit.c,
+                want.c
+            );
+            assert!(
+                rel_err(&fit.sigma, &want.sigma) < 0.1,
+                "Σ_{t}: {} vs {}",
+                fit.sigma,
+                want.sigma
+            );
+        }
+        // The GMM prior must not bias a fit that has plenty of data.
+        let with_prior = Tvlg::fit(&data, &FitOptions::default()).unwrap();
+        for (fit, want) in with_prior.steps.iter().zip(&tr.steps) {
+            assert!(rel_err(&fit.a, &want.a) < 0.03);
+            assert!(rel_err(&fit.sigma, &want.sigma) < 0.1);
+        }
+    }
+
+    fn is_spd(m: &Matrix) -> bool {
+        (m - m.transpose()).amax() < 1e-9 * m.amax().max(1.0)
+            && nalgebra::Cholesky::new(m.clone()).is_some()
+    }
+
+    #[test]
+    fn gmm_prior_makes_a_fit_from_fewer_rollouts_than_state_dimensions_well_posed() {
+        // 8 states, 2 actions, 5 rollouts per step: each step's regression has 10 unknowns per
+        // row but only 5 samples. The GMM prior, fitted to all 5 × 60 triples, fills the gap.
+        let (n, m, horizon) = (8, 2, 60);
+        let mut tr = truth(n, m, horizon, 3);
+        // A time-invariant system, so that pooling over time carries the information.
+        let first = tr.steps[0].clone();
+        tr.steps.iter_mut().for_each(|s| *s = first.clone());
+        let count = 5;
+        let (s, a) = simulate(&tr, count, 1.0, 4);
+        let data = Trajectories::new(count, horizon, n, m, &s, &a).unwrap();
+        let (fs, fa) = simulate(&tr, 200, 1.0, 99);
+        let fresh = Trajectories::new(200, horizon, n, m, &fs, &fa).unwrap();
+        let prior_fit = Tvlg::fit(&data, &FitOptions::default()).unwrap();
+        let plain_fit = Tvlg::fit(
+            &data,
+            &FitOptions {
+                prior: None,
+                ..FitOptions::default()
+            },
+        )
+        .unwrap();
+        let true_min = first.sigma.symmetric_eigenvalues().min();
+        let mut worst_ratio = f64::INFINITY;
+        for (t, p) in prior_fit.steps.iter().enumerate() {
+            for v in
+                p.a.iter()
+                    .chain(p.b.iter())
+                    .chain(p.c.iter())
+                    .chain(p.sigma.iter())
+            {
+                assert!(v.is_finite(), "step {t}");
+            }
+            assert!(is_spd(&p.sigma), "Σ_{t} is not SPD: {}", p.sigma);
+            worst_ratio = worst_ratio.min(p.sigma.symmetric_eigenvalues().min() / true_min);
+            let trace_ratio = p.sigma.trace() / first.sigma.trace();
+            assert!(
+                (0.1..10.0).contains(&trace_ratio),
+                "tr Σ_{t} / tr Σ = {trace_ratio}"
+            );
+        }
+        // The noise model keeps a real spread in every direction (no collapse to 0).
+        assert!(
+            worst_ratio > 0.05,
+            "smallest eigenvalue of Σ_t / the true one: {worst_ratio}"
+        );
+        let prior_err = prediction_error(&prior_fit, &tr, &fresh);
+        let plain_err = prediction_error(&plain_fit, &tr, &fresh);
+        // Mean predictions on fresh rollouts are off by less than the noise itself ...
+        assert!(
+            prior_err < 2.5,
+            "prediction error with the prior: {prior_err} × noise"
+        );
+        // ... while the per-step regression alone is many times worse.
+        assert!(
+            plain_err > 5.0 * prior_err,
+            "without the prior {plain_err}, with {prior_err}"
+        );
+    }
+
+    #[test]
+    fn eq4_matches_the_empirical_covariance_of_simulated_rollouts() {
+        let (n, m, horizon) = (3, 2, 8);
+        let tr = truth(n, m, horizon, 5);
+        let count = 20000;
+        // All rollouts start at the same point, so Ω_0 = 0.
+        let (s, _) = simulate(&tr, count, 0.0, 6);
+        let model = Tvlg {
+            state_dim: n,
+            action_dim: m,
+            steps: tr.steps.clone(),
+            fit: FitOptions::default(),
+        };
+        let cov_a = Matrix::from_diagonal(&tr.action_std.map(|x| x * x));
+        let omegas = model.propagate_covariance(&tr.gain, &cov_a, &Matrix::zeros(n, n));
+        for (t, omega) in omegas.iter().enumerate().skip(1) {
+            let pts = Matrix::from_fn(count, n, |i, j| s[(i * (horizon + 1) + t) * n + j]);
+            let (_, emp) = super::super::gmm::weighted_moments(
+                &pts,
+                &vec![1.0 / count as f64; count],
+                0.0,
+                1.0,
+            );
+            assert!(
+                rel_err(&emp, omega) < 0.05,
+                "Ω_{t}: {omega} vs empirical {emp}"
+            );
+        }
+    }
+
+    #[test]
+    fn saved_model_loads_back_identical_and_bad_files_name_the_field() {
+        let (n, m, horizon) = (3, 2, 4);
+        let tr = truth(n, m, horizon, 7);
+        let (s, a) = simulate(&tr, 30, 1.0, 8);
+        let data = Trajectories::new(30, horizon, n, m, &s, &a).unwrap();
+        let model = Tvlg::fit(&data, &FitOptions::default()).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("model.json");
+        model.save(&path).unwrap();
+        assert_eq!(Tvlg::load(&path).unwrap(), model);
+        let mut bad = model.clone();
+        bad.steps[2].b = Matrix::zeros(n, m + 1);
+        std::fs::write(&path, serde_json::to_string(&bad).unwrap()).unwrap();
+        let e = Tvlg::load(&path).unwrap_err().to_string();
+        assert!(e.contains("steps[2].b") && e.contains("model.json"), "{e}");
+        std::fs::write(&path, "{ not json").unwrap();
+        let e = Tvlg::load(&path).unwrap_err().to_string();
+        assert!(e.contains("line 1"), "{e}");
+    }
+
+    #[test]
+    fn fit_is_deterministic_given_the_seed() {
+        let (n, m, horizon) = (4, 2, 20);
+        let tr = truth(n, m, horizon, 9);
+        let (s, a) = simulate(&tr, 10, 1.0, 10);
+        let data = Trajectories::new(10, horizon, n, m, &s, &a).unwrap();
+        let a1 = Tvlg::fit(&data, &FitOptions::default()).unwrap();
+        let a2 = Tvlg::fit(&data, &FitOptions::default()).unwrap();
+        assert_eq!(a1, a2);
+    }
+
+    #[test]
+    fn wrong_array_lengths_are_reported() {
+        let e = Trajectories::new(2, 3, 2, 1, &[0.0; 10], &[0.0; 6]).unwrap_err();
+        assert!(
+            e.to_string().contains("expected n·(T+1)·state_dim = 16"),
+            "{e}"
+        );
+    }
+}
