@@ -10,3 +10,4 @@ pub mod policy;
 pub mod rollout;
 pub mod sim;
 pub mod spec;
+pub mod verify;

@@ -29,9 +29,8 @@ pub struct RolloutLoss {
 
 /// The first step `t ≥ 1` among `boxes[1..]` whose box satisfies `reach`.
 pub fn first_reach(boxes: &[IntervalBox], reach: &Property) -> Option<usize> {
-    (1..boxes.len()).find(|&t| {
-        reach.box_loss(boxes[t].lower.as_slice(), boxes[t].upper.as_slice()) == 0.0
-    })
+    (1..boxes.len())
+        .find(|&t| reach.box_loss(boxes[t].lower.as_slice(), boxes[t].upper.as_slice()) == 0.0)
 }
 
 /// The loss of Def. 4.8 over `boxes = [S_0, …, S_T]` (`boxes` may stop at `T'`).

@@ -128,15 +128,19 @@ mod tests {
         // Parts cover the box exactly, in order along x.
         let total: f64 = parts.iter().map(|p| p.s0.upper[0] - p.s0.lower[0]).sum();
         assert!((total - 2.0).abs() < 1e-12);
-        assert!(parts.iter().all(|p| p.s0.lower[1] == -1.0 && p.s0.upper[1] == 1.0));
+        assert!(parts
+            .iter()
+            .all(|p| p.s0.lower[1] == -1.0 && p.s0.upper[1] == 1.0));
         assert_eq!(mean_loss(&parts), 0.0);
         assert_eq!(parts.len(), 3);
     }
 
     #[test]
     fn partition_stops_at_the_cap() {
-        let parts = partition(&unit_box(), 5, |_| -> Result<_, ()> { Ok((1.0, vec![1.0, 1.0], ())) })
-            .unwrap();
+        let parts = partition(&unit_box(), 5, |_| -> Result<_, ()> {
+            Ok((1.0, vec![1.0, 1.0], ()))
+        })
+        .unwrap();
         assert_eq!(parts.len(), 5);
         assert_eq!(mean_loss(&parts), 1.0);
     }
