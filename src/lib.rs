@@ -1,5 +1,6 @@
 //! marvel: verification-based safe policy synthesis.
 pub mod absint;
+pub mod accuracy;
 pub mod benchmark;
 pub mod cli;
 pub mod dynamics;

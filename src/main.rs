@@ -23,6 +23,10 @@ enum Command {
     Render(cli::render::Args),
     /// Benchmarks (speed ratios measured in the same run).
     Bench(cli::bench::Args),
+    /// Accuracy of a learned TVLG model on fresh rollouts of the real environment.
+    Accuracy(cli::accuracy::Args),
+    /// Paper experiments (model accuracy table).
+    Experiment(cli::experiment::Args),
 }
 
 fn main() -> ExitCode {
@@ -32,6 +36,8 @@ fn main() -> ExitCode {
         Command::Rollout(a) => cli::rollout::run(a),
         Command::Render(a) => cli::render::run(a),
         Command::Bench(a) => cli::bench::run(a),
+        Command::Accuracy(a) => cli::accuracy::run(a),
+        Command::Experiment(a) => cli::experiment::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

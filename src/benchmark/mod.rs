@@ -18,6 +18,8 @@
 //!
 //! To add an embedded benchmark: put the file into `benchmarks/` and add one line to [`EMBEDDED`].
 
+pub mod mujoco;
+
 use std::collections::BTreeMap;
 use std::path::Path;
 

@@ -1,7 +1,9 @@
 //! The `marvel` subcommands. Each module has a clap `Args` struct and a `run` function; the
 //! binary only parses and dispatches.
 
+pub mod accuracy;
 pub mod bench;
+pub mod experiment;
 pub mod render;
 pub mod rollout;
 pub mod tasks;

@@ -59,6 +59,10 @@ pub struct Tvlg {
     pub steps: Vec<TvlgStep>,
     /// How it was fitted (kept with the model so a saved model says where it came from).
     pub fit: FitOptions,
+    /// A time-varying linear-Gaussian fit of the actions of the rollouts the model was fitted
+    /// from, used to verify a policy that is not itself linear in the model's state.
+    #[serde(default)]
+    pub controller: Option<FittedController>,
 }
 
 /// The GMM prior's settings (`DYN_PRIOR_GMM` in GPS; defaults are VELM's, the closest public
@@ -349,6 +353,7 @@ impl Tvlg {
             action_dim: m,
             steps,
             fit: *options,
+            controller: None,
         })
     }
 
@@ -703,6 +708,7 @@ pub(crate) mod tests {
             action_dim: m,
             steps: tr.steps.clone(),
             fit: FitOptions::default(),
+            controller: None,
         };
         let cov_a = Matrix::from_diagonal(&tr.action_std.map(|x| x * x));
         let omegas = model.propagate_covariance(&tr.gain, &cov_a, &Matrix::zeros(n, n));

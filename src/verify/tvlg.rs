@@ -325,6 +325,7 @@ mod tests {
             action_dim: tr.steps[0].b.ncols(),
             steps: tr.steps.clone(),
             fit: FitOptions::default(),
+            controller: None,
         }
     }
 

@@ -1,0 +1,339 @@
+//! `marvel accuracy BENCH`: how accurate a learned TVLG model is on the real environment
+//! (paper Sec. 5.2). Fits a model from `--fit-rollouts` rollouts (or loads `--model`), runs the
+//! TVLG symbolic rollout from S0 at coverage n, samples `--rollouts` fresh rollouts in parallel
+//! and counts the states outside the symbolic rollout's interval concretization: overall, per
+//! step and per coordinate, with 95 % Clopper–Pearson intervals. Everything goes to an HDF5 log.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::Context;
+
+use crate::accuracy::{clopper_pearson, count_outside, write_log, AccuracyCounts, AccuracyMeta};
+use crate::benchmark::mujoco::{InitialSet, MujocoBenchmark};
+use crate::dynamics::tvlg::{FitOptions, FittedController, Trajectories, Tvlg};
+use crate::env::mujoco::load_task_model;
+use crate::env::MujocoEnv;
+use crate::io::AtomicOutput;
+use crate::linalg::{Matrix, Vector};
+use crate::policy::{Policy, PolicyKind};
+use crate::rollout::{sample, Batch, RolloutConfig};
+use crate::verify::tvlg::{
+    symbolic_rollout, Controller, LinearGaussianPolicy, TvlgRollout, DEFAULT_COVERAGE,
+};
+
+/// Which linear-Gaussian controller closes the loop in the symbolic rollout.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ControllerChoice {
+    /// A time-varying linear-Gaussian fit of the actions the policy took in the fit rollouts
+    /// (works for any policy, including ones that see gym observations).
+    Fitted,
+    /// The policy itself (must be `linear` over the verification state, no mean clip).
+    Policy,
+}
+
+/// Measure a learned TVLG model's accuracy on fresh rollouts of the real environment.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// MuJoCo benchmark: an embedded name (hopper, reacher, pusher, thrower) or a TOML file.
+    pub bench: String,
+    /// Policy JSON file (default: Gaussian exploration around the action range's center,
+    /// σ = 0.1 of the range).
+    #[arg(long)]
+    pub policy: Option<PathBuf>,
+    /// A saved TVLG model (JSON); without it one is fitted from `--fit-rollouts` rollouts.
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Fresh rollouts to measure on.
+    #[arg(long, default_value_t = 1000)]
+    pub rollouts: usize,
+    /// Rollouts to fit the model from (when no `--model` is given).
+    #[arg(long, default_value_t = 50)]
+    pub fit_rollouts: usize,
+    /// Coverage n: each step's box is widened by n·sqrt(diag Ω_t).
+    #[arg(long, default_value_t = DEFAULT_COVERAGE)]
+    pub coverage: f64,
+    #[arg(long, value_enum, default_value_t = ControllerChoice::Fitted)]
+    pub controller: ControllerChoice,
+    /// Steps (default: the benchmark's horizon).
+    #[arg(long)]
+    pub horizon: Option<usize>,
+    /// Seed of the fit rollouts; the fresh rollouts use seed + 1.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// HDF5 log (default: accuracy-<bench>.h5).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Also write the fitted model (JSON) here.
+    #[arg(long)]
+    pub save_model: Option<PathBuf>,
+}
+
+/// Everything one accuracy measurement produced.
+pub struct AccuracyRun {
+    pub bench: MujocoBenchmark,
+    pub policy_file: String,
+    pub model: Tvlg,
+    pub rollout: TvlgRollout,
+    pub fresh: Batch,
+    pub counts: AccuracyCounts,
+    /// Seconds spent sampling (fit + fresh), fitting, and in the symbolic rollout.
+    pub seconds_sampling: f64,
+    pub seconds_fitting: f64,
+    pub seconds_verifying: f64,
+}
+
+/// The default policy: `N(center of the action range, (0.1·range)²)`, ignoring the state.
+pub fn exploration_policy(obs_dim: usize, ctrl_range: &[(f64, f64)]) -> Policy {
+    let m = ctrl_range.len();
+    Policy {
+        obs_dim,
+        act_dim: m,
+        kind: PolicyKind::Linear {
+            gain: Matrix::zeros(m, obs_dim),
+            bias: Vector::from_iterator(m, ctrl_range.iter().map(|r| 0.5 * (r.0 + r.1))),
+        },
+        action_clip: None,
+        log_std: Some(Vector::from_iterator(
+            m,
+            ctrl_range
+                .iter()
+                .map(|r| (0.1 * (r.1 - r.0)).max(1e-6).ln()),
+        )),
+    }
+}
+
+/// Runs one measurement (the work of `marvel accuracy`, without printing).
+pub fn measure(args: &Args) -> anyhow::Result<AccuracyRun> {
+    let bench = MujocoBenchmark::resolve(&args.bench)?;
+    let (info, model) = load_task_model(bench.task.name, None)?;
+    let (policy, policy_file) = match &args.policy {
+        Some(p) => {
+            let (pol, file, _) = super::load_policy(Some(p), info, &model.ctrl_range())?;
+            (pol, file)
+        }
+        None => (
+            exploration_policy(info.obs_dim, &model.ctrl_range()),
+            "(Gaussian exploration: action-range center, σ = 0.1 of the range)".to_string(),
+        ),
+    };
+    let horizon = args.horizon.unwrap_or(bench.horizon);
+    anyhow::ensure!(horizon >= 1, "--horizon must be at least 1");
+    anyhow::ensure!(args.rollouts >= 1, "--rollouts must be at least 1");
+    anyhow::ensure!(
+        args.coverage.is_finite() && args.coverage >= 0.0,
+        "--coverage must be a finite number >= 0, got {}",
+        args.coverage
+    );
+    let threads = args.threads.unwrap_or_else(super::default_threads);
+    anyhow::ensure!(threads >= 1, "--threads must be at least 1");
+    let s0 = bench.s0_box(&mut MujocoEnv::new(info, model.clone())?)?;
+    let mut seconds_sampling = 0.0;
+    let mut seconds_fitting = 0.0;
+    let tvlg = match &args.model {
+        Some(path) => {
+            let m = Tvlg::load(path)?;
+            anyhow::ensure!(
+                m.state_dim == info.verif_dim && m.action_dim == info.act_dim,
+                "model {} has state_dim {} and action_dim {}, task {} has {} and {}",
+                path.display(),
+                m.state_dim,
+                m.action_dim,
+                info.name,
+                info.verif_dim,
+                info.act_dim
+            );
+            m
+        }
+        None => {
+            anyhow::ensure!(args.fit_rollouts >= 1, "--fit-rollouts must be at least 1");
+            let start = Instant::now();
+            let bar = super::progress(args.fit_rollouts as u64, "fit rollouts");
+            let batch = sample(
+                || MujocoEnv::new(info, model.clone()),
+                &policy,
+                RolloutConfig {
+                    n: args.fit_rollouts,
+                    horizon,
+                    seed: args.seed,
+                    threads,
+                },
+                &|| bar.inc(1),
+            )?;
+            bar.finish_and_clear();
+            seconds_sampling += start.elapsed().as_secs_f64();
+            let start = Instant::now();
+            let data = Trajectories::from_batch(&batch);
+            let mut m = Tvlg::fit(
+                &data,
+                &FitOptions {
+                    seed: args.seed,
+                    ..FitOptions::default()
+                },
+            )
+            .with_context(|| format!("fitting a TVLG model of {}", info.name))?;
+            m.controller = Some(FittedController::fit(
+                &data,
+                m.horizon(),
+                m.fit.regularization,
+            ));
+            seconds_fitting = start.elapsed().as_secs_f64();
+            if let Some(p) = &args.save_model {
+                m.save(p)?;
+            }
+            m
+        }
+    };
+    let start = Instant::now();
+    let linear;
+    let controller = match args.controller {
+        ControllerChoice::Fitted => Controller::Fitted(tvlg.controller.as_ref().ok_or_else(|| {
+            anyhow::anyhow!("the model has no fitted controller; use --controller policy with a linear policy, or fit a model here (omit --model)")
+        })?),
+        ControllerChoice::Policy => {
+            linear = LinearGaussianPolicy::from_policy(&policy).map_err(|e| anyhow::anyhow!("{policy_file}: {e}"))?;
+            anyhow::ensure!(
+                linear.gain.ncols() == info.verif_dim,
+                "{policy_file}: --controller policy needs a policy over the {}-dimensional verification state, it takes {} inputs",
+                info.verif_dim,
+                linear.gain.ncols()
+            );
+            Controller::Policy(&linear)
+        }
+    };
+    let rollout = symbolic_rollout(&tvlg, controller, &s0, args.coverage, horizon);
+    let seconds_verifying = start.elapsed().as_secs_f64();
+    let start = Instant::now();
+    let bar = super::progress(args.rollouts as u64, "fresh rollouts");
+    let fresh = sample(
+        || MujocoEnv::new(info, model.clone()),
+        &policy,
+        RolloutConfig {
+            n: args.rollouts,
+            horizon,
+            seed: args.seed.wrapping_add(1),
+            threads,
+        },
+        &|| bar.inc(1),
+    )?;
+    bar.finish_and_clear();
+    seconds_sampling += start.elapsed().as_secs_f64();
+    let counts = count_outside(&fresh, &rollout.boxes);
+    Ok(AccuracyRun {
+        bench,
+        policy_file,
+        model: tvlg,
+        rollout,
+        fresh,
+        counts,
+        seconds_sampling,
+        seconds_fitting,
+        seconds_verifying,
+    })
+}
+
+/// `k / n` as a percentage with its 95 % Clopper–Pearson interval.
+pub fn percent_with_ci(k: u64, n: u64) -> String {
+    let (lo, hi) = clopper_pearson(k, n, 0.95);
+    let rate = if n == 0 { 0.0 } else { k as f64 / n as f64 };
+    format!(
+        "{:.3} % [{:.3}, {:.3}] ({k}/{n})",
+        100.0 * rate,
+        100.0 * lo,
+        100.0 * hi
+    )
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let out_path = args.out.clone().unwrap_or_else(|| {
+        PathBuf::from(format!(
+            "accuracy-{}.h5",
+            args.bench.replace(['/', '.'], "_")
+        ))
+    });
+    // Reserve the output first: an unwritable path fails before any sampling.
+    let out = AtomicOutput::new(&out_path)?;
+    let r = measure(&args)?;
+    let info = r.bench.task;
+    let c = &r.counts;
+    println!(
+        "{}: model from {} (horizon {}), symbolic rollout of {} steps at coverage n = {}; {} fresh rollouts",
+        r.bench.name,
+        args.model.as_ref().map_or_else(|| format!("{} fit rollouts", args.fit_rollouts), |p| p.display().to_string()),
+        r.model.horizon(),
+        r.rollout.boxes.len() - 1,
+        args.coverage,
+        r.fresh.n
+    );
+    if matches!(r.bench.s0, InitialSet::Reset) {
+        println!(
+            "S0: the hull of {} seeded resets (an estimate)",
+            crate::benchmark::mujoco::RESET_SAMPLES
+        );
+    }
+    println!(
+        "inaccuracy (states with a coordinate outside its box): {}",
+        percent_with_ci(c.states_outside, c.states)
+    );
+    let (k, n) = c.coordinate_rate();
+    println!(
+        "inaccuracy per coordinate-sample:                      {}",
+        percent_with_ci(k, n)
+    );
+    println!("per dimension:");
+    for (j, name) in info.verif_coords.iter().enumerate() {
+        println!(
+            "  {:>2} {:<28} {}",
+            j,
+            name,
+            percent_with_ci(c.per_dim_outside[j], c.states)
+        );
+    }
+    let bad: Vec<usize> = (1..c.per_step_total.len())
+        .filter(|&t| c.per_step_outside[t] > 0)
+        .collect();
+    println!(
+        "per step: {} of {} steps have inaccurate states{}",
+        bad.len(),
+        c.per_step_total.len() - 1,
+        if bad.is_empty() { "" } else { ":" }
+    );
+    for &t in bad.iter().take(20) {
+        println!(
+            "  step {:>4}: {}",
+            t,
+            percent_with_ci(c.per_step_outside[t], c.per_step_total[t])
+        );
+    }
+    if bad.len() > 20 {
+        println!(
+            "  … {} more (all steps are in the HDF5 log)",
+            bad.len() - 20
+        );
+    }
+    println!(
+        "time: sampling {:.2} s, fitting {:.2} s, symbolic rollout {:.4} s",
+        r.seconds_sampling, r.seconds_fitting, r.seconds_verifying
+    );
+    println!("bounds hold {}", r.rollout.semantics());
+    let meta = AccuracyMeta {
+        benchmark: r.bench.name.clone(),
+        policy_file: r.policy_file.clone(),
+        model_file: args.model.as_ref().map_or_else(
+            || "(fitted in this run)".into(),
+            |p| p.display().to_string(),
+        ),
+        state_coords: info.verif_coords.iter().map(|s| s.to_string()).collect(),
+        fit_rollouts: if args.model.is_some() {
+            0
+        } else {
+            args.fit_rollouts
+        },
+    };
+    write_log(out, &r.fresh, &r.rollout, c, &meta)?;
+    println!("wrote {}", out_path.display());
+    Ok(())
+}
