@@ -6,6 +6,7 @@ pub mod cli;
 pub mod dynamics;
 pub mod env;
 pub mod io;
+pub mod kl_step;
 pub mod linalg;
 pub mod policy;
 pub mod rollout;

@@ -36,6 +36,9 @@ pub struct Args {
 pub enum What {
     /// Rollout throughput against a plain mj_step loop (release build recommended).
     Rollout(RolloutArgs),
+    /// One Marvel iteration on Hopper: TVLG fit (GMM prior) vs baselines, symbolic rollout with
+    /// gradient, Eq. 7 step, and each phase's share (release build).
+    Tvlg(super::bench_tvlg::TvlgArgs),
 }
 
 #[derive(Debug, clap::Args)]
@@ -61,6 +64,7 @@ pub struct RolloutArgs {
 pub fn run(args: Args) -> anyhow::Result<()> {
     match args.what {
         What::Rollout(a) => bench_rollout(a),
+        What::Tvlg(a) => super::bench_tvlg::bench_tvlg(a),
     }
 }
 

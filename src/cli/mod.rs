@@ -3,6 +3,7 @@
 
 pub mod accuracy;
 pub mod bench;
+pub mod bench_tvlg;
 pub mod experiment;
 pub mod render;
 pub mod rollout;

@@ -1,0 +1,177 @@
+//! The KL-constrained verification step of Eq. 7 (paper Sec. 4.2.4):
+//! `θ = θ_old − sqrt(2δ / gᵀH⁻¹g) · H⁻¹g`, with `g` the gradient of the TVLG abstract safety
+//! loss and `H` the Fisher information of the linear-Gaussian policy `N(K s + k, diag σ²)`
+//! estimated from the sampled states (`reference/algorithms.md` §4, analytic Fisher).
+//!
+//! With `θ = (K, k, log σ)` the Fisher is block diagonal: for action `j` the mean parameters
+//! `(K_j·, k_j)` have `F_j = E[φφᵀ]/σ_j²` with `φ = [s; 1]`, `log σ_j` has `F = 2`, and the cross
+//! terms vanish. Each block is solved exactly by Cholesky, with mjrl's damping `1e-4·I`. The step
+//! makes the quadratic model of the mean KL equal `δ`: `½ Δθᵀ F Δθ = δ`.
+
+use crate::dynamics::gmm::cholesky_with_jitter;
+use crate::linalg::{Matrix, Vector};
+use crate::verify::tvlg::{LinearGaussianPolicy, PolicyGradient};
+
+/// mjrl's Fisher damping.
+pub const FISHER_DAMPING: f64 = 1e-4;
+
+/// The result of one KL-constrained step.
+#[derive(Debug, Clone)]
+pub struct KlStep {
+    pub policy: LinearGaussianPolicy,
+    /// `gᵀ F⁻¹ g`.
+    pub g_finv_g: f64,
+    /// `½ Δθᵀ F Δθ` (equals δ unless the gradient is zero).
+    pub predicted_kl: f64,
+}
+
+/// `E[φφᵀ]` over the rows of `states` (N × n), `φ = [s; 1]`.
+fn feature_moment(states: &Matrix) -> Matrix {
+    let (rows, n) = states.shape();
+    let mut phi = Matrix::from_element(rows, n + 1, 1.0);
+    phi.columns_mut(0, n).copy_from(states);
+    phi.tr_mul(&phi) / rows.max(1) as f64
+}
+
+/// The mean `KL(π_old(·|s) ‖ π_new(·|s))` over the rows of `states`.
+pub fn mean_kl(old: &LinearGaussianPolicy, new: &LinearGaussianPolicy, states: &Matrix) -> f64 {
+    let rows = states.nrows();
+    let m = old.bias.len();
+    let mut total = 0.0;
+    for r in 0..rows {
+        let s = states.row(r).transpose();
+        let mo = &old.gain * &s + &old.bias;
+        let mn = &new.gain * &s + &new.bias;
+        for j in 0..m {
+            let (so, sn) = (old.log_std[j].exp(), new.log_std[j].exp());
+            total += ((mo[j] - mn[j]).powi(2) + so * so - sn * sn) / (2.0 * sn * sn)
+                + new.log_std[j]
+                - old.log_std[j];
+        }
+    }
+    total / rows.max(1) as f64
+}
+
+/// Eq. 7 from `policy` along the loss gradient `grad`, with KL threshold `delta`, Fisher from
+/// `states` (N × n, the states the old policy visited). A zero gradient returns the policy
+/// unchanged.
+pub fn kl_constrained_step(
+    policy: &LinearGaussianPolicy,
+    grad: &PolicyGradient,
+    states: &Matrix,
+    delta: f64,
+) -> KlStep {
+    let (m, n) = policy.gain.shape();
+    let moment = feature_moment(states);
+    // F⁻¹g per block.
+    let mut dir_gain = Matrix::zeros(m, n);
+    let mut dir_bias = Vector::zeros(m);
+    let mut dir_log_std = Vector::zeros(m);
+    let mut quad = 0.0;
+    for j in 0..m {
+        let var = (2.0 * policy.log_std[j]).exp();
+        let mut f = &moment / var;
+        for i in 0..=n {
+            f[(i, i)] += FISHER_DAMPING;
+        }
+        let chol = nalgebra::Cholesky::pack_dirty(cholesky_with_jitter(&f));
+        let mut g = Vector::zeros(n + 1);
+        for i in 0..n {
+            g[i] = grad.gain[(j, i)];
+        }
+        g[n] = grad.bias[j];
+        let x = chol.solve(&g);
+        quad += g.dot(&x);
+        for i in 0..n {
+            dir_gain[(j, i)] = x[i];
+        }
+        dir_bias[j] = x[n];
+        let fs = 2.0 + FISHER_DAMPING;
+        dir_log_std[j] = grad.log_std[j] / fs;
+        quad += grad.log_std[j] * dir_log_std[j];
+    }
+    if quad <= 0.0 || !quad.is_finite() {
+        return KlStep {
+            policy: policy.clone(),
+            g_finv_g: quad,
+            predicted_kl: 0.0,
+        };
+    }
+    let alpha = (2.0 * delta / quad).sqrt();
+    let new = LinearGaussianPolicy {
+        gain: &policy.gain - dir_gain * alpha,
+        bias: &policy.bias - dir_bias * alpha,
+        log_std: &policy.log_std - dir_log_std * alpha,
+    };
+    KlStep {
+        policy: new,
+        g_finv_g: quad,
+        predicted_kl: 0.5 * alpha * alpha * quad,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::absint::IntervalBox;
+    use crate::dynamics::tvlg::tests::{simulate, truth};
+    use crate::dynamics::tvlg::{FitOptions, Tvlg};
+    use crate::spec::Property;
+    use crate::verify::tvlg::{
+        rollout_loss_gradient, symbolic_rollout, tvlg_rollout_loss, Controller,
+    };
+
+    #[test]
+    fn eq7_step_respects_the_kl_bound_and_lowers_the_loss() {
+        let (n, m, horizon) = (3, 2, 10);
+        let tr = truth(n, m, horizon, 41);
+        let model = Tvlg {
+            state_dim: n,
+            action_dim: m,
+            steps: tr.steps.clone(),
+            fit: FitOptions::default(),
+            controller: None,
+        };
+        let policy = LinearGaussianPolicy {
+            gain: tr.gain.clone(),
+            bias: tr.bias.clone(),
+            log_std: Vector::from_vec(vec![-1.0, -1.5]),
+        };
+        let s0 = IntervalBox {
+            lower: Vector::from_element(n, -0.3),
+            upper: Vector::from_element(n, 0.3),
+        };
+        let safe = Property::from_box(&[-0.35, -0.3, -0.25], &[0.3, 0.35, 0.25]);
+        let (_, loss, grad) =
+            rollout_loss_gradient(&model, &policy, &s0, 2.0, horizon, &safe, None);
+        assert!(loss.total > 0.0);
+        let (states, _) = simulate(&tr, 200, 0.3, 42);
+        let sm = Matrix::from_fn(200 * horizon, n, |r, j| {
+            let (i, t) = (r / horizon, r % horizon);
+            states[(i * (horizon + 1) + t) * n + j]
+        });
+        for delta in [1e-4, 1e-3, 1e-2] {
+            let step = kl_constrained_step(&policy, &grad, &sm, delta);
+            assert!((step.predicted_kl - delta).abs() < 1e-9 * delta.max(1.0));
+            let kl = mean_kl(&policy, &step.policy, &sm);
+            // The quadratic model is tight for small steps; allow 10 % for the third-order term.
+            assert!(kl <= 1.1 * delta, "δ = {delta}: KL after the step {kl}");
+            assert!(
+                kl >= 0.8 * delta,
+                "δ = {delta}: the step should use its budget, KL {kl}"
+            );
+            let after = tvlg_rollout_loss(
+                &symbolic_rollout(&model, Controller::Policy(&step.policy), &s0, 2.0, horizon),
+                horizon,
+                &safe,
+                None,
+            );
+            assert!(
+                after.total < loss.total,
+                "δ = {delta}: loss {} → {}",
+                loss.total,
+                after.total
+            );
+        }
+    }
+}
