@@ -134,12 +134,12 @@ pub fn bench_tvlg(a: TvlgArgs) -> anyhow::Result<()> {
     let ctrl = model.ctrl_range();
     let policy_obs = super::accuracy::exploration_policy(info.obs_dim, &ctrl);
     // Sampling: every rollout runs all steps (termination ignored), in parallel.
-    let sample_all = || -> anyhow::Result<(Vec<f64>, Vec<f64>)> {
+    let sample_all = |seed: u64| -> anyhow::Result<(Vec<f64>, Vec<f64>)> {
         let per: Vec<anyhow::Result<(Vec<f64>, Vec<f64>)>> = (0..a.rollouts)
             .into_par_iter()
             .map(|i| {
                 let mut env = MujocoEnv::new(info, model.clone())?;
-                let mut rng = rollout_rng(a.seed, i);
+                let mut rng = rollout_rng(seed, i);
                 env.reset(&mut rng)?;
                 let mut states = vec![0.0; (horizon + 1) * n];
                 let mut actions = vec![0.0; horizon * m];
@@ -164,7 +164,7 @@ pub fn bench_tvlg(a: TvlgArgs) -> anyhow::Result<()> {
         }
         Ok((s, u))
     };
-    let (t_sample, data) = best_of(a.rounds, sample_all);
+    let (t_sample, data) = best_of(a.rounds, || sample_all(a.seed));
     let (states, actions) = data?;
     let traj = Trajectories::new(a.rollouts, horizon, n, m, &states, &actions)?;
     let options = FitOptions {
@@ -173,6 +173,14 @@ pub fn bench_tvlg(a: TvlgArgs) -> anyhow::Result<()> {
     };
     let (t_fit, fit) = best_of(a.rounds, || Tvlg::fit(&traj, &options));
     let tvlg = fit?;
+    // The Marvel loop refits every iteration; GPS warm-starts the EM from the previous fit.
+    let (next_states, next_actions) = sample_all(a.seed.wrapping_add(1))?;
+    let next = Trajectories::new(a.rollouts, horizon, n, m, &next_states, &next_actions)?;
+    let (_, first_gmm) = Tvlg::fit_warm(&traj, &options, None)?;
+    let (t_warm, warm_fit) = best_of(a.rounds, || {
+        Tvlg::fit_warm(&next, &options, first_gmm.as_ref())
+    });
+    let warm_iters = warm_fit?.1.map_or(0, |g| g.iterations);
     let (t_plain, plain) = best_of(a.rounds, || {
         Tvlg::fit(
             &traj,
@@ -245,6 +253,7 @@ pub fn bench_tvlg(a: TvlgArgs) -> anyhow::Result<()> {
         "    of which GMM EM   {t_em:>9.3} s   ({em_iters} iterations, {:.1} ms each)",
         1e3 * t_em_iter
     );
+    println!("  refit warm-started from the previous iteration's GMM {t_warm:>7.3} s   ({warm_iters} EM iterations; the steady state of the Marvel loop)");
     println!(
         "  baseline: fit without prior {t_plain:>9.3} s   (the prior costs {:.1}× the plain fit)",
         t_fit / t_plain.max(1e-12)
@@ -256,7 +265,7 @@ pub fn bench_tvlg(a: TvlgArgs) -> anyhow::Result<()> {
         t_naive_iter * em_iters as f64
     );
     println!(
-        "  symbolic rollout + gradient {t_verify:>9.4} s   (loss {:.4}, {} steps)",
+        "  symbolic rollout + gradient {t_verify:>9.4} s   (loss {:.3e}, {} steps)",
         loss.total, horizon
     );
     println!("  Eq. 7 KL step       {t_update:>9.4} s");

@@ -166,6 +166,18 @@ impl Gmm {
         seed: u64,
         warm: Option<&Gmm>,
     ) -> Gmm {
+        Gmm::fit_with_posterior(points, k, max_iterations, seed, warm).0
+    }
+
+    /// [`Gmm::fit`], also returning every point's posterior responsibilities (P × K) under the
+    /// returned parameters (what [`PreparedGmm::niw_prior`] would compute for those points).
+    pub fn fit_with_posterior(
+        points: &Matrix,
+        k: usize,
+        max_iterations: usize,
+        seed: u64,
+        warm: Option<&Gmm>,
+    ) -> (Gmm, Matrix) {
         let (p, d) = points.shape();
         let k = k.max(1);
         let mut gmm = match warm {
@@ -179,19 +191,14 @@ impl Gmm {
         let mut log_obs = Matrix::zeros(p, k);
         let mut prev_ll = f64::NEG_INFINITY;
         gmm.iterations = 0;
+        let features = QuadraticFeatures::new(points);
+        let mut row_lse = vec![0.0; p];
+        // Whether `log_obs` / `row_lse` belong to the current parameters.
+        let mut current = false;
         for _ in 0..max_iterations {
             gmm.iterations += 1;
-            gmm.e_step(points, &mut log_obs);
-            let mut row = vec![0.0; k];
-            let mut ll = 0.0;
-            let mut row_lse = vec![0.0; p];
-            for (i, lse) in row_lse.iter_mut().enumerate() {
-                for (kk, r) in row.iter_mut().enumerate() {
-                    *r = log_obs[(i, kk)];
-                }
-                *lse = log_sum_exp(&row);
-                ll += *lse;
-            }
+            let ll = gmm.e_step_ll(&features, &mut log_obs, &mut row_lse);
+            current = true;
             gmm.log_likelihood = ll;
             if ll < prev_ll || (ll - prev_ll).abs() < EM_TOLERANCE * prev_ll.abs() {
                 break;
@@ -199,8 +206,8 @@ impl Gmm {
             prev_ll = ll;
             // Posterior log-responsibilities, then per-cluster weights normalised over points.
             let mut log_w = log_obs.clone();
-            for i in 0..p {
-                for kk in 0..k {
+            for kk in 0..k {
+                for i in 0..p {
                     log_w[(i, kk)] -= row_lse[i];
                 }
             }
@@ -210,27 +217,70 @@ impl Gmm {
             let total = log_sum_exp(&col_lse);
             gmm.mass = col_lse.iter().map(|c| (c - total).exp()).collect();
             let reboot = REBOOT_MASS / k as f64;
-            let weights: Vec<Vec<f64>> = (0..k)
-                .map(|kk| {
-                    if gmm.mass[kk] < reboot {
-                        vec![1.0 / p as f64; p]
-                    } else {
-                        (0..p)
-                            .map(|i| (log_w[(i, kk)] - col_lse[kk]).exp())
-                            .collect()
-                    }
-                })
-                .collect();
-            let fitted: Vec<(Vector, Matrix)> = weights
-                .par_iter()
-                .map(|w| weighted_moments(points, w, MSTEP_COV_REG, 1.0))
-                .collect();
-            for (kk, (mu, sigma)) in fitted.into_iter().enumerate() {
-                gmm.means[kk] = mu;
-                gmm.covariances[kk] = sigma;
+            // Weights transposed (K × P), so the M-step sums are two matrix products.
+            let weights = Matrix::from_fn(k, p, |kk, i| {
+                if gmm.mass[kk] < reboot {
+                    1.0 / p as f64
+                } else {
+                    (log_w[(i, kk)] - col_lse[kk]).exp()
+                }
+            });
+            gmm.m_step_features(&features, &weights);
+            current = false;
+        }
+        if !current {
+            gmm.log_likelihood = gmm.e_step_ll(&features, &mut log_obs, &mut row_lse);
+        }
+        for kk in 0..k {
+            for i in 0..p {
+                log_obs[(i, kk)] = (log_obs[(i, kk)] - row_lse[i]).exp();
             }
         }
-        gmm
+        (gmm, log_obs)
+    }
+
+    /// The E-step on features plus the per-point log-sum-exp; returns the log-likelihood.
+    fn e_step_ll(&self, f: &QuadraticFeatures, log_obs: &mut Matrix, row_lse: &mut [f64]) -> f64 {
+        self.e_step_features(f, log_obs);
+        let k = self.mass.len();
+        let mut row = vec![0.0; k];
+        let mut ll = 0.0;
+        for (i, lse) in row_lse.iter_mut().enumerate() {
+            for (kk, r) in row.iter_mut().enumerate() {
+                *r = log_obs[(i, kk)];
+            }
+            *lse = log_sum_exp(&row);
+            ll += *lse;
+        }
+        ll
+    }
+
+    /// The M-step from per-cluster weights (K × P, each row sums to 1): with the shifted points
+    /// `ỹ`, `m_k = Σ_i w_ki ỹ_i` and `E_k[ỹỹᵀ] = Σ_i w_ki q(ỹ_i)` are the products `W Ỹ` and
+    /// `W Q`; then `μ_k = m_k + shift` and `Σ_k = E_k[ỹỹᵀ] − m_k m_kᵀ + 1e-6·I`. (The shift
+    /// keeps that difference well conditioned; its error is far below the regulariser.)
+    fn m_step_features(&mut self, f: &QuadraticFeatures, weights: &Matrix) {
+        let d = f.shifted.ncols();
+        let first = weights * &f.shifted;
+        let second = weights * &f.quad;
+        for kk in 0..self.mass.len() {
+            let m = first.row(kk).transpose();
+            let mut sigma = Matrix::zeros(d, d);
+            let mut idx = 0;
+            for i in 0..d {
+                for j in i..d {
+                    let v = second[(kk, idx)] - m[i] * m[j];
+                    sigma[(i, j)] = v;
+                    sigma[(j, i)] = v;
+                    idx += 1;
+                }
+            }
+            for i in 0..d {
+                sigma[(i, i)] += MSTEP_COV_REG;
+            }
+            self.means[kk] = &m + &f.shift;
+            self.covariances[kk] = sigma;
+        }
     }
 
     /// The random hard initial assignment (see the module docs).
@@ -299,30 +349,108 @@ impl Gmm {
         }
     }
 
-    /// `log π_k + log N(y_i | μ_k, Σ_k)` into `log_obs` (P × K), clusters in parallel.
+    /// `log π_k + log N(y_i | μ_k, Σ_k)` into `log_obs` (P × K), by whitening each cluster (the
+    /// reference the fast E-step is tested against).
+    #[cfg(test)]
     fn e_step(&self, points: &Matrix, log_obs: &mut Matrix) {
-        let p = points.nrows();
-        let columns: Vec<Vec<f64>> = (0..self.mass.len())
+        self.prepare().e_step(points, log_obs);
+    }
+
+    /// The per-cluster factorisations, for repeated queries (one per TVLG step).
+    pub fn prepare(&self) -> PreparedGmm<'_> {
+        PreparedGmm {
+            gmm: self,
+            whiteners: self
+                .means
+                .iter()
+                .zip(&self.covariances)
+                .map(|(m, c)| Whitener::new(m, c))
+                .collect(),
+        }
+    }
+
+    /// The E-step of [`Gmm::fit`] on precomputed quadratic features: for every cluster,
+    /// `(y − μ)ᵀ Λ (y − μ) = q(y)·w(Λ) − 2 yᵀ Λ μ + μᵀ Λ μ` with `q(y)` the products `y_i y_j`
+    /// (i ≤ j), so all P × K Mahalanobis distances are one `P × D(D+1)/2` by
+    /// `D(D+1)/2 × K` product plus one `P × D` by `D × K` product. The points are shifted by
+    /// their mean first, which keeps the cancellation in that sum small.
+    fn e_step_features(&self, f: &QuadraticFeatures, log_obs: &mut Matrix) {
+        let d = f.shifted.ncols();
+        let k = self.mass.len();
+        let s = f.quad.ncols();
+        // Per cluster: w(Λ), b = Λ(μ − shift), c = (μ − shift)ᵀ b, base = log π + log-normaliser.
+        let per: Vec<(Vector, Vector, f64, f64)> = (0..k)
             .into_par_iter()
             .map(|kk| {
-                let wh = Whitener::new(&self.means[kk], &self.covariances[kk]);
-                let mut out = vec![0.0; p];
-                wh.log_density(points, &mut out);
-                let lm = self.mass[kk].ln();
-                out.iter_mut().for_each(|o| *o += lm);
-                out
+                let l = cholesky_with_jitter(&self.covariances[kk]);
+                let log_det: f64 = 2.0 * (0..d).map(|i| l[(i, i)].ln()).sum::<f64>();
+                let l_inv = l
+                    .solve_lower_triangular(&Matrix::identity(d, d))
+                    .unwrap_or_else(|| Matrix::identity(d, d));
+                let lambda = l_inv.tr_mul(&l_inv);
+                let mu = &self.means[kk] - &f.shift;
+                let b = &lambda * &mu;
+                let c = mu.dot(&b);
+                let mut w = Vector::zeros(s);
+                let mut idx = 0;
+                for i in 0..d {
+                    for j in i..d {
+                        w[idx] = if i == j {
+                            lambda[(i, i)]
+                        } else {
+                            2.0 * lambda[(i, j)]
+                        };
+                        idx += 1;
+                    }
+                }
+                let log_norm = -0.5 * (d as f64 * (2.0 * std::f64::consts::PI).ln() + log_det);
+                (w, b, c, self.mass[kk].ln() + log_norm)
             })
             .collect();
-        for (kk, col) in columns.iter().enumerate() {
-            log_obs.column_mut(kk).copy_from_slice(col);
+        let w = Matrix::from_fn(s, k, |r, c| per[c].0[r]);
+        let b = Matrix::from_fn(d, k, |r, c| per[c].1[r]);
+        let quad = &f.quad * w;
+        let lin = &f.shifted * b;
+        let p = f.quad.nrows();
+        for (kk, (_, _, c, base)) in per.iter().enumerate() {
+            for i in 0..p {
+                let maha = (quad[(i, kk)] - 2.0 * lin[(i, kk)] + c).max(0.0);
+                log_obs[(i, kk)] = base - 0.5 * maha;
+            }
+        }
+    }
+
+    /// GPS's NIW prior for the query points (see [`PreparedGmm::niw_prior`]).
+    pub fn niw_prior(&self, query: &Matrix, strength: f64) -> NiwPrior {
+        self.prepare().niw_prior(query, strength)
+    }
+}
+
+/// A [`Gmm`] with its clusters factorised once.
+pub struct PreparedGmm<'a> {
+    gmm: &'a Gmm,
+    whiteners: Vec<Whitener>,
+}
+
+impl PreparedGmm<'_> {
+    /// `log π_k + log N(y_i | μ_k, Σ_k)` into `log_obs` (P × K).
+    fn e_step(&self, points: &Matrix, log_obs: &mut Matrix) {
+        let p = points.nrows();
+        let mut out = vec![0.0; p];
+        for (kk, wh) in self.whiteners.iter().enumerate() {
+            wh.log_density(points, &mut out);
+            let lm = self.gmm.mass[kk].ln();
+            for (i, o) in out.iter().enumerate() {
+                log_obs[(i, kk)] = o + lm;
+            }
         }
     }
 
     /// The mean posterior responsibility of each cluster over the query points.
     pub fn cluster_weights(&self, query: &Matrix) -> Vec<f64> {
-        let (q, k) = (query.nrows(), self.mass.len());
+        let (q, k) = (query.nrows(), self.gmm.mass.len());
         if q == 0 {
-            return self.mass.clone();
+            return self.gmm.mass.clone();
         }
         let mut log_obs = Matrix::zeros(q, k);
         self.e_step(query, &mut log_obs);
@@ -346,7 +474,15 @@ impl Gmm {
     /// Gaussian of the query points. `μ₀ = Σ w_k μ_k`, `Φ = Σ w_k (Σ_k + (μ_k − μ₀)(μ_k − μ₀)ᵀ)`,
     /// `m = 1`, `n₀ = (P − 2 − D)/P`, both times `strength`, and `Φ ← m·Φ`.
     pub fn niw_prior(&self, query: &Matrix, strength: f64) -> NiwPrior {
-        let w = self.cluster_weights(query);
+        self.gmm
+            .niw_prior_from_weights(&self.cluster_weights(query), strength)
+    }
+}
+
+impl Gmm {
+    /// The NIW prior for given cluster weights `w_k` (the mean responsibilities of the query
+    /// points), as in [`PreparedGmm::niw_prior`].
+    pub fn niw_prior_from_weights(&self, w: &[f64], strength: f64) -> NiwPrior {
         let d = self.means[0].len();
         let mut mu0 = Vector::zeros(d);
         for (wk, mk) in w.iter().zip(&self.means) {
@@ -366,6 +502,39 @@ impl Gmm {
             phi: phi * m,
             m,
             n0,
+        }
+    }
+}
+
+/// The points shifted by their mean and their quadratic features `y_i y_j` (i ≤ j), computed
+/// once per fit.
+struct QuadraticFeatures {
+    shift: Vector,
+    shifted: Matrix,
+    quad: Matrix,
+}
+
+impl QuadraticFeatures {
+    fn new(points: &Matrix) -> QuadraticFeatures {
+        let (p, d) = points.shape();
+        let shift = Vector::from_fn(d, |j, _| points.column(j).mean());
+        let shifted = center_rows(points, &shift);
+        let mut quad = Matrix::zeros(p, d * (d + 1) / 2);
+        let mut idx = 0;
+        for i in 0..d {
+            for j in i..d {
+                let (ci, cj) = (shifted.column(i), shifted.column(j));
+                let mut out = quad.column_mut(idx);
+                for r in 0..p {
+                    out[r] = ci[r] * cj[r];
+                }
+                idx += 1;
+            }
+        }
+        QuadraticFeatures {
+            shift,
+            shifted,
+            quad,
         }
     }
 }
@@ -461,6 +630,42 @@ mod tests {
                 g.log_likelihood
             );
             last = g.log_likelihood;
+        }
+    }
+
+    #[test]
+    fn feature_e_step_equals_the_whitening_e_step() {
+        let mut rng = ChaCha8Rng::seed_from_u64(8);
+        // Off-origin data with very different scales per dimension (like a robot's state).
+        let pts = Matrix::from_fn(300, 4, |_, j| {
+            let z: f64 = StandardNormal.sample(&mut rng);
+            [1.25, -3.0, 10.0, 0.0][j] + [1e-3, 0.1, 5.0, 1.0][j] * z
+        });
+        let g = Gmm::fit(&pts, 3, 5, 2, None);
+        let mut a = Matrix::zeros(300, 3);
+        let mut b = Matrix::zeros(300, 3);
+        g.e_step(&pts, &mut a);
+        g.e_step_features(&QuadraticFeatures::new(&pts), &mut b);
+        for (x, y) in a.iter().zip(b.iter()) {
+            assert!((x - y).abs() <= 1e-7 * (1.0 + x.abs()), "{x} vs {y}");
+        }
+    }
+
+    #[test]
+    fn returned_posterior_is_the_posterior_under_the_returned_parameters() {
+        let pts = two_blobs(300, 9);
+        for iters in [0, 3, 100] {
+            let (g, post) = Gmm::fit_with_posterior(&pts, 3, iters, 4, None);
+            let rows: Vec<usize> = (0..300).step_by(7).collect();
+            let query = Matrix::from_fn(rows.len(), 2, |r, c| pts[(rows[r], c)]);
+            let want = g.prepare().cluster_weights(&query);
+            for (kk, w) in want.iter().enumerate() {
+                let got = rows.iter().map(|&r| post[(r, kk)]).sum::<f64>() / rows.len() as f64;
+                assert!(
+                    (got - w).abs() < 1e-9,
+                    "{iters} iterations, cluster {kk}: {got} vs {w}"
+                );
+            }
         }
     }
 

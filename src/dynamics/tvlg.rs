@@ -303,26 +303,47 @@ pub fn gauss_fit_joint_prior(
 impl Tvlg {
     /// Fits the model to `data` (see the module docs).
     pub fn fit(data: &Trajectories<'_>, options: &FitOptions) -> Result<Tvlg, TvlgError> {
+        Tvlg::fit_warm(data, options, None).map(|(m, _)| m)
+    }
+
+    /// [`Tvlg::fit`] with the GMM's EM started from `warm` (the previous iteration's prior, as
+    /// GPS does when the cluster count is unchanged); returns the model and the fitted GMM.
+    pub fn fit_warm(
+        data: &Trajectories<'_>,
+        options: &FitOptions,
+        warm: Option<&Gmm>,
+    ) -> Result<(Tvlg, Option<Gmm>), TvlgError> {
         let (n, m) = (data.state_dim, data.action_dim);
         let need = options.min_step_samples.max(1);
         let have = data.at_step(0).len();
         if have < need {
             return Err(TvlgError::NoData { needed: need, have });
         }
+        // The GMM, and each pooled triple's posterior responsibilities under it: the prior of
+        // step t is built from the mean responsibility of that step's triples, so for the
+        // rollouts the GMM saw no second E-step is needed.
+        let mut first = 0;
         let gmm = match &options.prior {
             Some(p) => {
-                let first = p.max_samples.map_or(0, |ms| data.n.saturating_sub(ms));
+                first = p.max_samples.map_or(0, |ms| data.n.saturating_sub(ms));
                 let pooled = data.pooled_triples(first);
                 let k = (pooled.nrows() / p.min_samples_per_cluster.max(1))
                     .min(p.max_clusters)
                     .max(2);
-                Some((
-                    Gmm::fit(&pooled, k, p.max_iterations, options.seed, None),
-                    p.strength,
-                ))
+                let (g, post) =
+                    Gmm::fit_with_posterior(&pooled, k, p.max_iterations, options.seed, warm);
+                Some((g, post, p.strength))
             }
             None => None,
         };
+        // Row of rollout i's triple at step 0 in the pooled matrix.
+        let mut offsets = vec![0usize; data.n];
+        let mut acc = 0;
+        for i in first..data.n {
+            offsets[i] = acc;
+            acc += data.lengths[i];
+        }
+        let prepared = gmm.as_ref().map(|(g, _, _)| g.prepare());
         let mut steps = Vec::new();
         for t in 0..data.horizon {
             let rollouts = data.at_step(t);
@@ -330,7 +351,22 @@ impl Tvlg {
                 break;
             }
             let y = data.triples(t, &rollouts);
-            let prior = gmm.as_ref().map(|(g, s)| g.niw_prior(&y, *s));
+            let prior = match (&gmm, &prepared) {
+                (Some((g, post, strength)), Some(prep)) => Some(if rollouts[0] >= first {
+                    let k = g.mass.len();
+                    let mut w = vec![0.0; k];
+                    for &i in &rollouts {
+                        for (kk, wk) in w.iter_mut().enumerate() {
+                            *wk += post[(offsets[i] + t, kk)];
+                        }
+                    }
+                    w.iter_mut().for_each(|wk| *wk /= rollouts.len() as f64);
+                    g.niw_prior_from_weights(&w, *strength)
+                } else {
+                    prep.niw_prior(&y, *strength)
+                }),
+                _ => None,
+            };
             let (f, c, sigma) =
                 gauss_fit_joint_prior(&y, n + m, prior.as_ref(), options.regularization);
             if f.iter()
@@ -348,13 +384,17 @@ impl Tvlg {
                 samples: rollouts.len(),
             });
         }
-        Ok(Tvlg {
-            state_dim: n,
-            action_dim: m,
-            steps,
-            fit: *options,
-            controller: None,
-        })
+        drop(prepared);
+        Ok((
+            Tvlg {
+                state_dim: n,
+                action_dim: m,
+                steps,
+                fit: *options,
+                controller: None,
+            },
+            gmm.map(|(g, _, _)| g),
+        ))
     }
 
     /// The model's horizon (number of steps).
