@@ -60,12 +60,13 @@ pub fn count_outside(batch: &Batch, boxes: &[IntervalBox]) -> AccuracyCounts {
         } else {
             batch.lengths[i]
         };
-        for t in 1..=len.min(h) {
+        for (t, b) in boxes.iter().enumerate().take(len.min(h) + 1).skip(1) {
             let s = batch.state(i, t);
-            let b = &boxes[t];
             let mut out = false;
-            for j in 0..n {
-                if !(s[j] >= b.lower[j] && s[j] <= b.upper[j]) {
+            for (j, x) in s.iter().enumerate() {
+                // A NaN state counts as outside.
+                let inside = *x >= b.lower[j] && *x <= b.upper[j];
+                if !inside {
                     c.per_dim_outside[j] += 1;
                     out = true;
                 }

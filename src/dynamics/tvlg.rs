@@ -339,9 +339,9 @@ impl Tvlg {
         // Row of rollout i's triple at step 0 in the pooled matrix.
         let mut offsets = vec![0usize; data.n];
         let mut acc = 0;
-        for i in first..data.n {
-            offsets[i] = acc;
-            acc += data.lengths[i];
+        for (off, len) in offsets.iter_mut().zip(&data.lengths).skip(first) {
+            *off = acc;
+            acc += len;
         }
         let prepared = gmm.as_ref().map(|(g, _, _)| g.prepare());
         let mut steps = Vec::new();
