@@ -21,6 +21,14 @@ enum Command {
     Rollout(cli::rollout::Args),
     /// Render rollouts of a policy to a video, headless (OSMesa).
     Render(cli::render::Args),
+    /// Verify a policy on a known-dynamics benchmark; print the verdict and write a certificate.
+    Verify(cli::verify::Args),
+    /// Recompute a verification certificate from itself and confirm or refute it.
+    CheckCertificate(cli::check_certificate::Args),
+    /// Train a verified policy (Marvel) or the NPG baseline into a run directory.
+    Train(cli::train::Args),
+    /// List the embedded benchmark files.
+    Benchmarks(cli::benchmarks::Args),
     /// Benchmarks (speed ratios measured in the same run).
     Bench(cli::bench::Args),
     /// Accuracy of a learned TVLG model on fresh rollouts of the real environment.
@@ -35,6 +43,10 @@ fn main() -> ExitCode {
         Command::Tasks(a) => cli::tasks::run(a),
         Command::Rollout(a) => cli::rollout::run(a),
         Command::Render(a) => cli::render::run(a),
+        Command::Verify(a) => cli::verify::run(a),
+        Command::CheckCertificate(a) => cli::check_certificate::run(a),
+        Command::Train(a) => cli::train::run(a),
+        Command::Benchmarks(a) => cli::benchmarks::run(a),
         Command::Bench(a) => cli::bench::run(a),
         Command::Accuracy(a) => cli::accuracy::run(a),
         Command::Experiment(a) => cli::experiment::run(a),

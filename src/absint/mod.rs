@@ -20,10 +20,14 @@
 //! [`FormAdjoint`] is center + coefficients). Rounding terms are for soundness only; they carry no
 //! adjoint.
 
+// Index loops over rows and columns read like the formulas they implement.
+#![allow(clippy::needless_range_loop)]
+
 pub mod affine_form;
 pub mod deeppoly;
 pub mod deepz;
 pub mod interval;
+mod kernels;
 pub mod nonlinear;
 pub mod reduce;
 pub mod rounding;

@@ -12,6 +12,7 @@
 
 use super::affine_form::AffineForm;
 use super::interval::IntervalBox;
+use super::kernels;
 use super::nonlinear::{LinearBound, UnaryOp};
 use super::rounding::{down, gamma, inflate, up, ETA, UNIT_ROUNDOFF};
 use super::AbsintError;
@@ -71,6 +72,39 @@ pub struct ElementwiseSaved {
     pub bounds: Vec<LinearBound>,
     /// Row `i`'s new symbol is column `first_symbol + i`.
     pub first_symbol: usize,
+}
+
+/// Outward bounds `c ± (abs_sum·fac + rounding)` of one row (`fac = 1 + γ_{m+2}` covers the
+/// rounding of the f64 row sum `abs_sum` of m terms).
+#[inline]
+fn row_bounds(c: f64, abs_sum: f64, rounding: f64, fac: f64) -> (f64, f64) {
+    let r = up(up(abs_sum * fac) + rounding);
+    (down(c - r), up(c + r))
+}
+
+/// A zeroed scratch buffer of `n` floats: on the stack for small `n`, else on the heap.
+pub(crate) struct Scratch {
+    stack: [f64; 16],
+    heap: Vec<f64>,
+    n: usize,
+}
+
+impl Scratch {
+    pub(crate) fn new(n: usize) -> Scratch {
+        Scratch {
+            stack: [0.0; 16],
+            heap: if n > 16 { vec![0.0; n] } else { Vec::new() },
+            n,
+        }
+    }
+
+    pub(crate) fn get(&mut self) -> &mut [f64] {
+        if self.n <= 16 {
+            &mut self.stack[..self.n]
+        } else {
+            &mut self.heap
+        }
+    }
 }
 
 #[inline]
@@ -158,11 +192,11 @@ impl Zonotope {
 
     /// Per-row `Σ_j |G_ij|` (round to nearest).
     pub fn abs_row_sums(&self) -> Vector {
-        let (n, m) = self.generators.shape();
+        let n = self.dims();
         let mut s = Vector::zeros(n);
-        for j in 0..m {
+        for col in self.generators.as_slice().chunks_exact(n.max(1)) {
             for i in 0..n {
-                s[i] += self.generators[(i, j)].abs();
+                s[i] += col[i].abs();
             }
         }
         s
@@ -170,17 +204,34 @@ impl Zonotope {
 
     /// Interval hull `c ± (Σ_j |G_ij| + rounding_i)`, rounded outward.
     pub fn concretize(&self) -> IntervalBox {
+        let mut b = IntervalBox {
+            lower: Vector::zeros(self.dims()),
+            upper: Vector::zeros(self.dims()),
+        };
+        self.concretize_into(&mut b);
+        b
+    }
+
+    /// [`Zonotope::concretize`] into an existing box (reused when the dimension matches).
+    pub fn concretize_into(&self, out: &mut IntervalBox) {
         let n = self.dims();
         let m = self.num_generators();
-        let s = self.abs_row_sums();
-        let mut lower = Vector::zeros(n);
-        let mut upper = Vector::zeros(n);
-        for i in 0..n {
-            let r = up(inflate(s[i], m) + self.rounding[i]);
-            lower[i] = down(self.center[i] - r);
-            upper[i] = up(self.center[i] + r);
+        if out.lower.len() != n {
+            out.lower = Vector::zeros(n);
+            out.upper = Vector::zeros(n);
         }
-        IntervalBox { lower, upper }
+        // Σ|G_ij| accumulated in `upper`, then turned into the bounds.
+        let acc = &mut out.upper.as_mut_slice()[..n];
+        acc.fill(0.0);
+        kernels::abs_row_sums_acc(n, self.generators.as_slice(), acc);
+        let fac = 1.0 + gamma(m + 2);
+        let lower = &mut out.lower.as_mut_slice()[..n];
+        let (c, e) = (&self.center.as_slice()[..n], &self.rounding.as_slice()[..n]);
+        for i in 0..n {
+            let (lo, hi) = row_bounds(c[i], acc[i], e[i], fac);
+            lower[i] = lo;
+            acc[i] = hi;
+        }
     }
 
     /// Backward of [`Zonotope::concretize`]: with `lower = c − Σ|G|`, `upper = c + Σ|G|`,
@@ -191,15 +242,27 @@ impl Zonotope {
         upper_adj: &Vector,
         adj: &mut ZonotopeAdjoint,
     ) {
-        let (n, m) = self.generators.shape();
-        adj.ensure_columns(m);
+        let n = self.dims();
+        adj.ensure_columns(self.num_generators());
+        let mut d_stack = [0.0f64; 16];
+        let mut d_heap = Vec::new();
+        let d: &mut [f64] = if n <= d_stack.len() {
+            &mut d_stack[..n]
+        } else {
+            d_heap.resize(n, 0.0);
+            &mut d_heap
+        };
         for i in 0..n {
             adj.center[i] += lower_adj[i] + upper_adj[i];
+            d[i] = upper_adj[i] - lower_adj[i];
         }
-        for j in 0..m {
-            for i in 0..n {
-                adj.generators[(i, j)] +=
-                    (upper_adj[i] - lower_adj[i]) * sign(self.generators[(i, j)]);
+        let g = self.generators.as_slice();
+        let a = adj.generators.as_mut_slice();
+        if n > 0 {
+            for (gc, ac) in g.chunks_exact(n).zip(a.chunks_exact_mut(n)) {
+                for ((av, &gv), &dv) in ac.iter_mut().zip(gc).zip(d.iter()) {
+                    *av += dv * sign(gv);
+                }
             }
         }
     }
@@ -245,7 +308,12 @@ impl Zonotope {
     }
 
     /// `Σ_t W_t z_t + b` over zonotopes sharing symbols (each padded to the widest), written into
-    /// `out` (its buffers are reused when the shapes match). One rounding bound for the whole sum.
+    /// `out` (its buffers are reused when the shapes match, so a closed loop allocates nothing).
+    ///
+    /// Rounding: every output entry is an f64 dot product of `N = Σ_t n_t + 1` terms, so its error
+    /// is at most `γ_N·Σ|terms|`. Summed over a row's center and generators that is at most
+    /// `γ_N·(|b_i| + Σ_t Σ_k |W_t,ik|·(|c_t,k| + Σ_j |G_t,kj|))`, which is added to the row's
+    /// rounding term together with the propagated `Σ_t |W_t| rounding_t`.
     ///
     /// Its backward is [`Zonotope::affine_map_backward`] called once per term with the same output
     /// adjoint, plus `∂L/∂b += out_adj.center`.
@@ -261,59 +329,77 @@ impl Zonotope {
         if out.generators.shape() != (p, m) {
             out.generators = Matrix::zeros(p, m);
         } else {
-            out.generators.fill(0.0);
+            out.generators.as_mut_slice().fill(0.0);
         }
         if out.center.len() != p {
             out.center = Vector::zeros(p);
+        }
+        if out.rounding.len() != p {
             out.rounding = Vector::zeros(p);
         }
+        let mut scratch = Scratch::new(p);
+        let prop = scratch.get();
+        // `abs` (kept in out.rounding until the end) accumulates the Σ|terms| bound per row.
+        let abs = out.rounding.as_mut_slice();
+        let c_out = out.center.as_mut_slice();
         match b {
-            Some(b) => out.center.copy_from(b),
-            None => out.center.fill(0.0),
+            Some(b) => {
+                c_out.copy_from_slice(b.as_slice());
+                for (a, bi) in abs.iter_mut().zip(b.as_slice()) {
+                    *a = bi.abs();
+                }
+            }
+            None => {
+                c_out.fill(0.0);
+                abs.fill(0.0);
+            }
         }
-        // Error bookkeeping: for row i, abs_c = Σ|W||c| + |b|, abs_g = Σ_k |W_ik| S_k, prop = |W| e.
-        let mut abs_c = Vector::zeros(p);
-        let mut abs_g = Vector::zeros(p);
-        let mut prop = Vector::zeros(p);
+        let g_out = out.generators.as_mut_slice();
         let mut n_total = 1usize;
-        if let Some(b) = b {
-            abs_c
-                .iter_mut()
-                .zip(b.iter())
-                .for_each(|(a, b)| *a = b.abs());
-        }
         for (w, z) in terms {
             debug_assert_eq!(w.nrows(), p);
             debug_assert_eq!(w.ncols(), z.dims());
-            let mz = z.num_generators();
-            n_total += z.dims();
-            out.center.gemv(1.0, w, &z.center, 1.0);
-            if mz > 0 {
-                let mut view = out.generators.columns_mut(0, mz);
-                view.gemm(1.0, w, &z.generators, 1.0);
+            let n = z.dims();
+            n_total += n;
+            if p == 0 || n == 0 {
+                continue;
             }
-            let s = z.abs_row_sums();
-            for k in 0..z.dims() {
-                let (ck, sk, ek) = (z.center[k].abs(), s[k], z.rounding[k]);
-                for i in 0..p {
-                    let wik = w[(i, k)].abs();
-                    abs_c[i] += wik * ck;
-                    abs_g[i] += wik * sk;
-                    prop[i] += wik * ek;
+            let ws = w.as_slice();
+            let zg = z.generators.as_slice();
+            kernels::gemm_acc(p, n, ws, zg, &mut g_out[..p * z.num_generators()]);
+            // Center and error bookkeeping, with S_k = Σ_j |G_kj|.
+            let mut s_scratch = Scratch::new(n);
+            let sk = s_scratch.get();
+            kernels::abs_row_sums_acc(n, zg, sk);
+            let (zc, ze) = (z.center.as_slice(), z.rounding.as_slice());
+            for (wcol, ((&ck, &ek), &s)) in ws.chunks_exact(p).zip(zc.iter().zip(ze).zip(sk.iter()))
+            {
+                let mag = ck.abs() + s;
+                for ((o, (a, e)), &wik) in c_out
+                    .iter_mut()
+                    .zip(abs.iter_mut().zip(prop.iter_mut()))
+                    .zip(wcol)
+                {
+                    *o += wik * ck;
+                    let wa = wik.abs();
+                    *a += wa * mag;
+                    *e += wa * ek;
                 }
             }
         }
-        let g = gamma(n_total + 2);
-        let tiny = (n_total * (m + 1)) as f64 * ETA;
-        for i in 0..p {
-            let err = g * (abs_c[i] + abs_g[i]) + prop[i] + tiny;
-            out.rounding[i] = inflate(err, n_total + 4);
+        // abs and prop are sums of ≤ n_total·(m + 2) non-negative rounded terms (relative error
+        // ≤ γ of that count); `fac` covers that and the roundings of the final expression.
+        let g = gamma(n_total);
+        let fac = 1.0 + 2.0 * gamma(n_total * (m + 2) + 4);
+        let tiny = (n_total * (m + 1) + 1) as f64 * ETA;
+        for (a, e) in abs.iter_mut().zip(prop.iter()) {
+            *a = up((g * *a + *e) * fac + tiny);
         }
     }
 
     /// Backward of `W z (+ b)` for one term: `∂L/∂c_z += Wᵀ ∂L/∂c`, `∂L/∂G_z += Wᵀ ∂L/∂G`
     /// (first m_z columns of the output adjoint), `∂L/∂W += ∂L/∂c c_zᵀ + ∂L/∂G G_zᵀ`, and,
-    /// if asked, `∂L/∂b += ∂L/∂c`. All matrix products, no scalar tape.
+    /// if asked, `∂L/∂b += ∂L/∂c`. Dense small-matrix loops, no scalar tape, no allocation.
     pub fn affine_map_backward(
         &self,
         w: &Matrix,
@@ -322,21 +408,21 @@ impl Zonotope {
         w_adj: Option<&mut Matrix>,
         b_adj: Option<&mut Vector>,
     ) {
-        let mz = self.num_generators();
-        let og = out_adj
-            .generators
-            .columns(0, mz.min(out_adj.generators.ncols()));
+        let (p, n) = w.shape();
+        let mz = self.num_generators().min(out_adj.generators.ncols());
+        let ws = w.as_slice();
+        let oc = out_adj.center.as_slice();
+        let og = &out_adj.generators.as_slice()[..p * mz];
         if let Some(in_adj) = in_adj {
-            in_adj.ensure_columns(mz);
-            in_adj.center.gemv_tr(1.0, w, &out_adj.center, 1.0);
-            let cols = og.ncols();
-            let mut view = in_adj.generators.columns_mut(0, cols);
-            view.gemm_tr(1.0, w, &og, 1.0);
+            in_adj.ensure_columns(self.num_generators());
+            kernels::gemm_tn_acc(p, n, ws, oc, in_adj.center.as_mut_slice());
+            let ig = &mut in_adj.generators.as_mut_slice()[..n * mz];
+            kernels::gemm_tn_acc(p, n, ws, og, ig);
         }
         if let Some(w_adj) = w_adj {
-            w_adj.ger(1.0, &out_adj.center, &self.center, 1.0);
-            let cols = og.ncols();
-            w_adj.gemm(1.0, &og, &self.generators.columns(0, cols).transpose(), 1.0);
+            let wa = w_adj.as_mut_slice();
+            kernels::gemm_nt_acc(p, n, oc, self.center.as_slice(), wa);
+            kernels::gemm_nt_acc(p, n, og, &self.generators.as_slice()[..n * mz], wa);
         }
         if let Some(b_adj) = b_adj {
             *b_adj += &out_adj.center;
@@ -447,26 +533,38 @@ impl Zonotope {
     ) -> Result<(Zonotope, ElementwiseSaved), AbsintError> {
         let (n, m) = self.generators.shape();
         debug_assert_eq!(ops.len(), n);
-        let bx = self.concretize();
+        let mut sums = Scratch::new(n);
+        let s = sums.get();
+        kernels::abs_row_sums_acc(n, self.generators.as_slice(), s);
+        let fac = 1.0 + gamma(m + 2);
         let mut bounds = Vec::with_capacity(n);
         for (i, op) in ops.iter().enumerate() {
-            bounds.push(op.bound(bx.lower[i], bx.upper[i])?);
+            let (lo, hi) = row_bounds(self.center[i], s[i], self.rounding[i], fac);
+            bounds.push(op.bound(lo, hi)?);
         }
-        let s = self.abs_row_sums();
         let mut g = Matrix::zeros(n, m + n);
         let mut center = Vector::zeros(n);
         let mut rounding = Vector::zeros(n);
         for (i, b) in bounds.iter().enumerate() {
             center[i] = b.lambda * self.center[i] + b.mu;
-            g[(i, m + i)] = b.beta;
             let err = UNIT_ROUNDOFF
                 * (2.0 * (b.lambda * self.center[i]).abs() + b.mu.abs() + b.lambda.abs() * s[i])
                 + b.lambda.abs() * self.rounding[i];
             rounding[i] = inflate(err, m + 4);
         }
-        for j in 0..m {
+        if n > 0 {
+            let gs = g.as_mut_slice();
+            let (gs_old, gs_new) = gs.split_at_mut(n * m);
+            for (ocol, icol) in gs_old
+                .chunks_exact_mut(n)
+                .zip(self.generators.as_slice().chunks_exact(n))
+            {
+                for ((o, &x), b) in ocol.iter_mut().zip(icol).zip(&bounds) {
+                    *o = b.lambda * x;
+                }
+            }
             for (i, b) in bounds.iter().enumerate() {
-                g[(i, j)] = b.lambda * self.generators[(i, j)];
+                gs_new[i * n + i] = b.beta;
             }
         }
         Ok((
@@ -492,21 +590,332 @@ impl Zonotope {
     ) {
         let (n, m) = self.generators.shape();
         in_adj.ensure_columns(m);
-        for (i, b) in saved.bounds.iter().enumerate().take(n) {
-            let mut lam_adj = out_adj.center[i] * self.center[i];
-            for j in 0..m {
-                lam_adj += out_adj.generators[(i, j)] * self.generators[(i, j)];
+        if n == 0 {
+            return;
+        }
+        let mut lam_scratch = Scratch::new(n);
+        let lam_adj = lam_scratch.get();
+        let og = out_adj.generators.as_slice();
+        let ig = self.generators.as_slice();
+        for (ocol, icol) in og.chunks_exact(n).zip(ig.chunks_exact(n)).take(m) {
+            for ((la, &o), &x) in lam_adj.iter_mut().zip(ocol).zip(icol) {
+                *la += o * x;
             }
+        }
+        let mut d_scratch = Scratch::new(n);
+        let d = d_scratch.get();
+        for (i, b) in saved.bounds.iter().enumerate().take(n) {
+            let lam_adj = lam_adj[i] + out_adj.center[i] * self.center[i];
             let mu_adj = out_adj.center[i];
-            let beta_adj = out_adj.generators[(i, saved.first_symbol + i)];
+            let beta_adj = og[(saved.first_symbol + i) * n + i];
             let l_adj = lam_adj * b.d_lambda[0] + mu_adj * b.d_mu[0] + beta_adj * b.d_beta[0];
             let u_adj = lam_adj * b.d_lambda[1] + mu_adj * b.d_mu[1] + beta_adj * b.d_beta[1];
             in_adj.center[i] += b.lambda * out_adj.center[i] + l_adj + u_adj;
-            let d = u_adj - l_adj;
-            for j in 0..m {
-                in_adj.generators[(i, j)] +=
-                    b.lambda * out_adj.generators[(i, j)] + d * sign(self.generators[(i, j)]);
+            d[i] = u_adj - l_adj;
+        }
+        let ia = in_adj.generators.as_mut_slice();
+        for ((acol, ocol), icol) in ia
+            .chunks_exact_mut(n)
+            .zip(og.chunks_exact(n))
+            .zip(ig.chunks_exact(n))
+            .take(m)
+        {
+            for (((a, &o), &x), (b, &dv)) in acol
+                .iter_mut()
+                .zip(ocol)
+                .zip(icol)
+                .zip(saved.bounds.iter().zip(d.iter()))
+            {
+                *a += b.lambda * o + dv * sign(x);
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::absint::testutil::*;
+    use rand::Rng;
+
+    #[test]
+    fn affine_sum_contains_the_exact_image_of_every_sampled_point() {
+        let mut r = rng(11);
+        let mut checked = 0;
+        for _ in 0..300 {
+            let n = r.gen_range(1..5);
+            let p = r.gen_range(1..5);
+            let (m1, m2) = (r.gen_range(0..6), r.gen_range(0..6));
+            let x = random_zonotope(&mut r, n, m1);
+            let u = random_zonotope(&mut r, 2, m2);
+            let a = random_matrix(&mut r, p, n, 3.0);
+            let bm = random_matrix(&mut r, p, 2, 3.0);
+            let c = random_vector(&mut r, p, 1.0);
+            let mut out = Zonotope::point(&Vector::zeros(0));
+            Zonotope::affine_sum_into(&[(&a, &x), (&bm, &u)], Some(&c), &mut out);
+            assert_eq!(out.num_generators(), m1.max(m2));
+            let m = out.num_generators();
+            for k in 0..30 {
+                let eps = sample_eps(&mut r, m, k);
+                // Exact (double-double) image A x + B u + c, with x, u at the same ε.
+                let xv = dd_eval(&x, &eps);
+                let uv = dd_eval(&u, &eps);
+                let ax = dd_affine(&a, &xv, Some(&c));
+                let bu = dd_affine(&bm, &uv, None);
+                let exact: Vec<Dd> = ax.iter().zip(&bu).map(|(p, q)| p.add(*q)).collect();
+                let ours = dd_eval(&out, &eps);
+                for i in 0..p {
+                    let dev = exact[i].sub(ours[i]).to_f64().abs();
+                    assert!(
+                        dev <= out.rounding[i],
+                        "row {i}: {dev:e} > {:e}",
+                        out.rounding[i]
+                    );
+                }
+                let b = out.concretize();
+                let y: Vec<f64> = exact.iter().map(|d| d.to_f64()).collect();
+                assert!(b.contains(&y));
+                checked += 1;
+            }
+        }
+        assert!(checked >= 9000);
+    }
+
+    #[test]
+    fn rotation_of_a_box_is_exact() {
+        // Rotating [−1, 1] × [−2, 2] by θ: the true bounding box has half-widths
+        // |cos θ|·1 + |sin θ|·2 and |sin θ|·1 + |cos θ|·2, and every corner maps inside.
+        for &theta in &[0.3f64, 1.0, 2.5, -0.7] {
+            let bx = IntervalBox::new(
+                Vector::from_vec(vec![-1.0, -2.0]),
+                Vector::from_vec(vec![1.0, 2.0]),
+            )
+            .unwrap();
+            let z = Zonotope::from_box(&bx);
+            let (s, c) = theta.sin_cos();
+            let rot = Matrix::from_row_slice(2, 2, &[c, -s, s, c]);
+            let out = z.affine_map(&rot, None).concretize();
+            let hw = [c.abs() + 2.0 * s.abs(), s.abs() + 2.0 * c.abs()];
+            for i in 0..2 {
+                assert!(out.upper[i] >= hw[i] && out.upper[i] - hw[i] < 1e-14);
+                assert!(out.lower[i] <= -hw[i] && -hw[i] - out.lower[i] < 1e-14);
+            }
+            // The extreme points are attained by corners: the hull is not loose.
+            let corner = rot.clone() * Vector::from_vec(vec![c.signum(), -2.0 * s.signum()]);
+            assert!((corner[0] - hw[0]).abs() < 1e-14);
+        }
+    }
+
+    #[test]
+    fn naive_concretization_misses_an_ulp_that_the_rounding_term_keeps() {
+        // x = (1, 2^-60); y = x₁ + x₂ chained three times through W = [[1, 1], [0, 1]].
+        // Exactly y₁ = 1 + 3·2^-60 > 1, but f64 computes exactly 1.0 at every step.
+        let tiny = 2f64.powi(-60);
+        let x = Zonotope::point(&Vector::from_vec(vec![1.0, tiny]));
+        let w = Matrix::from_row_slice(2, 2, &[1.0, 1.0, 0.0, 1.0]);
+        let mut z = x;
+        let mut naive = Vector::from_vec(vec![1.0, tiny]);
+        for _ in 0..3 {
+            z = z.affine_map(&w, None);
+            naive = &w * naive;
+        }
+        let exact = Dd::new(1.0).add_f(3.0 * tiny); // 1 + 3·2^-60, exact in double-double
+        assert_eq!(naive[0], 1.0, "f64 rounds the tiny part away");
+        assert!(
+            Dd::new(naive[0]).sub(exact).to_f64() < 0.0,
+            "naive box is unsound"
+        );
+        let b = z.concretize();
+        assert!(
+            Dd::new(b.upper[0]).sub(exact).to_f64() >= 0.0,
+            "ours contains the exact value"
+        );
+        assert!(Dd::new(b.lower[0]).sub(exact).to_f64() <= 0.0);
+        assert!(b.upper[0] - 1.0 < 1e-14, "and stays tight");
+    }
+
+    #[test]
+    fn elementwise_transformers_keep_the_shared_symbols_sound() {
+        let mut r = rng(12);
+        let ops = [
+            UnaryOp::Sin,
+            UnaryOp::Cos,
+            UnaryOp::Tanh,
+            UnaryOp::Exp,
+            UnaryOp::Square,
+            UnaryOp::Relu,
+            UnaryOp::Clip { lo: -0.3, hi: 0.4 },
+        ];
+        for _ in 0..400 {
+            let n = r.gen_range(1..4);
+            let m = r.gen_range(1..5);
+            let mut z = random_zonotope(&mut r, n, m);
+            if r.gen_bool(0.3) {
+                z.center[0] = std::f64::consts::FRAC_PI_2; // straddle π/2
+            }
+            let row_ops: Vec<UnaryOp> = (0..n).map(|_| ops[r.gen_range(0..ops.len())]).collect();
+            let (out, saved) = z.elementwise(&row_ops).unwrap();
+            assert_eq!(out.num_generators(), m + n);
+            assert_eq!(saved.first_symbol, m);
+            for k in 0..30 {
+                let eps = sample_eps(&mut r, m, k);
+                let x = dd_eval(&z, &eps);
+                let y: Vec<Dd> = (0..n)
+                    .map(|i| x[i].apply(|v| row_ops[i].eval(v), |v| row_ops[i].derivative(v)))
+                    .collect();
+                assert_shared_containment_dd(&out, m, &eps, &y, "elementwise");
+            }
+        }
+    }
+
+    #[test]
+    fn recip_of_a_zonotope_straddling_zero_is_an_error() {
+        let z = Zonotope::new(Vector::from_vec(vec![0.1]), Matrix::from_element(1, 1, 0.5));
+        assert!(matches!(
+            z.elementwise(&[UnaryOp::Recip]),
+            Err(AbsintError::DivisionByZeroRange { .. })
+        ));
+    }
+
+    /// FD check of a backward: `f(z)` is a scalar loss of the input, `adj` its analytic gradient.
+    fn check_input_gradient(
+        z: &Zonotope,
+        adj: &ZonotopeAdjoint,
+        f: &mut dyn FnMut(&Zonotope) -> f64,
+        what: &str,
+    ) {
+        let h = 1e-6;
+        for i in 0..z.dims() {
+            let mut g = |v: f64| {
+                let mut zz = z.clone();
+                zz.center[i] = v;
+                f(&zz)
+            };
+            let fd = central_diff(&mut g, z.center[i], h);
+            assert_close(fd, adj.center[i], &format!("{what} center {i}"));
+            for j in 0..z.num_generators() {
+                let mut g = |v: f64| {
+                    let mut zz = z.clone();
+                    zz.generators[(i, j)] = v;
+                    f(&zz)
+                };
+                let fd = central_diff(&mut g, z.generators[(i, j)], h);
+                assert_close(fd, adj.generators[(i, j)], &format!("{what} G[{i},{j}]"));
+            }
+        }
+    }
+
+    #[test]
+    fn affine_map_backward_matches_finite_differences() {
+        let mut r = rng(13);
+        for _ in 0..20 {
+            let (n, p, m) = (3, 2, 4);
+            let z = random_zonotope(&mut r, n, m);
+            let w = random_matrix(&mut r, p, n, 2.0);
+            let b = random_vector(&mut r, p, 1.0);
+            let fun = Functional::random(&mut r, p, m);
+            let mut in_adj = ZonotopeAdjoint::zeros_like(&z);
+            let mut w_adj = Matrix::zeros(p, n);
+            let mut b_adj = Vector::zeros(p);
+            z.affine_map_backward(
+                &w,
+                &fun.adj,
+                Some(&mut in_adj),
+                Some(&mut w_adj),
+                Some(&mut b_adj),
+            );
+            check_input_gradient(
+                &z,
+                &in_adj,
+                &mut |zz| fun.value(&zz.affine_map(&w, Some(&b))),
+                "affine",
+            );
+            for i in 0..p {
+                for k in 0..n {
+                    let mut g = |v: f64| {
+                        let mut ww = w.clone();
+                        ww[(i, k)] = v;
+                        fun.value(&z.affine_map(&ww, Some(&b)))
+                    };
+                    assert_close(central_diff(&mut g, w[(i, k)], 1e-6), w_adj[(i, k)], "W");
+                }
+                assert!((b_adj[i] - fun.adj.center[i]).abs() < 1e-15);
+            }
+        }
+    }
+
+    #[test]
+    fn concretize_and_elementwise_backward_match_finite_differences() {
+        let mut r = rng(14);
+        let ops = [
+            UnaryOp::Sin,
+            UnaryOp::Cos,
+            UnaryOp::Tanh,
+            UnaryOp::Exp,
+            UnaryOp::Square,
+        ];
+        for t in 0..40 {
+            let (n, m) = (3, 3);
+            let z = Zonotope::new(
+                random_vector(&mut r, n, 1.0),
+                random_matrix(&mut r, n, m, 0.4),
+            );
+            // concretize: L = ⟨a, lower⟩ + ⟨b, upper⟩
+            let (wl, wu) = (random_vector(&mut r, n, 1.0), random_vector(&mut r, n, 1.0));
+            let mut adj = ZonotopeAdjoint::zeros_like(&z);
+            z.concretize_backward(&wl, &wu, &mut adj);
+            check_input_gradient(
+                &z,
+                &adj,
+                &mut |zz| {
+                    let b = zz.concretize();
+                    wl.dot(&b.lower) + wu.dot(&b.upper)
+                },
+                "concretize",
+            );
+            let row_ops: Vec<UnaryOp> = (0..n).map(|i| ops[(t + i) % ops.len()]).collect();
+            let (out, saved) = z.elementwise(&row_ops).unwrap();
+            let fun = Functional::random(&mut r, n, out.num_generators());
+            let mut adj = ZonotopeAdjoint::zeros_like(&z);
+            z.elementwise_backward(&saved, &fun.adj, &mut adj);
+            check_input_gradient(
+                &z,
+                &adj,
+                &mut |zz| fun.value(&zz.elementwise(&row_ops).unwrap().0),
+                "elementwise",
+            );
+        }
+    }
+
+    #[test]
+    fn stack_add_and_rows_round_trip() {
+        let mut r = rng(15);
+        let a = random_zonotope(&mut r, 2, 3);
+        let b = random_zonotope(&mut r, 1, 5);
+        let s = a.stack(&b);
+        assert_eq!((s.dims(), s.num_generators()), (3, 5));
+        assert_eq!(s.rows(0, 2).generators.columns(0, 3), a.generators);
+        let rows: Vec<AffineForm> = (0..3).map(|i| s.row(i)).collect();
+        assert_eq!(Zonotope::from_rows(&rows, 5), s);
+        let sum = a.add(&b.stack(&b));
+        assert_eq!(sum.num_generators(), 5);
+        assert_eq!(
+            sum.center,
+            &a.center + Vector::from_vec(vec![b.center[0]; 2])
+        );
+        let mut out_adj = ZonotopeAdjoint::zeros(3, 5);
+        out_adj.center[2] = 1.0;
+        out_adj.generators[(0, 4)] = 2.0;
+        let (mut ta, mut tb) = (
+            ZonotopeAdjoint::zeros_like(&a),
+            ZonotopeAdjoint::zeros_like(&b),
+        );
+        Zonotope::stack_backward(&out_adj, &mut ta, &mut tb);
+        assert_eq!(tb.center[0], 1.0);
+        assert_eq!(
+            ta.generators.sum(),
+            0.0,
+            "column 4 is not one of a's symbols"
+        );
     }
 }

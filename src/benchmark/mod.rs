@@ -40,6 +40,37 @@ pub const EMBEDDED: &[(&str, &str)] = &[
     ),
     ("cartpole", include_str!("../../benchmarks/cartpole.toml")),
     ("pendulum", include_str!("../../benchmarks/pendulum.toml")),
+    // Synthesis benchmarks (paper Table 1, ACC, single pendulum); see docs/synthesis.md.
+    (
+        "magnetic-sup",
+        include_str!("../../benchmarks/magnetic-sup.toml"),
+    ),
+    (
+        "lin-pendulum",
+        include_str!("../../benchmarks/lin-pendulum.toml"),
+    ),
+    ("satellite", include_str!("../../benchmarks/satellite.toml")),
+    (
+        "helicopter",
+        include_str!("../../benchmarks/helicopter.toml"),
+    ),
+    (
+        "magnetic-ptr",
+        include_str!("../../benchmarks/magnetic-ptr.toml"),
+    ),
+    (
+        "inver-pendulum",
+        include_str!("../../benchmarks/inver-pendulum.toml"),
+    ),
+    (
+        "car-platoon-4",
+        include_str!("../../benchmarks/car-platoon-4.toml"),
+    ),
+    ("acc", include_str!("../../benchmarks/acc.toml")),
+    (
+        "single-pendulum",
+        include_str!("../../benchmarks/single-pendulum.toml"),
+    ),
 ];
 
 /// A parsed and checked benchmark.
@@ -105,6 +136,10 @@ struct BenchmarkFile {
     #[serde(default)]
     reach: Option<PropertyField>,
     dynamics: DynamicsFile,
+    /// Training settings (policy shape, reward): read by `learn::TrainingSpec`, ignored here.
+    #[serde(default)]
+    #[allow(dead_code)]
+    training: Option<toml::Table>,
 }
 
 /// A property as text, or as rows `a · s <= b` (a conjunction).
@@ -208,7 +243,7 @@ impl Benchmark {
                         ),
                     ));
                 }
-                if let Some(i) = (0..m).find(|&i| !(l[i] <= h[i])) {
+                if let Some(i) = (0..m).find(|&i| l[i].is_nan() || h[i].is_nan() || l[i] > h[i]) {
                     return Err(field(
                         "action_low",
                         format!(
@@ -494,6 +529,23 @@ B = [[0], [0.1]]
         let b = Benchmark::parse(SMALL, "small.toml").unwrap();
         assert!(b.reach.is_none());
         assert_eq!(b.s0.0, vec![-0.1, -0.1]);
+    }
+
+    #[test]
+    fn properties_can_be_given_as_rows() {
+        let text = SMALL.replace(
+            "safe = \"-1 <= x <= 1\"",
+            "safe = { a = [[1, 0], [-1, 0]], b = [1, 1] }",
+        );
+        let b = Benchmark::parse(&text, "rows.toml").unwrap();
+        assert!(b.safe.holds(&[0.9, 5.0]) && !b.safe.holds(&[-1.1, 0.0]));
+        let bad = SMALL.replace("safe = \"-1 <= x <= 1\"", "safe = { a = [[1]], b = [1] }");
+        let e = Benchmark::parse(&bad, "rows.toml").unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("field `safe`: a[0] has 1 numbers, expected 2"),
+            "{e}"
+        );
     }
 
     #[test]

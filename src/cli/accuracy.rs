@@ -157,6 +157,7 @@ pub fn measure(args: &Args) -> anyhow::Result<AccuracyRun> {
                 &policy,
                 RolloutConfig {
                     n: args.fit_rollouts,
+                    ignore_termination: false,
                     horizon,
                     seed: args.seed,
                     threads,
@@ -213,6 +214,7 @@ pub fn measure(args: &Args) -> anyhow::Result<AccuracyRun> {
         &policy,
         RolloutConfig {
             n: args.rollouts,
+            ignore_termination: false,
             horizon,
             seed: args.seed.wrapping_add(1),
             threads,

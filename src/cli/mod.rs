@@ -4,10 +4,15 @@
 pub mod accuracy;
 pub mod bench;
 pub mod bench_tvlg;
+pub mod bench_verify;
+pub mod benchmarks;
+pub mod check_certificate;
 pub mod experiment;
 pub mod render;
 pub mod rollout;
 pub mod tasks;
+pub mod train;
+pub mod verify;
 
 use std::path::Path;
 

@@ -22,6 +22,10 @@ pub struct RolloutConfig {
     pub horizon: usize,
     pub seed: u64,
     pub threads: usize,
+    /// Keep stepping to the horizon after the task's termination rule fires (fixed-horizon
+    /// rollouts, as the verifier's model fitting uses). `terminated` then records whether the
+    /// rule fired at any step. Divergence always ends a rollout.
+    pub ignore_termination: bool,
 }
 
 /// The random-number generator of rollout `index` in a batch seeded with `seed`.
@@ -115,6 +119,7 @@ fn run_rollout<E: Env>(
     policy: &Policy,
     rng: &mut ChaCha8Rng,
     horizon: usize,
+    ignore_termination: bool,
     rows: RolloutRows<'_>,
 ) -> Result<RolloutEnd, EnvError> {
     let info = env.info();
@@ -132,10 +137,15 @@ fn run_rollout<E: Env>(
         env.observation(&mut rows.observations[(t + 1) * od..(t + 2) * od]);
         env.verification_state(&mut rows.states[(t + 1) * sd..(t + 2) * sd]);
         end.length = t + 1;
-        if tr.diverged || tr.terminated {
-            end.terminated = tr.terminated && !tr.diverged;
-            end.diverged = tr.diverged;
+        if tr.diverged {
+            end.diverged = true;
             break;
+        }
+        if tr.terminated {
+            end.terminated = true;
+            if !ignore_termination {
+                break;
+            }
         }
     }
     Ok(end)
@@ -165,6 +175,7 @@ where
         horizon,
         seed,
         threads,
+        ignore_termination,
     } = config;
     let (sd, od, ad) = (info.verif_dim, info.obs_dim, info.act_dim);
     let mut batch = Batch {
@@ -207,7 +218,7 @@ where
             .zip(ends.par_iter_mut())
             .enumerate()
             .try_for_each_init(
-                || make_env(),
+                &make_env,
                 |env, (i, ((((states, observations), actions), rewards), end))| {
                     if failed.load(Ordering::Relaxed) {
                         return Ok(());
@@ -226,7 +237,7 @@ where
                         actions,
                         rewards,
                     };
-                    *end = run_rollout(env, policy, &mut rng, horizon, rows)
+                    *end = run_rollout(env, policy, &mut rng, horizon, ignore_termination, rows)
                         .inspect_err(|_| failed.store(true, Ordering::Relaxed))?;
                     on_rollout_done();
                     Ok(())
@@ -275,6 +286,7 @@ mod tests {
                 horizon,
                 seed,
                 threads,
+                ignore_termination: false,
             },
             &|| {},
         )
@@ -354,6 +366,97 @@ mod tests {
     }
 
     #[test]
+    fn ignoring_termination_runs_every_rollout_to_the_horizon() {
+        let (info, model) = load("hopper");
+        let config = RolloutConfig {
+            n: 4,
+            horizon: 150,
+            seed: 3,
+            threads: 2,
+            ignore_termination: true,
+        };
+        let b = sample(
+            || MujocoEnv::new(info, model.clone()),
+            &hopper_policy(),
+            config,
+            &|| {},
+        )
+        .unwrap();
+        assert_eq!(b.lengths, vec![150; 4]);
+        // The termination rule fires at the same steps as in a normal batch, and the flag says so.
+        let stopped = sample_hopper(4, 150, 3, 2);
+        assert_eq!(b.terminated, stopped.terminated);
+        assert!(
+            b.terminated.iter().any(|&t| t),
+            "some hopper falls within 150 steps"
+        );
+        for i in 0..4 {
+            let l = stopped.lengths[i];
+            assert_eq!(
+                b.state(i, l),
+                stopped.state(i, l),
+                "identical up to the end of the normal rollout"
+            );
+        }
+    }
+
+    #[test]
+    fn rollouts_whose_simulation_blows_up_are_marked_diverged_and_stop() {
+        // Hopper with absurd motor gears: MuJoCo's bad-qacc/qvel warnings fire within a few
+        // steps; the per-data warning counters mark the rollout diverged.
+        let info = crate::env::find_task("hopper").unwrap();
+        let xml = info.model_xml.replace("gear=\"200\"", "gear=\"1e200\"");
+        let model = crate::sim::Model::load_from_str("exploding_hopper.xml", &xml).unwrap();
+        let mut policy = Policy::zero(11, 3);
+        policy.kind = crate::policy::PolicyKind::Linear {
+            gain: Matrix::zeros(3, 11),
+            bias: Vector::from_element(3, 1.0),
+        };
+        let config = RolloutConfig {
+            n: 3,
+            horizon: 100,
+            seed: 0,
+            threads: 2,
+            ignore_termination: true,
+        };
+        let b = sample(
+            || MujocoEnv::new(info, model.clone()),
+            &policy,
+            config,
+            &|| {},
+        )
+        .unwrap();
+        assert_eq!(b.diverged, vec![true; 3]);
+        assert!(b.lengths.iter().all(|&l| l < 100), "{:?}", b.lengths);
+    }
+
+    #[test]
+    fn non_finite_actions_mark_the_rollout_diverged() {
+        let (info, model) = load("hopper");
+        let mut gain = Matrix::zeros(3, 11);
+        gain[(0, 0)] = f64::MAX; // times the height 1.25: +inf
+        let mut policy = Policy::linear(gain, Vector::zeros(3));
+        policy.log_std = None;
+        let config = RolloutConfig {
+            n: 2,
+            horizon: 10,
+            seed: 0,
+            threads: 1,
+            ignore_termination: false,
+        };
+        let b = sample(
+            || MujocoEnv::new(info, model.clone()),
+            &policy,
+            config,
+            &|| {},
+        )
+        .unwrap();
+        assert_eq!(b.diverged, vec![true, true]);
+        assert_eq!(b.lengths, vec![1, 1]);
+        assert_eq!(b.terminated, vec![false, false]);
+    }
+
+    #[test]
     fn policy_of_the_wrong_shape_is_refused_before_sampling() {
         let (info, model) = load("hopper");
         let p = Policy::zero(5, 3);
@@ -365,6 +468,7 @@ mod tests {
                 horizon: 3,
                 seed: 0,
                 threads: 1,
+                ignore_termination: false,
             },
             &|| {},
         )

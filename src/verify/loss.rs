@@ -84,7 +84,7 @@ fn rollout_loss_impl(
     if let (Some(r), true) = (reach, t_prime >= 1) {
         let b = &boxes[t_prime];
         let (lo, hi) = (b.lower.as_slice(), b.upper.as_slice());
-        reach_loss = match grads.as_deref_mut() {
+        reach_loss = match grads {
             Some(g) => {
                 let (dl, du) = &mut g[t_prime];
                 r.box_loss_grad(lo, hi, 1.0, dl, du)
