@@ -1,0 +1,112 @@
+//! End-to-end tests of `marvel accuracy`: a small run prints the inaccuracy with its interval and
+//! the model-relative semantics and writes a complete HDF5 log; bad inputs get a one-line error
+//! and leave no file behind.
+
+use std::process::{Command, Output};
+
+fn marvel(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_marvel"))
+        .args(args)
+        .output()
+        .expect("the marvel binary runs")
+}
+
+fn assert_one_line_error(o: &Output, needles: &[&str]) {
+    assert!(!o.status.success(), "expected failure");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(
+        err.trim_end().lines().count(),
+        1,
+        "one line expected, got: {err}"
+    );
+    for n in needles {
+        assert!(err.contains(n), "error should mention {n:?}: {err}");
+    }
+}
+
+#[test]
+fn accuracy_on_reacher_reports_rates_semantics_and_writes_the_log() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("acc.h5");
+    let model = dir.path().join("model.json");
+    let o = marvel(&[
+        "accuracy",
+        "reacher",
+        "--rollouts",
+        "20",
+        "--fit-rollouts",
+        "6",
+        "--horizon",
+        "10",
+        "--threads",
+        "1",
+        "--out",
+        out.to_str().unwrap(),
+        "--save-model",
+        model.to_str().unwrap(),
+    ]);
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(stdout.contains("inaccuracy (states"), "{stdout}");
+    assert!(
+        stdout.contains("with respect to the learned TVLG model at coverage n = 5"),
+        "{stdout}"
+    );
+    let f = hdf5::File::open(&out).unwrap();
+    let states = f.dataset("states").unwrap();
+    assert_eq!(states.shape(), vec![20, 11, 9]);
+    assert_eq!(f.dataset("upper").unwrap().shape(), vec![11, 9]);
+    let lower: Vec<f64> = f.dataset("lower").unwrap().read_raw().unwrap();
+    let upper: Vec<f64> = f.dataset("upper").unwrap().read_raw().unwrap();
+    assert!(lower.iter().zip(&upper).all(|(l, u)| l <= u));
+    // The saved model is loadable and measures again without refitting.
+    let again = marvel(&[
+        "accuracy",
+        "reacher",
+        "--model",
+        model.to_str().unwrap(),
+        "--rollouts",
+        "5",
+        "--horizon",
+        "10",
+        "--out",
+        dir.path().join("again.h5").to_str().unwrap(),
+    ]);
+    assert!(
+        again.status.success(),
+        "{}",
+        String::from_utf8_lossy(&again.stderr)
+    );
+}
+
+#[test]
+fn accuracy_bad_inputs_get_one_line_errors_and_no_output() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("x.h5");
+    let o = marvel(&["accuracy", "no-such-bench", "--out", out.to_str().unwrap()]);
+    assert_one_line_error(&o, &["no-such-bench", "hopper"]);
+    let o = marvel(&[
+        "accuracy",
+        "hopper",
+        "--coverage=-1",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_one_line_error(&o, &["--coverage"]);
+    let bad_model = dir.path().join("m.json");
+    std::fs::write(&bad_model, "{ \"state_dim\": 3 ").unwrap();
+    let o = marvel(&[
+        "accuracy",
+        "hopper",
+        "--model",
+        bad_model.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_one_line_error(&o, &["m.json", "line 1"]);
+    assert_eq!(
+        std::fs::read_dir(dir.path()).unwrap().count(),
+        1,
+        "only the bad model file remains"
+    );
+}
