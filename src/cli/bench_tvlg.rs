@@ -63,6 +63,41 @@ fn best_of<T>(rounds: usize, mut f: impl FnMut() -> T) -> (f64, T) {
     }
 }
 
+/// Process CPU seconds (all threads): what other processes on a shared machine cannot inflate.
+fn process_cpu_seconds() -> f64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: a valid timespec out-pointer; CLOCK_PROCESS_CPUTIME_ID always exists on Linux.
+    unsafe { libc::clock_gettime(libc::CLOCK_PROCESS_CPUTIME_ID, &mut ts) };
+    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
+}
+
+/// [`best_of`] that also reports the best round's process CPU time.
+fn best_of_cpu<T>(rounds: usize, mut f: impl FnMut() -> T) -> (f64, f64, T) {
+    let mut best = (f64::INFINITY, f64::INFINITY);
+    let mut last = None;
+    for _ in 0..rounds.max(1) {
+        let (start, cpu) = (Instant::now(), process_cpu_seconds());
+        let v = f();
+        best.0 = best.0.min(start.elapsed().as_secs_f64());
+        best.1 = best.1.min(process_cpu_seconds() - cpu);
+        last = Some(v);
+    }
+    match last {
+        Some(v) => (best.0, best.1, v),
+        None => unreachable!("rounds.max(1) >= 1"),
+    }
+}
+
+fn load_average() -> String {
+    std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .and_then(|s| s.split_whitespace().next().map(str::to_string))
+        .unwrap_or_else(|| "?".into())
+}
+
 /// A straightforward EM iteration: for every point and cluster a fresh difference vector and a
 /// triangular solve, then the M-step by rank-one updates. One thread. Returns the log-likelihood.
 fn naive_em_iteration(points: &Matrix, gmm: &mut Gmm) -> f64 {
@@ -171,13 +206,13 @@ pub fn bench_tvlg(a: TvlgArgs) -> anyhow::Result<()> {
         seed: a.seed,
         ..FitOptions::default()
     };
-    let (t_fit, fit) = best_of(a.rounds, || Tvlg::fit(&traj, &options));
+    let (t_fit, c_fit, fit) = best_of_cpu(a.rounds, || Tvlg::fit(&traj, &options));
     let tvlg = fit?;
     // The Marvel loop refits every iteration; GPS warm-starts the EM from the previous fit.
     let (next_states, next_actions) = sample_all(a.seed.wrapping_add(1))?;
     let next = Trajectories::new(a.rollouts, horizon, n, m, &next_states, &next_actions)?;
     let (_, first_gmm) = Tvlg::fit_warm(&traj, &options, None)?;
-    let (t_warm, warm_fit) = best_of(a.rounds, || {
+    let (t_warm, c_warm, warm_fit) = best_of_cpu(a.rounds, || {
         Tvlg::fit_warm(&next, &options, first_gmm.as_ref())
     });
     let warm_iters = warm_fit?.1.map_or(0, |g| g.iterations);
@@ -197,7 +232,7 @@ pub fn bench_tvlg(a: TvlgArgs) -> anyhow::Result<()> {
     let k = (pooled.nrows() / prior.min_samples_per_cluster)
         .min(prior.max_clusters)
         .max(2);
-    let (t_em, gmm) = best_of(a.rounds, || {
+    let (t_em, c_em, gmm) = best_of_cpu(a.rounds, || {
         Gmm::fit(&pooled, k, prior.max_iterations, a.seed, None)
     });
     let em_iters = gmm.iterations.max(1);
@@ -238,6 +273,10 @@ pub fn bench_tvlg(a: TvlgArgs) -> anyhow::Result<()> {
     });
     let threads = rayon::current_num_threads();
     println!(
+        "  (1-minute load average at the end: {}; 2 cores)",
+        load_average()
+    );
+    println!(
         "bench tvlg: Hopper, {} rollouts × {} steps = {} transitions, D = {}, K = {}, {} thread(s), best of {} rounds",
         a.rollouts,
         horizon,
@@ -248,12 +287,12 @@ pub fn bench_tvlg(a: TvlgArgs) -> anyhow::Result<()> {
         a.rounds
     );
     println!("  sampling            {t_sample:>9.3} s");
-    println!("  TVLG fit with prior {t_fit:>9.3} s   (goal < 1 s; numpy/sklearn GPS-style: 16 s)");
+    println!("  TVLG fit with prior {t_fit:>9.3} s   ({c_fit:.3} CPU-s; goal < 1 s; numpy/sklearn GPS-style: 16 s on one core)");
     println!(
-        "    of which GMM EM   {t_em:>9.3} s   ({em_iters} iterations, {:.1} ms each)",
+        "    of which GMM EM   {t_em:>9.3} s   ({c_em:.3} CPU-s; {em_iters} iterations, {:.1} ms each)",
         1e3 * t_em_iter
     );
-    println!("  refit warm-started from the previous iteration's GMM {t_warm:>7.3} s   ({warm_iters} EM iterations; the steady state of the Marvel loop)");
+    println!("  refit warm-started from the previous iteration's GMM {t_warm:>7.3} s   ({c_warm:.3} CPU-s; {warm_iters} EM iterations; the steady state of the Marvel loop)");
     println!(
         "  baseline: fit without prior {t_plain:>9.3} s   (the prior costs {:.1}× the plain fit)",
         t_fit / t_plain.max(1e-12)

@@ -261,8 +261,8 @@ impl Gmm {
     /// keeps that difference well conditioned; its error is far below the regulariser.)
     fn m_step_features(&mut self, f: &QuadraticFeatures, weights: &Matrix) {
         let d = f.shifted.ncols();
-        let first = weights * &f.shifted;
-        let second = weights * &f.quad;
+        let first = blocked_weighted_sum(weights, &f.shifted);
+        let second = blocked_weighted_sum(weights, &f.quad);
         for kk in 0..self.mass.len() {
             let m = first.row(kk).transpose();
             let mut sigma = Matrix::zeros(d, d);
@@ -409,8 +409,8 @@ impl Gmm {
             .collect();
         let w = Matrix::from_fn(s, k, |r, c| per[c].0[r]);
         let b = Matrix::from_fn(d, k, |r, c| per[c].1[r]);
-        let quad = &f.quad * w;
-        let lin = &f.shifted * b;
+        let quad = blocked_product(&f.quad, &w);
+        let lin = blocked_product(&f.shifted, &b);
         let p = f.quad.nrows();
         for (kk, (_, _, c, base)) in per.iter().enumerate() {
             for i in 0..p {
@@ -504,6 +504,46 @@ impl Gmm {
             n0,
         }
     }
+}
+
+/// Rows per block of the two parallel products below. Fixed (not derived from the thread
+/// count), so every sum is taken in the same order whatever the number of threads.
+const ROW_BLOCK: usize = 2048;
+
+/// `a · b` (P × S by S × K), row blocks of `a` in parallel.
+fn blocked_product(a: &Matrix, b: &Matrix) -> Matrix {
+    let (p, k) = (a.nrows(), b.ncols());
+    let blocks: Vec<Matrix> = (0..p.div_ceil(ROW_BLOCK))
+        .into_par_iter()
+        .map(|i| {
+            let start = i * ROW_BLOCK;
+            a.rows(start, ROW_BLOCK.min(p - start)) * b
+        })
+        .collect();
+    let mut out = Matrix::zeros(p, k);
+    for (i, blk) in blocks.iter().enumerate() {
+        out.rows_mut(i * ROW_BLOCK, blk.nrows()).copy_from(blk);
+    }
+    out
+}
+
+/// `w · a` (K × P by P × S) as a sum over row blocks of `a`, computed in parallel and added in
+/// block order.
+fn blocked_weighted_sum(w: &Matrix, a: &Matrix) -> Matrix {
+    let p = a.nrows();
+    let blocks: Vec<Matrix> = (0..p.div_ceil(ROW_BLOCK))
+        .into_par_iter()
+        .map(|i| {
+            let start = i * ROW_BLOCK;
+            let len = ROW_BLOCK.min(p - start);
+            w.columns(start, len) * a.rows(start, len)
+        })
+        .collect();
+    let mut out = Matrix::zeros(w.nrows(), a.ncols());
+    for blk in &blocks {
+        out += blk;
+    }
+    out
 }
 
 /// The points shifted by their mean and their quadratic features `y_i y_j` (i ≤ j), computed
