@@ -31,6 +31,10 @@ enum Command {
     Benchmarks(cli::benchmarks::Args),
     /// Benchmarks (speed ratios measured in the same run).
     Bench(cli::bench::Args),
+    /// Accuracy of a learned TVLG model on fresh rollouts of the real environment.
+    Accuracy(cli::accuracy::Args),
+    /// Paper experiments (model accuracy table).
+    Experiment(cli::experiment::Args),
 }
 
 fn main() -> ExitCode {
@@ -44,6 +48,8 @@ fn main() -> ExitCode {
         Command::Train(a) => cli::train::run(a),
         Command::Benchmarks(a) => cli::benchmarks::run(a),
         Command::Bench(a) => cli::bench::run(a),
+        Command::Accuracy(a) => cli::accuracy::run(a),
+        Command::Experiment(a) => cli::experiment::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

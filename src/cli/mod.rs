@@ -1,10 +1,13 @@
 //! The `marvel` subcommands. Each module has a clap `Args` struct and a `run` function; the
 //! binary only parses and dispatches.
 
+pub mod accuracy;
 pub mod bench;
-pub mod benchmarks;
+pub mod bench_tvlg;
 pub mod bench_verify;
+pub mod benchmarks;
 pub mod check_certificate;
+pub mod experiment;
 pub mod render;
 pub mod rollout;
 pub mod tasks;

@@ -5,11 +5,16 @@
 
 pub mod expr;
 mod expr_parse;
+pub mod gmm;
 pub mod linear;
+pub mod tvlg;
 
 pub use expr::{ExprDynamics, ExprSaved, Op};
 pub use expr_parse::parse_dynamics;
 pub use linear::{Discretization, LinearDynamics};
+pub use tvlg::{
+    FitOptions, FittedController, PriorOptions, Trajectories, Tvlg, TvlgError, TvlgStep,
+};
 
 use crate::absint::{Zonotope, ZonotopeAdjoint};
 

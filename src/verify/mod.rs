@@ -16,6 +16,7 @@ pub mod certificate;
 pub mod closed_loop;
 pub mod loss;
 pub mod partition;
+pub mod tvlg;
 
 use crate::absint::{AbsintError, IntervalBox};
 use crate::benchmark::Benchmark;
