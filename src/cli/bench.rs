@@ -36,6 +36,8 @@ pub struct Args {
 pub enum What {
     /// Rollout throughput against a plain mj_step loop (release build recommended).
     Rollout(RolloutArgs),
+    /// Symbolic rollout + loss, and + gradient, on the linearized cart-pole (release build).
+    Verify(super::bench_verify::Args),
 }
 
 #[derive(Debug, clap::Args)]
@@ -64,6 +66,7 @@ pub struct RolloutArgs {
 pub fn run(args: Args) -> anyhow::Result<()> {
     match args.what {
         What::Rollout(a) => bench_rollout(a),
+        What::Verify(a) => super::bench_verify::run(a),
     }
 }
 

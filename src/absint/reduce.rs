@@ -1,0 +1,222 @@
+//! Girard order reduction (CORA `reduceGirard`, algorithms.md §2).
+//!
+//! A zonotope with n rows and m > n·ρ generators keeps the `n(ρ − 1)` generators that are
+//! farthest from axis-aligned (largest `h_j = ‖g_j‖₁ − ‖g_j‖∞`) and boxes the rest into
+//! `diag(Σ_{boxed} |g_j|)`, which becomes n **fresh** symbols: the result has exactly `n·ρ`
+//! columns, `[G_kept (in their original order), diag(d)]`. The [`Reduction`] records the column
+//! map, so other objects over the same symbols (an adjoint, a stacked action) can be aligned.
+//! Ties in `h` are broken by column index, so the choice is deterministic.
+//!
+//! Gradient: the choice of columns is piecewise constant and is held fixed; kept columns pass
+//! their adjoint through, and a boxed entry `G_rj` gets `adj(d_r)·sign(G_rj)`.
+
+use super::rounding::inflate;
+use super::zonotope::{sign, Zonotope, ZonotopeAdjoint};
+use crate::linalg::Matrix;
+
+/// The column map of one reduction.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Reduction {
+    /// Output column `i < kept.len()` is input column `kept[i]` (ascending).
+    pub kept: Vec<usize>,
+    /// Input columns folded into the diagonal box (empty: the reduction was the identity).
+    pub boxed: Vec<usize>,
+    /// Columns of the input.
+    pub input_columns: usize,
+}
+
+impl Reduction {
+    /// Whether the reduction left the zonotope unchanged.
+    pub fn is_identity(&self) -> bool {
+        self.boxed.is_empty()
+    }
+
+    /// Number of output columns.
+    pub fn output_columns(&self, dims: usize) -> usize {
+        if self.is_identity() {
+            self.input_columns
+        } else {
+            self.kept.len() + dims
+        }
+    }
+
+    /// Backward: accumulates the input adjoint from the output adjoint (`input` is the
+    /// zonotope that was reduced).
+    pub fn backward(
+        &self,
+        input: &Zonotope,
+        out_adj: &ZonotopeAdjoint,
+        in_adj: &mut ZonotopeAdjoint,
+    ) {
+        let n = input.dims();
+        in_adj.ensure_columns(self.input_columns);
+        in_adj.center += &out_adj.center;
+        for (i, &j) in self.kept.iter().enumerate() {
+            for r in 0..n {
+                in_adj.generators[(r, j)] += out_adj.generators[(r, i)];
+            }
+        }
+        let k = self.kept.len();
+        for &j in &self.boxed {
+            for r in 0..n {
+                in_adj.generators[(r, j)] +=
+                    out_adj.generators[(r, k + r)] * sign(input.generators[(r, j)]);
+            }
+        }
+    }
+}
+
+impl Zonotope {
+    /// Girard reduction to at most `n·order` generators (`order ≥ 1`); the identity when the
+    /// zonotope already has that few.
+    pub fn reduce_girard(&self, order: usize) -> (Zonotope, Reduction) {
+        let (n, m) = self.generators.shape();
+        let order = order.max(1);
+        if m <= n * order {
+            return (
+                self.clone(),
+                Reduction {
+                    kept: (0..m).collect(),
+                    boxed: Vec::new(),
+                    input_columns: m,
+                },
+            );
+        }
+        let keep_count = n * (order - 1);
+        let gs = self.generators.as_slice();
+        let mut h: Vec<(f64, usize)> = gs
+            .chunks_exact(n)
+            .enumerate()
+            .map(|(j, col)| {
+                let (l1, linf) = col
+                    .iter()
+                    .fold((0.0f64, 0.0f64), |(s, mx), x| (s + x.abs(), mx.max(x.abs())));
+                (l1 - linf, j)
+            })
+            .collect();
+        // Largest h first; ties by column index (a total order, so the choice is deterministic).
+        let order_desc = |a: &(f64, usize), b: &(f64, usize)| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1));
+        if keep_count > 0 {
+            h.select_nth_unstable_by(keep_count - 1, order_desc);
+        }
+        let mut kept: Vec<usize> = h[..keep_count].iter().map(|x| x.1).collect();
+        let mut boxed: Vec<usize> = h[keep_count..].iter().map(|x| x.1).collect();
+        kept.sort_unstable();
+        boxed.sort_unstable();
+        let mut g = Matrix::zeros(n, keep_count + n);
+        let out = g.as_mut_slice();
+        for (i, &j) in kept.iter().enumerate() {
+            out[i * n..(i + 1) * n].copy_from_slice(&gs[j * n..(j + 1) * n]);
+        }
+        let mut d = vec![0.0; n];
+        for &j in &boxed {
+            for (dr, x) in d.iter_mut().zip(&gs[j * n..(j + 1) * n]) {
+                *dr += x.abs();
+            }
+        }
+        for (r, dr) in d.iter().enumerate() {
+            out[(keep_count + r) * n + r] = inflate(*dr, boxed.len());
+        }
+        (
+            Zonotope {
+                center: self.center.clone(),
+                generators: g,
+                rounding: self.rounding.clone(),
+            },
+            Reduction {
+                kept,
+                boxed,
+                input_columns: m,
+            },
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::absint::testutil::*;
+    use crate::linalg::Vector;
+    use rand::Rng;
+
+    #[test]
+    fn girard_reduction_contains_the_input_with_the_same_kept_symbols() {
+        let mut r = rng(21);
+        for _ in 0..300 {
+            let n = r.gen_range(1..5);
+            let order = r.gen_range(1..4);
+            let m = r.gen_range(0..(n * order + 8));
+            let z = random_zonotope(&mut r, n, m);
+            let (red, map) = z.reduce_girard(order);
+            assert!(red.num_generators() <= (n * order).max(m.min(n * order)));
+            assert_eq!(red.num_generators(), map.output_columns(n));
+            if m <= n * order {
+                assert!(map.is_identity() && red == z);
+                continue;
+            }
+            assert_eq!(red.num_generators(), n * order);
+            for k in 0..40 {
+                let eps = sample_eps(&mut r, m, k);
+                // The same point, written over the reduced symbols: kept ε stay, the boxed part
+                // must fit in the diagonal box.
+                let kept_eps: Vec<f64> = map.kept.iter().map(|&j| eps[j]).collect();
+                let x = dd_eval(&z, &eps);
+                assert_shared_containment_dd(&red, map.kept.len(), &kept_eps, &x, "girard");
+            }
+        }
+    }
+
+    #[test]
+    fn girard_keeps_the_least_axis_aligned_generators() {
+        // Columns: (1, 0) axis-aligned h = 0; (1, 1) h = 1; (2, −1) h = 1; (0.1, 0.1) h = 0.1.
+        let g = Matrix::from_column_slice(2, 4, &[1.0, 0.0, 1.0, 1.0, 2.0, -1.0, 0.1, 0.1]);
+        let z = Zonotope::new(Vector::zeros(2), g);
+        let (red, map) = z.reduce_girard(2);
+        assert_eq!(
+            red.num_generators(),
+            4,
+            "n·ρ = 4 columns: no reduction needed"
+        );
+        assert!(map.is_identity());
+        let (red, map) = z.reduce_girard(1);
+        assert_eq!(map.kept, Vec::<usize>::new());
+        assert_eq!(red.num_generators(), 2);
+        // order 1 is the interval hull.
+        assert!((red.generators[(0, 0)] - 4.1).abs() < 1e-12);
+        assert!((red.generators[(1, 1)] - 2.1).abs() < 1e-12);
+        let g3 =
+            Matrix::from_column_slice(2, 5, &[1.0, 0.0, 1.0, 1.0, 2.0, -1.0, 0.1, 0.1, 0.0, 3.0]);
+        let (red, map) = Zonotope::new(Vector::zeros(2), g3).reduce_girard(2);
+        assert_eq!(map.kept, vec![1, 2], "the two generators with h = 1");
+        assert_eq!(red.num_generators(), 4);
+    }
+
+    #[test]
+    fn girard_backward_matches_finite_differences() {
+        let mut r = rng(22);
+        for _ in 0..20 {
+            let z = crate::absint::Zonotope::new(
+                random_vector(&mut r, 3, 1.0),
+                random_matrix(&mut r, 3, 11, 1.0),
+            );
+            let (red, map) = z.reduce_girard(2);
+            let fun = Functional::random(&mut r, 3, red.num_generators());
+            let mut adj = crate::absint::ZonotopeAdjoint::zeros_like(&z);
+            map.backward(&z, &fun.adj, &mut adj);
+            for i in 0..3 {
+                for j in 0..11 {
+                    let mut f = |v: f64| {
+                        let mut zz = z.clone();
+                        zz.generators[(i, j)] = v;
+                        // hold the column choice fixed, as the adjoint does
+                        let (out, m2) = zz.reduce_girard(2);
+                        assert_eq!(m2.kept, map.kept);
+                        fun.value(&out)
+                    };
+                    let fd = central_diff(&mut f, z.generators[(i, j)], 1e-7);
+                    assert_close(fd, adj.generators[(i, j)], "girard");
+                }
+            }
+        }
+    }
+}
