@@ -40,10 +40,10 @@
 //! `(l, u)` to whichever of back-substitution and IBP was the tighter.
 
 use super::deepz::clip_rows;
+use super::kernels;
 use super::rounding::{
     dot_error, down, down_n, gamma, inflate, up, up_n, ETA, LIBM_ULPS, UNIT_ROUNDOFF,
 };
-use super::kernels;
 use super::zonotope::{sign, ElementwiseSaved, Zonotope, ZonotopeAdjoint};
 use super::{check_layers, AbsintError, IntervalBox, LayerAdjoint};
 use crate::linalg::{Matrix, Vector};
@@ -356,12 +356,17 @@ impl Net<'_> {
                         let ocol = &mut lxs[c * rows..(c + 1) * rows];
                         for i in 0..rows {
                             let v = col[i];
-                            let (a, b) = if v >= 0.0 { (a_pos, b_pos) } else { (a_neg, b_neg) };
+                            let (a, b) = if v >= 0.0 {
+                                (a_pos, b_pos)
+                            } else {
+                                (a_neg, b_neg)
+                            };
                             let x = v * a;
                             ocol[i] = x;
                             let prod = v * b;
                             bs[i] += prod;
-                            ss[i] += UNIT_ROUNDOFF * (x.abs() * mag + 2.0 * prod.abs() + bs[i].abs());
+                            ss[i] +=
+                                UNIT_ROUNDOFF * (x.abs() * mag + 2.0 * prod.abs() + bs[i].abs());
                         }
                     }
                     lam_act[j] = Some(lam);
@@ -384,7 +389,11 @@ impl Net<'_> {
                 let mut prop = vec![0.0; rows];
                 for k in 0..p {
                     let col = &lxs[k * rows..(k + 1) * rows];
-                    let (ck, mk, ek) = (f.center[k], self.first_abs_rows[k] + f.center[k].abs(), f.rounding[k]);
+                    let (ck, mk, ek) = (
+                        f.center[k],
+                        self.first_abs_rows[k] + f.center[k].abs(),
+                        f.rounding[k],
+                    );
                     for i in 0..rows {
                         let w = col[i];
                         bs[i] += w * ck;
@@ -825,7 +834,8 @@ impl DeepPolySaved {
                     for j in 0..w.ncols() {
                         let ylo_adj = 0.5 * (mid_adj[j] - rad_adj[j]);
                         let yhi_adj = 0.5 * (mid_adj[j] + rad_adj[j]);
-                        let (dl, du) = prev.map_or((1.0, 1.0), |r| (r.ends[j].d[0], r.ends[j].d[1]));
+                        let (dl, du) =
+                            prev.map_or((1.0, 1.0), |r| (r.ends[j].d[0], r.ends[j].d[1]));
                         bound_adj[k - 1].0[j] += ylo_adj * dl;
                         bound_adj[k - 1].1[j] += yhi_adj * du;
                     }

@@ -88,14 +88,15 @@ impl Zonotope {
             .chunks_exact(n)
             .enumerate()
             .map(|(j, col)| {
-                let (l1, linf) = col
-                    .iter()
-                    .fold((0.0f64, 0.0f64), |(s, mx), x| (s + x.abs(), mx.max(x.abs())));
+                let (l1, linf) = col.iter().fold((0.0f64, 0.0f64), |(s, mx), x| {
+                    (s + x.abs(), mx.max(x.abs()))
+                });
                 (l1 - linf, j)
             })
             .collect();
         // Largest h first; ties by column index (a total order, so the choice is deterministic).
-        let order_desc = |a: &(f64, usize), b: &(f64, usize)| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1));
+        let order_desc =
+            |a: &(f64, usize), b: &(f64, usize)| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1));
         if keep_count > 0 {
             h.select_nth_unstable_by(keep_count - 1, order_desc);
         }

@@ -125,7 +125,7 @@ impl Renderer {
             (*model_copy.as_ptr()).vis.global.offheight = h as i32;
             let mut r = Renderer {
                 osmesa,
-                gl_buffer: gl_buffer,
+                gl_buffer,
                 model: model_copy,
                 scene: Box::new(std::mem::zeroed()),
                 context: Box::new(std::mem::zeroed()),
