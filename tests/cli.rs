@@ -295,3 +295,30 @@ fn every_subcommand_has_help() {
         );
     }
 }
+
+#[test]
+fn mp4_request_without_ffmpeg_falls_back_to_a_gif() {
+    let dir = tempfile::tempdir().unwrap();
+    let video = dir.path().join("v.mp4");
+    let o = Command::new(env!("CARGO_BIN_EXE_marvel"))
+        .args([
+            "render",
+            "reacher",
+            "--steps",
+            "10",
+            "--width",
+            "32",
+            "--height",
+            "24",
+            "--out",
+            video.to_str().unwrap(),
+        ])
+        .env("PATH", dir.path()) // no ffmpeg on this PATH
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(entries(dir.path()), vec!["v.gif".to_string()]);
+    let gif = std::fs::read(dir.path().join("v.gif")).unwrap();
+    assert_eq!(&gif[..6], b"GIF89a");
+    assert!(String::from_utf8_lossy(&o.stdout).contains("v.gif"));
+}
