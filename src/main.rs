@@ -27,12 +27,14 @@ enum Command {
     CheckCertificate(cli::check_certificate::Args),
     /// Train a verified policy (Marvel) or the NPG baseline into a run directory.
     Train(cli::train::Args),
-    /// Reproduce an experiment of the paper (table1: Table 1 and ACC, Marvel against NPG).
-    Experiment(cli::experiment::Args),
     /// List the embedded benchmark files.
     Benchmarks(cli::benchmarks::Args),
     /// Benchmarks (speed ratios measured in the same run).
     Bench(cli::bench::Args),
+    /// Accuracy of a learned TVLG model on fresh rollouts of the real environment.
+    Accuracy(cli::accuracy::Args),
+    /// Paper experiments: model accuracy (Sec. 5.2), Table 1 and ACC (Sec. 5.1).
+    Experiment(cli::experiment::Args),
 }
 
 fn main() -> ExitCode {
@@ -44,9 +46,10 @@ fn main() -> ExitCode {
         Command::Verify(a) => cli::verify::run(a),
         Command::CheckCertificate(a) => cli::check_certificate::run(a),
         Command::Train(a) => cli::train::run(a),
-        Command::Experiment(a) => cli::experiment::run(a),
         Command::Benchmarks(a) => cli::benchmarks::run(a),
         Command::Bench(a) => cli::bench::run(a),
+        Command::Accuracy(a) => cli::accuracy::run(a),
+        Command::Experiment(a) => cli::experiment::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -12,6 +12,7 @@
 
 use super::affine_form::AffineForm;
 use super::interval::IntervalBox;
+use super::kernels;
 use super::nonlinear::{LinearBound, UnaryOp};
 use super::rounding::{down, gamma, inflate, up, ETA, UNIT_ROUNDOFF};
 use super::AbsintError;
@@ -73,15 +74,43 @@ pub struct ElementwiseSaved {
     pub first_symbol: usize,
 }
 
+/// Outward bounds `c ± (abs_sum·fac + rounding)` of one row (`fac = 1 + γ_{m+2}` covers the
+/// rounding of the f64 row sum `abs_sum` of m terms).
+#[inline]
+fn row_bounds(c: f64, abs_sum: f64, rounding: f64, fac: f64) -> (f64, f64) {
+    let r = up(up(abs_sum * fac) + rounding);
+    (down(c - r), up(c + r))
+}
+
+/// A zeroed scratch buffer of `n` floats: on the stack for small `n`, else on the heap.
+pub(crate) struct Scratch {
+    stack: [f64; 16],
+    heap: Vec<f64>,
+    n: usize,
+}
+
+impl Scratch {
+    pub(crate) fn new(n: usize) -> Scratch {
+        Scratch {
+            stack: [0.0; 16],
+            heap: if n > 16 { vec![0.0; n] } else { Vec::new() },
+            n,
+        }
+    }
+
+    pub(crate) fn get(&mut self) -> &mut [f64] {
+        if self.n <= 16 {
+            &mut self.stack[..self.n]
+        } else {
+            &mut self.heap
+        }
+    }
+}
+
+/// `sign(x) ∈ {−1, 0, 1}` (0 at 0, the subgradient the adjoints use for `|x|`), branch-free.
 #[inline]
 pub(crate) fn sign(x: f64) -> f64 {
-    if x > 0.0 {
-        1.0
-    } else if x < 0.0 {
-        -1.0
-    } else {
-        0.0
-    }
+    f64::from(u8::from(x > 0.0)) - f64::from(u8::from(x < 0.0))
 }
 
 impl Zonotope {
@@ -158,11 +187,11 @@ impl Zonotope {
 
     /// Per-row `Σ_j |G_ij|` (round to nearest).
     pub fn abs_row_sums(&self) -> Vector {
-        let (n, m) = self.generators.shape();
+        let n = self.dims();
         let mut s = Vector::zeros(n);
-        for j in 0..m {
+        for col in self.generators.as_slice().chunks_exact(n.max(1)) {
             for i in 0..n {
-                s[i] += self.generators[(i, j)].abs();
+                s[i] += col[i].abs();
             }
         }
         s
@@ -170,17 +199,34 @@ impl Zonotope {
 
     /// Interval hull `c ± (Σ_j |G_ij| + rounding_i)`, rounded outward.
     pub fn concretize(&self) -> IntervalBox {
+        let mut b = IntervalBox {
+            lower: Vector::zeros(self.dims()),
+            upper: Vector::zeros(self.dims()),
+        };
+        self.concretize_into(&mut b);
+        b
+    }
+
+    /// [`Zonotope::concretize`] into an existing box (reused when the dimension matches).
+    pub fn concretize_into(&self, out: &mut IntervalBox) {
         let n = self.dims();
         let m = self.num_generators();
-        let s = self.abs_row_sums();
-        let mut lower = Vector::zeros(n);
-        let mut upper = Vector::zeros(n);
-        for i in 0..n {
-            let r = up(inflate(s[i], m) + self.rounding[i]);
-            lower[i] = down(self.center[i] - r);
-            upper[i] = up(self.center[i] + r);
+        if out.lower.len() != n {
+            out.lower = Vector::zeros(n);
+            out.upper = Vector::zeros(n);
         }
-        IntervalBox { lower, upper }
+        // Σ|G_ij| accumulated in `upper`, then turned into the bounds.
+        let acc = &mut out.upper.as_mut_slice()[..n];
+        acc.fill(0.0);
+        kernels::abs_row_sums_acc(n, self.generators.as_slice(), acc);
+        let fac = 1.0 + gamma(m + 2);
+        let lower = &mut out.lower.as_mut_slice()[..n];
+        let (c, e) = (&self.center.as_slice()[..n], &self.rounding.as_slice()[..n]);
+        for i in 0..n {
+            let (lo, hi) = row_bounds(c[i], acc[i], e[i], fac);
+            lower[i] = lo;
+            acc[i] = hi;
+        }
     }
 
     /// Backward of [`Zonotope::concretize`]: with `lower = c − Σ|G|`, `upper = c + Σ|G|`,
@@ -191,15 +237,27 @@ impl Zonotope {
         upper_adj: &Vector,
         adj: &mut ZonotopeAdjoint,
     ) {
-        let (n, m) = self.generators.shape();
-        adj.ensure_columns(m);
+        let n = self.dims();
+        adj.ensure_columns(self.num_generators());
+        let mut d_stack = [0.0f64; 16];
+        let mut d_heap = Vec::new();
+        let d: &mut [f64] = if n <= d_stack.len() {
+            &mut d_stack[..n]
+        } else {
+            d_heap.resize(n, 0.0);
+            &mut d_heap
+        };
         for i in 0..n {
             adj.center[i] += lower_adj[i] + upper_adj[i];
+            d[i] = upper_adj[i] - lower_adj[i];
         }
-        for j in 0..m {
-            for i in 0..n {
-                adj.generators[(i, j)] +=
-                    (upper_adj[i] - lower_adj[i]) * sign(self.generators[(i, j)]);
+        let g = self.generators.as_slice();
+        let a = adj.generators.as_mut_slice();
+        if n > 0 {
+            for (gc, ac) in g.chunks_exact(n).zip(a.chunks_exact_mut(n)) {
+                for ((av, &gv), &dv) in ac.iter_mut().zip(gc).zip(d.iter()) {
+                    *av += dv * sign(gv);
+                }
             }
         }
     }
@@ -245,11 +303,28 @@ impl Zonotope {
     }
 
     /// `Σ_t W_t z_t + b` over zonotopes sharing symbols (each padded to the widest), written into
-    /// `out` (its buffers are reused when the shapes match). One rounding bound for the whole sum.
+    /// `out` (its buffers are reused when the shapes match, so a closed loop allocates nothing).
+    ///
+    /// Rounding: every output entry is an f64 dot product of `N = Σ_t n_t + 1` terms, so its error
+    /// is at most `γ_N·Σ|terms|`. Summed over a row's center and generators that is at most
+    /// `γ_N·(|b_i| + Σ_t Σ_k |W_t,ik|·(|c_t,k| + Σ_j |G_t,kj|))`, which is added to the row's
+    /// rounding term together with the propagated `Σ_t |W_t| rounding_t`.
     ///
     /// Its backward is [`Zonotope::affine_map_backward`] called once per term with the same output
     /// adjoint, plus `∂L/∂b += out_adj.center`.
     pub fn affine_sum_into(terms: &[(&Matrix, &Zonotope)], b: Option<&Vector>, out: &mut Zonotope) {
+        Zonotope::affine_sum_impl(terms, None, b, None, out);
+    }
+
+    /// [`Zonotope::affine_sum_into`] with optional entrywise error bounds of the first term's
+    /// matrix and of the offset.
+    fn affine_sum_impl(
+        terms: &[(&Matrix, &Zonotope)],
+        w0_err: Option<&Matrix>,
+        b: Option<&Vector>,
+        b_err: Option<&Vector>,
+        out: &mut Zonotope,
+    ) {
         let p = terms
             .first()
             .map_or_else(|| b.map_or(0, |b| b.len()), |t| t.0.nrows());
@@ -261,59 +336,125 @@ impl Zonotope {
         if out.generators.shape() != (p, m) {
             out.generators = Matrix::zeros(p, m);
         } else {
-            out.generators.fill(0.0);
+            out.generators.as_mut_slice().fill(0.0);
         }
         if out.center.len() != p {
             out.center = Vector::zeros(p);
+        }
+        if out.rounding.len() != p {
             out.rounding = Vector::zeros(p);
         }
+        let mut scratch = Scratch::new(p);
+        let prop = scratch.get();
+        // `abs` (kept in out.rounding until the end) accumulates the Σ|terms| bound per row.
+        let abs = out.rounding.as_mut_slice();
+        let c_out = out.center.as_mut_slice();
         match b {
-            Some(b) => out.center.copy_from(b),
-            None => out.center.fill(0.0),
-        }
-        // Error bookkeeping: for row i, abs_c = Σ|W||c| + |b|, abs_g = Σ_k |W_ik| S_k, prop = |W| e.
-        let mut abs_c = Vector::zeros(p);
-        let mut abs_g = Vector::zeros(p);
-        let mut prop = Vector::zeros(p);
-        let mut n_total = 1usize;
-        if let Some(b) = b {
-            abs_c
-                .iter_mut()
-                .zip(b.iter())
-                .for_each(|(a, b)| *a = b.abs());
-        }
-        for (w, z) in terms {
-            debug_assert_eq!(w.nrows(), p);
-            debug_assert_eq!(w.ncols(), z.dims());
-            let mz = z.num_generators();
-            n_total += z.dims();
-            out.center.gemv(1.0, w, &z.center, 1.0);
-            if mz > 0 {
-                let mut view = out.generators.columns_mut(0, mz);
-                view.gemm(1.0, w, &z.generators, 1.0);
-            }
-            let s = z.abs_row_sums();
-            for k in 0..z.dims() {
-                let (ck, sk, ek) = (z.center[k].abs(), s[k], z.rounding[k]);
-                for i in 0..p {
-                    let wik = w[(i, k)].abs();
-                    abs_c[i] += wik * ck;
-                    abs_g[i] += wik * sk;
-                    prop[i] += wik * ek;
+            Some(b) => {
+                c_out.copy_from_slice(b.as_slice());
+                for (a, bi) in abs.iter_mut().zip(b.as_slice()) {
+                    *a = bi.abs();
                 }
             }
+            None => {
+                c_out.fill(0.0);
+                abs.fill(0.0);
+            }
         }
-        let g = gamma(n_total + 2);
-        let tiny = (n_total * (m + 1)) as f64 * ETA;
-        for i in 0..p {
-            let err = g * (abs_c[i] + abs_g[i]) + prop[i] + tiny;
-            out.rounding[i] = inflate(err, n_total + 4);
+        if let Some(be) = b_err {
+            for (e, x) in prop.iter_mut().zip(be.as_slice()) {
+                *e += x.abs();
+            }
         }
+        let g_out = out.generators.as_mut_slice();
+        let mut n_total = 1usize;
+        for (t, (w, z)) in terms.iter().enumerate() {
+            // A shape mismatch is a programming error; failing loudly beats a silently
+            // truncated (unsound) product.
+            assert_eq!(
+                w.shape(),
+                (p, z.dims()),
+                "affine map: matrix vs zonotope shape"
+            );
+            let n = z.dims();
+            n_total += n;
+            if p == 0 || n == 0 {
+                continue;
+            }
+            let ws = w.as_slice();
+            let zg = z.generators.as_slice();
+            kernels::gemm_acc(p, n, ws, zg, &mut g_out[..p * z.num_generators()]);
+            // Center and error bookkeeping, with S_k = Σ_j |G_kj|.
+            let mut s_scratch = Scratch::new(n);
+            let sk = s_scratch.get();
+            kernels::abs_row_sums_acc(n, zg, sk);
+            let w_err = if t == 0 {
+                w0_err.map(|e| e.as_slice())
+            } else {
+                None
+            };
+            kernels::center_acc(
+                p,
+                n,
+                ws,
+                w_err,
+                z.center.as_slice(),
+                z.rounding.as_slice(),
+                sk,
+                c_out,
+                abs,
+                prop,
+            );
+        }
+        // abs and prop are sums of ≤ n_total·(m + 2) non-negative rounded terms (relative error
+        // ≤ γ of that count); `fac` covers that and the roundings of the final expression.
+        let g = gamma(n_total);
+        let fac = 1.0 + 2.0 * gamma(n_total * (m + 2) + 4);
+        let tiny = (n_total * (m + 1) + 1) as f64 * ETA;
+        for (a, e) in abs.iter_mut().zip(prop.iter()) {
+            *a = up((g * *a + *e) * fac + tiny);
+        }
+    }
+
+    /// `W' z + b'` for every matrix `W'` with `|W' − w| ≤ w_err` and offset `|b' − b| ≤ b_err`
+    /// (entrywise): the map of [`Zonotope::affine_map`] by `w`, plus
+    /// `w_err·(|c| + Σ_j|G_·j| + rounding) + b_err` in the rounding term.
+    ///
+    /// This lets a linear closed loop `x' = A x + B(Kx + k) + c` run as one map per step by the
+    /// fused `M = A + BK` (see [`Zonotope::fused_matrix`]) while staying sound for the exact
+    /// `A + BK`. Its backward is [`Zonotope::affine_map_backward`] with `w`.
+    pub fn affine_map_uncertain_into(
+        &self,
+        w: &Matrix,
+        w_err: &Matrix,
+        b: Option<&Vector>,
+        b_err: Option<&Vector>,
+        out: &mut Zonotope,
+    ) {
+        assert_eq!(
+            w.shape(),
+            w_err.shape(),
+            "uncertain affine map: error matrix shape"
+        );
+        Zonotope::affine_sum_impl(&[(w, self)], Some(w_err), b, b_err, out);
+    }
+
+    /// `M = A + B·K` computed in f64, with an entrywise bound `E ≥ |M − (A + BK)|` on its
+    /// rounding error (`γ_{q+1}(|A| + |B||K|)`, q the inner dimension), for
+    /// [`Zonotope::affine_map_uncertain_into`].
+    pub fn fused_matrix(a: &Matrix, b: &Matrix, k: &Matrix) -> (Matrix, Matrix) {
+        let m = a + b * k;
+        let abs_bk = b.abs() * k.abs();
+        let g = gamma(b.ncols() + 2);
+        let e = Matrix::from_fn(a.nrows(), a.ncols(), |i, j| {
+            inflate(g * (a[(i, j)].abs() + abs_bk[(i, j)]), b.ncols() + 2) + ETA
+        });
+        (m, e)
     }
 
     /// Backward of `W z (+ b)` for one term: `∂L/∂c_z += Wᵀ ∂L/∂c`, `∂L/∂G_z += Wᵀ ∂L/∂G`
     /// (first m_z columns of the output adjoint), `∂L/∂W += ∂L/∂c c_zᵀ + ∂L/∂G G_zᵀ`, and,
-    /// if asked, `∂L/∂b += ∂L/∂c`. All matrix products, no scalar tape.
+    /// if asked, `∂L/∂b += ∂L/∂c`. Dense small-matrix loops, no scalar tape, no allocation.
     pub fn affine_map_backward(
         &self,
         w: &Matrix,
@@ -322,21 +463,31 @@ impl Zonotope {
         w_adj: Option<&mut Matrix>,
         b_adj: Option<&mut Vector>,
     ) {
-        let mz = self.num_generators();
-        let og = out_adj
-            .generators
-            .columns(0, mz.min(out_adj.generators.ncols()));
+        let (p, n) = w.shape();
+        assert_eq!(
+            n,
+            self.dims(),
+            "affine map backward: matrix vs zonotope shape"
+        );
+        assert_eq!(
+            p,
+            out_adj.center.len(),
+            "affine map backward: matrix vs adjoint shape"
+        );
+        let mz = self.num_generators().min(out_adj.generators.ncols());
+        let ws = w.as_slice();
+        let oc = out_adj.center.as_slice();
+        let og = &out_adj.generators.as_slice()[..p * mz];
         if let Some(in_adj) = in_adj {
-            in_adj.ensure_columns(mz);
-            in_adj.center.gemv_tr(1.0, w, &out_adj.center, 1.0);
-            let cols = og.ncols();
-            let mut view = in_adj.generators.columns_mut(0, cols);
-            view.gemm_tr(1.0, w, &og, 1.0);
+            in_adj.ensure_columns(self.num_generators());
+            kernels::gemm_tn_acc(p, n, ws, oc, in_adj.center.as_mut_slice());
+            let ig = &mut in_adj.generators.as_mut_slice()[..n * mz];
+            kernels::gemm_tn_acc(p, n, ws, og, ig);
         }
         if let Some(w_adj) = w_adj {
-            w_adj.ger(1.0, &out_adj.center, &self.center, 1.0);
-            let cols = og.ncols();
-            w_adj.gemm(1.0, &og, &self.generators.columns(0, cols).transpose(), 1.0);
+            let wa = w_adj.as_mut_slice();
+            kernels::gemm_nt_acc(p, n, oc, self.center.as_slice(), wa);
+            kernels::gemm_nt_acc(p, n, og, &self.generators.as_slice()[..n * mz], wa);
         }
         if let Some(b_adj) = b_adj {
             *b_adj += &out_adj.center;
@@ -447,26 +598,38 @@ impl Zonotope {
     ) -> Result<(Zonotope, ElementwiseSaved), AbsintError> {
         let (n, m) = self.generators.shape();
         debug_assert_eq!(ops.len(), n);
-        let bx = self.concretize();
+        let mut sums = Scratch::new(n);
+        let s = sums.get();
+        kernels::abs_row_sums_acc(n, self.generators.as_slice(), s);
+        let fac = 1.0 + gamma(m + 2);
         let mut bounds = Vec::with_capacity(n);
         for (i, op) in ops.iter().enumerate() {
-            bounds.push(op.bound(bx.lower[i], bx.upper[i])?);
+            let (lo, hi) = row_bounds(self.center[i], s[i], self.rounding[i], fac);
+            bounds.push(op.bound(lo, hi)?);
         }
-        let s = self.abs_row_sums();
         let mut g = Matrix::zeros(n, m + n);
         let mut center = Vector::zeros(n);
         let mut rounding = Vector::zeros(n);
         for (i, b) in bounds.iter().enumerate() {
             center[i] = b.lambda * self.center[i] + b.mu;
-            g[(i, m + i)] = b.beta;
             let err = UNIT_ROUNDOFF
                 * (2.0 * (b.lambda * self.center[i]).abs() + b.mu.abs() + b.lambda.abs() * s[i])
                 + b.lambda.abs() * self.rounding[i];
             rounding[i] = inflate(err, m + 4);
         }
-        for j in 0..m {
+        if n > 0 {
+            let gs = g.as_mut_slice();
+            let (gs_old, gs_new) = gs.split_at_mut(n * m);
+            for (ocol, icol) in gs_old
+                .chunks_exact_mut(n)
+                .zip(self.generators.as_slice().chunks_exact(n))
+            {
+                for ((o, &x), b) in ocol.iter_mut().zip(icol).zip(&bounds) {
+                    *o = b.lambda * x;
+                }
+            }
             for (i, b) in bounds.iter().enumerate() {
-                g[(i, j)] = b.lambda * self.generators[(i, j)];
+                gs_new[i * n + i] = b.beta;
             }
         }
         Ok((
@@ -492,20 +655,43 @@ impl Zonotope {
     ) {
         let (n, m) = self.generators.shape();
         in_adj.ensure_columns(m);
-        for (i, b) in saved.bounds.iter().enumerate().take(n) {
-            let mut lam_adj = out_adj.center[i] * self.center[i];
-            for j in 0..m {
-                lam_adj += out_adj.generators[(i, j)] * self.generators[(i, j)];
+        if n == 0 {
+            return;
+        }
+        let mut lam_scratch = Scratch::new(n);
+        let lam_adj = lam_scratch.get();
+        let og = out_adj.generators.as_slice();
+        let ig = self.generators.as_slice();
+        for (ocol, icol) in og.chunks_exact(n).zip(ig.chunks_exact(n)).take(m) {
+            for ((la, &o), &x) in lam_adj.iter_mut().zip(ocol).zip(icol) {
+                *la += o * x;
             }
+        }
+        let mut d_scratch = Scratch::new(n);
+        let d = d_scratch.get();
+        for (i, b) in saved.bounds.iter().enumerate().take(n) {
+            let lam_adj = lam_adj[i] + out_adj.center[i] * self.center[i];
             let mu_adj = out_adj.center[i];
-            let beta_adj = out_adj.generators[(i, saved.first_symbol + i)];
+            let beta_adj = og[(saved.first_symbol + i) * n + i];
             let l_adj = lam_adj * b.d_lambda[0] + mu_adj * b.d_mu[0] + beta_adj * b.d_beta[0];
             let u_adj = lam_adj * b.d_lambda[1] + mu_adj * b.d_mu[1] + beta_adj * b.d_beta[1];
             in_adj.center[i] += b.lambda * out_adj.center[i] + l_adj + u_adj;
-            let d = u_adj - l_adj;
-            for j in 0..m {
-                in_adj.generators[(i, j)] +=
-                    b.lambda * out_adj.generators[(i, j)] + d * sign(self.generators[(i, j)]);
+            d[i] = u_adj - l_adj;
+        }
+        let ia = in_adj.generators.as_mut_slice();
+        for ((acol, ocol), icol) in ia
+            .chunks_exact_mut(n)
+            .zip(og.chunks_exact(n))
+            .zip(ig.chunks_exact(n))
+            .take(m)
+        {
+            for (((a, &o), &x), (b, &dv)) in acol
+                .iter_mut()
+                .zip(ocol)
+                .zip(icol)
+                .zip(saved.bounds.iter().zip(d.iter()))
+            {
+                *a += b.lambda * o + dv * sign(x);
             }
         }
     }
@@ -558,6 +744,37 @@ mod tests {
             }
         }
         assert!(checked >= 9000);
+    }
+
+    #[test]
+    fn fused_closed_loop_map_contains_the_exact_two_step_image() {
+        let mut r = rng(16);
+        for _ in 0..200 {
+            let x = random_zonotope(&mut r, 4, 4);
+            let a = random_matrix(&mut r, 4, 4, 1.5);
+            let b = random_matrix(&mut r, 4, 1, 1.0);
+            let k = random_matrix(&mut r, 1, 4, 2.0);
+            let (m, e) = Zonotope::fused_matrix(&a, &b, &k);
+            let mut out = Zonotope::point(&Vector::zeros(0));
+            x.affine_map_uncertain_into(&m, &e, None, None, &mut out);
+            for t in 0..30 {
+                let eps = sample_eps(&mut r, 4, t);
+                // exact A x + B (K x), in double-double
+                let xv = dd_eval(&x, &eps);
+                let u = dd_affine(&k, &xv, None);
+                let ax = dd_affine(&a, &xv, None);
+                let bu = dd_affine(&b, &u, None);
+                let ours = dd_eval(&out, &eps);
+                for i in 0..4 {
+                    let dev = ax[i].add(bu[i]).sub(ours[i]).to_f64().abs();
+                    assert!(
+                        dev <= out.rounding[i],
+                        "row {i}: {dev:e} > {:e}",
+                        out.rounding[i]
+                    );
+                }
+            }
+        }
     }
 
     #[test]

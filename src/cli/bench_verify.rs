@@ -11,7 +11,8 @@
 //! * **rollout + loss + gradient**: the same, taped, plus the backward sweep to ∂L/∂θ and ∂L/∂S0.
 //!
 //! and the ratios gradient/rollout (reverse mode: the goal is < 5) and rollout/baseline. Every
-//! time is the best of `--rounds` rounds (filters out other processes on a shared machine).
+//! time is thread CPU time (`CLOCK_THREAD_CPUTIME_ID`), the best of `--rounds` rounds, which
+//! filters out other processes on a shared machine.
 //! The policies are chosen so that the rollout runs the full 200 steps with a positive loss (a
 //! zero loss would skip the backward sweep).
 
@@ -34,6 +35,9 @@ pub struct Args {
     /// Minimum duration of one round, in milliseconds.
     #[arg(long, default_value_t = 200)]
     pub round_ms: u64,
+    /// Run only the configurations whose name contains this text (e.g. `linear`, `deepz`).
+    #[arg(long)]
+    pub only: Option<String>,
 }
 
 /// LQR gain of the Euler cart-pole with Q = I, R = 1: stabilizing, but its box does not return
@@ -66,18 +70,34 @@ fn mlp_policy() -> Policy {
     ])
 }
 
-/// Best time per call of `f` over `rounds` rounds of at least `round` each.
+/// CPU time of the calling thread (excludes time the thread waits for a core, so that numbers
+/// stay meaningful on a machine shared with other work).
+fn thread_cpu_time() -> Duration {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `clock_gettime` writes into the valid `timespec` we pass.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    if rc != 0 {
+        return Duration::ZERO;
+    }
+    Duration::new(ts.tv_sec as u64, ts.tv_nsec as u32)
+}
+
+/// Best thread-CPU time per call of `f` over `rounds` rounds of at least `round` (wall) each.
 fn time_per_call(rounds: usize, round: Duration, mut f: impl FnMut()) -> Duration {
     f();
     let mut best = Duration::MAX;
     for _ in 0..rounds.max(1) {
         let start = Instant::now();
+        let cpu = thread_cpu_time();
         let mut calls = 0u32;
         while start.elapsed() < round {
             f();
             calls += 1;
         }
-        best = best.min(start.elapsed() / calls.max(1));
+        best = best.min((thread_cpu_time() - cpu) / calls.max(1));
     }
     best
 }
@@ -88,7 +108,9 @@ fn micros(d: Duration) -> f64 {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     if cfg!(debug_assertions) {
-        println!("warning: debug build; run `cargo run --release -- bench verify` for real numbers");
+        println!(
+            "warning: debug build; run `cargo run --release -- bench verify` for real numbers"
+        );
     }
     let bench = Benchmark::resolve("cartpole-linear")?;
     let s0 = s0_box(&bench);
@@ -104,17 +126,35 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     );
     let configs = [
         ("linear", linear_policy(), PolicyDomain::DeepPoly, 50.0),
-        ("mlp 2x(4x4) deeppoly", mlp_policy(), PolicyDomain::DeepPoly, 2000.0),
-        ("mlp 2x(4x4) deepz", mlp_policy(), PolicyDomain::DeepZ, 2000.0),
+        (
+            "mlp 2x(4x4) deeppoly",
+            mlp_policy(),
+            PolicyDomain::DeepPoly,
+            2000.0,
+        ),
+        (
+            "mlp 2x(4x4) deepz",
+            mlp_policy(),
+            PolicyDomain::DeepZ,
+            2000.0,
+        ),
     ];
     for (name, policy, domain, goal_us) in configs {
+        if args
+            .only
+            .as_ref()
+            .is_some_and(|o| !name.contains(o.as_str()))
+        {
+            continue;
+        }
         let options = VerifyOptions {
             domain,
             ..VerifyOptions::default()
         };
         let cl = closed_loop(&bench, &policy, &options)?;
-        let probe = rollout_loss_gradient(&cl, &s0, bench.horizon, &bench.safe, bench.reach.as_ref())
-            .with_context(|| format!("{name}: symbolic rollout failed"))?;
+        let probe =
+            rollout_loss_gradient(&cl, &s0, bench.horizon, &bench.safe, bench.reach.as_ref())
+                .with_context(|| format!("{name}: symbolic rollout failed"))?;
         if probe.loss.total <= 0.0 || probe.boxes.len() != bench.horizon + 1 {
             bail!(
                 "{name}: the benchmark policy must run all {} steps with a positive loss",
@@ -128,13 +168,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let rollout = time_per_call(args.rounds, round, || {
             match cl.symbolic_rollout(&s0, bench.horizon, bench.reach.as_ref(), false) {
                 Ok(r) => {
-                    black_box(rollout_loss(&r.boxes, bench.horizon, &bench.safe, bench.reach.as_ref()));
+                    black_box(rollout_loss(
+                        &r.boxes,
+                        bench.horizon,
+                        &bench.safe,
+                        bench.reach.as_ref(),
+                    ));
                 }
                 Err(_) => failed = true,
             }
         });
         let gradient = time_per_call(args.rounds, round, || {
-            match rollout_loss_gradient(&cl, &s0, bench.horizon, &bench.safe, bench.reach.as_ref()) {
+            match rollout_loss_gradient(&cl, &s0, bench.horizon, &bench.safe, bench.reach.as_ref())
+            {
                 Ok(g) => {
                     black_box(g);
                 }

@@ -134,10 +134,11 @@ impl Data {
 
     fn new_warning(&mut self) -> StepStatus {
         let mut status = StepStatus::Ok;
-        for i in 0..self.seen.len() {
-            let now = self.d().warning[i].number;
-            if now != self.seen[i] {
-                self.seen[i] = now;
+        // SAFETY: valid and exclusively owned.
+        let counters = unsafe { &self.ptr.as_ref().warning };
+        for (i, (seen, counter)) in self.seen.iter_mut().zip(counters.iter()).enumerate() {
+            if counter.number != *seen {
+                *seen = counter.number;
                 // Contact/constraint buffer overflows degrade accuracy but do not make the
                 // state meaningless; still, the rollout no longer follows MuJoCo's model, so
                 // any warning counts as divergence.
@@ -229,7 +230,10 @@ impl Data {
     pub fn site_xpos(&self, site: usize) -> [f64; 3] {
         // SAFETY: the model's nsite bounds the index; site_xpos has 3*nsite entries.
         unsafe {
-            assert!(site < (*self.model.raw()).nsite as usize, "site id out of range");
+            assert!(
+                site < (*self.model.raw()).nsite as usize,
+                "site id out of range"
+            );
             let p = self.d().site_xpos.add(3 * site);
             [*p, *p.add(1), *p.add(2)]
         }
@@ -240,5 +244,28 @@ impl Drop for Data {
     fn drop(&mut self) {
         // SAFETY: we own the data.
         unsafe { ffi::mj_deleteData(self.ptr.as_ptr()) };
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn mujoco_error_inside_the_engine_becomes_an_error_and_the_data_recovers_after_reset() {
+        let info = crate::env::find_task("hopper").unwrap();
+        let model = Model::load_from_str("hopper.xml", info.model_xml).unwrap();
+        let mut data = Data::new(model).unwrap();
+        let d = data.raw();
+        // Asking the engine's stack allocator for more than the stack holds makes MuJoCo call
+        // mju_error from inside mj_stackAlloc ("Stack overflow"); our handler unwinds out.
+        // SAFETY: valid data; the call never returns normally.
+        let err = guarded(|| unsafe { ffi::mj_stackAlloc(d, i32::MAX / 2) }).unwrap_err();
+        assert!(err.to_string().contains("Stack overflow"), "{err}");
+        data.needs_reset = true; // what Data's own wrappers do after an error
+        assert!(data.step().is_err(), "unusable until reset");
+        data.reset().unwrap();
+        assert_eq!(data.step().unwrap(), StepStatus::Ok);
+        assert!(data.time() > 0.0);
     }
 }

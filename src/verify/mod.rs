@@ -16,6 +16,7 @@ pub mod certificate;
 pub mod closed_loop;
 pub mod loss;
 pub mod partition;
+pub mod tvlg;
 
 use crate::absint::{AbsintError, IntervalBox};
 use crate::benchmark::Benchmark;
@@ -32,7 +33,7 @@ pub use loss::{rollout_loss, RolloutLoss};
 pub enum VerifyError {
     #[error("abstract interpretation failed: {0}")]
     Absint(#[from] AbsintError),
-    #[error("dynamics: {0}")]
+    #[error("dynamics equations, {0}")]
     Dynamics(#[from] DynamicsError),
     #[error("policy does not fit the benchmark: {0}")]
     Policy(String),
@@ -196,10 +197,7 @@ pub fn verify(
 
 /// The verdict over evaluated parts.
 pub fn summarize(benchmark: &Benchmark, parts: Vec<PartResult>) -> Verification {
-    let s0_safe = benchmark
-        .safe
-        .box_loss(&benchmark.s0.0, &benchmark.s0.1)
-        == 0.0;
+    let s0_safe = benchmark.safe.box_loss(&benchmark.s0.0, &benchmark.s0.1) == 0.0;
     let loss = if parts.is_empty() {
         f64::INFINITY
     } else {

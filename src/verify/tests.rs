@@ -47,12 +47,22 @@ fn sample_initial_states(s0: &IntervalBox, count: usize, rng: &mut ChaCha8Rng) -
     for mask in 0..(1usize << n) {
         out.push(
             (0..n)
-                .map(|i| if mask >> i & 1 == 1 { s0.upper[i] } else { s0.lower[i] })
+                .map(|i| {
+                    if mask >> i & 1 == 1 {
+                        s0.upper[i]
+                    } else {
+                        s0.lower[i]
+                    }
+                })
                 .collect(),
         );
     }
     for _ in 0..count {
-        out.push((0..n).map(|i| rng.gen_range(s0.lower[i]..=s0.upper[i])).collect());
+        out.push(
+            (0..n)
+                .map(|i| rng.gen_range(s0.lower[i]..=s0.upper[i]))
+                .collect(),
+        );
     }
     out
 }
@@ -65,7 +75,9 @@ fn assert_rollouts_inside_boxes(bench: &Benchmark, policy: &Policy, domain: Poli
     };
     let cl = closed_loop(bench, policy, &options).unwrap();
     let s0 = s0_box(bench);
-    let rollout = cl.symbolic_rollout(&s0, bench.horizon, None, false).unwrap();
+    let rollout = cl
+        .symbolic_rollout(&s0, bench.horizon, None, false)
+        .unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(99);
     for init in sample_initial_states(&s0, 300, &mut rng) {
         let states = cl.concrete_rollout(&init, rollout.boxes.len() - 1);
@@ -83,14 +95,20 @@ fn assert_rollouts_inside_boxes(bench: &Benchmark, policy: &Policy, domain: Poli
 #[test]
 fn concrete_rollouts_stay_in_the_boxes_linear_system_linear_policy() {
     let bench = Benchmark::resolve("cartpole-linear").unwrap();
-    assert_eq!(assert_rollouts_inside_boxes(&bench, &lqr_cartpole_linear(), PolicyDomain::DeepPoly), 200);
+    assert_eq!(
+        assert_rollouts_inside_boxes(&bench, &lqr_cartpole_linear(), PolicyDomain::DeepPoly),
+        200
+    );
 }
 
 #[test]
 fn concrete_rollouts_stay_in_the_boxes_nonlinear_system_linear_policy() {
     let mut bench = Benchmark::resolve("cartpole").unwrap();
     bench.horizon = 100;
-    assert_eq!(assert_rollouts_inside_boxes(&bench, &lqr_cartpole_gym(), PolicyDomain::DeepPoly), 100);
+    assert_eq!(
+        assert_rollouts_inside_boxes(&bench, &lqr_cartpole_gym(), PolicyDomain::DeepPoly),
+        100
+    );
 }
 
 #[test]
@@ -143,7 +161,9 @@ fn loss_of(bench: &Benchmark, policy: &Policy, domain: PolicyDomain) -> f64 {
         ..VerifyOptions::default()
     };
     let cl = closed_loop(bench, policy, &options).unwrap();
-    let r = cl.symbolic_rollout(&s0_box(bench), bench.horizon, None, false).unwrap();
+    let r = cl
+        .symbolic_rollout(&s0_box(bench), bench.horizon, None, false)
+        .unwrap();
     rollout_loss(&r.boxes, bench.horizon, &bench.safe, None).total
 }
 
@@ -188,7 +208,7 @@ fn gradient_matches_finite_differences_linear_policy_60_steps() {
 }
 
 #[test]
-fn s0_radius_gradient_matches_finite_differences() {
+fn s0_center_and_radius_gradients_match_finite_differences() {
     let bench = tight_benchmark(50);
     let policy = lqr_cartpole_linear();
     let cl = closed_loop(&bench, &policy, &VerifyOptions::default()).unwrap();
@@ -207,7 +227,36 @@ fn s0_radius_gradient_matches_finite_differences() {
         m.lower[i] += h;
         m.upper[i] -= h;
         let fd = (loss(&p) - loss(&m)) / (2.0 * h);
-        assert!((fd - g.s0_radius[i]).abs() < 1e-5 * norm, "dim {i}: {fd} vs {}", g.s0_radius[i]);
+        assert!(
+            (fd - g.s0_radius[i]).abs() < 1e-5 * norm,
+            "dim {i}: {fd} vs {}",
+            g.s0_radius[i]
+        );
+    }
+
+    // The center: on an off-center box (a centered one sits on the kink where the upper and the
+    // lower bound of a coordinate violate equally).
+    let mut shifted = s0.clone();
+    for i in 0..4 {
+        shifted.lower[i] += 0.004 * (i as f64 + 1.0);
+        shifted.upper[i] += 0.004 * (i as f64 + 1.0);
+    }
+    let g = rollout_loss_gradient(&cl, &shifted, bench.horizon, &bench.safe, None).unwrap();
+    let norm = g.s0_center.iter().map(|v| v * v).sum::<f64>().sqrt();
+    assert!(norm > 0.0);
+    for i in 0..4 {
+        let h = 1e-7;
+        let (mut p, mut m) = (shifted.clone(), shifted.clone());
+        p.lower[i] += h;
+        p.upper[i] += h;
+        m.lower[i] -= h;
+        m.upper[i] -= h;
+        let fd = (loss(&p) - loss(&m)) / (2.0 * h);
+        assert!(
+            (fd - g.s0_center[i]).abs() < 1e-5 * norm,
+            "dim {i}: {fd} vs {}",
+            g.s0_center[i]
+        );
     }
 }
 
@@ -251,7 +300,10 @@ fn tampered_certificates_are_refuted() {
         upper: half.upper.iter().copied().collect(),
     };
     let reasons = bad.check().unwrap_err();
-    assert!(reasons.iter().any(|r| r.contains("covering S0")), "{reasons:?}");
+    assert!(
+        reasons.iter().any(|r| r.contains("covering S0")),
+        "{reasons:?}"
+    );
 
     // A shrunk recorded box.
     let mut bad = cert.clone();
@@ -273,18 +325,23 @@ fn bisection_partitions_cover_their_box_exactly() {
     };
     let (l, r) = b.bisect(0);
     let (rl, rr) = r.bisect(1);
-    assert!(certificate::covers(&b, &[l.clone(), rl.clone(), rr.clone()]));
+    assert!(certificate::covers(
+        &b,
+        &[l.clone(), rl.clone(), rr.clone()]
+    ));
     assert!(!certificate::covers(&b, &[l.clone(), rl.clone()]));
     assert!(!certificate::covers(&b, &[l, rl.clone(), rl]));
 }
-
 
 #[test]
 fn concrete_rollouts_stay_in_the_boxes_linear_system_mlp_policy() {
     let mut bench = Benchmark::resolve("cartpole-linear").unwrap();
     bench.horizon = 60;
     for domain in [PolicyDomain::DeepPoly, PolicyDomain::DeepZ] {
-        assert_eq!(assert_rollouts_inside_boxes(&bench, &mlp_policy(1, 0.5), domain), 60);
+        assert_eq!(
+            assert_rollouts_inside_boxes(&bench, &mlp_policy(1, 0.5), domain),
+            60
+        );
     }
 }
 
@@ -293,7 +350,10 @@ fn concrete_rollouts_stay_in_the_boxes_nonlinear_system_mlp_policy() {
     let mut bench = Benchmark::resolve("cartpole").unwrap();
     bench.horizon = 40;
     for domain in [PolicyDomain::DeepPoly, PolicyDomain::DeepZ] {
-        assert_eq!(assert_rollouts_inside_boxes(&bench, &mlp_policy(2, 0.5), domain), 40);
+        assert_eq!(
+            assert_rollouts_inside_boxes(&bench, &mlp_policy(2, 0.5), domain),
+            40
+        );
     }
 }
 
@@ -322,4 +382,64 @@ fn gradient_matches_finite_differences_nonlinear_system_linear_policy() {
     policy.set_params(theta.as_slice());
     let err = gradient_error(&bench, &policy, PolicyDomain::DeepPoly);
     assert!(err < 1e-5, "relative error {err}");
+}
+
+/// `a = 10 K tanh(tanh(0.1 s))` with the LQR gain: an MLP that acts like the LQR near 0.
+fn lqr_like_mlp() -> Policy {
+    let gain = [9.403, 9.534, -57.299, -14.788];
+    Policy::mlp(vec![
+        Layer {
+            weight: Matrix::identity(4, 4) * 0.1,
+            bias: Vector::zeros(4),
+            activation: Activation::Tanh,
+        },
+        Layer {
+            weight: Matrix::identity(4, 4),
+            bias: Vector::zeros(4),
+            activation: Activation::Tanh,
+        },
+        Layer {
+            weight: Matrix::from_row_slice(1, 4, &gain) * 10.0,
+            bias: Vector::zeros(1),
+            activation: Activation::Linear,
+        },
+    ])
+}
+
+#[test]
+fn an_mlp_policy_is_verified_inductively_with_deeppoly_and_deepz() {
+    let bench = Benchmark::resolve("cartpole-linear").unwrap();
+    let mut ks = Vec::new();
+    for domain in [PolicyDomain::DeepPoly, PolicyDomain::DeepZ] {
+        let options = VerifyOptions {
+            domain,
+            ..VerifyOptions::default()
+        };
+        let v = verify(&bench, &lqr_like_mlp(), &options).unwrap();
+        assert!(v.verified, "{domain:?}: loss {}", v.loss);
+        let cert = certificate::Certificate::new(&bench, &lqr_like_mlp(), &options, &v);
+        assert!(cert.check().is_ok());
+        ks.push(v.max_k().unwrap());
+    }
+    // On this net DeepPoly's tighter boxes return into S0 no later than DeepZ's.
+    assert!(ks[0] <= ks[1], "K deeppoly {} vs deepz {}", ks[0], ks[1]);
+}
+
+#[test]
+fn a_nonlinear_pendulum_is_verified_over_its_horizon() {
+    let bench = Benchmark::resolve("pendulum").unwrap();
+    let policy = Policy::linear(
+        Matrix::from_row_slice(1, 2, &[-2.0, -1.0]),
+        Vector::zeros(1),
+    );
+    let v = verify(&bench, &policy, &VerifyOptions::default()).unwrap();
+    assert!(v.verified && !v.inductive);
+    assert_eq!(v.parts[0].boxes.len(), bench.horizon + 1);
+    // With the opposite sign the pendulum falls over: not verified.
+    let bad = Policy::linear(Matrix::from_row_slice(1, 2, &[2.0, 1.0]), Vector::zeros(1));
+    assert!(
+        !verify(&bench, &bad, &VerifyOptions::default())
+            .unwrap()
+            .verified
+    );
 }
