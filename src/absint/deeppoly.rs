@@ -802,8 +802,11 @@ impl DeepPolySaved {
             let (lo_adj, hi_adj) =
                 std::mem::replace(&mut bound_adj[k], (Vector::zeros(0), Vector::zeros(0)));
             if k == 0 {
-                self.first
-                    .concretize_backward(&lo_adj, &hi_adj, &mut adj.first);
+                self.first.concretize_backward(
+                    lo_adj.as_slice(),
+                    hi_adj.as_slice(),
+                    &mut adj.first,
+                );
                 break;
             }
             // Bounds of layer k: back-substitution or IBP, whichever was chosen.

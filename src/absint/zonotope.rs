@@ -50,6 +50,16 @@ impl ZonotopeAdjoint {
         ZonotopeAdjoint::zeros(z.dims(), z.num_generators())
     }
 
+    /// Makes this the zero adjoint shaped like `z`, reusing the allocation when the shape matches
+    /// (backward sweeps reuse one buffer per role instead of allocating every step).
+    pub fn reset_like(&mut self, z: &Zonotope) {
+        if self.center.len() == z.dims() && self.generators.shape() == z.generators.shape() {
+            self.fill_zero();
+        } else {
+            *self = ZonotopeAdjoint::zeros_like(z);
+        }
+    }
+
     /// Grows the generator adjoint to at least `m` columns (new columns 0).
     pub fn ensure_columns(&mut self, m: usize) {
         if self.generators.ncols() < m {
@@ -233,8 +243,8 @@ impl Zonotope {
     /// `∂L/∂c += ∂L/∂lower + ∂L/∂upper` and `∂L/∂G_ij += (∂L/∂upper_i − ∂L/∂lower_i)·sign(G_ij)`.
     pub fn concretize_backward(
         &self,
-        lower_adj: &Vector,
-        upper_adj: &Vector,
+        lower_adj: &[f64],
+        upper_adj: &[f64],
         adj: &mut ZonotopeAdjoint,
     ) {
         let n = self.dims();
@@ -959,7 +969,7 @@ mod tests {
             // concretize: L = ⟨a, lower⟩ + ⟨b, upper⟩
             let (wl, wu) = (random_vector(&mut r, n, 1.0), random_vector(&mut r, n, 1.0));
             let mut adj = ZonotopeAdjoint::zeros_like(&z);
-            z.concretize_backward(&wl, &wu, &mut adj);
+            z.concretize_backward(wl.as_slice(), wu.as_slice(), &mut adj);
             check_input_gradient(
                 &z,
                 &adj,

@@ -25,7 +25,8 @@ use crate::benchmark::Benchmark;
 use crate::grad::rollout_loss_gradient;
 use crate::linalg::{Matrix, Vector};
 use crate::policy::{Activation, Layer, Policy, PolicyDomain};
-use crate::verify::{closed_loop, rollout_loss, s0_box, VerifyOptions};
+use crate::verify::loss::stopped_rollout_loss;
+use crate::verify::{closed_loop, s0_box, VerifyOptions};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -168,8 +169,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let rollout = time_per_call(args.rounds, round, || {
             match cl.symbolic_rollout(&s0, bench.horizon, bench.reach.as_ref(), false) {
                 Ok(r) => {
-                    black_box(rollout_loss(
+                    black_box(stopped_rollout_loss(
                         &r.boxes,
+                        r.reached_at,
                         bench.horizon,
                         &bench.safe,
                         bench.reach.as_ref(),

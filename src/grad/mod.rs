@@ -13,9 +13,8 @@ pub mod random_search;
 pub use random_search::random_search_gradient;
 
 use crate::absint::{IntervalBox, Zonotope, ZonotopeAdjoint};
-use crate::linalg::Vector;
 use crate::spec::Property;
-use crate::verify::closed_loop::ClosedLoop;
+use crate::verify::closed_loop::{ClosedLoop, StepAdjoints};
 use crate::verify::loss::{rollout_loss_grad, RolloutLoss};
 use crate::verify::VerifyError;
 
@@ -44,7 +43,14 @@ pub fn rollout_loss_gradient(
 ) -> Result<RolloutGradient, VerifyError> {
     let rollout = closed_loop.symbolic_rollout(s0, horizon, reach, true)?;
     let mut box_grads = Vec::new();
-    let loss = rollout_loss_grad(&rollout.boxes, horizon, safe, reach, &mut box_grads);
+    let loss = rollout_loss_grad(
+        &rollout.boxes,
+        rollout.reached_at,
+        horizon,
+        safe,
+        reach,
+        &mut box_grads,
+    );
     let n = s0.dims();
     let mut theta = vec![0.0; closed_loop.policy.num_params()];
     if loss.total == 0.0 {
@@ -56,24 +62,22 @@ pub fn rollout_loss_gradient(
             s0_radius: vec![0.0; n],
         });
     }
-    let to_vec = |v: &[f64]| Vector::from_column_slice(v);
     let steps = rollout.tape.len();
     let mut adj = ZonotopeAdjoint::zeros_like(&rollout.last);
     let (dl, du) = &box_grads[steps];
-    rollout
-        .last
-        .concretize_backward(&to_vec(dl), &to_vec(du), &mut adj);
+    rollout.last.concretize_backward(dl, du, &mut adj);
+    // Two adjoint buffers (`∂L/∂Z_{t+1}` and `∂L/∂Z_t`), swapped every step.
+    let mut state_adj = ZonotopeAdjoint::zeros(0, 0);
+    let mut scratch = StepAdjoints::default();
     for t in (0..steps).rev() {
         let entry = &rollout.tape[t];
-        let mut state_adj = ZonotopeAdjoint::zeros_like(&entry.state);
-        closed_loop.abstract_step_backward(entry, &adj, &mut state_adj, &mut theta);
+        state_adj.reset_like(&entry.state);
+        closed_loop.abstract_step_backward(entry, &adj, &mut state_adj, &mut theta, &mut scratch);
         let (dl, du) = &box_grads[t];
         if dl.iter().chain(du.iter()).any(|&g| g != 0.0) {
-            entry
-                .state
-                .concretize_backward(&to_vec(dl), &to_vec(du), &mut state_adj);
+            entry.state.concretize_backward(dl, du, &mut state_adj);
         }
-        adj = state_adj;
+        std::mem::swap(&mut adj, &mut state_adj);
     }
     let (dc, dr) = Zonotope::from_center_radius_backward(&adj);
     Ok(RolloutGradient {

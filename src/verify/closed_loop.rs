@@ -231,53 +231,75 @@ impl ClosedLoop<'_> {
     }
 
     /// Backward of one taped step: from `∂L/∂Z_{t+1}` to `∂L/∂Z_t` (accumulated into
-    /// `state_adj`) and `∂L/∂θ` (accumulated into `theta_adj`).
+    /// `state_adj`) and `∂L/∂θ` (accumulated into `theta_adj`). `scratch` holds the intermediate
+    /// adjoints; pass the same one for every step of a sweep so nothing is allocated per step.
     pub fn abstract_step_backward(
         &self,
         tape: &StepTape,
         next_adj: &ZonotopeAdjoint,
         state_adj: &mut ZonotopeAdjoint,
         theta_adj: &mut [f64],
+        scratch: &mut StepAdjoints,
     ) {
-        let mut owned = None;
-        if let Some((unreduced, reduction)) = &tape.reduced_from {
-            let mut a = ZonotopeAdjoint::zeros_like(unreduced);
-            reduction.backward(unreduced, next_adj, &mut a);
-            owned = Some(a);
+        // `∂L/∂F^D(Z_t, U)`: through the order reduction, without the adjoint of the rounding
+        // generators (they are constants).
+        let unreduced_adj = &mut scratch.unreduced;
+        match &tape.reduced_from {
+            Some((unreduced, reduction)) => {
+                unreduced_adj.reset_like(unreduced);
+                reduction.backward(unreduced, next_adj, unreduced_adj);
+            }
+            None => {
+                unreduced_adj.center.clone_from(&next_adj.center);
+                unreduced_adj.generators.clone_from(&next_adj.generators);
+            }
         }
-        // The rounding generators are constants: drop their adjoint.
-        let cols = owned.as_ref().unwrap_or(next_adj).generators.ncols();
-        if cols > tape.dynamics_columns {
-            let a = owned.as_ref().unwrap_or(next_adj);
-            owned = Some(ZonotopeAdjoint {
-                center: a.center.clone(),
-                generators: a.generators.columns(0, tape.dynamics_columns).into_owned(),
-            });
+        if unreduced_adj.generators.ncols() > tape.dynamics_columns {
+            let g = std::mem::replace(&mut unreduced_adj.generators, Matrix::zeros(0, 0));
+            unreduced_adj.generators = g.resize_horizontally(tape.dynamics_columns, 0.0);
         }
-        let unreduced_adj = owned.as_ref().unwrap_or(next_adj);
-        let mut action_adj = ZonotopeAdjoint::zeros_like(&tape.action);
+        let action_adj = &mut scratch.action;
+        action_adj.reset_like(&tape.action);
         self.dynamics.abstract_step_backward(
             &tape.state,
             &tape.action,
             &tape.dynamics_saved,
             unreduced_adj,
             state_adj,
-            &mut action_adj,
+            action_adj,
         );
         let policy_adj = match &tape.actuator_clip {
             Some((unclipped, saved)) => {
-                let mut a = ZonotopeAdjoint::zeros_like(unclipped);
-                unclipped.elementwise_backward(saved, &action_adj, &mut a);
-                a
+                scratch.unclipped.reset_like(unclipped);
+                unclipped.elementwise_backward(saved, action_adj, &mut scratch.unclipped);
+                &scratch.unclipped
             }
             None => action_adj,
         };
         self.policy.abstract_action_backward(
             &tape.state,
             &tape.policy_saved,
-            &policy_adj,
+            policy_adj,
             state_adj,
             theta_adj,
         );
+    }
+}
+
+/// Reusable intermediate adjoints of [`ClosedLoop::abstract_step_backward`].
+#[derive(Debug, Clone)]
+pub struct StepAdjoints {
+    unreduced: ZonotopeAdjoint,
+    action: ZonotopeAdjoint,
+    unclipped: ZonotopeAdjoint,
+}
+
+impl Default for StepAdjoints {
+    fn default() -> StepAdjoints {
+        StepAdjoints {
+            unreduced: ZonotopeAdjoint::zeros(0, 0),
+            action: ZonotopeAdjoint::zeros(0, 0),
+            unclipped: ZonotopeAdjoint::zeros(0, 0),
+        }
     }
 }

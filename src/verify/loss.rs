@@ -40,13 +40,29 @@ pub fn rollout_loss(
     safe: &Property,
     reach: Option<&Property>,
 ) -> RolloutLoss {
-    rollout_loss_impl(boxes, horizon, safe, reach, None)
+    let last = horizon.min(boxes.len().saturating_sub(1));
+    let reached_at = reach.and_then(|r| first_reach(&boxes[..=last], r));
+    rollout_loss_impl(boxes, reached_at, horizon, safe, reach, None)
 }
 
-/// The loss and its gradient w.r.t. each box: `grads[t] = (∂L/∂lower_t, ∂L/∂upper_t)`, resized
-/// to the boxes' shape (entries beyond `T'` stay 0).
+/// [`rollout_loss`] of a symbolic rollout that was stopped at φ_reach
+/// (`ClosedLoop::symbolic_rollout` with `stop_at = reach`): its `reached_at` already is the
+/// first step whose box satisfies φ_reach, so φ_reach is not evaluated on every box again.
+pub fn stopped_rollout_loss(
+    boxes: &[IntervalBox],
+    reached_at: Option<usize>,
+    horizon: usize,
+    safe: &Property,
+    reach: Option<&Property>,
+) -> RolloutLoss {
+    rollout_loss_impl(boxes, reached_at, horizon, safe, reach, None)
+}
+
+/// [`stopped_rollout_loss`] and its gradient w.r.t. each box: `grads[t] = (∂L/∂lower_t,
+/// ∂L/∂upper_t)`, resized to the boxes' shape (entries beyond `T'` stay 0).
 pub fn rollout_loss_grad(
     boxes: &[IntervalBox],
+    reached_at: Option<usize>,
     horizon: usize,
     safe: &Property,
     reach: Option<&Property>,
@@ -56,18 +72,20 @@ pub fn rollout_loss_grad(
     for b in boxes {
         grads.push((vec![0.0; b.dims()], vec![0.0; b.dims()]));
     }
-    rollout_loss_impl(boxes, horizon, safe, reach, Some(grads))
+    rollout_loss_impl(boxes, reached_at, horizon, safe, reach, Some(grads))
 }
 
+/// `reached_at`: the first step `t ≥ 1` (up to the horizon) whose box satisfies `reach`.
 fn rollout_loss_impl(
     boxes: &[IntervalBox],
+    reached_at: Option<usize>,
     horizon: usize,
     safe: &Property,
     reach: Option<&Property>,
     mut grads: Option<&mut Vec<(Vec<f64>, Vec<f64>)>>,
 ) -> RolloutLoss {
     let last = horizon.min(boxes.len().saturating_sub(1));
-    let reached_at = reach.and_then(|r| first_reach(&boxes[..=last], r));
+    let reached_at = reached_at.filter(|&t| reach.is_some() && t <= last);
     let t_prime = reached_at.unwrap_or(last);
     let mut safe_loss = 0.0;
     for (t, b) in boxes.iter().enumerate().take(t_prime + 1).skip(1) {

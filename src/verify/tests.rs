@@ -443,3 +443,32 @@ fn a_nonlinear_pendulum_is_verified_over_its_horizon() {
             .verified
     );
 }
+
+#[test]
+fn the_loss_of_a_stopped_rollout_equals_the_loss_recomputed_from_its_boxes() {
+    let bench = Benchmark::resolve("cartpole-linear").unwrap();
+    let s0 = s0_box(&bench);
+    // The LQR gain returns into S0 (the rollout stops at K); the weaker gain does not.
+    let weak = Policy::linear(
+        Matrix::from_row_slice(1, 4, &[0.953, 2.215, -31.255, -8.018]),
+        Vector::zeros(1),
+    );
+    let mut stopped_early = false;
+    for policy in [lqr_cartpole_linear(), weak] {
+        let cl = closed_loop(&bench, &policy, &VerifyOptions::default()).unwrap();
+        let r = cl
+            .symbolic_rollout(&s0, bench.horizon, bench.reach.as_ref(), false)
+            .unwrap();
+        stopped_early |= r.reached_at.is_some();
+        let full = rollout_loss(&r.boxes, bench.horizon, &bench.safe, bench.reach.as_ref());
+        let stopped = loss::stopped_rollout_loss(
+            &r.boxes,
+            r.reached_at,
+            bench.horizon,
+            &bench.safe,
+            bench.reach.as_ref(),
+        );
+        assert_eq!(full, stopped);
+    }
+    assert!(stopped_early, "one of the rollouts must meet φ_reach");
+}
