@@ -2,44 +2,74 @@
 //!
 //! The matrices of a closed loop are tiny (n ≤ ~8 rows, tens of generators), where loop setup
 //! dominates. Each kernel dispatches on the row count `p` to a const-generic version whose inner
-//! loop is unrolled and keeps its accumulators in registers; larger `p` use the plain loop.
+//! loop is unrolled and keeps its accumulators in registers; the matrix products dispatch on both
+//! dimensions of `W` (≤ 8 each), larger sizes use the plain loop.
+
+/// Calls `$f::<P, N>$args` for `1 ≤ p, n ≤ 8` (both dimensions of `W` known at compile time,
+/// so the inner loops are fully unrolled and `W` sits in registers), else evaluates `$fallback`.
+macro_rules! dispatch_small {
+    ($p:expr, $n:expr, $f:ident, $args:tt, $fallback:expr) => {
+        match $p {
+            1 => dispatch_small!(@n 1, $n, $f, $args, $fallback),
+            2 => dispatch_small!(@n 2, $n, $f, $args, $fallback),
+            3 => dispatch_small!(@n 3, $n, $f, $args, $fallback),
+            4 => dispatch_small!(@n 4, $n, $f, $args, $fallback),
+            5 => dispatch_small!(@n 5, $n, $f, $args, $fallback),
+            6 => dispatch_small!(@n 6, $n, $f, $args, $fallback),
+            7 => dispatch_small!(@n 7, $n, $f, $args, $fallback),
+            8 => dispatch_small!(@n 8, $n, $f, $args, $fallback),
+            _ => $fallback,
+        }
+    };
+    (@n $P:literal, $n:expr, $f:ident, $args:tt, $fallback:expr) => {
+        match $n {
+            1 => $f::<$P, 1> $args,
+            2 => $f::<$P, 2> $args,
+            3 => $f::<$P, 3> $args,
+            4 => $f::<$P, 4> $args,
+            5 => $f::<$P, 5> $args,
+            6 => $f::<$P, 6> $args,
+            7 => $f::<$P, 7> $args,
+            8 => $f::<$P, 8> $args,
+            _ => $fallback,
+        }
+    };
+}
+
+/// The p × n matrix `w` (column-major) as `N` columns of `P`, copied to the stack.
+#[inline(always)]
+fn small_matrix<const P: usize, const N: usize>(w: &[f64]) -> [[f64; P]; N] {
+    let cols = w.as_chunks::<P>().0;
+    std::array::from_fn(|k| cols[k])
+}
 
 /// `out[:, j] += W · g[:, j]` for every column `j`: `W` is p × n, `g` is n × m, `out` p × m.
 pub(crate) fn gemm_acc(p: usize, n: usize, w: &[f64], g: &[f64], out: &mut [f64]) {
     if p == 0 || n == 0 {
         return;
     }
-    match p {
-        1 => gemm_acc_fixed::<1>(n, w, g, out),
-        2 => gemm_acc_fixed::<2>(n, w, g, out),
-        3 => gemm_acc_fixed::<3>(n, w, g, out),
-        4 => gemm_acc_fixed::<4>(n, w, g, out),
-        5 => gemm_acc_fixed::<5>(n, w, g, out),
-        6 => gemm_acc_fixed::<6>(n, w, g, out),
-        7 => gemm_acc_fixed::<7>(n, w, g, out),
-        8 => gemm_acc_fixed::<8>(n, w, g, out),
-        _ => {
-            for (gcol, ocol) in g.chunks_exact(n).zip(out.chunks_exact_mut(p)) {
-                for (wcol, &gk) in w.chunks_exact(p).zip(gcol) {
-                    for (o, &wik) in ocol.iter_mut().zip(wcol) {
-                        *o += wik * gk;
-                    }
+    dispatch_small!(p, n, gemm_acc_fixed, (w, g, out), {
+        for (gcol, ocol) in g.chunks_exact(n).zip(out.chunks_exact_mut(p)) {
+            for (wcol, &gk) in w.chunks_exact(p).zip(gcol) {
+                for (o, &wik) in ocol.iter_mut().zip(wcol) {
+                    *o += wik * gk;
                 }
             }
         }
-    }
+    })
 }
 
-fn gemm_acc_fixed<const P: usize>(n: usize, w: &[f64], g: &[f64], out: &mut [f64]) {
-    for (gcol, ocol) in g.chunks_exact(n).zip(out.chunks_exact_mut(P)) {
-        let mut acc = [0.0f64; P];
-        acc.copy_from_slice(ocol);
-        for (wcol, &gk) in w.chunks_exact(P).zip(gcol) {
+fn gemm_acc_fixed<const P: usize, const N: usize>(w: &[f64], g: &[f64], out: &mut [f64]) {
+    let w = small_matrix::<P, N>(w);
+    let cols = g.as_chunks::<N>().0.iter();
+    for (gcol, ocol) in cols.zip(out.as_chunks_mut::<P>().0) {
+        let mut acc = *ocol;
+        for k in 0..N {
             for i in 0..P {
-                acc[i] += wcol[i] * gk;
+                acc[i] += w[k][i] * gcol[k];
             }
         }
-        ocol.copy_from_slice(&acc);
+        *ocol = acc;
     }
 }
 
@@ -48,35 +78,25 @@ pub(crate) fn gemm_tn_acc(p: usize, n: usize, w: &[f64], a: &[f64], out: &mut [f
     if p == 0 || n == 0 {
         return;
     }
-    match p {
-        1 => gemm_tn_acc_fixed::<1>(n, w, a, out),
-        2 => gemm_tn_acc_fixed::<2>(n, w, a, out),
-        3 => gemm_tn_acc_fixed::<3>(n, w, a, out),
-        4 => gemm_tn_acc_fixed::<4>(n, w, a, out),
-        5 => gemm_tn_acc_fixed::<5>(n, w, a, out),
-        6 => gemm_tn_acc_fixed::<6>(n, w, a, out),
-        7 => gemm_tn_acc_fixed::<7>(n, w, a, out),
-        8 => gemm_tn_acc_fixed::<8>(n, w, a, out),
-        _ => {
-            for (acol, ocol) in a.chunks_exact(p).zip(out.chunks_exact_mut(n)) {
-                for (wcol, o) in w.chunks_exact(p).zip(ocol.iter_mut()) {
-                    *o += wcol.iter().zip(acol).map(|(x, y)| x * y).sum::<f64>();
-                }
+    dispatch_small!(p, n, gemm_tn_acc_fixed, (w, a, out), {
+        for (acol, ocol) in a.chunks_exact(p).zip(out.chunks_exact_mut(n)) {
+            for (wcol, o) in w.chunks_exact(p).zip(ocol.iter_mut()) {
+                *o += wcol.iter().zip(acol).map(|(x, y)| x * y).sum::<f64>();
             }
         }
-    }
+    })
 }
 
-fn gemm_tn_acc_fixed<const P: usize>(n: usize, w: &[f64], a: &[f64], out: &mut [f64]) {
-    for (acol, ocol) in a.chunks_exact(P).zip(out.chunks_exact_mut(n)) {
-        let mut av = [0.0f64; P];
-        av.copy_from_slice(acol);
-        for (wcol, o) in w.chunks_exact(P).zip(ocol.iter_mut()) {
+fn gemm_tn_acc_fixed<const P: usize, const N: usize>(w: &[f64], a: &[f64], out: &mut [f64]) {
+    let w = small_matrix::<P, N>(w);
+    let cols = a.as_chunks::<P>().0.iter();
+    for (acol, ocol) in cols.zip(out.as_chunks_mut::<N>().0) {
+        for k in 0..N {
             let mut s = 0.0;
             for i in 0..P {
-                s += wcol[i] * av[i];
+                s += w[k][i] * acol[i];
             }
-            *o += s;
+            ocol[k] += s;
         }
     }
 }
@@ -86,36 +106,29 @@ pub(crate) fn gemm_nt_acc(p: usize, n: usize, a: &[f64], g: &[f64], w_adj: &mut 
     if p == 0 || n == 0 {
         return;
     }
-    match p {
-        1 => gemm_nt_acc_fixed::<1>(n, a, g, w_adj),
-        2 => gemm_nt_acc_fixed::<2>(n, a, g, w_adj),
-        3 => gemm_nt_acc_fixed::<3>(n, a, g, w_adj),
-        4 => gemm_nt_acc_fixed::<4>(n, a, g, w_adj),
-        5 => gemm_nt_acc_fixed::<5>(n, a, g, w_adj),
-        6 => gemm_nt_acc_fixed::<6>(n, a, g, w_adj),
-        7 => gemm_nt_acc_fixed::<7>(n, a, g, w_adj),
-        8 => gemm_nt_acc_fixed::<8>(n, a, g, w_adj),
-        _ => {
-            for (acol, gcol) in a.chunks_exact(p).zip(g.chunks_exact(n)) {
-                for (wcol, &gk) in w_adj.chunks_exact_mut(p).zip(gcol) {
-                    for (wv, &ai) in wcol.iter_mut().zip(acol) {
-                        *wv += ai * gk;
-                    }
+    dispatch_small!(p, n, gemm_nt_acc_fixed, (a, g, w_adj), {
+        for (acol, gcol) in a.chunks_exact(p).zip(g.chunks_exact(n)) {
+            for (wcol, &gk) in w_adj.chunks_exact_mut(p).zip(gcol) {
+                for (wv, &ai) in wcol.iter_mut().zip(acol) {
+                    *wv += ai * gk;
                 }
             }
         }
-    }
+    })
 }
 
-fn gemm_nt_acc_fixed<const P: usize>(n: usize, a: &[f64], g: &[f64], w_adj: &mut [f64]) {
-    for (acol, gcol) in a.chunks_exact(P).zip(g.chunks_exact(n)) {
-        let mut av = [0.0f64; P];
-        av.copy_from_slice(acol);
-        for (wcol, &gk) in w_adj.chunks_exact_mut(P).zip(gcol) {
+fn gemm_nt_acc_fixed<const P: usize, const N: usize>(a: &[f64], g: &[f64], w_adj: &mut [f64]) {
+    let mut acc = small_matrix::<P, N>(w_adj);
+    let cols = a.as_chunks::<P>().0.iter();
+    for (acol, gcol) in cols.zip(g.as_chunks::<N>().0) {
+        for k in 0..N {
             for i in 0..P {
-                wcol[i] += av[i] * gk;
+                acc[k][i] += acol[i] * gcol[k];
             }
         }
+    }
+    for (wcol, col) in w_adj.as_chunks_mut::<P>().0.iter_mut().zip(acc) {
+        *wcol = col;
     }
 }
 
@@ -234,7 +247,7 @@ mod tests {
     fn kernels_agree_with_nalgebra_for_every_dispatched_size() {
         let mut r = rng(51);
         for p in 1..11 {
-            for n in 1..6 {
+            for n in 1..11 {
                 let m = 3;
                 let w = random_matrix(&mut r, p, n, 1.0);
                 let g = random_matrix(&mut r, n, m, 1.0);
