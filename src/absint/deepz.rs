@@ -124,20 +124,24 @@ impl DeepZSaved {
         in_adj: Option<&mut ZonotopeAdjoint>,
         layer_adj: &mut [LayerAdjoint],
     ) {
-        let mut adj = out_adj.clone();
+        // `∂L/∂(layer output)`, owned once a backward has produced it.
+        let mut owned;
+        let mut adj = out_adj;
         if let Some((unclipped, s)) = &self.clip {
-            let mut a = ZonotopeAdjoint::zeros_like(unclipped);
-            unclipped.elementwise_backward(s, &adj, &mut a);
-            adj = a;
+            owned = ZonotopeAdjoint::zeros_like(unclipped);
+            unclipped.elementwise_backward(s, adj, &mut owned);
+            adj = &owned;
         }
         let mut in_adj = in_adj;
         for k in (0..layers.len()).rev() {
+            let pre_adj;
             let x_adj = match &self.act[k] {
                 Some(s) => {
                     let x = &self.pre[k];
                     let mut a = ZonotopeAdjoint::zeros_like(x);
-                    x.elementwise_backward(s, &adj, &mut a);
-                    a
+                    x.elementwise_backward(s, adj, &mut a);
+                    pre_adj = a;
+                    &pre_adj
                 }
                 None => adj,
             };
@@ -145,7 +149,7 @@ impl DeepZSaved {
             if k == 0 {
                 input.affine_map_backward(
                     &layers[0].weight,
-                    &x_adj,
+                    x_adj,
                     in_adj.as_deref_mut(),
                     Some(&mut la.weight),
                     Some(&mut la.bias),
@@ -156,12 +160,13 @@ impl DeepZSaved {
             let mut next = ZonotopeAdjoint::zeros_like(x_in);
             x_in.affine_map_backward(
                 &layers[k].weight,
-                &x_adj,
+                x_adj,
                 Some(&mut next),
                 Some(&mut la.weight),
                 Some(&mut la.bias),
             );
-            adj = next;
+            owned = next;
+            adj = &owned;
         }
     }
 }

@@ -70,8 +70,8 @@ impl ZonotopeAdjoint {
 
     /// Sets everything to zero, keeping the allocation.
     pub fn fill_zero(&mut self) {
-        self.center.fill(0.0);
-        self.generators.fill(0.0);
+        self.center.as_mut_slice().fill(0.0);
+        self.generators.as_mut_slice().fill(0.0);
     }
 }
 
