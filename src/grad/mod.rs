@@ -72,7 +72,14 @@ pub fn rollout_loss_gradient(
     for t in (0..steps).rev() {
         let entry = &rollout.tape[t];
         state_adj.reset_like(&entry.state);
-        closed_loop.abstract_step_backward(entry, &adj, &mut state_adj, &mut theta, &mut scratch);
+        closed_loop.abstract_step_backward(
+            entry,
+            &adj,
+            &mut state_adj,
+            &mut theta,
+            rollout.fused.as_ref(),
+            &mut scratch,
+        );
         let (dl, du) = &box_grads[t];
         if dl.iter().chain(du.iter()).any(|&g| g != 0.0) {
             entry.state.concretize_backward(dl, du, &mut state_adj);

@@ -8,13 +8,18 @@
 //! 3. `Z' = F^D(Z_t, U)`: the dynamics' abstract step;
 //! 4. Girard order reduction of `Z'` to at most `n·order` generators;
 //! 5. `S_{t+1} = γ_I(Z_{t+1})`, the interval concretization (rounded outward).
+//!
+//! A linear policy `u = Kx + k` (without its own clip) on linear dynamics `x' = Ax + Bu + c` runs
+//! steps 1–3 as one map by `M = A + BK`, `d = Bk + c` ([`FusedLinear`]) whenever the actuator
+//! clip does not act: the same set up to rounding (the f64 errors of `M` and `d` enter the
+//! rounding term, so it is sound for the exact closed loop), and one product instead of two.
 
 use crate::absint::rounding::{down, inflate, up};
 use crate::absint::{ElementwiseSaved, IntervalBox, Reduction, Zonotope, ZonotopeAdjoint};
 use crate::dynamics::{Dynamics, SystemDynamics, SystemSaved};
 use crate::linalg::{Matrix, Vector};
 use crate::policy::abstract_forward::clip_rows;
-use crate::policy::{Policy, PolicyDomain, PolicySaved};
+use crate::policy::{Policy, PolicyDomain, PolicyKind, PolicySaved};
 use crate::spec::Property;
 
 use super::VerifyError;
@@ -65,17 +70,42 @@ pub struct ClosedLoop<'a> {
 pub struct StepTape {
     /// `Z_t`.
     pub state: Zonotope,
-    pub policy_saved: PolicySaved,
-    /// The policy's action before the actuator clip, and the clip's enclosures when it acted.
-    pub actuator_clip: Option<(Zonotope, ElementwiseSaved)>,
-    /// The action fed to the dynamics.
-    pub action: Zonotope,
-    pub dynamics_saved: SystemSaved,
+    /// How `F^D(Z_t, U)` was computed from `Z_t`.
+    pub maps: StepMaps,
     /// Columns of `F^D(Z_t, U)` before its rounding terms became generators.
     pub dynamics_columns: usize,
     /// `F^D(Z_t, U)` (rounding symbolized) before order reduction, with the reduction's column
     /// map; `None` when the reduction was the identity (then nothing is stored or copied).
     pub reduced_from: Option<(Zonotope, Reduction)>,
+}
+
+/// The policy and dynamics part of a taped step.
+#[derive(Debug, Clone)]
+pub enum StepMaps {
+    /// Policy abstraction, actuator clip, dynamics step.
+    General {
+        policy_saved: PolicySaved,
+        /// The policy's action before the actuator clip, and the clip's enclosures when it acted.
+        actuator_clip: Option<(Zonotope, ElementwiseSaved)>,
+        /// The action fed to the dynamics.
+        action: Zonotope,
+        dynamics_saved: SystemSaved,
+    },
+    /// One map by the rollout's [`FusedLinear`] (the actuator clip did not act).
+    FusedLinear,
+}
+
+/// A linear policy `u = Kx + k` on linear dynamics `x' = Ax + Bu + c` as one affine map
+/// `x' = Mx + d`, `M = A + BK`, `d = Bk + c`, with entrywise bounds on the f64 errors of `M` and
+/// `d` (so [`Zonotope::affine_map_uncertain_into`] is sound for the exact closed loop).
+#[derive(Debug, Clone)]
+pub struct FusedLinear {
+    pub m: Matrix,
+    pub m_err: Matrix,
+    pub d: Vector,
+    pub d_err: Vector,
+    /// `B`, to chain `∂M`, `∂d` to `∂K = Bᵀ∂M`, `∂k = Bᵀ∂d`.
+    b: Matrix,
 }
 
 /// A symbolic rollout: the boxes `S_0 … S_T'` (and, when taped, each step's saved state).
@@ -91,6 +121,8 @@ pub struct SymbolicRollout {
     pub last: Zonotope,
     /// Step at which φ_reach was first met, when the rollout stopped there.
     pub reached_at: Option<usize>,
+    /// The fused closed-loop map the steps used where their tape says so.
+    pub fused: Option<FusedLinear>,
 }
 
 /// Whether every row's concretization `c_i ± (Σ_j |G_ij| + rounding_i)` (rounded outward as in
@@ -145,13 +177,78 @@ impl ClosedLoop<'_> {
         states
     }
 
-    /// One abstract step `Z_t ↦ Z_{t+1}`; returns the tape entry too when `taped`.
+    /// The fused map of a linear policy without its own clip on linear dynamics, else `None`.
+    pub fn fused_linear(&self) -> Option<FusedLinear> {
+        let (SystemDynamics::Linear(lin), PolicyKind::Linear { gain, bias }) =
+            (self.dynamics, &self.policy.kind)
+        else {
+            return None;
+        };
+        if self.policy.action_clip.is_some() {
+            return None;
+        }
+        let (m, m_err) = Zonotope::fused_matrix(&lin.a, &lin.b, gain);
+        let column = |v: &Vector| Matrix::from_column_slice(v.len(), 1, v.as_slice());
+        let (d, d_err) = Zonotope::fused_matrix(&column(&lin.c), &lin.b, &column(bias));
+        Some(FusedLinear {
+            m,
+            m_err,
+            d: d.column(0).into_owned(),
+            d_err: d_err.column(0).into_owned(),
+            b: lin.b.clone(),
+        })
+    }
+
+    /// One abstract step `Z_t ↦ Z_{t+1}`; returns the tape entry too when `taped`. With
+    /// `fused` (from [`ClosedLoop::fused_linear`]) the step is one map whenever the actuator
+    /// clip does not act; `action` is a reused buffer for the action of that check.
     pub fn abstract_step(
         &self,
         state: Zonotope,
+        fused: Option<&FusedLinear>,
+        action: &mut Zonotope,
         taped: bool,
     ) -> Result<(Zonotope, Option<StepTape>), VerifyError> {
-        let (action, policy_saved) = self.policy.abstract_action(&state, self.domain)?;
+        let (mut unreduced, maps) = match (fused, &self.policy.kind) {
+            (Some(f), PolicyKind::Linear { gain, bias })
+                if self.action_bounds.as_ref().is_none_or(|bounds| {
+                    Zonotope::affine_sum_into(&[(gain, &state)], Some(bias), action);
+                    rows_inside(action, bounds)
+                }) =>
+            {
+                let mut next = Zonotope::new(Vector::zeros(0), Matrix::zeros(0, 0));
+                state.affine_map_uncertain_into(
+                    &f.m,
+                    &f.m_err,
+                    Some(&f.d),
+                    Some(&f.d_err),
+                    &mut next,
+                );
+                (next, StepMaps::FusedLinear)
+            }
+            _ => self.general_maps(&state)?,
+        };
+        let dynamics_columns = unreduced.num_generators();
+        symbolize_rounding(&mut unreduced);
+        let (next, reduced_from) =
+            if unreduced.num_generators() <= unreduced.dims() * self.order.max(1) {
+                (unreduced, None)
+            } else {
+                let (next, reduction) = unreduced.reduce_girard(self.order);
+                (next, Some((unreduced, reduction)))
+            };
+        let tape = taped.then_some(StepTape {
+            state,
+            maps,
+            dynamics_columns,
+            reduced_from,
+        });
+        Ok((next, tape))
+    }
+
+    /// Steps 1–3 of the module docs: policy abstraction, actuator clip, dynamics.
+    fn general_maps(&self, state: &Zonotope) -> Result<(Zonotope, StepMaps), VerifyError> {
+        let (action, policy_saved) = self.policy.abstract_action(state, self.domain)?;
         let mut actuator_clip = None;
         let action = match &self.action_bounds {
             Some(bounds) => {
@@ -165,26 +262,14 @@ impl ClosedLoop<'_> {
             }
             None => action,
         };
-        let (mut unreduced, dynamics_saved) = self.dynamics.abstract_step(&state, &action)?;
-        let dynamics_columns = unreduced.num_generators();
-        symbolize_rounding(&mut unreduced);
-        let (next, reduced_from) =
-            if unreduced.num_generators() <= unreduced.dims() * self.order.max(1) {
-                (unreduced, None)
-            } else {
-                let (next, reduction) = unreduced.reduce_girard(self.order);
-                (next, Some((unreduced, reduction)))
-            };
-        let tape = taped.then_some(StepTape {
-            state,
+        let (unreduced, dynamics_saved) = self.dynamics.abstract_step(state, &action)?;
+        let maps = StepMaps::General {
             policy_saved,
             actuator_clip,
             action,
             dynamics_saved,
-            dynamics_columns,
-            reduced_from,
-        });
-        Ok((next, tape))
+        };
+        Ok((unreduced, maps))
     }
 
     /// The symbolic rollout from the box `s0` for up to `horizon` steps, stopping at the first
@@ -203,8 +288,10 @@ impl ClosedLoop<'_> {
         let mut tape = Vec::new();
         let mut z = initial.clone();
         let mut reached_at = None;
+        let fused = self.fused_linear();
+        let mut action = Zonotope::new(Vector::zeros(0), Matrix::zeros(0, 0));
         for t in 1..=horizon {
-            let (next, entry) = self.abstract_step(z, taped)?;
+            let (next, entry) = self.abstract_step(z, fused.as_ref(), &mut action, taped)?;
             if let Some(e) = entry {
                 tape.push(e);
             }
@@ -227,18 +314,21 @@ impl ClosedLoop<'_> {
             tape,
             last: z,
             reached_at,
+            fused,
         })
     }
 
     /// Backward of one taped step: from `∂L/∂Z_{t+1}` to `∂L/∂Z_t` (accumulated into
     /// `state_adj`) and `∂L/∂θ` (accumulated into `theta_adj`). `scratch` holds the intermediate
     /// adjoints; pass the same one for every step of a sweep so nothing is allocated per step.
+    /// `fused` is the rollout's [`SymbolicRollout::fused`].
     pub fn abstract_step_backward(
         &self,
         tape: &StepTape,
         next_adj: &ZonotopeAdjoint,
         state_adj: &mut ZonotopeAdjoint,
         theta_adj: &mut [f64],
+        fused: Option<&FusedLinear>,
         scratch: &mut StepAdjoints,
     ) {
         // `∂L/∂F^D(Z_t, U)`: through the order reduction, without the adjoint of the rounding
@@ -258,17 +348,50 @@ impl ClosedLoop<'_> {
             let g = std::mem::replace(&mut unreduced_adj.generators, Matrix::zeros(0, 0));
             unreduced_adj.generators = g.resize_horizontally(tape.dynamics_columns, 0.0);
         }
+        let (policy_saved, actuator_clip, action, dynamics_saved) = match &tape.maps {
+            StepMaps::General {
+                policy_saved,
+                actuator_clip,
+                action,
+                dynamics_saved,
+            } => (policy_saved, actuator_clip, action, dynamics_saved),
+            StepMaps::FusedLinear => {
+                let f = fused.expect("a fused step is taped only by a rollout with a fused map");
+                let (n, p) = (f.m.nrows(), f.b.ncols());
+                scratch.m_adj.resize_mut(n, n, 0.0);
+                scratch.m_adj.fill(0.0);
+                scratch.d_adj.resize_vertically_mut(n, 0.0);
+                scratch.d_adj.fill(0.0);
+                tape.state.affine_map_backward(
+                    &f.m,
+                    unreduced_adj,
+                    Some(state_adj),
+                    Some(&mut scratch.m_adj),
+                    Some(&mut scratch.d_adj),
+                );
+                // θ = (K row-major, k), as `Policy::params`: ∂K = Bᵀ∂M, ∂k = Bᵀ∂d.
+                let (b, m_adj, d_adj) = (&f.b, &scratch.m_adj, &scratch.d_adj);
+                for i in 0..p {
+                    for j in 0..n {
+                        theta_adj[i * n + j] +=
+                            (0..n).map(|r| b[(r, i)] * m_adj[(r, j)]).sum::<f64>();
+                    }
+                    theta_adj[p * n + i] += (0..n).map(|r| b[(r, i)] * d_adj[r]).sum::<f64>();
+                }
+                return;
+            }
+        };
         let action_adj = &mut scratch.action;
-        action_adj.reset_like(&tape.action);
+        action_adj.reset_like(action);
         self.dynamics.abstract_step_backward(
             &tape.state,
-            &tape.action,
-            &tape.dynamics_saved,
+            action,
+            dynamics_saved,
             unreduced_adj,
             state_adj,
             action_adj,
         );
-        let policy_adj = match &tape.actuator_clip {
+        let policy_adj = match actuator_clip {
             Some((unclipped, saved)) => {
                 scratch.unclipped.reset_like(unclipped);
                 unclipped.elementwise_backward(saved, action_adj, &mut scratch.unclipped);
@@ -278,7 +401,7 @@ impl ClosedLoop<'_> {
         };
         self.policy.abstract_action_backward(
             &tape.state,
-            &tape.policy_saved,
+            policy_saved,
             policy_adj,
             state_adj,
             theta_adj,
@@ -292,6 +415,8 @@ pub struct StepAdjoints {
     unreduced: ZonotopeAdjoint,
     action: ZonotopeAdjoint,
     unclipped: ZonotopeAdjoint,
+    m_adj: Matrix,
+    d_adj: Vector,
 }
 
 impl Default for StepAdjoints {
@@ -300,6 +425,8 @@ impl Default for StepAdjoints {
             unreduced: ZonotopeAdjoint::zeros(0, 0),
             action: ZonotopeAdjoint::zeros(0, 0),
             unclipped: ZonotopeAdjoint::zeros(0, 0),
+            m_adj: Matrix::zeros(0, 0),
+            d_adj: Vector::zeros(0),
         }
     }
 }

@@ -472,3 +472,116 @@ fn the_loss_of_a_stopped_rollout_equals_the_loss_recomputed_from_its_boxes() {
     }
     assert!(stopped_early, "one of the rollouts must meet φ_reach");
 }
+
+/// The rollout of `cl` with or without its fused linear map, step by step.
+fn rollout_boxes(
+    cl: &ClosedLoop<'_>,
+    s0: &IntervalBox,
+    horizon: usize,
+    fused: bool,
+) -> Vec<IntervalBox> {
+    let f = if fused { cl.fused_linear() } else { None };
+    let mut action = crate::absint::Zonotope::new(Vector::zeros(0), Matrix::zeros(0, 0));
+    let mut z = crate::absint::Zonotope::from_box(s0);
+    let mut boxes = vec![z.concretize()];
+    for _ in 0..horizon {
+        let (next, tape) = cl.abstract_step(z, f.as_ref(), &mut action, true).unwrap();
+        let fused_step = matches!(tape.unwrap().maps, closed_loop::StepMaps::FusedLinear);
+        assert_eq!(
+            fused_step, fused,
+            "the fused map must be used exactly when given"
+        );
+        boxes.push(next.concretize());
+        z = next;
+    }
+    boxes
+}
+
+#[test]
+fn fused_linear_closed_loop_is_never_looser_than_policy_then_dynamics() {
+    let bench = Benchmark::resolve("cartpole-linear").unwrap();
+    let s0 = s0_box(&bench);
+    for policy in [
+        lqr_cartpole_linear(),
+        linear_gain(&[0.953, 2.215, -31.255, -8.018]),
+    ] {
+        let cl = closed_loop(&bench, &policy, &VerifyOptions::default()).unwrap();
+        assert!(cl.fused_linear().is_some());
+        let fused = rollout_boxes(&cl, &s0, bench.horizon, true);
+        let general = rollout_boxes(&cl, &s0, bench.horizon, false);
+        let mut max_gain = 0.0f64;
+        for (t, (f, g)) in fused.iter().zip(&general).enumerate() {
+            for i in 0..f.dims() {
+                // Not looser beyond the rounding accounting: the two ways round differently,
+                // and rounding terms become generators (at 1e-9 of a row's size) at different
+                // steps; 1e-8 of the width allowed.
+                let tol = 1e-8 * (g.upper[i] - g.lower[i]);
+                assert!(
+                    f.lower[i] >= g.lower[i] - tol && f.upper[i] <= g.upper[i] + tol,
+                    "step {t}, dim {i}: fused {:?} vs general {:?}",
+                    (f.lower[i], f.upper[i]),
+                    (g.lower[i], g.upper[i])
+                );
+                let wf = f.upper[i] - f.lower[i];
+                let wg = g.upper[i] - g.lower[i];
+                max_gain = max_gain.max((wg - wf) / wg);
+            }
+        }
+        // Narrower only by the rounding accounting (one product instead of two per step, over
+        // 200 steps): the same abstract set.
+        assert!(
+            max_gain < 1e-6,
+            "fused narrower by {max_gain:e}: not the same set"
+        );
+    }
+}
+
+#[test]
+fn fused_linear_rollouts_contain_sampled_concrete_rollouts_and_are_used() {
+    let bench = Benchmark::resolve("cartpole-linear").unwrap();
+    let s0 = s0_box(&bench);
+    let policy = linear_gain(&[0.953, 2.215, -31.255, -8.018]);
+    let cl = closed_loop(&bench, &policy, &VerifyOptions::default()).unwrap();
+    let r = cl.symbolic_rollout(&s0, bench.horizon, None, true).unwrap();
+    assert!(r.fused.is_some());
+    assert!(r
+        .tape
+        .iter()
+        .all(|e| matches!(e.maps, closed_loop::StepMaps::FusedLinear)));
+    let mut rng = ChaCha8Rng::seed_from_u64(77);
+    for x0 in sample_initial_states(&s0, 200, &mut rng) {
+        for (t, x) in cl.concrete_rollout(&x0, bench.horizon).iter().enumerate() {
+            for (i, v) in x.iter().enumerate() {
+                assert!(
+                    r.boxes[t].lower[i] <= *v && *v <= r.boxes[t].upper[i],
+                    "step {t}, dim {i}"
+                );
+            }
+        }
+    }
+}
+
+fn linear_gain(k: &[f64]) -> Policy {
+    Policy::linear(
+        Matrix::from_row_slice(1, k.len(), k),
+        Vector::from_vec(vec![0.01]),
+    )
+}
+
+#[test]
+fn fused_linear_gradient_matches_finite_differences() {
+    let bench = tight_benchmark(60);
+    let policy = linear_gain(&[9.403, 9.534, -57.299, -14.788]);
+    let cl = closed_loop(&bench, &policy, &VerifyOptions::default()).unwrap();
+    let r = cl
+        .symbolic_rollout(&s0_box(&bench), bench.horizon, None, true)
+        .unwrap();
+    assert!(
+        r.tape
+            .iter()
+            .all(|e| matches!(e.maps, closed_loop::StepMaps::FusedLinear)),
+        "every step of this rollout must take the fused map"
+    );
+    let err = gradient_error(&bench, &policy, PolicyDomain::DeepPoly);
+    assert!(err < 1e-5, "relative error {err}");
+}
