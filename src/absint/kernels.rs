@@ -36,11 +36,29 @@ macro_rules! dispatch_small {
     };
 }
 
+/// The columns of length `K` of a column-major matrix, as arrays (the length is then known to
+/// the compiler; `chunks_exact` makes the conversions infallible).
+#[inline(always)]
+fn columns<const K: usize>(x: &[f64]) -> impl Iterator<Item = &[f64; K]> {
+    x.chunks_exact(K)
+        .map(|c| c.try_into().expect("chunks_exact yields K elements"))
+}
+
+/// [`columns`], mutable.
+#[inline(always)]
+fn columns_mut<const K: usize>(x: &mut [f64]) -> impl Iterator<Item = &mut [f64; K]> {
+    x.chunks_exact_mut(K)
+        .map(|c| c.try_into().expect("chunks_exact yields K elements"))
+}
+
 /// The p × n matrix `w` (column-major) as `N` columns of `P`, copied to the stack.
 #[inline(always)]
 fn small_matrix<const P: usize, const N: usize>(w: &[f64]) -> [[f64; P]; N] {
-    let cols = w.as_chunks::<P>().0;
-    std::array::from_fn(|k| cols[k])
+    let mut out = [[0.0; P]; N];
+    for (o, c) in out.iter_mut().zip(columns::<P>(w)) {
+        *o = *c;
+    }
+    out
 }
 
 /// `out[:, j] += W · g[:, j]` for every column `j`: `W` is p × n, `g` is n × m, `out` p × m.
@@ -61,8 +79,7 @@ pub(crate) fn gemm_acc(p: usize, n: usize, w: &[f64], g: &[f64], out: &mut [f64]
 
 fn gemm_acc_fixed<const P: usize, const N: usize>(w: &[f64], g: &[f64], out: &mut [f64]) {
     let w = small_matrix::<P, N>(w);
-    let cols = g.as_chunks::<N>().0.iter();
-    for (gcol, ocol) in cols.zip(out.as_chunks_mut::<P>().0) {
+    for (gcol, ocol) in columns::<N>(g).zip(columns_mut::<P>(out)) {
         let mut acc = *ocol;
         for k in 0..N {
             for i in 0..P {
@@ -89,8 +106,7 @@ pub(crate) fn gemm_tn_acc(p: usize, n: usize, w: &[f64], a: &[f64], out: &mut [f
 
 fn gemm_tn_acc_fixed<const P: usize, const N: usize>(w: &[f64], a: &[f64], out: &mut [f64]) {
     let w = small_matrix::<P, N>(w);
-    let cols = a.as_chunks::<P>().0.iter();
-    for (acol, ocol) in cols.zip(out.as_chunks_mut::<N>().0) {
+    for (acol, ocol) in columns::<P>(a).zip(columns_mut::<N>(out)) {
         for k in 0..N {
             let mut s = 0.0;
             for i in 0..P {
@@ -119,15 +135,14 @@ pub(crate) fn gemm_nt_acc(p: usize, n: usize, a: &[f64], g: &[f64], w_adj: &mut 
 
 fn gemm_nt_acc_fixed<const P: usize, const N: usize>(a: &[f64], g: &[f64], w_adj: &mut [f64]) {
     let mut acc = small_matrix::<P, N>(w_adj);
-    let cols = a.as_chunks::<P>().0.iter();
-    for (acol, gcol) in cols.zip(g.as_chunks::<N>().0) {
+    for (acol, gcol) in columns::<P>(a).zip(columns::<N>(g)) {
         for k in 0..N {
             for i in 0..P {
                 acc[k][i] += acol[i] * gcol[k];
             }
         }
     }
-    for (wcol, col) in w_adj.as_chunks_mut::<P>().0.iter_mut().zip(acc) {
+    for (wcol, col) in columns_mut::<P>(w_adj).zip(acc) {
         *wcol = col;
     }
 }

@@ -80,6 +80,9 @@ pub struct StepTape {
 }
 
 /// The policy and dynamics part of a taped step.
+// `General` is the large, common variant (every MLP step); boxing it would cost an allocation
+// per step to save the bytes of the rare small one.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone)]
 pub enum StepMaps {
     /// Policy abstraction, actuator clip, dynamics step.
