@@ -187,7 +187,11 @@ impl ClosedLoop<'_> {
         else {
             return None;
         };
-        if self.policy.action_clip.is_some() {
+        let fits = gain.shape() == (lin.b.ncols(), lin.a.ncols())
+            && bias.len() == lin.b.ncols()
+            && lin.c.len() == lin.a.nrows();
+        // A policy that does not fit takes the general path, which reports the mismatch.
+        if self.policy.action_clip.is_some() || !fits {
             return None;
         }
         let (m, m_err) = Zonotope::fused_matrix(&lin.a, &lin.b, gain);
