@@ -39,36 +39,15 @@ pub const EMBEDDED: &[(&str, &str)] = &[
     ("cartpole", include_str!("../../benchmarks/cartpole.toml")),
     ("pendulum", include_str!("../../benchmarks/pendulum.toml")),
     // Synthesis benchmarks (paper Table 1, ACC, single pendulum); see docs/synthesis.md.
-    (
-        "magnetic-sup",
-        include_str!("../../benchmarks/magnetic-sup.toml"),
-    ),
-    (
-        "lin-pendulum",
-        include_str!("../../benchmarks/lin-pendulum.toml"),
-    ),
+    ("magnetic-sup", include_str!("../../benchmarks/magnetic-sup.toml")),
+    ("lin-pendulum", include_str!("../../benchmarks/lin-pendulum.toml")),
     ("satellite", include_str!("../../benchmarks/satellite.toml")),
-    (
-        "helicopter",
-        include_str!("../../benchmarks/helicopter.toml"),
-    ),
-    (
-        "magnetic-ptr",
-        include_str!("../../benchmarks/magnetic-ptr.toml"),
-    ),
-    (
-        "inver-pendulum",
-        include_str!("../../benchmarks/inver-pendulum.toml"),
-    ),
-    (
-        "car-platoon-4",
-        include_str!("../../benchmarks/car-platoon-4.toml"),
-    ),
+    ("helicopter", include_str!("../../benchmarks/helicopter.toml")),
+    ("magnetic-ptr", include_str!("../../benchmarks/magnetic-ptr.toml")),
+    ("inver-pendulum", include_str!("../../benchmarks/inver-pendulum.toml")),
+    ("car-platoon-4", include_str!("../../benchmarks/car-platoon-4.toml")),
     ("acc", include_str!("../../benchmarks/acc.toml")),
-    (
-        "single-pendulum",
-        include_str!("../../benchmarks/single-pendulum.toml"),
-    ),
+    ("single-pendulum", include_str!("../../benchmarks/single-pendulum.toml")),
 ];
 
 /// Longest horizon accepted (the rollout stores one box per step).

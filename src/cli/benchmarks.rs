@@ -15,21 +15,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         print!("{}", Benchmark::resolve(&name)?.source_text);
         return Ok(());
     }
-    println!(
-        "{:<16} {:>4} {:>4} {:>4}  {:<8} {:<10} description",
-        "name", "dim", "act", "T", "policy", "reach"
-    );
+    println!("{:<16} {:>4} {:>4} {:>4}  {:<8} {:<10} description", "name", "dim", "act", "T", "policy", "reach");
     for (name, _) in EMBEDDED {
         let b = Benchmark::resolve(name)?;
         let policy = match TrainingSpec::of(&b)?.policy {
             PolicyShape::Linear => "linear".to_string(),
             PolicyShape::Mlp { hidden } => format!(
                 "mlp {}",
-                hidden
-                    .iter()
-                    .map(|h| h.to_string())
-                    .collect::<Vec<_>>()
-                    .join("x")
+                hidden.iter().map(|h| h.to_string()).collect::<Vec<_>>().join("x")
             ),
         };
         let reach = if b.reach_is_s0() {

@@ -2,8 +2,8 @@
 //! binary only parses and dispatches.
 
 pub mod bench;
-pub mod bench_verify;
 pub mod benchmarks;
+pub mod bench_verify;
 pub mod check_certificate;
 pub mod render;
 pub mod rollout;

@@ -125,11 +125,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         (None, None) => bail!("give --out RUN_DIR for a new run or --resume RUN_DIR"),
     };
     let stop = interrupt_flag();
-    let bar = if args.quiet {
-        ProgressBar::hidden()
-    } else {
-        ProgressBar::new_spinner()
-    };
+    let bar = if args.quiet { ProgressBar::hidden() } else { ProgressBar::new_spinner() };
     bar.set_style(
         ProgressStyle::with_template("{spinner} {prefix} iteration {pos} {msg} [{elapsed}]")
             .unwrap_or_else(|_| ProgressStyle::default_spinner()),
@@ -137,10 +133,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     bar.set_prefix(dir.root.display().to_string());
     let (outcome, state) = run_training(&dir, iters, &stop, &mut |row| {
         bar.set_position(row.iteration as u64 + 1);
-        bar.set_message(format!(
-            "loss {:.4e} parts {} reward {:.2}",
-            row.abstract_loss, row.parts, row.reward
-        ));
+        bar.set_message(format!("loss {:.4e} parts {} reward {:.2}", row.abstract_loss, row.parts, row.reward));
     })?;
     bar.finish_and_clear();
     match outcome {

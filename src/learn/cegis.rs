@@ -134,13 +134,7 @@ pub fn evaluate(
                 radius_grad: vec![0.0; part.dims()],
             };
             if with_gradient {
-                match rollout_loss_gradient(
-                    &cl,
-                    part,
-                    benchmark.horizon,
-                    &benchmark.safe,
-                    benchmark.reach.as_ref(),
-                ) {
+                match rollout_loss_gradient(&cl, part, benchmark.horizon, &benchmark.safe, benchmark.reach.as_ref()) {
                     Ok(g) => PartEval {
                         result: PartResult {
                             s0: part.clone(),
@@ -154,15 +148,9 @@ pub fn evaluate(
                     Err(e) => failed(e),
                 }
             } else {
-                match cl.symbolic_rollout(part, benchmark.horizon, benchmark.reach.as_ref(), false)
-                {
+                match cl.symbolic_rollout(part, benchmark.horizon, benchmark.reach.as_ref(), false) {
                     Ok(r) => {
-                        let loss = rollout_loss(
-                            &r.boxes,
-                            benchmark.horizon,
-                            &benchmark.safe,
-                            benchmark.reach.as_ref(),
-                        );
+                        let loss = rollout_loss(&r.boxes, benchmark.horizon, &benchmark.safe, benchmark.reach.as_ref());
                         PartEval {
                             result: PartResult {
                                 s0: part.clone(),
@@ -194,12 +182,7 @@ pub fn evaluate(
 }
 
 /// The mean partition loss of `policy` (the black-box objective); +∞ when a part fails.
-fn partition_loss(
-    benchmark: &Benchmark,
-    policy: &Policy,
-    parts: &[IntervalBox],
-    options: &VerifyOptions,
-) -> f64 {
+fn partition_loss(benchmark: &Benchmark, policy: &Policy, parts: &[IntervalBox], options: &VerifyOptions) -> f64 {
     evaluate(benchmark, policy, parts, options, false).map_or(f64::INFINITY, |e| e.loss)
 }
 
@@ -275,29 +258,16 @@ pub fn cegis_step(
         for e in &evaluation.parts {
             let b = &e.result.s0;
             let positive = e.result.loss_value() > 0.0;
-            let dim = if positive && budget > 0 {
-                split_dimension(b, &e.radius_grad)
-            } else {
-                None
-            };
+            let dim = if positive && budget > 0 { split_dimension(b, &e.radius_grad) } else { None };
             match dim {
                 Some(d) => {
                     let (l, r) = b.bisect(d);
-                    next.push((
-                        l.lower.iter().copied().collect(),
-                        l.upper.iter().copied().collect(),
-                    ));
-                    next.push((
-                        r.lower.iter().copied().collect(),
-                        r.upper.iter().copied().collect(),
-                    ));
+                    next.push((l.lower.iter().copied().collect(), l.upper.iter().copied().collect()));
+                    next.push((r.lower.iter().copied().collect(), r.upper.iter().copied().collect()));
                     budget -= 1;
                     refined = true;
                 }
-                None => next.push((
-                    b.lower.iter().copied().collect(),
-                    b.upper.iter().copied().collect(),
-                )),
+                None => next.push((b.lower.iter().copied().collect(), b.upper.iter().copied().collect())),
             }
         }
         state.parts = next;

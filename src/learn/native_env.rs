@@ -76,8 +76,7 @@ impl BenchmarkEnv<'_> {
         self.benchmark.dynamics.step(state, &u, &mut next);
         let r = self.reward;
         let violation = self.benchmark.safe.loss(&next);
-        let unsafe_ =
-            !violation.is_finite() || violation > 0.0 || next.iter().any(|x| !x.is_finite());
+        let unsafe_ = !violation.is_finite() || violation > 0.0 || next.iter().any(|x| !x.is_finite());
         let mut reward = r.alive;
         for (i, s) in next.iter().enumerate() {
             reward -= r.state_weights[i] * (s - r.target[i]).abs();
@@ -164,9 +163,6 @@ mod tests {
         }
         // The deadbeat gain u = -(2 x1 - x2) / 2 maps S0 into S0 and never terminates.
         let deadbeat = Policy::linear(Matrix::from_row_slice(1, 2, &[-1.0, 0.5]), Vector::zeros(1));
-        assert!(env
-            .sample(&deadbeat, 8, 3)
-            .iter()
-            .all(|e| !e.terminated && e.len() == 30));
+        assert!(env.sample(&deadbeat, 8, 3).iter().all(|e| !e.terminated && e.len() == 30));
     }
 }

@@ -63,11 +63,7 @@ impl LinearBaseline {
         if self.weights.is_empty() {
             return 0.0;
         }
-        features(s, t)
-            .iter()
-            .zip(&self.weights)
-            .map(|(a, b)| a * b)
-            .sum()
+        features(s, t).iter().zip(&self.weights).map(|(a, b)| a * b).sum()
     }
 
     /// Fits the returns of `episodes` (regularization 1e-5, ×10 until the solve is finite).
@@ -129,15 +125,9 @@ fn discounted(rewards: &[f64], gamma: f64) -> Vec<f64> {
 /// GAE advantages of one episode under `baseline`.
 fn gae(e: &Episode, baseline: &LinearBaseline, gamma: f64, lambda: f64) -> Vec<f64> {
     let len = e.len();
-    let mut values: Vec<f64> = (0..len)
-        .map(|t| baseline.predict(&e.states[t], t))
-        .collect();
+    let mut values: Vec<f64> = (0..len).map(|t| baseline.predict(&e.states[t], t)).collect();
     // mjrl: the value after the last step is 0 if the path terminated, else the last value.
-    let last = if e.terminated || len == 0 {
-        0.0
-    } else {
-        values[len - 1]
-    };
+    let last = if e.terminated || len == 0 { 0.0 } else { values[len - 1] };
     values.push(last);
     let mut adv = vec![0.0; len];
     let mut acc = 0.0;
@@ -186,12 +176,8 @@ pub fn npg_step(
 ) -> NpgStats {
     let noisy = gaussian(policy, state);
     let episodes = env.sample(&noisy, config.episodes, seed);
-    let mean_return =
-        episodes.iter().map(Episode::total_reward).sum::<f64>() / episodes.len().max(1) as f64;
-    let returns: Vec<Vec<f64>> = episodes
-        .iter()
-        .map(|e| discounted(&e.rewards, config.gamma))
-        .collect();
+    let mean_return = episodes.iter().map(Episode::total_reward).sum::<f64>() / episodes.len().max(1) as f64;
+    let returns: Vec<Vec<f64>> = episodes.iter().map(|e| discounted(&e.rewards, config.gamma)).collect();
     let mut advantages: Vec<Vec<f64>> = episodes
         .iter()
         .map(|e| gae(e, &state.baseline, config.gamma, config.gae_lambda))
@@ -199,23 +185,12 @@ pub fn npg_step(
     // Whiten the advantages (mean 0, std + 1e-6).
     let count: usize = advantages.iter().map(Vec::len).sum();
     if count == 0 {
-        return NpgStats {
-            mean_return,
-            alpha: 0.0,
-        };
+        return NpgStats { mean_return, alpha: 0.0 };
     }
     let mean = advantages.iter().flatten().sum::<f64>() / count as f64;
-    let var = advantages
-        .iter()
-        .flatten()
-        .map(|a| (a - mean).powi(2))
-        .sum::<f64>()
-        / count as f64;
+    let var = advantages.iter().flatten().map(|a| (a - mean).powi(2)).sum::<f64>() / count as f64;
     let std = var.sqrt() + 1e-6;
-    advantages
-        .iter_mut()
-        .flatten()
-        .for_each(|a| *a = (*a - mean) / std);
+    advantages.iter_mut().flatten().for_each(|a| *a = (*a - mean) / std);
 
     let p = policy.num_params();
     let m = policy.act_dim;
@@ -262,8 +237,7 @@ pub fn npg_step(
     if theta.iter().all(|x| x.is_finite()) {
         policy.set_params(theta.as_slice());
         for k in 0..m {
-            state.log_std[k] =
-                (state.log_std[k] + alpha * direction[p + k]).max(config.min_log_std);
+            state.log_std[k] = (state.log_std[k] + alpha * direction[p + k]).max(config.min_log_std);
         }
     }
     state.baseline.fit(&episodes, &returns);

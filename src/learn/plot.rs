@@ -31,54 +31,29 @@ fn fonts() -> bool {
     })
 }
 
-const COLORS: [RGBColor; 4] = [
-    RGBColor(128, 128, 0),
-    RGBColor(31, 119, 180),
-    RGBColor(214, 39, 40),
-    RGBColor(44, 160, 44),
-];
+const COLORS: [RGBColor; 4] = [RGBColor(128, 128, 0), RGBColor(31, 119, 180), RGBColor(214, 39, 40), RGBColor(44, 160, 44)];
 
 /// Plots each series `(name, [(iteration, loss)])` on a log-scale loss axis (a zero loss is
 /// drawn at the axis floor) and writes the PNG atomically.
-pub fn plot_losses(
-    path: &Path,
-    title: &str,
-    series: &[(&str, &[(f64, f64)])],
-) -> anyhow::Result<()> {
+pub fn plot_losses(path: &Path, title: &str, series: &[(&str, &[(f64, f64)])]) -> anyhow::Result<()> {
     let (w, h) = (800u32, 500u32);
     let mut buffer = vec![0u8; (w * h * 3) as usize];
     let text = fonts();
-    let finite = || {
-        series
-            .iter()
-            .flat_map(|(_, p)| p.iter())
-            .filter(|(_, l)| l.is_finite() && *l > 0.0)
-    };
-    let max_x = series
-        .iter()
-        .flat_map(|(_, p)| p.iter())
-        .map(|(x, _)| *x)
-        .fold(1.0f64, f64::max);
+    let finite = || series.iter().flat_map(|(_, p)| p.iter()).filter(|(_, l)| l.is_finite() && *l > 0.0);
+    let max_x = series.iter().flat_map(|(_, p)| p.iter()).map(|(x, _)| *x).fold(1.0f64, f64::max);
     let hi = finite().map(|(_, l)| *l).fold(1e-3f64, f64::max) * 2.0;
     let lo = finite().map(|(_, l)| *l).fold(hi, f64::min).max(hi * 1e-9) / 2.0;
     {
         let root = BitMapBackend::with_buffer(&mut buffer, (w, h)).into_drawing_area();
         root.fill(&WHITE)?;
         let mut builder = ChartBuilder::on(&root);
-        builder
-            .margin(15)
-            .x_label_area_size(if text { 40 } else { 5 })
-            .y_label_area_size(if text { 70 } else { 5 });
+        builder.margin(15).x_label_area_size(if text { 40 } else { 5 }).y_label_area_size(if text { 70 } else { 5 });
         if text {
             builder.caption(title, ("sans-serif", 20));
         }
         let mut chart = builder.build_cartesian_2d(0f64..max_x, (lo..hi).log_scale())?;
         if text {
-            chart
-                .configure_mesh()
-                .x_desc("iteration")
-                .y_desc("abstract safety loss")
-                .draw()?;
+            chart.configure_mesh().x_desc("iteration").y_desc("abstract safety loss").draw()?;
         }
         for (k, (name, points)) in series.iter().enumerate() {
             let color = COLORS[k % COLORS.len()];
@@ -88,17 +63,11 @@ pub fn plot_losses(
                 .collect();
             let drawn = chart.draw_series(LineSeries::new(pts, color.stroke_width(2)))?;
             if text {
-                drawn.label(*name).legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
-                });
+                drawn.label(*name).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
             }
         }
         if text && series.len() > 1 {
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.8))
-                .border_style(BLACK)
-                .draw()?;
+            chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
         }
         root.present()?;
     }

@@ -14,16 +14,9 @@ use crate::policy::{Activation, Layer, Policy, PolicyKind};
 /// tanh hidden layers with weights `N(0, 1/fan_in)` and biases 0, and an output layer scaled by
 /// 1e-2 (as mjrl's policies), so the first actions are close to 0 and the tanh units are in their
 /// linear range.
-pub fn initial_policy(
-    shape: &PolicyShape,
-    obs_dim: usize,
-    act_dim: usize,
-    rng: &mut ChaCha8Rng,
-) -> Policy {
+pub fn initial_policy(shape: &PolicyShape, obs_dim: usize, act_dim: usize, rng: &mut ChaCha8Rng) -> Policy {
     match shape {
-        PolicyShape::Linear => {
-            Policy::linear(Matrix::zeros(act_dim, obs_dim), Vector::zeros(act_dim))
-        }
+        PolicyShape::Linear => Policy::linear(Matrix::zeros(act_dim, obs_dim), Vector::zeros(act_dim)),
         PolicyShape::Mlp { hidden } => {
             let mut widths = vec![obs_dim];
             widths.extend(hidden.iter().copied());
@@ -40,11 +33,7 @@ pub fn initial_policy(
                 layers.push(Layer {
                     weight,
                     bias: Vector::zeros(fan_out),
-                    activation: if last {
-                        Activation::Linear
-                    } else {
-                        Activation::Tanh
-                    },
+                    activation: if last { Activation::Linear } else { Activation::Tanh },
                 });
             }
             Policy::mlp(layers)
@@ -147,9 +136,7 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(5);
         for shape in [PolicyShape::Linear, PolicyShape::Mlp { hidden: vec![4, 3] }] {
             let mut policy = initial_policy(&shape, 3, 2, &mut rng);
-            let theta: Vec<f64> = (0..policy.num_params())
-                .map(|i| 0.3 * ((i * 7 % 11) as f64 - 5.0) / 5.0)
-                .collect();
+            let theta: Vec<f64> = (0..policy.num_params()).map(|i| 0.3 * ((i * 7 % 11) as f64 - 5.0) / 5.0).collect();
             policy.set_params(&theta);
             let s = [0.4, -0.7, 0.2];
             let (mu, jac) = mean_and_jacobian(&policy, &s);
@@ -172,11 +159,7 @@ mod tests {
                 q.mean_action(&s, &mut b);
                 for k in 0..2 {
                     let fd = (a[k] - b[k]) / (2.0 * h);
-                    assert!(
-                        (fd - jac[(k, p)]).abs() < 1e-7 * (1.0 + fd.abs()),
-                        "{shape:?} param {p} output {k}: {fd} vs {}",
-                        jac[(k, p)]
-                    );
+                    assert!((fd - jac[(k, p)]).abs() < 1e-7 * (1.0 + fd.abs()), "{shape:?} param {p} output {k}: {fd} vs {}", jac[(k, p)]);
                 }
             }
         }

@@ -131,15 +131,10 @@ pub struct Summary {
 /// A run-directory error naming the file and what is wrong.
 #[derive(Debug, thiserror::Error)]
 pub enum RunDirError {
-    #[error(
-        "{0}: not a run directory (no config.json); start one with `marvel train BENCH --out DIR`"
-    )]
+    #[error("{0}: not a run directory (no config.json); start one with `marvel train BENCH --out DIR`")]
     Missing(String),
     #[error("{path}: cannot read: {source}")]
-    Read {
-        path: String,
-        source: std::io::Error,
-    },
+    Read { path: String, source: std::io::Error },
     #[error("{path}: line {line}, column {column}: corrupt run file: {message}")]
     Corrupt {
         path: String,
@@ -150,10 +145,7 @@ pub enum RunDirError {
     #[error("{path}: {message}")]
     Invalid { path: String, message: String },
     #[error("{path}: cannot write: {source}")]
-    Write {
-        path: String,
-        source: std::io::Error,
-    },
+    Write { path: String, source: std::io::Error },
 }
 
 /// A run directory on disk.
@@ -168,10 +160,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), RunDirError> {
         path: path.display().to_string(),
         source,
     };
-    let mut name = path
-        .file_name()
-        .map(|n| n.to_os_string())
-        .unwrap_or_default();
+    let mut name = path.file_name().map(|n| n.to_os_string()).unwrap_or_default();
     name.push(format!(".tmp{}", std::process::id()));
     let tmp = path.with_file_name(name);
     std::fs::write(&tmp, bytes).map_err(err)?;
@@ -183,9 +172,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), RunDirError> {
 
 impl RunDir {
     pub fn new(root: &Path) -> RunDir {
-        RunDir {
-            root: root.to_path_buf(),
-        }
+        RunDir { root: root.to_path_buf() }
     }
 
     pub fn path(&self, name: &str) -> PathBuf {
@@ -236,12 +223,7 @@ impl RunDir {
             path: shown,
             line: e.line(),
             column: e.column(),
-            message: e
-                .to_string()
-                .split(" at line ")
-                .next()
-                .unwrap_or("")
-                .to_string(),
+            message: e.to_string().split(" at line ").next().unwrap_or("").to_string(),
         })
     }
 
@@ -269,17 +251,12 @@ mod tests {
     #[test]
     fn a_missing_or_corrupt_run_directory_gives_a_clear_error() {
         let tmp = tempfile::tempdir().unwrap();
-        let e = RunDir::open(&tmp.path().join("nope"))
-            .unwrap_err()
-            .to_string();
+        let e = RunDir::open(&tmp.path().join("nope")).unwrap_err().to_string();
         assert!(e.contains("not a run directory (no config.json)"), "{e}");
         let dir = RunDir::create(tmp.path()).unwrap();
         std::fs::write(dir.path("config.json"), "{\"format\": 3,").unwrap();
         let dir = RunDir::open(tmp.path()).unwrap();
-        let e = dir
-            .read_json::<RunConfig>("config.json")
-            .unwrap_err()
-            .to_string();
+        let e = dir.read_json::<RunConfig>("config.json").unwrap_err().to_string();
         assert!(e.contains("config.json: line 1, column"), "{e}");
         assert!(e.contains("corrupt run file"), "{e}");
         let e = RunDir::create(tmp.path()).unwrap_err().to_string();

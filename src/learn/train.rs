@@ -9,10 +9,10 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
-use rand::Rng;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
+use rand::Rng;
 
 use crate::benchmark::Benchmark;
 use crate::learn::cegis::{cegis_step, evaluate, CegisConfig, CegisState, Gradient};
@@ -20,9 +20,7 @@ use crate::learn::native_env::BenchmarkEnv;
 use crate::learn::npg::{initial_state, npg_step, NpgConfig};
 use crate::learn::plot::plot_losses;
 use crate::learn::policy_init::initial_policy;
-use crate::learn::run_dir::{
-    Method, ProgressRow, RunConfig, RunDir, RunDirError, RunState, Summary, RUN_FORMAT,
-};
+use crate::learn::run_dir::{Method, ProgressRow, RunConfig, RunDir, RunDirError, RunState, Summary, RUN_FORMAT};
 use crate::learn::training::TrainingSpec;
 use crate::policy::{Policy, PolicyDomain};
 use crate::rollout::rollout_rng;
@@ -76,9 +74,7 @@ pub enum Outcome {
 
 fn mix(seed: u64, i: u64) -> u64 {
     // SplitMix64 of (seed, i): distinct, well-spread seeds per iteration.
-    let mut z = seed
-        ^ i.wrapping_mul(0x9E37_79B9_7F4A_7C15)
-            .wrapping_add(0xD1B5_4A32_D192_ED03);
+    let mut z = seed ^ i.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(0xD1B5_4A32_D192_ED03);
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
     z ^ (z >> 31)
@@ -94,9 +90,7 @@ fn parse_domain(name: &str, dir: &RunDir) -> Result<PolicyDomain, RunDirError> {
         "deepz" => Ok(PolicyDomain::DeepZ),
         other => Err(RunDirError::Invalid {
             path: dir.path("config.json").display().to_string(),
-            message: format!(
-                "field `domain`: expected \"deeppoly\" or \"deepz\", found \"{other}\""
-            ),
+            message: format!("field `domain`: expected \"deeppoly\" or \"deepz\", found \"{other}\""),
         }),
     }
 }
@@ -126,12 +120,7 @@ fn context(config: &RunConfig, dir: &RunDir) -> anyhow::Result<Context> {
 
 fn the_policy(ctx: &Context, config: &RunConfig, theta: &[f64]) -> anyhow::Result<Policy> {
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
-    let mut policy = initial_policy(
-        &ctx.spec.policy,
-        ctx.benchmark.state_dim(),
-        ctx.benchmark.action_dim(),
-        &mut rng,
-    );
+    let mut policy = initial_policy(&ctx.spec.policy, ctx.benchmark.state_dim(), ctx.benchmark.action_dim(), &mut rng);
     if theta.len() != policy.num_params() {
         anyhow::bail!(
             "state.json: field `theta`: expected {} parameters for the benchmark's policy, found {}",
@@ -146,11 +135,7 @@ fn the_policy(ctx: &Context, config: &RunConfig, theta: &[f64]) -> anyhow::Resul
 }
 
 /// Starts a new run in `dir`: writes `config.json`, the initial `state.json` and `policy.json`.
-pub fn start(
-    benchmark: &Benchmark,
-    settings: &TrainSettings,
-    out: &std::path::Path,
-) -> anyhow::Result<RunDir> {
+pub fn start(benchmark: &Benchmark, settings: &TrainSettings, out: &std::path::Path) -> anyhow::Result<RunDir> {
     let spec = TrainingSpec::of(benchmark)?;
     if settings.iters == 0 {
         anyhow::bail!("--iters must be at least 1");
@@ -215,11 +200,7 @@ pub fn load(dir: &RunDir) -> Result<(RunConfig, RunState), RunDirError> {
     if state.history.len() != state.iteration {
         return Err(RunDirError::Invalid {
             path: dir.path("state.json").display().to_string(),
-            message: format!(
-                "{} progress rows for {} iterations",
-                state.history.len(),
-                state.iteration
-            ),
+            message: format!("{} progress rows for {} iterations", state.history.len(), state.iteration),
         });
     }
     Ok((config, state))
@@ -246,11 +227,7 @@ pub fn run(
         episode_steps: config.episode_steps,
     };
     let s0 = vec![crate::verify::s0_box(&ctx.benchmark)];
-    let mut outcome = if state.verified_at.is_some() {
-        Outcome::Verified
-    } else {
-        Outcome::BudgetUsed
-    };
+    let mut outcome = if state.verified_at.is_some() { Outcome::Verified } else { Outcome::BudgetUsed };
     while !state.done && state.verified_at.is_none() && state.iteration < config.iters {
         let started = Instant::now();
         let i = state.iteration;
@@ -259,22 +236,10 @@ pub fn run(
             Method::Marvel => {
                 let npg_turn = config.cegis.npg_every.is_some_and(|k| i % k == k - 1);
                 if npg_turn {
-                    let e = evaluate(
-                        &ctx.benchmark,
-                        &policy,
-                        &state.cegis.boxes(),
-                        &ctx.options,
-                        false,
-                    )?;
+                    let e = evaluate(&ctx.benchmark, &policy, &state.cegis.boxes(), &ctx.options, false)?;
                     let parts = state.cegis.parts.len();
                     if !e.verified {
-                        npg_step(
-                            &env,
-                            &mut policy,
-                            &mut state.npg,
-                            &config.npg,
-                            mix(config.seed, i as u64),
-                        );
+                        npg_step(&env, &mut policy, &mut state.npg, &config.npg, mix(config.seed, i as u64));
                     }
                     (e.loss, parts, e.verified)
                 } else {
@@ -291,21 +256,12 @@ pub fn run(
             }
             Method::Npg => {
                 let e = evaluate(&ctx.benchmark, &policy, &s0, &ctx.options, false)?;
-                npg_step(
-                    &env,
-                    &mut policy,
-                    &mut state.npg,
-                    &config.npg,
-                    mix(config.seed, i as u64),
-                );
+                npg_step(&env, &mut policy, &mut state.npg, &config.npg, mix(config.seed, i as u64));
                 (e.loss, 1, e.verified)
             }
         };
         state.seconds += started.elapsed().as_secs_f64();
-        state.best_abstract_loss =
-            state
-                .best_abstract_loss
-                .min(if loss.is_finite() { loss } else { f64::MAX });
+        state.best_abstract_loss = state.best_abstract_loss.min(if loss.is_finite() { loss } else { f64::MAX });
         let row = ProgressRow {
             iteration: i,
             abstract_loss: loss,
@@ -325,10 +281,7 @@ pub fn run(
         dir.write_progress(&state.history)?;
         dir.write_json("state.json", &state)?;
         on_iteration(&row);
-        if stop.load(Ordering::SeqCst)
-            && state.verified_at.is_none()
-            && state.iteration < config.iters
-        {
+        if stop.load(Ordering::SeqCst) && state.verified_at.is_none() && state.iteration < config.iters {
             plot_run(dir, &config, &state);
             return Ok((Outcome::Interrupted, state));
         }
@@ -344,34 +297,15 @@ pub fn run(
 }
 
 fn plot_run(dir: &RunDir, config: &RunConfig, state: &RunState) {
-    let points: Vec<(f64, f64)> = state
-        .history
-        .iter()
-        .map(|r| (r.iteration as f64, r.abstract_loss))
-        .collect();
-    let title = format!(
-        "{} ({}, seed {}): abstract safety loss",
-        config.benchmark,
-        config.method.name(),
-        config.seed
-    );
+    let points: Vec<(f64, f64)> = state.history.iter().map(|r| (r.iteration as f64, r.abstract_loss)).collect();
+    let title = format!("{} ({}, seed {}): abstract safety loss", config.benchmark, config.method.name(), config.seed);
     // A plot is a convenience: a failure to draw it (e.g. no font) does not fail the run.
-    let _ = plot_losses(
-        &dir.path("plots/loss.png"),
-        &title,
-        &[(config.method.name(), &points)],
-    );
+    let _ = plot_losses(&dir.path("plots/loss.png"), &title, &[(config.method.name(), &points)]);
 }
 
 /// The end of a run: the verified policy and its certificate (re-checked), the sampling check,
 /// `summary.json`.
-fn finish(
-    dir: &RunDir,
-    config: &RunConfig,
-    ctx: &Context,
-    policy: &Policy,
-    state: &RunState,
-) -> anyhow::Result<Summary> {
+fn finish(dir: &RunDir, config: &RunConfig, ctx: &Context, policy: &Policy, state: &RunState) -> anyhow::Result<Summary> {
     // The policy exactly as a reader of the JSON file sees it.
     let policy = Policy::from_json_str(&policy.to_json_string(), "policy.json")?;
     let (verification, parts) = match config.method {
@@ -379,13 +313,7 @@ fn finish(
             let boxes = state.cegis.boxes();
             let e = evaluate(&ctx.benchmark, &policy, &boxes, &ctx.options, false)?;
             let n = boxes.len();
-            (
-                summarize(
-                    &ctx.benchmark,
-                    e.parts.into_iter().map(|p| p.result).collect(),
-                ),
-                n,
-            )
+            (summarize(&ctx.benchmark, e.parts.into_iter().map(|p| p.result).collect()), n)
         }
         // The baseline gets the verifier's own partitioning, up to the same cap.
         Method::Npg => {
@@ -400,9 +328,7 @@ fn finish(
         policy.save(&dir.path("verified_policy.json"))?;
         let cert = Certificate::new(&ctx.benchmark, &policy, &ctx.options, &verification);
         cert.save(&dir.path("certificate.json"))?;
-        certificate_confirmed = Certificate::load(&dir.path("certificate.json"))?
-            .check()
-            .is_ok();
+        certificate_confirmed = Certificate::load(&dir.path("certificate.json"))?.check().is_ok();
         let check = sampling_check(&ctx.benchmark, &policy, &ctx.options, 100_000, config.seed)?;
         sampled = check.0;
         sample_violations = check.1;
@@ -444,21 +370,13 @@ pub fn sampling_check(
 ) -> anyhow::Result<(usize, usize)> {
     let cl = closed_loop(benchmark, policy, options)?;
     let inductive = benchmark.reach_is_s0();
-    let reach = if inductive {
-        None
-    } else {
-        benchmark.reach.as_ref()
-    };
+    let reach = if inductive { None } else { benchmark.reach.as_ref() };
     let (lo, hi) = &benchmark.s0;
     let violations: usize = (0..n)
         .into_par_iter()
         .map(|i| {
             let mut rng = rollout_rng(seed ^ 0x5A5A_5A5A, i);
-            let mut s: Vec<f64> = lo
-                .iter()
-                .zip(hi)
-                .map(|(&l, &h)| if h > l { rng.gen_range(l..=h) } else { l })
-                .collect();
+            let mut s: Vec<f64> = lo.iter().zip(hi).map(|(&l, &h)| if h > l { rng.gen_range(l..=h) } else { l }).collect();
             let mut next = vec![0.0; s.len()];
             for _ in 0..benchmark.horizon {
                 cl.concrete_step(&s, &mut next);

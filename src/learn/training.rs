@@ -109,10 +109,7 @@ impl TrainingSpec {
             "mlp" => {
                 let hidden = t.hidden.clone().unwrap_or_else(|| vec![4, 4]);
                 if hidden.is_empty() || hidden.contains(&0) {
-                    return Err(err(
-                        "hidden",
-                        "expected positive layer widths, e.g. [4, 4]".into(),
-                    ));
+                    return Err(err("hidden", "expected positive layer widths, e.g. [4, 4]".into()));
                 }
                 PolicyShape::Mlp { hidden }
             }
@@ -123,16 +120,18 @@ impl TrainingSpec {
                 ))
             }
         };
-        let vector = |v: &Option<Vec<f64>>, len: usize, default: f64, field: &str| match v {
-            None => Ok(vec![default; len]),
-            Some(v) if v.len() != len => Err(err(
-                field,
-                format!("expected {len} numbers, found {}", v.len()),
-            )),
-            Some(v) if v.iter().any(|x| !x.is_finite()) => {
-                Err(err(field, "expected finite numbers".into()))
+        let vector = |v: &Option<Vec<f64>>, len: usize, default: f64, field: &str| {
+            match v {
+                None => Ok(vec![default; len]),
+                Some(v) if v.len() != len => Err(err(
+                    field,
+                    format!("expected {len} numbers, found {}", v.len()),
+                )),
+                Some(v) if v.iter().any(|x| !x.is_finite()) => {
+                    Err(err(field, "expected finite numbers".into()))
+                }
+                Some(v) => Ok(v.clone()),
             }
-            Some(v) => Ok(v.clone()),
         };
         let nonneg = |v: Option<f64>, default: f64, field: &str| match v {
             None => Ok(default),
@@ -141,9 +140,7 @@ impl TrainingSpec {
         };
         let reward = RewardSpec {
             alive: match t.alive {
-                Some(a) if !a.is_finite() => {
-                    return Err(err("alive", "expected a finite number".into()))
-                }
+                Some(a) if !a.is_finite() => return Err(err("alive", "expected a finite number".into())),
                 a => a.unwrap_or(0.0),
             },
             state_weights: vector(&t.state_weights, n, 1.0, "state_weights")?,
@@ -156,12 +153,7 @@ impl TrainingSpec {
         let learning_rate = match t.learning_rate {
             None => 0.01,
             Some(x) if x.is_finite() && x > 0.0 => x,
-            Some(x) => {
-                return Err(err(
-                    "learning_rate",
-                    format!("expected a number > 0, found {x}"),
-                ))
-            }
+            Some(x) => return Err(err("learning_rate", format!("expected a number > 0, found {x}"))),
         };
         let max_parts = match t.max_parts {
             None => 64,
@@ -208,23 +200,14 @@ B = [[0], [0.1]]
         let text = format!("{BASE}\n[training]\npolicy = \"rnn\"\n");
         let b = Benchmark::parse(&text, "di.toml").unwrap();
         let e = TrainingSpec::of(&b).unwrap_err().to_string();
-        assert!(
-            e.contains("field `training.policy`: expected \"linear\" or \"mlp\""),
-            "{e}"
-        );
+        assert!(e.contains("field `training.policy`: expected \"linear\" or \"mlp\""), "{e}");
         let text = format!("{BASE}\n[training]\nstate_weights = [1.0]\n");
         let b = Benchmark::parse(&text, "di.toml").unwrap();
         let e = TrainingSpec::of(&b).unwrap_err().to_string();
-        assert!(
-            e.contains("training.state_weights`: expected 2 numbers, found 1"),
-            "{e}"
-        );
+        assert!(e.contains("training.state_weights`: expected 2 numbers, found 1"), "{e}");
         let text = format!("{BASE}\n[training]\nlearning_rat = 0.1\n");
         let b = Benchmark::parse(&text, "di.toml").unwrap();
-        assert!(TrainingSpec::of(&b)
-            .unwrap_err()
-            .to_string()
-            .contains("learning_rat"));
+        assert!(TrainingSpec::of(&b).unwrap_err().to_string().contains("learning_rat"));
     }
 
     #[test]
