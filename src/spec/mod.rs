@@ -61,6 +61,21 @@ pub(crate) fn add_up(x: f64, y: f64) -> f64 {
     }
 }
 
+/// `x + y` rounded downward (the mirror of [`add_up`]).
+pub(crate) fn add_down(x: f64, y: f64) -> f64 {
+    -add_up(-x, -y)
+}
+
+/// Whether `x + y` is exactly representable (its TwoSum error term is 0 and it did not overflow).
+pub(crate) fn add_is_exact(x: f64, y: f64) -> bool {
+    let s = x + y;
+    if !s.is_finite() {
+        return false;
+    }
+    let bb = s - x;
+    (x - (s - bb)) + (y - bb) == 0.0
+}
+
 /// `x · y` rounded upward (error-free product through `mul_add`).
 pub(crate) fn mul_up(x: f64, y: f64) -> f64 {
     let p = x * y;

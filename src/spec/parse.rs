@@ -1,7 +1,7 @@
 //! Recursive-descent parser for the property syntax of the module docs.
 
 use super::lex::{describe, tokenize, Tok, Token};
-use super::{Atom, Property, SpecError};
+use super::{add_down, add_is_exact, add_up, Atom, Property, SpecError};
 
 /// Parses a property over the named state variables (coefficients are indexed in the order of
 /// `vars`). Errors carry the 1-based column of the offending token.
@@ -38,10 +38,17 @@ struct Parser<'a> {
 /// Deepest parenthesis nesting accepted.
 pub(crate) const MAX_DEPTH: usize = 100;
 
-/// A linear expression `coeffs · s + constant`.
+/// A linear expression `coeffs · s + c` with `c ∈ [constant_lo, constant_hi]`.
+///
+/// Every number in the text stands for its nearest f64. Folding several of them into one constant
+/// is done in interval arithmetic (outward-rounded), so the exact real sum stays enclosed and the
+/// atom built from it can be made at least as strong as the written one. Coefficients must fold
+/// exactly: an inexact coefficient sum (`0.1*x + 0.2*x`) is rejected, because rounding it either
+/// way would change the property for unbounded states.
 struct Linear {
     coeffs: Vec<f64>,
-    constant: f64,
+    constant_lo: f64,
+    constant_hi: f64,
 }
 
 impl Parser<'_> {
@@ -50,10 +57,26 @@ impl Parser<'_> {
     }
 
     fn error(&self, message: String) -> SpecError {
+        self.error_at(self.pos, message)
+    }
+
+    fn error_at(&self, pos: usize, message: String) -> SpecError {
         SpecError {
-            column: self.tokens[self.pos].column,
+            column: self.tokens[pos].column,
             message,
         }
+    }
+
+    /// The error for a coefficient whose folded value is not an exact f64.
+    fn inexact_coefficient(&self, pos: usize, var: usize) -> SpecError {
+        self.error_at(
+            pos,
+            format!(
+                "coefficient of {} is not exactly representable after folding; write it as one \
+                 number",
+                self.vars[var]
+            ),
+        )
     }
 
     fn eat(&mut self, sym: &str) -> bool {
@@ -128,23 +151,36 @@ impl Parser<'_> {
                 }
                 _ => break,
             };
+            let op_pos = self.pos;
             self.pos += 1;
             let right = self.linear()?;
             // left op right  ⇒  (left − right) op 0
-            let diff: Vec<f64> = left
-                .coeffs
-                .iter()
-                .zip(&right.coeffs)
-                .map(|(a, b)| a - b)
-                .collect();
-            let constant = left.constant - right.constant;
+            let mut diff = Vec::with_capacity(left.coeffs.len());
+            for (i, (a, b)) in left.coeffs.iter().zip(&right.coeffs).enumerate() {
+                if !add_is_exact(*a, -b) {
+                    return Err(self.inexact_coefficient(op_pos, i));
+                }
+                diff.push(a - b);
+            }
+            // c = left.c − right.c ∈ [lo, hi], rounded outward.
+            let lo = add_down(left.constant_lo, -right.constant_hi);
+            let hi = add_up(left.constant_hi, -right.constant_lo);
+            if !(lo.is_finite() && hi.is_finite()) {
+                return Err(self.error_at(
+                    op_pos,
+                    "the constants of this comparison overflow f64 when folded".into(),
+                ));
+            }
+            // diff·s + c ≤ 0 for every c ∈ [lo, hi] ⇔ diff·s ≤ −hi: stronger than (or equal to)
+            // the written atom, whose exact c is at most hi.
             let le = Atom {
                 coeffs: diff.clone(),
-                bound: -constant,
+                bound: -hi,
             };
+            // diff·s + c ≥ 0 ⇐ −diff·s ≤ lo.
             let ge = Atom {
                 coeffs: diff.iter().map(|a| -a).collect(),
-                bound: constant,
+                bound: lo,
             };
             match op {
                 "<=" => atoms.push(Property::Atom(le)),
@@ -172,7 +208,8 @@ impl Parser<'_> {
     fn linear(&mut self) -> Result<Linear, SpecError> {
         let mut lin = Linear {
             coeffs: vec![0.0; self.vars.len()],
-            constant: 0.0,
+            constant_lo: 0.0,
+            constant_hi: 0.0,
         };
         let mut sign = 1.0;
         if self.eat("-") {
@@ -215,17 +252,34 @@ impl Parser<'_> {
         }
     }
 
+    /// Adds `value` to the coefficient of variable `i`, rejecting an inexact sum.
+    fn add_coefficient(
+        &self,
+        lin: &mut Linear,
+        i: usize,
+        value: f64,
+        pos: usize,
+    ) -> Result<(), SpecError> {
+        if !add_is_exact(lin.coeffs[i], value) {
+            return Err(self.inexact_coefficient(pos, i));
+        }
+        lin.coeffs[i] += value;
+        Ok(())
+    }
+
     fn term(&mut self, sign: f64, lin: &mut Linear) -> Result<(), SpecError> {
+        let start = self.pos;
         if let Some(value) = self.number() {
             let explicit = self.eat("*");
             if let Tok::Ident(name) = self.peek().clone() {
                 let i = self.variable(&name)?;
-                lin.coeffs[i] += sign * value;
+                self.add_coefficient(lin, i, sign * value, start)?;
             } else if explicit {
                 let found = describe(self.peek());
                 return Err(self.error(format!("expected a variable after `*`, found {found}")));
             } else {
-                lin.constant += sign * value;
+                lin.constant_lo = add_down(lin.constant_lo, sign * value);
+                lin.constant_hi = add_up(lin.constant_hi, sign * value);
             }
             return Ok(());
         }
@@ -240,7 +294,7 @@ impl Parser<'_> {
                     ))
                 })?;
             }
-            lin.coeffs[i] += sign * value;
+            self.add_coefficient(lin, i, sign * value, start)?;
             return Ok(());
         }
         let found = describe(self.peek());
@@ -306,6 +360,55 @@ mod tests {
                 bound: 4.0
             })
         );
+    }
+
+    #[test]
+    fn folded_constants_give_an_atom_at_least_as_strong_as_written() {
+        // x − 0.1 ≤ 0.2 means x ≤ 0.2 + 0.1 (real sum of the two f64s); the bound may not exceed it.
+        let p = parse_property("x - 0.1 <= 0.2", &vars()).unwrap();
+        let Property::Atom(a) = &p else {
+            panic!("{p:?}")
+        };
+        assert!(a.bound < 0.30000000000000004, "{}", a.bound);
+        // x + 1e16 + 0.9 ≤ 1e16 ⇔ x ≤ −0.9: x = −0.5 violates it, the box [−0.5, −0.5] is unsafe.
+        let q = parse_property("x + 1e16 + 0.9 <= 1e16", &vars()).unwrap();
+        assert!(q.box_loss(&[-0.5, 0.0], &[-0.5, 0.0]) > 0.0, "{q:?}");
+        assert!(!q.holds(&[-0.5, 0.0]));
+        // `==` keeps both halves sound; `>=` rounds its folded constant the other way.
+        let r = parse_property("x + 1e16 + 0.9 == 1e16", &vars()).unwrap();
+        assert!(r.box_loss(&[-0.5, 0.0], &[-0.5, 0.0]) > 0.0);
+        let g = parse_property("x >= 1e16 + 0.9 - 1e16", &vars()).unwrap();
+        let Property::Atom(a) = &g else {
+            panic!("{g:?}")
+        };
+        // −x ≤ −(exact 0.9 rounded): the bound is at most −0.9.
+        assert!(a.bound <= -0.9, "{}", a.bound);
+        // Exact folds stay exact.
+        assert_eq!(
+            parse_property("x + 1 <= 3", &vars()).unwrap(),
+            Property::Atom(Atom {
+                coeffs: vec![1.0, 0.0],
+                bound: 2.0
+            })
+        );
+    }
+
+    #[test]
+    fn inexact_folded_coefficient_is_a_positioned_error() {
+        let e = parse_property("0.1*x + 0.2*x <= 1", &vars()).unwrap_err();
+        assert_eq!(e.column, 9);
+        assert!(e.message.contains("coefficient of x"), "{}", e.message);
+        let e = parse_property("0.1*x <= -0.2*x", &vars()).unwrap_err();
+        assert_eq!(e.column, 7);
+        assert!(
+            e.message.contains("write it as one number"),
+            "{}",
+            e.message
+        );
+        // Exact sums are fine.
+        assert!(parse_property("2*x + 3*x <= 1", &vars()).is_ok());
+        let e = parse_property("x + 1e308 + 1e308 <= 0", &vars()).unwrap_err();
+        assert!(e.message.contains("overflow"), "{}", e.message);
     }
 
     #[test]
