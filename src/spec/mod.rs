@@ -76,13 +76,47 @@ pub(crate) fn add_is_exact(x: f64, y: f64) -> bool {
     (x - (s - bb)) + (y - bb) == 0.0
 }
 
-/// `x · y` rounded upward (error-free product through `mul_add`).
+/// `x · y` rounded upward (error-free product through `mul_add`). The fma residual is exact only
+/// when the product does not underflow, so below the normal range the result steps up regardless
+/// (unless a factor is 0, where the product is exactly 0).
 pub(crate) fn mul_up(x: f64, y: f64) -> f64 {
     let p = x * y;
+    if p.abs() < f64::MIN_POSITIVE {
+        return if x == 0.0 || y == 0.0 {
+            p
+        } else {
+            crate::absint::rounding::up(p)
+        };
+    }
     if x.mul_add(y, -p) > 0.0 {
         crate::absint::rounding::up(p)
     } else {
         p
+    }
+}
+
+/// `x / y` rounded upward (`upward`) or downward. The residual `x − q·y` is computed exactly by
+/// `mul_add` when nothing underflows; for tiny operands or quotients the result simply steps one
+/// float outward unless the quotient is exactly 0.
+fn div_directed(x: f64, y: f64, upward: bool) -> f64 {
+    use crate::absint::rounding::{down, up};
+    let q = x / y;
+    let outward = |q: f64| if upward { up(q) } else { down(q) };
+    if !q.is_finite() || x == 0.0 {
+        return q;
+    }
+    // ≈ 2^-897: far enough above the subnormal range that q·y and the residual stay normal.
+    const TINY: f64 = 1.0e-270;
+    if q.abs() < TINY || x.abs() < TINY {
+        return outward(q);
+    }
+    // exact quotient − q = residual / y
+    let residual = (-q).mul_add(y, x);
+    let above = (residual > 0.0) == (y > 0.0);
+    if residual == 0.0 || above != upward {
+        q
+    } else {
+        outward(q)
     }
 }
 
@@ -269,11 +303,11 @@ impl Property {
                 }
                 let i = nonzero[0];
                 let a = atom.coeffs[i];
-                let b = atom.bound / a;
+                // The box must contain the written set (it is S0): round the quotient outward.
                 if a > 0.0 {
-                    upper[i] = upper[i].min(b);
+                    upper[i] = upper[i].min(div_directed(atom.bound, a, true));
                 } else {
-                    lower[i] = lower[i].max(b);
+                    lower[i] = lower[i].max(div_directed(atom.bound, a, false));
                 }
                 true
             }
@@ -384,6 +418,48 @@ mod tests {
         assert_eq!(l, vec![-1.0, 0.0, 0.5]);
         assert_eq!(u, vec![1.0, 2.0, 0.5]);
         assert_eq!(Property::from_box(&l, &u).as_box(3), Some((l, u)));
+    }
+
+    #[test]
+    fn underflowing_product_is_rounded_up_in_the_box_loss() {
+        // exact 1e-300 · 1e-24 = 1e-324 > 0, but the f64 product underflows to 0.
+        let p = parse_property("1e-300*x <= 0", &vars()).unwrap();
+        assert!(p.box_loss(&[1e-24, 0.0, 0.0], &[1e-24, 0.0, 0.0]) > 0.0);
+        assert!(mul_up(1e-300, 1e-24) > 0.0);
+        assert!(mul_up(-1e-300, 1e-24) >= -1e-300 * 1e-24);
+        assert_eq!(mul_up(0.0, 1e-300), 0.0);
+        assert_eq!(mul_up(3.0, 0.5), 1.5);
+    }
+
+    #[test]
+    fn as_box_rounds_outward_so_s0_contains_the_written_set() {
+        let p = parse_property(
+            "0 <= 3*x <= 1 && -1 <= 3*y <= 0 && 0.5 <= 2*theta <= 1",
+            &vars(),
+        )
+        .unwrap();
+        let (l, u) = p.as_box(3).unwrap();
+        // 1/3 is not an f64: the upper bound must be at or above it (3·u ≥ 1 exactly).
+        assert!(3.0f64.mul_add(u[0], -1.0) >= 0.0, "{}", u[0]);
+        assert!(3.0f64.mul_add(l[1], 1.0) <= 0.0, "{}", l[1]);
+        // Exact quotients stay exact.
+        assert_eq!((l[0], u[1]), (0.0, 0.0));
+        assert_eq!((l[2], u[2]), (0.25, 0.5));
+        // Tiny quotients step outward too.
+        assert!(div_directed(1e-300, 1e300, true) > 0.0);
+        assert!(div_directed(1e-300, 1e300, false) < 0.0);
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        for _ in 0..5000 {
+            let x: f64 = rng.gen_range(-10.0..10.0);
+            let y: f64 = rng.gen_range(0.1..10.0) * if rng.gen_bool(0.5) { 1.0 } else { -1.0 };
+            let up = div_directed(x, y, true);
+            let down = div_directed(x, y, false);
+            // sign(up·y − x) = sign(y) means up ≥ x/y exactly.
+            let ru = up.mul_add(y, -x);
+            let rd = down.mul_add(y, -x);
+            assert!(ru == 0.0 || (ru > 0.0) == (y > 0.0), "{x}/{y} up {up}");
+            assert!(rd == 0.0 || (rd < 0.0) == (y > 0.0), "{x}/{y} down {down}");
+        }
     }
 
     #[test]
