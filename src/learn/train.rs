@@ -555,6 +555,30 @@ mod tests {
         assert!(bad > 500, "{bad}");
     }
 
+    #[test]
+    fn a_rollout_that_turns_nan_counts_as_a_sampling_violation() {
+        // x: 0.5 → −5e307 → +inf → inf − inf = NaN. `x <= 0 || x >= 0` holds for every number
+        // (±inf included), so only the NaN state can violate it.
+        let text = r#"
+name = "nan"
+variables = ["x"]
+actions = ["u"]
+s0 = "0.5 <= x <= 0.5"
+safe = "x <= 0 || x >= 0"
+horizon = 3
+[dynamics]
+A = [[1.0]]
+B = [[1.0]]
+"#;
+        let b = Benchmark::parse(text, "nan.toml").unwrap();
+        let policy = Policy::linear(
+            crate::linalg::Matrix::from_element(1, 1, -1e308),
+            crate::linalg::Vector::zeros(1),
+        );
+        let (n, bad) = sampling_check(&b, &policy, &VerifyOptions::default(), 10, 1).unwrap();
+        assert_eq!((n, bad), (10, 10));
+    }
+
     fn bits(state: &RunState) -> Vec<u64> {
         state.theta.iter().map(|x| x.to_bits()).collect()
     }

@@ -121,11 +121,14 @@ fn div_directed(x: f64, y: f64, upward: bool) -> f64 {
 }
 
 impl Atom {
-    /// `a·s − b` at a concrete state.
+    /// `a·s − b` at a concrete state. Variables with coefficient 0 are not read (as in
+    /// [`Atom::box_violation`]), so a NaN in an unrelated variable does not affect the atom.
     pub fn violation(&self, state: &[f64]) -> f64 {
         let mut sum = -self.bound;
         for (a, s) in self.coeffs.iter().zip(state) {
-            sum += a * s;
+            if *a != 0.0 {
+                sum += a * s;
+            }
         }
         sum
     }
@@ -176,11 +179,19 @@ impl Property {
     }
 
     /// The concrete safety loss `L(s, φ)` of Def. 4.5: `max(a·s − b, 0)` for an atom, `max` for
-    /// `&&`, `min` for `||`. It is 0 exactly when `s ⊨ φ`.
+    /// `&&`, `min` for `||`. It is 0 exactly when `s ⊨ φ`. A NaN violation (a NaN state, a
+    /// diverged rollout) is `+∞`: a NaN state satisfies no atom.
     pub fn loss(&self, state: &[f64]) -> f64 {
         match self {
             Property::True => 0.0,
-            Property::Atom(atom) => atom.violation(state).max(0.0),
+            Property::Atom(atom) => {
+                let v = atom.violation(state);
+                if v.is_nan() {
+                    f64::INFINITY
+                } else {
+                    v.max(0.0)
+                }
+            }
             Property::And(parts) => parts.iter().map(|p| p.loss(state)).fold(0.0, f64::max),
             Property::Or(parts) => parts
                 .iter()
@@ -460,6 +471,19 @@ mod tests {
             assert!(ru == 0.0 || (ru > 0.0) == (y > 0.0), "{x}/{y} up {up}");
             assert!(rd == 0.0 || (rd < 0.0) == (y > 0.0), "{x}/{y} down {down}");
         }
+    }
+
+    #[test]
+    fn a_nan_state_satisfies_no_atom() {
+        let p = parse_property("-1 <= x <= 1 || y >= 0", &vars()).unwrap();
+        let nan = [f64::NAN, f64::NAN, 0.0];
+        assert_eq!(p.loss(&nan), f64::INFINITY);
+        assert!(!p.holds(&nan));
+        assert!(
+            p.holds(&[0.0, f64::NAN, 0.0]),
+            "x satisfies the first branch"
+        );
+        assert_eq!(p.box_loss(&nan, &nan), f64::INFINITY);
     }
 
     #[test]
