@@ -290,11 +290,14 @@ impl IntervalBox {
                 .all(|(i, &x)| self.lower[i] <= x && x <= self.upper[i])
     }
 
-    /// Whether `other ⊆ self`.
+    /// Whether `other ⊆ self` (false if any of the four corner vectors has a different length;
+    /// the fields are public, so a box built without [`IntervalBox::new`] may be ragged).
     pub fn contains_box(&self, other: &IntervalBox) -> bool {
-        other.dims() == self.dims()
-            && (0..self.dims())
-                .all(|i| self.lower[i] <= other.lower[i] && other.upper[i] <= self.upper[i])
+        let n = self.dims();
+        self.upper.len() == n
+            && other.lower.len() == n
+            && other.upper.len() == n
+            && (0..n).all(|i| self.lower[i] <= other.lower[i] && other.upper[i] <= self.upper[i])
     }
 
     /// The two halves of the box split at the midpoint of dimension `dim`. Both halves share the
@@ -388,5 +391,21 @@ mod tests {
         assert!(
             IntervalBox::new(Vector::from_vec(vec![1.0]), Vector::from_vec(vec![0.0])).is_err()
         );
+    }
+
+    #[test]
+    fn contains_box_is_false_for_ragged_boxes_instead_of_panicking() {
+        let b = IntervalBox::new(
+            Vector::from_vec(vec![-1.0, -1.0]),
+            Vector::from_vec(vec![1.0, 1.0]),
+        )
+        .unwrap();
+        let ragged = IntervalBox {
+            lower: Vector::from_vec(vec![-1.0, -1.0]),
+            upper: Vector::from_vec(vec![]),
+        };
+        assert!(!ragged.contains_box(&b));
+        assert!(!b.contains_box(&ragged));
+        assert!(b.contains_box(&b));
     }
 }

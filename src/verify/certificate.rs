@@ -307,6 +307,17 @@ impl Certificate {
                     rec.boxes.len(),
                     rollout.boxes.len()
                 ));
+            } else if let Some(t) = (0..rec.boxes.len()).find(|&t| {
+                rec.boxes[t].lower.len() != s0.dims() || rec.boxes[t].upper.len() != s0.dims()
+            }) {
+                let r = &rec.boxes[t];
+                problems.push(format!(
+                    "part {i}: recorded box of step {t} has lower/upper lengths {}/{}, expected the \
+                     state dimension {}",
+                    r.lower.len(),
+                    r.upper.len(),
+                    s0.dims()
+                ));
             } else if let Some(t) = (0..rec.boxes.len())
                 .find(|&t| !to_box(&rec.boxes[t]).contains_box(&rollout.boxes[t]))
             {

@@ -278,6 +278,23 @@ fn certificate_round_trips_and_is_confirmed() {
 }
 
 #[test]
+fn a_certificate_with_a_ragged_recorded_box_is_refuted_without_a_panic() {
+    let bench = Benchmark::resolve("cartpole-linear").unwrap();
+    let policy = lqr_cartpole_linear();
+    let options = VerifyOptions::default();
+    let v = verify(&bench, &policy, &options).unwrap();
+    let mut bad = certificate::Certificate::new(&bench, &policy, &options, &v);
+    bad.parts[0].boxes[1].upper.clear();
+    let reasons = bad.check().unwrap_err();
+    assert!(
+        reasons
+            .iter()
+            .any(|r| r.contains("step 1 has lower/upper lengths 4/0")),
+        "{reasons:?}"
+    );
+}
+
+#[test]
 fn tampered_certificates_are_refuted() {
     let bench = Benchmark::resolve("cartpole-linear").unwrap();
     let policy = lqr_cartpole_linear();
