@@ -118,6 +118,16 @@ pub enum AbsintError {
         expected: usize,
         found: usize,
     },
+    /// The input range of a nonlinear function is NaN or reversed: an earlier step diverged (e.g.
+    /// `inf − inf` from extreme but finite weights). The part cannot be bounded.
+    #[error(
+        "the input range of {what} is [{lo}, {hi}], not an interval (the abstraction diverged)"
+    )]
+    NotAnInterval {
+        what: &'static str,
+        lo: f64,
+        hi: f64,
+    },
     /// A box with `lower > upper` (or NaN) in some dimension.
     #[error("empty box: dimension {dim} has lower {lo} > upper {hi}")]
     EmptyBox { dim: usize, lo: f64, hi: f64 },

@@ -135,9 +135,16 @@ impl UnaryOp {
         }
     }
 
-    /// The enclosure of `f` over `[l, u]` (requires `l ≤ u`, both finite).
+    /// The enclosure of `f` over `[l, u]` (expects `l ≤ u`, both finite). A NaN or reversed range
+    /// (a diverged abstraction) is an error, so the part is reported unverified, never safe.
     pub fn bound(self, l: f64, u: f64) -> Result<LinearBound, AbsintError> {
-        debug_assert!(l <= u, "bound on [{l}, {u}]");
+        if l.is_nan() || u.is_nan() || l > u {
+            return Err(AbsintError::NotAnInterval {
+                what: self.name(),
+                lo: l,
+                hi: u,
+            });
+        }
         let x_abs = l.abs().max(u.abs());
         let mut cands: [(f64, At); 8] = [(l, At::Lower); 8];
         cands[1] = (u, At::Upper);
@@ -385,6 +392,18 @@ mod tests {
         };
         let a = rng.gen_range(0.0..=1.0) * w;
         (c - a, c - a + w)
+    }
+
+    #[test]
+    fn a_nan_or_reversed_range_is_an_error_not_a_bound() {
+        for op in OPS {
+            for (l, u) in [(f64::NAN, f64::NAN), (0.0, f64::NAN), (1.0, 0.0)] {
+                assert!(
+                    matches!(op.bound(l, u), Err(AbsintError::NotAnInterval { .. })),
+                    "{op:?} on [{l}, {u}]"
+                );
+            }
+        }
     }
 
     #[test]

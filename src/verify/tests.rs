@@ -295,6 +295,43 @@ fn a_certificate_with_a_ragged_recorded_box_is_refuted_without_a_panic() {
 }
 
 #[test]
+fn a_policy_whose_abstraction_turns_nan_is_not_verified() {
+    // tanh(1e308·x + 1e308) over x ∈ [−0.5, 0.5]: the pre-activation range computes inf − inf.
+    let text = r#"
+name = "t"
+variables = ["x"]
+actions = ["u"]
+action_low = [-inf]
+action_high = [inf]
+s0 = "-0.5 <= x <= 0.5"
+safe = "-10 <= x <= 10"
+horizon = 3
+[dynamics]
+A = [[1.0]]
+B = [[1.0]]
+"#;
+    let bench = Benchmark::parse(text, "t.toml").unwrap();
+    let policy = Policy::from_json_str(
+        r#"{"kind":"mlp","obs_dim":1,"act_dim":1,"layers":[
+            {"weight":[[1e308]],"bias":[1e308],"activation":"tanh"},
+            {"weight":[[1.0]],"bias":[0],"activation":"linear"}]}"#,
+        "pf.json",
+    )
+    .unwrap();
+    for domain in [PolicyDomain::DeepPoly, PolicyDomain::DeepZ] {
+        let options = VerifyOptions {
+            domain,
+            max_parts: 4,
+            ..VerifyOptions::default()
+        };
+        match verify(&bench, &policy, &options) {
+            Ok(v) => assert!(!v.verified, "{domain:?}: {v:?}"),
+            Err(e) => assert!(!e.to_string().is_empty()),
+        }
+    }
+}
+
+#[test]
 fn tampered_certificates_are_refuted() {
     let bench = Benchmark::resolve("cartpole-linear").unwrap();
     let policy = lqr_cartpole_linear();
