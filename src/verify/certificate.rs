@@ -6,7 +6,7 @@
 //! symbolic rollout of every part from the certificate alone and confirms the claim only if
 //! (1) the benchmark text matches its hash, (2) the parts are a bisection partition of S0 that
 //! covers it exactly, (3) every recomputed part has loss 0 with the recorded `K`, and every
-//! recomputed box lies inside the recorded one. The format is documented in docs/verification.md.
+//! recomputed box lies inside the recorded one. The format is documented in the README ("Certificate format").
 
 use std::path::Path;
 
