@@ -27,7 +27,7 @@ use crate::linalg::{Matrix, Vector};
 use crate::policy::{Policy, PolicyKind};
 use crate::spec::Property;
 
-use super::loss::{rollout_loss, rollout_loss_grad, RolloutLoss};
+use super::loss::{first_reach, rollout_loss, rollout_loss_grad, RolloutLoss};
 
 /// The coverage `n` used when none is given (the paper's example: 99.99 % per coordinate).
 pub const DEFAULT_COVERAGE: f64 = 5.0;
@@ -253,7 +253,8 @@ pub fn rollout_loss_gradient(
     let ro = symbolic_rollout(model, Controller::Policy(policy), s0, coverage, horizon);
     let steps = ro.zonotopes.len() - 1;
     let mut grads = Vec::new();
-    let loss = rollout_loss_grad(&ro.boxes, steps, safe, reach, &mut grads);
+    let reached_at = reach.and_then(|r| first_reach(&ro.boxes, r));
+    let loss = rollout_loss_grad(&ro.boxes, reached_at, steps, safe, reach, &mut grads);
     let (n, m) = (model.state_dim, model.action_dim);
     let mut grad = PolicyGradient {
         gain: Matrix::zeros(m, n),
@@ -269,9 +270,7 @@ pub fn rollout_loss_gradient(
     let mut om_adj: Vec<Matrix> = (0..=steps).map(|_| Matrix::zeros(n, n)).collect();
     for t in 0..=steps {
         let (dl, du) = &grads[t];
-        let dl = Vector::from_column_slice(dl);
-        let du = Vector::from_column_slice(du);
-        ro.zonotopes[t].concretize_backward(&dl, &du, &mut z_adj[t]);
+        ro.zonotopes[t].concretize_backward(dl, du, &mut z_adj[t]);
         for i in 0..n {
             let s = ro.std[t][i];
             if s > 0.0 {
