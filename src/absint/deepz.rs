@@ -18,7 +18,7 @@ use crate::policy::{Activation, Layer};
 /// What [`deepz`]'s backward needs: every intermediate zonotope and enclosure.
 #[derive(Debug, Clone)]
 pub struct DeepZSaved {
-    /// Pre-activation zonotope of every nonlinear layer (an empty placeholder for linear ones).
+    /// Pre-activation zonotope of every nonlinear layer (an empty zonotope for linear ones, which need none).
     pub pre: Vec<Zonotope>,
     /// Post-activation zonotope of every layer but the last (the next layer's input).
     pub post: Vec<Zonotope>,
@@ -75,7 +75,7 @@ pub fn deepz(
         let x_in = if k == 0 { input } else { &post[k - 1] };
         let x = x_in.affine_map(&layer.weight, Some(&layer.bias));
         // A linear layer's output is its pre-activation; its backward never reads `pre[k]`,
-        // which then holds an empty placeholder instead of a copy.
+        // which then holds an empty zonotope instead of a copy.
         let (y, saved) = match activation_op(layer.activation) {
             Some(op) => {
                 let ops = vec![op; x.dims()];
