@@ -10,11 +10,8 @@
 //! the overall rate counts a *state* as inaccurate when any coordinate is outside (the stricter
 //! reading, also reported per coordinate-sample).
 
-use std::path::Path;
-
-use hdf5::types::VarLenUnicode;
-
 use crate::absint::IntervalBox;
+use crate::io::hdf5_log::{h5err, put_data, put_scalar, put_str};
 use crate::io::{AtomicOutput, IoError};
 use crate::rollout::Batch;
 use crate::verify::tvlg::TvlgRollout;
@@ -208,47 +205,6 @@ pub struct AccuracyMeta {
     pub fit_rollouts: usize,
 }
 
-fn h5err(path: &Path) -> impl Fn(hdf5::Error) -> IoError + '_ {
-    move |e| IoError::Write {
-        path: path.to_path_buf(),
-        message: e.to_string(),
-    }
-}
-
-fn put_data<T: hdf5::H5Type>(
-    file: &hdf5::File,
-    name: &str,
-    shape: &[usize],
-    data: &[T],
-    path: &Path,
-) -> Result<(), IoError> {
-    file.new_dataset::<T>()
-        .shape(shape)
-        .create(name)
-        .and_then(|d| d.write_raw(data))
-        .map_err(h5err(path))
-}
-
-fn put_str(file: &hdf5::File, name: &str, value: &str, path: &Path) -> Result<(), IoError> {
-    let v: VarLenUnicode = value.parse().map_err(|e| IoError::Write {
-        path: path.to_path_buf(),
-        message: format!("attribute {name}: {e:?}"),
-    })?;
-    file.new_attr::<VarLenUnicode>()
-        .shape(())
-        .create(name)
-        .and_then(|a| a.write_scalar(&v))
-        .map_err(h5err(path))
-}
-
-fn put_f64(file: &hdf5::File, name: &str, value: f64, path: &Path) -> Result<(), IoError> {
-    file.new_attr::<f64>()
-        .shape(())
-        .create(name)
-        .and_then(|a| a.write_scalar(&value))
-        .map_err(h5err(path))
-}
-
 /// Writes the real states, the per-step bounds (widened and of the means alone, and `σ_t`), and
 /// the counts to `out`, then renames it into place.
 pub fn write_log(
@@ -320,10 +276,10 @@ pub fn write_log(
             &counts.per_dim_outside,
             path,
         )?;
-        put_f64(&file, "coverage", rollout.coverage, path)?;
-        put_f64(&file, "states_checked", counts.states as f64, path)?;
-        put_f64(&file, "states_outside", counts.states_outside as f64, path)?;
-        put_f64(&file, "fit_rollouts", meta.fit_rollouts as f64, path)?;
+        put_scalar(&file, "coverage", rollout.coverage, path)?;
+        put_scalar(&file, "states_checked", counts.states as f64, path)?;
+        put_scalar(&file, "states_outside", counts.states_outside as f64, path)?;
+        put_scalar(&file, "fit_rollouts", meta.fit_rollouts as f64, path)?;
         put_str(&file, "semantics", &rollout.semantics(), path)?;
         put_str(&file, "benchmark", &meta.benchmark, path)?;
         put_str(&file, "policy_file", &meta.policy_file, path)?;

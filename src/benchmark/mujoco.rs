@@ -21,6 +21,7 @@
 use serde::Deserialize;
 
 use crate::absint::IntervalBox;
+use crate::benchmark::BenchmarkError;
 use crate::env::{find_task, Env, MujocoEnv, TaskInfo};
 use crate::linalg::Vector;
 use crate::rollout::rollout_rng;
@@ -64,21 +65,9 @@ pub struct MujocoBenchmark {
 /// A MuJoCo benchmark-file error: the file, the line/column or field, and what was expected.
 #[derive(Debug, thiserror::Error)]
 pub enum MujocoBenchmarkError {
-    #[error("{0}: cannot read benchmark file: {1}")]
-    Read(String, std::io::Error),
-    #[error("{file}: line {line}, column {column}: {message}")]
-    Toml {
-        file: String,
-        line: usize,
-        column: usize,
-        message: String,
-    },
-    #[error("{file}: field `{field}`: {message}")]
-    Field {
-        file: String,
-        field: String,
-        message: String,
-    },
+    /// Reading or parsing the file: the same errors (and messages) as any benchmark file.
+    #[error(transparent)]
+    Format(#[from] BenchmarkError),
     #[error("`{0}` is neither a MuJoCo benchmark file nor an embedded one (embedded: {names})",
         names = EMBEDDED_MUJOCO.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", "))]
     Unknown(String),
@@ -120,7 +109,7 @@ impl MujocoBenchmark {
         let path = std::path::Path::new(spec);
         if path.is_file() {
             let text = std::fs::read_to_string(path)
-                .map_err(|e| MujocoBenchmarkError::Read(spec.to_string(), e))?;
+                .map_err(|e| BenchmarkError::Read(spec.to_string(), e))?;
             return MujocoBenchmark::parse(&text, spec);
         }
         match EMBEDDED_MUJOCO.iter().find(|(n, _)| *n == spec) {
@@ -133,17 +122,19 @@ impl MujocoBenchmark {
     pub fn parse(text: &str, file: &str) -> Result<MujocoBenchmark, MujocoBenchmarkError> {
         let raw: File = toml::from_str(text).map_err(|e| {
             let (line, column) = e.span().map(|s| line_col(text, s.start)).unwrap_or((1, 1));
-            MujocoBenchmarkError::Toml {
+            BenchmarkError::Toml {
                 file: file.to_string(),
                 line,
                 column,
                 message: e.message().to_string(),
             }
         })?;
-        let field = |field: &str, message: String| MujocoBenchmarkError::Field {
-            file: file.to_string(),
-            field: field.to_string(),
-            message,
+        let field = |field: &str, message: String| {
+            MujocoBenchmarkError::from(BenchmarkError::Field {
+                file: file.to_string(),
+                field: field.to_string(),
+                message,
+            })
         };
         let task = find_task(&raw.mujoco.task).map_err(|e| field("mujoco.task", e.to_string()))?;
         if raw.variables.len() != task.verif_dim {

@@ -29,14 +29,21 @@ pub struct BatchMeta {
     pub state_coords: Vec<String>,
 }
 
-fn h5err(path: &Path) -> impl Fn(hdf5::Error) -> IoError + '_ {
+/// Maps an HDF5 error to a write error naming the file (shared by every HDF5 log marvel writes).
+pub(crate) fn h5err(path: &Path) -> impl Fn(hdf5::Error) -> IoError + '_ {
     move |e| IoError::Write {
         path: path.to_path_buf(),
         message: e.to_string(),
     }
 }
 
-fn put_str(file: &hdf5::File, name: &str, value: &str, path: &Path) -> Result<(), IoError> {
+/// Writes a string attribute.
+pub(crate) fn put_str(
+    file: &hdf5::File,
+    name: &str,
+    value: &str,
+    path: &Path,
+) -> Result<(), IoError> {
     let v = VarLenUnicode::from_str(value).map_err(|e| IoError::Write {
         path: path.to_path_buf(),
         message: format!("attribute {name}: {e}"),
@@ -48,15 +55,22 @@ fn put_str(file: &hdf5::File, name: &str, value: &str, path: &Path) -> Result<()
         .map_err(h5err(path))
 }
 
-fn put_u64(file: &hdf5::File, name: &str, value: u64, path: &Path) -> Result<(), IoError> {
-    file.new_attr::<u64>()
+/// Writes a scalar attribute.
+pub(crate) fn put_scalar<T: hdf5::H5Type>(
+    file: &hdf5::File,
+    name: &str,
+    value: T,
+    path: &Path,
+) -> Result<(), IoError> {
+    file.new_attr::<T>()
         .shape(())
         .create(name)
         .and_then(|a| a.write_scalar(&value))
         .map_err(h5err(path))
 }
 
-fn put_data<T: hdf5::H5Type>(
+/// Writes a dataset of the given shape from row-major data.
+pub(crate) fn put_data<T: hdf5::H5Type>(
     file: &hdf5::File,
     name: &str,
     shape: &[usize],
@@ -106,8 +120,8 @@ pub fn write_batch(out: AtomicOutput, batch: &Batch, meta: &BatchMeta) -> Result
         put_data(&file, "terminated", &[n], &flags(&batch.terminated), path)?;
         put_data(&file, "diverged", &[n], &flags(&batch.diverged), path)?;
         put_str(&file, "task", &batch.task, path)?;
-        put_u64(&file, "seed", batch.seed, path)?;
-        put_u64(&file, "horizon", t as u64, path)?;
+        put_scalar(&file, "seed", batch.seed, path)?;
+        put_scalar(&file, "horizon", t as u64, path)?;
         put_str(&file, "policy_file", &meta.policy_file, path)?;
         put_str(&file, "policy_sha256", &meta.policy_sha256, path)?;
         put_str(&file, "marvel_version", env!("CARGO_PKG_VERSION"), path)?;
