@@ -39,6 +39,11 @@ pub const EMBEDDED: &[(&str, &str)] = &[
         include_str!("../../benchmarks/cartpole-linear.toml"),
     ),
     ("cartpole", include_str!("../../benchmarks/cartpole.toml")),
+    // CartPole with its dynamics unknown to the learner (a TVLG model is learned; Sec. 2).
+    (
+        "cartpole-unknown",
+        include_str!("../../benchmarks/cartpole-unknown.toml"),
+    ),
     ("pendulum", include_str!("../../benchmarks/pendulum.toml")),
     // Synthesis benchmarks (paper Table 1, ACC, single pendulum); see the README, "Benchmarks".
     (
@@ -143,6 +148,11 @@ struct BenchmarkFile {
     #[serde(default)]
     #[allow(dead_code)]
     training: Option<toml::Table>,
+    /// Marks the dynamics as unknown to the learner (they only simulate the environment) and
+    /// holds the TVLG loop's settings: read by `learn::unknown`, ignored here.
+    #[serde(default)]
+    #[allow(dead_code)]
+    tvlg: Option<toml::Table>,
 }
 
 /// A property as text, or as rows `a · s <= b` (a conjunction).

@@ -88,6 +88,10 @@ struct File {
     #[serde(default)]
     reach: Option<String>,
     mujoco: MujocoTable,
+    /// The TVLG loop's settings: read by `learn::unknown`, ignored here.
+    #[serde(default)]
+    #[allow(dead_code)]
+    tvlg: Option<toml::Table>,
 }
 
 #[derive(Deserialize)]

@@ -13,6 +13,7 @@ pub mod render;
 pub mod rollout;
 pub mod tasks;
 pub mod train;
+pub mod train_unknown;
 pub mod verify;
 
 use std::path::Path;

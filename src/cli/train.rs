@@ -12,6 +12,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::benchmark::Benchmark;
 use crate::learn::cegis::Gradient;
+use crate::learn::marvel_loop::{is_loop_dir, LoopStart};
+use crate::learn::unknown::UnknownBenchmark;
 use crate::learn::run_dir::{Method, RunDir, Summary};
 use crate::learn::train::{run as run_training, start, Outcome, TrainSettings};
 use crate::policy::PolicyDomain;
@@ -89,6 +91,16 @@ pub struct Args {
     /// Hide the progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// Unknown-dynamics benchmarks: the coverage n of the TVLG boxes (default: the
+    /// benchmark's `tvlg.coverage`, 5).
+    #[arg(long)]
+    pub coverage: Option<f64>,
+    /// Unknown-dynamics benchmarks: rollouts per iteration (default: `tvlg.rollouts`, 50).
+    #[arg(long)]
+    pub rollouts: Option<usize>,
+    /// Unknown-dynamics benchmarks: keep training after the first policy with zero loss.
+    #[arg(long)]
+    pub keep_going: bool,
 }
 
 /// The Ctrl-C flag, installed once per process.
@@ -106,6 +118,22 @@ pub fn interrupt_flag() -> Arc<AtomicBool> {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
+    // Unknown dynamics (a MuJoCo task, or a file with a [tvlg] table): the Marvel loop of Fig. 3.
+    if let Some(dir) = &args.resume {
+        let dir = RunDir::open(dir)?;
+        if is_loop_dir(&dir) {
+            return super::train_unknown::run_dir(&dir, args.iters, args.quiet);
+        }
+    } else if let Some(out) = &args.out {
+        let name = args.bench.as_deref().unwrap_or(DEFAULT_BENCHMARK);
+        if let Some(bench) = UnknownBenchmark::resolve(name)? {
+            let mut s = LoopStart::new(args.method, args.seed, args.iters.unwrap_or(200));
+            s.coverage = args.coverage;
+            s.rollouts = args.rollouts;
+            s.stop_when_safe = args.keep_going.then_some(false);
+            return super::train_unknown::start_and_run(&bench, &s, out, args.quiet);
+        }
+    }
     let (dir, iters) = match (&args.resume, &args.out) {
         (Some(dir), _) => (RunDir::open(dir)?, args.iters),
         (None, Some(out)) => {

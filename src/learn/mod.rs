@@ -2,6 +2,7 @@
 //! and the run directory both write to.
 
 pub mod cegis;
+pub mod marvel_loop;
 pub mod native_env;
 pub mod npg;
 pub mod plot;
@@ -9,6 +10,7 @@ pub mod policy_init;
 pub mod run_dir;
 pub mod train;
 pub mod training;
+pub mod unknown;
 
 pub use native_env::{BenchmarkEnv, Episode};
 pub use training::{PolicyShape, RewardSpec, TrainingSpec};

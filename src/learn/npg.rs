@@ -117,7 +117,7 @@ pub struct NpgStats {
 }
 
 /// Discounted returns with terminal value 0.
-fn discounted(rewards: &[f64], gamma: f64) -> Vec<f64> {
+pub fn discounted(rewards: &[f64], gamma: f64) -> Vec<f64> {
     let mut out = vec![0.0; rewards.len()];
     let mut acc = 0.0;
     for t in (0..rewards.len()).rev() {
@@ -128,7 +128,7 @@ fn discounted(rewards: &[f64], gamma: f64) -> Vec<f64> {
 }
 
 /// GAE advantages of one episode under `baseline`.
-fn gae(e: &Episode, baseline: &LinearBaseline, gamma: f64, lambda: f64) -> Vec<f64> {
+pub fn gae(e: &Episode, baseline: &LinearBaseline, gamma: f64, lambda: f64) -> Vec<f64> {
     let len = e.len();
     let mut values: Vec<f64> = (0..len)
         .map(|t| baseline.predict(&e.states[t], t))

@@ -80,7 +80,8 @@ pub enum Outcome {
     Interrupted,
 }
 
-fn mix(seed: u64, i: u64) -> u64 {
+/// The seed of iteration `i` of a run seeded with `seed`.
+pub(crate) fn mix(seed: u64, i: u64) -> u64 {
     // SplitMix64 of (seed, i): distinct, well-spread seeds per iteration.
     let mut z = seed
         ^ i.wrapping_mul(0x9E37_79B9_7F4A_7C15)

@@ -1,0 +1,752 @@
+//! The Marvel loop of the paper's Fig. 3 for environments whose dynamics are unknown (Sec. 4.2),
+//! and the NPG baseline it is compared with (Sec. 5, "Baseline"), in a run directory.
+//!
+//! One iteration of `--method marvel`:
+//!
+//! 1. **sample** `rollouts` rollouts of the linear-Gaussian policy `π_θ = N(K s + k, diag σ²)` in
+//!    parallel (seeded by `(seed, iteration)`), to the full horizon ([`super::unknown`]);
+//! 2. **fit** the TVLG model `G[·]` to them (GMM prior, `dynamics::tvlg`);
+//! 3. **verify**: the TVLG symbolic rollout of `G[π_θ]` from S0 at coverage n and its abstract
+//!    loss `ℓ_D` with the gradient `g = ∇_θ ℓ_D` (`verify::tvlg`). If `ℓ_D = 0` over the whole
+//!    horizon (or up to a step inside φ_reach), `π_θ` and `G` go to the run's safe-policy list;
+//! 4. **update**: the KL-constrained step of Eq. 7 along `g` (Fisher from the sampled states,
+//!    `kl_step`), then the off-policy NPG step on the *same* samples: the gradient of
+//!    `E[π_θ(a|s)/π_old(a|s) · Â(s, a)]` at the new θ, with GAE advantages `Â` of the old
+//!    samples, normalized to mjrl's step size `δ_n` under the Fisher at the new θ (Sec. 4.2.5).
+//!
+//! `--method npg` does the same iterations without the Eq. 7 step (so its NPG step is on-policy,
+//! every importance weight 1): it still fits a model and computes `ℓ_D`, only to report it
+//! (paper Fig. 2b, 5), and a zero loss is recorded, not acted on.
+//!
+//! **What a safe policy means.** A zero loss says the policy is safe *with respect to the learned
+//! TVLG model at coverage n* (states within n standard deviations of their mean in every
+//! coordinate), not in the real environment; every report of it says so. `marvel accuracy`
+//! measures how often the real environment leaves the model's boxes.
+//!
+//! **Reward curve.** The reward of iteration i is the mean shaped return of the rollouts
+//! sampled at i (the stochastic policy, as mjrl logs it): no extra rollouts are spent on it.
+//!
+//! **Resume.** Every draw of iteration i is seeded from `(seed, i)` alone, the GMM's too, and the
+//! learner's state (θ, the value baseline) is written with exact float round trips after every
+//! iteration, after the files it refers to: an interrupted and resumed run repeats exactly what
+//! an uninterrupted run does.
+//!
+//! ```text
+//! RUN_DIR/
+//!   config.json      format marvel-loop/1: method, seed, budget, [tvlg] settings, benchmark text
+//!   state.json       θ, the value baseline, the history (for --resume)
+//!   progress.csv     iteration,abstract_loss,reward,seconds,sampling,fitting,verifying,updating,
+//!                    model_horizon,kl
+//!   policy.json      the current policy
+//!   model.json       the TVLG model of the last iteration
+//!   safe/iter-NNNNN/ policy.json, model.json, report.txt for every policy with zero loss
+//!   summary.json     the outcome
+//!   plots/loss.png, plots/reward.png
+//! ```
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+use serde::{Deserialize, Serialize};
+
+use crate::dynamics::tvlg::{FitOptions, Trajectories, Tvlg};
+use crate::kl_step::{kl_constrained_step, mean_kl};
+use crate::learn::native_env::Episode;
+use crate::learn::npg::{discounted, gae, LinearBaseline};
+use crate::learn::plot::{plot_losses, plot_values};
+use crate::learn::run_dir::{Method, RunDir, RunDirError};
+use crate::learn::train::{mix, Outcome};
+use crate::learn::unknown::{LoopSettings, Samples, UnknownBenchmark};
+use crate::linalg::{Matrix, Vector};
+use crate::policy::{Policy, PolicyKind};
+use crate::verify::loss::RolloutLoss;
+use crate::verify::tvlg::{rollout_loss_gradient, semantics, LinearGaussianPolicy, PolicyGradient};
+
+/// Format tag of a Marvel-loop run's `config.json`.
+pub const LOOP_FORMAT: &str = "marvel-loop/1";
+
+/// `config.json` of a Marvel-loop run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LoopConfig {
+    pub format: String,
+    pub marvel_version: String,
+    pub benchmark: String,
+    pub benchmark_text: String,
+    pub method: Method,
+    pub seed: u64,
+    pub iters: usize,
+    pub settings: LoopSettings,
+}
+
+/// One row of `progress.csv`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LoopRow {
+    pub iteration: usize,
+    /// `ℓ_D` of the policy sampled at this iteration (f64::MAX: the fit failed).
+    pub abstract_loss: f64,
+    /// Mean shaped return of this iteration's rollouts.
+    pub reward: f64,
+    /// Seconds since the start of the run (summed over resumed sessions).
+    pub seconds: f64,
+    pub sampling: f64,
+    pub fitting: f64,
+    pub verifying: f64,
+    pub updating: f64,
+    /// Steps the fitted model covers.
+    pub model_horizon: usize,
+    /// Mean KL(π_old ‖ π_new) over the sampled states, of this iteration's whole update.
+    pub kl: f64,
+}
+
+/// `state.json` of a Marvel-loop run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LoopState {
+    pub iteration: usize,
+    /// `K` (row-major), `k`, `log σ`.
+    pub theta: Vec<f64>,
+    pub baseline: LinearBaseline,
+    pub best_abstract_loss: f64,
+    /// Iterations whose policy had zero abstract loss (each has a `safe/iter-NNNNN/`).
+    pub safe_iterations: Vec<usize>,
+    pub seconds: f64,
+    pub done: bool,
+    pub history: Vec<LoopRow>,
+}
+
+/// `summary.json` of a Marvel-loop run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LoopSummary {
+    pub benchmark: String,
+    pub method: Method,
+    pub seed: u64,
+    pub iterations: usize,
+    /// The first iteration whose policy had zero abstract loss.
+    pub first_safe: Option<usize>,
+    pub safe_iterations: Vec<usize>,
+    pub best_abstract_loss: f64,
+    pub final_abstract_loss: f64,
+    pub final_reward: f64,
+    pub best_reward: f64,
+    pub seconds: f64,
+    pub seconds_sampling: f64,
+    pub seconds_fitting: f64,
+    pub seconds_verifying: f64,
+    pub seconds_updating: f64,
+    pub coverage: f64,
+    /// What a zero loss means.
+    pub semantics: String,
+}
+
+/// The settings a user chooses for a new run; `None` keeps the benchmark's `[tvlg]` value.
+#[derive(Debug, Clone)]
+pub struct LoopStart {
+    pub method: Method,
+    pub seed: u64,
+    pub iters: usize,
+    pub coverage: Option<f64>,
+    pub rollouts: Option<usize>,
+    pub stop_when_safe: Option<bool>,
+}
+
+impl LoopStart {
+    pub fn new(method: Method, seed: u64, iters: usize) -> LoopStart {
+        LoopStart {
+            method,
+            seed,
+            iters,
+            coverage: None,
+            rollouts: None,
+            stop_when_safe: None,
+        }
+    }
+}
+
+/// Whether `dir` holds a Marvel-loop run (rather than a known-dynamics training run).
+pub fn is_loop_dir(dir: &RunDir) -> bool {
+    #[derive(Deserialize)]
+    struct Format {
+        format: String,
+    }
+    dir.read_json::<Format>("config.json")
+        .is_ok_and(|f| f.format == LOOP_FORMAT)
+}
+
+/// θ as the linear-Gaussian policy (K row-major, k, log σ).
+pub fn policy_of(theta: &[f64], n: usize, m: usize) -> LinearGaussianPolicy {
+    LinearGaussianPolicy {
+        gain: Matrix::from_fn(m, n, |i, j| theta[i * n + j]),
+        bias: Vector::from_fn(m, |i, _| theta[m * n + i]),
+        log_std: Vector::from_fn(m, |i, _| theta[m * n + m + i]),
+    }
+}
+
+fn theta_of(p: &LinearGaussianPolicy) -> Vec<f64> {
+    let mut v: Vec<f64> = Vec::with_capacity(p.gain.len() + 2 * p.bias.len());
+    for i in 0..p.gain.nrows() {
+        for j in 0..p.gain.ncols() {
+            v.push(p.gain[(i, j)]);
+        }
+    }
+    v.extend(p.bias.iter());
+    v.extend(p.log_std.iter());
+    v
+}
+
+/// The policy file of a linear-Gaussian policy.
+pub fn policy_file(p: &LinearGaussianPolicy) -> Policy {
+    let mut policy = Policy::linear(p.gain.clone(), p.bias.clone());
+    policy.log_std = Some(p.log_std.clone());
+    policy
+}
+
+/// The benchmark of a run, rebuilt from its config.
+pub fn benchmark_of(config: &LoopConfig, dir: &RunDir) -> anyhow::Result<UnknownBenchmark> {
+    let source = format!("{} (benchmark text)", dir.path("config.json").display());
+    let mut b = UnknownBenchmark::parse(&config.benchmark_text, &source)?
+        .ok_or_else(|| anyhow::anyhow!("{source}: not an unknown-dynamics benchmark"))?;
+    b.settings = config.settings.clone();
+    Ok(b)
+}
+
+/// Starts a new run in `out`: writes `config.json`, the initial `state.json` and `policy.json`.
+pub fn start(
+    benchmark: &UnknownBenchmark,
+    settings: &LoopStart,
+    out: &std::path::Path,
+) -> anyhow::Result<RunDir> {
+    anyhow::ensure!(settings.iters >= 1, "--iters must be at least 1");
+    let mut loop_settings = benchmark.settings.clone();
+    if let Some(c) = settings.coverage {
+        anyhow::ensure!(
+            c.is_finite() && c >= 0.0,
+            "--coverage must be a finite number >= 0, got {c}"
+        );
+        loop_settings.coverage = c;
+    }
+    if let Some(r) = settings.rollouts {
+        anyhow::ensure!(r >= 2, "--rollouts must be at least 2, got {r}");
+        loop_settings.rollouts = r;
+    }
+    if let Some(s) = settings.stop_when_safe {
+        loop_settings.stop_when_safe = s;
+    }
+    let dir = RunDir::create(out)?;
+    let config = LoopConfig {
+        format: LOOP_FORMAT.to_string(),
+        marvel_version: env!("CARGO_PKG_VERSION").to_string(),
+        benchmark: benchmark.name.clone(),
+        benchmark_text: benchmark.source_text.clone(),
+        method: settings.method,
+        seed: settings.seed,
+        iters: settings.iters,
+        settings: loop_settings,
+    };
+    let (n, m) = (benchmark.state_dim, benchmark.action_dim);
+    // mjrl's initial linear policy: (almost) zero mean, the configured σ.
+    let initial = LinearGaussianPolicy {
+        gain: Matrix::zeros(m, n),
+        bias: Vector::zeros(m),
+        log_std: Vector::from_iterator(m, config.settings.initial_std.iter().map(|s| s.ln())),
+    };
+    let state = LoopState {
+        iteration: 0,
+        theta: theta_of(&initial),
+        baseline: LinearBaseline::default(),
+        best_abstract_loss: f64::MAX,
+        safe_iterations: Vec::new(),
+        seconds: 0.0,
+        done: false,
+        history: Vec::new(),
+    };
+    dir.write_json("config.json", &config)?;
+    policy_file(&initial).save(&dir.path("policy.json"))?;
+    write_progress(&dir, &[])?;
+    dir.write_json("state.json", &state)?;
+    Ok(dir)
+}
+
+/// Reads a run's configuration and state, with clear errors for a corrupt directory.
+pub fn load(dir: &RunDir) -> Result<(LoopConfig, LoopState), RunDirError> {
+    let config: LoopConfig = dir.read_json("config.json")?;
+    if config.format != LOOP_FORMAT {
+        return Err(RunDirError::Invalid {
+            path: dir.path("config.json").display().to_string(),
+            message: format!("format is \"{}\", expected \"{LOOP_FORMAT}\"", config.format),
+        });
+    }
+    let state: LoopState = dir.read_json("state.json")?;
+    if state.history.len() != state.iteration {
+        return Err(RunDirError::Invalid {
+            path: dir.path("state.json").display().to_string(),
+            message: format!(
+                "{} progress rows for {} iterations",
+                state.history.len(),
+                state.iteration
+            ),
+        });
+    }
+    Ok((config, state))
+}
+
+/// `progress.csv` from the history.
+pub fn write_progress(dir: &RunDir, history: &[LoopRow]) -> Result<(), RunDirError> {
+    let mut csv = String::from(
+        "iteration,abstract_loss,reward,seconds,sampling,fitting,verifying,updating,model_horizon,kl\n",
+    );
+    for r in history {
+        let loss = if r.abstract_loss == f64::MAX {
+            "inf".to_string()
+        } else {
+            r.abstract_loss.to_string()
+        };
+        csv.push_str(&format!(
+            "{},{},{},{:.3},{:.4},{:.4},{:.4},{:.4},{},{:.3e}\n",
+            r.iteration,
+            loss,
+            r.reward,
+            r.seconds,
+            r.sampling,
+            r.fitting,
+            r.verifying,
+            r.updating,
+            r.model_horizon,
+            r.kl
+        ));
+    }
+    dir.write_text("progress.csv", &csv)
+}
+
+/// The states the policy acted in (every sampled step `t < length`), one per row.
+fn acted_states(samples: &Samples) -> Matrix {
+    let b = &samples.batch;
+    let rows: usize = b.lengths.iter().sum();
+    let mut m = Matrix::zeros(rows.max(1), b.state_dim);
+    let mut r = 0;
+    for i in 0..b.n {
+        for t in 0..b.lengths[i] {
+            for (j, x) in b.state(i, t).iter().enumerate() {
+                m[(r, j)] = *x;
+            }
+            r += 1;
+        }
+    }
+    m
+}
+
+/// Each rollout's reward episode.
+fn episodes(samples: &Samples) -> Vec<Episode> {
+    let b = &samples.batch;
+    (0..b.n)
+        .map(|i| {
+            let len = samples.episode_len[i];
+            Episode {
+                states: (0..=len).map(|t| b.state(i, t).to_vec()).collect(),
+                actions: (0..len).map(|t| b.action(i, t).to_vec()).collect(),
+                rewards: b.rewards[i * b.horizon..i * b.horizon + len].to_vec(),
+                terminated: samples.episode_terminated[i],
+            }
+        })
+        .collect()
+}
+
+/// `log π(a|s)` of a linear-Gaussian policy, without the constant `−½ m log 2π`.
+fn log_prob(p: &LinearGaussianPolicy, s: &[f64], a: &[f64]) -> f64 {
+    let mut total = 0.0;
+    for j in 0..p.bias.len() {
+        let mean: f64 = p.bias[j] + (0..s.len()).map(|l| p.gain[(j, l)] * s[l]).sum::<f64>();
+        let z = (a[j] - mean) / p.log_std[j].exp();
+        total += -0.5 * z * z - p.log_std[j];
+    }
+    total
+}
+
+/// The off-policy NPG step of Sec. 4.2.5 from `current` on samples of `old`: the gradient of
+/// the importance-weighted surrogate `mean(π/π_old · Â)` at `current`, with `Â` the whitened GAE
+/// advantages under `baseline`, normalized to `δ_n` (mjrl's normalized step: the KL of the step
+/// is `δ_n / 2`) under the Fisher at `current`. Returns the new policy and the largest importance
+/// weight.
+fn off_policy_npg_step(
+    old: &LinearGaussianPolicy,
+    current: &LinearGaussianPolicy,
+    episodes: &[Episode],
+    baseline: &LinearBaseline,
+    settings: &LoopSettings,
+    fisher_states: &Matrix,
+) -> (LinearGaussianPolicy, f64) {
+    let (m, n) = current.gain.shape();
+    let mut advantages: Vec<Vec<f64>> = episodes
+        .iter()
+        .map(|e| gae(e, baseline, settings.gamma, settings.gae_lambda))
+        .collect();
+    let count: usize = advantages.iter().map(Vec::len).sum();
+    if count == 0 {
+        return (current.clone(), 1.0);
+    }
+    let mean = advantages.iter().flatten().sum::<f64>() / count as f64;
+    let var = advantages
+        .iter()
+        .flatten()
+        .map(|a| (a - mean).powi(2))
+        .sum::<f64>()
+        / count as f64;
+    let std = var.sqrt() + 1e-6;
+    advantages
+        .iter_mut()
+        .flatten()
+        .for_each(|a| *a = (*a - mean) / std);
+    // ∇_θ of the surrogate: w · Â · ∇ log π(a|s) at θ = current.
+    let mut g = PolicyGradient {
+        gain: Matrix::zeros(m, n),
+        bias: Vector::zeros(m),
+        log_std: Vector::zeros(m),
+    };
+    let mut max_weight = 0.0f64;
+    for (e, adv) in episodes.iter().zip(&advantages) {
+        for (t, &a_hat) in adv.iter().enumerate() {
+            let (s, a) = (&e.states[t], &e.actions[t]);
+            let w = (log_prob(current, s, a) - log_prob(old, s, a)).exp();
+            if !w.is_finite() {
+                continue;
+            }
+            max_weight = max_weight.max(w);
+            for j in 0..m {
+                let mean: f64 =
+                    current.bias[j] + (0..n).map(|l| current.gain[(j, l)] * s[l]).sum::<f64>();
+                let inv_var = (-2.0 * current.log_std[j]).exp();
+                let z = (a[j] - mean) * inv_var;
+                // The step descends along the gradient it is given: pass −∇ of the surrogate.
+                let c = -w * a_hat / count as f64;
+                for l in 0..n {
+                    g.gain[(j, l)] += c * z * s[l];
+                }
+                g.bias[j] += c * z;
+                g.log_std[j] += c * ((a[j] - mean) * z - 1.0);
+            }
+        }
+    }
+    let step = kl_constrained_step(current, &g, fisher_states, 0.5 * settings.npg_step);
+    (step.policy, max_weight)
+}
+
+/// What one iteration produced.
+struct IterationResult {
+    row: LoopRow,
+    policy: LinearGaussianPolicy,
+    baseline: LinearBaseline,
+    safe: Option<(Tvlg, RolloutLoss)>,
+    model: Option<Tvlg>,
+}
+
+/// One iteration of Fig. 3 (or of the baseline) from `policy`.
+fn iteration(
+    bench: &UnknownBenchmark,
+    config: &LoopConfig,
+    policy: &LinearGaussianPolicy,
+    baseline: &LinearBaseline,
+    i: usize,
+) -> anyhow::Result<IterationResult> {
+    let s = &config.settings;
+    let seed = mix(config.seed, i as u64);
+    let clock = Instant::now();
+    let samples = bench.sample(&policy_file(policy), s.rollouts, seed)?;
+    let sampling = clock.elapsed().as_secs_f64();
+
+    let clock = Instant::now();
+    let data = Trajectories::from_batch(&samples.batch);
+    let model = Tvlg::fit(
+        &data,
+        &FitOptions {
+            seed,
+            ..FitOptions::default()
+        },
+    )
+    .ok();
+    let fitting = clock.elapsed().as_secs_f64();
+
+    let clock = Instant::now();
+    let verdict = model.as_ref().map(|model| {
+        let (_, loss, grad) = rollout_loss_gradient(
+            model,
+            policy,
+            &bench.s0,
+            s.coverage,
+            bench.horizon,
+            &bench.safe,
+            bench.reach.as_ref(),
+        );
+        // A model shorter than T (every rollout diverged early) proves nothing past its end.
+        let complete = loss.reached || model.horizon() >= bench.horizon;
+        (loss, grad, complete)
+    });
+    let verifying = clock.elapsed().as_secs_f64();
+
+    let clock = Instant::now();
+    let states = acted_states(&samples);
+    let eps = episodes(&samples);
+    let mut current = policy.clone();
+    if config.method == Method::Marvel {
+        if let Some((_, grad, _)) = &verdict {
+            current = kl_constrained_step(policy, grad, &states, s.kl_step).policy;
+            clamp_log_std(&mut current, s.min_log_std);
+        }
+    }
+    let (mut next, _) = off_policy_npg_step(policy, &current, &eps, baseline, s, &states);
+    clamp_log_std(&mut next, s.min_log_std);
+    if !theta_of(&next).iter().all(|x| x.is_finite()) {
+        next = current;
+    }
+    let kl = mean_kl(policy, &next, &states);
+    // mjrl refits the value baseline after the policy step, on the same samples.
+    let mut baseline = baseline.clone();
+    let returns: Vec<Vec<f64>> = eps
+        .iter()
+        .map(|e| discounted(&e.rewards, s.gamma))
+        .collect();
+    baseline.fit(&eps, &returns);
+    let updating = clock.elapsed().as_secs_f64();
+
+    let abstract_loss = match &verdict {
+        Some((loss, _, _)) if loss.total.is_finite() => loss.total,
+        _ => f64::MAX,
+    };
+    let reward = samples.mean_return();
+    let safe = match (verdict, &model) {
+        (Some((loss, _, true)), Some(model)) if loss.total == 0.0 => Some((model.clone(), loss)),
+        _ => None,
+    };
+    Ok(IterationResult {
+        row: LoopRow {
+            iteration: i,
+            abstract_loss,
+            reward: if reward.is_finite() { reward } else { f64::MIN },
+            seconds: 0.0,
+            sampling,
+            fitting,
+            verifying,
+            updating,
+            model_horizon: model.as_ref().map_or(0, Tvlg::horizon),
+            kl,
+        },
+        policy: next,
+        baseline,
+        safe,
+        model,
+    })
+}
+
+fn clamp_log_std(p: &mut LinearGaussianPolicy, floor: f64) {
+    p.log_std.iter_mut().for_each(|l| *l = l.max(floor));
+}
+
+/// The report of a safe policy: what was shown and with respect to what.
+fn safe_report(
+    bench: &UnknownBenchmark,
+    config: &LoopConfig,
+    i: usize,
+    model: &Tvlg,
+    loss: &RolloutLoss,
+) -> String {
+    let reach = if loss.reached {
+        format!(
+            "; its box at step T' = {} lies inside φ_reach{}",
+            loss.t_prime,
+            if bench.reach.is_some() && bench.s0_is_reach() {
+                " = S0, so φ_safe holds for unbounded time (an inductive invariant)"
+            } else {
+                ""
+            }
+        )
+    } else {
+        String::new()
+    };
+    format!(
+        "benchmark {} ({} method, seed {}), iteration {i}\n\
+         The abstract safety loss of the policy policy.json under the TVLG model model.json \
+         ({} steps, fitted from {} rollouts of this policy) is 0: every state of the symbolic \
+         rollout from S0 satisfies φ_safe at steps 1..{}{reach}.\n\
+         This holds {}.\n\
+         It is not a proof about the real environment; measure how well the model covers it with\n\
+           marvel accuracy {} --policy policy.json --model model.json --controller policy\n",
+        config.benchmark,
+        config.method.name(),
+        config.seed,
+        model.horizon(),
+        config.settings.rollouts,
+        loss.t_prime,
+        semantics(config.settings.coverage),
+        config.benchmark,
+    )
+}
+
+impl UnknownBenchmark {
+    /// Whether φ_reach is S0 itself (the inductive reading of Sec. 2.1).
+    pub fn s0_is_reach(&self) -> bool {
+        let n = self.state_dim;
+        let s0 = (
+            self.s0.lower.iter().copied().collect::<Vec<_>>(),
+            self.s0.upper.iter().copied().collect::<Vec<_>>(),
+        );
+        self.reach.as_ref().and_then(|r| r.as_box(n)) == Some(s0)
+    }
+}
+
+/// Continues the run in `dir` until its budget (`iters`, or the configured one) is used up, a
+/// safe policy is found (when `stop_when_safe`), or `stop` is set. `on_iteration` sees each row.
+pub fn run(
+    dir: &RunDir,
+    iters: Option<usize>,
+    stop: &AtomicBool,
+    on_iteration: &mut dyn FnMut(&LoopRow),
+) -> anyhow::Result<(Outcome, LoopState)> {
+    let (mut config, mut state) = load(dir)?;
+    if let Some(n) = iters {
+        config.iters = n;
+        if state.done && state.iteration < n {
+            // A larger budget reopens a run that ended by its budget.
+            let stopped_safe = config.settings.stop_when_safe && !state.safe_iterations.is_empty();
+            state.done = stopped_safe;
+        }
+        dir.write_json("config.json", &config)?;
+    }
+    let bench = benchmark_of(&config, dir)?;
+    let (n, m) = (bench.state_dim, bench.action_dim);
+    anyhow::ensure!(
+        state.theta.len() == m * n + 2 * m,
+        "{}: field `theta`: expected {} parameters, found {}",
+        dir.path("state.json").display(),
+        m * n + 2 * m,
+        state.theta.len()
+    );
+    let safe_found = |s: &LoopState| config.settings.stop_when_safe && !s.safe_iterations.is_empty();
+    while !state.done && !safe_found(&state) && state.iteration < config.iters {
+        let started = Instant::now();
+        let i = state.iteration;
+        let policy = policy_of(&state.theta, n, m);
+        let it = iteration(&bench, &config, &policy, &state.baseline, i)?;
+        if let Some((model, loss)) = &it.safe {
+            let sub = format!("safe/iter-{i:05}");
+            std::fs::create_dir_all(dir.path(&sub)).map_err(|source| RunDirError::Write {
+                path: dir.path(&sub).display().to_string(),
+                source,
+            })?;
+            policy_file(&policy).save(&dir.path(&format!("{sub}/policy.json")))?;
+            model.save(&dir.path(&format!("{sub}/model.json")))?;
+            dir.write_text(
+                &format!("{sub}/report.txt"),
+                &safe_report(&bench, &config, i, model, loss),
+            )?;
+            state.safe_iterations.push(i);
+        }
+        if let Some(model) = &it.model {
+            model.save(&dir.path("model.json"))?;
+        }
+        state.seconds += started.elapsed().as_secs_f64();
+        let mut row = it.row;
+        row.seconds = state.seconds;
+        state.best_abstract_loss = state.best_abstract_loss.min(row.abstract_loss);
+        state.history.push(row.clone());
+        state.iteration += 1;
+        // A safe policy is kept as the run's policy: the step after it is not taken.
+        let keep = safe_found(&state);
+        if !keep {
+            state.theta = theta_of(&it.policy);
+            state.baseline = it.baseline;
+        }
+        policy_file(&policy_of(&state.theta, n, m)).save(&dir.path("policy.json"))?;
+        write_progress(dir, &state.history)?;
+        dir.write_json("state.json", &state)?;
+        on_iteration(&row);
+        if stop.load(Ordering::SeqCst) && !safe_found(&state) && state.iteration < config.iters {
+            plot_run(dir, &config, &state);
+            return Ok((Outcome::Interrupted, state));
+        }
+    }
+    if !state.done {
+        state.done = true;
+        dir.write_json("summary.json", &summary(&config, &state))?;
+        dir.write_json("state.json", &state)?;
+    }
+    plot_run(dir, &config, &state);
+    let outcome = if state.safe_iterations.is_empty() {
+        Outcome::BudgetUsed
+    } else {
+        Outcome::Verified
+    };
+    Ok((outcome, state))
+}
+
+/// The outcome of a run from its state.
+pub fn summary(config: &LoopConfig, state: &LoopState) -> LoopSummary {
+    let h = &state.history;
+    let sum = |f: fn(&LoopRow) -> f64| h.iter().map(f).sum::<f64>();
+    LoopSummary {
+        benchmark: config.benchmark.clone(),
+        method: config.method,
+        seed: config.seed,
+        iterations: state.iteration,
+        first_safe: state.safe_iterations.first().copied(),
+        safe_iterations: state.safe_iterations.clone(),
+        best_abstract_loss: state.best_abstract_loss,
+        final_abstract_loss: h.last().map_or(f64::MAX, |r| r.abstract_loss),
+        final_reward: h.last().map_or(f64::MIN, |r| r.reward),
+        best_reward: h.iter().map(|r| r.reward).fold(f64::MIN, f64::max),
+        seconds: state.seconds,
+        seconds_sampling: sum(|r| r.sampling),
+        seconds_fitting: sum(|r| r.fitting),
+        seconds_verifying: sum(|r| r.verifying),
+        seconds_updating: sum(|r| r.updating),
+        coverage: config.settings.coverage,
+        semantics: semantics(config.settings.coverage),
+    }
+}
+
+/// `(iteration, abstract loss)` and `(iteration, reward)` of a history.
+pub fn curves(history: &[LoopRow]) -> (Vec<(f64, f64)>, Vec<(f64, f64)>) {
+    let loss = history
+        .iter()
+        .map(|r| {
+            let l = if r.abstract_loss == f64::MAX {
+                f64::INFINITY
+            } else {
+                r.abstract_loss
+            };
+            (r.iteration as f64, l)
+        })
+        .collect();
+    let reward = history
+        .iter()
+        .map(|r| (r.iteration as f64, r.reward))
+        .collect();
+    (loss, reward)
+}
+
+fn plot_run(dir: &RunDir, config: &LoopConfig, state: &LoopState) {
+    let (loss, reward) = curves(&state.history);
+    let name = config.method.name();
+    let what = format!("{} ({name}, seed {})", config.benchmark, config.seed);
+    // A plot is a convenience: a failure to draw it (e.g. no font) does not fail the run.
+    let _ = plot_losses(
+        &dir.path("plots/loss.png"),
+        &format!("{what}: TVLG abstract safety loss (n = {})", config.settings.coverage),
+        &[(name, &loss)],
+    );
+    let _ = plot_values(
+        &dir.path("plots/reward.png"),
+        &format!("{what}: mean shaped return"),
+        "mean return of the sampled rollouts",
+        &[(name, &reward)],
+    );
+}
+
+/// Reads the policy of a run as a policy file (for `marvel plot` and `marvel accuracy`).
+pub fn current_policy(dir: &RunDir) -> anyhow::Result<Policy> {
+    let policy = Policy::load(&dir.path("policy.json"))?;
+    anyhow::ensure!(
+        matches!(policy.kind, PolicyKind::Linear { .. }),
+        "{}: expected the linear-Gaussian policy of a Marvel-loop run",
+        dir.path("policy.json").display()
+    );
+    Ok(policy)
+}

@@ -1,0 +1,502 @@
+//! Benchmarks whose dynamics the learner does not know (paper Sec. 4.2, 5.2), as seen by the
+//! Marvel loop of Fig. 3 ([`super::marvel_loop`]): an environment it can only *sample*, the
+//! properties, and the loop's settings.
+//!
+//! Two kinds of file are unknown-dynamics benchmarks:
+//!
+//! - a MuJoCo benchmark file (`[mujoco] task = ...`, e.g. `hopper`): the physics are MuJoCo's;
+//! - a known-dynamics benchmark file with a `[tvlg]` table (e.g. `cartpole-unknown`): its
+//!   `[dynamics]` only *simulate* the environment. The learner never reads them; it sees the
+//!   sampled states, actions and rewards, exactly as it sees MuJoCo's.
+//!
+//! The `[tvlg]` table (every field optional; the defaults are shown):
+//!
+//! ```toml
+//! [tvlg]
+//! rollouts = 50          # rollouts of π_θ per iteration (the paper's 50)
+//! coverage = 5.0         # n of the n·σ widening (Sec. 4.2.3)
+//! kl_step = 0.01         # δ of Eq. 7: the mean KL the verification step may move the policy
+//! npg_step = 0.02        # mjrl's normalized step δ_n (twice the KL) of the off-policy NPG step
+//! initial_std = [1.0]    # σ of the initial policy N(0·s + 0, σ²), per action
+//! min_log_std = -3.0     # floor of log σ after every step (mjrl's)
+//! gamma = 0.995          # GAE discount (mjrl's)
+//! gae_lambda = 0.97      # GAE λ (mjrl's)
+//! stop_when_safe = true  # end the run at the first policy with zero abstract loss
+//! # MuJoCo files only (a known-dynamics file shapes its reward in [training]):
+//! safety_weight = 10.0   # reward − safety_weight·L(s', φ_safe)
+//! unsafe_penalty = 100.0 # and − unsafe_penalty at the first step that leaves φ_safe
+//! ```
+//!
+//! **Rollouts are sampled to the full horizon** (a rollout that leaves φ_safe keeps running), so
+//! the TVLG model covers every step of T and the abstract loss sees the whole horizon. The
+//! *reward* of a rollout, for NPG, is the episode up to and including its first unsafe step (gym's
+//! termination), with the penalty on that step. A MuJoCo rollout that diverges ends there.
+//!
+//! **The policy sees the verification state.** The loop's policy is linear-Gaussian over the
+//! state the model is fitted on (Sec. 4.2), so that Eq. 5 closes the loop exactly. For Hopper
+//! that is gym's observation without its ±10 velocity clip.
+
+use std::sync::{Arc, OnceLock};
+
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::absint::IntervalBox;
+use crate::benchmark::mujoco::{MujocoBenchmark, MujocoBenchmarkError};
+use crate::benchmark::{Benchmark, BenchmarkError};
+use crate::env::mujoco::load_task_model;
+use crate::env::{Env, EnvError, MujocoEnv, TaskInfo, Transition, TASKS};
+use crate::learn::native_env::BenchmarkEnv;
+use crate::learn::training::{RewardSpec, TrainingSpec};
+use crate::policy::Policy;
+use crate::rollout::{rollout_rng, sample, Batch, RolloutConfig};
+use crate::sim::Model;
+use crate::spec::Property;
+
+/// The `[tvlg]` settings, with defaults filled in.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LoopSettings {
+    pub rollouts: usize,
+    pub coverage: f64,
+    pub kl_step: f64,
+    pub npg_step: f64,
+    pub initial_std: Vec<f64>,
+    pub min_log_std: f64,
+    pub gamma: f64,
+    pub gae_lambda: f64,
+    pub stop_when_safe: bool,
+    pub safety_weight: f64,
+    pub unsafe_penalty: f64,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct TvlgTable {
+    rollouts: Option<usize>,
+    coverage: Option<f64>,
+    kl_step: Option<f64>,
+    npg_step: Option<f64>,
+    initial_std: Option<Vec<f64>>,
+    min_log_std: Option<f64>,
+    gamma: Option<f64>,
+    gae_lambda: Option<f64>,
+    stop_when_safe: Option<bool>,
+    safety_weight: Option<f64>,
+    unsafe_penalty: Option<f64>,
+}
+
+#[derive(Deserialize)]
+struct Outer {
+    #[serde(default)]
+    tvlg: Option<toml::Value>,
+}
+
+/// An unknown-dynamics benchmark-file error: the file, the field and what was expected.
+#[derive(Debug, thiserror::Error)]
+pub enum UnknownError {
+    #[error(transparent)]
+    Benchmark(#[from] BenchmarkError),
+    #[error(transparent)]
+    Mujoco(#[from] MujocoBenchmarkError),
+    #[error("{file}: field `tvlg.{field}`: {message}")]
+    Field {
+        file: String,
+        field: String,
+        message: String,
+    },
+    #[error(
+        "`{0}` is not an unknown-dynamics benchmark (a MuJoCo benchmark, or a benchmark file with a [tvlg] table)"
+    )]
+    NotUnknown(String),
+    #[error(transparent)]
+    Env(#[from] EnvError),
+}
+
+/// What generates the samples.
+#[derive(Debug, Clone)]
+pub enum Plant {
+    /// A known-dynamics benchmark's equations, used only as a simulator.
+    Native {
+        benchmark: Box<Benchmark>,
+        reward: RewardSpec,
+    },
+    /// A MuJoCo task (its model loaded once, shared by every worker's `Data`).
+    Mujoco {
+        benchmark: Box<MujocoBenchmark>,
+        model: Arc<Model>,
+    },
+}
+
+/// An unknown-dynamics benchmark, ready to sample.
+#[derive(Debug, Clone)]
+pub struct UnknownBenchmark {
+    pub name: String,
+    /// The file text (a run directory keeps it, so it does not depend on files outside).
+    pub source_text: String,
+    pub variables: Vec<String>,
+    pub state_dim: usize,
+    pub action_dim: usize,
+    pub horizon: usize,
+    pub s0: IntervalBox,
+    pub safe: Property,
+    pub reach: Option<Property>,
+    pub settings: LoopSettings,
+    pub plant: Plant,
+}
+
+/// A batch of rollouts to the full horizon, with each rollout's reward episode.
+#[derive(Debug, Clone)]
+pub struct Samples {
+    /// States `[n, T+1, state_dim]`, actions and shaped rewards `[n, T]`.
+    pub batch: Batch,
+    /// Steps of rollout `i`'s reward episode: up to and including its first unsafe step.
+    pub episode_len: Vec<usize>,
+    /// The reward episode ended by leaving φ_safe (or by divergence), not by the horizon.
+    pub episode_terminated: Vec<bool>,
+}
+
+impl Samples {
+    /// Mean undiscounted shaped return of the reward episodes.
+    pub fn mean_return(&self) -> f64 {
+        let b = &self.batch;
+        let total: f64 = (0..b.n)
+            .map(|i| {
+                b.rewards[i * b.horizon..i * b.horizon + self.episode_len[i]]
+                    .iter()
+                    .sum::<f64>()
+            })
+            .sum();
+        total / b.n.max(1) as f64
+    }
+}
+
+fn read_settings(
+    text: &str,
+    file: &str,
+    action_dim: usize,
+    required: bool,
+) -> Result<Option<LoopSettings>, UnknownError> {
+    let field = |field: &str, message: String| UnknownError::Field {
+        file: file.to_string(),
+        field: field.to_string(),
+        message,
+    };
+    // The file already parsed as a benchmark, so it is valid TOML.
+    let outer: Outer = toml::from_str(text).map_err(|e| field("*", e.message().to_string()))?;
+    let table: TvlgTable = match outer.tvlg {
+        None if required => return Ok(None),
+        None => TvlgTable::default(),
+        Some(v) => v
+            .try_into()
+            .map_err(|e: toml::de::Error| field("*", e.message().to_string()))?,
+    };
+    let positive = |v: Option<f64>, default: f64, name: &str| match v {
+        None => Ok(default),
+        Some(x) if x.is_finite() && x > 0.0 => Ok(x),
+        Some(x) => Err(field(name, format!("expected a number > 0, found {x}"))),
+    };
+    let nonneg = |v: Option<f64>, default: f64, name: &str| match v {
+        None => Ok(default),
+        Some(x) if x.is_finite() && x >= 0.0 => Ok(x),
+        Some(x) => Err(field(name, format!("expected a number >= 0, found {x}"))),
+    };
+    let unit = |v: Option<f64>, default: f64, name: &str| match v {
+        None => Ok(default),
+        Some(x) if (0.0..=1.0).contains(&x) => Ok(x),
+        Some(x) => Err(field(name, format!("expected a number in [0, 1], found {x}"))),
+    };
+    let rollouts = match table.rollouts {
+        None => 50,
+        Some(n) if n >= 2 => n,
+        Some(n) => return Err(field("rollouts", format!("expected at least 2, found {n}"))),
+    };
+    let initial_std = match table.initial_std {
+        None => vec![1.0; action_dim],
+        Some(v) if v.len() != action_dim => {
+            return Err(field(
+                "initial_std",
+                format!("expected {action_dim} numbers (one per action), found {}", v.len()),
+            ))
+        }
+        Some(v) if v.iter().any(|x| !(x.is_finite() && *x > 0.0)) => {
+            return Err(field("initial_std", "expected numbers > 0".into()))
+        }
+        Some(v) => v,
+    };
+    let min_log_std = match table.min_log_std {
+        None => -3.0,
+        Some(x) if x.is_finite() => x,
+        Some(x) => return Err(field("min_log_std", format!("expected a finite number, found {x}"))),
+    };
+    Ok(Some(LoopSettings {
+        rollouts,
+        coverage: nonneg(table.coverage, crate::verify::tvlg::DEFAULT_COVERAGE, "coverage")?,
+        kl_step: positive(table.kl_step, 0.01, "kl_step")?,
+        npg_step: positive(table.npg_step, 0.02, "npg_step")?,
+        initial_std,
+        min_log_std,
+        gamma: unit(table.gamma, 0.995, "gamma")?,
+        gae_lambda: unit(table.gae_lambda, 0.97, "gae_lambda")?,
+        stop_when_safe: table.stop_when_safe.unwrap_or(true),
+        safety_weight: nonneg(table.safety_weight, 10.0, "safety_weight")?,
+        unsafe_penalty: nonneg(table.unsafe_penalty, 100.0, "unsafe_penalty")?,
+    }))
+}
+
+impl UnknownBenchmark {
+    /// `spec` (a file path, or an embedded name) as an unknown-dynamics benchmark, or
+    /// `Ok(None)` when it names a known-dynamics benchmark without a `[tvlg]` table.
+    pub fn resolve(spec: &str) -> Result<Option<UnknownBenchmark>, UnknownError> {
+        let path = std::path::Path::new(spec);
+        let embedded_mujoco = crate::benchmark::mujoco::EMBEDDED_MUJOCO
+            .iter()
+            .find(|(n, _)| *n == spec);
+        let (text, file) = if path.is_file() {
+            let text = std::fs::read_to_string(path)
+                .map_err(|e| BenchmarkError::Read(spec.to_string(), e))?;
+            (text, spec.to_string())
+        } else if let Some((name, text)) = embedded_mujoco {
+            (text.to_string(), format!("<embedded {name}>"))
+        } else {
+            match crate::benchmark::EMBEDDED.iter().find(|(n, _)| *n == spec) {
+                Some((name, text)) => (text.to_string(), format!("<embedded {name}>")),
+                None => return Err(BenchmarkError::Unknown(spec.to_string()).into()),
+            }
+        };
+        UnknownBenchmark::parse(&text, &file)
+    }
+
+    /// Parses a file's text (`file` names it in errors); `Ok(None)` for a known-dynamics file
+    /// without a `[tvlg]` table.
+    pub fn parse(text: &str, file: &str) -> Result<Option<UnknownBenchmark>, UnknownError> {
+        let is_mujoco = toml::from_str::<toml::Table>(text)
+            .map(|t| t.contains_key("mujoco"))
+            .unwrap_or(false);
+        if is_mujoco {
+            let b = MujocoBenchmark::parse(text, file)?;
+            let (info, model) = load_task_model(b.task.name, None)?;
+            let Some(settings) = read_settings(text, file, info.act_dim, false)? else {
+                return Err(UnknownError::NotUnknown(file.to_string()));
+            };
+            let s0 = b.s0_box(&mut MujocoEnv::new(info, model.clone())?)?;
+            return Ok(Some(UnknownBenchmark {
+                name: b.name.clone(),
+                source_text: text.to_string(),
+                variables: b.variables.clone(),
+                state_dim: info.verif_dim,
+                action_dim: info.act_dim,
+                horizon: b.horizon,
+                s0,
+                safe: b.safe.clone(),
+                reach: b.reach.clone(),
+                settings,
+                plant: Plant::Mujoco {
+                    benchmark: Box::new(b),
+                    model,
+                },
+            }));
+        }
+        let b = Benchmark::parse(text, file)?;
+        let Some(settings) = read_settings(text, file, b.action_dim(), true)? else {
+            return Ok(None);
+        };
+        let spec = TrainingSpec::of(&b).map_err(|e| UnknownError::Field {
+            file: file.to_string(),
+            field: "*".into(),
+            message: e.to_string(),
+        })?;
+        Ok(Some(UnknownBenchmark {
+            name: b.name.clone(),
+            source_text: text.to_string(),
+            variables: b.variables.clone(),
+            state_dim: b.state_dim(),
+            action_dim: b.action_dim(),
+            horizon: b.horizon,
+            s0: crate::verify::s0_box(&b),
+            safe: b.safe.clone(),
+            reach: b.reach.clone(),
+            settings,
+            plant: Plant::Native {
+                reward: spec.reward,
+                benchmark: Box::new(b),
+            },
+        }))
+    }
+
+    /// `n` rollouts of `policy` (over the verification state) to the full horizon, rollout `i`
+    /// seeded by `rollout_rng(seed, i)`: bit-identical whatever the number of threads.
+    pub fn sample(&self, policy: &Policy, n: usize, seed: u64) -> Result<Samples, UnknownError> {
+        let mut batch = match &self.plant {
+            Plant::Native { benchmark, reward } => {
+                sample_native(benchmark, reward, policy, n, self.horizon, seed)
+            }
+            Plant::Mujoco { benchmark, model } => {
+                let info = benchmark.task;
+                let view = state_feedback_info(info);
+                sample(
+                    || {
+                        Ok(StateFeedback {
+                            env: MujocoEnv::new(info, model.clone())?,
+                            info: view,
+                        })
+                    },
+                    policy,
+                    RolloutConfig {
+                        n,
+                        horizon: self.horizon,
+                        seed,
+                        threads: rayon::current_num_threads(),
+                        ignore_termination: true,
+                    },
+                    &|| {},
+                )?
+            }
+        };
+        let mut episode_len = vec![0; n];
+        let mut episode_terminated = vec![false; n];
+        for i in 0..n {
+            let len = batch.lengths[i];
+            let first_unsafe = (1..=len).find(|&t| !self.safe.holds(batch.state(i, t)));
+            episode_len[i] = first_unsafe.unwrap_or(len);
+            episode_terminated[i] = first_unsafe.is_some() || batch.diverged[i];
+            if let Plant::Mujoco { .. } = &self.plant {
+                // gym's reward, shaped with the safety penalty on the step that leaves φ_safe.
+                let s = &self.settings;
+                for t in 0..episode_len[i] {
+                    let next = batch.state(i, t + 1);
+                    let violation = self.safe.loss(next);
+                    let mut r = batch.rewards[i * batch.horizon + t];
+                    if !violation.is_finite() || violation > 0.0 {
+                        r -= s.unsafe_penalty + s.safety_weight * violation.min(1e6);
+                    }
+                    batch.rewards[i * batch.horizon + t] = if r.is_finite() { r } else { -1e9 };
+                }
+            }
+        }
+        Ok(Samples {
+            batch,
+            episode_len,
+            episode_terminated,
+        })
+    }
+}
+
+/// Rollouts of a known-dynamics benchmark used as a simulator, to the full horizon.
+fn sample_native(
+    benchmark: &Benchmark,
+    reward: &RewardSpec,
+    policy: &Policy,
+    n: usize,
+    horizon: usize,
+    seed: u64,
+) -> Batch {
+    let env = BenchmarkEnv {
+        benchmark,
+        reward,
+        episode_steps: horizon,
+    };
+    let (sd, ad) = (benchmark.state_dim(), benchmark.action_dim());
+    let rollouts: Vec<(Vec<f64>, Vec<f64>, Vec<f64>, usize, bool)> = (0..n)
+        .into_par_iter()
+        .map(|i| {
+            let mut rng = rollout_rng(seed, i);
+            let mut s = env.reset(&mut rng);
+            let mut states = Vec::with_capacity((horizon + 1) * sd);
+            let mut actions = Vec::with_capacity(horizon * ad);
+            let mut rewards = Vec::with_capacity(horizon);
+            states.extend_from_slice(&s);
+            let mut a = vec![0.0; ad];
+            let mut len = 0;
+            let mut diverged = false;
+            for _ in 0..horizon {
+                policy.sample_action(&s, &mut rng, &mut a);
+                let (next, r, _) = env.step(&s, &a);
+                actions.extend_from_slice(&a);
+                rewards.push(r);
+                len += 1;
+                if next.iter().any(|x| !x.is_finite()) {
+                    // Like a diverged MuJoCo step: the state is not meaningful; the rollout ends.
+                    states.extend(next.iter().map(|_| 0.0));
+                    diverged = true;
+                    break;
+                }
+                states.extend_from_slice(&next);
+                s = next;
+            }
+            states.resize((horizon + 1) * sd, 0.0);
+            actions.resize(horizon * ad, 0.0);
+            rewards.resize(horizon, 0.0);
+            (states, actions, rewards, len, diverged)
+        })
+        .collect();
+    let mut batch = Batch {
+        task: benchmark.name.clone(),
+        n,
+        horizon,
+        seed,
+        state_dim: sd,
+        obs_dim: sd,
+        act_dim: ad,
+        states: Vec::with_capacity(n * (horizon + 1) * sd),
+        observations: Vec::new(),
+        actions: Vec::with_capacity(n * horizon * ad),
+        rewards: Vec::with_capacity(n * horizon),
+        lengths: Vec::with_capacity(n),
+        terminated: Vec::with_capacity(n),
+        diverged: Vec::with_capacity(n),
+    };
+    for (states, actions, rewards, len, diverged) in rollouts {
+        batch.states.extend(states);
+        batch.actions.extend(actions);
+        batch.rewards.extend(rewards);
+        batch.lengths.push(len);
+        batch.terminated.push(false);
+        batch.diverged.push(diverged);
+    }
+    batch.observations = batch.states.clone();
+    batch
+}
+
+/// A MuJoCo task whose observation is its verification state: the loop's policy is linear in
+/// the state the TVLG model describes.
+struct StateFeedback {
+    env: MujocoEnv,
+    info: &'static TaskInfo,
+}
+
+/// The task's description with `obs_dim = verif_dim` (one per task, made once).
+fn state_feedback_info(info: &'static TaskInfo) -> &'static TaskInfo {
+    static VIEWS: OnceLock<Vec<TaskInfo>> = OnceLock::new();
+    let views = VIEWS.get_or_init(|| {
+        TASKS
+            .iter()
+            .map(|t| TaskInfo {
+                obs_dim: t.verif_dim,
+                ..t.clone()
+            })
+            .collect()
+    });
+    views.iter().find(|t| t.name == info.name).unwrap_or(info)
+}
+
+impl Env for StateFeedback {
+    fn info(&self) -> &'static TaskInfo {
+        self.info
+    }
+    fn reset(&mut self, rng: &mut dyn rand::RngCore) -> Result<(), EnvError> {
+        self.env.reset(rng)
+    }
+    fn observation(&self, out: &mut [f64]) {
+        self.env.verification_state(out)
+    }
+    fn verification_state(&self, out: &mut [f64]) {
+        self.env.verification_state(out)
+    }
+    fn step(&mut self, action: &[f64]) -> Result<Transition, EnvError> {
+        self.env.step(action)
+    }
+    fn steps(&self) -> usize {
+        self.env.steps()
+    }
+}
