@@ -35,6 +35,8 @@ enum Command {
     Accuracy(cli::accuracy::Args),
     /// Paper experiments: model accuracy (Sec. 5.2), Table 1 and ACC (Sec. 5.1).
     Experiment(cli::experiment::Args),
+    /// Plot a TVLG symbolic rollout's bounds against real rollouts, per dimension (PNG).
+    Plot(cli::plot::Args),
 }
 
 fn main() -> ExitCode {
@@ -50,6 +52,7 @@ fn main() -> ExitCode {
         Command::Bench(a) => cli::bench::run(a),
         Command::Accuracy(a) => cli::accuracy::run(a),
         Command::Experiment(a) => cli::experiment::run(a),
+        Command::Plot(a) => cli::plot::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -250,6 +250,12 @@ pub fn percent_with_ci(k: u64, n: u64) -> String {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
+    // A natively simulated unknown-dynamics benchmark (e.g. cartpole-unknown).
+    if crate::benchmark::mujoco::MujocoBenchmark::resolve(&args.bench).is_err() {
+        if let Ok(Some(bench)) = crate::learn::unknown::UnknownBenchmark::resolve(&args.bench) {
+            return super::accuracy_unknown::run(&args, &bench);
+        }
+    }
     let out_path = args.out.clone().unwrap_or_else(|| {
         PathBuf::from(format!(
             "accuracy-{}.h5",

@@ -30,6 +30,8 @@ pub enum What {
     Accuracy(ExperimentAccuracyArgs),
     /// Table 1 and ACC (Sec. 5.1): Marvel against the NPG baseline, next to the paper's numbers.
     Table1(super::experiment_table1::Args),
+    /// Unknown dynamics (Sec. 2, 5.2): the Marvel loop against the NPG baseline, both curves.
+    Unknown(super::experiment_unknown::Args),
 }
 
 #[derive(Debug, clap::Args)]
@@ -59,6 +61,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     match args.what {
         What::Accuracy(a) => accuracy(a),
         What::Table1(a) => super::experiment_table1::run(a),
+        What::Unknown(a) => super::experiment_unknown::run(a),
     }
 }
 

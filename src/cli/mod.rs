@@ -2,6 +2,7 @@
 //! binary only parses and dispatches.
 
 pub mod accuracy;
+pub mod accuracy_unknown;
 pub mod bench;
 pub mod bench_tvlg;
 pub mod bench_verify;
@@ -9,6 +10,8 @@ pub mod benchmarks;
 pub mod check_certificate;
 pub mod experiment;
 pub mod experiment_table1;
+pub mod experiment_unknown;
+pub mod plot;
 pub mod render;
 pub mod rollout;
 pub mod tasks;

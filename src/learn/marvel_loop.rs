@@ -5,7 +5,12 @@
 //!
 //! 1. **sample** `rollouts` rollouts of the linear-Gaussian policy `π_θ = N(K s + k, diag σ²)` in
 //!    parallel (seeded by `(seed, iteration)`), to the full horizon ([`super::unknown`]);
-//! 2. **fit** the TVLG model `G[·]` to them (GMM prior, `dynamics::tvlg`);
+//! 2. **fit** the TVLG model `G[·]` to them (GMM prior, `dynamics::tvlg`), on each rollout's
+//!    transitions up to and including the first that leaves φ_safe: a linear fit through the
+//!    states of a fallen pole would describe neither them nor the upright ones. The model then
+//!    covers the steps some rollout stayed safe; a policy counts as safe only when the model
+//!    covers the whole horizon T (or the rollout's box is back in φ_reach before it ends), so
+//!    the horizon grows with the policy, a curriculum the paper's loop implies;
 //! 3. **verify**: the TVLG symbolic rollout of `G[π_θ]` from S0 at coverage n and its abstract
 //!    loss `ℓ_D` with the gradient `g = ∇_θ ℓ_D` (`verify::tvlg`). If `ℓ_D = 0` over the whole
 //!    horizon (or up to a step inside φ_reach), `π_θ` and `G` go to the run's safe-policy list;
@@ -38,7 +43,7 @@
 //!   progress.csv     iteration,abstract_loss,reward,seconds,sampling,fitting,verifying,updating,
 //!                    model_horizon,kl
 //!   policy.json      the current policy
-//!   model.json       the TVLG model of the last iteration
+//!   model.json       the TVLG model of the last iteration, model_policy.json its policy
 //!   safe/iter-NNNNN/ policy.json, model.json, report.txt for every policy with zero loss
 //!   summary.json     the outcome
 //!   plots/loss.png, plots/reward.png
@@ -50,9 +55,9 @@ use std::time::Instant;
 use serde::{Deserialize, Serialize};
 
 use crate::dynamics::tvlg::{FitOptions, Trajectories, Tvlg};
-use crate::kl_step::{kl_constrained_step, mean_kl};
+use crate::kl_step::{kl_constrained_step, mean_kl, FISHER_DAMPING};
 use crate::learn::native_env::Episode;
-use crate::learn::npg::{discounted, gae, LinearBaseline};
+use crate::learn::npg::{conjugate_gradient, discounted, gae, LinearBaseline};
 use crate::learn::plot::{plot_losses, plot_values};
 use crate::learn::run_dir::{Method, RunDir, RunDirError};
 use crate::learn::train::{mix, Outcome};
@@ -60,7 +65,7 @@ use crate::learn::unknown::{LoopSettings, Samples, UnknownBenchmark};
 use crate::linalg::{Matrix, Vector};
 use crate::policy::{Policy, PolicyKind};
 use crate::verify::loss::RolloutLoss;
-use crate::verify::tvlg::{rollout_loss_gradient, semantics, LinearGaussianPolicy, PolicyGradient};
+use crate::verify::tvlg::{rollout_loss_gradient, semantics, LinearGaussianPolicy};
 
 /// Format tag of a Marvel-loop run's `config.json`.
 pub const LOOP_FORMAT: &str = "marvel-loop/1";
@@ -364,9 +369,12 @@ fn log_prob(p: &LinearGaussianPolicy, s: &[f64], a: &[f64]) -> f64 {
 
 /// The off-policy NPG step of Sec. 4.2.5 from `current` on samples of `old`: the gradient of
 /// the importance-weighted surrogate `mean(π/π_old · Â)` at `current`, with `Â` the whitened GAE
-/// advantages under `baseline`, normalized to `δ_n` (mjrl's normalized step: the KL of the step
-/// is `δ_n / 2`) under the Fisher at `current`. Returns the new policy and the largest importance
-/// weight.
+/// advantages under `baseline`, and mjrl's natural-gradient step on it: `(F + 10⁻⁴ I) x = g`
+/// solved by 10 conjugate-gradient iterations warm-started at `g`, `θ += sqrt(δ_n / gᵀx) x`,
+/// with `F` the Fisher at `current` on the sampled states (`E[φφᵀ]/σ_j²` per action, 2 for
+/// `log σ_j`). The truncated solve is mjrl's, and what makes NPG learn here: an exact solve
+/// spends the step on the directions the few samples hardly excite. Returns the new policy and
+/// the largest importance weight.
 fn off_policy_npg_step(
     old: &LinearGaussianPolicy,
     current: &LinearGaussianPolicy,
@@ -396,12 +404,10 @@ fn off_policy_npg_step(
         .iter_mut()
         .flatten()
         .for_each(|a| *a = (*a - mean) / std);
-    // ∇_θ of the surrogate: w · Â · ∇ log π(a|s) at θ = current.
-    let mut g = PolicyGradient {
-        gain: Matrix::zeros(m, n),
-        bias: Vector::zeros(m),
-        log_std: Vector::zeros(m),
-    };
+    // g = mean of w · Â · ∇ log π(a|s) at θ = current; mean parameters of action j at
+    // j(n+1) .. j(n+1)+n (K_j·, then k_j), log σ after them.
+    let p = m * (n + 1);
+    let mut g = Vector::zeros(p + m);
     let mut max_weight = 0.0f64;
     for (e, adv) in episodes.iter().zip(&advantages) {
         for (t, &a_hat) in adv.iter().enumerate() {
@@ -416,18 +422,49 @@ fn off_policy_npg_step(
                     current.bias[j] + (0..n).map(|l| current.gain[(j, l)] * s[l]).sum::<f64>();
                 let inv_var = (-2.0 * current.log_std[j]).exp();
                 let z = (a[j] - mean) * inv_var;
-                // The step descends along the gradient it is given: pass −∇ of the surrogate.
-                let c = -w * a_hat / count as f64;
+                let c = w * a_hat / count as f64;
                 for l in 0..n {
-                    g.gain[(j, l)] += c * z * s[l];
+                    g[j * (n + 1) + l] += c * z * s[l];
                 }
-                g.bias[j] += c * z;
-                g.log_std[j] += c * ((a[j] - mean) * z - 1.0);
+                g[j * (n + 1) + n] += c * z;
+                g[p + j] += c * ((a[j] - mean) * z - 1.0);
             }
         }
     }
-    let step = kl_constrained_step(current, &g, fisher_states, 0.5 * settings.npg_step);
-    (step.policy, max_weight)
+    let rows = fisher_states.nrows().max(1) as f64;
+    let mut phi = Matrix::from_element(fisher_states.nrows(), n + 1, 1.0);
+    phi.columns_mut(0, n).copy_from(fisher_states);
+    let moment = phi.tr_mul(&phi) / rows;
+    let mut fisher = Matrix::zeros(p, p);
+    for j in 0..m {
+        let inv_var = (-2.0 * current.log_std[j]).exp();
+        fisher
+            .view_mut((j * (n + 1), j * (n + 1)), (n + 1, n + 1))
+            .copy_from(&(&moment * inv_var));
+    }
+    for i in 0..p {
+        fisher[(i, i)] += FISHER_DAMPING;
+    }
+    let x = conjugate_gradient(&fisher, &g.rows(0, p).into_owned(), 10, 1e-10);
+    let mut direction = Vector::zeros(p + m);
+    direction.rows_mut(0, p).copy_from(&x);
+    for j in 0..m {
+        direction[p + j] = g[p + j] / (2.0 + FISHER_DAMPING);
+    }
+    let quad = g.dot(&direction);
+    if !(quad.is_finite() && quad > 0.0) {
+        return (current.clone(), max_weight);
+    }
+    let alpha = (settings.npg_step / quad).sqrt();
+    let mut next = current.clone();
+    for j in 0..m {
+        for l in 0..n {
+            next.gain[(j, l)] += alpha * direction[j * (n + 1) + l];
+        }
+        next.bias[j] += alpha * direction[j * (n + 1) + n];
+        next.log_std[j] += alpha * direction[p + j];
+    }
+    (next, max_weight)
 }
 
 /// What one iteration produced.
@@ -454,7 +491,12 @@ fn iteration(
     let sampling = clock.elapsed().as_secs_f64();
 
     let clock = Instant::now();
-    let data = Trajectories::from_batch(&samples.batch);
+    let mut data = Trajectories::from_batch(&samples.batch);
+    // The model describes the dynamics where the policy must keep the system: the transitions
+    // of each rollout up to and including the one that leaves φ_safe.
+    for (l, e) in data.lengths.iter_mut().zip(&samples.episode_len) {
+        *l = (*l).min(*e);
+    }
     let model = Tvlg::fit(
         &data,
         &FitOptions {
@@ -640,6 +682,8 @@ pub fn run(
             state.safe_iterations.push(i);
         }
         if let Some(model) = &it.model {
+            // The model with the policy whose rollouts it was fitted from (for `marvel plot`).
+            policy_file(&policy).save(&dir.path("model_policy.json"))?;
             model.save(&dir.path("model.json"))?;
         }
         state.seconds += started.elapsed().as_secs_f64();

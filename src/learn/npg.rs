@@ -180,7 +180,7 @@ pub fn initial_state(env: &BenchmarkEnv<'_>) -> NpgState {
 /// `x₀ = b`, stopping when the squared residual is below `tol`. Truncated CG is what keeps the
 /// step sane where the Fisher matrix is ill-conditioned (an MLP whose output layer is near 0
 /// gives its first layer an almost singular block): an exact solve would take huge steps there.
-fn conjugate_gradient(a: &Matrix, b: &Vector, iters: usize, tol: f64) -> Vector {
+pub fn conjugate_gradient(a: &Matrix, b: &Vector, iters: usize, tol: f64) -> Vector {
     let mut x = b.clone();
     let mut r = b - a * &x;
     let mut p = r.clone();

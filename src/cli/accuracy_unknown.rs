@@ -1,0 +1,209 @@
+//! Model accuracy for an unknown-dynamics benchmark simulated natively (e.g. `cartpole-unknown`):
+//! the same measurement as `marvel accuracy` on MuJoCo tasks (paper Sec. 2.4, 5.2), with the
+//! policy acting on the verification state as in the Marvel loop. Fresh rollouts of the real
+//! (simulated) environment are counted against the TVLG symbolic rollout's boxes at coverage n.
+
+use std::path::Path;
+use std::time::Instant;
+
+use crate::absint::IntervalBox;
+use crate::accuracy::{count_outside, AccuracyCounts};
+use crate::dynamics::tvlg::{FitOptions, Trajectories, Tvlg};
+use crate::learn::unknown::{Samples, UnknownBenchmark};
+use crate::policy::Policy;
+use crate::verify::tvlg::{symbolic_rollout, Controller, LinearGaussianPolicy, TvlgRollout};
+
+/// What one measurement produced.
+pub struct UnknownAccuracy {
+    pub model: Tvlg,
+    pub rollout: TvlgRollout,
+    pub fresh: Samples,
+    pub counts: AccuracyCounts,
+    pub seconds_sampling: f64,
+    pub seconds_fitting: f64,
+}
+
+/// Loads a model and checks it fits the benchmark.
+pub fn load_model(path: &Path, bench: &UnknownBenchmark) -> anyhow::Result<Tvlg> {
+    let m = Tvlg::load(path)?;
+    anyhow::ensure!(
+        m.state_dim == bench.state_dim && m.action_dim == bench.action_dim,
+        "model {} has state_dim {} and action_dim {}, benchmark {} has {} and {}",
+        path.display(),
+        m.state_dim,
+        m.action_dim,
+        bench.name,
+        bench.state_dim,
+        bench.action_dim
+    );
+    Ok(m)
+}
+
+/// The linear-Gaussian policy of a policy file, over the benchmark's state.
+pub fn linear_policy(
+    policy: &Policy,
+    file: &str,
+    bench: &UnknownBenchmark,
+) -> anyhow::Result<LinearGaussianPolicy> {
+    let lg = LinearGaussianPolicy::from_policy(policy).map_err(|e| anyhow::anyhow!("{file}: {e}"))?;
+    anyhow::ensure!(
+        lg.gain.ncols() == bench.state_dim && lg.gain.nrows() == bench.action_dim,
+        "{file}: expected a policy from {} states to {} actions, found {} to {}",
+        bench.state_dim,
+        bench.action_dim,
+        lg.gain.ncols(),
+        lg.gain.nrows()
+    );
+    Ok(lg)
+}
+
+/// Fits a model from `fit_rollouts` rollouts (seed `seed`) unless `model` is given, runs the
+/// symbolic rollout of the policy at `coverage` and counts `rollouts` fresh rollouts (seed
+/// `seed + 1`) against its boxes.
+#[allow(clippy::too_many_arguments)]
+pub fn measure(
+    bench: &UnknownBenchmark,
+    policy: &Policy,
+    policy_name: &str,
+    model: Option<Tvlg>,
+    fit_rollouts: usize,
+    rollouts: usize,
+    coverage: f64,
+    horizon: usize,
+    seed: u64,
+) -> anyhow::Result<UnknownAccuracy> {
+    let lg = linear_policy(policy, policy_name, bench)?;
+    let (mut seconds_sampling, mut seconds_fitting) = (0.0, 0.0);
+    let model = match model {
+        Some(m) => m,
+        None => {
+            anyhow::ensure!(fit_rollouts >= 1, "--fit-rollouts must be at least 1");
+            let clock = Instant::now();
+            let fit = bench.sample(policy, fit_rollouts, seed)?;
+            seconds_sampling += clock.elapsed().as_secs_f64();
+            let clock = Instant::now();
+            let m = Tvlg::fit(
+                &Trajectories::from_batch(&fit.batch),
+                &FitOptions {
+                    seed,
+                    ..FitOptions::default()
+                },
+            )?;
+            seconds_fitting = clock.elapsed().as_secs_f64();
+            m
+        }
+    };
+    let s0: &IntervalBox = &bench.s0;
+    let rollout = symbolic_rollout(&model, Controller::Policy(&lg), s0, coverage, horizon);
+    let clock = Instant::now();
+    let fresh = bench.sample(policy, rollouts, seed.wrapping_add(1))?;
+    seconds_sampling += clock.elapsed().as_secs_f64();
+    let counts = count_outside(&fresh.batch, &rollout.boxes);
+    Ok(UnknownAccuracy {
+        model,
+        rollout,
+        fresh,
+        counts,
+        seconds_sampling,
+        seconds_fitting,
+    })
+}
+
+/// `marvel accuracy BENCH` for a natively simulated unknown-dynamics benchmark: prints the
+/// inaccuracy overall, per coordinate and per step, and writes the HDF5 log.
+pub fn run(args: &super::accuracy::Args, bench: &UnknownBenchmark) -> anyhow::Result<()> {
+    use super::accuracy::percent_with_ci;
+    let out_path = args.out.clone().unwrap_or_else(|| {
+        std::path::PathBuf::from(format!("accuracy-{}.h5", bench.name.replace(['/', '.'], "_")))
+    });
+    let out = crate::io::AtomicOutput::new(&out_path)?;
+    anyhow::ensure!(args.rollouts >= 1, "--rollouts must be at least 1");
+    anyhow::ensure!(
+        args.coverage.is_finite() && args.coverage >= 0.0,
+        "--coverage must be a finite number >= 0, got {}",
+        args.coverage
+    );
+    let Some(policy_path) = &args.policy else {
+        anyhow::bail!(
+            "{}: give the linear-Gaussian policy with --policy (e.g. a run's safe/iter-N/policy.json)",
+            bench.name
+        );
+    };
+    let policy = Policy::load(policy_path)?;
+    let policy_name = policy_path.display().to_string();
+    let model = args
+        .model
+        .as_ref()
+        .map(|p| load_model(p, bench))
+        .transpose()?;
+    let horizon = args.horizon.unwrap_or(bench.horizon);
+    anyhow::ensure!(horizon >= 1, "--horizon must be at least 1");
+    let r = measure(
+        bench,
+        &policy,
+        &policy_name,
+        model,
+        args.fit_rollouts,
+        args.rollouts,
+        args.coverage,
+        horizon,
+        args.seed,
+    )?;
+    let c = &r.counts;
+    println!(
+        "{}: model from {} (horizon {}), symbolic rollout of {} steps at coverage n = {}; {} fresh rollouts",
+        bench.name,
+        args.model.as_ref().map_or_else(|| format!("{} fit rollouts", args.fit_rollouts), |p| p.display().to_string()),
+        r.model.horizon(),
+        r.rollout.boxes.len() - 1,
+        args.coverage,
+        r.fresh.batch.n
+    );
+    println!(
+        "inaccuracy (states with a coordinate outside its box): {}",
+        percent_with_ci(c.states_outside, c.states)
+    );
+    let (k, n) = c.coordinate_rate();
+    println!(
+        "inaccuracy per coordinate-sample:                      {}",
+        percent_with_ci(k, n)
+    );
+    println!("per dimension:");
+    for (j, name) in bench.variables.iter().enumerate() {
+        println!(
+            "  {:>2} {:<12} {}",
+            j,
+            name,
+            percent_with_ci(c.per_dim_outside[j], c.states)
+        );
+    }
+    let bad = (1..c.per_step_total.len())
+        .filter(|&t| c.per_step_outside[t] > 0)
+        .count();
+    println!(
+        "per step: {bad} of {} steps have inaccurate states (all steps are in the HDF5 log)",
+        c.per_step_total.len() - 1
+    );
+    println!(
+        "time: sampling {:.2} s, fitting {:.2} s",
+        r.seconds_sampling, r.seconds_fitting
+    );
+    println!("bounds hold {}", r.rollout.semantics());
+    let meta = crate::accuracy::AccuracyMeta {
+        benchmark: bench.name.clone(),
+        policy_file: policy_name,
+        model_file: args.model.as_ref().map_or_else(
+            || "(fitted in this run)".into(),
+            |p| p.display().to_string(),
+        ),
+        state_coords: bench.variables.clone(),
+        fit_rollouts: if args.model.is_some() {
+            0
+        } else {
+            args.fit_rollouts
+        },
+    };
+    crate::accuracy::write_log(out, &r.fresh.batch, &r.rollout, c, &meta)?;
+    println!("wrote {}", out_path.display());
+    Ok(())
+}
