@@ -323,14 +323,17 @@ pub fn write_progress(dir: &RunDir, history: &[LoopRow]) -> Result<(), RunDirErr
     dir.write_text("progress.csv", &csv)
 }
 
-/// The states the policy acted in (every sampled step `t < length`), one per row.
+/// The states of the reward episodes the policy acted in (steps `t < episode_len`), one per row:
+/// the sample of `d^π_old` for the Fisher of Eq. 7 and of the NPG step. The states after a
+/// rollout left φ_safe are left out, as gym's episode ends there: a fallen pole's large angles
+/// would otherwise dominate `E[φφᵀ]` and all but freeze the gains.
 fn acted_states(samples: &Samples) -> Matrix {
     let b = &samples.batch;
-    let rows: usize = b.lengths.iter().sum();
+    let rows: usize = samples.episode_len.iter().sum();
     let mut m = Matrix::zeros(rows.max(1), b.state_dim);
     let mut r = 0;
     for i in 0..b.n {
-        for t in 0..b.lengths[i] {
+        for t in 0..samples.episode_len[i] {
             for (j, x) in b.state(i, t).iter().enumerate() {
                 m[(r, j)] = *x;
             }
@@ -491,7 +494,9 @@ fn iteration(
     let sampling = clock.elapsed().as_secs_f64();
 
     let clock = Instant::now();
+    let applied = bench.applied_actions(&samples.batch);
     let mut data = Trajectories::from_batch(&samples.batch);
+    data.actions = &applied;
     // The model describes the dynamics where the policy must keep the system: the transitions
     // of each rollout up to and including the one that leaves φ_safe.
     for (l, e) in data.lengths.iter_mut().zip(&samples.episode_len) {

@@ -245,6 +245,35 @@ fn read_settings(
 }
 
 impl UnknownBenchmark {
+    /// The actuator limits `(low, high)` the environment clips every action to, if any.
+    pub fn action_limits(&self) -> Option<(Vec<f64>, Vec<f64>)> {
+        match &self.plant {
+            Plant::Native { benchmark, .. } => benchmark.action_bounds.clone(),
+            Plant::Mujoco { model, .. } => {
+                let r = model.ctrl_range();
+                if r.iter().all(|(l, h)| l.is_finite() && h.is_finite() && l < h) {
+                    Some((r.iter().map(|x| x.0).collect(), r.iter().map(|x| x.1).collect()))
+                } else {
+                    None
+                }
+            }
+        }
+    }
+
+    /// The actions of `batch` as the environment applied them (clipped to the actuator limits):
+    /// what the model's `B_t` must describe. The batch keeps the sampled actions, which the
+    /// policy's likelihood ratios need.
+    pub fn applied_actions(&self, batch: &Batch) -> Vec<f64> {
+        let mut out = batch.actions.clone();
+        if let Some((lo, hi)) = self.action_limits() {
+            let m = batch.act_dim;
+            for (k, a) in out.iter_mut().enumerate() {
+                *a = a.clamp(lo[k % m], hi[k % m]);
+            }
+        }
+        out
+    }
+
     /// `spec` (a file path, or an embedded name) as an unknown-dynamics benchmark, or
     /// `Ok(None)` when it names a known-dynamics benchmark without a `[tvlg]` table.
     pub fn resolve(spec: &str) -> Result<Option<UnknownBenchmark>, UnknownError> {

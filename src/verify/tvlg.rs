@@ -10,7 +10,8 @@
 //!
 //! **The bloat is not fed back.** The zonotope `Z_t` is the exact set of means `μ_t` reachable
 //! from S0 under Eq. 3 (affine maps only, so it is exact up to the f64 rounding term, and it
-//! never needs order reduction: the symbols are S0's `n` and no step adds any). The spread of the
+//! never needs order reduction: the symbols are S0's `n`, plus the rounding terms turned into
+//! symbols when they stop being negligible). The spread of the
 //! sampled states around their mean is carried by `Ω_t`, which Eq. 4 already propagates through
 //! the dynamics. Feeding the widened box back into the next mean step would count the noise twice
 //! (once in `Ω_{t+1}`, once in the mean set), and grow the boxes like a sum of standard deviations
@@ -156,23 +157,29 @@ pub fn symbolic_rollout(
     zonotopes.push(Zonotope::from_box(s0));
     let mut omegas = Vec::with_capacity(horizon + 1);
     omegas.push(Matrix::zeros(n, n));
-    let mut action = Zonotope::new(Vector::zeros(0), Matrix::zeros(0, 0));
+    let column = |v: &Vector| Matrix::from_column_slice(v.len(), 1, v.as_slice());
     for t in 0..horizon {
         let step = &model.steps[t];
         let z = &zonotopes[t];
-        action = {
-            let mut u = action;
-            Zonotope::affine_sum_into(&[(controller.gain(t), z)], Some(controller.bias(t)), &mut u);
-            u
-        };
+        // One map by the fused closed loop `M = A + BK`, `d = Bk + c` (with bounds on their f64
+        // errors), not `A z + B (K z + k)`: the rounding term of the action would otherwise
+        // propagate through `|B||K|` without the cancellation of `A + BK`, and grow
+        // exponentially under a high-gain policy whose closed loop contracts.
+        let (closed, closed_err) = Zonotope::fused_matrix(&step.a, &step.b, controller.gain(t));
+        let (d, d_err) =
+            Zonotope::fused_matrix(&column(&step.c), &step.b, &column(controller.bias(t)));
         let mut next = Zonotope::new(Vector::zeros(0), Matrix::zeros(0, 0));
-        Zonotope::affine_sum_into(
-            &[(&step.a, z), (&step.b, &action)],
-            Some(&step.c),
+        z.affine_map_uncertain_into(
+            &closed,
+            &closed_err,
+            Some(&d.column(0).into_owned()),
+            Some(&d_err.column(0).into_owned()),
             &mut next,
         );
+        // The rounding term becomes fresh symbols when it is no longer negligible, so it
+        // is carried by `M` with its cancellations (as `verify::closed_loop` does).
+        super::closed_loop::symbolize_rounding(&mut next);
         zonotopes.push(next);
-        let closed = &step.a + &step.b * controller.gain(t);
         let mut om = &step.sigma
             + &closed * &omegas[t] * closed.transpose()
             + &step.b * controller.covariance(t) * step.b.transpose();
@@ -279,15 +286,17 @@ pub fn rollout_loss_gradient(
         }
     }
     let cov = policy.action_covariance();
-    let mut u_adj = ZonotopeAdjoint::zeros(m, n);
     for t in (0..steps).rev() {
         let step = &model.steps[t];
         let z = &ro.zonotopes[t];
+        // The forward map is the fused `(A + BK) z + Bk + c`; its derivative is that of
+        // `A z + B u` with `u = K z + k`, taken in that form. Generators added by
+        // `symbolize_rounding` are constants (no adjoint flows into θ from them).
         let u = z.affine_map(&policy.gain, Some(&policy.bias));
+        let mut u_adj = ZonotopeAdjoint::zeros_like(&u);
         let (before, after) = z_adj.split_at_mut(t + 1);
         let (zt_adj, next_adj) = (&mut before[t], &after[0]);
         z.affine_map_backward(&step.a, next_adj, Some(zt_adj), None, None);
-        u_adj.fill_zero();
         u.affine_map_backward(&step.b, next_adj, Some(&mut u_adj), None, None);
         z.affine_map_backward(
             &policy.gain,
