@@ -45,7 +45,8 @@ pub fn linear_policy(
     file: &str,
     bench: &UnknownBenchmark,
 ) -> anyhow::Result<LinearGaussianPolicy> {
-    let lg = LinearGaussianPolicy::from_policy(policy).map_err(|e| anyhow::anyhow!("{file}: {e}"))?;
+    let lg =
+        LinearGaussianPolicy::from_policy(policy).map_err(|e| anyhow::anyhow!("{file}: {e}"))?;
     anyhow::ensure!(
         lg.gain.ncols() == bench.state_dim && lg.gain.nrows() == bench.action_dim,
         "{file}: expected a policy from {} states to {} actions, found {} to {}",
@@ -114,7 +115,10 @@ pub fn measure(
 pub fn run(args: &super::accuracy::Args, bench: &UnknownBenchmark) -> anyhow::Result<()> {
     use super::accuracy::percent_with_ci;
     let out_path = args.out.clone().unwrap_or_else(|| {
-        std::path::PathBuf::from(format!("accuracy-{}.h5", bench.name.replace(['/', '.'], "_")))
+        std::path::PathBuf::from(format!(
+            "accuracy-{}.h5",
+            bench.name.replace(['/', '.'], "_")
+        ))
     });
     let out = crate::io::AtomicOutput::new(&out_path)?;
     anyhow::ensure!(args.rollouts >= 1, "--rollouts must be at least 1");

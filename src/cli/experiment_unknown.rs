@@ -42,8 +42,12 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let bench = UnknownBenchmark::resolve(&args.bench)?
-        .ok_or_else(|| anyhow::anyhow!("{}: not an unknown-dynamics benchmark (a MuJoCo task, or a file with a [tvlg] table)", args.bench))?;
+    let bench = UnknownBenchmark::resolve(&args.bench)?.ok_or_else(|| {
+        anyhow::anyhow!(
+            "{}: not an unknown-dynamics benchmark (a MuJoCo task, or a file with a [tvlg] table)",
+            args.bench
+        )
+    })?;
     let out_dir = args
         .out_dir
         .clone()
@@ -111,7 +115,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             summaries[0].0.semantics
         );
         for (s, _, _) in &summaries {
-            let t = s.seconds_sampling + s.seconds_fitting + s.seconds_verifying + s.seconds_updating;
+            let t =
+                s.seconds_sampling + s.seconds_fitting + s.seconds_verifying + s.seconds_updating;
             let pct = |x: f64| if t > 0.0 { 100.0 * x / t } else { 0.0 };
             text.push_str(&format!(
                 "| {} | {} | {} | {:.4e} | {:.4e} | {:.2} | {:.2} | {:.1} | {:.1} % | {:.1} % | {:.1} % | {:.1} % |\n",

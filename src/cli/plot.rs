@@ -83,7 +83,10 @@ fn from_run(args: &Args, root: &Path) -> anyhow::Result<(AbstractionPlot, PathBu
         None => (
             dir.path("model_policy.json"),
             dir.path("model.json"),
-            format!("iteration {} (no safe policy)", state.iteration.saturating_sub(1)),
+            format!(
+                "iteration {} (no safe policy)",
+                state.iteration.saturating_sub(1)
+            ),
         ),
     };
     let policy = Policy::load(&policy_path)?;
@@ -143,9 +146,9 @@ fn from_log(args: &Args, path: &Path) -> anyhow::Result<(AbstractionPlot, PathBu
     let err = |e: hdf5::Error| anyhow::anyhow!("{shown}: cannot read accuracy log: {e}");
     let file = hdf5::File::open(path).map_err(err)?;
     let read = |name: &str| -> anyhow::Result<(Vec<f64>, Vec<usize>)> {
-        let ds = file
-            .dataset(name)
-            .map_err(|e| anyhow::anyhow!("{shown}: dataset `{name}`: {e} (expected a log of `marvel accuracy`)"))?;
+        let ds = file.dataset(name).map_err(|e| {
+            anyhow::anyhow!("{shown}: dataset `{name}`: {e} (expected a log of `marvel accuracy`)")
+        })?;
         Ok((ds.read_raw::<f64>().map_err(err)?, ds.shape()))
     };
     let (states, shape) = read("states")?;
@@ -224,7 +227,10 @@ pub fn draw(plot: &AbstractionPlot, dims: Option<&[usize]>, path: &Path) -> anyh
     let dims: Vec<usize> = match dims {
         Some(ds) => {
             for &j in ds {
-                anyhow::ensure!(j < d, "--dims: dimension {j} does not exist (the state has {d})");
+                anyhow::ensure!(
+                    j < d,
+                    "--dims: dimension {j} does not exist (the state has {d})"
+                );
             }
             ds.to_vec()
         }
@@ -288,12 +294,21 @@ pub fn draw(plot: &AbstractionPlot, dims: Option<&[usize]>, path: &Path) -> anyh
                 .chain((0..steps).rev().map(|t| (t as f64, plot.lower[t][j])))
                 .filter(|(_, y)| finite(*y))
                 .collect();
-            chart.draw_series(std::iter::once(Polygon::new(band, RGBColor(214, 39, 40).mix(0.2))))?;
+            chart.draw_series(std::iter::once(Polygon::new(
+                band,
+                RGBColor(214, 39, 40).mix(0.2),
+            )))?;
             for (series, style) in [
                 (&plot.upper, RGBColor(214, 39, 40).stroke_width(2)),
                 (&plot.lower, RGBColor(214, 39, 40).stroke_width(2)),
-                (&plot.mean_upper, RGBColor(214, 39, 40).mix(0.6).stroke_width(1)),
-                (&plot.mean_lower, RGBColor(214, 39, 40).mix(0.6).stroke_width(1)),
+                (
+                    &plot.mean_upper,
+                    RGBColor(214, 39, 40).mix(0.6).stroke_width(1),
+                ),
+                (
+                    &plot.mean_lower,
+                    RGBColor(214, 39, 40).mix(0.6).stroke_width(1),
+                ),
             ] {
                 let pts: Vec<(f64, f64)> = (0..steps)
                     .map(|t| (t as f64, series[t][j]))

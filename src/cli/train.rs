@@ -13,9 +13,9 @@ use indicatif::{ProgressBar, ProgressStyle};
 use crate::benchmark::Benchmark;
 use crate::learn::cegis::Gradient;
 use crate::learn::marvel_loop::{is_loop_dir, LoopStart};
-use crate::learn::unknown::UnknownBenchmark;
 use crate::learn::run_dir::{Method, RunDir, Summary};
 use crate::learn::train::{run as run_training, start, Outcome, TrainSettings};
+use crate::learn::unknown::UnknownBenchmark;
 use crate::policy::PolicyDomain;
 
 /// The benchmark `marvel train` trains when none is named.

@@ -278,7 +278,10 @@ pub fn load(dir: &RunDir) -> Result<(LoopConfig, LoopState), RunDirError> {
     if config.format != LOOP_FORMAT {
         return Err(RunDirError::Invalid {
             path: dir.path("config.json").display().to_string(),
-            message: format!("format is \"{}\", expected \"{LOOP_FORMAT}\"", config.format),
+            message: format!(
+                "format is \"{}\", expected \"{LOOP_FORMAT}\"",
+                config.format
+            ),
         });
     }
     let state: LoopState = dir.read_json("state.json")?;
@@ -361,13 +364,15 @@ fn episodes(samples: &Samples) -> Vec<Episode> {
 
 /// `log π(a|s)` of a linear-Gaussian policy, without the constant `−½ m log 2π`.
 fn log_prob(p: &LinearGaussianPolicy, s: &[f64], a: &[f64]) -> f64 {
-    let mut total = 0.0;
-    for j in 0..p.bias.len() {
-        let mean: f64 = p.bias[j] + (0..s.len()).map(|l| p.gain[(j, l)] * s[l]).sum::<f64>();
-        let z = (a[j] - mean) / p.log_std[j].exp();
-        total += -0.5 * z * z - p.log_std[j];
-    }
-    total
+    let mean = &p.gain * Vector::from_column_slice(s) + &p.bias;
+    mean.iter()
+        .zip(a)
+        .zip(p.log_std.iter())
+        .map(|((mu, a), l)| {
+            let z = (a - mu) / l.exp();
+            -0.5 * z * z - l
+        })
+        .sum()
 }
 
 /// The off-policy NPG step of Sec. 4.2.5 from `current` on samples of `old`: the gradient of
@@ -666,7 +671,8 @@ pub fn run(
         m * n + 2 * m,
         state.theta.len()
     );
-    let safe_found = |s: &LoopState| config.settings.stop_when_safe && !s.safe_iterations.is_empty();
+    let safe_found =
+        |s: &LoopState| config.settings.stop_when_safe && !s.safe_iterations.is_empty();
     while !state.done && !safe_found(&state) && state.iteration < config.iters {
         let started = Instant::now();
         let i = state.iteration;
@@ -751,8 +757,11 @@ pub fn summary(config: &LoopConfig, state: &LoopState) -> LoopSummary {
     }
 }
 
+/// Points `(iteration, value)` of a plotted curve.
+pub type Curve = Vec<(f64, f64)>;
+
 /// `(iteration, abstract loss)` and `(iteration, reward)` of a history.
-pub fn curves(history: &[LoopRow]) -> (Vec<(f64, f64)>, Vec<(f64, f64)>) {
+pub fn curves(history: &[LoopRow]) -> (Curve, Curve) {
     let loss = history
         .iter()
         .map(|r| {
@@ -778,7 +787,10 @@ fn plot_run(dir: &RunDir, config: &LoopConfig, state: &LoopState) {
     // A plot is a convenience: a failure to draw it (e.g. no font) does not fail the run.
     let _ = plot_losses(
         &dir.path("plots/loss.png"),
-        &format!("{what}: TVLG abstract safety loss (n = {})", config.settings.coverage),
+        &format!(
+            "{what}: TVLG abstract safety loss (n = {})",
+            config.settings.coverage
+        ),
         &[(name, &loss)],
     );
     let _ = plot_values(
@@ -798,4 +810,170 @@ pub fn current_policy(dir: &RunDir) -> anyhow::Result<Policy> {
         dir.path("policy.json").display()
     );
     Ok(policy)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// An unstable linear system (eigenvalues 1.1) the learner only samples: with the initial
+    /// zero-gain policy its boxes leave φ_safe within the horizon; a stabilizing gain keeps them
+    /// inside.
+    const UNSTABLE: &str = r#"
+name = "unstable-unknown"
+variables = ["x", "v"]
+actions = ["u"]
+action_low = [-5.0]
+action_high = [5.0]
+horizon = 20
+s0 = "-0.1 <= x <= 0.1 && -0.1 <= v <= 0.1"
+safe = "-0.6 <= x <= 0.6 && -0.6 <= v <= 0.6"
+[dynamics]
+A = [[1.1, 0.1], [0.0, 1.1]]
+B = [[0.0], [0.1]]
+[training]
+policy = "linear"
+alive = 1.0
+[tvlg]
+rollouts = 10
+initial_std = [0.3]
+kl_step = 0.05
+npg_step = 0.05
+"#;
+
+    fn bench() -> UnknownBenchmark {
+        UnknownBenchmark::parse(UNSTABLE, "unstable.toml")
+            .unwrap()
+            .unwrap()
+    }
+
+    fn never() -> AtomicBool {
+        AtomicBool::new(false)
+    }
+
+    #[test]
+    fn marvel_reaches_zero_tvlg_loss_on_an_unstable_system_and_dumps_the_safe_policy() {
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = start(
+            &bench(),
+            &LoopStart::new(Method::Marvel, 1, 40),
+            &tmp.path().join("run"),
+        )
+        .unwrap();
+        let (outcome, state) = run(&dir, None, &never(), &mut |_| {}).unwrap();
+        assert_eq!(outcome, Outcome::Verified, "{:?}", state.history);
+        let first = state.safe_iterations[0];
+        assert!(state.history[0].abstract_loss > 0.0);
+        assert_eq!(state.history[first].abstract_loss, 0.0);
+        assert_eq!(state.iteration, first + 1, "stops at the first safe policy");
+        let sub = format!("safe/iter-{first:05}");
+        let report = std::fs::read_to_string(dir.path(&format!("{sub}/report.txt"))).unwrap();
+        assert!(
+            report.contains("with respect to the learned TVLG model at coverage n = 5"),
+            "{report}"
+        );
+        // The dumped pair really has zero loss: recompute it from the files alone.
+        let policy = Policy::load(&dir.path(&format!("{sub}/policy.json"))).unwrap();
+        let model = Tvlg::load(&dir.path(&format!("{sub}/model.json"))).unwrap();
+        let lg = LinearGaussianPolicy::from_policy(&policy).unwrap();
+        let b = bench();
+        let (_, loss, _) = rollout_loss_gradient(&model, &lg, &b.s0, 5.0, b.horizon, &b.safe, None);
+        assert_eq!(loss.total, 0.0);
+        let summary: LoopSummary = dir.read_json("summary.json").unwrap();
+        assert_eq!(summary.first_safe, Some(first));
+        assert!(dir.path("plots/loss.png").is_file() && dir.path("plots/reward.png").is_file());
+        let csv = std::fs::read_to_string(dir.path("progress.csv")).unwrap();
+        assert!(csv.starts_with(
+            "iteration,abstract_loss,reward,seconds,sampling,fitting,verifying,updating"
+        ));
+        assert_eq!(csv.lines().count(), first + 2);
+    }
+
+    #[test]
+    fn the_eq7_step_lowers_the_loss_on_average_where_the_npg_baseline_alone_does_not() {
+        // Same seed, same budget: Marvel's mean loss over the iterations after the first few is
+        // below the baseline's, which keeps its unsafe early behaviour longer.
+        let tmp = tempfile::tempdir().unwrap();
+        let mut means = Vec::new();
+        for method in [Method::Marvel, Method::Npg] {
+            let mut s = LoopStart::new(method, 2, 12);
+            s.stop_when_safe = Some(false);
+            let dir = start(&bench(), &s, &tmp.path().join(method.name())).unwrap();
+            let (_, state) = run(&dir, None, &never(), &mut |_| {}).unwrap();
+            let tail: Vec<f64> = state.history[4..].iter().map(|r| r.abstract_loss).collect();
+            means.push(tail.iter().sum::<f64>() / tail.len() as f64);
+        }
+        assert!(
+            means[0] < means[1],
+            "marvel {} vs npg {}",
+            means[0],
+            means[1]
+        );
+    }
+
+    fn bits(state: &LoopState) -> Vec<u64> {
+        state.theta.iter().map(|x| x.to_bits()).collect()
+    }
+
+    #[test]
+    fn an_interrupted_and_resumed_loop_ends_like_an_uninterrupted_one() {
+        let tmp = tempfile::tempdir().unwrap();
+        for method in [Method::Marvel, Method::Npg] {
+            let mut settings = LoopStart::new(method, 3, 8);
+            settings.stop_when_safe = Some(false);
+            let a = start(
+                &bench(),
+                &settings,
+                &tmp.path().join(format!("a-{}", method.name())),
+            )
+            .unwrap();
+            let (_, whole) = run(&a, None, &never(), &mut |_| {}).unwrap();
+            let b = start(
+                &bench(),
+                &settings,
+                &tmp.path().join(format!("b-{}", method.name())),
+            )
+            .unwrap();
+            let stop = AtomicBool::new(false);
+            let (outcome, part) = run(&b, None, &stop, &mut |row| {
+                if row.iteration == 2 {
+                    stop.store(true, Ordering::SeqCst);
+                }
+            })
+            .unwrap();
+            assert_eq!(outcome, Outcome::Interrupted);
+            assert_eq!(part.iteration, 3);
+            let (_, resumed) =
+                run(&RunDir::open(&b.root).unwrap(), None, &never(), &mut |_| {}).unwrap();
+            assert_eq!(bits(&whole), bits(&resumed), "{}", method.name());
+            let losses = |s: &LoopState| {
+                s.history
+                    .iter()
+                    .map(|r| (r.abstract_loss.to_bits(), r.reward.to_bits()))
+                    .collect::<Vec<_>>()
+            };
+            assert_eq!(losses(&whole), losses(&resumed));
+            assert_eq!(whole.baseline, resumed.baseline);
+        }
+    }
+
+    #[test]
+    fn the_loop_directory_is_told_apart_from_a_known_dynamics_run() {
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = start(
+            &bench(),
+            &LoopStart::new(Method::Npg, 0, 1),
+            &tmp.path().join("r"),
+        )
+        .unwrap();
+        assert!(is_loop_dir(&dir));
+        std::fs::write(dir.path("state.json"), "{\"iteration\": 1,").unwrap();
+        let e = run(&dir, None, &never(), &mut |_| {})
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("state.json: line 1, column") && e.contains("corrupt run file"),
+            "{e}"
+        );
+    }
 }

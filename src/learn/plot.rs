@@ -168,7 +168,11 @@ pub fn plot_values(
         }
         for (k, (name, points)) in series.iter().enumerate() {
             let color = COLORS[k % COLORS.len()];
-            let pts: Vec<(f64, f64)> = points.iter().filter(|(_, v)| v.is_finite()).copied().collect();
+            let pts: Vec<(f64, f64)> = points
+                .iter()
+                .filter(|(_, v)| v.is_finite())
+                .copied()
+                .collect();
             let drawn = chart.draw_series(LineSeries::new(pts, color.stroke_width(2)))?;
             if text {
                 drawn.label(*name).legend(move |(x, y)| {

@@ -204,7 +204,10 @@ fn read_settings(
     let unit = |v: Option<f64>, default: f64, name: &str| match v {
         None => Ok(default),
         Some(x) if (0.0..=1.0).contains(&x) => Ok(x),
-        Some(x) => Err(field(name, format!("expected a number in [0, 1], found {x}"))),
+        Some(x) => Err(field(
+            name,
+            format!("expected a number in [0, 1], found {x}"),
+        )),
     };
     let rollouts = match table.rollouts {
         None => 50,
@@ -216,7 +219,10 @@ fn read_settings(
         Some(v) if v.len() != action_dim => {
             return Err(field(
                 "initial_std",
-                format!("expected {action_dim} numbers (one per action), found {}", v.len()),
+                format!(
+                    "expected {action_dim} numbers (one per action), found {}",
+                    v.len()
+                ),
             ))
         }
         Some(v) if v.iter().any(|x| !(x.is_finite() && *x > 0.0)) => {
@@ -227,11 +233,20 @@ fn read_settings(
     let min_log_std = match table.min_log_std {
         None => -3.0,
         Some(x) if x.is_finite() => x,
-        Some(x) => return Err(field("min_log_std", format!("expected a finite number, found {x}"))),
+        Some(x) => {
+            return Err(field(
+                "min_log_std",
+                format!("expected a finite number, found {x}"),
+            ))
+        }
     };
     Ok(Some(LoopSettings {
         rollouts,
-        coverage: nonneg(table.coverage, crate::verify::tvlg::DEFAULT_COVERAGE, "coverage")?,
+        coverage: nonneg(
+            table.coverage,
+            crate::verify::tvlg::DEFAULT_COVERAGE,
+            "coverage",
+        )?,
         kl_step: positive(table.kl_step, 0.01, "kl_step")?,
         npg_step: positive(table.npg_step, 0.02, "npg_step")?,
         initial_std,
@@ -251,8 +266,13 @@ impl UnknownBenchmark {
             Plant::Native { benchmark, .. } => benchmark.action_bounds.clone(),
             Plant::Mujoco { model, .. } => {
                 let r = model.ctrl_range();
-                if r.iter().all(|(l, h)| l.is_finite() && h.is_finite() && l < h) {
-                    Some((r.iter().map(|x| x.0).collect(), r.iter().map(|x| x.1).collect()))
+                if r.iter()
+                    .all(|(l, h)| l.is_finite() && h.is_finite() && l < h)
+                {
+                    Some((
+                        r.iter().map(|x| x.0).collect(),
+                        r.iter().map(|x| x.1).collect(),
+                    ))
                 } else {
                     None
                 }
@@ -411,6 +431,15 @@ impl UnknownBenchmark {
     }
 }
 
+/// One natively simulated rollout's rows (padded to the horizon).
+struct NativeRollout {
+    states: Vec<f64>,
+    actions: Vec<f64>,
+    rewards: Vec<f64>,
+    len: usize,
+    diverged: bool,
+}
+
 /// Rollouts of a known-dynamics benchmark used as a simulator, to the full horizon.
 fn sample_native(
     benchmark: &Benchmark,
@@ -426,7 +455,7 @@ fn sample_native(
         episode_steps: horizon,
     };
     let (sd, ad) = (benchmark.state_dim(), benchmark.action_dim());
-    let rollouts: Vec<(Vec<f64>, Vec<f64>, Vec<f64>, usize, bool)> = (0..n)
+    let rollouts: Vec<NativeRollout> = (0..n)
         .into_par_iter()
         .map(|i| {
             let mut rng = rollout_rng(seed, i);
@@ -456,7 +485,13 @@ fn sample_native(
             states.resize((horizon + 1) * sd, 0.0);
             actions.resize(horizon * ad, 0.0);
             rewards.resize(horizon, 0.0);
-            (states, actions, rewards, len, diverged)
+            NativeRollout {
+                states,
+                actions,
+                rewards,
+                len,
+                diverged,
+            }
         })
         .collect();
     let mut batch = Batch {
@@ -475,13 +510,13 @@ fn sample_native(
         terminated: Vec::with_capacity(n),
         diverged: Vec::with_capacity(n),
     };
-    for (states, actions, rewards, len, diverged) in rollouts {
-        batch.states.extend(states);
-        batch.actions.extend(actions);
-        batch.rewards.extend(rewards);
-        batch.lengths.push(len);
+    for r in rollouts {
+        batch.states.extend(r.states);
+        batch.actions.extend(r.actions);
+        batch.rewards.extend(r.rewards);
+        batch.lengths.push(r.len);
         batch.terminated.push(false);
-        batch.diverged.push(diverged);
+        batch.diverged.push(r.diverged);
     }
     batch.observations = batch.states.clone();
     batch
@@ -527,5 +562,75 @@ impl Env for StateFeedback {
     }
     fn steps(&self) -> usize {
         self.env.steps()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_embedded_cartpole_unknown_and_hopper_are_unknown_dynamics_benchmarks() {
+        let c = UnknownBenchmark::resolve("cartpole-unknown")
+            .unwrap()
+            .unwrap();
+        assert_eq!((c.state_dim, c.action_dim, c.horizon), (4, 1, 200));
+        assert!(c.s0_is_reach());
+        assert_eq!(c.settings.rollouts, 50);
+        assert!(matches!(c.plant, Plant::Native { .. }));
+        let h = UnknownBenchmark::resolve("hopper").unwrap().unwrap();
+        assert_eq!((h.state_dim, h.action_dim, h.horizon), (11, 3, 500));
+        assert!(matches!(h.plant, Plant::Mujoco { .. }));
+        // A known-dynamics benchmark without [tvlg] is not one.
+        assert!(UnknownBenchmark::resolve("cartpole").unwrap().is_none());
+    }
+
+    #[test]
+    fn bad_tvlg_fields_are_named_with_the_file() {
+        let base = crate::benchmark::EMBEDDED
+            .iter()
+            .find(|(n, _)| *n == "cartpole-unknown")
+            .unwrap()
+            .1;
+        let text = base.replace("rollouts = 50", "rollouts = 1");
+        let e = UnknownBenchmark::parse(&text, "c.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("c.toml: field `tvlg.rollouts`: expected at least 2"),
+            "{e}"
+        );
+        let text = base.replace("initial_std = [1.0]", "initial_std = [1.0, 2.0]");
+        let e = UnknownBenchmark::parse(&text, "c.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("`tvlg.initial_std`: expected 1 numbers"), "{e}");
+        let text = base.replace("kl_step = 0.01", "kl_stepp = 0.01");
+        let e = UnknownBenchmark::parse(&text, "c.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("tvlg") && e.contains("kl_stepp"), "{e}");
+    }
+
+    #[test]
+    fn native_samples_run_to_the_horizon_and_end_the_reward_episode_at_the_first_unsafe_step() {
+        let c = UnknownBenchmark::resolve("cartpole-unknown")
+            .unwrap()
+            .unwrap();
+        let zero = Policy::linear(
+            crate::linalg::Matrix::zeros(1, 4),
+            crate::linalg::Vector::zeros(1),
+        );
+        let a = c.sample(&zero, 6, 5).unwrap();
+        let b = c.sample(&zero, 6, 5).unwrap();
+        assert_eq!(a.batch, b.batch);
+        for i in 0..6 {
+            assert_eq!(a.batch.lengths[i], 200);
+            // The unactuated pole falls: the reward episode ends where φ_safe first fails.
+            let len = a.episode_len[i];
+            assert!(a.episode_terminated[i] && len < 200);
+            assert!(!c.safe.holds(a.batch.state(i, len)));
+            assert!((1..len).all(|t| c.safe.holds(a.batch.state(i, t))));
+        }
     }
 }
