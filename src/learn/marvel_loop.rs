@@ -15,7 +15,7 @@
 //!    loss `ℓ_D` with the gradient `g = ∇_θ ℓ_D` (`verify::tvlg`). If `ℓ_D = 0` over the whole
 //!    horizon (or up to a step inside φ_reach), `π_θ` and `G` go to the run's safe-policy list;
 //! 4. **update**: the KL-constrained step of Eq. 7 along `g` (Fisher from the sampled states,
-//!    `kl_step`), then the off-policy NPG step on the *same* samples: the gradient of
+//!    `kl_step`; with a backtracking line search on the model, see [`eq7_step`]), then the off-policy NPG step on the *same* samples: the gradient of
 //!    `E[π_θ(a|s)/π_old(a|s) · Â(s, a)]` at the new θ, with GAE advantages `Â` of the old
 //!    samples, normalized to mjrl's step size `δ_n` under the Fisher at the new θ (Sec. 4.2.5).
 //!
@@ -539,9 +539,8 @@ fn iteration(
     let eps = episodes(&samples);
     let mut current = policy.clone();
     if config.method == Method::Marvel {
-        if let Some((_, grad, _)) = &verdict {
-            current = kl_constrained_step(policy, grad, &states, s.kl_step).policy;
-            clamp_log_std(&mut current, s.min_log_std);
+        if let (Some((loss, grad, _)), Some(model)) = (&verdict, &model) {
+            current = eq7_step(bench, model, policy, grad, &states, s, loss.total);
         }
     }
     let (mut next, _) = off_policy_npg_step(policy, &current, &eps, baseline, s, &states);
@@ -586,6 +585,53 @@ fn iteration(
         safe,
         model,
     })
+}
+
+/// Backtracking factors of the Eq. 7 step.
+const LINE_SEARCH: [f64; 5] = [1.0, 0.5, 0.25, 0.125, 0.0625];
+
+/// The KL-constrained step of Eq. 7 with a backtracking line search on the model: of the steps
+/// `α·Δθ`, `α ∈ LINE_SEARCH`, `Δθ` the full Eq. 7 step, the one with the lowest abstract loss
+/// under this iteration's model (the largest among equals; no step if none lowers the loss).
+/// The paper is silent here; a full step of fixed KL overshoots once the loss is nearly zero,
+/// and a shorter step keeps the KL bound (its KL is `α²δ`). Costs one symbolic rollout per `α`.
+fn eq7_step(
+    bench: &UnknownBenchmark,
+    model: &Tvlg,
+    policy: &LinearGaussianPolicy,
+    grad: &crate::verify::tvlg::PolicyGradient,
+    states: &Matrix,
+    s: &LoopSettings,
+    loss_before: f64,
+) -> LinearGaussianPolicy {
+    let full = kl_constrained_step(policy, grad, states, s.kl_step).policy;
+    let mut best = (loss_before, policy.clone());
+    for alpha in LINE_SEARCH {
+        let mut p = LinearGaussianPolicy {
+            gain: &policy.gain + (&full.gain - &policy.gain) * alpha,
+            bias: &policy.bias + (&full.bias - &policy.bias) * alpha,
+            log_std: &policy.log_std + (&full.log_std - &policy.log_std) * alpha,
+        };
+        clamp_log_std(&mut p, s.min_log_std);
+        let ro = crate::verify::tvlg::symbolic_rollout(
+            model,
+            crate::verify::tvlg::Controller::Policy(&p),
+            &bench.s0,
+            s.coverage,
+            bench.horizon,
+        );
+        let l = crate::verify::tvlg::tvlg_rollout_loss(
+            &ro,
+            bench.horizon,
+            &bench.safe,
+            bench.reach.as_ref(),
+        )
+        .total;
+        if l < best.0 {
+            best = (l, p);
+        }
+    }
+    best.1
 }
 
 fn clamp_log_std(p: &mut LinearGaussianPolicy, floor: f64) {
