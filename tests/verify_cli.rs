@@ -141,3 +141,132 @@ equations = "x' = x + 0.1*v; v' = v + 0.1*u"
         "{err}"
     );
 }
+
+/// A contracting system that anyone could verify, written under the name of a built-in benchmark.
+const FAKE_CARTPOLE: &str = r#"name = "cartpole-linear"
+variables = ["x", "x_dot", "theta", "theta_dot"]
+actions = ["u"]
+action_low = [-15.0]
+action_high = [15.0]
+horizon = 20
+s0 = "-0.05 <= x <= 0.05 && -0.1 <= x_dot <= 0.1 && -0.05 <= theta <= 0.05 && -0.05 <= theta_dot <= 0.05"
+safe = "-0.3 <= x <= 0.3 && -0.5 <= x_dot <= 0.5 && -0.3 <= theta <= 0.3 && -0.5 <= theta_dot <= 0.5"
+reach = "S0"
+
+[dynamics]
+A = [[0.5, 0, 0, 0], [0, 0.5, 0, 0], [0, 0, 0.5, 0], [0, 0, 0, 0.5]]
+B = [[0], [0], [0], [0]]
+"#;
+
+#[test]
+fn a_certificate_of_an_easy_system_under_a_built_in_name_is_refuted_unless_its_file_is_given() {
+    let dir = tempfile::tempdir().unwrap();
+    let policy = write(dir.path(), "zero.json", ZERO_GAIN);
+    let fake = write(dir.path(), "fake.toml", FAKE_CARTPOLE);
+    let cert = dir.path().join("cert.json");
+    let o = marvel(&[
+        "verify",
+        fake.to_str().unwrap(),
+        "--policy",
+        policy.to_str().unwrap(),
+        "--out",
+        cert.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{:?}", text(&o));
+    // On its own, the certificate is refuted: it is not about marvel's cartpole-linear.
+    let o = marvel(&["check-certificate", cert.to_str().unwrap()]);
+    let (out, _) = text(&o);
+    assert!(!o.status.success(), "{out}");
+    assert!(
+        out.contains("names the built-in benchmark `cartpole-linear` but embeds a different text"),
+        "{out}"
+    );
+    // Checked against the file it was verified on, it is confirmed, with both full hashes.
+    let o = marvel(&[
+        "check-certificate",
+        cert.to_str().unwrap(),
+        "--bench",
+        fake.to_str().unwrap(),
+        "--policy",
+        policy.to_str().unwrap(),
+    ]);
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "{out}{err}");
+    let hash_line = out
+        .lines()
+        .find(|l| l.starts_with("benchmark sha256 "))
+        .unwrap();
+    assert_eq!(hash_line.len(), "benchmark sha256 ".len() + 64, "{out}");
+    // Against the built-in benchmark, or another policy, it is refuted.
+    let c = cert.to_str().unwrap();
+    let lqr = write(dir.path(), "lqr.json", LQR);
+    for args in [
+        vec!["check-certificate", c, "--bench", "cartpole-linear"],
+        vec![
+            "check-certificate",
+            c,
+            "--bench",
+            fake.to_str().unwrap(),
+            "--policy",
+            lqr.to_str().unwrap(),
+        ],
+    ] {
+        let o = marvel(&args);
+        let (out, _) = text(&o);
+        assert!(!o.status.success(), "{args:?}: {out}");
+        assert!(
+            out.contains("refuted: the certificate's"),
+            "{args:?}: {out}"
+        );
+    }
+    // A certificate claiming a learned model's coverage is not re-checkable as a proof.
+    let json = std::fs::read_to_string(&cert).unwrap();
+    let mut v: serde_json::Value = serde_json::from_str(&json).unwrap();
+    v["coverage"] = serde_json::json!(3.0);
+    let cov = write(dir.path(), "cov.json", &v.to_string());
+    let o = marvel(&[
+        "check-certificate",
+        cov.to_str().unwrap(),
+        "--bench",
+        fake.to_str().unwrap(),
+    ]);
+    let (out, _) = text(&o);
+    assert!(!o.status.success(), "{out}");
+    assert!(
+        out.contains("refuted: the certificate is about a learned model at coverage 3"),
+        "{out}"
+    );
+}
+
+#[test]
+fn a_failed_verification_does_not_replace_a_good_certificate() {
+    let dir = tempfile::tempdir().unwrap();
+    let lqr = write(dir.path(), "lqr.json", LQR);
+    let zero = write(dir.path(), "zero.json", ZERO_GAIN);
+    let cert = dir.path().join("cert.json");
+    let run = |policy: &Path| {
+        marvel(&[
+            "verify",
+            "cartpole-linear",
+            "--policy",
+            policy.to_str().unwrap(),
+            "--max-parts",
+            "4",
+            "--out",
+            cert.to_str().unwrap(),
+        ])
+    };
+    assert!(run(&lqr).status.success());
+    let good = std::fs::read_to_string(&cert).unwrap();
+    let o = run(&zero);
+    let (out, _) = text(&o);
+    assert!(!o.status.success());
+    assert!(out.contains("no certificate written to"), "{out}");
+    assert_eq!(std::fs::read_to_string(&cert).unwrap(), good);
+    let leftovers: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().contains(".tmp"))
+        .collect();
+    assert!(leftovers.is_empty(), "{leftovers:?}");
+}

@@ -1,30 +1,46 @@
 //! `marvel check-certificate C`: recompute a certificate's proof from the certificate alone
 //! (it embeds the benchmark text and the policy) and confirm or refute it.
 //!
+//! With `--bench` and `--policy` it also confirms that the certificate is about exactly those
+//! files; without `--bench`, a certificate that names a built-in benchmark must embed marvel's
+//! built-in text of that name. The full SHA-256 of the benchmark and the policy are printed, so
+//! a user can compare them with their own files.
+//!
 //! Exit status: 0 when confirmed, 1 when refuted or unreadable.
 
 use std::path::PathBuf;
 
 use anyhow::bail;
 
+use crate::benchmark::Benchmark;
+use crate::policy::Policy;
 use crate::verify::certificate::Certificate;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Certificate JSON file written by `marvel verify --out`.
     pub certificate: PathBuf,
+    /// Also require that the certificate is about this benchmark (a TOML file or a built-in
+    /// name): its text must be the certificate's, byte for byte.
+    #[arg(long)]
+    pub bench: Option<String>,
+    /// Also require that the certificate is about this policy JSON file (same parameters).
+    #[arg(long)]
+    pub policy: Option<PathBuf>,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let cert = Certificate::load(&args.certificate)?;
-    match cert.check() {
+    let bench = args.bench.as_deref().map(Benchmark::resolve).transpose()?;
+    let policy = args.policy.as_deref().map(Policy::load).transpose()?;
+    match cert.check_with(bench.as_ref(), policy.as_ref()) {
         Ok(report) => {
             println!(
-                "confirmed: benchmark {} (sha256 {}), {} part(s), recomputed from the certificate",
-                cert.benchmark.name,
-                &cert.benchmark.sha256[..16.min(cert.benchmark.sha256.len())],
-                report.parts
+                "confirmed: benchmark {}, {} part(s), recomputed from the certificate",
+                cert.benchmark.name, report.parts
             );
+            println!("benchmark sha256 {}", cert.benchmark.sha256);
+            println!("policy    sha256 {}", cert.policy_sha256);
             if report.inductive {
                 println!(
                     "every rollout from S0 returns into S0 within K = {} steps, safe throughout \

@@ -26,7 +26,9 @@ pub struct Args {
     /// Policy JSON file.
     #[arg(long)]
     pub policy: PathBuf,
-    /// Write the certificate here (written to a temporary name, then renamed).
+    /// Write the certificate here when the policy is verified (written to a temporary name,
+    /// then renamed). A policy that is not verified writes nothing, so an earlier good
+    /// certificate at this path is never replaced by a failed one.
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Abstract domain for MLP policies.
@@ -85,7 +87,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         verified_parts,
         v.loss
     );
-    if let Some(out) = &args.out {
+    if let Some(out) = args.out.as_ref().filter(|_| v.verified) {
         Certificate::new(&bench, &policy, &options, &v).save(out)?;
         println!("certificate written to {}", out.display());
     }
@@ -114,6 +116,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             format!("mean abstract safety loss {} > 0", v.loss)
         };
         println!("not verified: {reason}");
+        if let Some(out) = &args.out {
+            println!("no certificate written to {}", out.display());
+        }
         bail!("not verified: {reason}")
     }
 }

@@ -7,6 +7,13 @@
 //! (1) the benchmark text matches its hash, (2) the parts are a bisection partition of S0 that
 //! covers it exactly, (3) every recomputed part has loss 0 with the recorded `K`, and every
 //! recomputed box lies inside the recorded one. The format is documented in the README ("Certificate format").
+//!
+//! A certificate is self-contained, so on its own it proves a claim about the benchmark text
+//! *it embeds*. Two checks tie that text to what the user means: a certificate that names a
+//! built-in benchmark must embed exactly marvel's built-in text of that name (otherwise anyone
+//! could write an easy system under a famous name), and [`Certificate::check_with`] compares
+//! the embedded benchmark and policy with the files the user holds. Certificates of a learned
+//! (TVLG) model, which carry a coverage, are not re-checkable here and are refuted.
 
 use std::path::Path;
 
@@ -15,7 +22,8 @@ use sha2::{Digest, Sha256};
 
 use super::{closed_loop, s0_box, Verification, VerifyOptions};
 use crate::absint::IntervalBox;
-use crate::benchmark::Benchmark;
+use crate::benchmark::{Benchmark, EMBEDDED};
+use crate::io::AtomicOutput;
 use crate::linalg::Vector;
 use crate::policy::{Policy, PolicyDomain};
 use crate::verify::loss::rollout_loss;
@@ -193,26 +201,39 @@ impl Certificate {
         })
     }
 
-    /// Writes the certificate through a temporary file renamed into place.
+    /// Writes the certificate through [`AtomicOutput`]: a temporary file renamed into place,
+    /// removed if anything fails, so a good certificate is never replaced by a partial one.
     pub fn save(&self, path: &Path) -> Result<(), CertificateError> {
         let name = path.display().to_string();
+        let io_err = |e: crate::io::IoError| {
+            CertificateError::Write(name.clone(), std::io::Error::other(e.to_string()))
+        };
         let text = serde_json::to_string_pretty(self).unwrap_or_default() + "\n";
-        let mut tmp_name = path
-            .file_name()
-            .map(|n| n.to_os_string())
-            .unwrap_or_default();
-        tmp_name.push(format!(".tmp{}", std::process::id()));
-        let tmp = path.with_file_name(tmp_name);
-        std::fs::write(&tmp, text).map_err(|e| CertificateError::Write(name.clone(), e))?;
-        std::fs::rename(&tmp, path).map_err(|e| {
-            let _ = std::fs::remove_file(&tmp);
-            CertificateError::Write(name, e)
-        })
+        let out = AtomicOutput::new(path).map_err(io_err)?;
+        std::fs::write(out.temp_path(), text)
+            .map_err(|e| CertificateError::Write(name.clone(), e))?;
+        out.commit().map_err(io_err)
+    }
+
+    /// SHA-256 of the policy JSON text the certificate embeds (hex, as recorded).
+    pub fn policy_hash_of(policy: &Policy) -> String {
+        sha256_hex(&policy.to_json_string())
     }
 
     /// Re-checks the certificate from its own contents (see the module docs). `Ok(())` confirms
     /// that the policy is verified on the benchmark; `Err(reasons)` refutes the certificate.
     pub fn check(&self) -> Result<CheckReport, Vec<String>> {
+        self.check_with(None, None)
+    }
+
+    /// [`Certificate::check`], and also that the certificate is about `benchmark` (its exact
+    /// text) and `policy` (its exact parameters) when they are given. Without `benchmark`, a
+    /// certificate naming a built-in benchmark must embed the built-in text.
+    pub fn check_with(
+        &self,
+        expected_benchmark: Option<&Benchmark>,
+        expected_policy: Option<&Policy>,
+    ) -> Result<CheckReport, Vec<String>> {
         let mut problems = Vec::new();
         if self.format != FORMAT {
             return Err(vec![format!(
@@ -222,6 +243,36 @@ impl Certificate {
         }
         if sha256_hex(&self.benchmark.text) != self.benchmark.sha256 {
             problems.push("the benchmark text does not match its recorded SHA-256".to_string());
+        }
+        if let Some(c) = self.coverage {
+            problems.push(format!(
+                "the certificate is about a learned model at coverage {c}; only certificates of \
+                 known dynamics (coverage null) can be re-checked"
+            ));
+        }
+        match expected_benchmark {
+            Some(b) if b.source_text != self.benchmark.text => problems.push(format!(
+                "the certificate's benchmark (sha256 {}) is not the given benchmark `{}` (sha256 {})",
+                sha256_hex(&self.benchmark.text),
+                b.name,
+                b.content_hash()
+            )),
+            Some(_) => {}
+            None => {
+                if let Some((_, builtin)) = EMBEDDED.iter().find(|(n, _)| *n == self.benchmark.name)
+                {
+                    if *builtin != self.benchmark.text {
+                        problems.push(format!(
+                            "the certificate names the built-in benchmark `{}` but embeds a \
+                             different text (sha256 {}, built-in {}); pass --bench FILE to check \
+                             it against the file it was verified on",
+                            self.benchmark.name,
+                            sha256_hex(&self.benchmark.text),
+                            sha256_hex(builtin)
+                        ));
+                    }
+                }
+            }
         }
         let benchmark = match Benchmark::parse(&self.benchmark.text, "<certificate benchmark>") {
             Ok(b) => b,
@@ -240,6 +291,15 @@ impl Certificate {
         };
         if sha256_hex(&policy.to_json_string()) != self.policy_sha256 {
             problems.push("the policy does not match its recorded SHA-256".to_string());
+        }
+        if let Some(p) = expected_policy {
+            let given = sha256_hex(&p.to_json_string());
+            if given != self.policy_sha256 {
+                problems.push(format!(
+                    "the certificate's policy (sha256 {}) is not the given policy (sha256 {given})",
+                    self.policy_sha256
+                ));
+            }
         }
         let domain = match self.domain.as_str() {
             "deeppoly" => PolicyDomain::DeepPoly,
