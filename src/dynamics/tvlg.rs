@@ -461,23 +461,94 @@ impl Tvlg {
                 e
             ))
         })?;
-        let (n, m) = (model.state_dim, model.action_dim);
-        for (t, s) in model.steps.iter().enumerate() {
-            let checks = [
-                ("a", s.a.shape(), (n, n)),
-                ("b", s.b.shape(), (n, m)),
-                ("c", (s.c.len(), 1), (n, 1)),
-                ("sigma", s.sigma.shape(), (n, n)),
-            ];
-            for (field, got, want) in checks {
-                if got != want {
-                    return Err(err(format!(
-                        "field `steps[{t}].{field}`: shape {got:?}, expected {want:?} for state_dim {n}, action_dim {m}"
-                    )));
+        model.validate().map_err(err)?;
+        Ok(model)
+    }
+
+    /// Checks what [`Tvlg::load`] cannot take on trust from a file: every step's and the fitted
+    /// controller's shapes, finite numbers, and covariances that are symmetric with a
+    /// non-negative diagonal (a NaN or negative variance would otherwise shrink the n·σ
+    /// widening of the verification boxes instead of growing it). The error names the field.
+    pub fn validate(&self) -> Result<(), String> {
+        let (n, m) = (self.state_dim, self.action_dim);
+        let finite = |field: String, x: &[f64]| match x.iter().position(|v| !v.is_finite()) {
+            Some(i) => Err(format!(
+                "field `{field}`: entry {i} is {}, expected a finite number",
+                x[i]
+            )),
+            None => Ok(()),
+        };
+        let covariance = |field: String, c: &Matrix| -> Result<(), String> {
+            for i in 0..c.nrows() {
+                if c[(i, i)] < 0.0 {
+                    return Err(format!(
+                        "field `{field}`: diagonal entry {i} is {}, expected a variance >= 0",
+                        c[(i, i)]
+                    ));
+                }
+                for j in 0..i {
+                    let (a, b) = (c[(i, j)], c[(j, i)]);
+                    if (a - b).abs() > 1e-9 * (1.0 + a.abs().max(b.abs())) {
+                        return Err(format!(
+                            "field `{field}`: entries ({i}, {j}) = {a} and ({j}, {i}) = {b}, expected a symmetric matrix"
+                        ));
+                    }
                 }
             }
+            Ok(())
+        };
+        let shape = |field: String, got: (usize, usize), want: (usize, usize)| {
+            if got == want {
+                Ok(())
+            } else {
+                Err(format!(
+                    "field `{field}`: shape {got:?}, expected {want:?} for state_dim {n}, action_dim {m}"
+                ))
+            }
+        };
+        for (t, s) in self.steps.iter().enumerate() {
+            shape(format!("steps[{t}].a"), s.a.shape(), (n, n))?;
+            shape(format!("steps[{t}].b"), s.b.shape(), (n, m))?;
+            shape(format!("steps[{t}].c"), (s.c.len(), 1), (n, 1))?;
+            shape(format!("steps[{t}].sigma"), s.sigma.shape(), (n, n))?;
+            finite(format!("steps[{t}].a"), s.a.as_slice())?;
+            finite(format!("steps[{t}].b"), s.b.as_slice())?;
+            finite(format!("steps[{t}].c"), s.c.as_slice())?;
+            finite(format!("steps[{t}].sigma"), s.sigma.as_slice())?;
+            covariance(format!("steps[{t}].sigma"), &s.sigma)?;
         }
-        Ok(model)
+        if let Some(c) = &self.controller {
+            let len = c.gains.len();
+            if c.biases.len() != len || c.covariances.len() != len {
+                return Err(format!(
+                    "field `controller`: {} gains, {} biases and {} covariances, expected equal counts",
+                    len,
+                    c.biases.len(),
+                    c.covariances.len()
+                ));
+            }
+            for t in 0..len {
+                shape(format!("controller.gains[{t}]"), c.gains[t].shape(), (m, n))?;
+                shape(
+                    format!("controller.biases[{t}]"),
+                    (c.biases[t].len(), 1),
+                    (m, 1),
+                )?;
+                shape(
+                    format!("controller.covariances[{t}]"),
+                    c.covariances[t].shape(),
+                    (m, m),
+                )?;
+                finite(format!("controller.gains[{t}]"), c.gains[t].as_slice())?;
+                finite(format!("controller.biases[{t}]"), c.biases[t].as_slice())?;
+                finite(
+                    format!("controller.covariances[{t}]"),
+                    c.covariances[t].as_slice(),
+                )?;
+                covariance(format!("controller.covariances[{t}]"), &c.covariances[t])?;
+            }
+        }
+        Ok(())
     }
 }
 
@@ -786,6 +857,49 @@ pub(crate) mod tests {
         std::fs::write(&path, "{ not json").unwrap();
         let e = Tvlg::load(&path).unwrap_err().to_string();
         assert!(e.contains("line 1"), "{e}");
+    }
+
+    #[test]
+    fn a_model_file_with_bad_numbers_or_a_bad_controller_names_the_field() {
+        let (n, m, horizon) = (3, 2, 4);
+        let tr = truth(n, m, horizon, 7);
+        let (s, a) = simulate(&tr, 30, 1.0, 8);
+        let data = Trajectories::new(30, horizon, n, m, &s, &a).unwrap();
+        let mut model = Tvlg::fit(&data, &FitOptions::default()).unwrap();
+        model.controller = Some(FittedController::fit(&data, horizon, 1e-6));
+        assert_eq!(model.validate(), Ok(()));
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("model.json");
+        let cases: [(&str, fn(&mut Tvlg)); 6] = [
+            ("steps[1].sigma", |t| t.steps[1].sigma[(0, 0)] = -1.0),
+            ("steps[0].sigma", |t| t.steps[0].sigma[(0, 1)] += 1.0),
+            ("steps[2].a", |t| t.steps[2].a[(1, 1)] = f64::INFINITY),
+            ("field `controller`", |t| {
+                t.controller.as_mut().unwrap().biases.pop();
+            }),
+            ("controller.gains[0]", |t| {
+                t.controller.as_mut().unwrap().gains[0] = Matrix::zeros(2, 2)
+            }),
+            ("controller.covariances[3]", |t| {
+                t.controller.as_mut().unwrap().covariances[3][(1, 1)] = -0.5
+            }),
+        ];
+        for (field, corrupt) in cases {
+            let mut bad = model.clone();
+            corrupt(&mut bad);
+            // serde_json writes non-finite numbers as null, which the reader refuses by itself;
+            // check `validate` directly for those and the file path for the rest.
+            let e = bad.validate().unwrap_err();
+            assert!(e.contains(field), "{field}: {e}");
+            if bad.steps.iter().all(|s| s.a.iter().all(|v| v.is_finite())) {
+                std::fs::write(&path, serde_json::to_string(&bad).unwrap()).unwrap();
+                let e = Tvlg::load(&path).unwrap_err().to_string();
+                assert!(
+                    e.contains(field) && e.contains("model.json"),
+                    "{field}: {e}"
+                );
+            }
+        }
     }
 
     #[test]

@@ -63,6 +63,13 @@ impl LinearGaussianPolicy {
             .log_std
             .clone()
             .unwrap_or_else(|| Vector::from_element(policy.act_dim, f64::NEG_INFINITY));
+        if let Some(j) = log_std.iter().position(|l| !(2.0 * l).exp().is_finite()) {
+            return Err(format!(
+                "log_std[{j}] = {} gives an action variance exp(2 log σ) that is not a finite \
+                 number",
+                log_std[j]
+            ));
+        }
         Ok(LinearGaussianPolicy {
             gain,
             bias,
@@ -143,6 +150,11 @@ pub fn semantics(coverage: f64) -> String {
 
 /// The symbolic rollout of `controller` on `model` from `s0` for `horizon` steps (at most the
 /// model's and the controller's horizon).
+///
+/// Sound by construction even on bad numbers: a variance `Ω_t,ii` that is NaN (an overflow in
+/// Eq. 4) gives σ = ∞, and a coverage that is negative or NaN widens every box to the whole
+/// space, so neither can make a box smaller than the mean box widened by n·σ. (The CLI rejects
+/// such a coverage before it gets here.)
 pub fn symbolic_rollout(
     model: &Tvlg,
     controller: Controller<'_>,
@@ -182,14 +194,24 @@ pub fn symbolic_rollout(
     let mean_boxes: Vec<IntervalBox> = zonotopes.iter().map(Zonotope::concretize).collect();
     let std: Vec<Vector> = omegas
         .iter()
-        .map(|o| Vector::from_fn(n, |i, _| o[(i, i)].max(0.0).sqrt()))
+        .map(|o| {
+            Vector::from_fn(n, |i, _| match o[(i, i)] {
+                v if v.is_nan() => f64::INFINITY,
+                v => v.max(0.0).sqrt(),
+            })
+        })
         .collect();
+    let widening = if coverage >= 0.0 {
+        coverage
+    } else {
+        f64::INFINITY
+    };
     let boxes = mean_boxes
         .iter()
         .zip(&std)
         .map(|(b, s)| IntervalBox {
-            lower: Vector::from_fn(n, |i, _| down(b.lower[i] - coverage * s[i])),
-            upper: Vector::from_fn(n, |i, _| up(b.upper[i] + coverage * s[i])),
+            lower: Vector::from_fn(n, |i, _| down(b.lower[i] - widen(widening, s[i]))),
+            upper: Vector::from_fn(n, |i, _| up(b.upper[i] + widen(widening, s[i]))),
         })
         .collect();
     TvlgRollout {
@@ -202,14 +224,43 @@ pub fn symbolic_rollout(
     }
 }
 
+/// `n·σ`, with `0·∞ = 0` (a deterministic coordinate at coverage 0 stays exact) and any
+/// NaN read as ∞.
+fn widen(coverage: f64, std: f64) -> f64 {
+    if coverage == 0.0 || std == 0.0 {
+        0.0
+    } else {
+        let w = coverage * std;
+        if w.is_nan() {
+            f64::INFINITY
+        } else {
+            w
+        }
+    }
+}
+
 /// The rollout loss of Def. 4.8 on the TVLG boxes (Sec. 4.2.3).
+///
+/// When the rollout is shorter than `horizon` (the model, or the fitted controller, covers
+/// fewer steps: the fit stops at the first step with too few samples) and φ_reach was not met
+/// within it, the steps beyond it are unknown, so the total is +∞: the policy is not verified.
+/// The other fields still describe the covered steps.
 pub fn tvlg_rollout_loss(
     rollout: &TvlgRollout,
     horizon: usize,
     safe: &Property,
     reach: Option<&Property>,
 ) -> RolloutLoss {
-    rollout_loss(&rollout.boxes, horizon, safe, reach)
+    let mut loss = rollout_loss(&rollout.boxes, horizon, safe, reach);
+    if uncovered(rollout, horizon, &loss) {
+        loss.total = f64::INFINITY;
+    }
+    loss
+}
+
+/// Whether the rollout stops before `horizon` without having met φ_reach.
+fn uncovered(rollout: &TvlgRollout, horizon: usize, loss: &RolloutLoss) -> bool {
+    !loss.reached && rollout.boxes.len() <= horizon
 }
 
 /// `∂L/∂(K, k, log σ)` of the TVLG rollout loss.
@@ -254,7 +305,12 @@ pub fn rollout_loss_gradient(
     let steps = ro.zonotopes.len() - 1;
     let mut grads = Vec::new();
     let reached_at = reach.and_then(|r| first_reach(&ro.boxes, r));
-    let loss = rollout_loss_grad(&ro.boxes, reached_at, steps, safe, reach, &mut grads);
+    let mut loss = rollout_loss_grad(&ro.boxes, reached_at, steps, safe, reach, &mut grads);
+    // The gradient is that of the covered steps' loss (a direction to improve them); the
+    // total says the policy is not verified when steps are missing.
+    if uncovered(&ro, horizon, &loss) {
+        loss.total = f64::INFINITY;
+    }
     let (n, m) = (model.state_dim, model.action_dim);
     let mut grad = PolicyGradient {
         gain: Matrix::zeros(m, n),
@@ -469,5 +525,88 @@ mod tests {
         let p = Policy::zero(3, 1);
         let e = LinearGaussianPolicy::from_policy(&p).unwrap_err();
         assert!(e.contains("linear policy"), "{e}");
+    }
+
+    /// `[-r, r]^n` as a property.
+    fn safe_cube(n: usize, r: f64) -> Property {
+        Property::from_box(&vec![-r; n], &vec![r; n])
+    }
+
+    #[test]
+    fn an_overflowing_variance_widens_the_boxes_to_the_whole_space_instead_of_dropping_them() {
+        let tr = truth(2, 1, 4, 3);
+        let mut model = model_of(&tr);
+        for s in &mut model.steps {
+            s.b[(0, 0)] = 0.0;
+        }
+        // S = exp(800) = ∞, so B S Bᵀ has 0·∞ = NaN in coordinate 0 and ∞ in coordinate 1.
+        let mut policy = policy_of(&tr);
+        policy.log_std[0] = 400.0;
+        let ro = symbolic_rollout(&model, Controller::Policy(&policy), &cube(2, 0.1), 5.0, 4);
+        for t in 1..=4 {
+            for i in 0..2 {
+                assert_eq!(
+                    ro.boxes[t].lower[i],
+                    f64::NEG_INFINITY,
+                    "step {t}: {:?}",
+                    ro.std[t]
+                );
+                assert_eq!(
+                    ro.boxes[t].upper[i],
+                    f64::INFINITY,
+                    "step {t}: {:?}",
+                    ro.std[t]
+                );
+            }
+        }
+        let loss = tvlg_rollout_loss(&ro, 4, &safe_cube(2, 1e300), None);
+        assert!(loss.total > 0.0, "{loss:?}");
+    }
+
+    #[test]
+    fn an_action_noise_too_large_for_f64_is_refused() {
+        let mut p = Policy::from_json_str(
+            r#"{ "kind": "linear", "obs_dim": 2, "act_dim": 1, "gain": [[0, 0]], "bias": [0],
+                 "log_std": [400] }"#,
+            "p.json",
+        )
+        .unwrap();
+        let e = LinearGaussianPolicy::from_policy(&p).unwrap_err();
+        assert!(e.contains("log_std[0] = 400"), "{e}");
+        p.log_std = Some(Vector::from_element(1, 1.0));
+        assert!(LinearGaussianPolicy::from_policy(&p).is_ok());
+    }
+
+    #[test]
+    fn a_negative_coverage_never_shrinks_the_boxes() {
+        let tr = truth(2, 1, 3, 5);
+        let model = model_of(&tr);
+        let policy = policy_of(&tr);
+        for bad in [-5.0, f64::NAN] {
+            let ro = symbolic_rollout(&model, Controller::Policy(&policy), &cube(2, 0.1), bad, 3);
+            for b in &ro.boxes[1..] {
+                assert!(b.lower.iter().all(|l| *l == f64::NEG_INFINITY), "{b:?}");
+                assert!(b.upper.iter().all(|u| *u == f64::INFINITY), "{b:?}");
+            }
+            let loss = tvlg_rollout_loss(&ro, 3, &safe_cube(2, 1e9), None);
+            assert!(loss.total > 0.0, "coverage {bad}: {loss:?}");
+        }
+    }
+
+    #[test]
+    fn a_model_shorter_than_the_horizon_is_not_verified() {
+        let tr = truth(2, 1, 3, 9);
+        let model = model_of(&tr);
+        let policy = policy_of(&tr);
+        let safe = safe_cube(2, 1e9);
+        let ro = symbolic_rollout(&model, Controller::Policy(&policy), &cube(2, 0.1), 5.0, 10);
+        assert_eq!(ro.boxes.len(), 4);
+        // Safe on the 3 covered steps, but steps 4..10 are unknown.
+        assert_eq!(tvlg_rollout_loss(&ro, 3, &safe, None).total, 0.0);
+        assert_eq!(tvlg_rollout_loss(&ro, 10, &safe, None).total, f64::INFINITY);
+        let (_, loss, grad) =
+            rollout_loss_gradient(&model, &policy, &cube(2, 0.1), 5.0, 10, &safe, None);
+        assert_eq!(loss.total, f64::INFINITY);
+        assert!(grad.flat().iter().all(|g| g.is_finite()));
     }
 }
