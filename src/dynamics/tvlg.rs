@@ -870,7 +870,8 @@ pub(crate) mod tests {
         assert_eq!(model.validate(), Ok(()));
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("model.json");
-        let cases: [(&str, fn(&mut Tvlg)); 6] = [
+        type Corruption = fn(&mut Tvlg);
+        let cases: [(&str, Corruption); 6] = [
             ("steps[1].sigma", |t| t.steps[1].sigma[(0, 0)] = -1.0),
             ("steps[0].sigma", |t| t.steps[0].sigma[(0, 1)] += 1.0),
             ("steps[2].a", |t| t.steps[2].a[(1, 1)] = f64::INFINITY),
