@@ -7,6 +7,12 @@
 //! `(K_j·, k_j)` have `F_j = E[φφᵀ]/σ_j²` with `φ = [s; 1]`, `log σ_j` has `F = 2`, and the cross
 //! terms vanish. Each block is solved exactly by Cholesky, with mjrl's damping `1e-4·I`. The step
 //! makes the quadratic model of the mean KL equal `δ`: `½ Δθᵀ F Δθ = δ`.
+//!
+//! The quadratic model is exact for the mean parameters but not for `log σ`: shrinking σ (which
+//! the abstract loss always asks for, since less noise means narrower boxes) costs more KL than
+//! the model predicts (+17 % at δ = 0.05, +70 % at δ = 0.5). So the step is then shortened until
+//! the exact closed-form mean KL on the same states is at most δ, and [`KlStep::kl`] reports
+//! the KL achieved: the trust region of Eq. 7 is a bound, not an approximation.
 
 use crate::dynamics::gmm::cholesky_with_jitter;
 use crate::linalg::{Matrix, Vector};
@@ -21,8 +27,12 @@ pub struct KlStep {
     pub policy: LinearGaussianPolicy,
     /// `gᵀ F⁻¹ g`.
     pub g_finv_g: f64,
-    /// `½ Δθᵀ F Δθ` (equals δ unless the gradient is zero).
+    /// `½ Δθᵀ F Δθ` of the step taken (δ, or less when the step was shortened).
     pub predicted_kl: f64,
+    /// The exact mean KL between the old and the new policy on the given states (≤ δ).
+    pub kl: f64,
+    /// How much of Eq. 7's full step was taken (1, or less when shortened to respect δ).
+    pub step_fraction: f64,
 }
 
 /// `E[φφᵀ]` over the rows of `states` (N × n), `φ = [s; 1]`.
@@ -90,24 +100,44 @@ pub fn kl_constrained_step(
         dir_log_std[j] = grad.log_std[j] / fs;
         quad += grad.log_std[j] * dir_log_std[j];
     }
-    if quad <= 0.0 || !quad.is_finite() {
-        return KlStep {
-            policy: policy.clone(),
-            g_finv_g: quad,
-            predicted_kl: 0.0,
+    let unchanged = KlStep {
+        policy: policy.clone(),
+        g_finv_g: quad,
+        predicted_kl: 0.0,
+        kl: 0.0,
+        step_fraction: 0.0,
+    };
+    if quad <= 0.0 || !quad.is_finite() || !(delta > 0.0) {
+        return unchanged;
+    }
+    let full = (2.0 * delta / quad).sqrt();
+    let step = |alpha: f64| LinearGaussianPolicy {
+        gain: &policy.gain - &dir_gain * alpha,
+        bias: &policy.bias - &dir_bias * alpha,
+        log_std: &policy.log_std - &dir_log_std * alpha,
+    };
+    // Shorten until the exact KL is within δ. For small steps KL ∝ α², so rescaling by
+    // sqrt(δ/KL) lands close; the factor 0.9 guarantees progress when it does not.
+    let mut alpha = full;
+    for _ in 0..60 {
+        let new = step(alpha);
+        let kl = mean_kl(policy, &new, states);
+        if kl <= delta {
+            return KlStep {
+                policy: new,
+                g_finv_g: quad,
+                predicted_kl: 0.5 * alpha * alpha * quad,
+                kl,
+                step_fraction: alpha / full,
+            };
+        }
+        alpha *= if kl.is_finite() {
+            (delta / kl).sqrt().min(0.9)
+        } else {
+            0.5
         };
     }
-    let alpha = (2.0 * delta / quad).sqrt();
-    let new = LinearGaussianPolicy {
-        gain: &policy.gain - dir_gain * alpha,
-        bias: &policy.bias - dir_bias * alpha,
-        log_std: &policy.log_std - dir_log_std * alpha,
-    };
-    KlStep {
-        policy: new,
-        g_finv_g: quad,
-        predicted_kl: 0.5 * alpha * alpha * quad,
-    }
+    unchanged
 }
 
 #[cfg(test)]
@@ -120,6 +150,34 @@ mod tests {
     use crate::verify::tvlg::{
         rollout_loss_gradient, symbolic_rollout, tvlg_rollout_loss, Controller,
     };
+
+    #[test]
+    fn eq7_step_along_log_sigma_alone_stays_within_the_kl_bound() {
+        // The loss gradient in log σ is positive (less noise, narrower boxes), so Eq. 7 shrinks
+        // σ; the quadratic model underestimates that KL, and the step must be shortened.
+        let n = 2;
+        let policy = LinearGaussianPolicy {
+            gain: Matrix::zeros(1, n),
+            bias: Vector::zeros(1),
+            log_std: Vector::from_element(1, 0.0),
+        };
+        let grad = PolicyGradient {
+            gain: Matrix::zeros(1, n),
+            bias: Vector::zeros(1),
+            log_std: Vector::from_element(1, 1.0),
+        };
+        let states = Matrix::from_fn(50, n, |r, j| ((r * 7 + j * 3) % 11) as f64 / 11.0 - 0.5);
+        for delta in [0.01, 0.05, 0.1, 0.5] {
+            let step = kl_constrained_step(&policy, &grad, &states, delta);
+            assert!(step.kl <= delta, "δ = {delta}: KL {}", step.kl);
+            assert!(step.kl >= 0.8 * delta, "δ = {delta}: KL {}", step.kl);
+            assert!(step.policy.log_std[0] < 0.0);
+            assert!(
+                step.step_fraction < 1.0,
+                "δ = {delta}: the full step overshoots"
+            );
+        }
+    }
 
     #[test]
     fn eq7_step_respects_the_kl_bound_and_lowers_the_loss() {
@@ -150,16 +208,16 @@ mod tests {
             let (i, t) = (r / horizon, r % horizon);
             states[(i * (horizon + 1) + t) * n + j]
         });
-        for delta in [1e-4, 1e-3, 1e-2] {
+        for delta in [1e-4, 1e-3, 1e-2, 0.1, 0.5] {
             let step = kl_constrained_step(&policy, &grad, &sm, delta);
-            assert!((step.predicted_kl - delta).abs() < 1e-9 * delta.max(1.0));
             let kl = mean_kl(&policy, &step.policy, &sm);
-            // The quadratic model is tight for small steps; allow 10 % for the third-order term.
-            assert!(kl <= 1.1 * delta, "δ = {delta}: KL after the step {kl}");
+            assert_eq!(kl, step.kl);
+            assert!(kl <= delta, "δ = {delta}: KL after the step {kl}");
             assert!(
                 kl >= 0.8 * delta,
                 "δ = {delta}: the step should use its budget, KL {kl}"
             );
+            assert!(step.predicted_kl <= delta * (1.0 + 1e-12));
             let after = tvlg_rollout_loss(
                 &symbolic_rollout(&model, Controller::Policy(&step.policy), &s0, 2.0, horizon),
                 horizon,
