@@ -107,7 +107,7 @@ pub fn kl_constrained_step(
         kl: 0.0,
         step_fraction: 0.0,
     };
-    if quad <= 0.0 || !quad.is_finite() || !(delta > 0.0) {
+    if quad <= 0.0 || !quad.is_finite() || delta.is_nan() || delta <= 0.0 {
         return unchanged;
     }
     let full = (2.0 * delta / quad).sqrt();

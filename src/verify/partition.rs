@@ -22,13 +22,25 @@ pub struct Part<R> {
     pub result: R,
 }
 
-/// The dimension to bisect: `argmax_i |g_i| · r_i`, or the widest dimension when that is 0.
-/// `None` when the box has no width to split.
+/// Whether bisecting `part` along `dim` gives two strictly smaller halves. At floating-point
+/// resolution the midpoint can equal an end point; such a split would create a zero-width
+/// part and a duplicate of the parent, spending the part budget on nothing.
+fn bisection_shrinks(part: &IntervalBox, dim: usize) -> bool {
+    let (left, _) = part.bisect(dim);
+    let mid = left.upper[dim];
+    part.lower[dim] < mid && mid < part.upper[dim]
+}
+
+/// The dimension to bisect: `argmax_i |g_i| · r_i`, or the widest dimension when that is 0,
+/// among the dimensions whose bisection shrinks the part. `None` when there is none.
 pub fn split_dimension(part: &IntervalBox, radius_grad: &[f64]) -> Option<usize> {
     let r = part.radius();
     let pick = |score: &dyn Fn(usize) -> f64| {
         let mut best: Option<(usize, f64)> = None;
         for i in 0..r.len() {
+            if !bisection_shrinks(part, i) {
+                continue;
+            }
             let s = score(i);
             if s > 0.0 && best.is_none_or(|(_, b)| s > b) {
                 best = Some((i, s));
@@ -114,6 +126,28 @@ mod tests {
             upper: Vector::from_vec(vec![1.0]),
         };
         assert_eq!(split_dimension(&point, &[1.0]), None);
+    }
+
+    #[test]
+    fn a_dimension_at_floating_point_resolution_is_not_split() {
+        // x has width one ulp: its midpoint rounds onto an end point.
+        let x = 1.0f64;
+        let b = IntervalBox {
+            lower: Vector::from_vec(vec![x, 0.0]),
+            upper: Vector::from_vec(vec![x.next_up(), 1e-300]),
+        };
+        assert_eq!(split_dimension(&b, &[1e300, 1.0]), Some(1));
+        let tight = IntervalBox {
+            lower: Vector::from_vec(vec![x]),
+            upper: Vector::from_vec(vec![x.next_up()]),
+        };
+        assert_eq!(split_dimension(&tight, &[1.0]), None);
+        // A loss that never reaches 0 stops at resolution: no duplicate or zero-width parts.
+        let parts = partition(&tight, 64, |_| -> Result<_, ()> {
+            Ok((1.0, vec![1.0], ()))
+        })
+        .unwrap();
+        assert_eq!(parts.len(), 1);
     }
 
     #[test]
