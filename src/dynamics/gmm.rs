@@ -20,10 +20,13 @@
 //!   "rebooted" with uniform weights `1/P`, covariances symmetrised plus `1e-6·I`;
 //! - an optional warm start from a previous fit with the same `K`.
 //!
-//! Speed: each cluster's E- and M-step is two dense products over the `P × D` point matrix
-//! (whitening by the inverse Cholesky factor, and the weighted scatter), run in parallel over
-//! clusters with rayon. Every reduction over clusters is done in a fixed order afterwards, so the
-//! result does not depend on the thread count.
+//! Speed: an EM iteration is one pass over the points in fixed blocks of [`EM_BLOCK`] rows.
+//! A block's features `[ỹ_i ỹ_j (i ≤ j), ỹ]` (the points shifted by their mean) are built once
+//! in cache and serve both products of the iteration: the E-step's Mahalanobis distances to all
+//! K clusters (one `B × (S+D)` by `(S+D) × K` product, from one Cholesky factorisation per
+//! cluster) and the M-step's weighted moments `Rᵀ F`. Nothing is allocated per point. Blocks
+//! run in parallel with rayon and their sums are added in block order, so the fit is
+//! bit-identical for any thread count.
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -188,88 +191,109 @@ impl Gmm {
             }
             _ => Gmm::random_init(points, k, seed),
         };
-        let mut log_obs = Matrix::zeros(p, k);
-        let mut prev_ll = f64::NEG_INFINITY;
         gmm.iterations = 0;
-        let features = QuadraticFeatures::new(points);
-        let mut row_lse = vec![0.0; p];
-        // Whether `log_obs` / `row_lse` belong to the current parameters.
-        let mut current = false;
+        let data = ShiftedPoints::new(points);
+        let mut prev_ll = f64::NEG_INFINITY;
+        let mut last: Option<EmPass> = None;
+        // The uniform-weight moments a rebooted cluster gets (computed when first needed).
+        let mut global: Option<(Vector, Matrix)> = None;
         for _ in 0..max_iterations {
             gmm.iterations += 1;
-            let ll = gmm.e_step_ll(&features, &mut log_obs, &mut row_lse);
-            current = true;
+            let pass = gmm.em_pass(&data, true);
+            let ll = pass.log_likelihood;
             gmm.log_likelihood = ll;
+            // GPS's rule: stop when the log-likelihood drops or changes by less than 1e-5
+            // relative. The parameters stay those the pass evaluated.
             if ll < prev_ll || (ll - prev_ll).abs() < EM_TOLERANCE * prev_ll.abs() {
+                last = Some(pass);
                 break;
             }
             prev_ll = ll;
-            // Posterior log-responsibilities, then per-cluster weights normalised over points.
-            let mut log_w = log_obs.clone();
-            for kk in 0..k {
-                for i in 0..p {
-                    log_w[(i, kk)] -= row_lse[i];
-                }
+            gmm.m_step(&pass, &data, &mut global);
+        }
+        let pass = match last {
+            Some(pass) => pass,
+            None => {
+                let pass = gmm.em_pass(&data, false);
+                gmm.log_likelihood = pass.log_likelihood;
+                pass
             }
-            let col_lse: Vec<f64> = (0..k)
-                .map(|kk| log_sum_exp(log_w.column(kk).as_slice()))
-                .collect();
-            let total = log_sum_exp(&col_lse);
-            gmm.mass = col_lse.iter().map(|c| (c - total).exp()).collect();
-            let reboot = REBOOT_MASS / k as f64;
-            // Weights transposed (K × P), so the M-step sums are two matrix products.
-            let weights = Matrix::from_fn(k, p, |kk, i| {
-                if gmm.mass[kk] < reboot {
-                    1.0 / p as f64
-                } else {
-                    (log_w[(i, kk)] - col_lse[kk]).exp()
-                }
-            });
-            gmm.m_step_features(&features, &weights);
-            current = false;
-        }
-        if !current {
-            gmm.log_likelihood = gmm.e_step_ll(&features, &mut log_obs, &mut row_lse);
-        }
-        for kk in 0..k {
-            for i in 0..p {
-                log_obs[(i, kk)] = (log_obs[(i, kk)] - row_lse[i]).exp();
-            }
-        }
-        (gmm, log_obs)
+        };
+        (gmm, pass.posterior(p, k))
     }
 
-    /// The E-step on features plus the per-point log-sum-exp; returns the log-likelihood.
-    fn e_step_ll(&self, f: &QuadraticFeatures, log_obs: &mut Matrix, row_lse: &mut [f64]) -> f64 {
-        self.e_step_features(f, log_obs);
+    /// One E-step over all points, with the sums the M-step needs when `with_moments`.
+    fn em_pass(&self, data: &ShiftedPoints, with_moments: bool) -> EmPass {
+        let params = self.e_step_params(&data.shift);
+        let blocks: Vec<BlockSums> = (0..data.blocks())
+            .into_par_iter()
+            .map(|b| block_pass(&params, &data.block_features(b), with_moments))
+            .collect();
+        // Reductions in block order: the same sums whatever the thread count.
         let k = self.mass.len();
-        let mut row = vec![0.0; k];
-        let mut ll = 0.0;
-        for (i, lse) in row_lse.iter_mut().enumerate() {
-            for (kk, r) in row.iter_mut().enumerate() {
-                *r = log_obs[(i, kk)];
+        let mut log_likelihood = 0.0;
+        let mut resp_mass = vec![0.0; k];
+        let mut moments = with_moments.then(|| Matrix::zeros(k, data.feature_dim()));
+        for blk in &blocks {
+            log_likelihood += blk.log_likelihood;
+            for (acc, v) in resp_mass.iter_mut().zip(&blk.resp_mass) {
+                *acc += v;
             }
-            *lse = log_sum_exp(&row);
-            ll += *lse;
+            if let (Some(m), Some(bm)) = (moments.as_mut(), blk.moments.as_ref()) {
+                *m += bm;
+            }
         }
-        ll
+        EmPass {
+            log_likelihood,
+            resp_mass,
+            moments,
+            blocks,
+        }
     }
 
-    /// The M-step from per-cluster weights (K × P, each row sums to 1): with the shifted points
-    /// `ỹ`, `m_k = Σ_i w_ki ỹ_i` and `E_k[ỹỹᵀ] = Σ_i w_ki q(ỹ_i)` are the products `W Ỹ` and
-    /// `W Q`; then `μ_k = m_k + shift` and `Σ_k = E_k[ỹỹᵀ] − m_k m_kᵀ + 1e-6·I`. (The shift
-    /// keeps that difference well conditioned; its error is far below the regulariser.)
-    fn m_step_features(&mut self, f: &QuadraticFeatures, weights: &Matrix) {
-        let d = f.shifted.ncols();
-        let first = blocked_weighted_sum(weights, &f.shifted);
-        let second = blocked_weighted_sum(weights, &f.quad);
-        for kk in 0..self.mass.len() {
-            let m = first.row(kk).transpose();
+    /// The M-step from one pass's sums: with the shifted points `ỹ` and the responsibilities
+    /// `r_ik`, `N_k = Σ_i r_ik`, `m_k = Σ_i r_ik ỹ_i / N_k`, `E_k[ỹỹᵀ] = Σ_i r_ik q(ỹ_i) / N_k`;
+    /// then `π_k = N_k / P`, `μ_k = m_k + shift` and `Σ_k = E_k[ỹỹᵀ] − m_k m_kᵀ + 1e-6·I`.
+    /// (The shift keeps that difference well conditioned; its error is far below the
+    /// regulariser.) A cluster of mass below `1e-4/K` is "rebooted" with uniform weights `1/P`,
+    /// i.e. the moments of all points.
+    fn m_step(
+        &mut self,
+        pass: &EmPass,
+        data: &ShiftedPoints,
+        global: &mut Option<(Vector, Matrix)>,
+    ) {
+        let Some(moments) = pass.moments.as_ref() else {
+            return;
+        };
+        let (p, d) = data.shifted.shape();
+        let k = self.mass.len();
+        let s = d * (d + 1) / 2;
+        let total: f64 = pass.resp_mass.iter().sum();
+        let reboot = REBOOT_MASS / k as f64;
+        for kk in 0..k {
+            let nk = pass.resp_mass[kk];
+            self.mass[kk] = if total > 0.0 { nk / total } else { 0.0 };
+            if self.mass[kk] < reboot || nk <= 0.0 {
+                let (mu, sigma) = global.get_or_insert_with(|| {
+                    let (mu, sigma) =
+                        weighted_moments(&data.shifted, &vec![1.0 / p as f64; p], 0.0, 1.0);
+                    (mu + &data.shift, sigma)
+                });
+                self.means[kk] = mu.clone();
+                let mut sigma = sigma.clone();
+                for i in 0..d {
+                    sigma[(i, i)] += MSTEP_COV_REG;
+                }
+                self.covariances[kk] = sigma;
+                continue;
+            }
+            let m = Vector::from_fn(d, |j, _| moments[(kk, s + j)] / nk);
             let mut sigma = Matrix::zeros(d, d);
             let mut idx = 0;
             for i in 0..d {
                 for j in i..d {
-                    let v = second[(kk, idx)] - m[i] * m[j];
+                    let v = moments[(kk, idx)] / nk - m[i] * m[j];
                     sigma[(i, j)] = v;
                     sigma[(j, i)] = v;
                     idx += 1;
@@ -278,8 +302,54 @@ impl Gmm {
             for i in 0..d {
                 sigma[(i, i)] += MSTEP_COV_REG;
             }
-            self.means[kk] = &m + &f.shift;
+            self.means[kk] = &m + &data.shift;
             self.covariances[kk] = sigma;
+        }
+    }
+
+    /// Every cluster's E-step constants for points shifted by `shift`: with
+    /// `Λ = Σ⁻¹ = L⁻ᵀL⁻¹` (one Cholesky factorisation per cluster) and `μ̃ = μ − shift`,
+    /// `(ỹ − μ̃)ᵀ Λ (ỹ − μ̃) = q(ỹ)·w(Λ) − 2 ỹᵀ Λ μ̃ + μ̃ᵀ Λ μ̃`, where `q(ỹ)` are the products
+    /// `ỹ_i ỹ_j` (i ≤ j) and `w(Λ)` the matching entries of `Λ` (off-diagonal ones doubled).
+    fn e_step_params(&self, shift: &Vector) -> EStepParams {
+        let d = shift.len();
+        let k = self.mass.len();
+        let s = d * (d + 1) / 2;
+        let mut weights = Matrix::zeros(s + d, k);
+        let mut offset = Vec::with_capacity(k);
+        let mut base = Vec::with_capacity(k);
+        for kk in 0..k {
+            let l = cholesky_with_jitter(&self.covariances[kk]);
+            let log_det: f64 = 2.0 * (0..d).map(|i| l[(i, i)].ln()).sum::<f64>();
+            let l_inv = l
+                .solve_lower_triangular(&Matrix::identity(d, d))
+                .unwrap_or_else(|| Matrix::identity(d, d));
+            let lambda = l_inv.tr_mul(&l_inv);
+            let mu = &self.means[kk] - shift;
+            let b = &lambda * &mu;
+            let mut col = weights.column_mut(kk);
+            let mut idx = 0;
+            for i in 0..d {
+                for j in i..d {
+                    col[idx] = if i == j {
+                        lambda[(i, i)]
+                    } else {
+                        2.0 * lambda[(i, j)]
+                    };
+                    idx += 1;
+                }
+            }
+            for i in 0..d {
+                col[s + i] = -2.0 * b[i];
+            }
+            offset.push(mu.dot(&b));
+            let log_norm = -0.5 * (d as f64 * (2.0 * std::f64::consts::PI).ln() + log_det);
+            base.push(self.mass[kk].ln() + log_norm);
+        }
+        EStepParams {
+            weights,
+            offset,
+            base,
         }
     }
 
@@ -369,57 +439,6 @@ impl Gmm {
         }
     }
 
-    /// The E-step of [`Gmm::fit`] on precomputed quadratic features: for every cluster,
-    /// `(y − μ)ᵀ Λ (y − μ) = q(y)·w(Λ) − 2 yᵀ Λ μ + μᵀ Λ μ` with `q(y)` the products `y_i y_j`
-    /// (i ≤ j), so all P × K Mahalanobis distances are one `P × D(D+1)/2` by
-    /// `D(D+1)/2 × K` product plus one `P × D` by `D × K` product. The points are shifted by
-    /// their mean first, which keeps the cancellation in that sum small.
-    fn e_step_features(&self, f: &QuadraticFeatures, log_obs: &mut Matrix) {
-        let d = f.shifted.ncols();
-        let k = self.mass.len();
-        let s = f.quad.ncols();
-        // Per cluster: w(Λ), b = Λ(μ − shift), c = (μ − shift)ᵀ b, base = log π + log-normaliser.
-        let per: Vec<(Vector, Vector, f64, f64)> = (0..k)
-            .into_par_iter()
-            .map(|kk| {
-                let l = cholesky_with_jitter(&self.covariances[kk]);
-                let log_det: f64 = 2.0 * (0..d).map(|i| l[(i, i)].ln()).sum::<f64>();
-                let l_inv = l
-                    .solve_lower_triangular(&Matrix::identity(d, d))
-                    .unwrap_or_else(|| Matrix::identity(d, d));
-                let lambda = l_inv.tr_mul(&l_inv);
-                let mu = &self.means[kk] - &f.shift;
-                let b = &lambda * &mu;
-                let c = mu.dot(&b);
-                let mut w = Vector::zeros(s);
-                let mut idx = 0;
-                for i in 0..d {
-                    for j in i..d {
-                        w[idx] = if i == j {
-                            lambda[(i, i)]
-                        } else {
-                            2.0 * lambda[(i, j)]
-                        };
-                        idx += 1;
-                    }
-                }
-                let log_norm = -0.5 * (d as f64 * (2.0 * std::f64::consts::PI).ln() + log_det);
-                (w, b, c, self.mass[kk].ln() + log_norm)
-            })
-            .collect();
-        let w = Matrix::from_fn(s, k, |r, c| per[c].0[r]);
-        let b = Matrix::from_fn(d, k, |r, c| per[c].1[r]);
-        let quad = blocked_product(&f.quad, &w);
-        let lin = blocked_product(&f.shifted, &b);
-        let p = f.quad.nrows();
-        for (kk, (_, _, c, base)) in per.iter().enumerate() {
-            for i in 0..p {
-                let maha = (quad[(i, kk)] - 2.0 * lin[(i, kk)] + c).max(0.0);
-                log_obs[(i, kk)] = base - 0.5 * maha;
-            }
-        }
-    }
-
     /// GPS's NIW prior for the query points (see [`PreparedGmm::niw_prior`]).
     pub fn niw_prior(&self, query: &Matrix, strength: f64) -> NiwPrior {
         self.prepare().niw_prior(query, strength)
@@ -506,76 +525,162 @@ impl Gmm {
     }
 }
 
-/// Rows per block of the two parallel products below. Fixed (not derived from the thread
-/// count), so every sum is taken in the same order whatever the number of threads.
-const ROW_BLOCK: usize = 2048;
+/// Points per block of an EM pass. Fixed (not derived from the thread count), so every sum is
+/// taken in the same order whatever the number of threads; small enough that a block's
+/// features (`EM_BLOCK × (S + D)`, 700 kB for Hopper's D = 25) stay in the cache between the
+/// E-step and the M-step products.
+const EM_BLOCK: usize = 256;
 
-/// `a · b` (P × S by S × K), row blocks of `a` in parallel.
-fn blocked_product(a: &Matrix, b: &Matrix) -> Matrix {
-    let (p, k) = (a.nrows(), b.ncols());
-    let blocks: Vec<Matrix> = (0..p.div_ceil(ROW_BLOCK))
-        .into_par_iter()
-        .map(|i| {
-            let start = i * ROW_BLOCK;
-            a.rows(start, ROW_BLOCK.min(p - start)) * b
-        })
-        .collect();
-    let mut out = Matrix::zeros(p, k);
-    for (i, blk) in blocks.iter().enumerate() {
-        out.rows_mut(i * ROW_BLOCK, blk.nrows()).copy_from(blk);
+/// `exp(x)`, flushed to 0 below `e^−708` (where `exp` would leave the fast path for the
+/// subnormal range; a responsibility that small changes no sum).
+fn exp_or_zero(x: f64) -> f64 {
+    if x < -708.0 {
+        0.0
+    } else {
+        x.exp()
     }
-    out
 }
 
-/// `w · a` (K × P by P × S) as a sum over row blocks of `a`, computed in parallel and added in
-/// block order.
-fn blocked_weighted_sum(w: &Matrix, a: &Matrix) -> Matrix {
-    let p = a.nrows();
-    let blocks: Vec<Matrix> = (0..p.div_ceil(ROW_BLOCK))
-        .into_par_iter()
-        .map(|i| {
-            let start = i * ROW_BLOCK;
-            let len = ROW_BLOCK.min(p - start);
-            w.columns(start, len) * a.rows(start, len)
-        })
-        .collect();
-    let mut out = Matrix::zeros(w.nrows(), a.ncols());
-    for blk in &blocks {
-        out += blk;
-    }
-    out
-}
-
-/// The points shifted by their mean and their quadratic features `y_i y_j` (i ≤ j), computed
-/// once per fit.
-struct QuadraticFeatures {
+/// The points minus their mean (column-major P × D), for the EM passes.
+struct ShiftedPoints {
     shift: Vector,
     shifted: Matrix,
-    quad: Matrix,
 }
 
-impl QuadraticFeatures {
-    fn new(points: &Matrix) -> QuadraticFeatures {
-        let (p, d) = points.shape();
+impl ShiftedPoints {
+    fn new(points: &Matrix) -> ShiftedPoints {
+        let d = points.ncols();
         let shift = Vector::from_fn(d, |j, _| points.column(j).mean());
         let shifted = center_rows(points, &shift);
-        let mut quad = Matrix::zeros(p, d * (d + 1) / 2);
+        ShiftedPoints { shift, shifted }
+    }
+
+    fn blocks(&self) -> usize {
+        self.shifted.nrows().div_ceil(EM_BLOCK)
+    }
+
+    /// `S + D`: the quadratic features and the coordinates.
+    fn feature_dim(&self) -> usize {
+        let d = self.shifted.ncols();
+        d * (d + 1) / 2 + d
+    }
+
+    /// Block `b`'s features, one row per point: `[ỹ_i ỹ_j (i ≤ j), ỹ_1 … ỹ_D]`.
+    fn block_features(&self, b: usize) -> Matrix {
+        let (p, d) = self.shifted.shape();
+        let start = b * EM_BLOCK;
+        let len = EM_BLOCK.min(p - start);
+        let all = self.shifted.as_slice();
+        let column = |j: usize| &all[j * p + start..j * p + start + len];
+        let mut f = Matrix::zeros(len, self.feature_dim());
+        let out = f.as_mut_slice();
         let mut idx = 0;
         for i in 0..d {
+            let ci = column(i);
             for j in i..d {
-                let (ci, cj) = (shifted.column(i), shifted.column(j));
-                let mut out = quad.column_mut(idx);
-                for r in 0..p {
-                    out[r] = ci[r] * cj[r];
+                let cj = column(j);
+                let dst = &mut out[idx * len..(idx + 1) * len];
+                for ((o, x), y) in dst.iter_mut().zip(ci).zip(cj) {
+                    *o = x * y;
                 }
                 idx += 1;
             }
         }
-        QuadraticFeatures {
-            shift,
-            shifted,
-            quad,
+        for j in 0..d {
+            out[(idx + j) * len..(idx + j + 1) * len].copy_from_slice(column(j));
         }
+        f
+    }
+}
+
+/// The per-cluster E-step constants (see [`Gmm::e_step_params`]).
+struct EStepParams {
+    /// `[w(Λ_k); −2 Λ_k μ̃_k]` as column k ((S + D) × K).
+    weights: Matrix,
+    /// `μ̃_kᵀ Λ_k μ̃_k`.
+    offset: Vec<f64>,
+    /// `log π_k − ½ (D log 2π + log det Σ_k)`.
+    base: Vec<f64>,
+}
+
+/// `log π_k + log N(y_i | μ_k, Σ_k)` for a block's points (B × K): one product.
+fn block_log_obs(params: &EStepParams, features: &Matrix) -> Matrix {
+    let mut lo = features * &params.weights;
+    for (kk, mut col) in lo.column_iter_mut().enumerate() {
+        let (c, base) = (params.offset[kk], params.base[kk]);
+        for v in col.iter_mut() {
+            *v = base - 0.5 * (*v + c).max(0.0);
+        }
+    }
+    lo
+}
+
+/// One block's share of an EM pass.
+struct BlockSums {
+    log_likelihood: f64,
+    /// Posterior responsibilities (B × K).
+    resp: Matrix,
+    /// `Σ_i r_ik`.
+    resp_mass: Vec<f64>,
+    /// `Σ_i r_ik [q(ỹ_i), ỹ_i]` (K × (S + D)).
+    moments: Option<Matrix>,
+}
+
+/// The E-step of one block (responsibilities in log space, normalised per point), and the
+/// M-step's weighted feature sums as one product `Rᵀ F`.
+fn block_pass(params: &EStepParams, features: &Matrix, with_moments: bool) -> BlockSums {
+    let mut resp = block_log_obs(params, features);
+    let (len, k) = resp.shape();
+    let mut max = vec![f64::NEG_INFINITY; len];
+    for col in resp.column_iter() {
+        for (m, v) in max.iter_mut().zip(col.iter()) {
+            *m = m.max(*v);
+        }
+    }
+    let mut sum = vec![0.0; len];
+    for mut col in resp.column_iter_mut() {
+        for ((v, m), s) in col.iter_mut().zip(&max).zip(sum.iter_mut()) {
+            *v = exp_or_zero(*v - m);
+            *s += *v;
+        }
+    }
+    let log_likelihood = max.iter().zip(&sum).map(|(m, s)| m + s.ln()).sum();
+    let inv: Vec<f64> = sum.iter().map(|s| 1.0 / s).collect();
+    let mut resp_mass = vec![0.0; k];
+    for (mut col, rm) in resp.column_iter_mut().zip(resp_mass.iter_mut()) {
+        for (v, i) in col.iter_mut().zip(&inv) {
+            *v *= i;
+            *rm += *v;
+        }
+    }
+    // `Rᵀ F`; the transposed copy of R is small (K × B), and a contiguous left factor keeps
+    // the product on nalgebra's matrixmultiply path.
+    let moments = with_moments.then(|| resp.transpose() * features);
+    BlockSums {
+        log_likelihood,
+        resp,
+        resp_mass,
+        moments,
+    }
+}
+
+/// The result of one EM pass over all points.
+struct EmPass {
+    log_likelihood: f64,
+    resp_mass: Vec<f64>,
+    moments: Option<Matrix>,
+    blocks: Vec<BlockSums>,
+}
+
+impl EmPass {
+    /// The responsibilities of all points (P × K).
+    fn posterior(&self, p: usize, k: usize) -> Matrix {
+        let mut out = Matrix::zeros(p, k);
+        for (b, blk) in self.blocks.iter().enumerate() {
+            out.rows_mut(b * EM_BLOCK, blk.resp.nrows())
+                .copy_from(&blk.resp);
+        }
+        out
     }
 }
 
@@ -659,6 +764,25 @@ mod tests {
     }
 
     #[test]
+    fn em_is_bit_identical_for_any_thread_count() {
+        // Several EM blocks, so the parallel passes really split the points.
+        let pts = two_blobs(5 * EM_BLOCK + 17, 6);
+        let fit_on = |threads: usize| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| Gmm::fit_with_posterior(&pts, 4, 30, 3, None))
+        };
+        let (one, post_one) = fit_on(1);
+        for threads in [2, 3] {
+            let (g, post) = fit_on(threads);
+            assert_eq!(g, one, "{threads} threads");
+            assert_eq!(post, post_one, "{threads} threads");
+        }
+    }
+
+    #[test]
     fn em_log_likelihood_does_not_decrease_over_iterations() {
         let pts = two_blobs(300, 3);
         let mut last = f64::NEG_INFINITY;
@@ -683,11 +807,18 @@ mod tests {
         });
         let g = Gmm::fit(&pts, 3, 5, 2, None);
         let mut a = Matrix::zeros(300, 3);
-        let mut b = Matrix::zeros(300, 3);
         g.e_step(&pts, &mut a);
-        g.e_step_features(&QuadraticFeatures::new(&pts), &mut b);
-        for (x, y) in a.iter().zip(b.iter()) {
-            assert!((x - y).abs() <= 1e-7 * (1.0 + x.abs()), "{x} vs {y}");
+        let data = ShiftedPoints::new(&pts);
+        let params = g.e_step_params(&data.shift);
+        assert!(data.blocks() > 1, "the test must span several blocks");
+        for blk in 0..data.blocks() {
+            let b = block_log_obs(&params, &data.block_features(blk));
+            for i in 0..b.nrows() {
+                for kk in 0..3 {
+                    let (x, y) = (a[(blk * EM_BLOCK + i, kk)], b[(i, kk)]);
+                    assert!((x - y).abs() <= 1e-7 * (1.0 + x.abs()), "{x} vs {y}");
+                }
+            }
         }
     }
 
