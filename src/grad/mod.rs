@@ -15,7 +15,7 @@ pub use random_search::random_search_gradient;
 use crate::absint::{IntervalBox, Zonotope, ZonotopeAdjoint};
 use crate::spec::Property;
 use crate::verify::closed_loop::{ClosedLoop, StepAdjoints};
-use crate::verify::loss::{rollout_loss_grad, RolloutLoss};
+use crate::verify::loss::{rollout_loss_flat_grad, RolloutLoss};
 use crate::verify::VerifyError;
 
 /// The rollout loss of one S0 box with its gradients.
@@ -43,12 +43,13 @@ pub fn rollout_loss_gradient(
 ) -> Result<RolloutGradient, VerifyError> {
     let rollout = closed_loop.symbolic_rollout(s0, horizon, reach, true)?;
     let mut box_grads = Vec::new();
-    let loss = rollout_loss_grad(
+    let reach_c = reach.map(Property::compile);
+    let loss = rollout_loss_flat_grad(
         &rollout.boxes,
         rollout.reached_at,
         horizon,
-        safe,
-        reach,
+        &safe.compile(),
+        reach_c.as_ref(),
         &mut box_grads,
     );
     let n = s0.dims();
@@ -62,9 +63,11 @@ pub fn rollout_loss_gradient(
             s0_radius: vec![0.0; n],
         });
     }
+    // Box t's (∂L/∂lower, ∂L/∂upper) in the flat buffer (every box has n rows).
+    let box_grad = |t: usize| box_grads[2 * n * t..2 * n * (t + 1)].split_at(n);
     let steps = rollout.tape.len();
     let mut adj = ZonotopeAdjoint::zeros_like(&rollout.last);
-    let (dl, du) = &box_grads[steps];
+    let (dl, du) = box_grad(steps);
     rollout.last.concretize_backward(dl, du, &mut adj);
     // Two adjoint buffers (`∂L/∂Z_{t+1}` and `∂L/∂Z_t`), swapped every step.
     let mut state_adj = ZonotopeAdjoint::zeros(0, 0);
@@ -80,7 +83,7 @@ pub fn rollout_loss_gradient(
             rollout.fused.as_ref(),
             &mut scratch,
         );
-        let (dl, du) = &box_grads[t];
+        let (dl, du) = box_grad(t);
         if dl.iter().chain(du.iter()).any(|&g| g != 0.0) {
             entry.state.concretize_backward(dl, du, &mut state_adj);
         }

@@ -18,9 +18,11 @@
 //! called safe, which a strict property does not allow. `a == b` is the conjunction of `<=` and
 //! `>=`. `true` is the property every state satisfies (its loss is 0).
 
+mod compiled;
 pub(crate) mod lex;
 mod parse;
 
+pub use compiled::CompiledProperty;
 pub use parse::parse_property;
 
 /// A parse error with the 1-based column in the property text it points at.
@@ -157,6 +159,11 @@ impl Atom {
 }
 
 impl Property {
+    /// The property compiled for allocation-free evaluation in rollout loops.
+    pub fn compile(&self) -> CompiledProperty {
+        CompiledProperty::new(self)
+    }
+
     /// The conjunction of `lower_i ≤ s_i ≤ upper_i` for every coordinate.
     pub fn from_box(lower: &[f64], upper: &[f64]) -> Property {
         let n = lower.len();

@@ -80,22 +80,25 @@ pub struct StepTape {
 }
 
 /// The policy and dynamics part of a taped step.
-// `General` is the large, common variant (every MLP step); boxing it would cost an allocation
-// per step to save the bytes of the rare small one.
-#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone)]
 pub enum StepMaps {
-    /// Policy abstraction, actuator clip, dynamics step.
-    General {
-        policy_saved: PolicySaved,
-        /// The policy's action before the actuator clip, and the clip's enclosures when it acted.
-        actuator_clip: Option<(Zonotope, ElementwiseSaved)>,
-        /// The action fed to the dynamics.
-        action: Zonotope,
-        dynamics_saved: SystemSaved,
-    },
+    /// Policy abstraction, actuator clip, dynamics step. Boxed: the saved state of a policy
+    /// abstraction is large, and the enum is moved a few times per step, so the small fused
+    /// variant would otherwise pay for copying it.
+    General(Box<GeneralMaps>),
     /// One map by the rollout's [`FusedLinear`] (the actuator clip did not act).
     FusedLinear,
+}
+
+/// The saved state of a general (unfused) step.
+#[derive(Debug, Clone)]
+pub struct GeneralMaps {
+    pub policy_saved: PolicySaved,
+    /// The policy's action before the actuator clip, and the clip's enclosures when it acted.
+    pub actuator_clip: Option<(Zonotope, ElementwiseSaved)>,
+    /// The action fed to the dynamics.
+    pub action: Zonotope,
+    pub dynamics_saved: SystemSaved,
 }
 
 /// A linear policy `u = Kx + k` on linear dynamics `x' = Ax + Bu + c` as one affine map
@@ -216,6 +219,21 @@ impl ClosedLoop<'_> {
         action: &mut Zonotope,
         taped: bool,
     ) -> Result<(Zonotope, Option<StepTape>), VerifyError> {
+        let mut spare = Zonotope::new(Vector::zeros(0), Matrix::zeros(0, 0));
+        self.abstract_step_reusing(state, fused, action, &mut spare, taped)
+    }
+
+    /// [`ClosedLoop::abstract_step`] that builds a fused step's result in the buffers of
+    /// `spare`, and, untaped, hands `state`'s buffers back in `spare` (an untaped rollout then
+    /// allocates no zonotope per step).
+    fn abstract_step_reusing(
+        &self,
+        state: Zonotope,
+        fused: Option<&FusedLinear>,
+        action: &mut Zonotope,
+        spare: &mut Zonotope,
+        taped: bool,
+    ) -> Result<(Zonotope, Option<StepTape>), VerifyError> {
         let (mut unreduced, maps) = match (fused, &self.policy.kind) {
             (Some(f), PolicyKind::Linear { gain, bias })
                 if self.action_bounds.as_ref().is_none_or(|bounds| {
@@ -223,7 +241,8 @@ impl ClosedLoop<'_> {
                     rows_inside(action, bounds)
                 }) =>
             {
-                let mut next = Zonotope::new(Vector::zeros(0), Matrix::zeros(0, 0));
+                let mut next =
+                    std::mem::replace(spare, Zonotope::new(Vector::zeros(0), Matrix::zeros(0, 0)));
                 state.affine_map_uncertain_into(
                     &f.m,
                     &f.m_err,
@@ -238,18 +257,23 @@ impl ClosedLoop<'_> {
         let dynamics_columns = unreduced.num_generators();
         symbolize_rounding(&mut unreduced);
         let (next, reduced_from) =
-            if unreduced.num_generators() <= unreduced.dims() * self.order.max(1) {
+            if unreduced.num_generators() <= unreduced.dims().saturating_mul(self.order.max(1)) {
                 (unreduced, None)
             } else {
                 let (next, reduction) = unreduced.reduce_girard(self.order);
                 (next, Some((unreduced, reduction)))
             };
-        let tape = taped.then_some(StepTape {
-            state,
-            maps,
-            dynamics_columns,
-            reduced_from,
-        });
+        let tape = if taped {
+            Some(StepTape {
+                state,
+                maps,
+                dynamics_columns,
+                reduced_from,
+            })
+        } else {
+            *spare = state;
+            None
+        };
         Ok((next, tape))
     }
 
@@ -270,12 +294,12 @@ impl ClosedLoop<'_> {
             None => action,
         };
         let (unreduced, dynamics_saved) = self.dynamics.abstract_step(state, &action)?;
-        let maps = StepMaps::General {
+        let maps = StepMaps::General(Box::new(GeneralMaps {
             policy_saved,
             actuator_clip,
             action,
             dynamics_saved,
-        };
+        }));
         Ok((unreduced, maps))
     }
 
@@ -292,13 +316,16 @@ impl ClosedLoop<'_> {
         let initial = Zonotope::from_box(s0);
         let mut boxes = Vec::with_capacity(horizon + 1);
         boxes.push(initial.concretize());
-        let mut tape = Vec::new();
+        let mut tape = Vec::with_capacity(if taped { horizon } else { 0 });
         let mut z = initial.clone();
         let mut reached_at = None;
         let fused = self.fused_linear();
+        let stop_at = stop_at.map(Property::compile);
         let mut action = Zonotope::new(Vector::zeros(0), Matrix::zeros(0, 0));
+        let mut spare = Zonotope::new(Vector::zeros(0), Matrix::zeros(0, 0));
         for t in 1..=horizon {
-            let (next, entry) = self.abstract_step(z, fused.as_ref(), &mut action, taped)?;
+            let (next, entry) =
+                self.abstract_step_reusing(z, fused.as_ref(), &mut action, &mut spare, taped)?;
             if let Some(e) = entry {
                 tape.push(e);
             }
@@ -306,8 +333,9 @@ impl ClosedLoop<'_> {
             if b.lower.iter().chain(b.upper.iter()).any(|v| v.is_nan()) {
                 return Err(VerifyError::Diverged { step: t });
             }
-            let stop =
-                stop_at.is_some_and(|r| r.box_loss(b.lower.as_slice(), b.upper.as_slice()) == 0.0);
+            let stop = stop_at
+                .as_ref()
+                .is_some_and(|r| r.box_loss(b.lower.as_slice(), b.upper.as_slice()) == 0.0);
             boxes.push(b);
             z = next;
             if stop {
@@ -347,8 +375,16 @@ impl ClosedLoop<'_> {
                 reduction.backward(unreduced, next_adj, unreduced_adj);
             }
             None => {
-                unreduced_adj.center.clone_from(&next_adj.center);
-                unreduced_adj.generators.clone_from(&next_adj.generators);
+                // Same shapes every step: copy into the buffers instead of reallocating.
+                if unreduced_adj.center.len() == next_adj.center.len()
+                    && unreduced_adj.generators.shape() == next_adj.generators.shape()
+                {
+                    unreduced_adj.center.copy_from(&next_adj.center);
+                    unreduced_adj.generators.copy_from(&next_adj.generators);
+                } else {
+                    unreduced_adj.center.clone_from(&next_adj.center);
+                    unreduced_adj.generators.clone_from(&next_adj.generators);
+                }
             }
         }
         if unreduced_adj.generators.ncols() > tape.dynamics_columns {
@@ -356,18 +392,20 @@ impl ClosedLoop<'_> {
             unreduced_adj.generators = g.resize_horizontally(tape.dynamics_columns, 0.0);
         }
         let (policy_saved, actuator_clip, action, dynamics_saved) = match &tape.maps {
-            StepMaps::General {
-                policy_saved,
-                actuator_clip,
-                action,
-                dynamics_saved,
-            } => (policy_saved, actuator_clip, action, dynamics_saved),
+            StepMaps::General(g) => (
+                &g.policy_saved,
+                &g.actuator_clip,
+                &g.action,
+                &g.dynamics_saved,
+            ),
             StepMaps::FusedLinear => {
                 let f = fused.expect("a fused step is taped only by a rollout with a fused map");
                 let (n, p) = (f.m.nrows(), f.b.ncols());
-                scratch.m_adj.resize_mut(n, n, 0.0);
+                if scratch.m_adj.shape() != (n, n) {
+                    scratch.m_adj = Matrix::zeros(n, n);
+                    scratch.d_adj = Vector::zeros(n);
+                }
                 scratch.m_adj.fill(0.0);
-                scratch.d_adj.resize_vertically_mut(n, 0.0);
                 scratch.d_adj.fill(0.0);
                 tape.state.affine_map_backward(
                     &f.m,

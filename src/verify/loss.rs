@@ -11,7 +11,7 @@
 //! is only counted verified if its return step is safe too.
 
 use crate::absint::IntervalBox;
-use crate::spec::Property;
+use crate::spec::{CompiledProperty, Property};
 
 /// The value of the rollout loss and where it was decided.
 #[derive(Debug, Clone, PartialEq)]
@@ -29,6 +29,7 @@ pub struct RolloutLoss {
 
 /// The first step `t ≥ 1` among `boxes[1..]` whose box satisfies `reach`.
 pub fn first_reach(boxes: &[IntervalBox], reach: &Property) -> Option<usize> {
+    let reach = reach.compile();
     (1..boxes.len())
         .find(|&t| reach.box_loss(boxes[t].lower.as_slice(), boxes[t].upper.as_slice()) == 0.0)
 }
@@ -42,7 +43,7 @@ pub fn rollout_loss(
 ) -> RolloutLoss {
     let last = horizon.min(boxes.len().saturating_sub(1));
     let reached_at = reach.and_then(|r| first_reach(&boxes[..=last], r));
-    rollout_loss_impl(boxes, reached_at, horizon, safe, reach, None)
+    stopped_rollout_loss(boxes, reached_at, horizon, safe, reach)
 }
 
 /// [`rollout_loss`] of a symbolic rollout that was stopped at φ_reach
@@ -55,7 +56,15 @@ pub fn stopped_rollout_loss(
     safe: &Property,
     reach: Option<&Property>,
 ) -> RolloutLoss {
-    rollout_loss_impl(boxes, reached_at, horizon, safe, reach, None)
+    let reach = reach.map(Property::compile);
+    rollout_loss_impl(
+        boxes,
+        reached_at,
+        horizon,
+        &safe.compile(),
+        reach.as_ref(),
+        None,
+    )
 }
 
 /// [`stopped_rollout_loss`] and its gradient w.r.t. each box: `grads[t] = (∂L/∂lower_t,
@@ -68,43 +77,83 @@ pub fn rollout_loss_grad(
     reach: Option<&Property>,
     grads: &mut Vec<(Vec<f64>, Vec<f64>)>,
 ) -> RolloutLoss {
+    let mut flat = Vec::new();
+    let reach = reach.map(Property::compile);
+    let loss = rollout_loss_flat_grad(
+        boxes,
+        reached_at,
+        horizon,
+        &safe.compile(),
+        reach.as_ref(),
+        &mut flat,
+    );
     grads.clear();
+    let mut offset = 0;
     for b in boxes {
-        grads.push((vec![0.0; b.dims()], vec![0.0; b.dims()]));
+        let n = b.dims();
+        grads.push((
+            flat[offset..offset + n].to_vec(),
+            flat[offset + n..offset + 2 * n].to_vec(),
+        ));
+        offset += 2 * n;
     }
+    loss
+}
+
+/// [`rollout_loss_grad`] with compiled properties and the gradients in one flat buffer: box
+/// `t`'s `(∂L/∂lower_t, ∂L/∂upper_t)` are the `2·n_t` entries after those of the boxes before
+/// it (one allocation per rollout instead of two per step; `grads` is reused when it is large
+/// enough).
+pub fn rollout_loss_flat_grad(
+    boxes: &[IntervalBox],
+    reached_at: Option<usize>,
+    horizon: usize,
+    safe: &CompiledProperty,
+    reach: Option<&CompiledProperty>,
+    grads: &mut Vec<f64>,
+) -> RolloutLoss {
+    grads.clear();
+    grads.resize(boxes.iter().map(|b| 2 * b.dims()).sum(), 0.0);
     rollout_loss_impl(boxes, reached_at, horizon, safe, reach, Some(grads))
 }
 
 /// `reached_at`: the first step `t ≥ 1` (up to the horizon) whose box satisfies `reach`.
+/// `grads`, if given, is the flat buffer of [`rollout_loss_flat_grad`] (zeroed, full length).
 fn rollout_loss_impl(
     boxes: &[IntervalBox],
     reached_at: Option<usize>,
     horizon: usize,
-    safe: &Property,
-    reach: Option<&Property>,
-    mut grads: Option<&mut Vec<(Vec<f64>, Vec<f64>)>>,
+    safe: &CompiledProperty,
+    reach: Option<&CompiledProperty>,
+    mut grads: Option<&mut Vec<f64>>,
 ) -> RolloutLoss {
     let last = horizon.min(boxes.len().saturating_sub(1));
     let reached_at = reached_at.filter(|&t| reach.is_some() && t <= last);
     let t_prime = reached_at.unwrap_or(last);
     let mut safe_loss = 0.0;
-    for (t, b) in boxes.iter().enumerate().take(t_prime + 1).skip(1) {
+    let mut offset = boxes.first().map_or(0, |b| 2 * b.dims());
+    let mut reach_offset = offset;
+    for b in boxes.iter().take(t_prime + 1).skip(1) {
         let (lo, hi) = (b.lower.as_slice(), b.upper.as_slice());
+        let n = b.dims();
+        reach_offset = offset;
         safe_loss += match grads.as_deref_mut() {
             Some(g) => {
-                let (dl, du) = &mut g[t];
+                let (dl, du) = g[offset..offset + 2 * n].split_at_mut(n);
                 safe.box_loss_grad(lo, hi, 1.0, dl, du)
             }
             None => safe.box_loss(lo, hi),
         };
+        offset += 2 * n;
     }
     let mut reach_loss = 0.0;
     if let (Some(r), true) = (reach, t_prime >= 1) {
         let b = &boxes[t_prime];
         let (lo, hi) = (b.lower.as_slice(), b.upper.as_slice());
+        let n = b.dims();
         reach_loss = match grads {
             Some(g) => {
-                let (dl, du) = &mut g[t_prime];
+                let (dl, du) = g[reach_offset..reach_offset + 2 * n].split_at_mut(n);
                 r.box_loss_grad(lo, hi, 1.0, dl, du)
             }
             None => r.box_loss(lo, hi),
