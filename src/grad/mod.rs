@@ -14,7 +14,7 @@ pub use random_search::random_search_gradient;
 
 use crate::absint::{IntervalBox, Zonotope, ZonotopeAdjoint};
 use crate::spec::Property;
-use crate::verify::closed_loop::{ClosedLoop, StepAdjoints};
+use crate::verify::closed_loop::{recycle_tape, ClosedLoop, StepAdjoints};
 use crate::verify::loss::{rollout_loss_flat_grad, RolloutLoss};
 use crate::verify::VerifyError;
 
@@ -55,6 +55,7 @@ pub fn rollout_loss_gradient(
     let n = s0.dims();
     let mut theta = vec![0.0; closed_loop.policy.num_params()];
     if loss.total == 0.0 {
+        recycle_tape(rollout.tape);
         return Ok(RolloutGradient {
             loss,
             boxes: rollout.boxes,
@@ -89,6 +90,7 @@ pub fn rollout_loss_gradient(
         }
         std::mem::swap(&mut adj, &mut state_adj);
     }
+    recycle_tape(rollout.tape);
     let (dc, dr) = Zonotope::from_center_radius_backward(&adj);
     Ok(RolloutGradient {
         loss,

@@ -89,11 +89,15 @@ impl CompiledProperty {
                 Node::Atom(self.atoms.len() - 1)
             }
             Property::And(parts) | Property::Or(parts) => {
-                let kids: Vec<usize> = parts.iter().map(|q| self.add(q)).collect();
+                let is_and = matches!(p, Property::And(_));
+                let mut kids = Vec::with_capacity(parts.len());
+                for q in parts {
+                    self.add_children(q, is_and, &mut kids);
+                }
                 let start = self.children.len();
                 self.children.extend(kids);
                 let end = self.children.len();
-                if matches!(p, Property::And(_)) {
+                if is_and {
                     Node::And(start, end)
                 } else {
                     Node::Or(start, end)
@@ -102,6 +106,22 @@ impl CompiledProperty {
         };
         self.nodes.push(node);
         self.nodes.len() - 1
+    }
+
+    /// Adds `q` as children of an `&&` (`is_and`) or `||` node: a nested node of the same kind is
+    /// spliced in (`(a && b) && c` is `a && b && c`: the maximum of maxima, and the first largest
+    /// atom is the same one), and `true` under `&&` is dropped (it only adds a 0 to a maximum of
+    /// non-negative values).
+    fn add_children(&mut self, q: &Property, is_and: bool, kids: &mut Vec<usize>) {
+        match (q, is_and) {
+            (Property::And(inner), true) | (Property::Or(inner), false) => {
+                for r in inner {
+                    self.add_children(r, is_and, kids);
+                }
+            }
+            (Property::True, true) => {}
+            _ => kids.push(self.add(q)),
+        }
     }
 
     /// [`Atom::box_violation`](super::Atom::box_violation) of atom `k`, NaN read as `+∞`.

@@ -53,6 +53,39 @@ pub fn symbolize_rounding(z: &mut Zonotope) -> bool {
     true
 }
 
+/// Most zonotopes kept in one thread's [`recycle_tape`] pool.
+const POOL_CAPACITY: usize = 4096;
+
+thread_local! {
+    /// Zonotopes whose buffers a taped rollout can reuse (filled by [`recycle_tape`]): training
+    /// runs thousands of rollouts of the same shapes, and a step that writes into a recycled
+    /// zonotope of the right shape allocates nothing. Per thread, so rayon workers never share.
+    static ZONOTOPE_POOL: std::cell::RefCell<Vec<Zonotope>> =
+        const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// A zonotope from this thread's pool (an empty one when the pool is empty).
+fn pooled_zonotope() -> Zonotope {
+    ZONOTOPE_POOL
+        .with(|p| p.borrow_mut().pop())
+        .unwrap_or_else(|| Zonotope::new(Vector::zeros(0), Matrix::zeros(0, 0)))
+}
+
+/// Hands the state zonotopes of a finished tape to this thread's pool, for the next taped
+/// rollout to reuse (see [`ZONOTOPE_POOL`]). Dropping a tape instead is always correct; this
+/// only saves the allocations.
+pub fn recycle_tape(tape: Vec<StepTape>) {
+    ZONOTOPE_POOL.with(|p| {
+        let mut pool = p.borrow_mut();
+        for entry in tape {
+            if pool.len() >= POOL_CAPACITY {
+                break;
+            }
+            pool.push(entry.state);
+        }
+    });
+}
+
 /// A policy deployed on known dynamics, with the abstract-domain settings.
 #[derive(Debug, Clone)]
 pub struct ClosedLoop<'a> {
@@ -241,8 +274,11 @@ impl ClosedLoop<'_> {
                     rows_inside(action, bounds)
                 }) =>
             {
-                let mut next =
-                    std::mem::replace(spare, Zonotope::new(Vector::zeros(0), Matrix::zeros(0, 0)));
+                let empty = Zonotope::new(Vector::zeros(0), Matrix::zeros(0, 0));
+                let mut next = match std::mem::replace(spare, empty) {
+                    z if z.dims() == 0 => pooled_zonotope(),
+                    z => z,
+                };
                 state.affine_map_uncertain_into(
                     &f.m,
                     &f.m_err,
