@@ -68,11 +68,12 @@ impl Reduction {
 
 impl Zonotope {
     /// Girard reduction to at most `n·order` generators (`order ≥ 1`); the identity when the
-    /// zonotope already has that few.
+    /// zonotope already has that few (also when `n·order` exceeds `usize`: no zonotope has that
+    /// many generators).
     pub fn reduce_girard(&self, order: usize) -> (Zonotope, Reduction) {
         let (n, m) = self.generators.shape();
         let order = order.max(1);
-        if m <= n * order {
+        if m <= n.saturating_mul(order) {
             return (
                 self.clone(),
                 Reduction {

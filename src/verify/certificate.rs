@@ -353,24 +353,58 @@ pub struct CheckReport {
 /// arithmetic): either one part equals `b`, or some dimension's midpoint splits no part and both
 /// halves are covered. If no part straddles a midpoint, the parts inside each half must cover it,
 /// so the first such dimension can be taken without backtracking.
+///
+/// The halves are checked from a work list, not by recursion, so a partition as deep as the
+/// floating-point format allows is accepted: a split is only taken where the midpoint lies
+/// strictly inside the box, so each half has fewer floats in the split dimension than its box,
+/// and the work ends (its depth is bounded by the floating-point format, not by a cap).
 pub fn covers(b: &IntervalBox, parts: &[IntervalBox]) -> bool {
     let inside: Vec<&IntervalBox> = parts.iter().filter(|p| b.contains_box(p)).collect();
-    covers_rec(b, &inside, 0)
+    let mut work: Vec<(IntervalBox, Vec<&IntervalBox>)> = vec![(b.clone(), inside)];
+    while let Some((b, parts)) = work.pop() {
+        match split_cover(&b, parts) {
+            Cover::Exact => {}
+            Cover::No => return false,
+            Cover::Halves(left, right) => {
+                work.push(left);
+                work.push(right);
+            }
+        }
+    }
+    true
 }
 
-fn covers_rec(b: &IntervalBox, parts: &[&IntervalBox], depth: usize) -> bool {
-    if parts.is_empty() || depth > 200 {
-        return false;
+/// One step of [`covers`] on box `b` with the parts inside it.
+enum Cover<'a> {
+    /// One part is exactly `b`.
+    Exact,
+    /// `b` is not covered by a bisection partition of these parts.
+    No,
+    /// Both halves of a split along which no part straddles the midpoint, with their parts.
+    Halves(
+        (IntervalBox, Vec<&'a IntervalBox>),
+        (IntervalBox, Vec<&'a IntervalBox>),
+    ),
+}
+
+fn split_cover<'a>(b: &IntervalBox, parts: Vec<&'a IntervalBox>) -> Cover<'a> {
+    if parts.is_empty() {
+        return Cover::No;
     }
     if parts.len() == 1 {
-        return *parts[0] == *b;
+        return if *parts[0] == *b {
+            Cover::Exact
+        } else {
+            Cover::No
+        };
     }
     for d in 0..b.dims() {
-        if b.lower[d] >= b.upper[d] {
-            continue;
-        }
         let (left, right) = b.bisect(d);
         let mid = left.upper[d];
+        // Only a midpoint strictly inside makes progress (two adjacent floats have none).
+        if !(b.lower[d] < mid && mid < b.upper[d]) {
+            continue;
+        }
         if parts.iter().any(|p| p.lower[d] < mid && mid < p.upper[d]) {
             continue;
         }
@@ -387,7 +421,7 @@ fn covers_rec(b: &IntervalBox, parts: &[&IntervalBox], depth: usize) -> bool {
         if l.is_empty() || r.is_empty() {
             continue;
         }
-        return covers_rec(&left, &l, depth + 1) && covers_rec(&right, &r, depth + 1);
+        return Cover::Halves((left, l), (right, r));
     }
-    false
+    Cover::No
 }

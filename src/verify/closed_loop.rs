@@ -94,7 +94,8 @@ pub struct ClosedLoop<'a> {
     /// Actuator limits `(low, high)` applied to every action.
     pub action_bounds: Option<(Vector, Vector)>,
     pub domain: PolicyDomain,
-    /// Girard order ρ.
+    /// Girard order ρ. Any value is accepted: one so large that `n·ρ` overflows means that no
+    /// step is ever reduced.
     pub order: usize,
 }
 

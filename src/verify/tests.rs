@@ -388,6 +388,52 @@ fn bisection_partitions_cover_their_box_exactly() {
 }
 
 #[test]
+fn a_girard_order_whose_generator_cap_overflows_means_no_reduction() {
+    let bench = Benchmark::resolve("cartpole-linear").unwrap();
+    let policy = lqr_like_mlp();
+    let s0 = s0_box(&bench);
+    let rollout = |order| {
+        let options = VerifyOptions {
+            domain: PolicyDomain::DeepZ,
+            order,
+            ..VerifyOptions::default()
+        };
+        let cl = closed_loop(&bench, &policy, &options).unwrap();
+        cl.symbolic_rollout(&s0, 30, None, true).unwrap()
+    };
+    let huge = rollout(usize::MAX);
+    assert!(huge.tape.iter().all(|e| e.reduced_from.is_none()));
+    // The same as an order that is merely larger than any generator count reached.
+    let large = rollout(1000);
+    assert_eq!(huge.boxes, large.boxes);
+}
+
+#[test]
+fn a_bisection_partition_deeper_than_two_hundred_levels_is_accepted() {
+    // Bisect [0, 1] × [0, 1] 300 times, always keeping the lower half of x: the parts are
+    // [2^-(k+1), 2^-k] × [0, 1] for k < 300 and [0, 2^-300] × [0, 1], 300 levels deep.
+    let b = IntervalBox {
+        lower: Vector::from_vec(vec![0.0, 0.0]),
+        upper: Vector::from_vec(vec![1.0, 1.0]),
+    };
+    let mut parts = Vec::new();
+    let mut rest = b.clone();
+    for _ in 0..300 {
+        let (l, r) = rest.bisect(0);
+        parts.push(r);
+        rest = l;
+    }
+    parts.push(rest.clone());
+    assert!(certificate::covers(&b, &parts));
+    // Dropping the deepest part leaves a hole, which is still found.
+    assert!(!certificate::covers(&b, &parts[..300]));
+    // And a part that is not a bisection cell (a sliver cut off the deepest one) is refuted.
+    let mut sliver = parts.clone();
+    sliver.last_mut().unwrap().upper[0] = 2f64.powi(-301);
+    assert!(!certificate::covers(&b, &sliver));
+}
+
+#[test]
 fn concrete_rollouts_stay_in_the_boxes_linear_system_mlp_policy() {
     let mut bench = Benchmark::resolve("cartpole-linear").unwrap();
     bench.horizon = 60;
