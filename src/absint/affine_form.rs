@@ -11,7 +11,7 @@
 //! ignore `rounding`.
 
 use super::nonlinear::{LinearBound, UnaryOp};
-use super::rounding::{dot_error, down, inflate, up, UNIT_ROUNDOFF};
+use super::rounding::{dot_error, down, inflate, up, ETA, UNIT_ROUNDOFF};
 use super::{AbsintError, Interval};
 
 /// Allocator of fresh noise-symbol indices for one shared symbol space.
@@ -162,14 +162,28 @@ impl AffineForm {
         inflate(UNIT_ROUNDOFF * s, coeffs.len() + 1)
     }
 
-    /// `self + other`.
-    pub fn add(&self, other: &AffineForm) -> AffineForm {
-        self.lin2(1.0, other, 1.0)
+    /// Widens the rounding term by `rel·max|value| + abs`, the error of the one f64 operation
+    /// that computes this value concretely, so that the form contains the f64 result at every
+    /// concrete point and not only the exact one (see the README, "Floating-point scope").
+    fn with_concrete_error(mut self, rel: f64, abs: f64) -> AffineForm {
+        if rel > 0.0 || abs > 0.0 {
+            let mag = self.center.abs() + self.coeffs.iter().map(|a| a.abs()).sum::<f64>();
+            let mag = inflate(mag + self.rounding, self.coeffs.len() + 1);
+            self.rounding = up(self.rounding + up(rel * mag + abs));
+        }
+        self
     }
 
-    /// `self − other`.
+    /// `self + other` (covers the f64 sum: one rounding).
+    pub fn add(&self, other: &AffineForm) -> AffineForm {
+        self.lin2(1.0, other, 1.0)
+            .with_concrete_error(UNIT_ROUNDOFF, 0.0)
+    }
+
+    /// `self − other` (covers the f64 difference: one rounding).
     pub fn sub(&self, other: &AffineForm) -> AffineForm {
         self.lin2(1.0, other, -1.0)
+            .with_concrete_error(UNIT_ROUNDOFF, 0.0)
     }
 
     /// `a·self + b·other` (one pass, one rounding bound).
@@ -219,7 +233,7 @@ impl AffineForm {
         }
     }
 
-    /// `s · self`.
+    /// `s · self` (covers the f64 product: one rounding, or `η` when it underflows).
     pub fn scale(&self, s: f64) -> AffineForm {
         let coeffs: Vec<f64> = self.coeffs.iter().map(|a| s * a).collect();
         let center = s * self.center;
@@ -229,6 +243,7 @@ impl AffineForm {
             center,
             coeffs,
         }
+        .with_concrete_error(UNIT_ROUNDOFF, ETA)
     }
 
     /// `self + k`.
@@ -265,7 +280,8 @@ impl AffineForm {
                 center: c1 * c2,
                 coeffs,
                 rounding,
-            },
+            }
+            .with_concrete_error(UNIT_ROUNDOFF, ETA),
             ProductSaved { symbol },
         )
     }
@@ -318,8 +334,10 @@ impl AffineForm {
         let r = self.range();
         let bound = op.bound(r.lo, r.hi)?;
         let symbol = symbols.fresh();
+        let (rel, abs) = op.concrete_error();
         Ok((
-            self.apply_bound(&bound, symbol),
+            self.apply_bound(&bound, symbol)
+                .with_concrete_error(rel, abs),
             UnarySaved { bound, symbol },
         ))
     }

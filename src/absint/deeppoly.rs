@@ -39,7 +39,8 @@
 //! neuron's `(l, u)` through the formulas of the chosen case (not through the case choice), and
 //! `(l, u)` to whichever of back-substitution and IBP was the tighter.
 
-use super::deepz::clip_rows;
+use super::deepz::{activation_op, clip_rows};
+use super::nonlinear::UnaryOp;
 use super::kernels;
 use super::rounding::{
     dot_error, down, down_n, gamma, inflate, up, up_n, ETA, LIBM_ULPS, UNIT_ROUNDOFF,
@@ -278,9 +279,15 @@ fn relax_layer(act: Activation, b: &IntervalBox) -> Relaxation {
         let e = Endpoints::new(act, l, u);
         let (lo, hi) = neuron_lines(act, &e);
         let (gl, gu) = (e.g[0], e.g[1]);
-        // f64 error of a line: libm, slope, product, intercept (see module docs).
+        // f64 error of a line: libm, slope, product, intercept (see module docs); plus the
+        // libm error of the concrete activation `g(x)` at any x of the range (|g(x)| is at most
+        // |g(l)| + |g(u)| for a monotone g, up to libm's own error in gl, gu).
+        let (rel, abs) = activation_op(act).map_or((0.0, 0.0), UnaryOp::concrete_error);
+        let concrete = up(rel * up(2.0 * (gl.abs() + gu.abs())) + abs);
         let slack = |s: f64| {
-            8.0 * UNIT_ROUNDOFF * (gl.abs() + gu.abs() + s.abs() * (l.abs() + u.abs())) + 4.0 * ETA
+            8.0 * UNIT_ROUNDOFF * (gl.abs() + gu.abs() + s.abs() * (l.abs() + u.abs()))
+                + 4.0 * ETA
+                + concrete
         };
         r.a_l[i] = lo.slope;
         r.b_l[i] = down(intercept(&lo, &e) - slack(lo.slope));
@@ -299,12 +306,30 @@ fn post_bounds(b: &IntervalBox, relax: Option<&Relaxation>) -> IntervalBox {
         None => b.clone(),
         Some(r) => {
             let n = b.dims();
+            // LIBM_ULPS for libm's error at the endpoint, as many again for the concrete
+            // activation's own libm error at any point of the range.
             IntervalBox {
-                lower: Vector::from_fn(n, |i, _| down_n(r.ends[i].g[0], LIBM_ULPS)),
-                upper: Vector::from_fn(n, |i, _| up_n(r.ends[i].g[1], LIBM_ULPS)),
+                lower: Vector::from_fn(n, |i, _| down_n(r.ends[i].g[0], 2 * LIBM_ULPS)),
+                upper: Vector::from_fn(n, |i, _| up_n(r.ends[i].g[1], 2 * LIBM_ULPS)),
             }
         }
     }
+}
+
+/// Per neuron of `layer`, a bound on `|fl(W y + b) − (W y + b)|` for every `y` with
+/// `|y| ≤ mag` (the concrete f64 pre-activation, a dot product of `n + 1` terms).
+fn concrete_affine_error(layer: &Layer, mag: &Vector) -> Vec<f64> {
+    let (rows, n) = layer.weight.shape();
+    let g = gamma(n + 1);
+    (0..rows)
+        .map(|i| {
+            let s: f64 = layer.bias[i].abs()
+                + (0..n)
+                    .map(|j| layer.weight[(i, j)].abs() * mag[j])
+                    .sum::<f64>();
+            up(g * inflate(s, 2 * n + 1) + (n + 1) as f64 * ETA)
+        })
+        .collect()
 }
 
 /// `max(|lower|, |upper|)` per coordinate.
@@ -424,8 +449,11 @@ impl Net<'_> {
             kernels::gemm_acc(rows, p, lxs, layer.weight.as_slice(), next.as_mut_slice());
             let mag = &self.post_mag[j - 1];
             let ws = layer.weight.as_slice();
-            let g = gamma(p + 2);
-            let tiny = (p * (nj + 2)) as f64 * ETA;
+            // `g`: the step's own products; `gc`: the concrete f64 pre-activation
+            // `x_j = fl(W_j y + b_j)` (a dot product of nj + 1 terms) is off from the exact one
+            // by γ_{nj+1}(Σ_l |W_kl|·mag_l + |b_k|), which its coefficient carries into the bound.
+            let g = gamma(p + 2) + gamma(nj + 1);
+            let tiny = (p * (2 * nj + 3)) as f64 * ETA;
             let (bs, ss) = (bias.as_mut_slice(), slack.as_mut_slice());
             for k in 0..p {
                 // Σ_l |W_kl|·mag_l and |b_k|, shared by every row.
@@ -480,8 +508,15 @@ pub fn deeppoly(
                 pre_mag: &pre_mag,
                 post_mag: &post_mag,
             };
-            let cu = net.chain(k - 1, layer.weight.clone(), layer.bias.clone(), true);
-            let cl = net.chain(k - 1, layer.weight.clone(), layer.bias.clone(), false);
+            let mut cu = net.chain(k - 1, layer.weight.clone(), layer.bias.clone(), true);
+            let mut cl = net.chain(k - 1, layer.weight.clone(), layer.bias.clone(), false);
+            // The concrete pre-activation `fl(W_k y + b_k)` is off from the exact `W_k y + b_k`
+            // the chains bound by at most γ_{n+1}(|b_k| + |W_k|·mag(y)).
+            let concrete = concrete_affine_error(layer, &post_mag[k - 1]);
+            for (i, e) in concrete.iter().enumerate() {
+                cu.slack[i] = up(cu.slack[i] + e);
+                cl.slack[i] = up(cl.slack[i] + e);
+            }
             let (bs_hi, bs_lo) = (cu.concrete(), cl.concrete());
             // Interval bound from the previous layer's concrete post-activation bounds.
             let pb = &post[k - 1];
@@ -501,7 +536,7 @@ pub fn deeppoly(
                     r += layer.weight[(i, j)].abs() * rad[j];
                     abs_c += (layer.weight[(i, j)] * mid[j]).abs();
                 }
-                let r = up(inflate(r, p) + dot_error(p + 1, abs_c));
+                let r = up(up(inflate(r, p) + dot_error(p + 1, abs_c)) + concrete[i]);
                 let (ib_lo, ib_hi) = (down(c[i] - r), up(c[i] + r));
                 ch_lo[i] = bs_lo[i] >= ib_lo;
                 ch_hi[i] = bs_hi[i] <= ib_hi;

@@ -104,6 +104,23 @@ impl UnaryOp {
         }
     }
 
+    /// `(rel, abs)` such that the f64 value [`UnaryOp::eval`] computes at a float `x` is within
+    /// `rel·|f(x)| + abs` of the exact `f(x)`: libm functions are off by at most
+    /// [`LIBM_ULPS`](super::rounding::LIBM_ULPS) ulps (an ulp of `y` is at most `2u·|y|`, or
+    /// `η` below the normal range), `x·x` and `1/x` by one rounding, relu and clip are exact.
+    /// Transformers add this to cover the concrete f64 evaluation, not only the exact function.
+    pub fn concrete_error(self) -> (f64, f64) {
+        use super::rounding::{ETA, LIBM_ULPS, UNIT_ROUNDOFF};
+        let ulps = f64::from(LIBM_ULPS);
+        match self {
+            UnaryOp::Sin | UnaryOp::Cos | UnaryOp::Tanh | UnaryOp::Exp => {
+                (2.0 * ulps * UNIT_ROUNDOFF, ulps * ETA)
+            }
+            UnaryOp::Square | UnaryOp::Recip => (UNIT_ROUNDOFF, ETA),
+            UnaryOp::Relu | UnaryOp::Clip { .. } => (0.0, 0.0),
+        }
+    }
+
     /// The concrete function value.
     pub fn eval(self, x: f64) -> f64 {
         match self {

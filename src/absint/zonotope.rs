@@ -323,16 +323,19 @@ impl Zonotope {
     /// Its backward is [`Zonotope::affine_map_backward`] called once per term with the same output
     /// adjoint, plus `∂L/∂b += out_adj.center`.
     pub fn affine_sum_into(terms: &[(&Matrix, &Zonotope)], b: Option<&Vector>, out: &mut Zonotope) {
-        Zonotope::affine_sum_impl(terms, None, b, None, out);
+        Zonotope::affine_sum_impl(terms, None, b, None, true, out);
     }
 
     /// [`Zonotope::affine_sum_into`] with optional entrywise error bounds of the first term's
-    /// matrix and of the offset.
+    /// matrix and of the offset. With `concrete`, the rounding term also covers the f64
+    /// evaluation of the same sum at any concrete point of the inputs (see
+    /// [`Zonotope::affine_sum_into`]).
     fn affine_sum_impl(
         terms: &[(&Matrix, &Zonotope)],
         w0_err: Option<&Matrix>,
         b: Option<&Vector>,
         b_err: Option<&Vector>,
+        concrete: bool,
         out: &mut Zonotope,
     ) {
         let p = terms
@@ -421,8 +424,17 @@ impl Zonotope {
         let g = gamma(n_total);
         let fac = 1.0 + 2.0 * gamma(n_total * (m + 2) + 4);
         let tiny = (n_total * (m + 1) + 1) as f64 * ETA;
-        for (a, e) in abs.iter_mut().zip(prop.iter()) {
-            *a = up((g * *a + *e) * fac + tiny);
+        if concrete {
+            // The concrete f64 sum at a point `x` of the inputs is off from the exact one by at
+            // most γ_N(|b| + Σ|W||x|), and |x| ≤ |c| + Σ|G| + rounding: the same `abs` again,
+            // plus γ_N times the propagated rounding `prop`, plus the underflow term.
+            for (a, e) in abs.iter_mut().zip(prop.iter()) {
+                *a = up(((2.0 * g) * *a + (1.0 + g) * *e) * fac + (tiny + n_total as f64 * ETA));
+            }
+        } else {
+            for (a, e) in abs.iter_mut().zip(prop.iter()) {
+                *a = up((g * *a + *e) * fac + tiny);
+            }
         }
     }
 
@@ -446,7 +458,7 @@ impl Zonotope {
             w_err.shape(),
             "uncertain affine map: error matrix shape"
         );
-        Zonotope::affine_sum_impl(&[(w, self)], Some(w_err), b, b_err, out);
+        Zonotope::affine_sum_impl(&[(w, self)], Some(w_err), b, b_err, false, out);
     }
 
     /// `M = A + B·K` computed in f64, with an entrywise bound `E ≥ |M − (A + BK)|` on its
@@ -640,6 +652,16 @@ impl Zonotope {
             }
             for (i, b) in bounds.iter().enumerate() {
                 gs_new[i * n + i] = b.beta;
+            }
+        }
+        // The concrete f64 evaluation of each op (libm ulps, one rounding for x·x and 1/x):
+        // `rel·max|f| + abs`, with max|f| bounded by the row's own range.
+        for (i, op) in ops.iter().enumerate() {
+            let (rel, abs) = op.concrete_error();
+            if rel > 0.0 || abs > 0.0 {
+                let mag = center[i].abs() + g.row(i).iter().map(|x| x.abs()).sum::<f64>();
+                let mag = inflate(mag + rounding[i], m + n + 1);
+                rounding[i] = up(rounding[i] + up(rel * mag + abs));
             }
         }
         Ok((

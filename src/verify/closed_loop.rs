@@ -146,6 +146,52 @@ pub struct FusedLinear {
     pub d_err: Vector,
     /// `B`, to chain `∂M`, `∂d` to `∂K = Bᵀ∂M`, `∂k = Bᵀ∂d`.
     b: Matrix,
+    /// `|A|`, `|B|`, `|K|`, `|k|`, `|c|`: for the error of the concrete two-stage step.
+    abs_a: Matrix,
+    abs_b: Matrix,
+    abs_k: Matrix,
+    abs_bias: Vector,
+    abs_c: Vector,
+}
+
+impl FusedLinear {
+    /// Adds to `next.rounding` a bound on how far the f64 concrete step lands from the exact
+    /// fused map, for every concrete state `x` of `state`. The concrete step
+    /// ([`ClosedLoop::concrete_step`]) computes `u = fl(Kx + k)` (a dot product of `n + 1`
+    /// terms, off by `E_u ≤ γ_{n+1}(|k| + |K||x|)`) and then `x' = fl(c + Ax + Bu)` (`n + p + 1`
+    /// terms), so `|x' − ((A + BK)x + Bk + c)| ≤ |B|E_u + γ_{n+p+1}(|c| + |A||x| + |B||u|)`,
+    /// with `|x| ≤ |c_z| + Σ|G| + rounding` from the zonotope and `|u| ≤ |k| + |K||x| + E_u`.
+    fn add_concrete_error(&self, state: &Zonotope, next: &mut Zonotope) {
+        use crate::absint::rounding::{gamma, ETA};
+        use crate::absint::zonotope::Scratch;
+        let (n, p) = (self.abs_a.ncols(), self.abs_b.ncols());
+        let m = state.num_generators();
+        let mut x_s = Scratch::new(n);
+        let x = x_s.get();
+        let g = state.generators.as_slice();
+        for (j, xj) in x.iter_mut().enumerate() {
+            let s: f64 = (0..m).map(|k| g[k * n + j].abs()).sum();
+            *xj = inflate(state.center[j].abs() + s + state.rounding[j], m + 2);
+        }
+        let (gu, gx) = (gamma(n + 1), gamma(n + p + 1));
+        let mut eu_s = Scratch::new(p);
+        let mut u_s = Scratch::new(p);
+        let (eu, u) = (eu_s.get(), u_s.get());
+        for i in 0..p {
+            let t: f64 = self.abs_bias[i] + (0..n).map(|j| self.abs_k[(i, j)] * x[j]).sum::<f64>();
+            let t = inflate(t, 2 * n + 1);
+            eu[i] = up(gu * t + (n + 1) as f64 * ETA);
+            u[i] = up(t + eu[i]);
+        }
+        for r in 0..n {
+            let prop: f64 = (0..p).map(|i| self.abs_b[(r, i)] * eu[i]).sum();
+            let terms: f64 = self.abs_c[r]
+                + (0..n).map(|j| self.abs_a[(r, j)] * x[j]).sum::<f64>()
+                + (0..p).map(|i| self.abs_b[(r, i)] * u[i]).sum::<f64>();
+            let e = inflate(prop, 2 * p) + inflate(gx * inflate(terms, 2 * (n + p) + 1), 1);
+            next.rounding[r] = up(next.rounding[r] + up(e + (n + p + 1) as f64 * ETA));
+        }
+    }
 }
 
 /// A symbolic rollout: the boxes `S_0 … S_T'` (and, when taped, each step's saved state).
@@ -240,6 +286,11 @@ impl ClosedLoop<'_> {
             d: d.column(0).into_owned(),
             d_err: d_err.column(0).into_owned(),
             b: lin.b.clone(),
+            abs_a: lin.a.abs(),
+            abs_b: lin.b.abs(),
+            abs_k: gain.abs(),
+            abs_bias: bias.abs(),
+            abs_c: lin.c.abs(),
         })
     }
 
@@ -287,6 +338,7 @@ impl ClosedLoop<'_> {
                     Some(&f.d_err),
                     &mut next,
                 );
+                f.add_concrete_error(&state, &mut next);
                 (next, StepMaps::FusedLinear)
             }
             _ => self.general_maps(&state)?,
