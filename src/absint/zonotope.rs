@@ -778,6 +778,39 @@ mod tests {
         assert!(checked >= 9000);
     }
 
+    /// The real-arithmetic enclosure of `W x + b` adds the worst-case error of computing
+    /// `W c + b`, `W G` in f64 (`γ_N·Σ|terms|`); the concrete f64 sum at a point `x` of the set
+    /// can be off from the exact `W x + b` by as much again (`γ_N(|b| + |W||x|)`). Only both
+    /// together make the box a proof for the f64 evaluation, so the rounding term holds both.
+    #[test]
+    fn affine_sum_covers_the_worst_case_error_of_the_concrete_f64_sum() {
+        let z = Zonotope::new(
+            Vector::from_vec(vec![0.5, 0.25]),
+            Matrix::from_column_slice(2, 1, &[0.125, 0.5]),
+        );
+        let w = Matrix::from_row_slice(1, 2, &[3.0, -7.0]);
+        let b = Vector::from_vec(vec![0.1]);
+        let new = z.affine_map(&w, Some(&b));
+        let mut exact_real = Zonotope::point(&Vector::zeros(0));
+        z.affine_map_uncertain_into(&w, &Matrix::zeros(1, 2), Some(&b), None, &mut exact_real);
+        // Σ|terms| of the sum, over the whole set (|x| ≤ |c| + Σ|G|).
+        let abs = 0.1 + 3.0 * (0.5 + 0.125) + 7.0 * (0.25 + 0.5);
+        let (own, concrete) = (gamma(3) * abs, gamma(3) * abs);
+        assert!(
+            exact_real.rounding[0] < own + concrete,
+            "the real-arithmetic term {:e} alone would cover both",
+            exact_real.rounding[0]
+        );
+        assert!(new.rounding[0] >= own + concrete);
+        // And the concrete f64 sums at the corners of the set are inside the new box.
+        let bx = new.concretize();
+        for s in [1.0, -1.0] {
+            let x = [0.5 + 0.125 * s, 0.25 + 0.5 * s];
+            let y = 0.1 + 3.0 * x[0] + -7.0 * x[1];
+            assert!(bx.lower[0] <= y && y <= bx.upper[0]);
+        }
+    }
+
     #[test]
     fn fused_closed_loop_map_contains_the_exact_two_step_image() {
         let mut r = rng(16);

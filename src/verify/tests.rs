@@ -111,6 +111,139 @@ fn concrete_rollouts_stay_in_the_boxes_nonlinear_system_linear_policy() {
     );
 }
 
+/// The concrete f64 rollouts (policy forward pass and dynamics step in round-to-nearest, libm
+/// `sin`/`cos`/`tanh`, as `ClosedLoop::concrete_step` computes them) from a point S0 and from a
+/// tiny S0 land inside every step's box over the whole horizon. With a point S0 a box is as wide
+/// as the accumulated rounding terms, so this checks exactly the part of the enclosure that
+/// covers floating-point error: the f64 trajectory drifts from the real-arithmetic one, and the
+/// boxes must follow the f64 one.
+fn assert_f64_rollouts_inside_boxes_from_tiny_s0(
+    bench: &Benchmark,
+    policy: &Policy,
+    domain: PolicyDomain,
+) {
+    let options = VerifyOptions {
+        domain,
+        ..VerifyOptions::default()
+    };
+    let cl = closed_loop(bench, policy, &options).unwrap();
+    let center = s0_box(bench).center();
+    for half_width in [0.0, 1e-12] {
+        let s0 = IntervalBox {
+            lower: center.map(|c| c - half_width),
+            upper: center.map(|c| c + half_width),
+        };
+        let rollout = cl
+            .symbolic_rollout(&s0, bench.horizon, None, false)
+            .unwrap();
+        assert_eq!(rollout.boxes.len(), bench.horizon + 1);
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        for init in sample_initial_states(&s0, 20, &mut rng) {
+            let states = cl.concrete_rollout(&init, bench.horizon);
+            for (t, s) in states.iter().enumerate() {
+                assert!(
+                    rollout.boxes[t].contains(s),
+                    "{} {domain:?}, half-width {half_width}, step {t}: {s:?} outside {:?}",
+                    bench.name,
+                    rollout.boxes[t]
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn f64_rollouts_from_a_point_s0_stay_in_every_box_linear_system() {
+    let bench = Benchmark::resolve("cartpole-linear").unwrap();
+    assert_f64_rollouts_inside_boxes_from_tiny_s0(
+        &bench,
+        &lqr_cartpole_linear(),
+        PolicyDomain::DeepPoly,
+    );
+    for domain in [PolicyDomain::DeepPoly, PolicyDomain::DeepZ] {
+        assert_f64_rollouts_inside_boxes_from_tiny_s0(&bench, &lqr_like_mlp(), domain);
+    }
+}
+
+#[test]
+fn f64_rollouts_from_a_point_s0_stay_in_every_box_nonlinear_system() {
+    let bench = Benchmark::resolve("cartpole").unwrap();
+    assert_f64_rollouts_inside_boxes_from_tiny_s0(
+        &bench,
+        &lqr_cartpole_gym(),
+        PolicyDomain::DeepPoly,
+    );
+    let bench = Benchmark::resolve("pendulum").unwrap();
+    let policy = Policy::linear(
+        Matrix::from_row_slice(1, 2, &[-2.0, -1.0]),
+        Vector::zeros(1),
+    );
+    assert_f64_rollouts_inside_boxes_from_tiny_s0(&bench, &policy, PolicyDomain::DeepPoly);
+}
+
+/// Where the real-arithmetic enclosure is not a proof for the f64 simulation: a deadbeat loop
+/// (`A + BK` nilpotent, so `|A + BK| ≪ |A| + |B||K|`) run as one fused map. The fused map's own
+/// error terms bound how far *its* f64 result is from the exact `(A + BK)x`, but the concrete
+/// step computes `u = fl(Kx)` and then `fl(Ax + Bu)`, whose worst-case error (Higham's γ bound
+/// of those two dot products) is larger. The step's rounding term must now cover both.
+#[test]
+fn the_fused_step_covers_the_worst_case_error_of_the_concrete_two_stage_step() {
+    use crate::absint::rounding::gamma;
+    use crate::absint::Zonotope;
+    use crate::dynamics::{linear::LinearDynamics, SystemDynamics};
+    let a = Matrix::from_row_slice(2, 2, &[1.0, 1.0, 0.0, 1.0]);
+    let b = Matrix::from_row_slice(2, 1, &[0.5, 1.0]);
+    let k = Matrix::from_row_slice(1, 2, &[-1.0, -1.5]);
+    let dynamics = SystemDynamics::Linear(LinearDynamics::discrete(
+        a.clone(),
+        b.clone(),
+        Vector::zeros(2),
+    ));
+    let policy = Policy::linear(k.clone(), Vector::zeros(1));
+    let cl = ClosedLoop {
+        dynamics: &dynamics,
+        policy: &policy,
+        action_bounds: None,
+        domain: PolicyDomain::DeepPoly,
+        order: DEFAULT_ORDER,
+    };
+    let fused = cl.fused_linear().unwrap();
+    let x = Vector::from_vec(vec![1.0, 1.0]);
+    let z = Zonotope::point(&x);
+    let mut action = Zonotope::point(&Vector::zeros(0));
+    let (next, _) = cl
+        .abstract_step(z.clone(), Some(&fused), &mut action, false)
+        .unwrap();
+    // The real-arithmetic enclosure alone: the fused map with its matrix error.
+    let mut exact_real = Zonotope::point(&Vector::zeros(0));
+    z.affine_map_uncertain_into(
+        &fused.m,
+        &fused.m_err,
+        Some(&fused.d),
+        Some(&fused.d_err),
+        &mut exact_real,
+    );
+    // Worst case of the concrete step: |B|·γ_3|K||x| + γ_4(|A||x| + |B||u|), |u| = |Kx|.
+    let u = (k.abs() * x.abs())[0];
+    let x_abs = x.abs();
+    for r in 0..2 {
+        let e_u = b[(r, 0)].abs() * gamma(3) * u;
+        let e_x = gamma(4) * ((a.abs() * &x_abs)[r] + b[(r, 0)].abs() * u);
+        let concrete = e_u + e_x;
+        assert!(
+            exact_real.rounding[r] < concrete,
+            "row {r}: the real-arithmetic term {:e} would already cover {concrete:e}",
+            exact_real.rounding[r]
+        );
+        assert!(
+            next.rounding[r] >= exact_real.rounding[r] + concrete,
+            "row {r}: {:e} < {:e} + {concrete:e}",
+            next.rounding[r],
+            exact_real.rounding[r]
+        );
+    }
+}
+
 #[test]
 fn lqr_policy_is_verified_inductively_on_the_linear_cartpole() {
     let bench = Benchmark::resolve("cartpole-linear").unwrap();
