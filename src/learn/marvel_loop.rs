@@ -540,7 +540,7 @@ fn iteration(
     let mut current = policy.clone();
     if config.method == Method::Marvel {
         if let (Some((loss, grad, _)), Some(model)) = (&verdict, &model) {
-            current = eq7_step(bench, model, policy, grad, &states, s, loss.total);
+            current = eq7_step(bench, model, policy, grad, &states, s, covered_loss(loss));
         }
     }
     let (mut next, _) = off_policy_npg_step(policy, &current, &eps, baseline, s, &states);
@@ -587,6 +587,12 @@ fn iteration(
     })
 }
 
+/// The loss of the steps the model covers (the total is +∞ while the model is shorter than
+/// the horizon; the line search compares what the gradient improves).
+fn covered_loss(loss: &RolloutLoss) -> f64 {
+    loss.safe_loss + loss.reach_loss
+}
+
 /// Backtracking factors of the Eq. 7 step.
 const LINE_SEARCH: [f64; 5] = [1.0, 0.5, 0.25, 0.125, 0.0625];
 
@@ -620,13 +626,12 @@ fn eq7_step(
             s.coverage,
             bench.horizon,
         );
-        let l = crate::verify::tvlg::tvlg_rollout_loss(
+        let l = covered_loss(&crate::verify::tvlg::tvlg_rollout_loss(
             &ro,
             bench.horizon,
             &bench.safe,
             bench.reach.as_ref(),
-        )
-        .total;
+        ));
         if l < best.0 {
             best = (l, p);
         }

@@ -605,7 +605,7 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("`tvlg.initial_std`: expected 1 numbers"), "{e}");
-        let text = base.replace("kl_step = 0.01", "kl_stepp = 0.01");
+        let text = base.replace("kl_step = 0.02", "kl_stepp = 0.02");
         let e = UnknownBenchmark::parse(&text, "c.toml")
             .unwrap_err()
             .to_string();
