@@ -137,7 +137,7 @@ equations = "x' = x + 0.1*v; v' = v + 0.1*u"
     let o = marvel(&["verify", "no-such-bench", "--policy", p]);
     let (_, err) = text(&o);
     assert!(
-        err.contains("embedded: cartpole-linear, cartpole, pendulum"),
+        err.contains("nor an embedded benchmark (embedded: cartpole-linear, cartpole,"),
         "{err}"
     );
 }
