@@ -153,8 +153,24 @@ impl UnaryOp {
     }
 
     /// The enclosure of `f` over `[l, u]` (expects `l ≤ u`, both finite). A NaN or reversed range
-    /// (a diverged abstraction) is an error, so the part is reported unverified, never safe.
+    /// (a diverged abstraction) is an error, so the part is reported unverified, never safe; so
+    /// is an enclosure whose slope, center or radius is not finite (an infinite input range, or
+    /// `1/x²` overflowing near 0), because `f64::max` and friends would silently turn a NaN
+    /// radius into a small one further on.
     pub fn bound(self, l: f64, u: f64) -> Result<LinearBound, AbsintError> {
+        let b = self.bound_unchecked(l, u)?;
+        if b.lambda.is_finite() && b.mu.is_finite() && b.beta.is_finite() {
+            Ok(b)
+        } else {
+            Err(AbsintError::Overflow {
+                what: self.name(),
+                lo: l,
+                hi: u,
+            })
+        }
+    }
+
+    fn bound_unchecked(self, l: f64, u: f64) -> Result<LinearBound, AbsintError> {
         if l.is_nan() || u.is_nan() || l > u {
             return Err(AbsintError::NotAnInterval {
                 what: self.name(),
@@ -228,10 +244,13 @@ impl UnaryOp {
                 if l <= 0.0 && 0.0 <= u {
                     return Err(AbsintError::DivisionByZeroRange { lo: l, hi: u });
                 }
+                // −(1/u)², not −1/u²: u² underflows to 0 long before (1/u)² overflows.
                 if l > 0.0 {
-                    (-1.0 / (u * u), [0.0, 2.0 / (u * u * u)])
+                    let r = 1.0 / u;
+                    (-(r * r), [0.0, 2.0 * r * r * r])
                 } else {
-                    (-1.0 / (l * l), [2.0 / (l * l * l), 0.0])
+                    let r = 1.0 / l;
+                    (-(r * r), [2.0 * r * r * r, 0.0])
                 }
             }
             UnaryOp::Relu | UnaryOp::Clip { .. } => {
@@ -343,7 +362,12 @@ fn from_values(
     LinearBound {
         lambda,
         mu,
-        beta: up(up(beta.max(0.0)) + up(margin)),
+        // A NaN β (never expected; `bound` refuses it) must not become 0 through `max`.
+        beta: if beta.is_nan() {
+            f64::NAN
+        } else {
+            up(up(beta.max(0.0)) + up(margin))
+        },
         d_lambda,
         d_mu: [0.5 * (dmax[0] + dmin[0]), 0.5 * (dmax[1] + dmin[1])],
         d_beta: [0.5 * (dmax[0] - dmin[0]), 0.5 * (dmax[1] - dmin[1])],
@@ -409,6 +433,58 @@ mod tests {
         };
         let a = rng.gen_range(0.0..=1.0) * w;
         (c - a, c - a + w)
+    }
+
+    #[test]
+    fn extreme_ranges_give_an_error_or_a_finite_sound_enclosure() {
+        let ops = [
+            UnaryOp::Sin,
+            UnaryOp::Cos,
+            UnaryOp::Tanh,
+            UnaryOp::Exp,
+            UnaryOp::Square,
+            UnaryOp::Recip,
+            UnaryOp::Relu,
+            UnaryOp::Clip { lo: -1.0, hi: 1.0 },
+        ];
+        let ranges = [
+            (1e-300, 1e-299),
+            (1e-160, 2e-160),
+            (5e-324, 1e-323),
+            (-2e-160, -1e-160),
+            (f64::NEG_INFINITY, 0.5),
+            (-0.5, f64::INFINITY),
+            (1e150, 1e154),
+            (-1e300, 1e300),
+        ];
+        for op in ops {
+            for (l, u) in ranges {
+                let Ok(b) = op.bound(l, u) else { continue };
+                assert!(
+                    b.lambda.is_finite() && b.mu.is_finite() && b.beta.is_finite(),
+                    "{op:?} on [{l}, {u}]: {b:?}"
+                );
+                for k in 0..=100 {
+                    let x = l + (u - l) * (k as f64 / 100.0);
+                    let x = if x.is_finite() {
+                        x.clamp(l, u)
+                    } else {
+                        continue;
+                    };
+                    let fx = op.eval(x);
+                    let residual = (fx - (b.lambda * x + b.mu)).abs();
+                    assert!(
+                        residual <= b.beta,
+                        "{op:?} on [{l}, {u}] at {x}: {residual} > {}",
+                        b.beta
+                    );
+                }
+            }
+        }
+        // 1/x on [1e-160, 2e-160] is [5e159, 1e160]: its slope −1/l² overflows, so it is an error,
+        // never a bound with a NaN radius.
+        assert!(UnaryOp::Recip.bound(1e-160, 2e-160).is_err());
+        assert!(UnaryOp::Recip.bound(1e-100, 2e-100).is_ok());
     }
 
     #[test]
