@@ -77,6 +77,30 @@ fn accuracy_on_reacher_reports_rates_semantics_and_writes_the_log() {
         "{}",
         String::from_utf8_lossy(&again.stderr)
     );
+    // The model's fitted controller stands for the exploration policy it was fitted to; fresh
+    // rollouts of another policy would compare two different closed loops.
+    let other = dir.path().join("other.json");
+    std::fs::write(
+        &other,
+        r#"{ "kind": "zero", "obs_dim": 11, "act_dim": 2, "log_std": [-1, -1] }"#,
+    )
+    .unwrap();
+    let o = marvel(&[
+        "accuracy",
+        "reacher",
+        "--model",
+        model.to_str().unwrap(),
+        "--policy",
+        other.to_str().unwrap(),
+        "--rollouts",
+        "5",
+        "--horizon",
+        "10",
+        "--out",
+        dir.path().join("other.h5").to_str().unwrap(),
+    ]);
+    assert_one_line_error(&o, &["fitted to another policy", "other.json"]);
+    assert!(!dir.path().join("other.h5").exists());
 }
 
 #[test]

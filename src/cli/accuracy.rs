@@ -176,11 +176,9 @@ pub fn measure(args: &Args) -> anyhow::Result<AccuracyRun> {
                 },
             )
             .with_context(|| format!("fitting a TVLG model of {}", info.name))?;
-            m.controller = Some(FittedController::fit(
-                &data,
-                m.horizon(),
-                m.fit.regularization,
-            ));
+            let mut fitted = FittedController::fit(&data, m.horizon(), m.fit.regularization);
+            fitted.policy_sha256 = Some(policy.content_hash());
+            m.controller = Some(fitted);
             seconds_fitting = start.elapsed().as_secs_f64();
             if let Some(p) = &args.save_model {
                 m.save(p)?;
@@ -191,11 +189,28 @@ pub fn measure(args: &Args) -> anyhow::Result<AccuracyRun> {
     let start = Instant::now();
     let linear;
     let controller = match args.controller {
-        ControllerChoice::Fitted => Controller::Fitted(tvlg.controller.as_ref().ok_or_else(|| {
-            anyhow::anyhow!("the model has no fitted controller; use --controller policy with a linear policy, or fit a model here (omit --model)")
-        })?),
+        ControllerChoice::Fitted => {
+            let fitted = tvlg.controller.as_ref().ok_or_else(|| {
+                anyhow::anyhow!("the model has no fitted controller; use --controller policy with a linear policy, or fit a model here (omit --model)")
+            })?;
+            // The fitted controller stands in for the policy in the symbolic rollout, while the
+            // fresh rollouts run `policy`: they must be the same policy, or the count compares
+            // two different closed loops.
+            let given = policy.content_hash();
+            match &fitted.policy_sha256 {
+                Some(h) if *h != given => anyhow::bail!(
+                    "the model's fitted controller was fitted to another policy (sha256 {h}), not {policy_file} (sha256 {given}); pass that policy, fit a model here (omit --model), or use --controller policy"
+                ),
+                Some(_) => {}
+                None => eprintln!(
+                    "marvel: warning: the model does not record which policy its controller was fitted to; the result assumes it was {policy_file}"
+                ),
+            }
+            Controller::Fitted(fitted)
+        }
         ControllerChoice::Policy => {
-            linear = LinearGaussianPolicy::from_policy(&policy).map_err(|e| anyhow::anyhow!("{policy_file}: {e}"))?;
+            linear = LinearGaussianPolicy::from_policy(&policy)
+                .map_err(|e| anyhow::anyhow!("{policy_file}: {e}"))?;
             anyhow::ensure!(
                 linear.gain.ncols() == info.verif_dim,
                 "{policy_file}: --controller policy needs a policy over the {}-dimensional verification state, it takes {} inputs",

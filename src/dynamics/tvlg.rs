@@ -561,6 +561,10 @@ pub struct FittedController {
     pub gains: Vec<Matrix>,
     pub biases: Vec<Vector>,
     pub covariances: Vec<Matrix>,
+    /// [`crate::policy::Policy::content_hash`] of the policy whose actions were fitted, so that
+    /// a saved model is not used to stand in for a different policy (`None`: not recorded).
+    #[serde(default)]
+    pub policy_sha256: Option<String>,
 }
 
 impl FittedController {
@@ -578,6 +582,7 @@ impl FittedController {
             gains: Vec::new(),
             biases: Vec::new(),
             covariances: Vec::new(),
+            policy_sha256: None,
         };
         for t in 0..horizon {
             let rollouts = data.at_step(t);

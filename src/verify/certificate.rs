@@ -18,7 +18,6 @@
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
-use sha2::{Digest, Sha256};
 
 use super::{closed_loop, s0_box, Verification, VerifyOptions};
 use crate::absint::IntervalBox;
@@ -104,10 +103,7 @@ pub enum CertificateError {
 }
 
 fn sha256_hex(text: &str) -> String {
-    Sha256::digest(text.as_bytes())
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect()
+    crate::io::hdf5_log::sha256_hex(text.as_bytes())
 }
 
 fn record(b: &IntervalBox) -> BoxRecord {
@@ -215,11 +211,6 @@ impl Certificate {
         out.commit().map_err(io_err)
     }
 
-    /// SHA-256 of the policy JSON text the certificate embeds (hex, as recorded).
-    pub fn policy_hash_of(policy: &Policy) -> String {
-        sha256_hex(&policy.to_json_string())
-    }
-
     /// Re-checks the certificate from its own contents (see the module docs). `Ok(())` confirms
     /// that the policy is verified on the benchmark; `Err(reasons)` refutes the certificate.
     pub fn check(&self) -> Result<CheckReport, Vec<String>> {
@@ -289,11 +280,11 @@ impl Certificate {
             Ok(p) => p,
             Err(e) => return Err(vec![format!("the embedded policy is invalid: {e}")]),
         };
-        if sha256_hex(&policy.to_json_string()) != self.policy_sha256 {
+        if policy.content_hash() != self.policy_sha256 {
             problems.push("the policy does not match its recorded SHA-256".to_string());
         }
         if let Some(p) = expected_policy {
-            let given = sha256_hex(&p.to_json_string());
+            let given = p.content_hash();
             if given != self.policy_sha256 {
                 problems.push(format!(
                     "the certificate's policy (sha256 {}) is not the given policy (sha256 {given})",
