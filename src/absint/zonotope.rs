@@ -656,11 +656,14 @@ impl Zonotope {
         }
         // The concrete f64 evaluation of each op (libm ulps, one rounding for x·x and 1/x):
         // `rel·max|f| + abs`, with max|f| bounded by the row's own range.
-        for (i, op) in ops.iter().enumerate() {
+        // Row i is λx + μ + βε with |x| ≤ |c| + s + rounding_in, so |f| ≤ |λ|(|c| + s + r) + |μ| + β
+        // (+ the row's own rounding).
+        for (i, (op, b)) in ops.iter().zip(&bounds).enumerate() {
             let (rel, abs) = op.concrete_error();
             if rel > 0.0 || abs > 0.0 {
-                let mag = center[i].abs() + g.row(i).iter().map(|x| x.abs()).sum::<f64>();
-                let mag = inflate(mag + rounding[i], m + n + 1);
+                let x = self.center[i].abs() + s[i] + self.rounding[i];
+                let mag = b.lambda.abs() * x + b.mu.abs() + b.beta.abs() + rounding[i];
+                let mag = inflate(mag, m + 6);
                 rounding[i] = up(rounding[i] + up(rel * mag + abs));
             }
         }

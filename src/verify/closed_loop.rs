@@ -77,11 +77,15 @@ fn pooled_zonotope() -> Zonotope {
 pub fn recycle_tape(tape: Vec<StepTape>) {
     ZONOTOPE_POOL.with(|p| {
         let mut pool = p.borrow_mut();
+        // Only fused steps take their output from the pool; the states of general steps would
+        // only sit there (and keep memory away from the allocator).
         for entry in tape {
             if pool.len() >= POOL_CAPACITY {
                 break;
             }
-            pool.push(entry.state);
+            if matches!(entry.maps, StepMaps::FusedLinear) {
+                pool.push(entry.state);
+            }
         }
     });
 }
