@@ -40,8 +40,8 @@
 //! `(l, u)` to whichever of back-substitution and IBP was the tighter.
 
 use super::deepz::{activation_op, clip_rows};
-use super::nonlinear::UnaryOp;
 use super::kernels;
+use super::nonlinear::UnaryOp;
 use super::rounding::{
     dot_error, down, down_n, gamma, inflate, up, up_n, ETA, LIBM_ULPS, UNIT_ROUNDOFF,
 };
