@@ -116,6 +116,28 @@ impl Policy {
         state_adj: &mut ZonotopeAdjoint,
         theta_adj: &mut [f64],
     ) {
+        let mut layers = Vec::new();
+        self.abstract_action_backward_reusing(
+            state,
+            saved,
+            action_adj,
+            state_adj,
+            theta_adj,
+            &mut layers,
+        );
+    }
+
+    /// [`Policy::abstract_action_backward`] with the MLP layer adjoints in `layer_adj`, a buffer
+    /// reused from step to step (zeroed here; its allocations are kept when the shapes match).
+    pub fn abstract_action_backward_reusing(
+        &self,
+        state: &Zonotope,
+        saved: &PolicySaved,
+        action_adj: &ZonotopeAdjoint,
+        state_adj: &mut ZonotopeAdjoint,
+        theta_adj: &mut [f64],
+        layer_adj: &mut Vec<LayerAdjoint>,
+    ) {
         match (&self.kind, saved) {
             (PolicyKind::Linear { gain, bias }, PolicySaved::Linear(clip)) => {
                 let mut pre_adj;
@@ -149,18 +171,29 @@ impl Policy {
                 }
             }
             (PolicyKind::Mlp { layers }, PolicySaved::DeepPoly(_) | PolicySaved::DeepZ(_)) => {
-                let mut layer_adj = LayerAdjoint::zeros_like(layers);
+                let fits = layer_adj.len() == layers.len()
+                    && layer_adj.iter().zip(layers.iter()).all(|(a, l)| {
+                        a.weight.shape() == l.weight.shape() && a.bias.len() == l.bias.len()
+                    });
+                if fits {
+                    for a in layer_adj.iter_mut() {
+                        a.weight.fill(0.0);
+                        a.bias.fill(0.0);
+                    }
+                } else {
+                    *layer_adj = LayerAdjoint::zeros_like(layers);
+                }
                 match saved {
                     PolicySaved::DeepPoly(s) => {
-                        s.backward(layers, state, action_adj, Some(state_adj), &mut layer_adj)
+                        s.backward(layers, state, action_adj, Some(state_adj), layer_adj)
                     }
                     PolicySaved::DeepZ(s) => {
-                        s.backward(layers, state, action_adj, Some(state_adj), &mut layer_adj)
+                        s.backward(layers, state, action_adj, Some(state_adj), layer_adj)
                     }
                     _ => {}
                 }
                 let mut k = 0;
-                for la in &layer_adj {
+                for la in layer_adj.iter() {
                     for i in 0..la.weight.nrows() {
                         for j in 0..la.weight.ncols() {
                             theta_adj[k] += la.weight[(i, j)];

@@ -537,12 +537,13 @@ impl ClosedLoop<'_> {
             }
             None => action_adj,
         };
-        self.policy.abstract_action_backward(
+        self.policy.abstract_action_backward_reusing(
             &tape.state,
             policy_saved,
             policy_adj,
             state_adj,
             theta_adj,
+            &mut scratch.layers,
         );
     }
 }
@@ -555,6 +556,8 @@ pub struct StepAdjoints {
     unclipped: ZonotopeAdjoint,
     m_adj: Matrix,
     d_adj: Vector,
+    /// The MLP layers' parameter adjoints of one step.
+    layers: Vec<crate::absint::LayerAdjoint>,
 }
 
 impl Default for StepAdjoints {
@@ -565,6 +568,7 @@ impl Default for StepAdjoints {
             unclipped: ZonotopeAdjoint::zeros(0, 0),
             m_adj: Matrix::zeros(0, 0),
             d_adj: Vector::zeros(0),
+            layers: Vec::new(),
         }
     }
 }
