@@ -6,8 +6,9 @@
 //! Operations on zonotopes with different column counts pad the shorter one with zero columns.
 //!
 //! `rounding` is a per-row interval term (an "interval center", as in ELINA's zonoml): every
-//! operation adds to it a bound on its own f64 rounding error, so the zonotope contains the
-//! result of the exact computation on every real point of the input. It is carried through affine
+//! operation adds to it a bound on its own f64 rounding error and on that of the concrete f64
+//! operation it abstracts, so the zonotope contains the result of the exact computation on every
+//! real point of the input and the f64 result at every float point. It is carried through affine
 //! maps as `|W|·rounding`, is counted in [`Zonotope::concretize`], and has no gradient.
 
 use super::affine_form::AffineForm;

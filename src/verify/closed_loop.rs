@@ -12,7 +12,9 @@
 //! A linear policy `u = Kx + k` (without its own clip) on linear dynamics `x' = Ax + Bu + c` runs
 //! steps 1–3 as one map by `M = A + BK`, `d = Bk + c` ([`FusedLinear`]) whenever the actuator
 //! clip does not act: the same set up to rounding (the f64 errors of `M` and `d` enter the
-//! rounding term, so it is sound for the exact closed loop), and one product instead of two.
+//! rounding term, so it is sound for the exact closed loop, and so does the worst-case error of
+//! the concrete two-stage f64 step `u = fl(Kx + k)`, `fl(c + Ax + Bu)`, so it is sound for the
+//! simulated one), and one product instead of two.
 
 use crate::absint::rounding::{down, inflate, up};
 use crate::absint::{ElementwiseSaved, IntervalBox, Reduction, Zonotope, ZonotopeAdjoint};
