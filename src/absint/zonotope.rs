@@ -6,8 +6,9 @@
 //! Operations on zonotopes with different column counts pad the shorter one with zero columns.
 //!
 //! `rounding` is a per-row interval term (an "interval center", as in ELINA's zonoml): every
-//! operation adds to it a bound on its own f64 rounding error, so the zonotope contains the
-//! result of the exact computation on every real point of the input. It is carried through affine
+//! operation adds to it a bound on its own f64 rounding error and on that of the concrete f64
+//! operation it abstracts, so the zonotope contains the result of the exact computation on every
+//! real point of the input and the f64 result at every float point. It is carried through affine
 //! maps as `|W|·rounding`, is counted in [`Zonotope::concretize`], and has no gradient.
 
 use super::affine_form::AffineForm;
@@ -656,11 +657,14 @@ impl Zonotope {
         }
         // The concrete f64 evaluation of each op (libm ulps, one rounding for x·x and 1/x):
         // `rel·max|f| + abs`, with max|f| bounded by the row's own range.
-        for (i, op) in ops.iter().enumerate() {
+        // Row i is λx + μ + βε with |x| ≤ |c| + s + rounding_in, so |f| ≤ |λ|(|c| + s + r) + |μ| + β
+        // (+ the row's own rounding).
+        for (i, (op, b)) in ops.iter().zip(&bounds).enumerate() {
             let (rel, abs) = op.concrete_error();
             if rel > 0.0 || abs > 0.0 {
-                let mag = center[i].abs() + g.row(i).iter().map(|x| x.abs()).sum::<f64>();
-                let mag = inflate(mag + rounding[i], m + n + 1);
+                let x = self.center[i].abs() + s[i] + self.rounding[i];
+                let mag = b.lambda.abs() * x + b.mu.abs() + b.beta.abs() + rounding[i];
+                let mag = inflate(mag, m + 6);
                 rounding[i] = up(rounding[i] + up(rel * mag + abs));
             }
         }

@@ -12,7 +12,9 @@
 //! A linear policy `u = Kx + k` (without its own clip) on linear dynamics `x' = Ax + Bu + c` runs
 //! steps 1–3 as one map by `M = A + BK`, `d = Bk + c` ([`FusedLinear`]) whenever the actuator
 //! clip does not act: the same set up to rounding (the f64 errors of `M` and `d` enter the
-//! rounding term, so it is sound for the exact closed loop), and one product instead of two.
+//! rounding term, so it is sound for the exact closed loop, and so does the worst-case error of
+//! the concrete two-stage f64 step `u = fl(Kx + k)`, `fl(c + Ax + Bu)`, so it is sound for the
+//! simulated one), and one product instead of two.
 
 use crate::absint::rounding::{down, inflate, up};
 use crate::absint::{ElementwiseSaved, IntervalBox, Reduction, Zonotope, ZonotopeAdjoint};
@@ -77,11 +79,15 @@ fn pooled_zonotope() -> Zonotope {
 pub fn recycle_tape(tape: Vec<StepTape>) {
     ZONOTOPE_POOL.with(|p| {
         let mut pool = p.borrow_mut();
+        // Only fused steps take their output from the pool; the states of general steps would
+        // only sit there (and keep memory away from the allocator).
         for entry in tape {
             if pool.len() >= POOL_CAPACITY {
                 break;
             }
-            pool.push(entry.state);
+            if matches!(entry.maps, StepMaps::FusedLinear) {
+                pool.push(entry.state);
+            }
         }
     });
 }
@@ -533,12 +539,13 @@ impl ClosedLoop<'_> {
             }
             None => action_adj,
         };
-        self.policy.abstract_action_backward(
+        self.policy.abstract_action_backward_reusing(
             &tape.state,
             policy_saved,
             policy_adj,
             state_adj,
             theta_adj,
+            &mut scratch.layers,
         );
     }
 }
@@ -551,6 +558,8 @@ pub struct StepAdjoints {
     unclipped: ZonotopeAdjoint,
     m_adj: Matrix,
     d_adj: Vector,
+    /// The MLP layers' parameter adjoints of one step.
+    layers: Vec<crate::absint::LayerAdjoint>,
 }
 
 impl Default for StepAdjoints {
@@ -561,6 +570,7 @@ impl Default for StepAdjoints {
             unclipped: ZonotopeAdjoint::zeros(0, 0),
             m_adj: Matrix::zeros(0, 0),
             d_adj: Vector::zeros(0),
+            layers: Vec::new(),
         }
     }
 }
