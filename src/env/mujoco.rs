@@ -329,12 +329,11 @@ impl Env for MujocoEnv {
                 out[..5].copy_from_slice(&qpos[1..]);
                 out[5..].copy_from_slice(qvel);
             }
-            // The observation without the target coordinates qpos[2:4] (constant in an episode).
+            // gym's observation with the joint angles themselves in place of their cos and sin
+            // (see `TaskInfo::verif_coords` in `tasks.rs` for why).
             TaskKind::Reacher => {
-                out[0] = qpos[0].cos();
-                out[1] = qpos[1].cos();
-                out[2] = qpos[0].sin();
-                out[3] = qpos[1].sin();
+                out[..2].copy_from_slice(&qpos[..2]);
+                out[2..4].copy_from_slice(&qpos[2..4]);
                 out[4..6].copy_from_slice(&qvel[..2]);
                 out[6..9].copy_from_slice(&sub3(d.xpos(self.ids.a), d.xpos(self.ids.b)));
             }
@@ -563,6 +562,26 @@ mod tests {
             assert!((q[2] * q[2] + q[3] * q[3]).sqrt() < 0.2);
             assert_eq!(&env.data().qvel()[2..], &[0.0, 0.0]);
         }
+    }
+
+    #[test]
+    fn reacher_verification_state_is_the_observation_with_angles_for_cos_and_sin() {
+        let mut env = MujocoEnv::make("reacher", None).unwrap();
+        env.reset(&mut ChaCha8Rng::seed_from_u64(3)).unwrap();
+        env.step(&[0.5, -0.5]).unwrap();
+        let (mut obs, mut v) = (vec![0.0; 11], vec![0.0; 9]);
+        env.observation(&mut obs);
+        env.verification_state(&mut v);
+        let q = env.data().qpos();
+        assert_eq!(&v[..4], &q[..4], "angles, then the target");
+        for j in 0..2 {
+            assert!((obs[j] - v[j].cos()).abs() < 1e-12 && (obs[2 + j] - v[j].sin()).abs() < 1e-12);
+        }
+        assert_eq!(
+            &v[4..],
+            &obs[6..],
+            "joint velocities and fingertip − target as in gym"
+        );
     }
 
     #[test]

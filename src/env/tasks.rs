@@ -133,12 +133,18 @@ pub static TASKS: [TaskInfo; 5] = [
         model_xml: include_str!("../../models/reacher.xml"),
         obs_dim: 11,
         act_dim: 2,
+        // gym's 11 observation coordinates carry each joint angle as its cos and sin; here the
+        // angles themselves (and the target, constant in an episode), 9 coordinates as in the
+        // paper. A TVLG model is linear in the state: the angle advances linearly with its
+        // velocity, while cos q near q = 0 is quadratic in q, so a Gaussian band around a linear
+        // prediction of cos q misses its one-sided tail once the angles spread (0.55 % of the
+        // states outside at coverage 5 with cos/sin; 0 with angles, `marvel experiment accuracy`).
         verif_dim: 9,
         verif_coords: &[
-            "cos joint0",
-            "cos joint1",
-            "sin joint0",
-            "sin joint1",
+            "qpos joint0",
+            "qpos joint1",
+            "target x",
+            "target y",
             "qvel joint0",
             "qvel joint1",
             "fingertip - target x",
