@@ -11,7 +11,9 @@
 //! symmetrised, plus `regularization·I` on the `[x, u]` block only. Conditioning
 //! `x_{t+1} | [x_t; u_t]` gives `F = (Σ_{xu,xu}⁻¹ Σ_{xu,x'})ᵀ = [A_t B_t]`, `c_t = μ_{x'} − F μ_{xu}`
 //! and `Σ_t = Σ_{x'x'} − F Σ_{xu,xu} Fᵀ` (symmetrised). Without a prior the same formulas run with
-//! `Φ = 0, m = n₀ = 0` (plain least squares plus the regulariser).
+//! `Φ = 0, m = n₀ = 0` (plain least squares plus the regulariser). Finally `Σ_t` is scaled by
+//! the degrees-of-freedom factor `N_t/(N_t − p)` of [`residual_dof_factor`] (`p = n + m + 1`,
+//! only where `N_t > p + 1`; [`FitOptions::residual_dof_correction`]), which GPS does not do.
 //!
 //! **Which rollouts count at step t.** A rollout contributes the transition `t` if it took step
 //! `t` and that step did not diverge (a diverged step's state is not meaningful). The model's
@@ -101,6 +103,11 @@ pub struct FitOptions {
     pub min_step_samples: usize,
     /// Seed of the GMM's random initial assignment.
     pub seed: u64,
+    /// Scale each step's `Σ_t` by the degrees-of-freedom factor of
+    /// [`residual_dof_factor`] (on by default; models saved before it existed were fitted
+    /// without it, hence the serde default `false`).
+    #[serde(default)]
+    pub residual_dof_correction: bool,
 }
 
 impl Default for FitOptions {
@@ -110,6 +117,7 @@ impl Default for FitOptions {
             regularization: 1e-6,
             min_step_samples: 1,
             seed: 0,
+            residual_dof_correction: true,
         }
     }
 }
@@ -300,6 +308,24 @@ pub fn gauss_fit_joint_prior(
     (f_mat, f_vec, cond)
 }
 
+/// The degrees-of-freedom factor `N / (N − p)` of a residual covariance fitted from `N`
+/// samples with `p = inputs + 1` regression coefficients per output (the gains and the offset).
+/// The conditional covariance of a fitted joint Gaussian is the in-sample residual scatter
+/// `RSS / N`, whose expectation is `(N − p)/N` times the noise: with Thrower's 26 inputs and
+/// 50 rollouts the noise came out at about half its size, and fresh rollouts left the n·σ
+/// boxes far more often than the coverage promises. `RSS / (N − p)` is the textbook unbiased
+/// estimate. It applies only where the regression is overdetermined (`N > p + 1`); with fewer
+/// samples the in-sample residual is (near) zero, the GMM prior is what sets `Σ_t`, and the
+/// factor is 1.
+pub fn residual_dof_factor(samples: usize, inputs: usize) -> f64 {
+    let p = inputs + 1;
+    if samples > p + 1 {
+        samples as f64 / (samples - p) as f64
+    } else {
+        1.0
+    }
+}
+
 impl Tvlg {
     /// Fits the model to `data` (see the module docs).
     pub fn fit(data: &Trajectories<'_>, options: &FitOptions) -> Result<Tvlg, TvlgError> {
@@ -367,8 +393,11 @@ impl Tvlg {
                 }),
                 _ => None,
             };
-            let (f, c, sigma) =
+            let (f, c, mut sigma) =
                 gauss_fit_joint_prior(&y, n + m, prior.as_ref(), options.regularization);
+            if options.residual_dof_correction {
+                sigma *= residual_dof_factor(rollouts.len(), n + m);
+            }
             if f.iter()
                 .chain(c.iter())
                 .chain(sigma.iter())
@@ -564,7 +593,8 @@ pub struct FittedController {
 }
 
 impl FittedController {
-    /// Fits `K_t, k_t, S_t` for every step `0..horizon` of `data` that has rollouts.
+    /// Fits `K_t, k_t, S_t` for every step `0..horizon` of `data` that has rollouts (`S_t` with
+    /// the degrees-of-freedom factor of [`residual_dof_factor`], as the default model fit).
     pub fn fit(data: &Trajectories<'_>, horizon: usize, regularization: f64) -> FittedController {
         let (n, m) = (data.state_dim, data.action_dim);
         let pooled = data.pooled_triples(0);
@@ -582,7 +612,8 @@ impl FittedController {
         for t in 0..horizon {
             let rollouts = data.at_step(t);
             let y = data.triples(t, &rollouts).columns(0, n + m).into_owned();
-            let (k, b, s) = gauss_fit_joint_prior(&y, n, prior.as_ref(), regularization);
+            let (k, b, mut s) = gauss_fit_joint_prior(&y, n, prior.as_ref(), regularization);
+            s *= residual_dof_factor(rollouts.len(), n);
             out.gains.push(k);
             out.biases.push(b);
             out.covariances.push(s);
@@ -739,6 +770,33 @@ pub(crate) mod tests {
             assert!(rel_err(&fit.a, &want.a) < 0.03);
             assert!(rel_err(&fit.sigma, &want.sigma) < 0.1);
         }
+    }
+
+    #[test]
+    fn residual_covariance_is_unbiased_from_few_rollouts() {
+        // 40 rollouts, 8 states + 2 actions: p = 11 coefficients per output, so the in-sample
+        // residual scatter is (40 − 11)/40 = 0.73 of the noise; the corrected Σ_t is not.
+        let (n, m, horizon, count) = (8, 2, 40, 40);
+        let tr = truth(n, m, horizon, 11);
+        let (s, a) = simulate(&tr, count, 1.0, 12);
+        let data = Trajectories::new(count, horizon, n, m, &s, &a).unwrap();
+        let ratio = |correct: bool| {
+            let opts = FitOptions {
+                prior: None,
+                residual_dof_correction: correct,
+                ..FitOptions::default()
+            };
+            let model = Tvlg::fit(&data, &opts).unwrap();
+            let fitted: f64 = model.steps.iter().map(|st| st.sigma.trace()).sum();
+            let truth: f64 = tr.steps.iter().map(|st| st.sigma.trace()).sum();
+            fitted / truth
+        };
+        let (raw, corrected) = (ratio(false), ratio(true));
+        assert!((raw - 29.0 / 40.0).abs() < 0.06, "uncorrected: {raw}");
+        assert!((corrected - 1.0).abs() < 0.08, "corrected: {corrected}");
+        assert_eq!(residual_dof_factor(40, 10), 40.0 / 29.0);
+        // Underdetermined steps are left to the prior.
+        assert_eq!(residual_dof_factor(12, 10), 1.0);
     }
 
     fn is_spd(m: &Matrix) -> bool {
