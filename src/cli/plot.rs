@@ -343,3 +343,43 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     println!("wrote {}", out.display());
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tiny() -> AbstractionPlot {
+        let steps = 5;
+        AbstractionPlot {
+            title: "t".into(),
+            coords: vec!["x".into(), "v".into()],
+            lower: vec![vec![-1.0, -2.0]; steps],
+            upper: vec![vec![1.0, 2.0]; steps],
+            mean_lower: vec![vec![-0.5, -1.0]; steps],
+            mean_upper: vec![vec![0.5, 1.0]; steps],
+            rollouts: vec![(0..steps).map(|t| vec![0.1 * t as f64, f64::NAN]).collect()],
+        }
+    }
+
+    #[test]
+    fn draw_writes_a_png_with_one_panel_per_dimension_and_refuses_a_missing_dimension() {
+        let tmp = tempfile::tempdir().unwrap();
+        let out = tmp.path().join("a.png");
+        draw(&tiny(), None, &out).unwrap();
+        let bytes = std::fs::read(&out).unwrap();
+        assert_eq!(&bytes[1..4], b"PNG");
+        // Two panels side by side: 2 × 480 pixels wide.
+        assert_eq!(
+            u32::from_be_bytes([bytes[16], bytes[17], bytes[18], bytes[19]]),
+            960
+        );
+        let e = draw(&tiny(), Some(&[2]), &tmp.path().join("b.png"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("--dims: dimension 2 does not exist (the state has 2)"),
+            "{e}"
+        );
+        assert!(!tmp.path().join("b.png").exists());
+    }
+}
