@@ -39,11 +39,6 @@ pub const EMBEDDED: &[(&str, &str)] = &[
         include_str!("../../benchmarks/cartpole-linear.toml"),
     ),
     ("cartpole", include_str!("../../benchmarks/cartpole.toml")),
-    // CartPole with its dynamics unknown to the learner (a TVLG model is learned; Sec. 2).
-    (
-        "cartpole-unknown",
-        include_str!("../../benchmarks/cartpole-unknown.toml"),
-    ),
     ("pendulum", include_str!("../../benchmarks/pendulum.toml")),
     // Synthesis benchmarks (paper Table 1, ACC, single pendulum); see the README, "Benchmarks".
     (
@@ -75,6 +70,11 @@ pub const EMBEDDED: &[(&str, &str)] = &[
     (
         "single-pendulum",
         include_str!("../../benchmarks/single-pendulum.toml"),
+    ),
+    // CartPole with its dynamics unknown to the learner (a TVLG model is learned; Sec. 2).
+    (
+        "cartpole-unknown",
+        include_str!("../../benchmarks/cartpole-unknown.toml"),
     ),
 ];
 
