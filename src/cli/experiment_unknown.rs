@@ -41,6 +41,15 @@ pub struct Args {
     pub quiet: bool,
 }
 
+/// A loss for the table: `inf` for a model shorter than the horizon (stored as f64::MAX).
+fn loss_text(l: f64) -> String {
+    if l == f64::MAX || !l.is_finite() {
+        "inf".into()
+    } else {
+        format!("{l:.4e}")
+    }
+}
+
 pub fn run(args: Args) -> anyhow::Result<()> {
     let bench = UnknownBenchmark::resolve(&args.bench)?.ok_or_else(|| {
         anyhow::anyhow!(
@@ -119,12 +128,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 s.seconds_sampling + s.seconds_fitting + s.seconds_verifying + s.seconds_updating;
             let pct = |x: f64| if t > 0.0 { 100.0 * x / t } else { 0.0 };
             text.push_str(&format!(
-                "| {} | {} | {} | {:.4e} | {:.4e} | {:.2} | {:.2} | {:.1} | {:.1} % | {:.1} % | {:.1} % | {:.1} % |\n",
+                "| {} | {} | {} | {} | {} | {:.2} | {:.2} | {:.1} | {:.1} % | {:.1} % | {:.1} % | {:.1} % |\n",
                 s.method.name(),
                 s.iterations,
                 s.first_safe.map_or("none".to_string(), |i| i.to_string()),
-                s.best_abstract_loss,
-                s.final_abstract_loss,
+                loss_text(s.best_abstract_loss),
+                loss_text(s.final_abstract_loss),
                 s.final_reward,
                 s.best_reward,
                 s.seconds,
