@@ -18,7 +18,6 @@
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
-use sha2::{Digest, Sha256};
 
 use super::{closed_loop, s0_box, Verification, VerifyOptions};
 use crate::absint::IntervalBox;
@@ -104,10 +103,7 @@ pub enum CertificateError {
 }
 
 fn sha256_hex(text: &str) -> String {
-    Sha256::digest(text.as_bytes())
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect()
+    crate::io::hdf5_log::sha256_hex(text.as_bytes())
 }
 
 fn record(b: &IntervalBox) -> BoxRecord {
@@ -215,11 +211,6 @@ impl Certificate {
         out.commit().map_err(io_err)
     }
 
-    /// SHA-256 of the policy JSON text the certificate embeds (hex, as recorded).
-    pub fn policy_hash_of(policy: &Policy) -> String {
-        sha256_hex(&policy.to_json_string())
-    }
-
     /// Re-checks the certificate from its own contents (see the module docs). `Ok(())` confirms
     /// that the policy is verified on the benchmark; `Err(reasons)` refutes the certificate.
     pub fn check(&self) -> Result<CheckReport, Vec<String>> {
@@ -289,11 +280,11 @@ impl Certificate {
             Ok(p) => p,
             Err(e) => return Err(vec![format!("the embedded policy is invalid: {e}")]),
         };
-        if sha256_hex(&policy.to_json_string()) != self.policy_sha256 {
+        if policy.content_hash() != self.policy_sha256 {
             problems.push("the policy does not match its recorded SHA-256".to_string());
         }
         if let Some(p) = expected_policy {
-            let given = sha256_hex(&p.to_json_string());
+            let given = p.content_hash();
             if given != self.policy_sha256 {
                 problems.push(format!(
                     "the certificate's policy (sha256 {}) is not the given policy (sha256 {given})",
@@ -413,24 +404,58 @@ pub struct CheckReport {
 /// arithmetic): either one part equals `b`, or some dimension's midpoint splits no part and both
 /// halves are covered. If no part straddles a midpoint, the parts inside each half must cover it,
 /// so the first such dimension can be taken without backtracking.
+///
+/// The halves are checked from a work list, not by recursion, so a partition as deep as the
+/// floating-point format allows is accepted: a split is only taken where the midpoint lies
+/// strictly inside the box, so each half has fewer floats in the split dimension than its box,
+/// and the work ends (its depth is bounded by the floating-point format, not by a cap).
 pub fn covers(b: &IntervalBox, parts: &[IntervalBox]) -> bool {
     let inside: Vec<&IntervalBox> = parts.iter().filter(|p| b.contains_box(p)).collect();
-    covers_rec(b, &inside, 0)
+    let mut work: Vec<(IntervalBox, Vec<&IntervalBox>)> = vec![(b.clone(), inside)];
+    while let Some((b, parts)) = work.pop() {
+        match split_cover(&b, parts) {
+            Cover::Exact => {}
+            Cover::No => return false,
+            Cover::Halves(left, right) => {
+                work.push(left);
+                work.push(right);
+            }
+        }
+    }
+    true
 }
 
-fn covers_rec(b: &IntervalBox, parts: &[&IntervalBox], depth: usize) -> bool {
-    if parts.is_empty() || depth > 200 {
-        return false;
+/// One step of [`covers`] on box `b` with the parts inside it.
+enum Cover<'a> {
+    /// One part is exactly `b`.
+    Exact,
+    /// `b` is not covered by a bisection partition of these parts.
+    No,
+    /// Both halves of a split along which no part straddles the midpoint, with their parts.
+    Halves(
+        (IntervalBox, Vec<&'a IntervalBox>),
+        (IntervalBox, Vec<&'a IntervalBox>),
+    ),
+}
+
+fn split_cover<'a>(b: &IntervalBox, parts: Vec<&'a IntervalBox>) -> Cover<'a> {
+    if parts.is_empty() {
+        return Cover::No;
     }
     if parts.len() == 1 {
-        return *parts[0] == *b;
+        return if *parts[0] == *b {
+            Cover::Exact
+        } else {
+            Cover::No
+        };
     }
     for d in 0..b.dims() {
-        if b.lower[d] >= b.upper[d] {
-            continue;
-        }
         let (left, right) = b.bisect(d);
         let mid = left.upper[d];
+        // Only a midpoint strictly inside makes progress (two adjacent floats have none).
+        if !(b.lower[d] < mid && mid < b.upper[d]) {
+            continue;
+        }
         if parts.iter().any(|p| p.lower[d] < mid && mid < p.upper[d]) {
             continue;
         }
@@ -447,7 +472,7 @@ fn covers_rec(b: &IntervalBox, parts: &[&IntervalBox], depth: usize) -> bool {
         if l.is_empty() || r.is_empty() {
             continue;
         }
-        return covers_rec(&left, &l, depth + 1) && covers_rec(&right, &r, depth + 1);
+        return Cover::Halves((left, l), (right, r));
     }
-    false
+    Cover::No
 }

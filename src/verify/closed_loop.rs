@@ -12,7 +12,9 @@
 //! A linear policy `u = Kx + k` (without its own clip) on linear dynamics `x' = Ax + Bu + c` runs
 //! steps 1–3 as one map by `M = A + BK`, `d = Bk + c` ([`FusedLinear`]) whenever the actuator
 //! clip does not act: the same set up to rounding (the f64 errors of `M` and `d` enter the
-//! rounding term, so it is sound for the exact closed loop), and one product instead of two.
+//! rounding term, so it is sound for the exact closed loop, and so does the worst-case error of
+//! the concrete two-stage f64 step `u = fl(Kx + k)`, `fl(c + Ax + Bu)`, so it is sound for the
+//! simulated one), and one product instead of two.
 
 use crate::absint::rounding::{down, inflate, up};
 use crate::absint::{ElementwiseSaved, IntervalBox, Reduction, Zonotope, ZonotopeAdjoint};
@@ -53,6 +55,43 @@ pub fn symbolize_rounding(z: &mut Zonotope) -> bool {
     true
 }
 
+/// Most zonotopes kept in one thread's [`recycle_tape`] pool.
+const POOL_CAPACITY: usize = 4096;
+
+thread_local! {
+    /// Zonotopes whose buffers a taped rollout can reuse (filled by [`recycle_tape`]): training
+    /// runs thousands of rollouts of the same shapes, and a step that writes into a recycled
+    /// zonotope of the right shape allocates nothing. Per thread, so rayon workers never share.
+    static ZONOTOPE_POOL: std::cell::RefCell<Vec<Zonotope>> =
+        const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// A zonotope from this thread's pool (an empty one when the pool is empty).
+fn pooled_zonotope() -> Zonotope {
+    ZONOTOPE_POOL
+        .with(|p| p.borrow_mut().pop())
+        .unwrap_or_else(|| Zonotope::new(Vector::zeros(0), Matrix::zeros(0, 0)))
+}
+
+/// Hands the state zonotopes of a finished tape to this thread's pool, for the next taped
+/// rollout to reuse (see [`ZONOTOPE_POOL`]). Dropping a tape instead is always correct; this
+/// only saves the allocations.
+pub fn recycle_tape(tape: Vec<StepTape>) {
+    ZONOTOPE_POOL.with(|p| {
+        let mut pool = p.borrow_mut();
+        // Only fused steps take their output from the pool; the states of general steps would
+        // only sit there (and keep memory away from the allocator).
+        for entry in tape {
+            if pool.len() >= POOL_CAPACITY {
+                break;
+            }
+            if matches!(entry.maps, StepMaps::FusedLinear) {
+                pool.push(entry.state);
+            }
+        }
+    });
+}
+
 /// A policy deployed on known dynamics, with the abstract-domain settings.
 #[derive(Debug, Clone)]
 pub struct ClosedLoop<'a> {
@@ -61,7 +100,8 @@ pub struct ClosedLoop<'a> {
     /// Actuator limits `(low, high)` applied to every action.
     pub action_bounds: Option<(Vector, Vector)>,
     pub domain: PolicyDomain,
-    /// Girard order ρ.
+    /// Girard order ρ. Any value is accepted: one so large that `n·ρ` overflows means that no
+    /// step is ever reduced.
     pub order: usize,
 }
 
@@ -80,22 +120,25 @@ pub struct StepTape {
 }
 
 /// The policy and dynamics part of a taped step.
-// `General` is the large, common variant (every MLP step); boxing it would cost an allocation
-// per step to save the bytes of the rare small one.
-#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone)]
 pub enum StepMaps {
-    /// Policy abstraction, actuator clip, dynamics step.
-    General {
-        policy_saved: PolicySaved,
-        /// The policy's action before the actuator clip, and the clip's enclosures when it acted.
-        actuator_clip: Option<(Zonotope, ElementwiseSaved)>,
-        /// The action fed to the dynamics.
-        action: Zonotope,
-        dynamics_saved: SystemSaved,
-    },
+    /// Policy abstraction, actuator clip, dynamics step. Boxed: the saved state of a policy
+    /// abstraction is large, and the enum is moved a few times per step, so the small fused
+    /// variant would otherwise pay for copying it.
+    General(Box<GeneralMaps>),
     /// One map by the rollout's [`FusedLinear`] (the actuator clip did not act).
     FusedLinear,
+}
+
+/// The saved state of a general (unfused) step.
+#[derive(Debug, Clone)]
+pub struct GeneralMaps {
+    pub policy_saved: PolicySaved,
+    /// The policy's action before the actuator clip, and the clip's enclosures when it acted.
+    pub actuator_clip: Option<(Zonotope, ElementwiseSaved)>,
+    /// The action fed to the dynamics.
+    pub action: Zonotope,
+    pub dynamics_saved: SystemSaved,
 }
 
 /// A linear policy `u = Kx + k` on linear dynamics `x' = Ax + Bu + c` as one affine map
@@ -109,6 +152,52 @@ pub struct FusedLinear {
     pub d_err: Vector,
     /// `B`, to chain `∂M`, `∂d` to `∂K = Bᵀ∂M`, `∂k = Bᵀ∂d`.
     b: Matrix,
+    /// `|A|`, `|B|`, `|K|`, `|k|`, `|c|`: for the error of the concrete two-stage step.
+    abs_a: Matrix,
+    abs_b: Matrix,
+    abs_k: Matrix,
+    abs_bias: Vector,
+    abs_c: Vector,
+}
+
+impl FusedLinear {
+    /// Adds to `next.rounding` a bound on how far the f64 concrete step lands from the exact
+    /// fused map, for every concrete state `x` of `state`. The concrete step
+    /// ([`ClosedLoop::concrete_step`]) computes `u = fl(Kx + k)` (a dot product of `n + 1`
+    /// terms, off by `E_u ≤ γ_{n+1}(|k| + |K||x|)`) and then `x' = fl(c + Ax + Bu)` (`n + p + 1`
+    /// terms), so `|x' − ((A + BK)x + Bk + c)| ≤ |B|E_u + γ_{n+p+1}(|c| + |A||x| + |B||u|)`,
+    /// with `|x| ≤ |c_z| + Σ|G| + rounding` from the zonotope and `|u| ≤ |k| + |K||x| + E_u`.
+    fn add_concrete_error(&self, state: &Zonotope, next: &mut Zonotope) {
+        use crate::absint::rounding::{gamma, ETA};
+        use crate::absint::zonotope::Scratch;
+        let (n, p) = (self.abs_a.ncols(), self.abs_b.ncols());
+        let m = state.num_generators();
+        let mut x_s = Scratch::new(n);
+        let x = x_s.get();
+        let g = state.generators.as_slice();
+        for (j, xj) in x.iter_mut().enumerate() {
+            let s: f64 = (0..m).map(|k| g[k * n + j].abs()).sum();
+            *xj = inflate(state.center[j].abs() + s + state.rounding[j], m + 2);
+        }
+        let (gu, gx) = (gamma(n + 1), gamma(n + p + 1));
+        let mut eu_s = Scratch::new(p);
+        let mut u_s = Scratch::new(p);
+        let (eu, u) = (eu_s.get(), u_s.get());
+        for i in 0..p {
+            let t: f64 = self.abs_bias[i] + (0..n).map(|j| self.abs_k[(i, j)] * x[j]).sum::<f64>();
+            let t = inflate(t, 2 * n + 1);
+            eu[i] = up(gu * t + (n + 1) as f64 * ETA);
+            u[i] = up(t + eu[i]);
+        }
+        for r in 0..n {
+            let prop: f64 = (0..p).map(|i| self.abs_b[(r, i)] * eu[i]).sum();
+            let terms: f64 = self.abs_c[r]
+                + (0..n).map(|j| self.abs_a[(r, j)] * x[j]).sum::<f64>()
+                + (0..p).map(|i| self.abs_b[(r, i)] * u[i]).sum::<f64>();
+            let e = inflate(prop, 2 * p) + inflate(gx * inflate(terms, 2 * (n + p) + 1), 1);
+            next.rounding[r] = up(next.rounding[r] + up(e + (n + p + 1) as f64 * ETA));
+        }
+    }
 }
 
 /// A symbolic rollout: the boxes `S_0 … S_T'` (and, when taped, each step's saved state).
@@ -203,6 +292,11 @@ impl ClosedLoop<'_> {
             d: d.column(0).into_owned(),
             d_err: d_err.column(0).into_owned(),
             b: lin.b.clone(),
+            abs_a: lin.a.abs(),
+            abs_b: lin.b.abs(),
+            abs_k: gain.abs(),
+            abs_bias: bias.abs(),
+            abs_c: lin.c.abs(),
         })
     }
 
@@ -216,6 +310,21 @@ impl ClosedLoop<'_> {
         action: &mut Zonotope,
         taped: bool,
     ) -> Result<(Zonotope, Option<StepTape>), VerifyError> {
+        let mut spare = Zonotope::new(Vector::zeros(0), Matrix::zeros(0, 0));
+        self.abstract_step_reusing(state, fused, action, &mut spare, taped)
+    }
+
+    /// [`ClosedLoop::abstract_step`] that builds a fused step's result in the buffers of
+    /// `spare`, and, untaped, hands `state`'s buffers back in `spare` (an untaped rollout then
+    /// allocates no zonotope per step).
+    fn abstract_step_reusing(
+        &self,
+        state: Zonotope,
+        fused: Option<&FusedLinear>,
+        action: &mut Zonotope,
+        spare: &mut Zonotope,
+        taped: bool,
+    ) -> Result<(Zonotope, Option<StepTape>), VerifyError> {
         let (mut unreduced, maps) = match (fused, &self.policy.kind) {
             (Some(f), PolicyKind::Linear { gain, bias })
                 if self.action_bounds.as_ref().is_none_or(|bounds| {
@@ -223,7 +332,11 @@ impl ClosedLoop<'_> {
                     rows_inside(action, bounds)
                 }) =>
             {
-                let mut next = Zonotope::new(Vector::zeros(0), Matrix::zeros(0, 0));
+                let empty = Zonotope::new(Vector::zeros(0), Matrix::zeros(0, 0));
+                let mut next = match std::mem::replace(spare, empty) {
+                    z if z.dims() == 0 => pooled_zonotope(),
+                    z => z,
+                };
                 state.affine_map_uncertain_into(
                     &f.m,
                     &f.m_err,
@@ -231,6 +344,7 @@ impl ClosedLoop<'_> {
                     Some(&f.d_err),
                     &mut next,
                 );
+                f.add_concrete_error(&state, &mut next);
                 (next, StepMaps::FusedLinear)
             }
             _ => self.general_maps(&state)?,
@@ -238,18 +352,23 @@ impl ClosedLoop<'_> {
         let dynamics_columns = unreduced.num_generators();
         symbolize_rounding(&mut unreduced);
         let (next, reduced_from) =
-            if unreduced.num_generators() <= unreduced.dims() * self.order.max(1) {
+            if unreduced.num_generators() <= unreduced.dims().saturating_mul(self.order.max(1)) {
                 (unreduced, None)
             } else {
                 let (next, reduction) = unreduced.reduce_girard(self.order);
                 (next, Some((unreduced, reduction)))
             };
-        let tape = taped.then_some(StepTape {
-            state,
-            maps,
-            dynamics_columns,
-            reduced_from,
-        });
+        let tape = if taped {
+            Some(StepTape {
+                state,
+                maps,
+                dynamics_columns,
+                reduced_from,
+            })
+        } else {
+            *spare = state;
+            None
+        };
         Ok((next, tape))
     }
 
@@ -270,12 +389,12 @@ impl ClosedLoop<'_> {
             None => action,
         };
         let (unreduced, dynamics_saved) = self.dynamics.abstract_step(state, &action)?;
-        let maps = StepMaps::General {
+        let maps = StepMaps::General(Box::new(GeneralMaps {
             policy_saved,
             actuator_clip,
             action,
             dynamics_saved,
-        };
+        }));
         Ok((unreduced, maps))
     }
 
@@ -292,13 +411,16 @@ impl ClosedLoop<'_> {
         let initial = Zonotope::from_box(s0);
         let mut boxes = Vec::with_capacity(horizon + 1);
         boxes.push(initial.concretize());
-        let mut tape = Vec::new();
+        let mut tape = Vec::with_capacity(if taped { horizon } else { 0 });
         let mut z = initial.clone();
         let mut reached_at = None;
         let fused = self.fused_linear();
+        let stop_at = stop_at.map(Property::compile);
         let mut action = Zonotope::new(Vector::zeros(0), Matrix::zeros(0, 0));
+        let mut spare = Zonotope::new(Vector::zeros(0), Matrix::zeros(0, 0));
         for t in 1..=horizon {
-            let (next, entry) = self.abstract_step(z, fused.as_ref(), &mut action, taped)?;
+            let (next, entry) =
+                self.abstract_step_reusing(z, fused.as_ref(), &mut action, &mut spare, taped)?;
             if let Some(e) = entry {
                 tape.push(e);
             }
@@ -306,8 +428,9 @@ impl ClosedLoop<'_> {
             if b.lower.iter().chain(b.upper.iter()).any(|v| v.is_nan()) {
                 return Err(VerifyError::Diverged { step: t });
             }
-            let stop =
-                stop_at.is_some_and(|r| r.box_loss(b.lower.as_slice(), b.upper.as_slice()) == 0.0);
+            let stop = stop_at
+                .as_ref()
+                .is_some_and(|r| r.box_loss(b.lower.as_slice(), b.upper.as_slice()) == 0.0);
             boxes.push(b);
             z = next;
             if stop {
@@ -347,8 +470,16 @@ impl ClosedLoop<'_> {
                 reduction.backward(unreduced, next_adj, unreduced_adj);
             }
             None => {
-                unreduced_adj.center.clone_from(&next_adj.center);
-                unreduced_adj.generators.clone_from(&next_adj.generators);
+                // Same shapes every step: copy into the buffers instead of reallocating.
+                if unreduced_adj.center.len() == next_adj.center.len()
+                    && unreduced_adj.generators.shape() == next_adj.generators.shape()
+                {
+                    unreduced_adj.center.copy_from(&next_adj.center);
+                    unreduced_adj.generators.copy_from(&next_adj.generators);
+                } else {
+                    unreduced_adj.center.clone_from(&next_adj.center);
+                    unreduced_adj.generators.clone_from(&next_adj.generators);
+                }
             }
         }
         if unreduced_adj.generators.ncols() > tape.dynamics_columns {
@@ -356,18 +487,20 @@ impl ClosedLoop<'_> {
             unreduced_adj.generators = g.resize_horizontally(tape.dynamics_columns, 0.0);
         }
         let (policy_saved, actuator_clip, action, dynamics_saved) = match &tape.maps {
-            StepMaps::General {
-                policy_saved,
-                actuator_clip,
-                action,
-                dynamics_saved,
-            } => (policy_saved, actuator_clip, action, dynamics_saved),
+            StepMaps::General(g) => (
+                &g.policy_saved,
+                &g.actuator_clip,
+                &g.action,
+                &g.dynamics_saved,
+            ),
             StepMaps::FusedLinear => {
                 let f = fused.expect("a fused step is taped only by a rollout with a fused map");
                 let (n, p) = (f.m.nrows(), f.b.ncols());
-                scratch.m_adj.resize_mut(n, n, 0.0);
+                if scratch.m_adj.shape() != (n, n) {
+                    scratch.m_adj = Matrix::zeros(n, n);
+                    scratch.d_adj = Vector::zeros(n);
+                }
                 scratch.m_adj.fill(0.0);
-                scratch.d_adj.resize_vertically_mut(n, 0.0);
                 scratch.d_adj.fill(0.0);
                 tape.state.affine_map_backward(
                     &f.m,
@@ -406,12 +539,13 @@ impl ClosedLoop<'_> {
             }
             None => action_adj,
         };
-        self.policy.abstract_action_backward(
+        self.policy.abstract_action_backward_reusing(
             &tape.state,
             policy_saved,
             policy_adj,
             state_adj,
             theta_adj,
+            &mut scratch.layers,
         );
     }
 }
@@ -424,6 +558,8 @@ pub struct StepAdjoints {
     unclipped: ZonotopeAdjoint,
     m_adj: Matrix,
     d_adj: Vector,
+    /// The MLP layers' parameter adjoints of one step.
+    layers: Vec<crate::absint::LayerAdjoint>,
 }
 
 impl Default for StepAdjoints {
@@ -434,6 +570,7 @@ impl Default for StepAdjoints {
             unclipped: ZonotopeAdjoint::zeros(0, 0),
             m_adj: Matrix::zeros(0, 0),
             d_adj: Vector::zeros(0),
+            layers: Vec::new(),
         }
     }
 }
