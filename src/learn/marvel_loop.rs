@@ -54,6 +54,7 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
+use crate::dynamics::gmm::Gmm;
 use crate::dynamics::tvlg::{FitOptions, Trajectories, Tvlg};
 use crate::kl_step::{kl_constrained_step, mean_kl, FISHER_DAMPING};
 use crate::learn::native_env::Episode;
@@ -118,6 +119,11 @@ pub struct LoopState {
     pub seconds: f64,
     pub done: bool,
     pub history: Vec<LoopRow>,
+    /// The GMM prior of the last fit: the next fit's EM starts from it (GPS does the same),
+    /// which takes about a third of a cold fit's time. Kept here so a resumed run fits exactly
+    /// as an uninterrupted one. Absent in runs written before it existed (a cold start).
+    #[serde(default)]
+    pub prior_gmm: Option<Gmm>,
 }
 
 /// `summary.json` of a Marvel-loop run.
@@ -264,6 +270,7 @@ pub fn start(
         seconds: 0.0,
         done: false,
         history: Vec::new(),
+        prior_gmm: None,
     };
     dir.write_json("config.json", &config)?;
     policy_file(&initial).save(&dir.path("policy.json"))?;
@@ -482,6 +489,8 @@ struct IterationResult {
     baseline: LinearBaseline,
     safe: Option<(Tvlg, RolloutLoss)>,
     model: Option<Tvlg>,
+    /// The fit's GMM, the warm start of the next fit.
+    prior_gmm: Option<Gmm>,
 }
 
 /// One iteration of Fig. 3 (or of the baseline) from `policy`.
@@ -490,6 +499,7 @@ fn iteration(
     config: &LoopConfig,
     policy: &LinearGaussianPolicy,
     baseline: &LinearBaseline,
+    warm: Option<&Gmm>,
     i: usize,
 ) -> anyhow::Result<IterationResult> {
     let s = &config.settings;
@@ -507,14 +517,17 @@ fn iteration(
     for (l, e) in data.lengths.iter_mut().zip(&samples.episode_len) {
         *l = (*l).min(*e);
     }
-    let model = Tvlg::fit(
+    let (model, prior_gmm) = match Tvlg::fit_warm(
         &data,
         &FitOptions {
             seed,
             ..FitOptions::default()
         },
-    )
-    .ok();
+        warm,
+    ) {
+        Ok((model, gmm)) => (Some(model), gmm),
+        Err(_) => (None, warm.cloned()),
+    };
     let fitting = clock.elapsed().as_secs_f64();
 
     let clock = Instant::now();
@@ -584,6 +597,7 @@ fn iteration(
         baseline,
         safe,
         model,
+        prior_gmm,
     })
 }
 
@@ -728,7 +742,14 @@ pub fn run(
         let started = Instant::now();
         let i = state.iteration;
         let policy = policy_of(&state.theta, n, m);
-        let it = iteration(&bench, &config, &policy, &state.baseline, i)?;
+        let it = iteration(
+            &bench,
+            &config,
+            &policy,
+            &state.baseline,
+            state.prior_gmm.as_ref(),
+            i,
+        )?;
         if let Some((model, loss)) = &it.safe {
             let sub = format!("safe/iter-{i:05}");
             std::fs::create_dir_all(dir.path(&sub)).map_err(|source| RunDirError::Write {
@@ -754,6 +775,7 @@ pub fn run(
         state.best_abstract_loss = state.best_abstract_loss.min(row.abstract_loss);
         state.history.push(row.clone());
         state.iteration += 1;
+        state.prior_gmm = it.prior_gmm;
         // A safe policy is kept as the run's policy: the step after it is not taken.
         let keep = safe_found(&state);
         if !keep {
