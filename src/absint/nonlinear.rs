@@ -9,7 +9,7 @@
 //!
 //! | op | slope λ | why |
 //! |---|---|---|
-//! | sin, cos | chord `(f(u) − f(l))/(u − l)`, computed stably as `f'(m)·sinc(h)` (`m`, `h` = midpoint, half-width) | Chebyshev-like: smallest β for wide ranges; interior candidates `±acos λ + 2kπ` (sin), `asin(−λ)`, `π − asin(−λ)` + 2kπ (cos) |
+//! | sin, cos | chord `(f(u) − f(l))/(u − l)`, computed stably as `f'(m)·sinc(h)` (`m`, `h` = midpoint, half-width); 0 when the chord's range would leave `[−1, 1]` (by more than [`PERIODIC_OVERSHOOT`]) | Chebyshev-like: smallest β for wide ranges; the flat case keeps the range inside `[−1, 1]`; interior candidates `±acos λ + 2kπ` (sin), `asin(−λ)`, `π − asin(−λ)` + 2kπ (cos) |
 //! | tanh | `min(g'(l), g'(u))` (DeepZ, §1b) | `e` is monotone, so the result's range is exactly `[g(l), g(u)]` |
 //! | exp | `exp(l)` (min-range) | same: range stays `[e^l, e^u]` |
 //! | square | `l + u` (chord = tangent at the midpoint) | smooth in `(l, u)`; β = `(u − l)²/8` |
@@ -42,6 +42,10 @@ pub struct LinearBound {
     pub d_mu: [f64; 2],
     pub d_beta: [f64; 2],
 }
+
+/// How far past `[−1, 1]` a sin/cos chord enclosure may reach before the flat enclosure (the
+/// exact range) replaces it.
+pub const PERIODIC_OVERSHOOT: f64 = 1e-2;
 
 /// A scalar function the abstract domains can enclose.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -164,31 +168,18 @@ impl UnaryOp {
                     (-sm * s, -cm * s, -sm * sp)
                 };
                 let dl = [0.5 * (dm - dh), 0.5 * (dm + dh)];
-                let lc = lam.clamp(-1.0, 1.0);
-                let bases = if self == UnaryOp::Sin {
-                    let r = lc.acos();
-                    [r, -r]
-                } else {
-                    let r = (-lc).asin();
-                    [r, PI - r]
-                };
-                let mut many: Vec<(f64, At)> = Vec::with_capacity(8);
-                many.extend([(l, At::Lower), (u, At::Upper)]);
-                for b in bases {
-                    let k0 = ((l - b) / TAU).ceil();
-                    let mut k = k0;
-                    loop {
-                        let x = b + k * TAU;
-                        if x > u {
-                            break;
-                        }
-                        if x >= l {
-                            many.push((x, At::Fixed));
-                        }
-                        k += 1.0;
-                    }
+                let chord = periodic_bound(self, l, u, lam, dl);
+                // sin and cos lie in [−1, 1], but the chord's enclosure can reach past it (to
+                // ±1.21 on a half period): its range is intersected with [−1, 1] by taking the
+                // flat enclosure (λ = 0, range exactly f's range on [l, u]) instead, so that a
+                // wide angle range does not inflate the products and quotients downstream. An
+                // overshoot below `PERIODIC_OVERSHOOT` (the chord's tilt near an extremum, where
+                // the chord keeps the correlation with x at a negligible cost) keeps the chord.
+                let (lo, hi) = enclosure_range(&chord, l, u);
+                if lo < -1.0 - PERIODIC_OVERSHOOT || hi > 1.0 + PERIODIC_OVERSHOOT {
+                    return Ok(periodic_bound(self, l, u, 0.0, [0.0, 0.0]));
                 }
-                return Ok(from_candidates(self, l, u, lam, dl, &many));
+                return Ok(chord);
             }
             UnaryOp::Tanh => return Ok(tanh_bound(l, u)),
             UnaryOp::Exp => {
@@ -257,6 +248,42 @@ fn trivial_periodic_bound() -> LinearBound {
         d_mu: [0.0; 2],
         d_beta: [0.0; 2],
     }
+}
+
+/// The sin or cos enclosure of slope `lam` (with `∂λ/∂(l, u)` = `d_lambda`) over `[l, u]`:
+/// the candidates of `e(x) = f(x) − λx` are the endpoints and the interior points with
+/// `f'(x) = λ` (`±acos λ + 2kπ` for sin, `asin(−λ)`, `π − asin(−λ)` + 2kπ for cos).
+fn periodic_bound(op: UnaryOp, l: f64, u: f64, lam: f64, d_lambda: [f64; 2]) -> LinearBound {
+    let lc = lam.clamp(-1.0, 1.0);
+    let bases = if op == UnaryOp::Sin {
+        let r = lc.acos();
+        [r, -r]
+    } else {
+        let r = (-lc).asin();
+        [r, PI - r]
+    };
+    let mut many: Vec<(f64, At)> = Vec::with_capacity(8);
+    many.extend([(l, At::Lower), (u, At::Upper)]);
+    for b in bases {
+        let mut k = ((l - b) / TAU).ceil();
+        loop {
+            let x = b + k * TAU;
+            if x > u {
+                break;
+            }
+            if x >= l {
+                many.push((x, At::Fixed));
+            }
+            k += 1.0;
+        }
+    }
+    from_candidates(op, l, u, lam, d_lambda, &many)
+}
+
+/// The range `{λx + μ + βε : x ∈ [l, u], ε ∈ [−1, 1]}` of an enclosure.
+fn enclosure_range(b: &LinearBound, l: f64, u: f64) -> (f64, f64) {
+    let (a, c) = (b.lambda * l, b.lambda * u);
+    (a.min(c) + b.mu - b.beta, a.max(c) + b.mu + b.beta)
 }
 
 /// μ, β from the extremes of `e(x) = f(x) − λx` over the candidates, with Danskin derivatives.
@@ -454,15 +481,53 @@ mod tests {
     }
 
     #[test]
-    fn sin_chord_on_a_symmetric_quarter_period_has_the_hand_computed_error() {
-        // On [−π/2, π/2], chord slope 2/π; e(x) = sin x − 2x/π peaks at x = acos(2/π).
-        let b = UnaryOp::Sin.bound(-PI / 2.0, PI / 2.0).unwrap();
-        let lam = 2.0 / PI;
+    fn sin_chord_on_a_symmetric_eighth_period_has_the_hand_computed_error() {
+        // On [−π/4, π/4], chord slope λ = sin(π/4)/(π/4); e(x) = sin x − λx peaks at acos λ.
+        // (On [−π/2, π/2] the chord would range past ±1, so the flat enclosure is taken.)
+        let b = UnaryOp::Sin.bound(-PI / 4.0, PI / 4.0).unwrap();
+        let lam = (PI / 4.0).sin() / (PI / 4.0);
         let xs = lam.acos();
         let expected_beta = xs.sin() - lam * xs;
         assert!((b.lambda - lam).abs() < 1e-15);
         assert!(b.mu.abs() < 1e-15);
         assert!((b.beta - expected_beta).abs() < 1e-14);
+    }
+
+    #[test]
+    fn sin_and_cos_enclosures_never_range_past_one_by_more_than_the_overshoot() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let mut flat = 0;
+        for op in [UnaryOp::Sin, UnaryOp::Cos] {
+            for _ in 0..5000 {
+                let (l, u) = random_range(&mut rng);
+                let b = op.bound(l, u).unwrap();
+                let (lo, hi) = enclosure_range(&b, l, u);
+                let tol = PERIODIC_OVERSHOOT + 1e-12;
+                assert!(
+                    lo >= -1.0 - tol && hi <= 1.0 + tol,
+                    "{} on [{l}, {u}]: enclosure range [{lo}, {hi}]",
+                    op.name()
+                );
+                flat += usize::from(b.lambda == 0.0 && u - l > 0.5);
+            }
+        }
+        assert!(flat > 100, "the clamped case was exercised {flat} times");
+    }
+
+    #[test]
+    fn sin_on_a_half_period_takes_the_flat_enclosure_with_the_exact_range() {
+        // The chord on [−π/2, π/2] ranges over ±1.21; the flat enclosure is sin's range [−1, 1].
+        let (l, u) = (-1.4, 1.6);
+        let b = UnaryOp::Sin.bound(l, u).unwrap();
+        assert_eq!(b.lambda, 0.0);
+        let (lo, hi) = enclosure_range(&b, l, u);
+        assert!(
+            (lo - l.sin()).abs() < 1e-12 && (hi - 1.0).abs() < 1e-12,
+            "[{lo}, {hi}]"
+        );
+        // On a narrow range the chord (slope ≈ cos m) is kept.
+        let b = UnaryOp::Sin.bound(0.1, 0.3).unwrap();
+        assert!((b.lambda - 0.2f64.cos() * (0.1f64.sin() / 0.1)).abs() < 1e-12);
     }
 
     #[test]
@@ -477,9 +542,12 @@ mod tests {
     #[test]
     fn bound_derivatives_match_central_differences_at_smooth_points() {
         let h = 1e-6;
-        let cases: [(UnaryOp, f64, f64); 9] = [
+        let cases: [(UnaryOp, f64, f64); 11] = [
             (UnaryOp::Sin, 0.3, 1.1),
             (UnaryOp::Sin, -2.0, 1.4),
+            // flat (clamped) enclosures
+            (UnaryOp::Sin, -1.4, 1.6),
+            (UnaryOp::Cos, -1.0, 2.5),
             (UnaryOp::Cos, -0.4, 2.5),
             (UnaryOp::Tanh, -0.7, 0.4),
             (UnaryOp::Tanh, 0.2, 0.9),

@@ -11,9 +11,12 @@
 //! 4. refines the partition where the loss stays high: when the partition loss has not improved
 //!    by 1 % for `patience` iterations, every part with a positive loss is bisected along
 //!    `argmax_i |∂L/∂r_i| r_i` (algorithms.md §7; the widest dimension in black-box mode), up to
-//!    `max_parts` parts. A part whose abstraction fails (e.g. an unboundable division) is split
+//!    `max_parts` parts. A part whose abstraction fails or saturates at its first step is split
 //!    at once. Once the partition is at its cap, a stall halves the learning rate instead (down
 //!    to 1/64 of it).
+//!
+//! The training loss of a part saturates where its abstraction fails or explodes ([`SATURATION`]),
+//! so that an untrained policy whose boxes diverge still gets a finite loss and a gradient.
 //!
 //! Choices the paper leaves open: the gradient is taken on the loss of a *tightened*
 //! specification (every atom `a·s ≤ b` of φ_safe and φ_reach becomes `a·s ≤ b − δ Σ_i |a_i| w_i`,
@@ -32,15 +35,15 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::absint::IntervalBox;
+use crate::absint::{IntervalBox, Zonotope};
 use crate::benchmark::Benchmark;
 use crate::grad::{random_search_gradient, rollout_loss_gradient};
-use crate::linalg::Vector;
+use crate::linalg::{Matrix, Vector};
 use crate::policy::Policy;
 use crate::spec::{Atom, Property};
 use crate::verify::loss::rollout_loss;
 use crate::verify::partition::split_dimension;
-use crate::verify::{closed_loop, PartResult, VerifyError, VerifyOptions};
+use crate::verify::{closed_loop, ClosedLoop, PartResult, VerifyError, VerifyOptions};
 
 /// How the gradient of the abstract loss is obtained.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -110,8 +113,30 @@ pub struct CegisState {
     pub parts: Vec<(Vec<f64>, Vec<f64>)>,
     pub best_loss: f64,
     pub stall: usize,
-    /// Factor on the learning rate: halved when the loss stalls and the partition is at its cap.
+    /// Factor on the learning rate: halved when the loss stalls and the partition is at its cap,
+    /// and when a step made the loss worse (see [`cegis_step`]).
     pub lr_scale: f64,
+    /// The training loss of the previous iteration on the same partition (+∞: none).
+    #[serde(default = "infinity", with = "finite_or_max")]
+    pub previous_loss: f64,
+}
+
+fn infinity() -> f64 {
+    f64::INFINITY
+}
+
+/// JSON has no infinity: +∞ is written as `f64::MAX` and read back as +∞.
+mod finite_or_max {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_f64(if v.is_finite() { *v } else { f64::MAX })
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        let v = f64::deserialize(d)?;
+        Ok(if v == f64::MAX { f64::INFINITY } else { v })
+    }
 }
 
 impl CegisState {
@@ -124,6 +149,7 @@ impl CegisState {
             best_loss: f64::MAX,
             stall: 0,
             lr_scale: 1.0,
+            previous_loss: f64::INFINITY,
         }
     }
 
@@ -148,6 +174,8 @@ pub struct PartEval {
     /// `∂L/∂θ` (zero in black-box mode and on failure).
     pub theta_grad: Vec<f64>,
     pub radius_grad: Vec<f64>,
+    /// The step from which the training loss saturated ([`SATURATION`]), if it did.
+    pub saturated_at: Option<usize>,
 }
 
 /// The evaluation of the whole partition.
@@ -175,58 +203,9 @@ pub fn evaluate(
     with_gradient: bool,
 ) -> Result<Evaluation, VerifyError> {
     let cl = closed_loop(benchmark, policy, options)?;
-    let p = policy.num_params();
     let evals: Vec<PartEval> = parts
         .par_iter()
-        .map(|part| {
-            let failed = |e: VerifyError| PartEval {
-                result: PartResult {
-                    s0: part.clone(),
-                    loss: None,
-                    boxes: Vec::new(),
-                    failure: Some(e.to_string()),
-                },
-                train_loss: f64::INFINITY,
-                theta_grad: vec![0.0; p],
-                radius_grad: vec![0.0; part.dims()],
-            };
-            if with_gradient {
-                match rollout_loss_gradient(
-                    &cl,
-                    part,
-                    train.horizon,
-                    &train.safe,
-                    train.reach.as_ref(),
-                ) {
-                    Ok(g) => PartEval {
-                        result: true_result(benchmark, part, g.boxes),
-                        train_loss: g.loss.total,
-                        theta_grad: g.theta,
-                        radius_grad: g.s0_radius,
-                    },
-                    Err(e) => failed(e),
-                }
-            } else {
-                match cl.symbolic_rollout(part, train.horizon, train.reach.as_ref(), false) {
-                    Ok(r) => {
-                        let train_loss = rollout_loss(
-                            &r.boxes,
-                            train.horizon,
-                            &train.safe,
-                            train.reach.as_ref(),
-                        )
-                        .total;
-                        PartEval {
-                            result: true_result(benchmark, part, r.boxes),
-                            train_loss,
-                            theta_grad: vec![0.0; p],
-                            radius_grad: vec![0.0; part.dims()],
-                        }
-                    }
-                    Err(e) => failed(e),
-                }
-            }
-        })
+        .map(|part| evaluate_part(benchmark, train, &cl, part, with_gradient))
         .collect();
     let loss = if evals.is_empty() {
         f64::INFINITY
@@ -246,6 +225,127 @@ pub fn evaluate(
         train_loss,
         verified,
     })
+}
+
+/// One part's evaluation (see [`evaluate`]); the training loss is saturated as
+/// [`SATURATION`] describes.
+fn evaluate_part(
+    benchmark: &Benchmark,
+    train: &Benchmark,
+    cl: &ClosedLoop<'_>,
+    part: &IntervalBox,
+    with_gradient: bool,
+) -> PartEval {
+    let p = cl.policy.num_params();
+    let horizon = train.horizon;
+    let (safe, reach) = (&train.safe, train.reach.as_ref());
+    let full = if with_gradient {
+        rollout_loss_gradient(cl, part, horizon, safe, reach)
+            .map(|g| (g.boxes, g.loss.total, g.theta, g.s0_radius))
+    } else {
+        cl.symbolic_rollout(part, horizon, reach, false).map(|r| {
+            let loss = rollout_loss(&r.boxes, horizon, safe, reach).total;
+            (r.boxes, loss, vec![0.0; p], vec![0.0; part.dims()])
+        })
+    };
+    let (result, cut) = match full {
+        Ok((boxes, loss, theta_grad, radius_grad)) => match saturation_step(&boxes, safe, reach) {
+            None => {
+                return PartEval {
+                    result: true_result(benchmark, part, boxes),
+                    train_loss: loss,
+                    theta_grad,
+                    radius_grad,
+                    saturated_at: None,
+                }
+            }
+            Some(t) => (true_result(benchmark, part, boxes), t - 1),
+        },
+        Err(e) => (
+            PartResult {
+                s0: part.clone(),
+                loss: None,
+                boxes: Vec::new(),
+                failure: Some(e.to_string()),
+            },
+            sound_prefix(cl, part, horizon, safe, reach),
+        ),
+    };
+    let penalty = (horizon - cut) as f64 * SATURATION;
+    let prefix = if cut == 0 {
+        None
+    } else if with_gradient {
+        rollout_loss_gradient(cl, part, cut, safe, reach)
+            .ok()
+            .map(|g| (g.loss.total, g.theta, g.s0_radius))
+    } else {
+        cl.symbolic_rollout(part, cut, reach, false).ok().map(|r| {
+            let loss = rollout_loss(&r.boxes, cut, safe, reach).total;
+            (loss, vec![0.0; p], vec![0.0; part.dims()])
+        })
+    };
+    let (loss, theta_grad, radius_grad) =
+        prefix.unwrap_or_else(|| (0.0, vec![0.0; p], vec![0.0; part.dims()]));
+    PartEval {
+        result,
+        train_loss: loss + penalty,
+        theta_grad,
+        radius_grad,
+        saturated_at: Some(cut + 1),
+    }
+}
+
+/// Where a part's training loss saturates: from the first step whose box lies more than
+/// `SATURATION` outside φ_safe or φ_reach (`L_D(S_t, φ_safe) + L_D(S_t, φ_reach) >
+/// SATURATION`), or whose abstraction fails (an unboundable division, a NaN), every remaining
+/// step of the horizon counts `SATURATION`, and the loss of the steps before is the Def. 4.8
+/// loss of the rollout cut there. The gradient flows through the steps before the cut.
+///
+/// Why: an untrained policy often makes the abstraction explode (CartPole's falling pole:
+/// boxes of 1e15 and then NaN within 100 steps). Without saturation such a part has no loss
+/// at all (+∞, no gradient: training never starts) or a loss dominated by astronomically
+/// large late boxes (whose gradient swamps every other part's). With it the loss is finite,
+/// smaller when the rollout stays bounded for longer, and its gradient pushes the policy to
+/// keep the early boxes small, which is what stabilises the system. φ_reach counts because it
+/// may bound variables φ_safe leaves free (CartPole's velocities). The verdict never uses it:
+/// a failed part stays unverified with true loss +∞.
+pub const SATURATION: f64 = 1e6;
+
+/// Whether a box lies more than [`SATURATION`] outside `safe` or `reach` (or has a NaN loss).
+fn saturated(b: &IntervalBox, safe: &Property, reach: Option<&Property>) -> bool {
+    let (lo, hi) = (b.lower.as_slice(), b.upper.as_slice());
+    let loss = safe.box_loss(lo, hi) + reach.map_or(0.0, |r| r.box_loss(lo, hi));
+    !(loss <= SATURATION)
+}
+
+/// The first step `t ≥ 1` of `boxes` that is [`saturated`].
+fn saturation_step(
+    boxes: &[IntervalBox],
+    safe: &Property,
+    reach: Option<&Property>,
+) -> Option<usize> {
+    (1..boxes.len()).find(|&t| saturated(&boxes[t], safe, reach))
+}
+
+/// The last step before the abstraction from `part` fails or saturates ([`SATURATION`]): the
+/// steps whose boxes the training loss of a failed part is computed on (0: none).
+fn sound_prefix(
+    cl: &ClosedLoop<'_>,
+    part: &IntervalBox,
+    horizon: usize,
+    safe: &Property,
+    reach: Option<&Property>,
+) -> usize {
+    let fused = cl.fused_linear();
+    let mut action = Zonotope::new(Vector::zeros(0), Matrix::zeros(0, 0));
+    let mut z = Zonotope::from_box(part);
+    for t in 1..=horizon {
+        match cl.abstract_step(z, fused.as_ref(), &mut action, false) {
+            Ok((next, _)) if !saturated(&next.concretize(), safe, reach) => z = next,
+            _ => return t - 1,
+        }
+    }
+    horizon
 }
 
 /// A part's result against the true specification, from boxes that may run past its `T'`.
@@ -338,11 +438,15 @@ pub fn cegis_step(
     };
     adam_step(policy, state, &grad, config.learning_rate * state.lr_scale);
     // Refinement where the loss stays high.
-    let mut refine = evaluation.parts.iter().any(|e| e.result.failure.is_some());
+    // A part whose very first step fails or saturates has no gradient: only splitting helps.
+    let mut refine = evaluation.parts.iter().any(|e| e.saturated_at == Some(1));
+    // While some part's abstraction explodes, the policy (not the partition) is what must
+    // change: finer parts would explode the same way, at a multiple of the cost.
+    let exploding = evaluation.parts.iter().any(|e| e.saturated_at.is_some());
     if evaluation.train_loss < state.best_loss * 0.99 {
         state.best_loss = evaluation.train_loss;
         state.stall = 0;
-    } else {
+    } else if !exploding {
         state.stall += 1;
         if state.stall >= config.patience {
             refine = true;
@@ -351,7 +455,7 @@ pub fn cegis_step(
     let mut refined = false;
     if refine && parts >= config.max_parts && state.stall >= config.patience {
         // The partition is as fine as allowed: take smaller steps instead.
-        state.lr_scale = (state.lr_scale * 0.5).max(1.0 / 64.0);
+        state.lr_scale = (state.lr_scale * 0.5).max(MIN_LR_SCALE);
         state.stall = 0;
         state.best_loss = evaluation.train_loss;
     }
@@ -390,6 +494,7 @@ pub fn cegis_step(
         state.stall = 0;
         // The loss of a finer partition is not comparable with the coarser one's.
         state.best_loss = f64::MAX;
+        state.previous_loss = f64::INFINITY;
     }
     Ok(CegisIteration {
         evaluation,
@@ -397,6 +502,9 @@ pub fn cegis_step(
         refined,
     })
 }
+
+/// The smallest factor the step-size control takes the learning rate down to.
+pub const MIN_LR_SCALE: f64 = 1.0 / 64.0;
 
 /// `θ ← θ − η · m̂ / (sqrt(v̂) + 1e-8)`; a non-finite gradient leaves θ unchanged.
 fn adam_step(policy: &mut Policy, state: &mut CegisState, grad: &[f64], lr: f64) {
