@@ -315,7 +315,7 @@ pub const SATURATION: f64 = 1e6;
 fn saturated(b: &IntervalBox, safe: &Property, reach: Option<&Property>) -> bool {
     let (lo, hi) = (b.lower.as_slice(), b.upper.as_slice());
     let loss = safe.box_loss(lo, hi) + reach.map_or(0.0, |r| r.box_loss(lo, hi));
-    !(loss <= SATURATION)
+    loss.is_nan() || loss > SATURATION
 }
 
 /// The first step `t ≥ 1` of `boxes` that is [`saturated`].
@@ -523,4 +523,39 @@ fn adam_step(policy: &mut Policy, state: &mut CegisState, grad: &[f64], lr: f64)
         theta[i] -= lr * m_hat / (v_hat.sqrt() + 1e-8);
     }
     policy.set_params(theta.as_slice());
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::verify::s0_box;
+
+    #[test]
+    fn a_part_whose_abstraction_explodes_still_has_a_finite_loss_and_a_gradient() {
+        // Without control CartPole's pole falls and the boxes blow up (then turn NaN) within
+        // about 110 of the 200 steps.
+        let b = Benchmark::resolve("cartpole").unwrap();
+        let train = training_benchmark(&b, 0.02);
+        let policy = Policy::linear(
+            crate::linalg::Matrix::zeros(1, 4),
+            crate::linalg::Vector::zeros(1),
+        );
+        let opts = VerifyOptions::default();
+        let e = evaluate(&b, &train, &policy, &[s0_box(&b)], &opts, true).unwrap();
+        let part = &e.parts[0];
+        let cut = part.saturated_at.expect("the untrained rollout saturates");
+        assert!(cut > 1 && cut < b.horizon, "{cut}");
+        // The verdict is untouched: not verified, true loss +∞ or huge.
+        assert!(!e.verified && !part.result.verified());
+        // The training loss: the cut rollout's loss plus SATURATION per remaining step.
+        let remaining = (b.horizon - (cut - 1)) as f64 * SATURATION;
+        assert!(part.train_loss.is_finite() && part.train_loss >= remaining);
+        assert!(
+            part.train_loss < remaining + (cut as f64 + 1.0) * SATURATION,
+            "{} {cut}",
+            part.train_loss
+        );
+        assert!(part.theta_grad.iter().all(|g| g.is_finite()));
+        assert!(part.theta_grad.iter().any(|g| *g != 0.0));
+    }
 }

@@ -5,6 +5,8 @@ use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
+use crate::benchmark::Benchmark;
+use crate::dynamics::Dynamics;
 use crate::learn::training::PolicyShape;
 use crate::linalg::{Matrix, Vector};
 use crate::policy::{Activation, Layer, Policy, PolicyKind};
@@ -54,6 +56,75 @@ pub fn initial_policy(
             Policy::mlp(layers)
         }
     }
+}
+
+/// The linear policy `u = −K (s − c)` with `K` the discrete-time LQR gain of the dynamics
+/// linearized at `c` (the center of S0) with action 0, for the cost `Σ_t |s_t − c|² + r |u_t|²`.
+/// The Jacobians come from central differences of the concrete step; the Riccati recursion
+/// `P ← Q + Aᵀ P A − Aᵀ P B (R + Bᵀ P B)⁻¹ Bᵀ P A` runs to convergence. Meant for a benchmark whose
+/// S0 is centred on an equilibrium (CartPole's upright pole); an error when the linearization
+/// cannot be stabilized (the recursion does not converge).
+pub fn lqr_policy(benchmark: &Benchmark, r: f64) -> Result<Policy, String> {
+    let (n, m) = (benchmark.state_dim(), benchmark.action_dim());
+    let c: Vec<f64> = benchmark
+        .s0
+        .0
+        .iter()
+        .zip(&benchmark.s0.1)
+        .map(|(l, h)| 0.5 * (l + h))
+        .collect();
+    let step = |s: &[f64], u: &[f64]| {
+        let mut next = vec![0.0; n];
+        benchmark.dynamics.step(s, u, &mut next);
+        next
+    };
+    let h = 1e-6;
+    let zero = vec![0.0; m];
+    let mut a = Matrix::zeros(n, n);
+    for j in 0..n {
+        let (mut p, mut q) = (c.clone(), c.clone());
+        p[j] += h;
+        q[j] -= h;
+        let (fp, fq) = (step(&p, &zero), step(&q, &zero));
+        for i in 0..n {
+            a[(i, j)] = (fp[i] - fq[i]) / (2.0 * h);
+        }
+    }
+    let mut b = Matrix::zeros(n, m);
+    for j in 0..m {
+        let (mut p, mut q) = (zero.clone(), zero.clone());
+        p[j] += h;
+        q[j] -= h;
+        let (fp, fq) = (step(&c, &p), step(&c, &q));
+        for i in 0..n {
+            b[(i, j)] = (fp[i] - fq[i]) / (2.0 * h);
+        }
+    }
+    let q = Matrix::identity(n, n);
+    let rm = Matrix::identity(m, m) * r;
+    let gain_of = |p: &Matrix| -> Option<Matrix> {
+        let btp = b.transpose() * p;
+        (&rm + &btp * &b).try_inverse().map(|inv| inv * btp * &a)
+    };
+    let mut p = q.clone();
+    for _ in 0..100_000 {
+        let k = gain_of(&p).ok_or("the LQR recursion met a singular matrix")?;
+        let next = &q + a.transpose() * &p * (&a - &b * &k);
+        let change = (&next - &p).amax();
+        p = next;
+        if !p.iter().all(|x| x.is_finite()) {
+            break;
+        }
+        if change <= 1e-12 * p.amax().max(1.0) {
+            let k = gain_of(&p).ok_or("the LQR recursion met a singular matrix")?;
+            let bias = &k * Vector::from_vec(c);
+            return Ok(Policy::linear(-k, bias));
+        }
+    }
+    Err(format!(
+        "benchmark {}: the dynamics linearized at the center of S0 cannot be stabilized by LQR",
+        benchmark.name
+    ))
 }
 
 /// The mean action `μ(s)` and its Jacobian `∂μ/∂θ` (`act_dim × num_params`, columns in the
@@ -145,6 +216,45 @@ pub fn mean_and_jacobian(policy: &Policy, state: &[f64]) -> (Vec<f64>, Matrix) {
 mod tests {
     use super::*;
     use rand::SeedableRng;
+
+    #[test]
+    fn the_lqr_policy_balances_the_nonlinear_cartpole() {
+        let b = Benchmark::resolve("cartpole").unwrap();
+        let policy = lqr_policy(&b, 1.0).unwrap();
+        // Without control the pole falls; with the LQR gain a tilted start returns upright.
+        let mut s = vec![0.05, -0.05, 0.05, 0.05];
+        let (mut u, mut next) = (vec![0.0], vec![0.0; 4]);
+        for _ in 0..500 {
+            policy.mean_action(&s, &mut u);
+            b.dynamics.step(&s, &u, &mut next);
+            std::mem::swap(&mut s, &mut next);
+        }
+        assert!(s.iter().all(|x| x.abs() < 1e-3), "{s:?}");
+        // The force pushes the cart under a pole that tilts right (theta > 0).
+        let th = policy.params();
+        assert!(th[2] > 1.0, "{th:?}");
+    }
+
+    #[test]
+    fn lqr_of_an_unstabilizable_system_is_an_error() {
+        let text = r#"
+name = "runaway"
+variables = ["x"]
+actions = ["u"]
+horizon = 10
+s0 = "-0.1 <= x <= 0.1"
+safe = "-1 <= x <= 1"
+[dynamics]
+A = [[2.0]]
+B = [[0.0]]
+"#;
+        let b = Benchmark::parse(text, "runaway.toml").unwrap();
+        let e = lqr_policy(&b, 1.0).unwrap_err();
+        assert!(
+            e.contains("runaway") && e.contains("cannot be stabilized"),
+            "{e}"
+        );
+    }
 
     #[test]
     fn mean_jacobian_matches_central_differences() {

@@ -21,11 +21,14 @@ use crate::learn::cegis::{
 use crate::learn::native_env::BenchmarkEnv;
 use crate::learn::npg::{initial_state, npg_step, NpgConfig};
 use crate::learn::plot::plot_losses;
-use crate::learn::policy_init::initial_policy;
+use crate::learn::policy_init::{initial_policy, lqr_policy};
 use crate::learn::run_dir::{
     Method, ProgressRow, RunConfig, RunDir, RunDirError, RunState, Summary, RUN_FORMAT,
 };
-use crate::learn::training::TrainingSpec;
+use crate::learn::training::{PolicyInit, TrainingSpec};
+
+/// `r` of the LQR cost `Σ |s|² + r |u|²` of `init = "lqr"`.
+pub const LQR_ACTION_WEIGHT: f64 = 1.0;
 use crate::policy::{Policy, PolicyDomain};
 use crate::rollout::rollout_rng;
 use crate::verify::certificate::Certificate;
@@ -141,6 +144,11 @@ fn the_policy(ctx: &Context, config: &RunConfig, theta: Option<&[f64]>) -> anyho
         ctx.benchmark.action_dim(),
         &mut rng,
     );
+    if ctx.spec.init == PolicyInit::Lqr {
+        let lqr = lqr_policy(&ctx.benchmark, LQR_ACTION_WEIGHT).map_err(anyhow::Error::msg)?;
+        let theta: Vec<f64> = (lqr.params() + policy.params()).iter().copied().collect();
+        policy.set_params(&theta);
+    }
     let Some(theta) = theta else {
         return Ok(policy);
     };

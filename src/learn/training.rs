@@ -5,6 +5,8 @@
 //! [training]
 //! policy = "mlp"            # or "linear"
 //! hidden = [4, 4]           # tanh hidden layers of the MLP (paper Sec. 5.1: 4 x 4)
+//! init = "random"           # or "lqr": a linear policy starts from the LQR gain of the
+//!                           # dynamics linearized at S0's center (plus the seeded random gain)
 //! # reward r(s, u, s') = alive - sum_i q_i |s'_i - c_i| - sum_j r_j |u_j|
 //! #                      - safety_weight * L(s', phi_safe) - unsafe_penalty * [s' violates phi_safe]
 //! alive = 0.0
@@ -37,6 +39,16 @@ pub enum PolicyShape {
     Mlp { hidden: Vec<usize> },
 }
 
+/// Where a learner's policy starts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PolicyInit {
+    /// [`crate::learn::policy_init::initial_policy`] from the seed.
+    Random,
+    /// A linear policy: the LQR gain of the dynamics linearized at S0's center
+    /// ([`crate::learn::policy_init::lqr_policy`]) plus the seeded random gain.
+    Lqr,
+}
+
 /// The shaped reward of a benchmark.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RewardSpec {
@@ -53,6 +65,7 @@ pub struct RewardSpec {
 #[derive(Debug, Clone, PartialEq)]
 pub struct TrainingSpec {
     pub policy: PolicyShape,
+    pub init: PolicyInit,
     pub reward: RewardSpec,
     pub learning_rate: f64,
     pub margin: f64,
@@ -71,6 +84,7 @@ struct Outer {
 struct TrainingFile {
     policy: Option<String>,
     hidden: Option<Vec<usize>>,
+    init: Option<String>,
     alive: Option<f64>,
     state_weights: Option<Vec<f64>>,
     target: Option<Vec<f64>>,
@@ -174,8 +188,20 @@ impl TrainingSpec {
             Some(0) => return Err(err("max_parts", "expected at least 1".into())),
             Some(p) => p,
         };
+        let init = match t.init.as_deref().unwrap_or("random") {
+            "random" => PolicyInit::Random,
+            "lqr" if policy == PolicyShape::Linear => PolicyInit::Lqr,
+            "lqr" => return Err(err("init", "\"lqr\" needs policy = \"linear\"".into())),
+            other => {
+                return Err(err(
+                    "init",
+                    format!("expected \"random\" or \"lqr\", found \"{other}\""),
+                ))
+            }
+        };
         Ok(TrainingSpec {
             policy,
+            init,
             reward,
             learning_rate,
             margin: nonneg(t.margin, 0.02, "margin")?,
@@ -228,6 +254,13 @@ B = [[0], [0.1]]
         let e = TrainingSpec::of(&b).unwrap_err().to_string();
         assert!(
             e.contains("training.state_weights`: expected 2 numbers, found 1"),
+            "{e}"
+        );
+        let text = format!("{BASE}\n[training]\ninit = \"lqr\"\n");
+        let b = Benchmark::parse(&text, "di.toml").unwrap();
+        let e = TrainingSpec::of(&b).unwrap_err().to_string();
+        assert!(
+            e.contains("training.init`: \"lqr\" needs policy = \"linear\""),
             "{e}"
         );
         let text = format!("{BASE}\n[training]\nlearning_rat = 0.1\n");
