@@ -117,7 +117,7 @@ pub struct NpgStats {
 }
 
 /// Discounted returns with terminal value 0.
-fn discounted(rewards: &[f64], gamma: f64) -> Vec<f64> {
+pub fn discounted(rewards: &[f64], gamma: f64) -> Vec<f64> {
     let mut out = vec![0.0; rewards.len()];
     let mut acc = 0.0;
     for t in (0..rewards.len()).rev() {
@@ -128,7 +128,7 @@ fn discounted(rewards: &[f64], gamma: f64) -> Vec<f64> {
 }
 
 /// GAE advantages of one episode under `baseline`.
-fn gae(e: &Episode, baseline: &LinearBaseline, gamma: f64, lambda: f64) -> Vec<f64> {
+pub fn gae(e: &Episode, baseline: &LinearBaseline, gamma: f64, lambda: f64) -> Vec<f64> {
     let len = e.len();
     let mut values: Vec<f64> = (0..len)
         .map(|t| baseline.predict(&e.states[t], t))
@@ -180,7 +180,7 @@ pub fn initial_state(env: &BenchmarkEnv<'_>) -> NpgState {
 /// `x₀ = b`, stopping when the squared residual is below `tol`. Truncated CG is what keeps the
 /// step sane where the Fisher matrix is ill-conditioned (an MLP whose output layer is near 0
 /// gives its first layer an almost singular block): an exact solve would take huge steps there.
-fn conjugate_gradient(a: &Matrix, b: &Vector, iters: usize, tol: f64) -> Vector {
+pub fn conjugate_gradient(a: &Matrix, b: &Vector, iters: usize, tol: f64) -> Vector {
     let mut x = b.clone();
     let mut r = b - a * &x;
     let mut p = r.clone();

@@ -7,6 +7,13 @@
 //! (1) the benchmark text matches its hash, (2) the parts are a bisection partition of S0 that
 //! covers it exactly, (3) every recomputed part has loss 0 with the recorded `K`, and every
 //! recomputed box lies inside the recorded one. The format is documented in the README ("Certificate format").
+//!
+//! A certificate is self-contained, so on its own it proves a claim about the benchmark text
+//! *it embeds*. Two checks tie that text to what the user means: a certificate that names a
+//! built-in benchmark must embed exactly marvel's built-in text of that name (otherwise anyone
+//! could write an easy system under a famous name), and [`Certificate::check_with`] compares
+//! the embedded benchmark and policy with the files the user holds. Certificates of a learned
+//! (TVLG) model, which carry a coverage, are not re-checkable here and are refuted.
 
 use std::path::Path;
 
@@ -15,7 +22,8 @@ use sha2::{Digest, Sha256};
 
 use super::{closed_loop, s0_box, Verification, VerifyOptions};
 use crate::absint::IntervalBox;
-use crate::benchmark::Benchmark;
+use crate::benchmark::{Benchmark, EMBEDDED};
+use crate::io::AtomicOutput;
 use crate::linalg::Vector;
 use crate::policy::{Policy, PolicyDomain};
 use crate::verify::loss::rollout_loss;
@@ -193,26 +201,39 @@ impl Certificate {
         })
     }
 
-    /// Writes the certificate through a temporary file renamed into place.
+    /// Writes the certificate through [`AtomicOutput`]: a temporary file renamed into place,
+    /// removed if anything fails, so a good certificate is never replaced by a partial one.
     pub fn save(&self, path: &Path) -> Result<(), CertificateError> {
         let name = path.display().to_string();
+        let io_err = |e: crate::io::IoError| {
+            CertificateError::Write(name.clone(), std::io::Error::other(e.to_string()))
+        };
         let text = serde_json::to_string_pretty(self).unwrap_or_default() + "\n";
-        let mut tmp_name = path
-            .file_name()
-            .map(|n| n.to_os_string())
-            .unwrap_or_default();
-        tmp_name.push(format!(".tmp{}", std::process::id()));
-        let tmp = path.with_file_name(tmp_name);
-        std::fs::write(&tmp, text).map_err(|e| CertificateError::Write(name.clone(), e))?;
-        std::fs::rename(&tmp, path).map_err(|e| {
-            let _ = std::fs::remove_file(&tmp);
-            CertificateError::Write(name, e)
-        })
+        let out = AtomicOutput::new(path).map_err(io_err)?;
+        std::fs::write(out.temp_path(), text)
+            .map_err(|e| CertificateError::Write(name.clone(), e))?;
+        out.commit().map_err(io_err)
+    }
+
+    /// SHA-256 of the policy JSON text the certificate embeds (hex, as recorded).
+    pub fn policy_hash_of(policy: &Policy) -> String {
+        sha256_hex(&policy.to_json_string())
     }
 
     /// Re-checks the certificate from its own contents (see the module docs). `Ok(())` confirms
     /// that the policy is verified on the benchmark; `Err(reasons)` refutes the certificate.
     pub fn check(&self) -> Result<CheckReport, Vec<String>> {
+        self.check_with(None, None)
+    }
+
+    /// [`Certificate::check`], and also that the certificate is about `benchmark` (its exact
+    /// text) and `policy` (its exact parameters) when they are given. Without `benchmark`, a
+    /// certificate naming a built-in benchmark must embed the built-in text.
+    pub fn check_with(
+        &self,
+        expected_benchmark: Option<&Benchmark>,
+        expected_policy: Option<&Policy>,
+    ) -> Result<CheckReport, Vec<String>> {
         let mut problems = Vec::new();
         if self.format != FORMAT {
             return Err(vec![format!(
@@ -222,6 +243,36 @@ impl Certificate {
         }
         if sha256_hex(&self.benchmark.text) != self.benchmark.sha256 {
             problems.push("the benchmark text does not match its recorded SHA-256".to_string());
+        }
+        if let Some(c) = self.coverage {
+            problems.push(format!(
+                "the certificate is about a learned model at coverage {c}; only certificates of \
+                 known dynamics (coverage null) can be re-checked"
+            ));
+        }
+        match expected_benchmark {
+            Some(b) if b.source_text != self.benchmark.text => problems.push(format!(
+                "the certificate's benchmark (sha256 {}) is not the given benchmark `{}` (sha256 {})",
+                sha256_hex(&self.benchmark.text),
+                b.name,
+                b.content_hash()
+            )),
+            Some(_) => {}
+            None => {
+                if let Some((_, builtin)) = EMBEDDED.iter().find(|(n, _)| *n == self.benchmark.name)
+                {
+                    if *builtin != self.benchmark.text {
+                        problems.push(format!(
+                            "the certificate names the built-in benchmark `{}` but embeds a \
+                             different text (sha256 {}, built-in {}); pass --bench FILE to check \
+                             it against the file it was verified on",
+                            self.benchmark.name,
+                            sha256_hex(&self.benchmark.text),
+                            sha256_hex(builtin)
+                        ));
+                    }
+                }
+            }
         }
         let benchmark = match Benchmark::parse(&self.benchmark.text, "<certificate benchmark>") {
             Ok(b) => b,
@@ -240,6 +291,15 @@ impl Certificate {
         };
         if sha256_hex(&policy.to_json_string()) != self.policy_sha256 {
             problems.push("the policy does not match its recorded SHA-256".to_string());
+        }
+        if let Some(p) = expected_policy {
+            let given = sha256_hex(&p.to_json_string());
+            if given != self.policy_sha256 {
+                problems.push(format!(
+                    "the certificate's policy (sha256 {}) is not the given policy (sha256 {given})",
+                    self.policy_sha256
+                ));
+            }
         }
         let domain = match self.domain.as_str() {
             "deeppoly" => PolicyDomain::DeepPoly,
@@ -353,24 +413,58 @@ pub struct CheckReport {
 /// arithmetic): either one part equals `b`, or some dimension's midpoint splits no part and both
 /// halves are covered. If no part straddles a midpoint, the parts inside each half must cover it,
 /// so the first such dimension can be taken without backtracking.
+///
+/// The halves are checked from a work list, not by recursion, so a partition as deep as the
+/// floating-point format allows is accepted: a split is only taken where the midpoint lies
+/// strictly inside the box, so each half has fewer floats in the split dimension than its box,
+/// and the work ends (its depth is bounded by the floating-point format, not by a cap).
 pub fn covers(b: &IntervalBox, parts: &[IntervalBox]) -> bool {
     let inside: Vec<&IntervalBox> = parts.iter().filter(|p| b.contains_box(p)).collect();
-    covers_rec(b, &inside, 0)
+    let mut work: Vec<(IntervalBox, Vec<&IntervalBox>)> = vec![(b.clone(), inside)];
+    while let Some((b, parts)) = work.pop() {
+        match split_cover(&b, parts) {
+            Cover::Exact => {}
+            Cover::No => return false,
+            Cover::Halves(left, right) => {
+                work.push(left);
+                work.push(right);
+            }
+        }
+    }
+    true
 }
 
-fn covers_rec(b: &IntervalBox, parts: &[&IntervalBox], depth: usize) -> bool {
-    if parts.is_empty() || depth > 200 {
-        return false;
+/// One step of [`covers`] on box `b` with the parts inside it.
+enum Cover<'a> {
+    /// One part is exactly `b`.
+    Exact,
+    /// `b` is not covered by a bisection partition of these parts.
+    No,
+    /// Both halves of a split along which no part straddles the midpoint, with their parts.
+    Halves(
+        (IntervalBox, Vec<&'a IntervalBox>),
+        (IntervalBox, Vec<&'a IntervalBox>),
+    ),
+}
+
+fn split_cover<'a>(b: &IntervalBox, parts: Vec<&'a IntervalBox>) -> Cover<'a> {
+    if parts.is_empty() {
+        return Cover::No;
     }
     if parts.len() == 1 {
-        return *parts[0] == *b;
+        return if *parts[0] == *b {
+            Cover::Exact
+        } else {
+            Cover::No
+        };
     }
     for d in 0..b.dims() {
-        if b.lower[d] >= b.upper[d] {
-            continue;
-        }
         let (left, right) = b.bisect(d);
         let mid = left.upper[d];
+        // Only a midpoint strictly inside makes progress (two adjacent floats have none).
+        if !(b.lower[d] < mid && mid < b.upper[d]) {
+            continue;
+        }
         if parts.iter().any(|p| p.lower[d] < mid && mid < p.upper[d]) {
             continue;
         }
@@ -387,7 +481,7 @@ fn covers_rec(b: &IntervalBox, parts: &[&IntervalBox], depth: usize) -> bool {
         if l.is_empty() || r.is_empty() {
             continue;
         }
-        return covers_rec(&left, &l, depth + 1) && covers_rec(&right, &r, depth + 1);
+        return Cover::Halves((left, l), (right, r));
     }
-    false
+    Cover::No
 }
