@@ -113,30 +113,8 @@ pub struct CegisState {
     pub parts: Vec<(Vec<f64>, Vec<f64>)>,
     pub best_loss: f64,
     pub stall: usize,
-    /// Factor on the learning rate: halved when the loss stalls and the partition is at its cap,
-    /// and when a step made the loss worse (see [`cegis_step`]).
+    /// Factor on the learning rate: halved when the loss stalls and the partition is at its cap.
     pub lr_scale: f64,
-    /// The training loss of the previous iteration on the same partition (+∞: none).
-    #[serde(default = "infinity", with = "finite_or_max")]
-    pub previous_loss: f64,
-}
-
-fn infinity() -> f64 {
-    f64::INFINITY
-}
-
-/// JSON has no infinity: +∞ is written as `f64::MAX` and read back as +∞.
-mod finite_or_max {
-    use serde::{Deserialize, Deserializer, Serializer};
-
-    pub fn serialize<S: Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
-        s.serialize_f64(if v.is_finite() { *v } else { f64::MAX })
-    }
-
-    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
-        let v = f64::deserialize(d)?;
-        Ok(if v == f64::MAX { f64::INFINITY } else { v })
-    }
 }
 
 impl CegisState {
@@ -149,7 +127,6 @@ impl CegisState {
             best_loss: f64::MAX,
             stall: 0,
             lr_scale: 1.0,
-            previous_loss: f64::INFINITY,
         }
     }
 
@@ -494,7 +471,6 @@ pub fn cegis_step(
         state.stall = 0;
         // The loss of a finer partition is not comparable with the coarser one's.
         state.best_loss = f64::MAX;
-        state.previous_loss = f64::INFINITY;
     }
     Ok(CegisIteration {
         evaluation,
