@@ -348,7 +348,14 @@ impl Zonotope {
             .max()
             .unwrap_or(0);
         if out.generators.shape() != (p, m) {
-            out.generators = Matrix::zeros(p, m);
+            // Reuse the old buffer when it is large enough: a recycled zonotope of a rollout
+            // often has the other of two generator counts (before / after the rounding terms
+            // became symbols), and reallocating then would cost more than the step's product.
+            let old = std::mem::replace(&mut out.generators, Matrix::zeros(0, 0));
+            let mut buffer: Vec<f64> = old.data.into();
+            buffer.clear();
+            buffer.resize(p * m, 0.0);
+            out.generators = Matrix::from_vec(p, m, buffer);
         } else {
             out.generators.as_mut_slice().fill(0.0);
         }

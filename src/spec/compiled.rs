@@ -216,6 +216,18 @@ impl CompiledProperty {
         self.eval(self.root, lower, upper).0
     }
 
+    /// Whether the box `[lower, upper]` satisfies the property: exactly `box_loss(..) == 0.0`,
+    /// but a conjunction stops at its first violated atom. The symbolic rollout asks this of
+    /// φ_reach at every step, where the answer is nearly always "no" after one or two atoms.
+    pub fn holds_on_box(&self, lower: &[f64], upper: &[f64]) -> bool {
+        if self.flat_and {
+            // `box_loss` is the maximum of `max(v_a, 0)` (NaN read as +∞), which is 0 iff every
+            // atom's violation is ≤ 0.
+            return (0..self.atoms.len()).all(|a| self.atom_violation(a, lower, upper) <= 0.0);
+        }
+        self.box_loss(lower, upper) == 0.0
+    }
+
     /// [`Property::box_loss_grad`]: the loss, with `scale · ∂L/∂lower` added into `d_lower` and
     /// `scale · ∂L/∂upper` into `d_upper`.
     pub fn box_loss_grad(
@@ -285,8 +297,12 @@ mod tests {
     }
 
     #[test]
-    fn compiled_loss_and_gradient_equal_the_tree_evaluation_bit_for_bit() {
+    fn compiled_loss_gradient_and_holds_equal_the_tree_evaluation_bit_for_bit() {
         let mut r = ChaCha8Rng::seed_from_u64(31);
+        // How often `holds_on_box` said no / yes (both must occur), and whether a flat
+        // conjunction (its early-exit path) was among the properties.
+        let mut held = [0usize; 2];
+        let mut flat_and_seen = false;
         for _ in 0..3000 {
             let n = r.gen_range(1..5);
             let p = random_property(&mut r, n, 3);
@@ -299,6 +315,10 @@ mod tests {
                 }
                 let v = p.box_loss(&lower, &upper);
                 assert_eq!(c.box_loss(&lower, &upper).to_bits(), v.to_bits(), "{p:?}");
+                let holds = c.holds_on_box(&lower, &upper);
+                assert_eq!(holds, v == 0.0, "{p:?}");
+                held[usize::from(holds)] += 1;
+                flat_and_seen |= c.flat_and;
                 let (mut dl, mut du) = (vec![0.0; n], vec![0.0; n]);
                 let (mut cl, mut cu) = (vec![0.0; n], vec![0.0; n]);
                 let g = p.box_loss_grad(&lower, &upper, 0.7, &mut dl, &mut du);
@@ -307,5 +327,10 @@ mod tests {
                 assert_eq!((dl, du), (cl, cu), "{p:?}");
             }
         }
+        assert!(
+            held[0] > 100 && held[1] > 100,
+            "holds_on_box outcomes {held:?}"
+        );
+        assert!(flat_and_seen);
     }
 }

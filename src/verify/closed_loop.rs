@@ -430,7 +430,7 @@ impl ClosedLoop<'_> {
             }
             let stop = stop_at
                 .as_ref()
-                .is_some_and(|r| r.box_loss(b.lower.as_slice(), b.upper.as_slice()) == 0.0);
+                .is_some_and(|r| r.holds_on_box(b.lower.as_slice(), b.upper.as_slice()));
             boxes.push(b);
             z = next;
             if stop {

@@ -31,7 +31,7 @@ pub struct RolloutLoss {
 pub fn first_reach(boxes: &[IntervalBox], reach: &Property) -> Option<usize> {
     let reach = reach.compile();
     (1..boxes.len())
-        .find(|&t| reach.box_loss(boxes[t].lower.as_slice(), boxes[t].upper.as_slice()) == 0.0)
+        .find(|&t| reach.holds_on_box(boxes[t].lower.as_slice(), boxes[t].upper.as_slice()))
 }
 
 /// The loss of Def. 4.8 over `boxes = [S_0, …, S_T]` (`boxes` may stop at `T'`).

@@ -818,3 +818,78 @@ fn fused_linear_gradient_matches_finite_differences() {
     let err = gradient_error(&bench, &policy, PolicyDomain::DeepPoly);
     assert!(err < 1e-5, "relative error {err}");
 }
+
+/// Thousands of random fused linear closed loops (random `A`, `B`, `K`, `k`, `c`, S0, with and
+/// without actuator bounds): f64 concrete rollouts (the corners of S0 and uniform samples, run
+/// by [`ClosedLoop::concrete_step`]) stay inside every step's box of the symbolic rollout, and
+/// the fused map is actually taken.
+#[test]
+fn random_fused_linear_rollouts_contain_sampled_f64_rollouts() {
+    use crate::dynamics::{linear::LinearDynamics, SystemDynamics};
+    let mut rng = ChaCha8Rng::seed_from_u64(2027);
+    let mut fused_steps = 0usize;
+    for system in 0..2000 {
+        let n = rng.gen_range(1..=4);
+        let p = rng.gen_range(1..=2);
+        let entry = |r: &mut ChaCha8Rng, s: f64| {
+            // Some exact zeros and ones (the structure of real models), mostly random values.
+            match r.gen_range(0..6) {
+                0 => 0.0,
+                1 => 1.0,
+                _ => r.gen_range(-s..s),
+            }
+        };
+        let a = Matrix::from_fn(n, n, |_, _| entry(&mut rng, 1.2));
+        let b = Matrix::from_fn(n, p, |_, _| entry(&mut rng, 1.0));
+        let c = Vector::from_fn(n, |_, _| entry(&mut rng, 0.1));
+        let gain = Matrix::from_fn(p, n, |_, _| entry(&mut rng, 1.0));
+        let bias = Vector::from_fn(p, |_, _| entry(&mut rng, 0.1));
+        let dynamics = SystemDynamics::Linear(LinearDynamics::discrete(a, b, c));
+        let policy = Policy::linear(gain, bias);
+        let action_bounds = rng
+            .gen_bool(0.3)
+            .then(|| (Vector::from_element(p, -1e6), Vector::from_element(p, 1e6)));
+        let cl = ClosedLoop {
+            dynamics: &dynamics,
+            policy: &policy,
+            action_bounds,
+            domain: PolicyDomain::DeepPoly,
+            order: DEFAULT_ORDER,
+        };
+        let center = Vector::from_fn(n, |_, _| rng.gen_range(-1.0..1.0));
+        let radius = Vector::from_fn(n, |_, _| {
+            if rng.gen_bool(0.2) {
+                0.0
+            } else {
+                rng.gen_range(0.0..0.5)
+            }
+        });
+        let s0 = IntervalBox {
+            lower: &center - &radius,
+            upper: &center + &radius,
+        };
+        let horizon = 15;
+        let r = cl.symbolic_rollout(&s0, horizon, None, true).unwrap();
+        fused_steps += r
+            .tape
+            .iter()
+            .filter(|e| matches!(e.maps, closed_loop::StepMaps::FusedLinear))
+            .count();
+        for x0 in sample_initial_states(&s0, 4, &mut rng) {
+            for (t, x) in cl.concrete_rollout(&x0, horizon).iter().enumerate() {
+                for (i, v) in x.iter().enumerate() {
+                    assert!(
+                        r.boxes[t].lower[i] <= *v && *v <= r.boxes[t].upper[i],
+                        "system {system}, step {t}, dim {i}: {v} outside [{}, {}]",
+                        r.boxes[t].lower[i],
+                        r.boxes[t].upper[i]
+                    );
+                }
+            }
+        }
+    }
+    assert!(
+        fused_steps > 2000 * 15 * 9 / 10,
+        "fused steps {fused_steps}"
+    );
+}
