@@ -160,10 +160,17 @@ impl UnaryOp {
     /// (a diverged abstraction) is an error, so the part is reported unverified, never safe; so
     /// is an enclosure whose slope, center or radius is not finite (an infinite input range, or
     /// `1/x²` overflowing near 0), because `f64::max` and friends would silently turn a NaN
-    /// radius into a small one further on.
+    /// radius into a small one further on, and so is one whose derivatives are not finite.
     pub fn bound(self, l: f64, u: f64) -> Result<LinearBound, AbsintError> {
         let b = self.bound_unchecked(l, u)?;
-        if b.lambda.is_finite() && b.mu.is_finite() && b.beta.is_finite() {
+        let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+        // The derivatives too: one non-finite gradient entry would make the optimizer skip
+        // the whole partition's step, silently.
+        if finite(&[b.lambda, b.mu, b.beta])
+            && finite(&b.d_lambda)
+            && finite(&b.d_mu)
+            && finite(&b.d_beta)
+        {
             Ok(b)
         } else {
             Err(AbsintError::Overflow {
@@ -511,7 +518,9 @@ mod tests {
         // 1/x on [1e-160, 2e-160] is [5e159, 1e160]: its slope −1/l² overflows, so it is an error,
         // never a bound with a NaN radius.
         assert!(UnaryOp::Recip.bound(1e-160, 2e-160).is_err());
-        assert!(UnaryOp::Recip.bound(1e-100, 2e-100).is_ok());
+        // Here λ = −1/u² is finite but its derivative 2/u³ overflows.
+        assert!(UnaryOp::Recip.bound(1e-110, 2e-110).is_err());
+        assert!(UnaryOp::Recip.bound(1e-90, 2e-90).is_ok());
     }
 
     #[test]

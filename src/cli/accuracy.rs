@@ -297,6 +297,34 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             crate::benchmark::mujoco::RESET_SAMPLES
         );
     }
+    print_counts(c, info.verif_coords, 28);
+    println!(
+        "time: sampling {:.2} s, fitting {:.2} s, symbolic rollout {:.4} s",
+        r.seconds_sampling, r.seconds_fitting, r.seconds_verifying
+    );
+    println!("bounds hold {}", r.rollout.semantics());
+    let meta = AccuracyMeta {
+        benchmark: r.bench.name.clone(),
+        policy_file: r.policy_file.clone(),
+        model_file: args.model.as_ref().map_or_else(
+            || "(fitted in this run)".into(),
+            |p| p.display().to_string(),
+        ),
+        state_coords: info.verif_coords.iter().map(|s| s.to_string()).collect(),
+        fit_rollouts: if args.model.is_some() {
+            0
+        } else {
+            args.fit_rollouts
+        },
+    };
+    write_log(out, &r.fresh, &r.rollout, c, &meta)?;
+    println!("wrote {}", out_path.display());
+    Ok(())
+}
+
+/// Prints the inaccuracy of `c` overall, per coordinate-sample, per dimension (`names`, padded
+/// to `width`) and for the first 20 steps that have states outside their box.
+pub fn print_counts<S: AsRef<str>>(c: &AccuracyCounts, names: &[S], width: usize) {
     println!(
         "inaccuracy (states with a coordinate outside its box): {}",
         percent_with_ci(c.states_outside, c.states)
@@ -307,11 +335,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         percent_with_ci(k, n)
     );
     println!("per dimension:");
-    for (j, name) in info.verif_coords.iter().enumerate() {
+    for (j, name) in names.iter().enumerate() {
         println!(
-            "  {:>2} {:<28} {}",
+            "  {:>2} {:<width$} {}",
             j,
-            name,
+            name.as_ref(),
             percent_with_ci(c.per_dim_outside[j], c.states)
         );
     }
@@ -337,26 +365,4 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             bad.len() - 20
         );
     }
-    println!(
-        "time: sampling {:.2} s, fitting {:.2} s, symbolic rollout {:.4} s",
-        r.seconds_sampling, r.seconds_fitting, r.seconds_verifying
-    );
-    println!("bounds hold {}", r.rollout.semantics());
-    let meta = AccuracyMeta {
-        benchmark: r.bench.name.clone(),
-        policy_file: r.policy_file.clone(),
-        model_file: args.model.as_ref().map_or_else(
-            || "(fitted in this run)".into(),
-            |p| p.display().to_string(),
-        ),
-        state_coords: info.verif_coords.iter().map(|s| s.to_string()).collect(),
-        fit_rollouts: if args.model.is_some() {
-            0
-        } else {
-            args.fit_rollouts
-        },
-    };
-    write_log(out, &r.fresh, &r.rollout, c, &meta)?;
-    println!("wrote {}", out_path.display());
-    Ok(())
 }

@@ -113,7 +113,6 @@ pub fn measure(
 /// `marvel accuracy BENCH` for a natively simulated unknown-dynamics benchmark: prints the
 /// inaccuracy overall, per coordinate and per step, and writes the HDF5 log.
 pub fn run(args: &super::accuracy::Args, bench: &UnknownBenchmark) -> anyhow::Result<()> {
-    use super::accuracy::percent_with_ci;
     let out_path = args.out.clone().unwrap_or_else(|| {
         std::path::PathBuf::from(format!(
             "accuracy-{}.h5",
@@ -163,31 +162,7 @@ pub fn run(args: &super::accuracy::Args, bench: &UnknownBenchmark) -> anyhow::Re
         args.coverage,
         r.fresh.batch.n
     );
-    println!(
-        "inaccuracy (states with a coordinate outside its box): {}",
-        percent_with_ci(c.states_outside, c.states)
-    );
-    let (k, n) = c.coordinate_rate();
-    println!(
-        "inaccuracy per coordinate-sample:                      {}",
-        percent_with_ci(k, n)
-    );
-    println!("per dimension:");
-    for (j, name) in bench.variables.iter().enumerate() {
-        println!(
-            "  {:>2} {:<12} {}",
-            j,
-            name,
-            percent_with_ci(c.per_dim_outside[j], c.states)
-        );
-    }
-    let bad = (1..c.per_step_total.len())
-        .filter(|&t| c.per_step_outside[t] > 0)
-        .count();
-    println!(
-        "per step: {bad} of {} steps have inaccurate states (all steps are in the HDF5 log)",
-        c.per_step_total.len() - 1
-    );
+    super::accuracy::print_counts(c, &bench.variables, 12);
     println!(
         "time: sampling {:.2} s, fitting {:.2} s",
         r.seconds_sampling, r.seconds_fitting

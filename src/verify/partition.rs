@@ -132,14 +132,16 @@ mod tests {
     fn a_dimension_at_floating_point_resolution_is_not_split() {
         // x has width one ulp: its midpoint rounds onto an end point.
         let x = 1.0f64;
+        // The next f64 above x (f64::next_up needs Rust 1.86; marvel supports 1.85).
+        let x_up = f64::from_bits(x.to_bits() + 1);
         let b = IntervalBox {
             lower: Vector::from_vec(vec![x, 0.0]),
-            upper: Vector::from_vec(vec![x.next_up(), 1e-300]),
+            upper: Vector::from_vec(vec![x_up, 1e-300]),
         };
         assert_eq!(split_dimension(&b, &[1e300, 1.0]), Some(1));
         let tight = IntervalBox {
             lower: Vector::from_vec(vec![x]),
-            upper: Vector::from_vec(vec![x.next_up()]),
+            upper: Vector::from_vec(vec![x_up]),
         };
         assert_eq!(split_dimension(&tight, &[1.0]), None);
         // A loss that never reaches 0 stops at resolution: no duplicate or zero-width parts.
