@@ -58,7 +58,7 @@ use crate::dynamics::gmm::Gmm;
 use crate::dynamics::tvlg::{FitOptions, Trajectories, Tvlg};
 use crate::kl_step::{kl_constrained_step, mean_kl, FISHER_DAMPING};
 use crate::learn::native_env::Episode;
-use crate::learn::npg::{conjugate_gradient, discounted, gae, LinearBaseline};
+use crate::learn::npg::{conjugate_gradient, discounted, gae, whiten, LinearBaseline};
 use crate::learn::plot::{plot_losses, plot_values};
 use crate::learn::run_dir::{Method, RunDir, RunDirError};
 use crate::learn::train::{mix, Outcome};
@@ -407,18 +407,7 @@ fn off_policy_npg_step(
     if count == 0 {
         return (current.clone(), 1.0);
     }
-    let mean = advantages.iter().flatten().sum::<f64>() / count as f64;
-    let var = advantages
-        .iter()
-        .flatten()
-        .map(|a| (a - mean).powi(2))
-        .sum::<f64>()
-        / count as f64;
-    let std = var.sqrt() + 1e-6;
-    advantages
-        .iter_mut()
-        .flatten()
-        .for_each(|a| *a = (*a - mean) / std);
+    whiten(&mut advantages);
     // g = mean of w · Â · ∇ log π(a|s) at θ = current; mean parameters of action j at
     // j(n+1) .. j(n+1)+n (K_j·, then k_j), log σ after them.
     let p = m * (n + 1);

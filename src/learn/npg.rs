@@ -233,18 +233,7 @@ pub fn npg_step(
             alpha: 0.0,
         };
     }
-    let mean = advantages.iter().flatten().sum::<f64>() / count as f64;
-    let var = advantages
-        .iter()
-        .flatten()
-        .map(|a| (a - mean).powi(2))
-        .sum::<f64>()
-        / count as f64;
-    let std = var.sqrt() + 1e-6;
-    advantages
-        .iter_mut()
-        .flatten()
-        .for_each(|a| *a = (*a - mean) / std);
+    whiten(&mut advantages);
 
     let p = policy.num_params();
     let m = policy.act_dim;
@@ -295,6 +284,26 @@ pub fn npg_step(
     }
     state.baseline.fit(&episodes, &returns);
     NpgStats { mean_return, alpha }
+}
+
+/// Whitens advantages over all episodes together: mean 0, divided by (std + 1e-6), as mjrl does.
+pub fn whiten(advantages: &mut [Vec<f64>]) {
+    let count: usize = advantages.iter().map(Vec::len).sum();
+    if count == 0 {
+        return;
+    }
+    let mean = advantages.iter().flatten().sum::<f64>() / count as f64;
+    let var = advantages
+        .iter()
+        .flatten()
+        .map(|a| (a - mean).powi(2))
+        .sum::<f64>()
+        / count as f64;
+    let std = var.sqrt() + 1e-6;
+    advantages
+        .iter_mut()
+        .flatten()
+        .for_each(|a| *a = (*a - mean) / std);
 }
 
 #[cfg(test)]
