@@ -60,7 +60,7 @@ use crate::kl_step::{kl_constrained_step, mean_kl, FISHER_DAMPING};
 use crate::learn::native_env::Episode;
 use crate::learn::npg::{conjugate_gradient, discounted, gae, whiten, LinearBaseline};
 use crate::learn::plot::{plot_losses, plot_values};
-use crate::learn::run_dir::{Method, RunDir, RunDirError};
+use crate::learn::run_dir::{csv_loss, Method, RunDir, RunDirError};
 use crate::learn::train::{mix, Outcome};
 use crate::learn::unknown::{LoopSettings, Samples, UnknownBenchmark};
 use crate::linalg::{Matrix, Vector};
@@ -311,15 +311,10 @@ pub fn write_progress(dir: &RunDir, history: &[LoopRow]) -> Result<(), RunDirErr
         "iteration,abstract_loss,reward,seconds,sampling,fitting,verifying,updating,model_horizon,kl\n",
     );
     for r in history {
-        let loss = if r.abstract_loss == f64::MAX {
-            "inf".to_string()
-        } else {
-            r.abstract_loss.to_string()
-        };
         csv.push_str(&format!(
             "{},{},{},{:.3},{:.4},{:.4},{:.4},{:.4},{},{:.3e}\n",
             r.iteration,
-            loss,
+            csv_loss(r.abstract_loss),
             r.reward,
             r.seconds,
             r.sampling,

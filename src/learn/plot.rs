@@ -5,6 +5,7 @@
 use std::path::Path;
 use std::sync::OnceLock;
 
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use plotters::style::{register_font, FontStyle};
 
@@ -80,29 +81,43 @@ pub fn plot_losses(
                 .y_desc("abstract safety loss")
                 .draw()?;
         }
-        for (k, (name, points)) in series.iter().enumerate() {
-            let color = COLORS[k % COLORS.len()];
-            let pts: Vec<(f64, f64)> = points
-                .iter()
-                .map(|(x, l)| (*x, if l.is_finite() { l.max(lo) } else { hi }))
-                .collect();
-            let drawn = chart.draw_series(LineSeries::new(pts, color.stroke_width(2)))?;
-            if text {
-                drawn.label(*name).legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
-                });
-            }
-        }
-        if text && series.len() > 1 {
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.8))
-                .border_style(BLACK)
-                .draw()?;
-        }
+        draw_lines(&mut chart, series, text, |(x, l)| {
+            Some((x, if l.is_finite() { l.max(lo) } else { hi }))
+        })?;
         root.present()?;
     }
     write_png(path, &buffer, w, h)
+}
+
+/// Draws each series as a coloured line (points mapped by `point`, `None` dropped) and, with
+/// `text` and more than one series, a legend.
+fn draw_lines<'a, Y>(
+    chart: &mut ChartContext<'a, BitMapBackend<'a>, Cartesian2d<RangedCoordf64, Y>>,
+    series: &[(&str, &[(f64, f64)])],
+    text: bool,
+    point: impl Fn((f64, f64)) -> Option<(f64, f64)>,
+) -> anyhow::Result<()>
+where
+    Y: Ranged<ValueType = f64>,
+{
+    for (k, (name, points)) in series.iter().enumerate() {
+        let color = COLORS[k % COLORS.len()];
+        let pts: Vec<(f64, f64)> = points.iter().filter_map(|p| point(*p)).collect();
+        let drawn = chart.draw_series(LineSeries::new(pts, color.stroke_width(2)))?;
+        if text {
+            drawn.label(*name).legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+            });
+        }
+    }
+    if text && series.len() > 1 {
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()?;
+    }
+    Ok(())
 }
 
 /// Encodes an RGB buffer as PNG and writes it atomically.
@@ -166,27 +181,9 @@ pub fn plot_values(
                 .y_desc(y_desc)
                 .draw()?;
         }
-        for (k, (name, points)) in series.iter().enumerate() {
-            let color = COLORS[k % COLORS.len()];
-            let pts: Vec<(f64, f64)> = points
-                .iter()
-                .filter(|(_, v)| v.is_finite())
-                .copied()
-                .collect();
-            let drawn = chart.draw_series(LineSeries::new(pts, color.stroke_width(2)))?;
-            if text {
-                drawn.label(*name).legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
-                });
-            }
-        }
-        if text && series.len() > 1 {
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.8))
-                .border_style(BLACK)
-                .draw()?;
-        }
+        draw_lines(&mut chart, series, text, |(x, v)| {
+            v.is_finite().then_some((x, v))
+        })?;
         root.present()?;
     }
     write_png(path, &buffer, w, h)

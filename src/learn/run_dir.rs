@@ -253,18 +253,26 @@ impl RunDir {
     pub fn write_progress(&self, history: &[ProgressRow]) -> Result<(), RunDirError> {
         let mut csv = String::from("iteration,abstract_loss,reward,parts,seconds\n");
         for r in history {
-            // A failed abstraction is stored as f64::MAX (JSON has no infinity); CSV says inf.
-            let loss = if r.abstract_loss == f64::MAX {
-                "inf".to_string()
-            } else {
-                r.abstract_loss.to_string()
-            };
             csv.push_str(&format!(
                 "{},{},{},{},{:.3}\n",
-                r.iteration, loss, r.reward, r.parts, r.seconds
+                r.iteration,
+                csv_loss(r.abstract_loss),
+                r.reward,
+                r.parts,
+                r.seconds
             ));
         }
         self.write_text("progress.csv", &csv)
+    }
+}
+
+/// An abstract loss for `progress.csv`: a failed abstraction is stored as `f64::MAX` (JSON has
+/// no infinity), and the CSV says `inf`.
+pub fn csv_loss(loss: f64) -> String {
+    if loss == f64::MAX {
+        "inf".to_string()
+    } else {
+        loss.to_string()
     }
 }
 
