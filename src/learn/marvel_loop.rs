@@ -62,11 +62,11 @@ use crate::learn::npg::{conjugate_gradient, discounted, gae, whiten, LinearBasel
 use crate::learn::plot::{plot_losses, plot_values};
 use crate::learn::run_dir::{csv_loss, Method, RunDir, RunDirError};
 use crate::learn::train::{mix, Outcome};
-use crate::learn::unknown::{LoopSettings, Samples, UnknownBenchmark};
+use crate::learn::unknown::{LoopInit, LoopSettings, Samples, UnknownBenchmark};
 use crate::linalg::{Matrix, Vector};
 use crate::policy::{Policy, PolicyKind};
 use crate::verify::loss::RolloutLoss;
-use crate::verify::tvlg::{rollout_loss_gradient, semantics, LinearGaussianPolicy};
+use crate::verify::tvlg::{rollout_loss_gradient, semantics, LinearGaussianPolicy, PolicyGradient};
 
 /// Format tag of a Marvel-loop run's `config.json`.
 pub const LOOP_FORMAT: &str = "marvel-loop/1";
@@ -466,6 +466,88 @@ fn off_policy_npg_step(
     (next, max_weight)
 }
 
+/// The start of `[tvlg] init = "lqr"` ([`LoopInit::Lqr`]): the infinite-horizon LQR policy of
+/// the *fitted* model, so the learner uses only what it sampled (GPS plans with LQR on its
+/// fitted dynamics the same way). The choices, where the paper is silent:
+///
+/// - **which dynamics:** the mean `(Ā, B̄, c̄)` of the model's leading steps that every rollout
+///   contributed to (before the first rollout left φ_safe): there the model is fitted around
+///   S0, where the policy must keep the system; later steps describe the falling rollouts;
+/// - **which cost:** Bryson's rule, `Q = diag(1/h_i²)` with `h` the half-widths of φ_reach
+///   (S0 without a box-shaped φ_reach) and `R = diag(1/ū_j²)` with `ū` the half-ranges of the
+///   actuator limits (1 without limits): a state at the edge of the set the policy must return
+///   to costs as much as a saturated action;
+/// - **which set point:** the center `s*` of that set, with the action `u*` that holds `Ā s* +
+///   B̄ u* + c̄` closest to `s*` (least squares); the policy is `u = u* − K (s − s*)`.
+///
+/// `log σ` is kept: the loss gradient of Eq. 7 shrinks it. An error when no step has every
+/// rollout or the LQR recursion does not converge on the fitted pair.
+pub fn fitted_lqr_policy(
+    bench: &UnknownBenchmark,
+    model: &Tvlg,
+    rollouts: usize,
+    log_std: &Vector,
+) -> Result<LinearGaussianPolicy, String> {
+    let (n, m) = (model.state_dim, model.action_dim);
+    let lead = model
+        .steps
+        .iter()
+        .take_while(|s| s.samples >= rollouts)
+        .count();
+    if lead == 0 {
+        return Err("the fitted model has no step that every rollout contributed to".into());
+    }
+    let mut a = Matrix::zeros(n, n);
+    let mut b = Matrix::zeros(n, m);
+    let mut c = Vector::zeros(n);
+    for step in &model.steps[..lead] {
+        a += &step.a;
+        b += &step.b;
+        c += &step.c;
+    }
+    let w = 1.0 / lead as f64;
+    let (a, b, c) = (a * w, b * w, c * w);
+    let (lo, hi) = match bench.reach.as_ref().and_then(|r| r.as_box(n)) {
+        Some(r) => r,
+        None => (
+            bench.s0.lower.iter().copied().collect(),
+            bench.s0.upper.iter().copied().collect(),
+        ),
+    };
+    let target = Vector::from_fn(n, |i, _| 0.5 * (lo[i] + hi[i]));
+    let q = Matrix::from_fn(n, n, |i, j| {
+        let h = 0.5 * (hi[i] - lo[i]);
+        if i == j && h > 0.0 {
+            1.0 / (h * h)
+        } else {
+            0.0
+        }
+    });
+    let limits = bench.action_limits();
+    let r = Matrix::from_fn(m, m, |i, j| match (&limits, i == j) {
+        (_, false) => 0.0,
+        (Some((l, h)), true) if h[i] > l[i] => 4.0 / ((h[i] - l[i]) * (h[i] - l[i])),
+        _ => 1.0,
+    });
+    let k = crate::learn::policy_init::lqr_gain(&a, &b, &q, &r)?;
+    let hold = &target - &a * &target - &c;
+    let u_star = b
+        .clone()
+        .svd(true, true)
+        .solve(&hold, 1e-12)
+        .map_err(|e| format!("the set-point action: {e}"))?;
+    let policy = LinearGaussianPolicy {
+        gain: -&k,
+        bias: &u_star + &k * &target,
+        log_std: log_std.clone(),
+    };
+    if theta_of(&policy).iter().all(|x| x.is_finite()) {
+        Ok(policy)
+    } else {
+        Err("the LQR policy of the fitted model is not finite".into())
+    }
+}
+
 /// What one iteration produced.
 struct IterationResult {
     row: LoopRow,
@@ -534,6 +616,36 @@ fn iteration(
     let clock = Instant::now();
     let states = acted_states(&samples);
     let eps = episodes(&samples);
+    if i == 0 && s.init == LoopInit::Lqr {
+        let model = model.as_ref().ok_or_else(|| {
+            anyhow::anyhow!("init = \"lqr\": the TVLG fit of iteration 0 failed")
+        })?;
+        let lqr = fitted_lqr_policy(bench, model, s.rollouts, &policy.log_std)
+            .map_err(|e| anyhow::anyhow!("init = \"lqr\": {e}"))?;
+        let kl = mean_kl(policy, &lqr, &states);
+        return Ok(IterationResult {
+            row: LoopRow {
+                iteration: i,
+                abstract_loss: abstract_loss_of(&verdict),
+                reward: finite_reward(samples.mean_return()),
+                seconds: 0.0,
+                sampling,
+                fitting,
+                verifying,
+                updating: clock.elapsed().as_secs_f64(),
+                model_horizon: model.horizon(),
+                kl,
+            },
+            policy: lqr,
+            baseline: fitted_baseline(baseline, &eps, s.gamma),
+            safe: match verdict {
+                Some((loss, _, true)) if loss.total == 0.0 => Some((model.clone(), loss)),
+                _ => None,
+            },
+            model: Some(model.clone()),
+            prior_gmm,
+        });
+    }
     let mut current = policy.clone();
     if config.method == Method::Marvel {
         if let (Some((loss, grad, _)), Some(model)) = (&verdict, &model) {
@@ -546,19 +658,10 @@ fn iteration(
         next = current;
     }
     let kl = mean_kl(policy, &next, &states);
-    // mjrl refits the value baseline after the policy step, on the same samples.
-    let mut baseline = baseline.clone();
-    let returns: Vec<Vec<f64>> = eps
-        .iter()
-        .map(|e| discounted(&e.rewards, s.gamma))
-        .collect();
-    baseline.fit(&eps, &returns);
+    let baseline = fitted_baseline(baseline, &eps, s.gamma);
     let updating = clock.elapsed().as_secs_f64();
 
-    let abstract_loss = match &verdict {
-        Some((loss, _, _)) if loss.total.is_finite() => loss.total,
-        _ => f64::MAX,
-    };
+    let abstract_loss = abstract_loss_of(&verdict);
     let reward = samples.mean_return();
     let safe = match (verdict, &model) {
         (Some((loss, _, true)), Some(model)) if loss.total == 0.0 => Some((model.clone(), loss)),
@@ -568,7 +671,7 @@ fn iteration(
         row: LoopRow {
             iteration: i,
             abstract_loss,
-            reward: if reward.is_finite() { reward } else { f64::MIN },
+            reward: finite_reward(reward),
             seconds: 0.0,
             sampling,
             fitting,
@@ -583,6 +686,30 @@ fn iteration(
         model,
         prior_gmm,
     })
+}
+
+/// mjrl refits the value baseline after the policy step, on the same samples.
+fn fitted_baseline(baseline: &LinearBaseline, eps: &[Episode], gamma: f64) -> LinearBaseline {
+    let mut baseline = baseline.clone();
+    let returns: Vec<Vec<f64>> = eps.iter().map(|e| discounted(&e.rewards, gamma)).collect();
+    baseline.fit(eps, &returns);
+    baseline
+}
+
+/// The reported `ℓ_D`: f64::MAX when there is no model or the loss is not finite.
+fn abstract_loss_of(verdict: &Option<(RolloutLoss, PolicyGradient, bool)>) -> f64 {
+    match verdict {
+        Some((loss, _, _)) if loss.total.is_finite() => loss.total,
+        _ => f64::MAX,
+    }
+}
+
+fn finite_reward(reward: f64) -> f64 {
+    if reward.is_finite() {
+        reward
+    } else {
+        f64::MIN
+    }
 }
 
 /// The loss of the steps the model covers (the total is +∞ while the model is shorter than

@@ -100,31 +100,39 @@ pub fn lqr_policy(benchmark: &Benchmark, r: f64) -> Result<Policy, String> {
             b[(i, j)] = (fp[i] - fq[i]) / (2.0 * h);
         }
     }
-    let q = Matrix::identity(n, n);
-    let rm = Matrix::identity(m, m) * r;
+    let k = lqr_gain(&a, &b, &Matrix::identity(n, n), &(Matrix::identity(m, m) * r)).map_err(|e| {
+        format!(
+            "benchmark {}: the dynamics linearized at the center of S0 cannot be stabilized by LQR ({e})",
+            benchmark.name
+        )
+    })?;
+    let bias = &k * Vector::from_vec(c);
+    Ok(Policy::linear(-k, bias))
+}
+
+/// The gain `K` of the discrete-time infinite-horizon LQR for `s' = A s + B u` and the cost
+/// `Σ_t sᵀ Q s + uᵀ R u` (the optimal action is `u = −K s`): the Riccati recursion
+/// `P ← Q + Aᵀ P A − Aᵀ P B (R + Bᵀ P B)⁻¹ Bᵀ P A` run to convergence. An error when it does
+/// not converge (the pair cannot be stabilized) or meets a singular matrix.
+pub fn lqr_gain(a: &Matrix, b: &Matrix, q: &Matrix, r: &Matrix) -> Result<Matrix, String> {
     let gain_of = |p: &Matrix| -> Option<Matrix> {
         let btp = b.transpose() * p;
-        (&rm + &btp * &b).try_inverse().map(|inv| inv * btp * &a)
+        (r + &btp * b).try_inverse().map(|inv| inv * btp * a)
     };
     let mut p = q.clone();
     for _ in 0..100_000 {
         let k = gain_of(&p).ok_or("the LQR recursion met a singular matrix")?;
-        let next = &q + a.transpose() * &p * (&a - &b * &k);
+        let next = q + a.transpose() * &p * (a - b * &k);
         let change = (&next - &p).amax();
         p = next;
         if !p.iter().all(|x| x.is_finite()) {
             break;
         }
         if change <= 1e-12 * p.amax().max(1.0) {
-            let k = gain_of(&p).ok_or("the LQR recursion met a singular matrix")?;
-            let bias = &k * Vector::from_vec(c);
-            return Ok(Policy::linear(-k, bias));
+            return gain_of(&p).ok_or_else(|| "the LQR recursion met a singular matrix".into());
         }
     }
-    Err(format!(
-        "benchmark {}: the dynamics linearized at the center of S0 cannot be stabilized by LQR",
-        benchmark.name
-    ))
+    Err("the LQR recursion does not converge (the linear dynamics cannot be stabilized)".into())
 }
 
 /// The mean action `μ(s)` and its Jacobian `∂μ/∂θ` (`act_dim × num_params`, columns in the

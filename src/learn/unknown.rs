@@ -22,6 +22,8 @@
 //! gamma = 0.995          # GAE discount (mjrl's)
 //! gae_lambda = 0.97      # GAE λ (mjrl's)
 //! stop_when_safe = true  # end the run at the first policy with zero abstract loss
+//! init = "zero"          # or "lqr": after iteration 0's fit, start from the LQR gain of the
+//!                        # FITTED model (learn::marvel_loop::fitted_lqr_policy), both methods
 //! # MuJoCo files only (a known-dynamics file shapes its reward in [training]):
 //! safety_weight = 10.0   # reward − safety_weight·L(s', φ_safe)
 //! unsafe_penalty = 100.0 # and − unsafe_penalty at the first step that leaves φ_safe
@@ -68,6 +70,23 @@ pub struct LoopSettings {
     pub stop_when_safe: bool,
     pub safety_weight: f64,
     pub unsafe_penalty: f64,
+    /// The policy the loop starts from (absent in runs written before it existed: zero).
+    #[serde(default)]
+    pub init: LoopInit,
+}
+
+/// The policy a Marvel-loop run starts from.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LoopInit {
+    /// mjrl's: `N(0·s + 0, σ²)` with the configured σ, for every iteration.
+    #[default]
+    Zero,
+    /// Iteration 0 samples the zero policy and fits the model as usual; its policy update is
+    /// replaced by the LQR gain of that *fitted* model (the learner never reads the
+    /// environment's equations), for both methods alike, so the comparison of Marvel and NPG
+    /// starts from the same policy at iteration 1.
+    Lqr,
 }
 
 #[derive(Deserialize, Default)]
@@ -84,6 +103,7 @@ struct TvlgTable {
     stop_when_safe: Option<bool>,
     safety_weight: Option<f64>,
     unsafe_penalty: Option<f64>,
+    init: Option<String>,
 }
 
 #[derive(Deserialize)]
@@ -240,7 +260,18 @@ fn read_settings(
             ))
         }
     };
+    let init = match table.init.as_deref() {
+        None | Some("zero") => LoopInit::Zero,
+        Some("lqr") => LoopInit::Lqr,
+        Some(other) => {
+            return Err(field(
+                "init",
+                format!("expected \"zero\" or \"lqr\", found \"{other}\""),
+            ))
+        }
+    };
     Ok(Some(LoopSettings {
+        init,
         rollouts,
         coverage: nonneg(
             table.coverage,
