@@ -1095,6 +1095,59 @@ npg_step = 0.05
         );
     }
 
+    #[test]
+    fn the_lqr_start_stabilizes_the_fitted_model_and_both_methods_start_from_it() {
+        let mut b = bench();
+        b.settings.init = LoopInit::Lqr;
+        let tmp = tempfile::tempdir().unwrap();
+        let mut theta1 = Vec::new();
+        for method in [Method::Marvel, Method::Npg] {
+            let mut s = LoopStart::new(method, 4, 2);
+            s.stop_when_safe = Some(false);
+            let dir = start(&b, &s, &tmp.path().join(method.name())).unwrap();
+            let (_, state) = run(&dir, None, &never(), &mut |_| {}).unwrap();
+            let (zero, lqr) = (state.history[0].abstract_loss, state.history[1].abstract_loss);
+            assert!(
+                zero > 1.0 && lqr < 0.1 * zero,
+                "{method:?}: {:?}",
+                state.history
+            );
+            let (_, first) = {
+                let dir = start(&b, &LoopStart::new(method, 4, 1), &tmp.path().join("one"))
+                    .unwrap();
+                let out = run(&dir, None, &never(), &mut |_| {}).unwrap();
+                std::fs::remove_dir_all(tmp.path().join("one")).unwrap();
+                out
+            };
+            theta1.push(first.theta);
+        }
+        assert_eq!(theta1[0], theta1[1], "the same start for Marvel and NPG");
+        // The start's gain stabilizes the true system (eigenvalues 1.1 open loop).
+        let p = policy_of(&theta1[0], 2, 1);
+        let a = Matrix::from_row_slice(2, 2, &[1.1, 0.1, 0.0, 1.1]);
+        let bm = Matrix::from_row_slice(2, 1, &[0.0, 0.1]);
+        let closed = &a + &bm * &p.gain;
+        let radius = closed
+            .complex_eigenvalues()
+            .iter()
+            .map(|z| z.norm())
+            .fold(0.0, f64::max);
+        assert!(radius < 1.0, "{closed} has spectral radius {radius}");
+        assert_eq!(p.log_std[0], 0.3f64.ln(), "σ is kept");
+    }
+
+    #[test]
+    fn an_unknown_init_is_a_field_error() {
+        let text = UNSTABLE.replace("[tvlg]\n", "[tvlg]\ninit = \"random\"\n");
+        let e = UnknownBenchmark::parse(&text, "unstable.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("unstable.toml: field `tvlg.init`: expected \"zero\" or \"lqr\""),
+            "{e}"
+        );
+    }
+
     fn bits(state: &LoopState) -> Vec<u64> {
         state.theta.iter().map(|x| x.to_bits()).collect()
     }

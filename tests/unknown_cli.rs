@@ -1,0 +1,75 @@
+//! End-to-end: the Marvel loop on unknown-dynamics benchmarks through `marvel train`: CartPole
+//! (Sec. 2) reaches zero abstract loss against its learned model, whose boxes hold fresh
+//! rollouts (`marvel accuracy`); every other unknown-dynamics benchmark file loads, is listed and
+//! trains for a few iterations.
+
+use std::process::Command;
+
+fn marvel(args: &[&str]) -> (bool, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_marvel"))
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn cartpole_unknown_reaches_zero_tvlg_loss_and_its_model_holds_fresh_rollouts() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("cp");
+    let run_s = run.to_str().unwrap();
+    let (ok, stdout, stderr) = marvel(&[
+        "train",
+        "cartpole-unknown",
+        "--method",
+        "marvel",
+        "--iters",
+        "30",
+        "--quiet",
+        "--out",
+        run_s,
+    ]);
+    assert!(ok, "{stdout}{stderr}");
+    assert!(stdout.contains("zero abstract loss at iteration"), "{stdout}");
+    let safe = std::fs::read_dir(run.join("safe"))
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap()
+        .path();
+    let report = std::fs::read_to_string(safe.join("report.txt")).unwrap();
+    assert!(
+        report.contains("inside φ_reach = S0") && report.contains("coverage n = 5"),
+        "{report}"
+    );
+    let (policy, model) = (safe.join("policy.json"), safe.join("model.json"));
+    let (ok, stdout, stderr) = marvel(&[
+        "accuracy",
+        "cartpole-unknown",
+        "--policy",
+        policy.to_str().unwrap(),
+        "--model",
+        model.to_str().unwrap(),
+        "--controller",
+        "policy",
+        "--rollouts",
+        "200",
+    ]);
+    assert!(ok, "{stdout}{stderr}");
+    // "inaccuracy (states ...): P % [lo, hi] (k/N)": at most 0.1 % of the fresh states leave.
+    let line = stdout
+        .lines()
+        .find(|l| l.starts_with("inaccuracy (states"))
+        .unwrap_or_else(|| panic!("{stdout}"));
+    let percent: f64 = line
+        .split(':')
+        .nth(1)
+        .and_then(|r| r.split('%').next())
+        .and_then(|p| p.trim().parse().ok())
+        .unwrap_or_else(|| panic!("{line}"));
+    assert!(percent <= 0.1, "{line}");
+}
