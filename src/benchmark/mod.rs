@@ -76,6 +76,19 @@ pub const EMBEDDED: &[(&str, &str)] = &[
         "cartpole-unknown",
         include_str!("../../benchmarks/cartpole-unknown.toml"),
     ),
+    // Sec. 5.2 benchmarks with dynamics unknown to the learner (Revel, ARCH-COMP).
+    (
+        "acc-unknown",
+        include_str!("../../benchmarks/acc-unknown.toml"),
+    ),
+    (
+        "obstacle-unknown",
+        include_str!("../../benchmarks/obstacle-unknown.toml"),
+    ),
+    (
+        "airplane-unknown",
+        include_str!("../../benchmarks/airplane-unknown.toml"),
+    ),
 ];
 
 /// Longest horizon accepted (the rollout stores one box per step).

@@ -33,6 +33,10 @@ pub const EMBEDDED_MUJOCO: &[(&str, &str)] = &[
     ("reacher", include_str!("../../benchmarks/reacher.toml")),
     ("pusher", include_str!("../../benchmarks/pusher.toml")),
     ("thrower", include_str!("../../benchmarks/thrower.toml")),
+    (
+        "double-pendulum",
+        include_str!("../../benchmarks/double-pendulum.toml"),
+    ),
 ];
 
 /// Resets sampled for `s0 = "reset"`.

@@ -1,6 +1,7 @@
 //! `marvel benchmarks`: the embedded benchmark files with their dimensions, horizon, policy
 //! shape and description. Any of the names (or a path to a TOML file) is a `BENCH` argument.
 
+use crate::benchmark::mujoco::{MujocoBenchmark, EMBEDDED_MUJOCO};
 use crate::benchmark::{Benchmark, EMBEDDED};
 use crate::learn::{PolicyShape, TrainingSpec};
 
@@ -12,7 +13,10 @@ pub struct Args {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(name) = args.show {
-        print!("{}", Benchmark::resolve(&name)?.source_text);
+        match EMBEDDED_MUJOCO.iter().find(|(n, _)| *n == name) {
+            Some((_, text)) => print!("{text}"),
+            None => print!("{}", Benchmark::resolve(&name)?.source_text),
+        }
         return Ok(());
     }
     println!(
@@ -47,6 +51,21 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             b.horizon,
             policy,
             reach,
+            b.description
+        );
+    }
+    // The MuJoCo benchmarks: dynamics unknown to the learner, a linear-Gaussian policy over the
+    // verification state (the Marvel loop of `marvel train`).
+    for (name, _) in EMBEDDED_MUJOCO {
+        let b = MujocoBenchmark::resolve(name)?;
+        println!(
+            "{:<16} {:>4} {:>4} {:>4}  {:<8} {:<10} {}",
+            name,
+            b.task.verif_dim,
+            b.task.act_dim,
+            b.horizon,
+            "linear",
+            if b.reach.is_some() { "reach" } else { "-" },
             b.description
         );
     }

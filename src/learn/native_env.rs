@@ -71,9 +71,23 @@ impl BenchmarkEnv<'_> {
 
     /// One step: the next state, the reward, whether the episode ends here.
     pub fn step(&self, state: &[f64], action: &[f64]) -> (Vec<f64>, f64, bool) {
+        self.step_disturbed(state, action, None)
+    }
+
+    /// [`Self::step`] with `disturbance` added to the next state before the reward and the
+    /// safety check see it (the process noise of an unknown-dynamics environment).
+    pub fn step_disturbed(
+        &self,
+        state: &[f64],
+        action: &[f64],
+        disturbance: Option<&[f64]>,
+    ) -> (Vec<f64>, f64, bool) {
         let u = self.applied_action(action);
         let mut next = vec![0.0; state.len()];
         self.benchmark.dynamics.step(state, &u, &mut next);
+        if let Some(d) = disturbance {
+            next.iter_mut().zip(d).for_each(|(x, d)| *x += d);
+        }
         let r = self.reward;
         let violation = self.benchmark.safe.loss(&next);
         let unsafe_ =

@@ -22,6 +22,8 @@
 //! gamma = 0.995          # GAE discount (mjrl's)
 //! gae_lambda = 0.97      # GAE λ (mjrl's)
 //! stop_when_safe = true  # end the run at the first policy with zero abstract loss
+//! process_noise = []    # native files only: std of a Gaussian disturbance added to each
+//!                        # state variable after every step (empty: deterministic)
 //! init = "zero"          # or "lqr": after iteration 0's fit, start from the LQR gain of the
 //!                        # FITTED model (learn::marvel_loop::fitted_lqr_policy), both methods
 //! # MuJoCo files only (a known-dynamics file shapes its reward in [training]):
@@ -40,6 +42,8 @@
 
 use std::sync::{Arc, OnceLock};
 
+use rand::Rng;
+use rand_distr::StandardNormal;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -73,6 +77,11 @@ pub struct LoopSettings {
     /// The policy the loop starts from (absent in runs written before it existed: zero).
     #[serde(default)]
     pub init: LoopInit,
+    /// Std of the Gaussian disturbance `N(0, diag(σ²))` added to the state after every step of
+    /// a natively simulated environment (empty: deterministic). The learner does not know it;
+    /// the fitted `Σ_t` must find it.
+    #[serde(default)]
+    pub process_noise: Vec<f64>,
 }
 
 /// The policy a Marvel-loop run starts from.
@@ -104,6 +113,7 @@ struct TvlgTable {
     safety_weight: Option<f64>,
     unsafe_penalty: Option<f64>,
     init: Option<String>,
+    process_noise: Option<Vec<f64>>,
 }
 
 #[derive(Deserialize)]
@@ -194,9 +204,10 @@ impl Samples {
 fn read_settings(
     text: &str,
     file: &str,
-    action_dim: usize,
+    (state_dim, action_dim): (usize, usize),
     required: bool,
 ) -> Result<Option<LoopSettings>, UnknownError> {
+    let mujoco = !required;
     let field = |field: &str, message: String| UnknownError::Field {
         file: file.to_string(),
         field: field.to_string(),
@@ -270,7 +281,30 @@ fn read_settings(
             ))
         }
     };
+    let process_noise = match table.process_noise {
+        None => Vec::new(),
+        Some(_) if mujoco => {
+            return Err(field(
+                "process_noise",
+                "only a natively simulated benchmark takes a process noise (MuJoCo's physics are its own)".into(),
+            ))
+        }
+        Some(v) if v.len() != state_dim => {
+            return Err(field(
+                "process_noise",
+                format!(
+                    "expected {state_dim} numbers (one per state variable), found {}",
+                    v.len()
+                ),
+            ))
+        }
+        Some(v) if v.iter().any(|x| !(x.is_finite() && *x >= 0.0)) => {
+            return Err(field("process_noise", "expected numbers >= 0".into()))
+        }
+        Some(v) => v,
+    };
     Ok(Some(LoopSettings {
+        process_noise,
         init,
         rollouts,
         coverage: nonneg(
@@ -356,7 +390,7 @@ impl UnknownBenchmark {
         if is_mujoco {
             let b = MujocoBenchmark::parse(text, file)?;
             let (info, model) = load_task_model(b.task.name, None)?;
-            let Some(settings) = read_settings(text, file, info.act_dim, false)? else {
+            let Some(settings) = read_settings(text, file, (info.verif_dim, info.act_dim), false)? else {
                 return Err(UnknownError::NotUnknown(file.to_string()));
             };
             let s0 = b.s0_box(&mut MujocoEnv::new(info, model.clone())?)?;
@@ -378,7 +412,7 @@ impl UnknownBenchmark {
             }));
         }
         let b = Benchmark::parse(text, file)?;
-        let Some(settings) = read_settings(text, file, b.action_dim(), true)? else {
+        let Some(settings) = read_settings(text, file, (b.state_dim(), b.action_dim()), true)? else {
             return Ok(None);
         };
         let spec = TrainingSpec::of(&b).map_err(|e| UnknownError::Field {
@@ -409,7 +443,7 @@ impl UnknownBenchmark {
     pub fn sample(&self, policy: &Policy, n: usize, seed: u64) -> Result<Samples, UnknownError> {
         let mut batch = match &self.plant {
             Plant::Native { benchmark, reward } => {
-                sample_native(benchmark, reward, policy, n, self.horizon, seed)
+                sample_native(benchmark, reward, policy, n, self.horizon, seed, &self.settings.process_noise)
             }
             Plant::Mujoco { benchmark, model } => {
                 let info = benchmark.task;
@@ -479,6 +513,7 @@ fn sample_native(
     n: usize,
     horizon: usize,
     seed: u64,
+    process_noise: &[f64],
 ) -> Batch {
     let env = BenchmarkEnv {
         benchmark,
@@ -500,7 +535,13 @@ fn sample_native(
             let mut diverged = false;
             for _ in 0..horizon {
                 policy.sample_action(&s, &mut rng, &mut a);
-                let (next, r, _) = env.step(&s, &a);
+                let disturbance: Option<Vec<f64>> = (!process_noise.is_empty()).then(|| {
+                    process_noise
+                        .iter()
+                        .map(|sd| sd * rng.sample::<f64, _>(StandardNormal))
+                        .collect()
+                });
+                let (next, r, _) = env.step_disturbed(&s, &a, disturbance.as_deref());
                 actions.extend_from_slice(&a);
                 rewards.push(r);
                 len += 1;
