@@ -73,3 +73,46 @@ fn cartpole_unknown_reaches_zero_tvlg_loss_and_its_model_holds_fresh_rollouts() 
         .unwrap_or_else(|| panic!("{line}"));
     assert!(percent <= 0.1, "{line}");
 }
+
+#[test]
+fn every_new_unknown_dynamics_benchmark_is_listed_and_trains_for_two_iterations() {
+    let (ok, listing, stderr) = marvel(&["benchmarks"]);
+    assert!(ok, "{stderr}");
+    let tmp = tempfile::tempdir().unwrap();
+    for (name, dims) in [
+        ("acc-unknown", "2    1  300"),
+        ("obstacle-unknown", "4    2  200"),
+        ("airplane-unknown", "12    6   20"),
+        ("double-pendulum", "6    1  100"),
+    ] {
+        assert!(
+            listing
+                .lines()
+                .any(|l| l.starts_with(name) && l.contains(dims)),
+            "{name} not listed as {dims}:\n{listing}"
+        );
+        let run = tmp.path().join(name);
+        for method in ["marvel", "npg"] {
+            let out = run.join(method);
+            let (ok, stdout, stderr) = marvel(&[
+                "train",
+                name,
+                "--method",
+                method,
+                "--iters",
+                "2",
+                "--quiet",
+                "--out",
+                out.to_str().unwrap(),
+            ]);
+            assert!(ok, "{name} {method}: {stdout}{stderr}");
+            let csv = std::fs::read_to_string(out.join("progress.csv")).unwrap();
+            // One row per iteration (fewer when a zero loss stopped the run early).
+            let rows: Vec<&str> = csv.lines().skip(1).collect();
+            assert!(!rows.is_empty() && rows.len() <= 2, "{name}: {csv}");
+            let loss: f64 = rows[0].split(',').nth(1).unwrap().parse().unwrap();
+            assert!(loss > 0.0, "{name}: the zero policy is not safe: {csv}");
+            assert!(out.join("model.json").is_file() && out.join("summary.json").is_file());
+        }
+    }
+}

@@ -685,6 +685,59 @@ mod tests {
     }
 
     #[test]
+    fn process_noise_disturbs_the_native_plant_by_its_std_and_is_checked() {
+        let acc = UnknownBenchmark::resolve("acc-unknown").unwrap().unwrap();
+        assert_eq!(acc.settings.process_noise, vec![0.0, 0.01]);
+        let zero = Policy::linear(
+            crate::linalg::Matrix::zeros(1, 2),
+            crate::linalg::Vector::zeros(1),
+        );
+        let mut quiet = acc.clone();
+        quiet.settings.process_noise.clear();
+        let (noisy, calm) = (
+            acc.sample(&zero, 200, 3).unwrap(),
+            quiet.sample(&zero, 200, 3).unwrap(),
+        );
+        assert_eq!(noisy.batch, acc.sample(&zero, 200, 3).unwrap().batch);
+        // Zero action: v' = v + w. The first step's change in v has the configured std; x is
+        // not disturbed; without the noise v does not move.
+        let dv: Vec<f64> = (0..200)
+            .map(|i| noisy.batch.state(i, 1)[1] - noisy.batch.state(i, 0)[1])
+            .collect();
+        let sd = (dv.iter().map(|d| d * d).sum::<f64>() / 200.0).sqrt();
+        assert!((sd - 0.01).abs() < 0.002, "{sd}");
+        for i in 0..200 {
+            let (s0, s1) = (noisy.batch.state(i, 0), noisy.batch.state(i, 1));
+            assert!((s1[0] - (s0[0] + 0.02 * s0[1])).abs() < 1e-15);
+            assert_eq!(calm.batch.state(i, 1)[1], calm.batch.state(i, 0)[1]);
+        }
+        let base = crate::benchmark::EMBEDDED
+            .iter()
+            .find(|(n, _)| *n == "acc-unknown")
+            .unwrap()
+            .1;
+        for (bad, message) in [
+            ("process_noise = [0.01]", "expected 2 numbers (one per state variable)"),
+            ("process_noise = [0.0, -1.0]", "expected numbers >= 0"),
+        ] {
+            let text = base.replace("process_noise = [0.0, 0.01]", bad);
+            let e = UnknownBenchmark::parse(&text, "a.toml")
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.contains("a.toml: field `tvlg.process_noise`: ") && e.contains(message),
+                "{e}"
+            );
+        }
+        let hopper = crate::benchmark::mujoco::EMBEDDED_MUJOCO[0].1;
+        let text = hopper.replace("[tvlg]\n", "[tvlg]\nprocess_noise = [0.0]\n");
+        let e = UnknownBenchmark::parse(&text, "h.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("only a natively simulated benchmark"), "{e}");
+    }
+
+    #[test]
     fn native_samples_run_to_the_horizon_and_end_the_reward_episode_at_the_first_unsafe_step() {
         let c = UnknownBenchmark::resolve("cartpole-unknown")
             .unwrap()
