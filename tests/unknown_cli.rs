@@ -34,7 +34,10 @@ fn cartpole_unknown_reaches_zero_tvlg_loss_and_its_model_holds_fresh_rollouts() 
         run_s,
     ]);
     assert!(ok, "{stdout}{stderr}");
-    assert!(stdout.contains("zero abstract loss at iteration"), "{stdout}");
+    assert!(
+        stdout.contains("zero abstract loss at iteration"),
+        "{stdout}"
+    );
     let safe = std::fs::read_dir(run.join("safe"))
         .unwrap()
         .next()

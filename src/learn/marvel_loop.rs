@@ -617,9 +617,9 @@ fn iteration(
     let states = acted_states(&samples);
     let eps = episodes(&samples);
     if i == 0 && s.init == LoopInit::Lqr {
-        let model = model.as_ref().ok_or_else(|| {
-            anyhow::anyhow!("init = \"lqr\": the TVLG fit of iteration 0 failed")
-        })?;
+        let model = model
+            .as_ref()
+            .ok_or_else(|| anyhow::anyhow!("init = \"lqr\": the TVLG fit of iteration 0 failed"))?;
         let lqr = fitted_lqr_policy(bench, model, s.rollouts, &policy.log_std)
             .map_err(|e| anyhow::anyhow!("init = \"lqr\": {e}"))?;
         let kl = mean_kl(policy, &lqr, &states);
@@ -1106,15 +1106,18 @@ npg_step = 0.05
             s.stop_when_safe = Some(false);
             let dir = start(&b, &s, &tmp.path().join(method.name())).unwrap();
             let (_, state) = run(&dir, None, &never(), &mut |_| {}).unwrap();
-            let (zero, lqr) = (state.history[0].abstract_loss, state.history[1].abstract_loss);
+            let (zero, lqr) = (
+                state.history[0].abstract_loss,
+                state.history[1].abstract_loss,
+            );
             assert!(
                 zero > 1.0 && lqr < 0.1 * zero,
                 "{method:?}: {:?}",
                 state.history
             );
             let (_, first) = {
-                let dir = start(&b, &LoopStart::new(method, 4, 1), &tmp.path().join("one"))
-                    .unwrap();
+                let dir =
+                    start(&b, &LoopStart::new(method, 4, 1), &tmp.path().join("one")).unwrap();
                 let out = run(&dir, None, &never(), &mut |_| {}).unwrap();
                 std::fs::remove_dir_all(tmp.path().join("one")).unwrap();
                 out

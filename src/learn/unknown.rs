@@ -390,7 +390,8 @@ impl UnknownBenchmark {
         if is_mujoco {
             let b = MujocoBenchmark::parse(text, file)?;
             let (info, model) = load_task_model(b.task.name, None)?;
-            let Some(settings) = read_settings(text, file, (info.verif_dim, info.act_dim), false)? else {
+            let Some(settings) = read_settings(text, file, (info.verif_dim, info.act_dim), false)?
+            else {
                 return Err(UnknownError::NotUnknown(file.to_string()));
             };
             let s0 = b.s0_box(&mut MujocoEnv::new(info, model.clone())?)?;
@@ -412,7 +413,8 @@ impl UnknownBenchmark {
             }));
         }
         let b = Benchmark::parse(text, file)?;
-        let Some(settings) = read_settings(text, file, (b.state_dim(), b.action_dim()), true)? else {
+        let Some(settings) = read_settings(text, file, (b.state_dim(), b.action_dim()), true)?
+        else {
             return Ok(None);
         };
         let spec = TrainingSpec::of(&b).map_err(|e| UnknownError::Field {
@@ -442,9 +444,15 @@ impl UnknownBenchmark {
     /// seeded by `rollout_rng(seed, i)`: bit-identical whatever the number of threads.
     pub fn sample(&self, policy: &Policy, n: usize, seed: u64) -> Result<Samples, UnknownError> {
         let mut batch = match &self.plant {
-            Plant::Native { benchmark, reward } => {
-                sample_native(benchmark, reward, policy, n, self.horizon, seed, &self.settings.process_noise)
-            }
+            Plant::Native { benchmark, reward } => sample_native(
+                benchmark,
+                reward,
+                policy,
+                n,
+                self.horizon,
+                seed,
+                &self.settings.process_noise,
+            ),
             Plant::Mujoco { benchmark, model } => {
                 let info = benchmark.task;
                 let view = state_feedback_info(info);
@@ -717,7 +725,10 @@ mod tests {
             .unwrap()
             .1;
         for (bad, message) in [
-            ("process_noise = [0.01]", "expected 2 numbers (one per state variable)"),
+            (
+                "process_noise = [0.01]",
+                "expected 2 numbers (one per state variable)",
+            ),
             ("process_noise = [0.0, -1.0]", "expected numbers >= 0"),
         ] {
             let text = base.replace("process_noise = [0.0, 0.01]", bad);
