@@ -61,6 +61,8 @@ fn cartpole_unknown_reaches_zero_tvlg_loss_and_its_model_holds_fresh_rollouts() 
         "policy",
         "--rollouts",
         "200",
+        "--out",
+        tmp.path().join("accuracy.h5").to_str().unwrap(),
     ]);
     assert!(ok, "{stdout}{stderr}");
     // "inaccuracy (states ...): P % [lo, hi] (k/N)": at most 0.1 % of the fresh states leave.
@@ -75,6 +77,7 @@ fn cartpole_unknown_reaches_zero_tvlg_loss_and_its_model_holds_fresh_rollouts() 
         .and_then(|p| p.trim().parse().ok())
         .unwrap_or_else(|| panic!("{line}"));
     assert!(percent <= 0.1, "{line}");
+    assert!(tmp.path().join("accuracy.h5").is_file());
 }
 
 #[test]
