@@ -88,7 +88,7 @@ pub struct ElementwiseSaved {
 /// Outward bounds `c ± (abs_sum·fac + rounding)` of one row (`fac = 1 + γ_{m+2}` covers the
 /// rounding of the f64 row sum `abs_sum` of m terms).
 #[inline]
-fn row_bounds(c: f64, abs_sum: f64, rounding: f64, fac: f64) -> (f64, f64) {
+pub(crate) fn row_bounds(c: f64, abs_sum: f64, rounding: f64, fac: f64) -> (f64, f64) {
     let r = up(up(abs_sum * fac) + rounding);
     (down(c - r), up(c + r))
 }

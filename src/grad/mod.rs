@@ -16,6 +16,7 @@ use crate::absint::{IntervalBox, Zonotope, ZonotopeAdjoint};
 use crate::spec::Property;
 use crate::verify::closed_loop::{recycle_tape, ClosedLoop, StepAdjoints};
 use crate::verify::loss::{rollout_loss_flat_grad, RolloutLoss};
+use crate::verify::StepBoxes;
 use crate::verify::VerifyError;
 
 /// The rollout loss of one S0 box with its gradients.
@@ -23,7 +24,7 @@ use crate::verify::VerifyError;
 pub struct RolloutGradient {
     pub loss: RolloutLoss,
     /// The boxes `S_0 … S_T'`.
-    pub boxes: Vec<IntervalBox>,
+    pub boxes: StepBoxes,
     /// `∂L/∂θ` in the order of `Policy::params`.
     pub theta: Vec<f64>,
     /// `∂L/∂c` of the S0 box center.
@@ -41,7 +42,20 @@ pub fn rollout_loss_gradient(
     safe: &Property,
     reach: Option<&Property>,
 ) -> Result<RolloutGradient, VerifyError> {
-    let rollout = closed_loop.symbolic_rollout(s0, horizon, reach, true)?;
+    rollout_loss_gradient_with(closed_loop, s0, horizon, safe, reach, true)
+}
+
+/// [`rollout_loss_gradient`]; `use_kernel: false` runs the general (reference) path on every
+/// step (see `ClosedLoop::symbolic_rollout_with`).
+pub(crate) fn rollout_loss_gradient_with(
+    closed_loop: &ClosedLoop<'_>,
+    s0: &IntervalBox,
+    horizon: usize,
+    safe: &Property,
+    reach: Option<&Property>,
+    use_kernel: bool,
+) -> Result<RolloutGradient, VerifyError> {
+    let rollout = closed_loop.symbolic_rollout_with(s0, horizon, reach, true, use_kernel)?;
     let mut box_grads = Vec::new();
     let reach_c = reach.map(Property::compile);
     let loss = rollout_loss_flat_grad(
@@ -66,9 +80,10 @@ pub fn rollout_loss_gradient(
     }
     // Box t's (∂L/∂lower, ∂L/∂upper) in the flat buffer (every box has n rows).
     let box_grad = |t: usize| box_grads[2 * n * t..2 * n * (t + 1)].split_at(n);
+    let k0 = rollout.kernel_steps;
     let steps = rollout.tape.len();
     let mut adj = ZonotopeAdjoint::zeros_like(&rollout.last);
-    let (dl, du) = box_grad(steps);
+    let (dl, du) = box_grad(k0 + steps);
     rollout.last.concretize_backward(dl, du, &mut adj);
     // Two adjoint buffers (`∂L/∂Z_{t+1}` and `∂L/∂Z_t`), swapped every step.
     let mut state_adj = ZonotopeAdjoint::zeros(0, 0);
@@ -84,11 +99,15 @@ pub fn rollout_loss_gradient(
             rollout.fused.as_ref(),
             &mut scratch,
         );
-        let (dl, du) = box_grad(t);
+        let (dl, du) = box_grad(k0 + t);
         if dl.iter().chain(du.iter()).any(|&g| g != 0.0) {
             entry.state.concretize_backward(dl, du, &mut state_adj);
         }
         std::mem::swap(&mut adj, &mut state_adj);
+    }
+    // The kernel's steps come first: its sweep takes `∂L/∂Z_k0` to `∂L/∂Z_0`.
+    if let Some(kernel) = &rollout.kernel {
+        kernel.backward(&rollout.kernel_tape, &mut adj, &box_grads, &mut theta);
     }
     recycle_tape(rollout.tape);
     let (dc, dr) = Zonotope::from_center_radius_backward(&adj);

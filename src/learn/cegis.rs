@@ -43,7 +43,7 @@ use crate::policy::Policy;
 use crate::spec::{Atom, Property};
 use crate::verify::loss::rollout_loss;
 use crate::verify::partition::split_dimension;
-use crate::verify::{closed_loop, ClosedLoop, PartResult, VerifyError, VerifyOptions};
+use crate::verify::{closed_loop, ClosedLoop, PartResult, StepBoxes, VerifyError, VerifyOptions};
 
 /// How the gradient of the abstract loss is obtained.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -290,18 +290,18 @@ pub const SATURATION: f64 = 1e6;
 
 /// Whether a box lies more than [`SATURATION`] outside `safe` or `reach` (or has a NaN loss).
 fn saturated(b: &IntervalBox, safe: &Property, reach: Option<&Property>) -> bool {
-    let (lo, hi) = (b.lower.as_slice(), b.upper.as_slice());
+    saturated_bounds(b.lower.as_slice(), b.upper.as_slice(), safe, reach)
+}
+
+/// [`saturated`] of the box `[lo, hi]`.
+fn saturated_bounds(lo: &[f64], hi: &[f64], safe: &Property, reach: Option<&Property>) -> bool {
     let loss = safe.box_loss(lo, hi) + reach.map_or(0.0, |r| r.box_loss(lo, hi));
     loss.is_nan() || loss > SATURATION
 }
 
 /// The first step `t ≥ 1` of `boxes` that is [`saturated`].
-fn saturation_step(
-    boxes: &[IntervalBox],
-    safe: &Property,
-    reach: Option<&Property>,
-) -> Option<usize> {
-    (1..boxes.len()).find(|&t| saturated(&boxes[t], safe, reach))
+fn saturation_step(boxes: &StepBoxes, safe: &Property, reach: Option<&Property>) -> Option<usize> {
+    (1..boxes.len()).find(|&t| saturated_bounds(boxes.lower(t), boxes.upper(t), safe, reach))
 }
 
 /// The last step before the abstraction from `part` fails or saturates ([`SATURATION`]): the
@@ -326,11 +326,7 @@ fn sound_prefix(
 }
 
 /// A part's result against the true specification, from boxes that may run past its `T'`.
-fn true_result(
-    benchmark: &Benchmark,
-    part: &IntervalBox,
-    mut boxes: Vec<IntervalBox>,
-) -> PartResult {
+fn true_result(benchmark: &Benchmark, part: &IntervalBox, mut boxes: StepBoxes) -> PartResult {
     let loss = rollout_loss(
         &boxes,
         benchmark.horizon,
@@ -341,7 +337,7 @@ fn true_result(
     PartResult {
         s0: part.clone(),
         loss: Some(loss),
-        boxes,
+        boxes: boxes.to_vec(),
         failure: None,
     }
 }

@@ -370,7 +370,7 @@ impl Certificate {
                     s0.dims()
                 ));
             } else if let Some(t) = (0..rec.boxes.len())
-                .find(|&t| !to_box(&rec.boxes[t]).contains_box(&rollout.boxes[t]))
+                .find(|&t| !to_box(&rec.boxes[t]).contains_box(&rollout.boxes.get(t)))
             {
                 problems.push(format!(
                     "part {i}: the recomputed box of step {t} is not inside the recorded one"

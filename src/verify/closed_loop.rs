@@ -24,6 +24,8 @@ use crate::policy::abstract_forward::clip_rows;
 use crate::policy::{Policy, PolicyDomain, PolicyKind, PolicySaved};
 use crate::spec::Property;
 
+use super::linear_loop::{LinearLoop, LinearLoopTape};
+use super::step_boxes::StepBoxes;
 use super::VerifyError;
 
 /// Default Girard order ρ: at most `n·ρ` generators after each step (algorithms.md §2 suggests
@@ -151,13 +153,13 @@ pub struct FusedLinear {
     pub d: Vector,
     pub d_err: Vector,
     /// `B`, to chain `∂M`, `∂d` to `∂K = Bᵀ∂M`, `∂k = Bᵀ∂d`.
-    b: Matrix,
+    pub(super) b: Matrix,
     /// `|A|`, `|B|`, `|K|`, `|k|`, `|c|`: for the error of the concrete two-stage step.
-    abs_a: Matrix,
-    abs_b: Matrix,
-    abs_k: Matrix,
-    abs_bias: Vector,
-    abs_c: Vector,
+    pub(super) abs_a: Matrix,
+    pub(super) abs_b: Matrix,
+    pub(super) abs_k: Matrix,
+    pub(super) abs_bias: Vector,
+    pub(super) abs_c: Vector,
 }
 
 impl FusedLinear {
@@ -204,10 +206,17 @@ impl FusedLinear {
 #[derive(Debug, Clone)]
 pub struct SymbolicRollout {
     /// `S_0` is the box of the initial zonotope (it contains the given S0 box).
-    pub boxes: Vec<IntervalBox>,
+    pub boxes: StepBoxes,
     /// The initial zonotope `Z_0`.
     pub initial: Zonotope,
-    /// One entry per step when taped (empty otherwise).
+    /// The fused kernel of a linear loop, when it applies (see [`ClosedLoop::symbolic_rollout`]).
+    pub kernel: Option<LinearLoop>,
+    /// The kernel's tape of steps `0 … kernel_steps − 1` (when taped).
+    pub kernel_tape: LinearLoopTape,
+    /// Steps computed by the kernel (they come first).
+    pub kernel_steps: usize,
+    /// One entry per step after the kernel's when taped (empty otherwise): entry `e` is step
+    /// `kernel_steps + e`.
     pub tape: Vec<StepTape>,
     /// The last zonotope `Z_T'` (its box is the last of `boxes`).
     pub last: Zonotope,
@@ -408,17 +417,75 @@ impl ClosedLoop<'_> {
         stop_at: Option<&Property>,
         taped: bool,
     ) -> Result<SymbolicRollout, VerifyError> {
+        self.symbolic_rollout_with(s0, horizon, stop_at, taped, true)
+    }
+
+    /// The fused kernel of this loop ([`LinearLoop`]): a linear policy without its own clip on
+    /// linear dynamics.
+    pub fn linear_loop(&self, fused: Option<&FusedLinear>) -> Option<LinearLoop> {
+        match (fused, &self.policy.kind) {
+            (Some(f), PolicyKind::Linear { gain, bias }) => Some(LinearLoop::new(
+                f,
+                gain,
+                bias,
+                self.action_bounds.as_ref(),
+                self.order,
+            )),
+            _ => None,
+        }
+    }
+
+    /// [`ClosedLoop::symbolic_rollout`]; `use_kernel: false` runs every step on the general
+    /// (reference) path, which the tests compare the kernel against.
+    ///
+    /// With `use_kernel` and a [`LinearLoop`] kernel, the kernel runs the first steps (as many as
+    /// the reference would take as fused steps, normally all), and the general loop continues
+    /// from its last state. Both compute the same boxes bit for bit.
+    pub(crate) fn symbolic_rollout_with(
+        &self,
+        s0: &IntervalBox,
+        horizon: usize,
+        stop_at: Option<&Property>,
+        taped: bool,
+        use_kernel: bool,
+    ) -> Result<SymbolicRollout, VerifyError> {
         let initial = Zonotope::from_box(s0);
-        let mut boxes = Vec::with_capacity(horizon + 1);
-        boxes.push(initial.concretize());
-        let mut tape = Vec::with_capacity(if taped { horizon } else { 0 });
-        let mut z = initial.clone();
+        let mut boxes = StepBoxes::with_capacity(initial.dims(), horizon + 1);
+        boxes.push_box(&initial.concretize());
         let mut reached_at = None;
         let fused = self.fused_linear();
         let stop_at = stop_at.map(Property::compile);
+        let kernel = if use_kernel {
+            self.linear_loop(fused.as_ref())
+        } else {
+            None
+        };
+        let mut kernel_tape = LinearLoopTape::default();
+        let (mut z, kernel_steps) = match &kernel {
+            Some(k) => {
+                let run = k.rollout(
+                    &initial,
+                    horizon,
+                    stop_at.as_ref(),
+                    taped.then_some(&mut kernel_tape),
+                    &mut boxes,
+                )?;
+                if run.reached {
+                    reached_at = Some(run.steps);
+                }
+                (run.last, run.steps)
+            }
+            None => (initial.clone(), 0),
+        };
+        let general_steps = if reached_at.is_some() {
+            0
+        } else {
+            horizon - kernel_steps
+        };
+        let mut tape = Vec::with_capacity(if taped { general_steps } else { 0 });
         let mut action = Zonotope::new(Vector::zeros(0), Matrix::zeros(0, 0));
         let mut spare = Zonotope::new(Vector::zeros(0), Matrix::zeros(0, 0));
-        for t in 1..=horizon {
+        for t in kernel_steps + 1..=kernel_steps + general_steps {
             let (next, entry) =
                 self.abstract_step_reusing(z, fused.as_ref(), &mut action, &mut spare, taped)?;
             if let Some(e) = entry {
@@ -431,7 +498,7 @@ impl ClosedLoop<'_> {
             let stop = stop_at
                 .as_ref()
                 .is_some_and(|r| r.holds_on_box(b.lower.as_slice(), b.upper.as_slice()));
-            boxes.push(b);
+            boxes.push_box(&b);
             z = next;
             if stop {
                 reached_at = Some(t);
@@ -441,6 +508,9 @@ impl ClosedLoop<'_> {
         Ok(SymbolicRollout {
             boxes,
             initial,
+            kernel,
+            kernel_tape,
+            kernel_steps,
             tape,
             last: z,
             reached_at,

@@ -14,8 +14,10 @@
 
 pub mod certificate;
 pub mod closed_loop;
+pub mod linear_loop;
 pub mod loss;
 pub mod partition;
+pub mod step_boxes;
 pub mod tvlg;
 
 use crate::absint::{AbsintError, IntervalBox};
@@ -27,6 +29,7 @@ use crate::policy::{Policy, PolicyDomain};
 
 pub use closed_loop::{ClosedLoop, SymbolicRollout, DEFAULT_ORDER};
 pub use loss::{rollout_loss, RolloutLoss};
+pub use step_boxes::{BoxSequence, StepBoxes};
 
 /// Why a verification could not be carried out.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -162,7 +165,7 @@ pub fn evaluate_part(
             PartResult {
                 s0: part.clone(),
                 loss: Some(g.loss),
-                boxes: g.boxes,
+                boxes: g.boxes.to_vec(),
                 failure: None,
             },
         ),

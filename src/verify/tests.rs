@@ -83,9 +83,9 @@ fn assert_rollouts_inside_boxes(bench: &Benchmark, policy: &Policy, domain: Poli
         let states = cl.concrete_rollout(&init, rollout.boxes.len() - 1);
         for (t, s) in states.iter().enumerate() {
             assert!(
-                rollout.boxes[t].contains(s),
+                rollout.boxes.contains(t, s),
                 "step {t}: {s:?} outside {:?}",
-                rollout.boxes[t]
+                rollout.boxes.get(t)
             );
         }
     }
@@ -142,10 +142,10 @@ fn assert_f64_rollouts_inside_boxes_from_tiny_s0(
             let states = cl.concrete_rollout(&init, bench.horizon);
             for (t, s) in states.iter().enumerate() {
                 assert!(
-                    rollout.boxes[t].contains(s),
+                    rollout.boxes.contains(t, s),
                     "{} {domain:?}, half-width {half_width}, step {t}: {s:?} outside {:?}",
                     bench.name,
-                    rollout.boxes[t]
+                    rollout.boxes.get(t)
                 );
             }
         }
@@ -777,16 +777,16 @@ fn fused_linear_rollouts_contain_sampled_concrete_rollouts_and_are_used() {
     let cl = closed_loop(&bench, &policy, &VerifyOptions::default()).unwrap();
     let r = cl.symbolic_rollout(&s0, bench.horizon, None, true).unwrap();
     assert!(r.fused.is_some());
-    assert!(r
-        .tape
-        .iter()
-        .all(|e| matches!(e.maps, closed_loop::StepMaps::FusedLinear)));
+    assert_eq!(
+        r.kernel_steps, bench.horizon,
+        "the fused kernel runs every step"
+    );
     let mut rng = ChaCha8Rng::seed_from_u64(77);
     for x0 in sample_initial_states(&s0, 200, &mut rng) {
         for (t, x) in cl.concrete_rollout(&x0, bench.horizon).iter().enumerate() {
             for (i, v) in x.iter().enumerate() {
                 assert!(
-                    r.boxes[t].lower[i] <= *v && *v <= r.boxes[t].upper[i],
+                    r.boxes.lower(t)[i] <= *v && *v <= r.boxes.upper(t)[i],
                     "step {t}, dim {i}"
                 );
             }
@@ -809,11 +809,9 @@ fn fused_linear_gradient_matches_finite_differences() {
     let r = cl
         .symbolic_rollout(&s0_box(&bench), bench.horizon, None, true)
         .unwrap();
-    assert!(
-        r.tape
-            .iter()
-            .all(|e| matches!(e.maps, closed_loop::StepMaps::FusedLinear)),
-        "every step of this rollout must take the fused map"
+    assert_eq!(
+        r.kernel_steps, bench.horizon,
+        "every step of this rollout must take the fused kernel"
     );
     let err = gradient_error(&bench, &policy, PolicyDomain::DeepPoly);
     assert!(err < 1e-5, "relative error {err}");
@@ -870,19 +868,19 @@ fn random_fused_linear_rollouts_contain_sampled_f64_rollouts() {
         };
         let horizon = 15;
         let r = cl.symbolic_rollout(&s0, horizon, None, true).unwrap();
-        fused_steps += r
-            .tape
-            .iter()
-            .filter(|e| matches!(e.maps, closed_loop::StepMaps::FusedLinear))
-            .count();
+        fused_steps += r.kernel_steps
+            + r.tape
+                .iter()
+                .filter(|e| matches!(e.maps, closed_loop::StepMaps::FusedLinear))
+                .count();
         for x0 in sample_initial_states(&s0, 4, &mut rng) {
             for (t, x) in cl.concrete_rollout(&x0, horizon).iter().enumerate() {
                 for (i, v) in x.iter().enumerate() {
                     assert!(
-                        r.boxes[t].lower[i] <= *v && *v <= r.boxes[t].upper[i],
+                        r.boxes.lower(t)[i] <= *v && *v <= r.boxes.upper(t)[i],
                         "system {system}, step {t}, dim {i}: {v} outside [{}, {}]",
-                        r.boxes[t].lower[i],
-                        r.boxes[t].upper[i]
+                        r.boxes.lower(t)[i],
+                        r.boxes.upper(t)[i]
                     );
                 }
             }
@@ -892,4 +890,238 @@ fn random_fused_linear_rollouts_contain_sampled_f64_rollouts() {
         fused_steps > 2000 * 15 * 9 / 10,
         "fused steps {fused_steps}"
     );
+}
+
+/// A random linear closed loop for the kernel tests: `A`, `B`, `c`, `K`, `k` with some exact
+/// zeros and ones, S0 with some zero radii (rows whose rounding terms become generators), and
+/// actuator bounds that are absent, loose, or tight enough to act during the rollout.
+struct RandomLinearLoop {
+    dynamics: crate::dynamics::SystemDynamics,
+    policy: Policy,
+    action_bounds: Option<(Vector, Vector)>,
+    order: usize,
+    s0: IntervalBox,
+}
+
+impl RandomLinearLoop {
+    fn sample(rng: &mut ChaCha8Rng, max_n: usize) -> RandomLinearLoop {
+        use crate::dynamics::{linear::LinearDynamics, SystemDynamics};
+        let n = rng.gen_range(1..=max_n);
+        let p = rng.gen_range(1..=2);
+        let entry = |r: &mut ChaCha8Rng, s: f64| match r.gen_range(0..6) {
+            0 => 0.0,
+            1 => 1.0,
+            _ => r.gen_range(-s..s),
+        };
+        let a = Matrix::from_fn(n, n, |_, _| entry(rng, 1.1));
+        let b = Matrix::from_fn(n, p, |_, _| entry(rng, 1.0));
+        let c = Vector::from_fn(n, |_, _| entry(rng, 0.1));
+        let gain = Matrix::from_fn(p, n, |_, _| entry(rng, 0.6));
+        let bias = Vector::from_fn(p, |_, _| entry(rng, 0.1));
+        let action_bounds = match rng.gen_range(0..3) {
+            0 => None,
+            1 => Some((Vector::from_element(p, -1e6), Vector::from_element(p, 1e6))),
+            _ => {
+                let w = rng.gen_range(0.5..4.0);
+                Some((Vector::from_element(p, -w), Vector::from_element(p, w)))
+            }
+        };
+        let order = if rng.gen_bool(0.2) {
+            rng.gen_range(1..=2)
+        } else {
+            DEFAULT_ORDER
+        };
+        let center = Vector::from_fn(n, |_, _| {
+            if rng.gen_bool(0.2) {
+                0.0
+            } else {
+                rng.gen_range(-1.0..1.0)
+            }
+        });
+        let radius = Vector::from_fn(n, |_, _| {
+            if rng.gen_bool(0.2) {
+                0.0
+            } else {
+                rng.gen_range(0.0..0.3)
+            }
+        });
+        RandomLinearLoop {
+            dynamics: SystemDynamics::Linear(LinearDynamics::discrete(a, b, c)),
+            policy: Policy::linear(gain, bias),
+            action_bounds,
+            order,
+            s0: IntervalBox {
+                lower: &center - &radius,
+                upper: &center + &radius,
+            },
+        }
+    }
+
+    fn closed_loop(&self) -> ClosedLoop<'_> {
+        ClosedLoop {
+            dynamics: &self.dynamics,
+            policy: &self.policy,
+            action_bounds: self.action_bounds.clone(),
+            domain: PolicyDomain::DeepPoly,
+            order: self.order,
+        }
+    }
+}
+
+/// The fused kernel ([`linear_loop::LinearLoop`]) on thousands of random linear loops of
+/// dimension 1–7 (every compile-time size and the run-time one): (a) sampled f64 concrete
+/// rollouts stay in every step's box; (b) its boxes, last zonotope and stop step are
+/// bit-identical to the general path's (so its boxes contain the reference's, trivially). The
+/// rollouts cover whole-horizon kernel runs, hand-overs to the general loop in the middle (the
+/// clip starts acting, the generator cap is near), rounding terms turned into generators, and
+/// stops at φ_reach.
+#[test]
+fn linear_loop_kernel_boxes_equal_the_reference_and_contain_sampled_f64_rollouts() {
+    let mut rng = ChaCha8Rng::seed_from_u64(4242);
+    let (mut kernel_steps, mut handovers, mut symbolized, mut stops) = (0, 0, 0, 0);
+    let horizon = 12;
+    for system in 0..3000 {
+        let sys = RandomLinearLoop::sample(&mut rng, 7);
+        let cl = sys.closed_loop();
+        let n = sys.s0.dims();
+        // Sometimes stop at a box around the initial one (φ_reach = a neighbourhood of S0).
+        let reach = rng.gen_bool(0.3).then(|| {
+            let grow = rng.gen_range(1.0..3.0);
+            let lo: Vec<f64> = (0..n).map(|i| sys.s0.lower[i] * grow - 0.5).collect();
+            let hi: Vec<f64> = (0..n).map(|i| sys.s0.upper[i] * grow + 0.5).collect();
+            crate::spec::Property::from_box(&lo, &hi)
+        });
+        let taped = rng.gen_bool(0.5);
+        let fast = cl.symbolic_rollout_with(&sys.s0, horizon, reach.as_ref(), taped, true);
+        let reference = cl.symbolic_rollout_with(&sys.s0, horizon, reach.as_ref(), taped, false);
+        let (fast, reference) = match (fast, reference) {
+            (Ok(f), Ok(r)) => (f, r),
+            (Err(f), Err(r)) => {
+                assert_eq!(f, r, "system {system}: the same failure");
+                continue;
+            }
+            (f, r) => panic!("system {system}: kernel {f:?} vs reference {r:?}"),
+        };
+        assert_eq!(fast.boxes, reference.boxes, "system {system}: boxes");
+        assert_eq!(fast.last, reference.last, "system {system}: last zonotope");
+        assert_eq!(fast.reached_at, reference.reached_at, "system {system}");
+        assert_eq!(reference.kernel_steps, 0);
+        assert_eq!(fast.kernel.is_some(), reference.fused.is_some());
+        assert!(fast.kernel_steps + fast.tape.len() <= horizon);
+        if taped {
+            assert_eq!(fast.kernel_tape.steps(), fast.kernel_steps);
+            assert_eq!(
+                fast.kernel_steps + fast.tape.len(),
+                fast.boxes.len() - 1,
+                "system {system}: one tape entry per step"
+            );
+        }
+        kernel_steps += fast.kernel_steps;
+        let steps = fast.boxes.len() - 1;
+        handovers += usize::from(fast.kernel_steps > 0 && fast.kernel_steps < steps);
+        symbolized += usize::from(fast.kernel_steps == steps && fast.last.num_generators() > n);
+        stops += usize::from(fast.reached_at.is_some());
+        for x0 in sample_initial_states(&sys.s0, 3, &mut rng) {
+            for (t, x) in cl.concrete_rollout(&x0, steps).iter().enumerate() {
+                assert!(
+                    fast.boxes.contains(t, x),
+                    "system {system}, step {t}: {x:?} outside {:?}",
+                    fast.boxes.get(t)
+                );
+            }
+        }
+    }
+    assert!(
+        kernel_steps > 3000 * horizon / 3,
+        "kernel steps {kernel_steps}"
+    );
+    assert!(handovers > 100, "hand-overs {handovers}");
+    assert!(
+        symbolized > 40,
+        "rollouts with symbolized rounding {symbolized}"
+    );
+    assert!(stops > 100, "stopped rollouts {stops}");
+}
+
+/// The kernel's reverse sweep equals the general path's on hundreds of random linear loops
+/// (`∂L/∂θ`, `∂L/∂c`, `∂L/∂r` within 1e-9 of their size: the kernel sums `∂L/∂M` over the
+/// steps before multiplying by `Bᵀ`, so the roundings differ), including rollouts the kernel
+/// hands over to the general loop.
+#[test]
+fn linear_loop_kernel_gradient_equals_the_reference_on_random_systems() {
+    let mut rng = ChaCha8Rng::seed_from_u64(777);
+    let (mut compared, mut handovers) = (0, 0);
+    for system in 0..600 {
+        let sys = RandomLinearLoop::sample(&mut rng, 6);
+        let cl = sys.closed_loop();
+        let n = sys.s0.dims();
+        let safe = crate::spec::Property::from_box(&vec![-0.5; n], &vec![0.5; n]);
+        let run =
+            |kernel| crate::grad::rollout_loss_gradient_with(&cl, &sys.s0, 10, &safe, None, kernel);
+        let (Ok(fast), Ok(reference)) = (run(true), run(false)) else {
+            continue;
+        };
+        assert_eq!(fast.loss, reference.loss, "system {system}");
+        assert_eq!(fast.boxes, reference.boxes, "system {system}");
+        let pairs = [
+            (&fast.theta, &reference.theta),
+            (&fast.s0_center, &reference.s0_center),
+            (&fast.s0_radius, &reference.s0_radius),
+        ];
+        for (f, r) in pairs {
+            let scale = r.iter().map(|v| v.abs()).fold(1e-300, f64::max);
+            if !scale.is_finite() {
+                continue;
+            }
+            for (a, b) in f.iter().zip(r.iter()) {
+                assert!(
+                    (a - b).abs() <= 1e-9 * scale,
+                    "system {system}: kernel {f:?} vs reference {r:?}"
+                );
+            }
+        }
+        if fast.loss.total > 0.0 {
+            compared += 1;
+            let k = cl
+                .symbolic_rollout(&sys.s0, 10, None, false)
+                .unwrap()
+                .kernel_steps;
+            handovers += usize::from(k > 0 && k < 10);
+        }
+    }
+    assert!(compared > 200, "rollouts with a gradient {compared}");
+    assert!(handovers > 20, "hand-overs {handovers}");
+}
+
+/// Central differences of the kernel's loss against its reverse-mode `∂L/∂θ` on the tight
+/// linear cart-pole, once run by the kernel alone and once handed over to the general loop in
+/// the middle of the rollout (actuator limits the action reaches there).
+#[test]
+fn linear_loop_kernel_gradient_matches_finite_differences_with_and_without_hand_over() {
+    let mut bench = tight_benchmark(60);
+    let s0 = s0_box(&bench);
+    let kernel_steps = |bench: &Benchmark, policy: &Policy| {
+        let cl = closed_loop(bench, policy, &VerifyOptions::default()).unwrap();
+        cl.symbolic_rollout(&s0, bench.horizon, None, false)
+            .unwrap()
+            .kernel_steps
+    };
+    let policy = linear_gain(&[9.403, 9.534, -57.299, -14.788]);
+    assert_eq!(kernel_steps(&bench, &policy), 60);
+    let err = gradient_error(&bench, &policy, PolicyDomain::DeepPoly);
+    assert!(err < 1e-5, "kernel alone: relative error {err}");
+    // A weaker gain whose action range grows near the end, and the widest actuator limit at
+    // which the kernel hands over in the middle of the rollout.
+    let policy = linear_gain(&[1.0, 1.0, -15.0, -1.0]);
+    let limit = (0..100)
+        .map(|i| 2.0 - 0.01 * i as f64)
+        .find(|&w| {
+            bench.action_bounds = Some((vec![-w], vec![w]));
+            let k = kernel_steps(&bench, &policy);
+            k > 5 && k < 50
+        })
+        .expect("some limit makes the clip act in the middle of the rollout");
+    bench.action_bounds = Some((vec![-limit], vec![limit]));
+    let err = gradient_error(&bench, &policy, PolicyDomain::DeepPoly);
+    assert!(err < 1e-5, "kernel then general loop: relative error {err}");
 }
