@@ -89,7 +89,20 @@ pub fn dot_error(n: usize, abs_sum: f64) -> f64 {
 /// in round-to-nearest by at most `ops` additions and multiplications of non-negative numbers.
 #[inline]
 pub fn inflate(x: f64, ops: usize) -> f64 {
-    up(up(x * (1.0 + gamma(ops + 1))) + ETA)
+    inflate_by(x, inflate_factor(ops))
+}
+
+/// The factor `1 + γ_{ops+1}` of [`inflate`], for loops that inflate many values by the same
+/// operation count: `inflate(x, ops) == inflate_by(x, inflate_factor(ops))` bit for bit.
+#[inline]
+pub fn inflate_factor(ops: usize) -> f64 {
+    1.0 + gamma(ops + 1)
+}
+
+/// [`inflate`] with its factor computed beforehand by [`inflate_factor`].
+#[inline]
+pub fn inflate_by(x: f64, factor: f64) -> f64 {
+    up(up(x * factor) + ETA)
 }
 
 #[cfg(test)]

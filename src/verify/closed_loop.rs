@@ -421,16 +421,12 @@ impl ClosedLoop<'_> {
     }
 
     /// The fused kernel of this loop ([`LinearLoop`]): a linear policy without its own clip on
-    /// linear dynamics.
+    /// linear dynamics, of the dimensions the kernel is compiled for.
     pub fn linear_loop(&self, fused: Option<&FusedLinear>) -> Option<LinearLoop> {
         match (fused, &self.policy.kind) {
-            (Some(f), PolicyKind::Linear { gain, bias }) => Some(LinearLoop::new(
-                f,
-                gain,
-                bias,
-                self.action_bounds.as_ref(),
-                self.order,
-            )),
+            (Some(f), PolicyKind::Linear { gain, bias }) => {
+                LinearLoop::new(f, gain, bias, self.action_bounds.as_ref(), self.order)
+            }
             _ => None,
         }
     }

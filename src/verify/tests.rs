@@ -907,7 +907,11 @@ impl RandomLinearLoop {
     fn sample(rng: &mut ChaCha8Rng, max_n: usize) -> RandomLinearLoop {
         use crate::dynamics::{linear::LinearDynamics, SystemDynamics};
         let n = rng.gen_range(1..=max_n);
-        let p = rng.gen_range(1..=2);
+        let p = if rng.gen_bool(0.1) {
+            rng.gen_range(3..=4)
+        } else {
+            rng.gen_range(1..=2)
+        };
         let entry = |r: &mut ChaCha8Rng, s: f64| match r.gen_range(0..6) {
             0 => 0.0,
             1 => 1.0,
@@ -969,7 +973,8 @@ impl RandomLinearLoop {
 }
 
 /// The fused kernel ([`linear_loop::LinearLoop`]) on thousands of random linear loops of
-/// dimension 1–7 (every compile-time size and the run-time one): (a) sampled f64 concrete
+/// dimension 1–9 with 1–4 actions (every size the kernel is compiled for, and some it leaves to
+/// the general path): (a) sampled f64 concrete
 /// rollouts stay in every step's box; (b) its boxes, last zonotope and stop step are
 /// bit-identical to the general path's (so its boxes contain the reference's, trivially). The
 /// rollouts cover whole-horizon kernel runs, hand-overs to the general loop in the middle (the
@@ -981,7 +986,7 @@ fn linear_loop_kernel_boxes_equal_the_reference_and_contain_sampled_f64_rollouts
     let (mut kernel_steps, mut handovers, mut symbolized, mut stops) = (0, 0, 0, 0);
     let horizon = 12;
     for system in 0..3000 {
-        let sys = RandomLinearLoop::sample(&mut rng, 7);
+        let sys = RandomLinearLoop::sample(&mut rng, 9);
         let cl = sys.closed_loop();
         let n = sys.s0.dims();
         // Sometimes stop at a box around the initial one (φ_reach = a neighbourhood of S0).
@@ -1006,7 +1011,9 @@ fn linear_loop_kernel_boxes_equal_the_reference_and_contain_sampled_f64_rollouts
         assert_eq!(fast.last, reference.last, "system {system}: last zonotope");
         assert_eq!(fast.reached_at, reference.reached_at, "system {system}");
         assert_eq!(reference.kernel_steps, 0);
-        assert_eq!(fast.kernel.is_some(), reference.fused.is_some());
+        let compiled = n <= linear_loop::MAX_STATES
+            && sys.policy.num_params() / (n + 1) <= linear_loop::MAX_ACTIONS;
+        assert_eq!(fast.kernel.is_some(), reference.fused.is_some() && compiled);
         assert!(fast.kernel_steps + fast.tape.len() <= horizon);
         if taped {
             assert_eq!(fast.kernel_tape.steps(), fast.kernel_steps);
