@@ -29,10 +29,13 @@ pub const LIBM_ULPS: u32 = 2;
 /// A float strictly above `x` by at least one ulp (at most two): `x + (|x|·2^-52 + η)`.
 /// Round-to-nearest of that sum is at least the next float above `x`, because the exact sum is.
 /// Non-finite values are returned unchanged. Branch-light, for the hot loops.
+/// (The step is computed unconditionally and the non-finite case selected afterwards, which
+/// compiles to a blend instead of a branch.)
 #[inline]
 pub fn up(x: f64) -> f64 {
+    let y = x + (x.abs() * f64::EPSILON + ETA);
     if x.is_finite() {
-        x + (x.abs() * f64::EPSILON + ETA)
+        y
     } else {
         x
     }
@@ -41,8 +44,9 @@ pub fn up(x: f64) -> f64 {
 /// A float strictly below `x` by at least one ulp (at most two); see [`up`].
 #[inline]
 pub fn down(x: f64) -> f64 {
+    let y = x - (x.abs() * f64::EPSILON + ETA);
     if x.is_finite() {
-        x - (x.abs() * f64::EPSILON + ETA)
+        y
     } else {
         x
     }

@@ -42,6 +42,35 @@ pub struct CompiledProperty {
     /// Whether the root is a conjunction of all the atoms in order (the common shape: a box or
     /// a polytope), evaluated by one loop instead of the tree walk.
     flat_and: bool,
+    /// With `flat_and` and every atom a bound `±s_i ≤ b` on one variable (a box, as φ_safe and
+    /// φ_reach usually are): the atoms as [`BoundAtom`]s, read by a loop without indirection.
+    bounds: Option<Vec<BoundAtom>>,
+}
+
+/// An atom `s_var ≤ bound` (`upper`) or `−s_var ≤ bound`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct BoundAtom {
+    var: usize,
+    upper: bool,
+    bound: f64,
+}
+
+impl BoundAtom {
+    /// The atom's violation, as [`CompiledProperty::atom_violation`] computes it for a single
+    /// term with coefficient ±1 (the same operations).
+    #[inline(always)]
+    fn violation(&self, lower: &[f64], upper: &[f64]) -> f64 {
+        let sum = if self.upper {
+            add_up(-self.bound, upper[self.var])
+        } else {
+            add_up(-self.bound, -lower[self.var])
+        };
+        if sum.is_nan() {
+            f64::INFINITY
+        } else {
+            sum
+        }
+    }
 }
 
 impl CompiledProperty {
@@ -54,6 +83,7 @@ impl CompiledProperty {
             terms: Vec::new(),
             root: 0,
             flat_and: false,
+            bounds: None,
         };
         c.root = c.add(property);
         c.flat_and = match c.nodes[c.root] {
@@ -66,6 +96,20 @@ impl CompiledProperty {
             }
             _ => false,
         };
+        if c.flat_and {
+            c.bounds = c
+                .atoms
+                .iter()
+                .map(|a| match c.terms[a.start..a.end] {
+                    [(var, coeff)] if coeff == 1.0 || coeff == -1.0 => Some(BoundAtom {
+                        var,
+                        upper: coeff == 1.0,
+                        bound: a.bound,
+                    }),
+                    _ => None,
+                })
+                .collect();
+        }
         c
     }
 
@@ -125,7 +169,7 @@ impl CompiledProperty {
     }
 
     /// [`Atom::box_violation`](super::Atom::box_violation) of atom `k`, NaN read as `+∞`.
-    #[inline]
+    #[inline(always)]
     fn atom_violation(&self, k: usize, lower: &[f64], upper: &[f64]) -> f64 {
         let a = &self.atoms[k];
         let terms = &self.terms[a.start..a.end];
@@ -169,11 +213,24 @@ impl CompiledProperty {
             // The first largest violation (every value is ≥ 0, so the first atom always wins
             // over the initial −1).
             let (mut best, mut arg) = (-1.0, 0);
-            for a in 0..self.atoms.len() {
-                let v = self.atom_violation(a, lower, upper).max(0.0);
-                if v > best {
-                    best = v;
-                    arg = a;
+            match &self.bounds {
+                Some(bounds) => {
+                    for (a, atom) in bounds.iter().enumerate() {
+                        let v = atom.violation(lower, upper).max(0.0);
+                        if v > best {
+                            best = v;
+                            arg = a;
+                        }
+                    }
+                }
+                None => {
+                    for a in 0..self.atoms.len() {
+                        let v = self.atom_violation(a, lower, upper).max(0.0);
+                        if v > best {
+                            best = v;
+                            arg = a;
+                        }
+                    }
                 }
             }
             return match best {
@@ -223,7 +280,10 @@ impl CompiledProperty {
         if self.flat_and {
             // `box_loss` is the maximum of `max(v_a, 0)` (NaN read as +∞), which is 0 iff every
             // atom's violation is ≤ 0.
-            return (0..self.atoms.len()).all(|a| self.atom_violation(a, lower, upper) <= 0.0);
+            return match &self.bounds {
+                Some(bounds) => bounds.iter().all(|b| b.violation(lower, upper) <= 0.0),
+                None => (0..self.atoms.len()).all(|a| self.atom_violation(a, lower, upper) <= 0.0),
+            };
         }
         self.box_loss(lower, upper) == 0.0
     }
@@ -302,11 +362,28 @@ mod tests {
         // How often `holds_on_box` said no / yes (both must occur), and whether a flat
         // conjunction (its early-exit path) was among the properties.
         let mut held = [0usize; 2];
-        let mut flat_and_seen = false;
-        for _ in 0..3000 {
+        let (mut flat_and_seen, mut bounds_seen) = (false, 0);
+        for k in 0..3000 {
             let n = r.gen_range(1..5);
-            let p = random_property(&mut r, n, 3);
+            // Every third property a box (the bound-atom path), with some bounds infinite.
+            let p = if k % 3 == 0 {
+                let lo: Vec<f64> = (0..n).map(|_| r.gen_range(-1.5..0.5)).collect();
+                let hi: Vec<f64> = lo
+                    .iter()
+                    .map(|l| {
+                        if r.gen_bool(0.1) {
+                            f64::INFINITY
+                        } else {
+                            l + r.gen_range(0.0..1.5)
+                        }
+                    })
+                    .collect();
+                Property::from_box(&lo, &hi)
+            } else {
+                random_property(&mut r, n, 3)
+            };
             let c = CompiledProperty::new(&p);
+            bounds_seen += usize::from(c.bounds.is_some());
             for _ in 0..5 {
                 let lower: Vec<f64> = (0..n).map(|_| r.gen_range(-2.0..1.0)).collect();
                 let mut upper: Vec<f64> = lower.iter().map(|l| l + r.gen_range(0.0..2.0)).collect();
@@ -332,5 +409,9 @@ mod tests {
             "holds_on_box outcomes {held:?}"
         );
         assert!(flat_and_seen);
+        assert!(
+            bounds_seen >= 900,
+            "box properties compiled to bound atoms: {bounds_seen}"
+        );
     }
 }

@@ -346,8 +346,42 @@ impl LinearLoop {
     }
 }
 
-/// [`LinearLoop::rollout`] for `n = N`, `p = P`.
+/// [`LinearLoop::rollout`] for `n = N`, `p = P`: compiled with AVX where the CPU has it (wider
+/// vectors for the same IEEE operations: without FMA contraction, which Rust never applies on
+/// its own, the results are bit-identical), else for the baseline target.
 fn rollout_fixed<const N: usize, const P: usize>(
+    kernel: &LinearLoop,
+    initial: &Zonotope,
+    horizon: usize,
+    stop_at: Option<&CompiledProperty>,
+    tape: Option<&mut LinearLoopTape>,
+    boxes: &mut StepBoxes,
+) -> Result<KernelRun, VerifyError> {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx") {
+        // SAFETY: the CPU supports AVX (checked just above).
+        return unsafe { rollout_avx::<N, P>(kernel, initial, horizon, stop_at, tape, boxes) };
+    }
+    rollout_body::<N, P>(kernel, initial, horizon, stop_at, tape, boxes)
+}
+
+/// [`rollout_body`] compiled with AVX.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+unsafe fn rollout_avx<const N: usize, const P: usize>(
+    kernel: &LinearLoop,
+    initial: &Zonotope,
+    horizon: usize,
+    stop_at: Option<&CompiledProperty>,
+    tape: Option<&mut LinearLoopTape>,
+    boxes: &mut StepBoxes,
+) -> Result<KernelRun, VerifyError> {
+    rollout_body::<N, P>(kernel, initial, horizon, stop_at, tape, boxes)
+}
+
+/// The body of [`rollout_fixed`].
+#[inline(always)]
+fn rollout_body<const N: usize, const P: usize>(
     kernel: &LinearLoop,
     initial: &Zonotope,
     horizon: usize,
@@ -571,8 +605,39 @@ fn step<const N: usize, const P: usize>(
     true
 }
 
-/// [`LinearLoop::backward`] for `n = N`, `p = P`.
+/// [`LinearLoop::backward`] for `n = N`, `p = P`, with AVX where the CPU has it (see
+/// [`rollout_fixed`]).
 fn backward_fixed<const N: usize, const P: usize>(
+    kernel: &LinearLoop,
+    tape: &LinearLoopTape,
+    adj: &mut ZonotopeAdjoint,
+    box_grads: &[f64],
+    theta_adj: &mut [f64],
+) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx") {
+        // SAFETY: the CPU supports AVX (checked just above).
+        return unsafe { backward_avx::<N, P>(kernel, tape, adj, box_grads, theta_adj) };
+    }
+    backward_body::<N, P>(kernel, tape, adj, box_grads, theta_adj)
+}
+
+/// [`backward_body`] compiled with AVX.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+unsafe fn backward_avx<const N: usize, const P: usize>(
+    kernel: &LinearLoop,
+    tape: &LinearLoopTape,
+    adj: &mut ZonotopeAdjoint,
+    box_grads: &[f64],
+    theta_adj: &mut [f64],
+) {
+    backward_body::<N, P>(kernel, tape, adj, box_grads, theta_adj)
+}
+
+/// The body of [`backward_fixed`].
+#[inline(always)]
+fn backward_body<const N: usize, const P: usize>(
     kernel: &LinearLoop,
     tape: &LinearLoopTape,
     adj: &mut ZonotopeAdjoint,
