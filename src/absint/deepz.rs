@@ -113,6 +113,35 @@ pub fn deepz(
     ))
 }
 
+thread_local! {
+    /// Adjoint buffers that [`DeepZSaved::backward`] reuses from call to call: a closed loop runs
+    /// it once per step with the same shapes, and allocating two adjoints per layer and step
+    /// cost more than the layer's products. Per thread, so rayon workers never share.
+    static ADJOINT_POOL: std::cell::RefCell<Vec<ZonotopeAdjoint>> =
+        const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// A zero adjoint shaped like `z`, in a buffer from [`ADJOINT_POOL`] when there is one.
+fn pooled_adjoint(z: &Zonotope) -> ZonotopeAdjoint {
+    match ADJOINT_POOL.with(|p| p.borrow_mut().pop()) {
+        Some(mut a) => {
+            a.reset_like(z);
+            a
+        }
+        None => ZonotopeAdjoint::zeros_like(z),
+    }
+}
+
+/// Hands `a` back to [`ADJOINT_POOL`] (a few per thread at most).
+fn recycle_adjoint(a: ZonotopeAdjoint) {
+    ADJOINT_POOL.with(|p| {
+        let mut pool = p.borrow_mut();
+        if pool.len() < 8 {
+            pool.push(a);
+        }
+    });
+}
+
 impl DeepZSaved {
     /// Backward of [`deepz`]: accumulates `∂L/∂(input center, generators)` into `in_adj` (if
     /// given) and `∂L/∂(W_k, b_k)` into `layer_adj[k]`.
@@ -124,26 +153,33 @@ impl DeepZSaved {
         in_adj: Option<&mut ZonotopeAdjoint>,
         layer_adj: &mut [LayerAdjoint],
     ) {
-        // `∂L/∂(layer output)`, owned once a backward has produced it.
-        let mut owned;
-        let mut adj = out_adj;
+        // `∂L/∂(layer output)`, owned once a backward has produced it (`owned`), and the
+        // pre-activation adjoint of the current layer; both pooled buffers.
+        let mut owned: Option<ZonotopeAdjoint> = None;
+        let mut pre_adj: Option<ZonotopeAdjoint> = None;
         if let Some((unclipped, s)) = &self.clip {
-            owned = ZonotopeAdjoint::zeros_like(unclipped);
-            unclipped.elementwise_backward(s, adj, &mut owned);
-            adj = &owned;
+            let mut a = pooled_adjoint(unclipped);
+            unclipped.elementwise_backward(s, out_adj, &mut a);
+            owned = Some(a);
         }
         let mut in_adj = in_adj;
         for k in (0..layers.len()).rev() {
-            let pre_adj;
-            let x_adj = match &self.act[k] {
-                Some(s) => {
-                    let x = &self.pre[k];
-                    let mut a = ZonotopeAdjoint::zeros_like(x);
-                    x.elementwise_backward(s, adj, &mut a);
-                    pre_adj = a;
-                    &pre_adj
-                }
-                None => adj,
+            let adj = owned.as_ref().unwrap_or(out_adj);
+            if let Some(s) = &self.act[k] {
+                let x = &self.pre[k];
+                let mut a = match pre_adj.take() {
+                    Some(mut a) => {
+                        a.reset_like(x);
+                        a
+                    }
+                    None => pooled_adjoint(x),
+                };
+                x.elementwise_backward(s, adj, &mut a);
+                pre_adj = Some(a);
+            }
+            let x_adj = match (&self.act[k], &pre_adj) {
+                (Some(_), Some(a)) => a,
+                _ => adj,
             };
             let la = &mut layer_adj[k];
             if k == 0 {
@@ -154,10 +190,10 @@ impl DeepZSaved {
                     Some(&mut la.weight),
                     Some(&mut la.bias),
                 );
-                return;
+                break;
             }
             let x_in = &self.post[k - 1];
-            let mut next = ZonotopeAdjoint::zeros_like(x_in);
+            let mut next = pooled_adjoint(x_in);
             x_in.affine_map_backward(
                 &layers[k].weight,
                 x_adj,
@@ -165,8 +201,12 @@ impl DeepZSaved {
                 Some(&mut la.weight),
                 Some(&mut la.bias),
             );
-            owned = next;
-            adj = &owned;
+            if let Some(old) = owned.replace(next) {
+                recycle_adjoint(old);
+            }
+        }
+        for a in owned.into_iter().chain(pre_adj) {
+            recycle_adjoint(a);
         }
     }
 }

@@ -57,7 +57,18 @@ impl ZonotopeAdjoint {
         if self.center.len() == z.dims() && self.generators.shape() == z.generators.shape() {
             self.fill_zero();
         } else {
-            *self = ZonotopeAdjoint::zeros_like(z);
+            // Another shape: keep the buffers (a pooled adjoint serves layers of several shapes).
+            let (n, m) = (z.dims(), z.num_generators());
+            let center = std::mem::replace(&mut self.center, Vector::zeros(0));
+            let mut c: Vec<f64> = center.data.into();
+            c.clear();
+            c.resize(n, 0.0);
+            self.center = Vector::from_vec(c);
+            let generators = std::mem::replace(&mut self.generators, Matrix::zeros(0, 0));
+            let mut g: Vec<f64> = generators.data.into();
+            g.clear();
+            g.resize(n * m, 0.0);
+            self.generators = Matrix::from_vec(n, m, g);
         }
     }
 

@@ -481,13 +481,18 @@ impl ClosedLoop<'_> {
         let mut tape = Vec::with_capacity(if taped { general_steps } else { 0 });
         let mut action = Zonotope::new(Vector::zeros(0), Matrix::zeros(0, 0));
         let mut spare = Zonotope::new(Vector::zeros(0), Matrix::zeros(0, 0));
+        // One box buffer for every step's concretization (the boxes are stored flat).
+        let mut b = IntervalBox {
+            lower: Vector::zeros(0),
+            upper: Vector::zeros(0),
+        };
         for t in kernel_steps + 1..=kernel_steps + general_steps {
             let (next, entry) =
                 self.abstract_step_reusing(z, fused.as_ref(), &mut action, &mut spare, taped)?;
             if let Some(e) = entry {
                 tape.push(e);
             }
-            let b = next.concretize();
+            next.concretize_into(&mut b);
             if b.lower.iter().chain(b.upper.iter()).any(|v| v.is_nan()) {
                 return Err(VerifyError::Diverged { step: t });
             }
