@@ -25,6 +25,9 @@
 //! The error-bound factors that depend only on n, p and the generator count (`γ` terms) are
 //! computed once per generator count instead of once per use.
 
+// Index loops over rows and columns read like the formulas they implement (as in `absint`).
+#![allow(clippy::needless_range_loop)]
+
 use crate::absint::rounding::{down, gamma, inflate_by, inflate_factor, up, ETA};
 use crate::absint::zonotope::{row_bounds, sign};
 use crate::absint::{Zonotope, ZonotopeAdjoint};
