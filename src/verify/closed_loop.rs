@@ -14,7 +14,9 @@
 //! clip does not act: the same set up to rounding (the f64 errors of `M` and `d` enter the
 //! rounding term, so it is sound for the exact closed loop, and so does the worst-case error of
 //! the concrete two-stage f64 step `u = fl(Kx + k)`, `fl(c + Ax + Bu)`, so it is sound for the
-//! simulated one), and one product instead of two.
+//! simulated one), and one product instead of two. Such a loop's rollout first runs the fused
+//! kernel of [`super::linear_loop`] (the same steps on flat buffers, bit-identical boxes) for as
+//! long as its steps are fused steps, and continues here from where the kernel stopped.
 
 use crate::absint::rounding::{down, inflate, up};
 use crate::absint::{ElementwiseSaved, IntervalBox, Reduction, Zonotope, ZonotopeAdjoint};

@@ -18,7 +18,7 @@
 //! step where the actuator clip would act, or where the Girard order reduction could be needed,
 //! it hands the state over to the general loop, which continues from there (see
 //! [`ClosedLoop::symbolic_rollout`]). Its tape ([`LinearLoopTape`]) keeps every state's center
-//! and generators in two flat buffers; [`LinearLoop::backward`] is the reverse sweep over them.
+//! and generators in two flat buffers; `LinearLoop::backward` is the reverse sweep over them.
 //!
 //! The kernel is compiled for every state dimension n ≤ [`MAX_STATES`] and action dimension
 //! p ≤ [`MAX_ACTIONS`] (fixed-size arrays, unrolled loops); larger loops take the general path.
@@ -34,6 +34,8 @@ use crate::absint::{Zonotope, ZonotopeAdjoint};
 use crate::linalg::{Matrix, Vector};
 use crate::spec::CompiledProperty;
 
+#[cfg(doc)]
+use super::closed_loop::ClosedLoop;
 use super::closed_loop::{FusedLinear, ROUNDING_TO_SYMBOLS};
 use super::step_boxes::StepBoxes;
 use super::VerifyError;
