@@ -29,10 +29,13 @@ pub const LIBM_ULPS: u32 = 2;
 /// A float strictly above `x` by at least one ulp (at most two): `x + (|x|·2^-52 + η)`.
 /// Round-to-nearest of that sum is at least the next float above `x`, because the exact sum is.
 /// Non-finite values are returned unchanged. Branch-light, for the hot loops.
+/// (The step is computed unconditionally and the non-finite case selected afterwards, which
+/// compiles to a blend instead of a branch.)
 #[inline]
 pub fn up(x: f64) -> f64 {
+    let y = x + (x.abs() * f64::EPSILON + ETA);
     if x.is_finite() {
-        x + (x.abs() * f64::EPSILON + ETA)
+        y
     } else {
         x
     }
@@ -41,8 +44,9 @@ pub fn up(x: f64) -> f64 {
 /// A float strictly below `x` by at least one ulp (at most two); see [`up`].
 #[inline]
 pub fn down(x: f64) -> f64 {
+    let y = x - (x.abs() * f64::EPSILON + ETA);
     if x.is_finite() {
-        x - (x.abs() * f64::EPSILON + ETA)
+        y
     } else {
         x
     }
@@ -89,7 +93,20 @@ pub fn dot_error(n: usize, abs_sum: f64) -> f64 {
 /// in round-to-nearest by at most `ops` additions and multiplications of non-negative numbers.
 #[inline]
 pub fn inflate(x: f64, ops: usize) -> f64 {
-    up(up(x * (1.0 + gamma(ops + 1))) + ETA)
+    inflate_by(x, inflate_factor(ops))
+}
+
+/// The factor `1 + γ_{ops+1}` of [`inflate`], for loops that inflate many values by the same
+/// operation count: `inflate(x, ops) == inflate_by(x, inflate_factor(ops))` bit for bit.
+#[inline]
+pub fn inflate_factor(ops: usize) -> f64 {
+    1.0 + gamma(ops + 1)
+}
+
+/// [`inflate`] with its factor computed beforehand by [`inflate_factor`].
+#[inline]
+pub fn inflate_by(x: f64, factor: f64) -> f64 {
+    up(up(x * factor) + ETA)
 }
 
 #[cfg(test)]

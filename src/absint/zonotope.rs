@@ -57,7 +57,18 @@ impl ZonotopeAdjoint {
         if self.center.len() == z.dims() && self.generators.shape() == z.generators.shape() {
             self.fill_zero();
         } else {
-            *self = ZonotopeAdjoint::zeros_like(z);
+            // Another shape: keep the buffers (a pooled adjoint serves layers of several shapes).
+            let (n, m) = (z.dims(), z.num_generators());
+            let center = std::mem::replace(&mut self.center, Vector::zeros(0));
+            let mut c: Vec<f64> = center.data.into();
+            c.clear();
+            c.resize(n, 0.0);
+            self.center = Vector::from_vec(c);
+            let generators = std::mem::replace(&mut self.generators, Matrix::zeros(0, 0));
+            let mut g: Vec<f64> = generators.data.into();
+            g.clear();
+            g.resize(n * m, 0.0);
+            self.generators = Matrix::from_vec(n, m, g);
         }
     }
 
@@ -88,7 +99,7 @@ pub struct ElementwiseSaved {
 /// Outward bounds `c ± (abs_sum·fac + rounding)` of one row (`fac = 1 + γ_{m+2}` covers the
 /// rounding of the f64 row sum `abs_sum` of m terms).
 #[inline]
-fn row_bounds(c: f64, abs_sum: f64, rounding: f64, fac: f64) -> (f64, f64) {
+pub(crate) fn row_bounds(c: f64, abs_sum: f64, rounding: f64, fac: f64) -> (f64, f64) {
     let r = up(up(abs_sum * fac) + rounding);
     (down(c - r), up(c + r))
 }
