@@ -127,6 +127,96 @@ pub fn lqr_policy(benchmark: &Benchmark, r: f64) -> Result<Policy, String> {
     ))
 }
 
+/// The pre-activation scale of [`embed_linear`]: at the corner of S0 farthest from the linear
+/// policy's zero the LQR channel's first tanh unit sees ±`EMBED_SCALE`; two tanh layers there are
+/// 0.7 % below linear (`tanh(tanh(x)) ≈ x − 2x³/3`), inside S0 less. Chosen on MagneticPtr and
+/// InverPendulum (seeds 0-2): at 0.25 and 0.5 the start's curvature makes its abstract loss 10 to
+/// 10⁵ times the linear LQR policy's, and InverPendulum did not verify within 500 iterations.
+pub const EMBED_SCALE: f64 = 0.1;
+
+/// Writes the affine policy `linear` (`a = K s + k`, e.g. [`lqr_policy`]) into the tanh MLP
+/// `mlp`, so that the MLP starts as that policy up to tanh's curvature: action `i` gets its own
+/// channel through hidden unit `i` of every hidden layer,
+/// `a_i = (1 / σ_i) · tanh(… tanh(σ_i (K_i s + k_i)))`, with σ_i chosen so that
+/// `|σ_i (K_i s + k_i)| ≤ EMBED_SCALE` on S0 (tanh is close to linear there, and DeepPoly's tanh
+/// relaxation is tight) and weight 1 between the hidden layers' channel units (so that every layer's
+/// channel pre-activation has the same size: a smaller weight there would let the first Adam
+/// steps on the zero weights from the other units swamp it). The channel's weights from the other
+/// units and the output weights of the other units are zero, so they do not perturb the start; the
+/// other units keep their seeded random input weights, and their zero output weights get a
+/// gradient from the first step on, so training can use them.
+///
+/// Why: the paper's Table 1 policies are 4 × 4 tanh MLPs. From mjrl's random start (output layer
+/// scaled 1e-2) an MLP produces actions of about 1e-2, and with Adam's per-weight steps of at most
+/// the learning rate the output weights need hundreds of iterations before the policy can even
+/// command the actions a stabilising controller needs (MagneticPtr: |u| up to 11 on S0); on the way
+/// the hidden units saturate and the abstraction of the policy becomes loose. The LQR channel
+/// starts the MLP where a linear policy starts with `init = "lqr"`. The channel's first-layer
+/// weights are small (about `EMBED_SCALE / sup|K s|`), so the learning rate must be too (1e-3 on
+/// MagneticPtr and InverPendulum). An error when a hidden layer has fewer units than the policy
+/// has actions, or the policies' shapes do not match.
+pub fn embed_linear(
+    linear: &Policy,
+    mlp: &mut Policy,
+    s0: &(Vec<f64>, Vec<f64>),
+) -> Result<(), String> {
+    let PolicyKind::Linear { gain, bias } = &linear.kind else {
+        return Err("embed_linear: the policy to embed is not linear".into());
+    };
+    let m = gain.nrows();
+    let PolicyKind::Mlp { layers } = &mut mlp.kind else {
+        return Err("embed_linear: the target policy is not an MLP".into());
+    };
+    let hidden = layers.len().saturating_sub(1);
+    if hidden == 0 || layers[0].weight.ncols() != gain.ncols() || layers[hidden].weight.nrows() != m
+    {
+        return Err("embed_linear: the linear policy and the MLP have different shapes".into());
+    }
+    if layers[..hidden].iter().any(|l| l.weight.nrows() < m) {
+        return Err(format!(
+            "an LQR start needs at least {m} unit(s) per hidden layer (one per action)"
+        ));
+    }
+    let (lo, hi) = s0;
+    let sigma: Vec<f64> = (0..m)
+        .map(|i| {
+            // sup over S0 of |K_i s + k_i|: center value plus the gain times the half-widths.
+            let center = bias[i]
+                + (0..gain.ncols())
+                    .map(|j| gain[(i, j)] * 0.5 * (lo[j] + hi[j]))
+                    .sum::<f64>();
+            let sup = center.abs()
+                + (0..gain.ncols())
+                    .map(|j| gain[(i, j)].abs() * 0.5 * (hi[j] - lo[j]))
+                    .sum::<f64>();
+            if sup > 0.0 && sup.is_finite() {
+                EMBED_SCALE / sup
+            } else {
+                1.0
+            }
+        })
+        .collect();
+    for (k, layer) in layers.iter_mut().enumerate() {
+        for i in 0..m {
+            if k == 0 {
+                for j in 0..layer.weight.ncols() {
+                    layer.weight[(i, j)] = sigma[i] * gain[(i, j)];
+                }
+                layer.bias[i] = sigma[i] * bias[i];
+            } else if k < hidden {
+                layer.weight.row_mut(i).fill(0.0);
+                layer.weight[(i, i)] = 1.0;
+                layer.bias[i] = 0.0;
+            } else {
+                layer.weight.row_mut(i).fill(0.0);
+                layer.weight[(i, i)] = 1.0 / sigma[i];
+                layer.bias[i] = 0.0;
+            }
+        }
+    }
+    Ok(())
+}
+
 /// The mean action `μ(s)` and its Jacobian `∂μ/∂θ` (`act_dim × num_params`, columns in the
 /// order of `Policy::params`). The optional mean clip is ignored (learned policies leave the
 /// actuator limits to the environment, so the mean is smooth in θ).
@@ -233,6 +323,61 @@ mod tests {
         // The force pushes the cart under a pole that tilts right (theta > 0).
         let th = policy.params();
         assert!(th[2] > 1.0, "{th:?}");
+    }
+
+    #[test]
+    fn an_mlp_with_the_embedded_lqr_gain_acts_like_the_linear_policy_on_s0() {
+        let b = Benchmark::resolve("magnetic-ptr").unwrap();
+        let lqr = lqr_policy(&b, 1.0).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let mut mlp = initial_policy(&PolicyShape::Mlp { hidden: vec![4, 4] }, 3, 1, &mut rng);
+        embed_linear(&lqr, &mut mlp, &b.s0).unwrap();
+        // Within tanh's curvature (two tanh layers at |z| <= EMBED_SCALE: at most 1 % below linear,
+        // never above, never of the other sign) on a grid of S0, and exact at the equilibrium.
+        let (mut a, mut l) = (vec![0.0], vec![0.0]);
+        let mut largest = 0.0f64;
+        for i in 0..=4 {
+            for j in 0..=4 {
+                for k in 0..=4 {
+                    let s = [
+                        -1.0 + 0.5 * i as f64,
+                        -1.0 + 0.5 * j as f64,
+                        -1.0 + 0.5 * k as f64,
+                    ];
+                    mlp.mean_action(&s, &mut a);
+                    lqr.mean_action(&s, &mut l);
+                    largest = largest.max(l[0].abs());
+                    assert!(
+                        a[0] * l[0] >= 0.0 && a[0].abs() <= l[0].abs() + 1e-12,
+                        "{s:?}"
+                    );
+                    assert!(
+                        a[0].abs() >= 0.99 * l[0].abs(),
+                        "{s:?}: {} vs {}",
+                        a[0],
+                        l[0]
+                    );
+                }
+            }
+        }
+        // The gain is large: an MLP from the random start commands about 1e-2.
+        assert!(largest > 5.0, "{largest}");
+        mlp.mean_action(&[0.0, 0.0, 0.0], &mut a);
+        assert!(a[0].abs() < 1e-12);
+        // One hidden layer works too; a hidden layer narrower than the action count cannot
+        // carry the channels.
+        let mut one_layer = initial_policy(&PolicyShape::Mlp { hidden: vec![4] }, 3, 1, &mut rng);
+        embed_linear(&lqr, &mut one_layer, &b.s0).unwrap();
+        one_layer.mean_action(&[0.5, 0.5, 0.5], &mut a);
+        lqr.mean_action(&[0.5, 0.5, 0.5], &mut l);
+        assert!(
+            a[0] * l[0] > 0.0 && a[0].abs() >= 0.99 * l[0].abs(),
+            "{a:?} {l:?}"
+        );
+        let two = Policy::linear(Matrix::zeros(2, 3), Vector::zeros(2));
+        let mut thin = initial_policy(&PolicyShape::Mlp { hidden: vec![1] }, 3, 2, &mut rng);
+        let e = embed_linear(&two, &mut thin, &b.s0).unwrap_err();
+        assert!(e.contains("at least 2 unit(s) per hidden layer"), "{e}");
     }
 
     #[test]

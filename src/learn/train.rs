@@ -21,11 +21,11 @@ use crate::learn::cegis::{
 use crate::learn::native_env::BenchmarkEnv;
 use crate::learn::npg::{initial_state, npg_step, NpgConfig};
 use crate::learn::plot::plot_losses;
-use crate::learn::policy_init::{initial_policy, lqr_policy};
+use crate::learn::policy_init::{embed_linear, initial_policy, lqr_policy};
 use crate::learn::run_dir::{
     Method, ProgressRow, RunConfig, RunDir, RunDirError, RunState, Summary, RUN_FORMAT,
 };
-use crate::learn::training::{PolicyInit, TrainingSpec};
+use crate::learn::training::{PolicyInit, PolicyShape, TrainingSpec};
 
 /// `r` of the LQR cost `Σ |s|² + r |u|²` of `init = "lqr"`.
 pub const LQR_ACTION_WEIGHT: f64 = 1.0;
@@ -147,8 +147,14 @@ fn the_policy(ctx: &Context, config: &RunConfig, theta: Option<&[f64]>) -> anyho
     );
     if ctx.spec.init == PolicyInit::Lqr {
         let lqr = lqr_policy(&ctx.benchmark, LQR_ACTION_WEIGHT).map_err(anyhow::Error::msg)?;
-        let theta: Vec<f64> = (lqr.params() + policy.params()).iter().copied().collect();
-        policy.set_params(&theta);
+        match ctx.spec.policy {
+            PolicyShape::Linear => {
+                let theta: Vec<f64> = (lqr.params() + policy.params()).iter().copied().collect();
+                policy.set_params(&theta);
+            }
+            PolicyShape::Mlp { .. } => embed_linear(&lqr, &mut policy, &ctx.benchmark.s0)
+                .map_err(|e| anyhow::anyhow!("benchmark {}: {e}", ctx.benchmark.name))?,
+        }
     }
     let Some(theta) = theta else {
         return Ok(policy);

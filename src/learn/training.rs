@@ -6,7 +6,9 @@
 //! policy = "mlp"            # or "linear"
 //! hidden = [4, 4]           # tanh hidden layers of the MLP (paper Sec. 5.1: 4 x 4)
 //! init = "random"           # or "lqr": a linear policy starts from the LQR gain of the
-//!                           # dynamics linearized at S0's center (plus the seeded random gain)
+//!                           # dynamics linearized at S0's center (plus the seeded random gain);
+//!                           # an MLP starts as that gain through one tanh channel per action
+//!                           # (learn::policy_init::embed_linear)
 //! # reward r(s, u, s') = alive - sum_i q_i |s'_i - c_i| - sum_j r_j |u_j|
 //! #                      - safety_weight * L(s', phi_safe) - unsafe_penalty * [s' violates phi_safe]
 //! alive = 0.0
@@ -44,8 +46,10 @@ pub enum PolicyShape {
 pub enum PolicyInit {
     /// [`crate::learn::policy_init::initial_policy`] from the seed.
     Random,
-    /// A linear policy: the LQR gain of the dynamics linearized at S0's center
-    /// ([`crate::learn::policy_init::lqr_policy`]) plus the seeded random gain.
+    /// The LQR gain of the dynamics linearized at S0's center
+    /// ([`crate::learn::policy_init::lqr_policy`]): a linear policy gets it plus the seeded random
+    /// gain, an MLP gets it through one tanh channel per action
+    /// ([`crate::learn::policy_init::embed_linear`]) beside its seeded random units.
     Lqr,
 }
 
@@ -190,8 +194,15 @@ impl TrainingSpec {
         };
         let init = match t.init.as_deref().unwrap_or("random") {
             "random" => PolicyInit::Random,
-            "lqr" if policy == PolicyShape::Linear => PolicyInit::Lqr,
-            "lqr" => return Err(err("init", "\"lqr\" needs policy = \"linear\"".into())),
+            "lqr" => match &policy {
+                PolicyShape::Mlp { hidden } if hidden.iter().any(|&w| w < m) => {
+                    return Err(err(
+                        "init",
+                        format!("\"lqr\" with an MLP needs at least {m} unit(s) per hidden layer (one per action)"),
+                    ))
+                }
+                _ => PolicyInit::Lqr,
+            },
             other => {
                 return Err(err(
                     "init",
@@ -256,11 +267,16 @@ B = [[0], [0.1]]
             e.contains("training.state_weights`: expected 2 numbers, found 1"),
             "{e}"
         );
-        let text = format!("{BASE}\n[training]\ninit = \"lqr\"\n");
+        let two_actions = BASE
+            .replace("actions = [\"u\"]", "actions = [\"u\", \"w\"]")
+            .replace("B = [[0], [0.1]]", "B = [[0, 0.1], [0.1, 0]]");
+        let text = format!("{two_actions}\n[training]\nhidden = [1, 4]\ninit = \"lqr\"\n");
         let b = Benchmark::parse(&text, "di.toml").unwrap();
         let e = TrainingSpec::of(&b).unwrap_err().to_string();
         assert!(
-            e.contains("training.init`: \"lqr\" needs policy = \"linear\""),
+            e.contains(
+                "training.init`: \"lqr\" with an MLP needs at least 2 unit(s) per hidden layer"
+            ),
             "{e}"
         );
         let text = format!("{BASE}\n[training]\nlearning_rat = 0.1\n");
