@@ -271,7 +271,6 @@ pub fn run(
         reward: &ctx.spec.reward,
         episode_steps: config.episode_steps,
     };
-    let s0 = vec![crate::verify::s0_box(&ctx.benchmark)];
     let mut outcome = if state.verified_at.is_some() {
         Outcome::Verified
     } else {
@@ -318,14 +317,15 @@ pub fn run(
                 }
             }
             Method::Npg => {
-                let e = evaluate(
-                    &ctx.benchmark,
-                    &ctx.benchmark,
-                    &policy,
-                    &s0,
-                    &ctx.options,
-                    false,
-                )?;
+                // The baseline's abstract loss is measured as Marvel's is: the mean over a
+                // partition of S0 refined up to the same cap (the verifier's, which splits the
+                // worst part first). Over the unpartitioned S0 (session 2) the wrapping effect
+                // of one box dominated it: NPG's final Satellite policy had loss 1.4e4 on S0 as
+                // one box and 0.17 over 64 parts, so the numbers were not comparable with
+                // Marvel's or the paper's. The loss is that of the mean policy, the policy the
+                // verifier would certify (the Gaussian noise is exploration only).
+                let e = verify(&ctx.benchmark, &policy, &ctx.options)?;
+                let parts = e.parts.len();
                 npg_step(
                     &env,
                     &mut policy,
@@ -333,7 +333,7 @@ pub fn run(
                     &config.npg,
                     mix(config.seed, i as u64),
                 );
-                (e.loss, 1, e.verified)
+                (e.loss, parts, e.verified)
             }
         };
         state.seconds += started.elapsed().as_secs_f64();
