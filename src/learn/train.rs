@@ -559,6 +559,28 @@ mod tests {
     }
 
     #[test]
+    fn mlps_started_from_the_lqr_gain_verify_magnetic_ptr_and_inver_pendulum() {
+        // From the random start neither verified within 3000 iterations (session 2); from the
+        // embedded LQR gain seeds 0-2 take 3 and 42-52 iterations.
+        let tmp = tempfile::tempdir().unwrap();
+        for (name, budget) in [("magnetic-ptr", 20), ("inver-pendulum", 150)] {
+            let b = Benchmark::resolve(name).unwrap();
+            assert_eq!(TrainingSpec::of(&b).unwrap().init, PolicyInit::Lqr);
+            let dir = start(
+                &b,
+                &TrainSettings::new(Method::Marvel, 1, budget),
+                &tmp.path().join(name),
+            )
+            .unwrap();
+            let (outcome, _) = run(&dir, None, &never(), &mut |_| {}).unwrap();
+            assert_eq!(outcome, Outcome::Verified, "{name}");
+            let summary: Summary = dir.read_json("summary.json").unwrap();
+            assert!(summary.certificate_confirmed, "{name}");
+            assert_eq!((summary.sampled, summary.sample_violations), (100_000, 0));
+        }
+    }
+
+    #[test]
     fn the_zero_policy_fails_the_sampling_check_on_the_unstable_satellite() {
         let b = satellite();
         let zero = Policy::linear(
