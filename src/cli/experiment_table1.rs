@@ -162,8 +162,13 @@ fn median(mut v: Vec<f64>) -> Option<f64> {
     })
 }
 
+/// `-` for no value; `inf` for a failed abstraction (recorded as `f64::MAX` in the run files).
 fn fmt_opt(x: Option<f64>, digits: usize) -> String {
-    x.map_or("-".to_string(), |v| format!("{v:.digits$}"))
+    match x {
+        None => "-".to_string(),
+        Some(v) if v >= f64::MAX => "inf".to_string(),
+        Some(v) => format!("{v:.digits$}"),
+    }
 }
 
 /// Runs the Table 1 experiment.
@@ -214,10 +219,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
     }
     let mut md = String::from(
-        "| Benchmark | Dim | Baseline AbsLoss (ours / paper) | K (ours / paper) | Iters (ours / paper) | Verified | Seconds to verify | Reward Marvel / NPG | Certificate | Sampling violations |\n|---|---|---|---|---|---|---|---|---|---|\n",
+        "| Benchmark | Dim | Baseline AbsLoss (ours / paper) | Baseline final AbsLoss | K (ours / paper) | Iters (ours / paper) | Verified | Seconds to verify | Reward Marvel / NPG | Certificate | Sampling violations |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     let mut csv = String::from(
-        "benchmark,marvel_name,dims,paper_dims,npg_best_abs_loss,paper_abs_loss,k,paper_k,iters,paper_iters,verified_seeds,seeds,median_seconds,marvel_reward,npg_reward,certificates_confirmed,sampled,sample_violations\n",
+        "benchmark,marvel_name,dims,paper_dims,npg_best_abs_loss,paper_abs_loss,npg_final_abs_loss,k,paper_k,iters,paper_iters,verified_seeds,seeds,median_seconds,marvel_reward,npg_reward,certificates_confirmed,sampled,sample_violations\n",
     );
     for r in &rows {
         let of = |m: Method| -> Vec<&(Summary, RunState)> {
@@ -239,6 +244,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 .collect(),
         );
         let npg_loss = median(npg.iter().map(|(s, _)| s.best_abstract_loss).collect());
+        // Where the baseline ends: its best may be its start (the same policy Marvel starts from).
+        let npg_final = median(
+            npg.iter()
+                .filter_map(|(_, st)| st.history.last().map(|h| h.abstract_loss))
+                .collect(),
+        );
         let marvel_reward = median(marvel.iter().map(|(s, _)| s.final_reward).collect());
         let npg_reward = median(npg.iter().map(|(s, _)| s.final_reward).collect());
         let confirmed = verified
@@ -249,12 +260,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let violations: usize = verified.iter().map(|(s, _)| s.sample_violations).sum();
         let dims = marvel.first().map_or(0, |(s, _)| s.dims);
         md.push_str(&format!(
-            "| {} (`{}`) | {} | {} / {} | {} / {} | {} / {} | {}/{} | {} | {} / {} | {}/{} confirmed | {} in {} |\n",
+            "| {} (`{}`) | {} | {} / {} | {} | {} / {} | {} / {} | {}/{} | {} | {} / {} | {}/{} confirmed | {} in {} |\n",
             r.paper_name,
             r.bench,
             dims,
             fmt_opt(npg_loss, 2),
             fmt_opt(r.abs_loss, 2),
+            fmt_opt(npg_final, 2),
             fmt_opt(k, 0),
             r.k.map_or("-".into(), |k| k.to_string()),
             fmt_opt(iters, 0),
@@ -270,13 +282,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             sampled
         ));
         csv.push_str(&format!(
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
             r.paper_name,
             r.bench,
             dims,
             r.dims,
             fmt_opt(npg_loss, 6),
             fmt_opt(r.abs_loss, 2),
+            fmt_opt(npg_final, 6),
             fmt_opt(k, 1),
             r.k.map_or("-".into(), |k| k.to_string()),
             fmt_opt(iters, 1),
@@ -311,7 +324,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     md.push_str(&format!(
         "\nSeeds: {} per benchmark and method; medians over the seeds (iterations and seconds over the verified seeds). \
-         Baseline AbsLoss: the NPG policy's best abstract loss over S0 (unpartitioned) during {} iterations. \
+         Baseline AbsLoss: the best abstract loss of the NPG mean policy during {} iterations (iteration 0, the start it shares with Marvel, included), \
+         over the verifier's partition of S0 (up to 64 parts, as Marvel's loss); final: the loss at its last iteration. \
          Reward: mean return of the final deterministic policy over 20 episodes of the shaped reward.\n",
         args.seeds, args.npg_iters
     ));
