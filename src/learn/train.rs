@@ -21,11 +21,11 @@ use crate::learn::cegis::{
 use crate::learn::native_env::BenchmarkEnv;
 use crate::learn::npg::{initial_state, npg_step, NpgConfig};
 use crate::learn::plot::plot_losses;
-use crate::learn::policy_init::{initial_policy, lqr_policy};
+use crate::learn::policy_init::{embed_linear, initial_policy, lqr_policy};
 use crate::learn::run_dir::{
     Method, ProgressRow, RunConfig, RunDir, RunDirError, RunState, Summary, RUN_FORMAT,
 };
-use crate::learn::training::{PolicyInit, TrainingSpec};
+use crate::learn::training::{PolicyInit, PolicyShape, TrainingSpec};
 
 /// `r` of the LQR cost `Σ |s|² + r |u|²` of `init = "lqr"`.
 pub const LQR_ACTION_WEIGHT: f64 = 1.0;
@@ -147,8 +147,14 @@ fn the_policy(ctx: &Context, config: &RunConfig, theta: Option<&[f64]>) -> anyho
     );
     if ctx.spec.init == PolicyInit::Lqr {
         let lqr = lqr_policy(&ctx.benchmark, LQR_ACTION_WEIGHT).map_err(anyhow::Error::msg)?;
-        let theta: Vec<f64> = (lqr.params() + policy.params()).iter().copied().collect();
-        policy.set_params(&theta);
+        match ctx.spec.policy {
+            PolicyShape::Linear => {
+                let theta: Vec<f64> = (lqr.params() + policy.params()).iter().copied().collect();
+                policy.set_params(&theta);
+            }
+            PolicyShape::Mlp { .. } => embed_linear(&lqr, &mut policy, &ctx.benchmark.s0)
+                .map_err(|e| anyhow::anyhow!("benchmark {}: {e}", ctx.benchmark.name))?,
+        }
     }
     let Some(theta) = theta else {
         return Ok(policy);
@@ -265,7 +271,6 @@ pub fn run(
         reward: &ctx.spec.reward,
         episode_steps: config.episode_steps,
     };
-    let s0 = vec![crate::verify::s0_box(&ctx.benchmark)];
     let mut outcome = if state.verified_at.is_some() {
         Outcome::Verified
     } else {
@@ -312,14 +317,15 @@ pub fn run(
                 }
             }
             Method::Npg => {
-                let e = evaluate(
-                    &ctx.benchmark,
-                    &ctx.benchmark,
-                    &policy,
-                    &s0,
-                    &ctx.options,
-                    false,
-                )?;
+                // The baseline's abstract loss is measured as Marvel's is: the mean over a
+                // partition of S0 refined up to the same cap (the verifier's, which splits the
+                // worst part first). Over the unpartitioned S0 (session 2) the wrapping effect
+                // of one box dominated it: NPG's final Satellite policy had loss 1.4e4 on S0 as
+                // one box and 0.17 over 64 parts, so the numbers were not comparable with
+                // Marvel's or the paper's. The loss is that of the mean policy, the policy the
+                // verifier would certify (the Gaussian noise is exploration only).
+                let e = verify(&ctx.benchmark, &policy, &ctx.options)?;
+                let parts = e.parts.len();
                 npg_step(
                     &env,
                     &mut policy,
@@ -327,7 +333,7 @@ pub fn run(
                     &config.npg,
                     mix(config.seed, i as u64),
                 );
-                (e.loss, 1, e.verified)
+                (e.loss, parts, e.verified)
             }
         };
         state.seconds += started.elapsed().as_secs_f64();
@@ -550,6 +556,28 @@ mod tests {
             sampling_check(&satellite(), &verified, &VerifyOptions::default(), 1000, 7).unwrap();
         assert_eq!((n, bad), (1000, 0));
         assert!(dir.path("plots/loss.png").is_file());
+    }
+
+    #[test]
+    fn mlps_started_from_the_lqr_gain_verify_magnetic_ptr_and_inver_pendulum() {
+        // From the random start neither verified within 3000 iterations (session 2); from the
+        // embedded LQR gain seeds 0-2 take 3 and 42-52 iterations.
+        let tmp = tempfile::tempdir().unwrap();
+        for (name, budget) in [("magnetic-ptr", 20), ("inver-pendulum", 150)] {
+            let b = Benchmark::resolve(name).unwrap();
+            assert_eq!(TrainingSpec::of(&b).unwrap().init, PolicyInit::Lqr);
+            let dir = start(
+                &b,
+                &TrainSettings::new(Method::Marvel, 1, budget),
+                &tmp.path().join(name),
+            )
+            .unwrap();
+            let (outcome, _) = run(&dir, None, &never(), &mut |_| {}).unwrap();
+            assert_eq!(outcome, Outcome::Verified, "{name}");
+            let summary: Summary = dir.read_json("summary.json").unwrap();
+            assert!(summary.certificate_confirmed, "{name}");
+            assert_eq!((summary.sampled, summary.sample_violations), (100_000, 0));
+        }
     }
 
     #[test]
