@@ -44,6 +44,17 @@ const EM_TOLERANCE: f64 = 1e-5;
 /// Clusters whose mass falls below `REBOOT_MASS / K` get uniform weights (GPS).
 const REBOOT_MASS: f64 = 1e-4;
 
+/// Where EM starts.
+#[derive(Debug, Clone, Copy)]
+pub enum EmStart<'a> {
+    /// The random hard assignment to the nearest of K seeded anchors (see the module docs).
+    Anchors { seed: u64 },
+    /// A given hard assignment (one label per point).
+    Labels(&'a [usize]),
+    /// A previous fit with the same K and dimension (otherwise as `Anchors { seed }`).
+    Warm { previous: &'a Gmm, seed: u64 },
+}
+
 /// A Gaussian mixture over `D`-dimensional points.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Gmm {
@@ -149,6 +160,38 @@ pub(crate) fn cholesky_with_jitter(cov: &Matrix) -> Matrix {
     }
 }
 
+/// Every point's nearest of K seeded random anchor points, distances measured in per-dimension
+/// standard units (the random hard initial assignment of the module docs).
+fn anchor_labels(points: &Matrix, k: usize, seed: u64) -> Vec<usize> {
+    let (p, d) = points.shape();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let scale: Vec<f64> = (0..d)
+        .map(|j| {
+            let col = points.column(j);
+            let mean = col.mean();
+            let var = col.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / p.max(1) as f64;
+            if var > 0.0 {
+                1.0 / var.sqrt()
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    let anchors: Vec<usize> = (0..k).map(|_| rng.gen_range(0..p.max(1))).collect();
+    (0..p)
+        .map(|i| {
+            let dist = |a: usize| -> f64 {
+                (0..d)
+                    .map(|j| ((points[(i, j)] - points[(a, j)]) * scale[j]).powi(2))
+                    .sum()
+            };
+            (0..k)
+                .min_by(|&x, &y| dist(anchors[x]).total_cmp(&dist(anchors[y])))
+                .unwrap_or(0)
+        })
+        .collect()
+}
+
 /// `log Σ_i exp(v_i)`, stable.
 fn log_sum_exp(v: &[f64]) -> f64 {
     let max = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
@@ -181,15 +224,35 @@ impl Gmm {
         seed: u64,
         warm: Option<&Gmm>,
     ) -> (Gmm, Matrix) {
+        let start = match warm {
+            Some(w) => EmStart::Warm { previous: w, seed },
+            None => EmStart::Anchors { seed },
+        };
+        Gmm::fit_from(points, k, max_iterations, start)
+    }
+
+    /// [`Gmm::fit_with_posterior`] from a chosen start.
+    pub fn fit_from(
+        points: &Matrix,
+        k: usize,
+        max_iterations: usize,
+        start: EmStart<'_>,
+    ) -> (Gmm, Matrix) {
         let (p, d) = points.shape();
         let k = k.max(1);
-        let mut gmm = match warm {
-            Some(w) if w.mass.len() == k && w.means.first().is_some_and(|m| m.len() == d) => {
+        let mut gmm = match start {
+            EmStart::Warm { previous: w, .. }
+                if w.mass.len() == k && w.means.first().is_some_and(|m| m.len() == d) =>
+            {
                 let mut g = w.clone();
                 g.num_points = p;
                 g
             }
-            _ => Gmm::random_init(points, k, seed),
+            EmStart::Warm { seed, .. } | EmStart::Anchors { seed } => {
+                Gmm::random_init(points, k, seed)
+            }
+            EmStart::Labels(labels) if labels.len() == p => Gmm::from_labels(points, k, labels),
+            EmStart::Labels(_) => Gmm::random_init(points, k, 0),
         };
         gmm.iterations = 0;
         let data = ShiftedPoints::new(points);
@@ -233,7 +296,7 @@ impl Gmm {
         let k = self.mass.len();
         let mut log_likelihood = 0.0;
         let mut resp_mass = vec![0.0; k];
-        let mut moments = with_moments.then(|| Matrix::zeros(k, data.feature_dim()));
+        let mut moments = with_moments.then(|| Matrix::zeros(data.feature_dim(), k));
         for blk in &blocks {
             log_likelihood += blk.log_likelihood;
             for (acc, v) in resp_mass.iter_mut().zip(&blk.resp_mass) {
@@ -288,12 +351,12 @@ impl Gmm {
                 self.covariances[kk] = sigma;
                 continue;
             }
-            let m = Vector::from_fn(d, |j, _| moments[(kk, s + j)] / nk);
+            let m = Vector::from_fn(d, |j, _| moments[(s + j, kk)] / nk);
             let mut sigma = Matrix::zeros(d, d);
             let mut idx = 0;
             for i in 0..d {
                 for j in i..d {
-                    let v = moments[(kk, idx)] / nk - m[i] * m[j];
+                    let v = moments[(idx, kk)] / nk - m[i] * m[j];
                     sigma[(i, j)] = v;
                     sigma[(j, i)] = v;
                     idx += 1;
@@ -315,7 +378,7 @@ impl Gmm {
         let d = shift.len();
         let k = self.mass.len();
         let s = d * (d + 1) / 2;
-        let mut weights = Matrix::zeros(s + d, k);
+        let mut weights = Matrix::zeros(k, s + d);
         let mut offset = Vec::with_capacity(k);
         let mut base = Vec::with_capacity(k);
         for kk in 0..k {
@@ -327,7 +390,7 @@ impl Gmm {
             let lambda = l_inv.tr_mul(&l_inv);
             let mu = &self.means[kk] - shift;
             let b = &lambda * &mu;
-            let mut col = weights.column_mut(kk);
+            let mut col = weights.row_mut(kk);
             let mut idx = 0;
             for i in 0..d {
                 for j in i..d {
@@ -355,40 +418,17 @@ impl Gmm {
 
     /// The random hard initial assignment (see the module docs).
     fn random_init(points: &Matrix, k: usize, seed: u64) -> Gmm {
-        let (p, d) = points.shape();
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        // K random anchor points (seeded); every point goes to its nearest anchor, distances
-        // measured in per-dimension standard units.
-        let scale: Vec<f64> = (0..d)
-            .map(|j| {
-                let col = points.column(j);
-                let mean = col.mean();
-                let var =
-                    col.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / p.max(1) as f64;
-                if var > 0.0 {
-                    1.0 / var.sqrt()
-                } else {
-                    0.0
-                }
-            })
-            .collect();
-        let anchors: Vec<usize> = (0..k).map(|_| rng.gen_range(0..p.max(1))).collect();
-        let assignment: Vec<usize> = (0..p)
-            .map(|i| {
-                let dist = |a: usize| -> f64 {
-                    (0..d)
-                        .map(|j| ((points[(i, j)] - points[(a, j)]) * scale[j]).powi(2))
-                        .sum()
-                };
-                (0..k)
-                    .min_by(|&x, &y| dist(anchors[x]).total_cmp(&dist(anchors[y])))
-                    .unwrap_or(0)
-            })
-            .collect();
+        Gmm::from_labels(points, k, &anchor_labels(points, k, seed))
+    }
+
+    /// The mixture that starts EM from a hard assignment: cluster `k` gets its members' mean
+    /// and covariance `+ 2e-6·I`, and mass `1/K`. A label `≥ K` counts as `label mod K`.
+    fn from_labels(points: &Matrix, k: usize, labels: &[usize]) -> Gmm {
+        let p = points.nrows();
         let mut means = Vec::with_capacity(k);
         let mut covariances = Vec::with_capacity(k);
         for kk in 0..k {
-            let members: Vec<usize> = (0..p).filter(|&i| assignment[i] == kk).collect();
+            let members: Vec<usize> = (0..p).filter(|&i| labels[i] % k == kk).collect();
             if members.is_empty() {
                 // An empty cluster (possible with tiny P): start it at the global moments.
                 let (mu, sigma) =
@@ -565,37 +605,28 @@ impl ShiftedPoints {
         d * (d + 1) / 2 + d
     }
 
-    /// Block `b`'s features, one row per point: `[ỹ_i ỹ_j (i ≤ j), ỹ_1 … ỹ_D]`.
+    /// Block `b`'s features, one column per point: `[ỹ_i ỹ_j (i ≤ j), ỹ_1 … ỹ_D]`.
     fn block_features(&self, b: usize) -> Matrix {
         let (p, d) = self.shifted.shape();
         let start = b * EM_BLOCK;
         let len = EM_BLOCK.min(p - start);
+        let fd = self.feature_dim();
         let all = self.shifted.as_slice();
-        let column = |j: usize| &all[j * p + start..j * p + start + len];
-        let mut f = Matrix::zeros(len, self.feature_dim());
-        let out = f.as_mut_slice();
-        let mut idx = 0;
-        for i in 0..d {
-            let ci = column(i);
-            for j in i..d {
-                let cj = column(j);
-                let dst = &mut out[idx * len..(idx + 1) * len];
-                for ((o, x), y) in dst.iter_mut().zip(ci).zip(cj) {
-                    *o = x * y;
-                }
-                idx += 1;
+        let mut f = vec![0.0; fd * len];
+        let mut y = vec![0.0; d];
+        for (r, col) in f.chunks_exact_mut(fd).enumerate() {
+            for (j, yj) in y.iter_mut().enumerate() {
+                *yj = all[j * p + start + r];
             }
+            simd::point_features(&y, col);
         }
-        for j in 0..d {
-            out[(idx + j) * len..(idx + j + 1) * len].copy_from_slice(column(j));
-        }
-        f
+        Matrix::from_vec(fd, len, f)
     }
 }
 
 /// The per-cluster E-step constants (see [`Gmm::e_step_params`]).
 struct EStepParams {
-    /// `[w(Λ_k); −2 Λ_k μ̃_k]` as column k ((S + D) × K).
+    /// `[w(Λ_k); −2 Λ_k μ̃_k]` as row k (K × (S + D)).
     weights: Matrix,
     /// `μ̃_kᵀ Λ_k μ̃_k`.
     offset: Vec<f64>,
@@ -603,59 +634,76 @@ struct EStepParams {
     base: Vec<f64>,
 }
 
-/// `log π_k + log N(y_i | μ_k, Σ_k)` for a block's points (B × K): one product.
+/// `log π_k + log N(y_i | μ_k, Σ_k)` for a block's points (K × B, one column per point): one
+/// product.
 fn block_log_obs(params: &EStepParams, features: &Matrix) -> Matrix {
-    let mut lo = features * &params.weights;
-    for (kk, mut col) in lo.column_iter_mut().enumerate() {
-        let (c, base) = (params.offset[kk], params.base[kk]);
-        for v in col.iter_mut() {
+    let mut lo = &params.weights * features;
+    for mut col in lo.column_iter_mut() {
+        for ((v, c), base) in col.iter_mut().zip(&params.offset).zip(&params.base) {
             *v = base - 0.5 * (*v + c).max(0.0);
         }
     }
     lo
 }
 
+/// Responsibilities below this are left out of the M-step sums (the E-step and the
+/// log-likelihood use all of them). A point's dropped weight is less than `K · 1e-14` of its
+/// unit weight, so a cluster's `N_k` changes by less than `P · K · 1e-14` (5e-9 points for
+/// 25 000 points and 20 clusters), far below the `1e-6·I` the M-step adds; in exchange a point
+/// feeds only the ~3 clusters it is near (Hopper: 3.0 of 20 on average) instead of all K.
+const RESP_FLOOR: f64 = 1e-14;
+
 /// One block's share of an EM pass.
 struct BlockSums {
     log_likelihood: f64,
-    /// Posterior responsibilities (B × K).
+    /// Posterior responsibilities (K × B, one column per point).
     resp: Matrix,
     /// `Σ_i r_ik`.
     resp_mass: Vec<f64>,
-    /// `Σ_i r_ik [q(ỹ_i), ỹ_i]` (K × (S + D)).
+    /// `Σ_i r_ik [q(ỹ_i), ỹ_i]` as column k ((S + D) × K), over the `r_ik ≥ RESP_FLOOR`.
     moments: Option<Matrix>,
 }
 
 /// The E-step of one block (responsibilities in log space, normalised per point), and the
-/// M-step's weighted feature sums as one product `Rᵀ F`.
+/// M-step's weighted feature sums, each point added to the clusters it has a responsibility
+/// of at least [`RESP_FLOOR`] for.
 fn block_pass(params: &EStepParams, features: &Matrix, with_moments: bool) -> BlockSums {
     let mut resp = block_log_obs(params, features);
-    let (len, k) = resp.shape();
-    let mut max = vec![f64::NEG_INFINITY; len];
-    for col in resp.column_iter() {
-        for (m, v) in max.iter_mut().zip(col.iter()) {
-            *m = m.max(*v);
-        }
-    }
-    let mut sum = vec![0.0; len];
-    for mut col in resp.column_iter_mut() {
-        for ((v, m), s) in col.iter_mut().zip(&max).zip(sum.iter_mut()) {
-            *v = exp_or_zero(*v - m);
-            *s += *v;
-        }
-    }
-    let log_likelihood = max.iter().zip(&sum).map(|(m, s)| m + s.ln()).sum();
-    let inv: Vec<f64> = sum.iter().map(|s| 1.0 / s).collect();
+    let k = resp.nrows();
+    let fd = features.nrows();
+    let mut log_likelihood = 0.0;
     let mut resp_mass = vec![0.0; k];
-    for (mut col, rm) in resp.column_iter_mut().zip(resp_mass.iter_mut()) {
-        for (v, i) in col.iter_mut().zip(&inv) {
-            *v *= i;
+    // Per cluster, the block's points (index, responsibility) that feed its M-step sums.
+    let mut members: Vec<Vec<(usize, f64)>> = vec![Vec::new(); if with_moments { k } else { 0 }];
+    for (i, col) in resp.as_mut_slice().chunks_exact_mut(k).enumerate() {
+        let max = col.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let mut sum = 0.0;
+        for v in col.iter_mut() {
+            *v = exp_or_zero(*v - max);
+            sum += *v;
+        }
+        log_likelihood += max + sum.ln();
+        let inv = 1.0 / sum;
+        for (v, rm) in col.iter_mut().zip(resp_mass.iter_mut()) {
+            *v *= inv;
             *rm += *v;
         }
+        if with_moments {
+            for (kk, &r) in col.iter().enumerate() {
+                if r >= RESP_FLOOR {
+                    members[kk].push((i, r));
+                }
+            }
+        }
     }
-    // `Rᵀ F`; the transposed copy of R is small (K × B), and a contiguous left factor keeps
-    // the product on nalgebra's matrixmultiply path.
-    let moments = with_moments.then(|| resp.transpose() * features);
+    let moments = with_moments.then(|| {
+        let mut m = Matrix::zeros(fd, k);
+        let points = features.as_slice();
+        for (list, out) in members.iter().zip(m.as_mut_slice().chunks_exact_mut(fd)) {
+            simd::weighted_sum(points, fd, list, out);
+        }
+        m
+    });
     BlockSums {
         log_likelihood,
         resp,
@@ -677,8 +725,8 @@ impl EmPass {
     fn posterior(&self, p: usize, k: usize) -> Matrix {
         let mut out = Matrix::zeros(p, k);
         for (b, blk) in self.blocks.iter().enumerate() {
-            out.rows_mut(b * EM_BLOCK, blk.resp.nrows())
-                .copy_from(&blk.resp);
+            out.rows_mut(b * EM_BLOCK, blk.resp.ncols())
+                .tr_copy_from(&blk.resp);
         }
         out
     }
@@ -718,6 +766,96 @@ pub(crate) fn symmetrize(m: &mut Matrix) {
             m[(i, j)] = v;
             m[(j, i)] = v;
         }
+    }
+}
+
+/// The two inner loops of an EM pass, compiled twice: for AVX2 (chosen at run time when the
+/// CPU has it) and for the baseline target. Both versions do the same operations in the same
+/// order element by element (no fused multiply-add, no reassociation), so the results are
+/// bit-identical whichever runs; AVX2 only processes four elements per instruction instead of
+/// two.
+mod simd {
+    /// `out = [y_i y_j (i ≤ j), y]`, the features of one point.
+    pub(super) fn point_features(y: &[f64], out: &mut [f64]) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2 (checked just above).
+            return unsafe { point_features_avx2(y, out) };
+        }
+        point_features_body(y, out)
+    }
+
+    /// `out += Σ_(i, r) ∈ list r · points[i·fd .. (i+1)·fd]`, summed in list order for every
+    /// element.
+    pub(super) fn weighted_sum(points: &[f64], fd: usize, list: &[(usize, f64)], out: &mut [f64]) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2 (checked just above).
+            return unsafe { weighted_sum_avx2(points, fd, list, out) };
+        }
+        weighted_sum_body(points, fd, list, out)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn point_features_avx2(y: &[f64], out: &mut [f64]) {
+        point_features_body(y, out)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn weighted_sum_avx2(points: &[f64], fd: usize, list: &[(usize, f64)], out: &mut [f64]) {
+        weighted_sum_body(points, fd, list, out)
+    }
+
+    #[inline(always)]
+    fn point_features_body(y: &[f64], out: &mut [f64]) {
+        let d = y.len();
+        let (quad, lin) = out.split_at_mut(out.len() - d);
+        let mut idx = 0;
+        for i in 0..d {
+            let yi = y[i];
+            let n = d - i;
+            for (o, yj) in quad[idx..idx + n].iter_mut().zip(&y[i..]) {
+                *o = yi * yj;
+            }
+            idx += n;
+        }
+        lin.copy_from_slice(y);
+    }
+
+    #[inline(always)]
+    fn weighted_sum_body(points: &[f64], fd: usize, list: &[(usize, f64)], out: &mut [f64]) {
+        let c = weighted_sum_chunks::<32>(points, fd, list, out, 0);
+        let c = weighted_sum_chunks::<8>(points, fd, list, out, c);
+        weighted_sum_chunks::<1>(points, fd, list, out, c);
+    }
+
+    /// [`weighted_sum`] on the elements `from..` in chunks of `W` held in registers (`W`
+    /// independent sums, so the additions need not wait for each other); returns where the
+    /// chunks ended.
+    #[inline(always)]
+    fn weighted_sum_chunks<const W: usize>(
+        points: &[f64],
+        fd: usize,
+        list: &[(usize, f64)],
+        out: &mut [f64],
+        from: usize,
+    ) -> usize {
+        let mut c = from;
+        while c + W <= fd {
+            let mut acc = [0.0; W];
+            acc.copy_from_slice(&out[c..c + W]);
+            for &(i, r) in list {
+                let x = &points[i * fd + c..i * fd + c + W];
+                for (a, v) in acc.iter_mut().zip(x) {
+                    *a += r * v;
+                }
+            }
+            out[c..c + W].copy_from_slice(&acc);
+            c += W;
+        }
+        c
     }
 }
 
@@ -813,9 +951,9 @@ mod tests {
         assert!(data.blocks() > 1, "the test must span several blocks");
         for blk in 0..data.blocks() {
             let b = block_log_obs(&params, &data.block_features(blk));
-            for i in 0..b.nrows() {
+            for i in 0..b.ncols() {
                 for kk in 0..3 {
-                    let (x, y) = (a[(blk * EM_BLOCK + i, kk)], b[(i, kk)]);
+                    let (x, y) = (a[(blk * EM_BLOCK + i, kk)], b[(kk, i)]);
                     assert!((x - y).abs() <= 1e-7 * (1.0 + x.abs()), "{x} vs {y}");
                 }
             }
