@@ -185,9 +185,15 @@ fn anchor_labels(points: &Matrix, k: usize, seed: u64) -> Vec<usize> {
                     .map(|j| ((points[(i, j)] - points[(a, j)]) * scale[j]).powi(2))
                     .sum()
             };
-            (0..k)
-                .min_by(|&x, &y| dist(anchors[x]).total_cmp(&dist(anchors[y])))
-                .unwrap_or(0)
+            let mut best = (0, f64::INFINITY);
+            for (kk, &a) in anchors.iter().enumerate() {
+                let dk = dist(a);
+                // The first of equally near anchors, as `min_by` would pick.
+                if dk < best.1 {
+                    best = (kk, dk);
+                }
+            }
+            best.0
         })
         .collect()
 }
@@ -427,9 +433,12 @@ impl Gmm {
         let p = points.nrows();
         let mut means = Vec::with_capacity(k);
         let mut covariances = Vec::with_capacity(k);
-        for kk in 0..k {
-            let members: Vec<usize> = (0..p).filter(|&i| labels[i] % k == kk).collect();
-            if members.is_empty() {
+        let mut members: Vec<Vec<usize>> = vec![Vec::new(); k];
+        for (i, &l) in labels.iter().enumerate() {
+            members[l % k].push(i);
+        }
+        for rows in &members {
+            if rows.is_empty() {
                 // An empty cluster (possible with tiny P): start it at the global moments.
                 let (mu, sigma) =
                     weighted_moments(points, &vec![1.0 / p as f64; p], INIT_COV_REG, 1.0);
@@ -437,15 +446,12 @@ impl Gmm {
                 covariances.push(sigma);
                 continue;
             }
-            let mut w = vec![0.0; p];
-            let inv = 1.0 / members.len() as f64;
-            for &i in &members {
-                w[i] = inv;
-            }
             // The members' own covariance. (GPS writes `(1/K)·scatter`, which is `|cluster|/K`
             // times that: for 25 000 points and 20 clusters, ~60× too wide, and EM then stalls
             // under the relative stop rule before the clusters separate.)
-            let (mu, sigma) = weighted_moments(points, &w, INIT_COV_REG, 1.0);
+            let own = points.select_rows(rows.iter());
+            let w = vec![1.0 / rows.len() as f64; rows.len()];
+            let (mu, sigma) = weighted_moments(&own, &w, INIT_COV_REG, 1.0);
             means.push(mu);
             covariances.push(sigma);
         }
@@ -637,7 +643,15 @@ struct EStepParams {
 /// `log π_k + log N(y_i | μ_k, Σ_k)` for a block's points (K × B, one column per point): one
 /// product.
 fn block_log_obs(params: &EStepParams, features: &Matrix) -> Matrix {
-    let mut lo = &params.weights * features;
+    let (k, fd, len) = (params.weights.nrows(), features.nrows(), features.ncols());
+    let mut lo = Matrix::zeros(k, len);
+    simd::log_obs(
+        params.weights.as_slice(),
+        k,
+        features.as_slice(),
+        fd,
+        lo.as_mut_slice(),
+    );
     for mut col in lo.column_iter_mut() {
         for ((v, c), base) in col.iter_mut().zip(&params.offset).zip(&params.base) {
             *v = base - 0.5 * (*v + c).max(0.0);
@@ -794,6 +808,115 @@ mod simd {
             return unsafe { weighted_sum_avx2(points, fd, list, out) };
         }
         weighted_sum_body(points, fd, list, out)
+    }
+
+    /// `out[i·K + k] = Σ_f features[i·fd + f] · weights[f·K + k]` for every point `i` (the
+    /// E-step's product of a block's features with the clusters' weights), the sum over `f`
+    /// taken in order. With FMA (chosen at run time) each step is one fused multiply-add, so
+    /// the result can differ in the last bits from a machine without; it never depends on the
+    /// thread count.
+    pub(super) fn log_obs(weights: &[f64], k: usize, features: &[f64], fd: usize, out: &mut [f64]) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the CPU supports AVX2 and FMA (checked just above).
+            return unsafe { log_obs_fma(weights, k, features, fd, out) };
+        }
+        log_obs_body::<Plain>(weights, k, features, fd, out)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn log_obs_fma(weights: &[f64], k: usize, features: &[f64], fd: usize, out: &mut [f64]) {
+        log_obs_body::<Fused>(weights, k, features, fd, out)
+    }
+
+    /// `a·b + c`, either rounded twice or fused.
+    trait MulAdd {
+        fn mul_add(a: f64, b: f64, c: f64) -> f64;
+    }
+    struct Plain;
+    impl MulAdd for Plain {
+        #[inline(always)]
+        fn mul_add(a: f64, b: f64, c: f64) -> f64 {
+            a * b + c
+        }
+    }
+    #[cfg(target_arch = "x86_64")]
+    struct Fused;
+    #[cfg(target_arch = "x86_64")]
+    impl MulAdd for Fused {
+        #[inline(always)]
+        fn mul_add(a: f64, b: f64, c: f64) -> f64 {
+            a.mul_add(b, c)
+        }
+    }
+
+    #[inline(always)]
+    fn log_obs_body<M: MulAdd>(
+        weights: &[f64],
+        k: usize,
+        features: &[f64],
+        fd: usize,
+        out: &mut [f64],
+    ) {
+        let len = features.len() / fd;
+        let mut i = 0;
+        while i + 6 <= len {
+            log_obs_points::<M, 6>(weights, k, &features[i * fd..(i + 6) * fd], fd, &mut out[i * k..(i + 6) * k]);
+            i += 6;
+        }
+        while i < len {
+            log_obs_points::<M, 1>(weights, k, &features[i * fd..(i + 1) * fd], fd, &mut out[i * k..(i + 1) * k]);
+            i += 1;
+        }
+    }
+
+    /// [`log_obs`] for `P` points, clusters in register tiles of 8, then 4, then 1.
+    #[inline(always)]
+    fn log_obs_points<M: MulAdd, const P: usize>(
+        weights: &[f64],
+        k: usize,
+        features: &[f64],
+        fd: usize,
+        out: &mut [f64],
+    ) {
+        let c = log_obs_tile::<M, P, 8>(weights, k, features, fd, out, 0);
+        let c = log_obs_tile::<M, P, 4>(weights, k, features, fd, out, c);
+        log_obs_tile::<M, P, 1>(weights, k, features, fd, out, c);
+    }
+
+    #[inline(always)]
+    fn log_obs_tile<M: MulAdd, const P: usize, const KT: usize>(
+        weights: &[f64],
+        k: usize,
+        features: &[f64],
+        fd: usize,
+        out: &mut [f64],
+        from: usize,
+    ) -> usize {
+        let mut c = from;
+        let points: [&[f64]; P] = std::array::from_fn(|p| &features[p * fd..(p + 1) * fd]);
+        while c + KT <= k {
+            let mut acc = [[0.0; KT]; P];
+            for (f, wrow) in weights.chunks_exact(k).enumerate().take(fd) {
+                let w: &[f64; KT] = match wrow[c..c + KT].try_into() {
+                    Ok(w) => w,
+                    Err(_) => unreachable!("a slice of KT elements"),
+                };
+                for (row, pt) in acc.iter_mut().zip(&points) {
+                    let x = pt[f];
+                    for (a, wv) in row.iter_mut().zip(w) {
+                        *a = M::mul_add(x, *wv, *a);
+                    }
+                }
+            }
+            for (p, row) in acc.iter().enumerate() {
+                out[p * k + c..p * k + c + KT].copy_from_slice(row);
+            }
+            c += KT;
+        }
+        c
     }
 
     #[cfg(target_arch = "x86_64")]
