@@ -12,6 +12,8 @@
 //! * **updating**: the Eq. 7 KL-constrained step (analytic Fisher from the 25 000 states).
 //!
 //! Each measurement is the best of `--rounds` (filters interference on a shared machine).
+//! The shares of an iteration's time are printed twice: with the cold fit (the loop's first
+//! iteration) and with the warm-started refit (every later iteration).
 //! For scale: a numpy/scikit-learn fit in the GPS style takes 16 s for this size on one core.
 
 use std::time::Instant;
@@ -308,13 +310,20 @@ pub fn bench_tvlg(a: TvlgArgs) -> anyhow::Result<()> {
         loss.total, horizon
     );
     println!("  Eq. 7 KL step       {t_update:>9.4} s");
-    let total = t_sample + t_fit + t_verify + t_update;
-    println!(
-        "  iteration {total:.3} s: sampling {:.1} %, fitting {:.1} %, verifying {:.1} %, updating {:.1} %",
-        100.0 * t_sample / total,
-        100.0 * t_fit / total,
-        100.0 * t_verify / total,
-        100.0 * t_update / total
-    );
+    // The shares of one Marvel iteration: the first (cold fit) and the steady state (the fit
+    // warm-started from the previous iteration's GMM, as the loop does).
+    for (name, fit) in [
+        ("first iteration (cold fit)", t_fit),
+        ("steady state (warm refit)", t_warm),
+    ] {
+        let total = t_sample + fit + t_verify + t_update;
+        println!(
+            "  {name}: {total:.3} s wall: sampling {:.1} %, fitting {:.1} %, verifying {:.1} %, updating {:.1} %",
+            100.0 * t_sample / total,
+            100.0 * fit / total,
+            100.0 * t_verify / total,
+            100.0 * t_update / total
+        );
+    }
     Ok(())
 }

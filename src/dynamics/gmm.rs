@@ -20,13 +20,24 @@
 //!   "rebooted" with uniform weights `1/P`, covariances symmetrised plus `1e-6·I`;
 //! - an optional warm start from a previous fit with the same `K`.
 //!
-//! Speed: an EM iteration is one pass over the points in fixed blocks of [`EM_BLOCK`] rows.
-//! A block's features `[ỹ_i ỹ_j (i ≤ j), ỹ]` (the points shifted by their mean) are built once
-//! in cache and serve both products of the iteration: the E-step's Mahalanobis distances to all
-//! K clusters (one `B × (S+D)` by `(S+D) × K` product, from one Cholesky factorisation per
-//! cluster) and the M-step's weighted moments `Rᵀ F`. Nothing is allocated per point. Blocks
-//! run in parallel with rayon and their sums are added in block order, so the fit is
-//! bit-identical for any thread count.
+//! Speed: an EM iteration is one pass over the points in fixed blocks of [`EM_BLOCK`] points.
+//! A block's features `[ỹ_i ỹ_j (i ≤ j), ỹ]` (the points shifted by their mean, stored point
+//! by point) are built once in cache and serve both halves of the iteration:
+//! - the E-step's Mahalanobis distances to all K clusters are one product of the features with
+//!   the clusters' weights (from one Cholesky factorisation per cluster), computed by a
+//!   register-tiled kernel (6 points × 8 clusters, fused multiply-adds where the CPU has FMA;
+//!   [`simd`]);
+//! - the M-step's weighted moments `Σ_i r_ik [q(ỹ_i), ỹ_i]` take each point only into the
+//!   clusters it has a responsibility of at least [`RESP_FLOOR`] = 1e-14 for (on Hopper 3 of 20
+//!   on average). This is the one approximation of the EM: the sums it leaves out weigh less
+//!   than `P · 1e-14` points per cluster, and on Hopper the fit takes the same 69 iterations to
+//!   the same log-likelihood (to 8 digits) as with the dense sums.
+//!
+//! Blocks run in parallel with rayon and their sums are added in block order, so the fit is
+//! bit-identical for any thread count. Tried and dropped for speed (Hopper, 50 × 500): fitting
+//! the mixture on a subsample of 10 000 triples (GPS caps its data at 20 rollouts), which costs
+//! 0.5 nats per point of likelihood on all triples and takes no fewer iterations (49–100
+//! instead of 38–69); an initial assignment by time-step chunks (71 iterations instead of 69).
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -43,17 +54,6 @@ const MSTEP_COV_REG: f64 = 1e-6;
 const EM_TOLERANCE: f64 = 1e-5;
 /// Clusters whose mass falls below `REBOOT_MASS / K` get uniform weights (GPS).
 const REBOOT_MASS: f64 = 1e-4;
-
-/// Where EM starts.
-#[derive(Debug, Clone, Copy)]
-pub enum EmStart<'a> {
-    /// The random hard assignment to the nearest of K seeded anchors (see the module docs).
-    Anchors { seed: u64 },
-    /// A given hard assignment (one label per point).
-    Labels(&'a [usize]),
-    /// A previous fit with the same K and dimension (otherwise as `Anchors { seed }`).
-    Warm { previous: &'a Gmm, seed: u64 },
-}
 
 /// A Gaussian mixture over `D`-dimensional points.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -230,35 +230,15 @@ impl Gmm {
         seed: u64,
         warm: Option<&Gmm>,
     ) -> (Gmm, Matrix) {
-        let start = match warm {
-            Some(w) => EmStart::Warm { previous: w, seed },
-            None => EmStart::Anchors { seed },
-        };
-        Gmm::fit_from(points, k, max_iterations, start)
-    }
-
-    /// [`Gmm::fit_with_posterior`] from a chosen start.
-    pub fn fit_from(
-        points: &Matrix,
-        k: usize,
-        max_iterations: usize,
-        start: EmStart<'_>,
-    ) -> (Gmm, Matrix) {
         let (p, d) = points.shape();
         let k = k.max(1);
-        let mut gmm = match start {
-            EmStart::Warm { previous: w, .. }
-                if w.mass.len() == k && w.means.first().is_some_and(|m| m.len() == d) =>
-            {
+        let mut gmm = match warm {
+            Some(w) if w.mass.len() == k && w.means.first().is_some_and(|m| m.len() == d) => {
                 let mut g = w.clone();
                 g.num_points = p;
                 g
             }
-            EmStart::Warm { seed, .. } | EmStart::Anchors { seed } => {
-                Gmm::random_init(points, k, seed)
-            }
-            EmStart::Labels(labels) if labels.len() == p => Gmm::from_labels(points, k, labels),
-            EmStart::Labels(_) => Gmm::random_init(points, k, 0),
+            _ => Gmm::random_init(points, k, seed),
         };
         gmm.iterations = 0;
         let data = ShiftedPoints::new(points);
@@ -427,15 +407,15 @@ impl Gmm {
         Gmm::from_labels(points, k, &anchor_labels(points, k, seed))
     }
 
-    /// The mixture that starts EM from a hard assignment: cluster `k` gets its members' mean
-    /// and covariance `+ 2e-6·I`, and mass `1/K`. A label `≥ K` counts as `label mod K`.
+    /// The mixture that starts EM from a hard assignment (labels `< K`): cluster `k` gets its
+    /// members' mean and covariance `+ 2e-6·I`, and mass `1/K`.
     fn from_labels(points: &Matrix, k: usize, labels: &[usize]) -> Gmm {
         let p = points.nrows();
         let mut means = Vec::with_capacity(k);
         let mut covariances = Vec::with_capacity(k);
         let mut members: Vec<Vec<usize>> = vec![Vec::new(); k];
         for (i, &l) in labels.iter().enumerate() {
-            members[l % k].push(i);
+            members[l].push(i);
         }
         for rows in &members {
             if rows.is_empty() {
@@ -661,10 +641,11 @@ fn block_log_obs(params: &EStepParams, features: &Matrix) -> Matrix {
 }
 
 /// Responsibilities below this are left out of the M-step sums (the E-step and the
-/// log-likelihood use all of them). A point's dropped weight is less than `K · 1e-14` of its
-/// unit weight, so a cluster's `N_k` changes by less than `P · K · 1e-14` (5e-9 points for
-/// 25 000 points and 20 clusters), far below the `1e-6·I` the M-step adds; in exchange a point
-/// feeds only the ~3 clusters it is near (Hopper: 3.0 of 20 on average) instead of all K.
+/// log-likelihood use all of them). A cluster's `N_k` and moments miss at most `P · 1e-14` of
+/// weight (2.5e-10 points for Hopper's 25 000), and a point whose responsibility is that small
+/// lies far out in the cluster's tail, where its weight times its Mahalanobis distance is
+/// smaller still; in exchange a point feeds only the clusters it is near (Hopper: 3.0 of 20 on
+/// average) instead of all K.
 const RESP_FLOOR: f64 = 1e-14;
 
 /// One block's share of an EM pass.
@@ -863,11 +844,23 @@ mod simd {
         let len = features.len() / fd;
         let mut i = 0;
         while i + 6 <= len {
-            log_obs_points::<M, 6>(weights, k, &features[i * fd..(i + 6) * fd], fd, &mut out[i * k..(i + 6) * k]);
+            log_obs_points::<M, 6>(
+                weights,
+                k,
+                &features[i * fd..(i + 6) * fd],
+                fd,
+                &mut out[i * k..(i + 6) * k],
+            );
             i += 6;
         }
         while i < len {
-            log_obs_points::<M, 1>(weights, k, &features[i * fd..(i + 1) * fd], fd, &mut out[i * k..(i + 1) * k]);
+            log_obs_points::<M, 1>(
+                weights,
+                k,
+                &features[i * fd..(i + 1) * fd],
+                fd,
+                &mut out[i * k..(i + 1) * k],
+            );
             i += 1;
         }
     }
@@ -1081,6 +1074,88 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn m_step_sums_over_near_clusters_equal_the_dense_sums() {
+        // Overlapping and separated clusters, so some responsibilities are tiny but nonzero.
+        let mut rng = ChaCha8Rng::seed_from_u64(12);
+        let pts = Matrix::from_fn(3 * EM_BLOCK + 40, 3, |i, j| {
+            let z: f64 = StandardNormal.sample(&mut rng);
+            [0.0, 3.0, 40.0][i % 3] + [1.0, 0.5, 2.0][j] * z
+        });
+        let g = Gmm::fit(&pts, 4, 3, 1, None);
+        let data = ShiftedPoints::new(&pts);
+        let pass = g.em_pass(&data, true);
+        let sparse = pass.moments.as_ref().unwrap();
+        let post = pass.posterior(pts.nrows(), 4);
+        let mut dense = Matrix::zeros(data.feature_dim(), 4);
+        let mut skipped = 0;
+        for b in 0..data.blocks() {
+            let f = data.block_features(b);
+            for i in 0..f.ncols() {
+                for kk in 0..4 {
+                    let r = post[(b * EM_BLOCK + i, kk)];
+                    skipped += usize::from(r > 0.0 && r < RESP_FLOOR);
+                    dense.column_mut(kk).axpy(r, &f.column(i), 1.0);
+                }
+            }
+        }
+        assert!(
+            skipped > 0,
+            "the test must have responsibilities below the floor"
+        );
+        for kk in 0..4 {
+            let (a, b) = (sparse.column(kk), dense.column(kk));
+            let err = (a - b).norm() / b.norm();
+            assert!(err < 1e-12, "cluster {kk}: relative difference {err:e}");
+        }
+    }
+
+    #[test]
+    fn simd_kernels_match_the_plain_loops() {
+        let mut rng = ChaCha8Rng::seed_from_u64(13);
+        let (k, fd, len) = (20, 350, 23);
+        let mut draw = |n: usize| -> Vec<f64> {
+            (0..n)
+                .map(|_| StandardNormal.sample(&mut rng))
+                .collect::<Vec<f64>>()
+        };
+        let (weights, features) = (draw(fd * k), draw(fd * len));
+        let mut fast = vec![0.0; len * k];
+        simd::log_obs(&weights, k, &features, fd, &mut fast);
+        for i in 0..len {
+            for kk in 0..k {
+                let want: f64 = (0..fd)
+                    .map(|f| features[i * fd + f] * weights[f * k + kk])
+                    .sum();
+                let got = fast[i * k + kk];
+                assert!((got - want).abs() < 1e-12 * fd as f64, "{got} vs {want}");
+            }
+        }
+        // The M-step sums: bit-identical to one `+= r·x` per point, in list order.
+        let list: Vec<(usize, f64)> = (0..len).step_by(2).map(|i| (i, 0.1 * i as f64)).collect();
+        let mut fast = draw(fd);
+        let mut plain = fast.clone();
+        simd::weighted_sum(&features, fd, &list, &mut fast);
+        for &(i, r) in &list {
+            for (o, x) in plain.iter_mut().zip(&features[i * fd..(i + 1) * fd]) {
+                *o += r * x;
+            }
+        }
+        assert_eq!(fast, plain);
+        // The features of one point.
+        let y = draw(5);
+        let mut q = vec![0.0; 15 + 5];
+        simd::point_features(&y, &mut q);
+        let mut idx = 0;
+        for i in 0..5 {
+            for j in i..5 {
+                assert_eq!(q[idx], y[i] * y[j]);
+                idx += 1;
+            }
+        }
+        assert_eq!(&q[15..], &y[..]);
     }
 
     #[test]
