@@ -276,7 +276,10 @@ impl Gmm {
         let params = self.e_step_params(&data.shift);
         let blocks: Vec<BlockSums> = (0..data.blocks())
             .into_par_iter()
-            .map(|b| block_pass(&params, &data.block_features(b), with_moments))
+            .map_init(Vec::new, |buf, b| {
+                data.block_features_into(b, buf);
+                block_pass(&params, buf, data.feature_dim(), with_moments)
+            })
             .collect();
         // Reductions in block order: the same sums whatever the thread count.
         let k = self.mass.len();
@@ -571,6 +574,8 @@ fn exp_or_zero(x: f64) -> f64 {
 struct ShiftedPoints {
     shift: Vector,
     shifted: Matrix,
+    /// The same points stored point by point (`rows[i·D + j]`), for building features.
+    rows: Vec<f64>,
 }
 
 impl ShiftedPoints {
@@ -578,7 +583,12 @@ impl ShiftedPoints {
         let d = points.ncols();
         let shift = Vector::from_fn(d, |j, _| points.column(j).mean());
         let shifted = center_rows(points, &shift);
-        ShiftedPoints { shift, shifted }
+        let rows = shifted.transpose().as_slice().to_vec();
+        ShiftedPoints {
+            shift,
+            shifted,
+            rows,
+        }
     }
 
     fn blocks(&self) -> usize {
@@ -592,21 +602,26 @@ impl ShiftedPoints {
     }
 
     /// Block `b`'s features, one column per point: `[ỹ_i ỹ_j (i ≤ j), ỹ_1 … ỹ_D]`.
+    #[cfg(test)]
     fn block_features(&self, b: usize) -> Matrix {
-        let (p, d) = self.shifted.shape();
-        let start = b * EM_BLOCK;
-        let len = EM_BLOCK.min(p - start);
+        let mut f = Vec::new();
+        self.block_features_into(b, &mut f);
         let fd = self.feature_dim();
-        let all = self.shifted.as_slice();
-        let mut f = vec![0.0; fd * len];
-        let mut y = vec![0.0; d];
-        for (r, col) in f.chunks_exact_mut(fd).enumerate() {
-            for (j, yj) in y.iter_mut().enumerate() {
-                *yj = all[j * p + start + r];
-            }
-            simd::point_features(&y, col);
+        Matrix::from_vec(fd, f.len() / fd, f)
+    }
+
+    /// [`ShiftedPoints::block_features`] into a reused buffer (every element is overwritten,
+    /// so a buffer of the right length is not cleared first).
+    fn block_features_into(&self, b: usize, out: &mut Vec<f64>) {
+        let d = self.shifted.ncols();
+        let start = b * EM_BLOCK;
+        let len = EM_BLOCK.min(self.shifted.nrows() - start);
+        let fd = self.feature_dim();
+        out.resize(fd * len, 0.0);
+        let rows = &self.rows[start * d..(start + len) * d];
+        for (y, col) in rows.chunks_exact(d).zip(out.chunks_exact_mut(fd)) {
+            simd::point_features(y, col);
         }
-        Matrix::from_vec(fd, len, f)
     }
 }
 
@@ -622,13 +637,13 @@ struct EStepParams {
 
 /// `log π_k + log N(y_i | μ_k, Σ_k)` for a block's points (K × B, one column per point): one
 /// product.
-fn block_log_obs(params: &EStepParams, features: &Matrix) -> Matrix {
-    let (k, fd, len) = (params.weights.nrows(), features.nrows(), features.ncols());
-    let mut lo = Matrix::zeros(k, len);
+fn block_log_obs(params: &EStepParams, features: &[f64], fd: usize) -> Matrix {
+    let k = params.weights.nrows();
+    let mut lo = Matrix::zeros(k, features.len() / fd);
     simd::log_obs(
         params.weights.as_slice(),
         k,
-        features.as_slice(),
+        features,
         fd,
         lo.as_mut_slice(),
     );
@@ -662,10 +677,9 @@ struct BlockSums {
 /// The E-step of one block (responsibilities in log space, normalised per point), and the
 /// M-step's weighted feature sums, each point added to the clusters it has a responsibility
 /// of at least [`RESP_FLOOR`] for.
-fn block_pass(params: &EStepParams, features: &Matrix, with_moments: bool) -> BlockSums {
-    let mut resp = block_log_obs(params, features);
+fn block_pass(params: &EStepParams, features: &[f64], fd: usize, with_moments: bool) -> BlockSums {
+    let mut resp = block_log_obs(params, features, fd);
     let k = resp.nrows();
-    let fd = features.nrows();
     let mut log_likelihood = 0.0;
     let mut resp_mass = vec![0.0; k];
     // Per cluster, the block's points (index, responsibility) that feed its M-step sums.
@@ -693,9 +707,8 @@ fn block_pass(params: &EStepParams, features: &Matrix, with_moments: bool) -> Bl
     }
     let moments = with_moments.then(|| {
         let mut m = Matrix::zeros(fd, k);
-        let points = features.as_slice();
         for (list, out) in members.iter().zip(m.as_mut_slice().chunks_exact_mut(fd)) {
-            simd::weighted_sum(points, fd, list, out);
+            simd::weighted_sum(features, fd, list, out);
         }
         m
     });
@@ -1066,7 +1079,8 @@ mod tests {
         let params = g.e_step_params(&data.shift);
         assert!(data.blocks() > 1, "the test must span several blocks");
         for blk in 0..data.blocks() {
-            let b = block_log_obs(&params, &data.block_features(blk));
+            let f = data.block_features(blk);
+            let b = block_log_obs(&params, f.as_slice(), f.nrows());
             for i in 0..b.ncols() {
                 for kk in 0..3 {
                     let (x, y) = (a[(blk * EM_BLOCK + i, kk)], b[(kk, i)]);
