@@ -20,13 +20,24 @@
 //!   "rebooted" with uniform weights `1/P`, covariances symmetrised plus `1e-6·I`;
 //! - an optional warm start from a previous fit with the same `K`.
 //!
-//! Speed: an EM iteration is one pass over the points in fixed blocks of [`EM_BLOCK`] rows.
-//! A block's features `[ỹ_i ỹ_j (i ≤ j), ỹ]` (the points shifted by their mean) are built once
-//! in cache and serve both products of the iteration: the E-step's Mahalanobis distances to all
-//! K clusters (one `B × (S+D)` by `(S+D) × K` product, from one Cholesky factorisation per
-//! cluster) and the M-step's weighted moments `Rᵀ F`. Nothing is allocated per point. Blocks
-//! run in parallel with rayon and their sums are added in block order, so the fit is
-//! bit-identical for any thread count.
+//! Speed: an EM iteration is one pass over the points in fixed blocks of [`EM_BLOCK`] points.
+//! A block's features `[ỹ_i ỹ_j (i ≤ j), ỹ]` (the points shifted by their mean, stored point
+//! by point) are built once in cache and serve both halves of the iteration:
+//! - the E-step's Mahalanobis distances to all K clusters are one product of the features with
+//!   the clusters' weights (from one Cholesky factorisation per cluster), computed by a
+//!   register-tiled kernel (6 points × 8 clusters, fused multiply-adds where the CPU has FMA;
+//!   [`simd`]);
+//! - the M-step's weighted moments `Σ_i r_ik [q(ỹ_i), ỹ_i]` take each point only into the
+//!   clusters it has a responsibility of at least [`RESP_FLOOR`] = 1e-14 for (on Hopper 3 of 20
+//!   on average). This is the one approximation of the EM: the sums it leaves out weigh less
+//!   than `P · 1e-14` points per cluster, and on Hopper the fit takes the same 69 iterations to
+//!   the same log-likelihood (to 8 digits) as with the dense sums.
+//!
+//! Blocks run in parallel with rayon and their sums are added in block order, so the fit is
+//! bit-identical for any thread count. Tried and dropped for speed (Hopper, 50 × 500): fitting
+//! the mixture on a subsample of 10 000 triples (GPS caps its data at 20 rollouts), which costs
+//! 0.5 nats per point of likelihood on all triples and takes no fewer iterations (49–100
+//! instead of 38–69); an initial assignment by time-step chunks (71 iterations instead of 69).
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -149,6 +160,44 @@ pub(crate) fn cholesky_with_jitter(cov: &Matrix) -> Matrix {
     }
 }
 
+/// Every point's nearest of K seeded random anchor points, distances measured in per-dimension
+/// standard units (the random hard initial assignment of the module docs).
+fn anchor_labels(points: &Matrix, k: usize, seed: u64) -> Vec<usize> {
+    let (p, d) = points.shape();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let scale: Vec<f64> = (0..d)
+        .map(|j| {
+            let col = points.column(j);
+            let mean = col.mean();
+            let var = col.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / p.max(1) as f64;
+            if var > 0.0 {
+                1.0 / var.sqrt()
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    let anchors: Vec<usize> = (0..k).map(|_| rng.gen_range(0..p.max(1))).collect();
+    (0..p)
+        .map(|i| {
+            let dist = |a: usize| -> f64 {
+                (0..d)
+                    .map(|j| ((points[(i, j)] - points[(a, j)]) * scale[j]).powi(2))
+                    .sum()
+            };
+            let mut best = (0, f64::INFINITY);
+            for (kk, &a) in anchors.iter().enumerate() {
+                let dk = dist(a);
+                // The first of equally near anchors, as `min_by` would pick.
+                if dk < best.1 {
+                    best = (kk, dk);
+                }
+            }
+            best.0
+        })
+        .collect()
+}
+
 /// `log Σ_i exp(v_i)`, stable.
 fn log_sum_exp(v: &[f64]) -> f64 {
     let max = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
@@ -227,13 +276,16 @@ impl Gmm {
         let params = self.e_step_params(&data.shift);
         let blocks: Vec<BlockSums> = (0..data.blocks())
             .into_par_iter()
-            .map(|b| block_pass(&params, &data.block_features(b), with_moments))
+            .map_init(Vec::new, |buf, b| {
+                data.block_features_into(b, buf);
+                block_pass(&params, buf, data.feature_dim(), with_moments)
+            })
             .collect();
         // Reductions in block order: the same sums whatever the thread count.
         let k = self.mass.len();
         let mut log_likelihood = 0.0;
         let mut resp_mass = vec![0.0; k];
-        let mut moments = with_moments.then(|| Matrix::zeros(k, data.feature_dim()));
+        let mut moments = with_moments.then(|| Matrix::zeros(data.feature_dim(), k));
         for blk in &blocks {
             log_likelihood += blk.log_likelihood;
             for (acc, v) in resp_mass.iter_mut().zip(&blk.resp_mass) {
@@ -288,12 +340,12 @@ impl Gmm {
                 self.covariances[kk] = sigma;
                 continue;
             }
-            let m = Vector::from_fn(d, |j, _| moments[(kk, s + j)] / nk);
+            let m = Vector::from_fn(d, |j, _| moments[(s + j, kk)] / nk);
             let mut sigma = Matrix::zeros(d, d);
             let mut idx = 0;
             for i in 0..d {
                 for j in i..d {
-                    let v = moments[(kk, idx)] / nk - m[i] * m[j];
+                    let v = moments[(idx, kk)] / nk - m[i] * m[j];
                     sigma[(i, j)] = v;
                     sigma[(j, i)] = v;
                     idx += 1;
@@ -315,7 +367,7 @@ impl Gmm {
         let d = shift.len();
         let k = self.mass.len();
         let s = d * (d + 1) / 2;
-        let mut weights = Matrix::zeros(s + d, k);
+        let mut weights = Matrix::zeros(k, s + d);
         let mut offset = Vec::with_capacity(k);
         let mut base = Vec::with_capacity(k);
         for kk in 0..k {
@@ -327,7 +379,7 @@ impl Gmm {
             let lambda = l_inv.tr_mul(&l_inv);
             let mu = &self.means[kk] - shift;
             let b = &lambda * &mu;
-            let mut col = weights.column_mut(kk);
+            let mut col = weights.row_mut(kk);
             let mut idx = 0;
             for i in 0..d {
                 for j in i..d {
@@ -355,41 +407,21 @@ impl Gmm {
 
     /// The random hard initial assignment (see the module docs).
     fn random_init(points: &Matrix, k: usize, seed: u64) -> Gmm {
-        let (p, d) = points.shape();
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        // K random anchor points (seeded); every point goes to its nearest anchor, distances
-        // measured in per-dimension standard units.
-        let scale: Vec<f64> = (0..d)
-            .map(|j| {
-                let col = points.column(j);
-                let mean = col.mean();
-                let var =
-                    col.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / p.max(1) as f64;
-                if var > 0.0 {
-                    1.0 / var.sqrt()
-                } else {
-                    0.0
-                }
-            })
-            .collect();
-        let anchors: Vec<usize> = (0..k).map(|_| rng.gen_range(0..p.max(1))).collect();
-        let assignment: Vec<usize> = (0..p)
-            .map(|i| {
-                let dist = |a: usize| -> f64 {
-                    (0..d)
-                        .map(|j| ((points[(i, j)] - points[(a, j)]) * scale[j]).powi(2))
-                        .sum()
-                };
-                (0..k)
-                    .min_by(|&x, &y| dist(anchors[x]).total_cmp(&dist(anchors[y])))
-                    .unwrap_or(0)
-            })
-            .collect();
+        Gmm::from_labels(points, k, &anchor_labels(points, k, seed))
+    }
+
+    /// The mixture that starts EM from a hard assignment (labels `< K`): cluster `k` gets its
+    /// members' mean and covariance `+ 2e-6·I`, and mass `1/K`.
+    fn from_labels(points: &Matrix, k: usize, labels: &[usize]) -> Gmm {
+        let p = points.nrows();
         let mut means = Vec::with_capacity(k);
         let mut covariances = Vec::with_capacity(k);
-        for kk in 0..k {
-            let members: Vec<usize> = (0..p).filter(|&i| assignment[i] == kk).collect();
-            if members.is_empty() {
+        let mut members: Vec<Vec<usize>> = vec![Vec::new(); k];
+        for (i, &l) in labels.iter().enumerate() {
+            members[l].push(i);
+        }
+        for rows in &members {
+            if rows.is_empty() {
                 // An empty cluster (possible with tiny P): start it at the global moments.
                 let (mu, sigma) =
                     weighted_moments(points, &vec![1.0 / p as f64; p], INIT_COV_REG, 1.0);
@@ -397,15 +429,12 @@ impl Gmm {
                 covariances.push(sigma);
                 continue;
             }
-            let mut w = vec![0.0; p];
-            let inv = 1.0 / members.len() as f64;
-            for &i in &members {
-                w[i] = inv;
-            }
             // The members' own covariance. (GPS writes `(1/K)·scatter`, which is `|cluster|/K`
             // times that: for 25 000 points and 20 clusters, ~60× too wide, and EM then stalls
             // under the relative stop rule before the clusters separate.)
-            let (mu, sigma) = weighted_moments(points, &w, INIT_COV_REG, 1.0);
+            let own = points.select_rows(rows.iter());
+            let w = vec![1.0 / rows.len() as f64; rows.len()];
+            let (mu, sigma) = weighted_moments(&own, &w, INIT_COV_REG, 1.0);
             means.push(mu);
             covariances.push(sigma);
         }
@@ -545,6 +574,8 @@ fn exp_or_zero(x: f64) -> f64 {
 struct ShiftedPoints {
     shift: Vector,
     shifted: Matrix,
+    /// The same points stored point by point (`rows[i·D + j]`), for building features.
+    rows: Vec<f64>,
 }
 
 impl ShiftedPoints {
@@ -552,7 +583,12 @@ impl ShiftedPoints {
         let d = points.ncols();
         let shift = Vector::from_fn(d, |j, _| points.column(j).mean());
         let shifted = center_rows(points, &shift);
-        ShiftedPoints { shift, shifted }
+        let rows = shifted.transpose().as_slice().to_vec();
+        ShiftedPoints {
+            shift,
+            shifted,
+            rows,
+        }
     }
 
     fn blocks(&self) -> usize {
@@ -565,37 +601,33 @@ impl ShiftedPoints {
         d * (d + 1) / 2 + d
     }
 
-    /// Block `b`'s features, one row per point: `[ỹ_i ỹ_j (i ≤ j), ỹ_1 … ỹ_D]`.
+    /// Block `b`'s features, one column per point: `[ỹ_i ỹ_j (i ≤ j), ỹ_1 … ỹ_D]`.
+    #[cfg(test)]
     fn block_features(&self, b: usize) -> Matrix {
-        let (p, d) = self.shifted.shape();
+        let mut f = Vec::new();
+        self.block_features_into(b, &mut f);
+        let fd = self.feature_dim();
+        Matrix::from_vec(fd, f.len() / fd, f)
+    }
+
+    /// [`ShiftedPoints::block_features`] into a reused buffer (every element is overwritten,
+    /// so a buffer of the right length is not cleared first).
+    fn block_features_into(&self, b: usize, out: &mut Vec<f64>) {
+        let d = self.shifted.ncols();
         let start = b * EM_BLOCK;
-        let len = EM_BLOCK.min(p - start);
-        let all = self.shifted.as_slice();
-        let column = |j: usize| &all[j * p + start..j * p + start + len];
-        let mut f = Matrix::zeros(len, self.feature_dim());
-        let out = f.as_mut_slice();
-        let mut idx = 0;
-        for i in 0..d {
-            let ci = column(i);
-            for j in i..d {
-                let cj = column(j);
-                let dst = &mut out[idx * len..(idx + 1) * len];
-                for ((o, x), y) in dst.iter_mut().zip(ci).zip(cj) {
-                    *o = x * y;
-                }
-                idx += 1;
-            }
+        let len = EM_BLOCK.min(self.shifted.nrows() - start);
+        let fd = self.feature_dim();
+        out.resize(fd * len, 0.0);
+        let rows = &self.rows[start * d..(start + len) * d];
+        for (y, col) in rows.chunks_exact(d).zip(out.chunks_exact_mut(fd)) {
+            simd::point_features(y, col);
         }
-        for j in 0..d {
-            out[(idx + j) * len..(idx + j + 1) * len].copy_from_slice(column(j));
-        }
-        f
     }
 }
 
 /// The per-cluster E-step constants (see [`Gmm::e_step_params`]).
 struct EStepParams {
-    /// `[w(Λ_k); −2 Λ_k μ̃_k]` as column k ((S + D) × K).
+    /// `[w(Λ_k); −2 Λ_k μ̃_k]` as row k (K × (S + D)).
     weights: Matrix,
     /// `μ̃_kᵀ Λ_k μ̃_k`.
     offset: Vec<f64>,
@@ -603,59 +635,83 @@ struct EStepParams {
     base: Vec<f64>,
 }
 
-/// `log π_k + log N(y_i | μ_k, Σ_k)` for a block's points (B × K): one product.
-fn block_log_obs(params: &EStepParams, features: &Matrix) -> Matrix {
-    let mut lo = features * &params.weights;
-    for (kk, mut col) in lo.column_iter_mut().enumerate() {
-        let (c, base) = (params.offset[kk], params.base[kk]);
-        for v in col.iter_mut() {
+/// `log π_k + log N(y_i | μ_k, Σ_k)` for a block's points (K × B, one column per point): one
+/// product.
+fn block_log_obs(params: &EStepParams, features: &[f64], fd: usize) -> Matrix {
+    let k = params.weights.nrows();
+    let mut lo = Matrix::zeros(k, features.len() / fd);
+    simd::log_obs(
+        params.weights.as_slice(),
+        k,
+        features,
+        fd,
+        lo.as_mut_slice(),
+    );
+    for mut col in lo.column_iter_mut() {
+        for ((v, c), base) in col.iter_mut().zip(&params.offset).zip(&params.base) {
             *v = base - 0.5 * (*v + c).max(0.0);
         }
     }
     lo
 }
 
+/// Responsibilities below this are left out of the M-step sums (the E-step and the
+/// log-likelihood use all of them). A cluster's `N_k` and moments miss at most `P · 1e-14` of
+/// weight (2.5e-10 points for Hopper's 25 000), and a point whose responsibility is that small
+/// lies far out in the cluster's tail, where its weight times its Mahalanobis distance is
+/// smaller still; in exchange a point feeds only the clusters it is near (Hopper: 3.0 of 20 on
+/// average) instead of all K.
+const RESP_FLOOR: f64 = 1e-14;
+
 /// One block's share of an EM pass.
 struct BlockSums {
     log_likelihood: f64,
-    /// Posterior responsibilities (B × K).
+    /// Posterior responsibilities (K × B, one column per point).
     resp: Matrix,
     /// `Σ_i r_ik`.
     resp_mass: Vec<f64>,
-    /// `Σ_i r_ik [q(ỹ_i), ỹ_i]` (K × (S + D)).
+    /// `Σ_i r_ik [q(ỹ_i), ỹ_i]` as column k ((S + D) × K), over the `r_ik ≥ RESP_FLOOR`.
     moments: Option<Matrix>,
 }
 
 /// The E-step of one block (responsibilities in log space, normalised per point), and the
-/// M-step's weighted feature sums as one product `Rᵀ F`.
-fn block_pass(params: &EStepParams, features: &Matrix, with_moments: bool) -> BlockSums {
-    let mut resp = block_log_obs(params, features);
-    let (len, k) = resp.shape();
-    let mut max = vec![f64::NEG_INFINITY; len];
-    for col in resp.column_iter() {
-        for (m, v) in max.iter_mut().zip(col.iter()) {
-            *m = m.max(*v);
-        }
-    }
-    let mut sum = vec![0.0; len];
-    for mut col in resp.column_iter_mut() {
-        for ((v, m), s) in col.iter_mut().zip(&max).zip(sum.iter_mut()) {
-            *v = exp_or_zero(*v - m);
-            *s += *v;
-        }
-    }
-    let log_likelihood = max.iter().zip(&sum).map(|(m, s)| m + s.ln()).sum();
-    let inv: Vec<f64> = sum.iter().map(|s| 1.0 / s).collect();
+/// M-step's weighted feature sums, each point added to the clusters it has a responsibility
+/// of at least [`RESP_FLOOR`] for.
+fn block_pass(params: &EStepParams, features: &[f64], fd: usize, with_moments: bool) -> BlockSums {
+    let mut resp = block_log_obs(params, features, fd);
+    let k = resp.nrows();
+    let mut log_likelihood = 0.0;
     let mut resp_mass = vec![0.0; k];
-    for (mut col, rm) in resp.column_iter_mut().zip(resp_mass.iter_mut()) {
-        for (v, i) in col.iter_mut().zip(&inv) {
-            *v *= i;
+    // Per cluster, the block's points (index, responsibility) that feed its M-step sums.
+    let mut members: Vec<Vec<(usize, f64)>> = vec![Vec::new(); if with_moments { k } else { 0 }];
+    for (i, col) in resp.as_mut_slice().chunks_exact_mut(k).enumerate() {
+        let max = col.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let mut sum = 0.0;
+        for v in col.iter_mut() {
+            *v = exp_or_zero(*v - max);
+            sum += *v;
+        }
+        log_likelihood += max + sum.ln();
+        let inv = 1.0 / sum;
+        for (v, rm) in col.iter_mut().zip(resp_mass.iter_mut()) {
+            *v *= inv;
             *rm += *v;
         }
+        if with_moments {
+            for (kk, &r) in col.iter().enumerate() {
+                if r >= RESP_FLOOR {
+                    members[kk].push((i, r));
+                }
+            }
+        }
     }
-    // `Rᵀ F`; the transposed copy of R is small (K × B), and a contiguous left factor keeps
-    // the product on nalgebra's matrixmultiply path.
-    let moments = with_moments.then(|| resp.transpose() * features);
+    let moments = with_moments.then(|| {
+        let mut m = Matrix::zeros(fd, k);
+        for (list, out) in members.iter().zip(m.as_mut_slice().chunks_exact_mut(fd)) {
+            simd::weighted_sum(features, fd, list, out);
+        }
+        m
+    });
     BlockSums {
         log_likelihood,
         resp,
@@ -677,8 +733,8 @@ impl EmPass {
     fn posterior(&self, p: usize, k: usize) -> Matrix {
         let mut out = Matrix::zeros(p, k);
         for (b, blk) in self.blocks.iter().enumerate() {
-            out.rows_mut(b * EM_BLOCK, blk.resp.nrows())
-                .copy_from(&blk.resp);
+            out.rows_mut(b * EM_BLOCK, blk.resp.ncols())
+                .tr_copy_from(&blk.resp);
         }
         out
     }
@@ -718,6 +774,217 @@ pub(crate) fn symmetrize(m: &mut Matrix) {
             m[(i, j)] = v;
             m[(j, i)] = v;
         }
+    }
+}
+
+/// The two inner loops of an EM pass, compiled twice: for AVX2 (chosen at run time when the
+/// CPU has it) and for the baseline target. Both versions do the same operations in the same
+/// order element by element (no fused multiply-add, no reassociation), so the results are
+/// bit-identical whichever runs; AVX2 only processes four elements per instruction instead of
+/// two.
+mod simd {
+    /// `out = [y_i y_j (i ≤ j), y]`, the features of one point.
+    pub(super) fn point_features(y: &[f64], out: &mut [f64]) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2 (checked just above).
+            return unsafe { point_features_avx2(y, out) };
+        }
+        point_features_body(y, out)
+    }
+
+    /// `out += Σ_(i, r) ∈ list r · points[i·fd .. (i+1)·fd]`, summed in list order for every
+    /// element.
+    pub(super) fn weighted_sum(points: &[f64], fd: usize, list: &[(usize, f64)], out: &mut [f64]) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2 (checked just above).
+            return unsafe { weighted_sum_avx2(points, fd, list, out) };
+        }
+        weighted_sum_body(points, fd, list, out)
+    }
+
+    /// `out[i·K + k] = Σ_f features[i·fd + f] · weights[f·K + k]` for every point `i` (the
+    /// E-step's product of a block's features with the clusters' weights), the sum over `f`
+    /// taken in order. With FMA (chosen at run time) each step is one fused multiply-add, so
+    /// the result can differ in the last bits from a machine without; it never depends on the
+    /// thread count.
+    pub(super) fn log_obs(weights: &[f64], k: usize, features: &[f64], fd: usize, out: &mut [f64]) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the CPU supports AVX2 and FMA (checked just above).
+            return unsafe { log_obs_fma(weights, k, features, fd, out) };
+        }
+        log_obs_body::<Plain>(weights, k, features, fd, out)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn log_obs_fma(weights: &[f64], k: usize, features: &[f64], fd: usize, out: &mut [f64]) {
+        log_obs_body::<Fused>(weights, k, features, fd, out)
+    }
+
+    /// `a·b + c`, either rounded twice or fused.
+    trait MulAdd {
+        fn mul_add(a: f64, b: f64, c: f64) -> f64;
+    }
+    struct Plain;
+    impl MulAdd for Plain {
+        #[inline(always)]
+        fn mul_add(a: f64, b: f64, c: f64) -> f64 {
+            a * b + c
+        }
+    }
+    #[cfg(target_arch = "x86_64")]
+    struct Fused;
+    #[cfg(target_arch = "x86_64")]
+    impl MulAdd for Fused {
+        #[inline(always)]
+        fn mul_add(a: f64, b: f64, c: f64) -> f64 {
+            a.mul_add(b, c)
+        }
+    }
+
+    #[inline(always)]
+    fn log_obs_body<M: MulAdd>(
+        weights: &[f64],
+        k: usize,
+        features: &[f64],
+        fd: usize,
+        out: &mut [f64],
+    ) {
+        let len = features.len() / fd;
+        let mut i = 0;
+        while i + 6 <= len {
+            log_obs_points::<M, 6>(
+                weights,
+                k,
+                &features[i * fd..(i + 6) * fd],
+                fd,
+                &mut out[i * k..(i + 6) * k],
+            );
+            i += 6;
+        }
+        while i < len {
+            log_obs_points::<M, 1>(
+                weights,
+                k,
+                &features[i * fd..(i + 1) * fd],
+                fd,
+                &mut out[i * k..(i + 1) * k],
+            );
+            i += 1;
+        }
+    }
+
+    /// [`log_obs`] for `P` points, clusters in register tiles of 8, then 4, then 1.
+    #[inline(always)]
+    fn log_obs_points<M: MulAdd, const P: usize>(
+        weights: &[f64],
+        k: usize,
+        features: &[f64],
+        fd: usize,
+        out: &mut [f64],
+    ) {
+        let c = log_obs_tile::<M, P, 8>(weights, k, features, fd, out, 0);
+        let c = log_obs_tile::<M, P, 4>(weights, k, features, fd, out, c);
+        log_obs_tile::<M, P, 1>(weights, k, features, fd, out, c);
+    }
+
+    #[inline(always)]
+    fn log_obs_tile<M: MulAdd, const P: usize, const KT: usize>(
+        weights: &[f64],
+        k: usize,
+        features: &[f64],
+        fd: usize,
+        out: &mut [f64],
+        from: usize,
+    ) -> usize {
+        let mut c = from;
+        let points: [&[f64]; P] = std::array::from_fn(|p| &features[p * fd..(p + 1) * fd]);
+        while c + KT <= k {
+            let mut acc = [[0.0; KT]; P];
+            for (f, wrow) in weights.chunks_exact(k).enumerate().take(fd) {
+                let w: &[f64; KT] = match wrow[c..c + KT].try_into() {
+                    Ok(w) => w,
+                    Err(_) => unreachable!("a slice of KT elements"),
+                };
+                for (row, pt) in acc.iter_mut().zip(&points) {
+                    let x = pt[f];
+                    for (a, wv) in row.iter_mut().zip(w) {
+                        *a = M::mul_add(x, *wv, *a);
+                    }
+                }
+            }
+            for (p, row) in acc.iter().enumerate() {
+                out[p * k + c..p * k + c + KT].copy_from_slice(row);
+            }
+            c += KT;
+        }
+        c
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn point_features_avx2(y: &[f64], out: &mut [f64]) {
+        point_features_body(y, out)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn weighted_sum_avx2(points: &[f64], fd: usize, list: &[(usize, f64)], out: &mut [f64]) {
+        weighted_sum_body(points, fd, list, out)
+    }
+
+    #[inline(always)]
+    fn point_features_body(y: &[f64], out: &mut [f64]) {
+        let d = y.len();
+        let (quad, lin) = out.split_at_mut(out.len() - d);
+        let mut idx = 0;
+        for i in 0..d {
+            let yi = y[i];
+            let n = d - i;
+            for (o, yj) in quad[idx..idx + n].iter_mut().zip(&y[i..]) {
+                *o = yi * yj;
+            }
+            idx += n;
+        }
+        lin.copy_from_slice(y);
+    }
+
+    #[inline(always)]
+    fn weighted_sum_body(points: &[f64], fd: usize, list: &[(usize, f64)], out: &mut [f64]) {
+        let c = weighted_sum_chunks::<32>(points, fd, list, out, 0);
+        let c = weighted_sum_chunks::<8>(points, fd, list, out, c);
+        weighted_sum_chunks::<1>(points, fd, list, out, c);
+    }
+
+    /// [`weighted_sum`] on the elements `from..` in chunks of `W` held in registers (`W`
+    /// independent sums, so the additions need not wait for each other); returns where the
+    /// chunks ended.
+    #[inline(always)]
+    fn weighted_sum_chunks<const W: usize>(
+        points: &[f64],
+        fd: usize,
+        list: &[(usize, f64)],
+        out: &mut [f64],
+        from: usize,
+    ) -> usize {
+        let mut c = from;
+        while c + W <= fd {
+            let mut acc = [0.0; W];
+            acc.copy_from_slice(&out[c..c + W]);
+            for &(i, r) in list {
+                let x = &points[i * fd + c..i * fd + c + W];
+                for (a, v) in acc.iter_mut().zip(x) {
+                    *a += r * v;
+                }
+            }
+            out[c..c + W].copy_from_slice(&acc);
+            c += W;
+        }
+        c
     }
 }
 
@@ -812,14 +1079,97 @@ mod tests {
         let params = g.e_step_params(&data.shift);
         assert!(data.blocks() > 1, "the test must span several blocks");
         for blk in 0..data.blocks() {
-            let b = block_log_obs(&params, &data.block_features(blk));
-            for i in 0..b.nrows() {
+            let f = data.block_features(blk);
+            let b = block_log_obs(&params, f.as_slice(), f.nrows());
+            for i in 0..b.ncols() {
                 for kk in 0..3 {
-                    let (x, y) = (a[(blk * EM_BLOCK + i, kk)], b[(i, kk)]);
+                    let (x, y) = (a[(blk * EM_BLOCK + i, kk)], b[(kk, i)]);
                     assert!((x - y).abs() <= 1e-7 * (1.0 + x.abs()), "{x} vs {y}");
                 }
             }
         }
+    }
+
+    #[test]
+    fn m_step_sums_over_near_clusters_equal_the_dense_sums() {
+        // Overlapping and separated clusters, so some responsibilities are tiny but nonzero.
+        let mut rng = ChaCha8Rng::seed_from_u64(12);
+        let pts = Matrix::from_fn(3 * EM_BLOCK + 40, 3, |i, j| {
+            let z: f64 = StandardNormal.sample(&mut rng);
+            [0.0, 3.0, 40.0][i % 3] + [1.0, 0.5, 2.0][j] * z
+        });
+        let g = Gmm::fit(&pts, 4, 3, 1, None);
+        let data = ShiftedPoints::new(&pts);
+        let pass = g.em_pass(&data, true);
+        let sparse = pass.moments.as_ref().unwrap();
+        let post = pass.posterior(pts.nrows(), 4);
+        let mut dense = Matrix::zeros(data.feature_dim(), 4);
+        let mut skipped = 0;
+        for b in 0..data.blocks() {
+            let f = data.block_features(b);
+            for i in 0..f.ncols() {
+                for kk in 0..4 {
+                    let r = post[(b * EM_BLOCK + i, kk)];
+                    skipped += usize::from(r > 0.0 && r < RESP_FLOOR);
+                    dense.column_mut(kk).axpy(r, &f.column(i), 1.0);
+                }
+            }
+        }
+        assert!(
+            skipped > 0,
+            "the test must have responsibilities below the floor"
+        );
+        for kk in 0..4 {
+            let (a, b) = (sparse.column(kk), dense.column(kk));
+            let err = (a - b).norm() / b.norm();
+            assert!(err < 1e-12, "cluster {kk}: relative difference {err:e}");
+        }
+    }
+
+    #[test]
+    fn simd_kernels_match_the_plain_loops() {
+        let mut rng = ChaCha8Rng::seed_from_u64(13);
+        let (k, fd, len) = (20, 350, 23);
+        let mut draw = |n: usize| -> Vec<f64> {
+            (0..n)
+                .map(|_| StandardNormal.sample(&mut rng))
+                .collect::<Vec<f64>>()
+        };
+        let (weights, features) = (draw(fd * k), draw(fd * len));
+        let mut fast = vec![0.0; len * k];
+        simd::log_obs(&weights, k, &features, fd, &mut fast);
+        for i in 0..len {
+            for kk in 0..k {
+                let want: f64 = (0..fd)
+                    .map(|f| features[i * fd + f] * weights[f * k + kk])
+                    .sum();
+                let got = fast[i * k + kk];
+                assert!((got - want).abs() < 1e-12 * fd as f64, "{got} vs {want}");
+            }
+        }
+        // The M-step sums: bit-identical to one `+= r·x` per point, in list order.
+        let list: Vec<(usize, f64)> = (0..len).step_by(2).map(|i| (i, 0.1 * i as f64)).collect();
+        let mut fast = draw(fd);
+        let mut plain = fast.clone();
+        simd::weighted_sum(&features, fd, &list, &mut fast);
+        for &(i, r) in &list {
+            for (o, x) in plain.iter_mut().zip(&features[i * fd..(i + 1) * fd]) {
+                *o += r * x;
+            }
+        }
+        assert_eq!(fast, plain);
+        // The features of one point.
+        let y = draw(5);
+        let mut q = vec![0.0; 15 + 5];
+        simd::point_features(&y, &mut q);
+        let mut idx = 0;
+        for i in 0..5 {
+            for j in i..5 {
+                assert_eq!(q[idx], y[i] * y[j]);
+                idx += 1;
+            }
+        }
+        assert_eq!(&q[15..], &y[..]);
     }
 
     #[test]
