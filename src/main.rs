@@ -40,6 +40,7 @@ enum Command {
 }
 
 fn main() -> ExitCode {
+    restore_default_sigpipe();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Tasks(a) => cli::tasks::run(a),
@@ -60,6 +61,17 @@ fn main() -> ExitCode {
             eprintln!("marvel: error: {}", one_line(&e));
             ExitCode::FAILURE
         }
+    }
+}
+
+/// Rust ignores SIGPIPE, so `println!` into a closed pipe (`marvel check-certificate C | head -1`)
+/// panics with "Broken pipe". A command-line tool should end quietly there, as `cat` does: the
+/// default action ends the process. Run directories stay consistent, because every output file
+/// is written to a temporary name and renamed when complete.
+fn restore_default_sigpipe() {
+    // SAFETY: setting a signal's disposition to SIG_DFL at start-up, before any thread exists.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
 }
 

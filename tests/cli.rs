@@ -322,3 +322,25 @@ fn mp4_request_without_ffmpeg_falls_back_to_a_gif() {
     assert_eq!(&gif[..6], b"GIF89a");
     assert!(String::from_utf8_lossy(&o.stdout).contains("v.gif"));
 }
+
+/// `marvel benchmarks | head -1`: when the reader closes the pipe, marvel ends quietly (killed by
+/// SIGPIPE like `cat`, or finished if it wrote everything first), never a "Broken pipe" panic.
+#[test]
+fn a_closed_output_pipe_ends_marvel_without_a_panic() {
+    use std::process::Stdio;
+    let mut child = Command::new(env!("CARGO_BIN_EXE_marvel"))
+        .arg("benchmarks")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("the marvel binary runs");
+    drop(child.stdout.take());
+    let out = child.wait_with_output().expect("marvel ends");
+    let err = stderr(&out);
+    assert!(!err.contains("panicked"), "{err}");
+    assert!(
+        out.status.success() || out.status.code().is_none(),
+        "exit {:?}: {err}",
+        out.status
+    );
+}
