@@ -149,8 +149,12 @@ impl Atom {
                 mul_up(a, upper[i])
             } else if a < 0.0 {
                 mul_up(a, lower[i])
-            } else {
+            } else if a == 0.0 {
                 continue;
+            } else {
+                // A NaN coefficient bounds nothing: the atom must not read as satisfied (the
+                // compiled form agrees).
+                return f64::INFINITY;
             };
             sum = add_up(sum, term);
         }
@@ -478,6 +482,22 @@ mod tests {
             assert!(ru == 0.0 || (ru > 0.0) == (y > 0.0), "{x}/{y} up {up}");
             assert!(rd == 0.0 || (rd < 0.0) == (y > 0.0), "{x}/{y} down {down}");
         }
+    }
+
+    #[test]
+    fn an_atom_with_a_nan_coefficient_is_violated_on_every_box() {
+        let atom = Atom {
+            coeffs: vec![f64::NAN, 1.0],
+            bound: 10.0,
+        };
+        assert_eq!(atom.box_violation(&[0.0, 0.0], &[1.0, 1.0]), f64::INFINITY);
+        let p = Property::Atom(atom);
+        assert_eq!(p.box_loss(&[0.0, 0.0], &[1.0, 1.0]), f64::INFINITY);
+        assert_eq!(
+            p.compile().box_loss(&[0.0, 0.0], &[1.0, 1.0]),
+            f64::INFINITY,
+            "the compiled form agrees with the tree"
+        );
     }
 
     #[test]

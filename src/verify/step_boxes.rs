@@ -12,6 +12,9 @@ use crate::linalg::Vector;
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct StepBoxes {
     dims: usize,
+    /// Number of boxes, kept apart from the buffers: with `dims = 0` they stay empty, yet a
+    /// rollout still has `T + 1` (empty) boxes whose properties the loss must evaluate.
+    len: usize,
     lower: Vec<f64>,
     upper: Vec<f64>,
 }
@@ -21,6 +24,7 @@ impl StepBoxes {
     pub fn with_capacity(dims: usize, steps: usize) -> StepBoxes {
         StepBoxes {
             dims,
+            len: 0,
             lower: Vec::with_capacity(dims * steps),
             upper: Vec::with_capacity(dims * steps),
         }
@@ -39,12 +43,12 @@ impl StepBoxes {
 
     /// Number of boxes.
     pub fn len(&self) -> usize {
-        self.lower.len().checked_div(self.dims).unwrap_or(0)
+        self.len
     }
 
     /// Whether there is no box.
     pub fn is_empty(&self) -> bool {
-        self.lower.is_empty()
+        self.len == 0
     }
 
     /// Dimension of every box.
@@ -90,6 +94,7 @@ impl StepBoxes {
         );
         self.lower.extend_from_slice(lower);
         self.upper.extend_from_slice(upper);
+        self.len += 1;
     }
 
     /// Appends a box.
@@ -99,6 +104,7 @@ impl StepBoxes {
 
     /// Keeps the first `len` boxes.
     pub fn truncate(&mut self, len: usize) {
+        self.len = self.len.min(len);
         self.lower.truncate(len * self.dims);
         self.upper.truncate(len * self.dims);
     }
@@ -187,5 +193,29 @@ mod tests {
         assert_eq!(s.to_vec(), vec![b0]);
         assert!(!s.has_nan(0));
         assert!(StepBoxes::default().is_empty());
+    }
+
+    /// A zero-dimensional rollout still has its `T + 1` (empty) boxes, so a property that no
+    /// state satisfies (`0 ≤ −1`) keeps a positive loss instead of reading as verified.
+    #[test]
+    fn zero_dimensional_step_boxes_still_count_and_carry_their_loss() {
+        let empty = IntervalBox {
+            lower: Vector::zeros(0),
+            upper: Vector::zeros(0),
+        };
+        let boxes = vec![empty; 6];
+        let flat = StepBoxes::from_boxes(&boxes);
+        assert_eq!((flat.len(), flat.is_empty()), (6, false));
+        let unsat = crate::spec::Property::Atom(crate::spec::Atom {
+            coeffs: vec![],
+            bound: -1.0,
+        });
+        let from_flat = crate::verify::rollout_loss(&flat, 5, &unsat, None);
+        let from_vec = crate::verify::rollout_loss(&boxes, 5, &unsat, None);
+        assert_eq!(from_flat.total, from_vec.total);
+        assert!(from_flat.total > 0.0, "{from_flat:?}");
+        let mut cut = flat.clone();
+        cut.truncate(2);
+        assert_eq!(cut.len(), 2);
     }
 }
