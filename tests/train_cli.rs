@@ -1,19 +1,8 @@
 //! End-to-end: `marvel train` writes a verified policy whose certificate `marvel
 //! check-certificate` confirms; `--resume` of a missing or corrupt directory is a one-line error.
 
-use std::process::Command;
-
-fn marvel(args: &[&str]) -> (bool, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_marvel"))
-        .args(args)
-        .output()
-        .unwrap();
-    (
-        out.status.success(),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
+mod common;
+use common::marvel;
 
 #[test]
 fn train_writes_a_verified_policy_that_check_certificate_confirms() {

@@ -3,19 +3,8 @@
 //! rollouts (`marvel accuracy`); every other unknown-dynamics benchmark file loads, is listed and
 //! trains for a few iterations.
 
-use std::process::Command;
-
-fn marvel(args: &[&str]) -> (bool, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_marvel"))
-        .args(args)
-        .output()
-        .unwrap();
-    (
-        out.status.success(),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
+mod common;
+use common::marvel;
 
 #[test]
 fn cartpole_unknown_reaches_zero_tvlg_loss_and_its_model_holds_fresh_rollouts() {
