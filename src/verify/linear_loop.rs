@@ -456,6 +456,19 @@ fn rollout_body<const N: usize, const P: usize>(
     })
 }
 
+/// `W · col` for `W` stored by columns (`w[q]` is column `q`), summed over `q` in increasing
+/// order for every row: the order of the reference's affine sums, so the result is bit-identical.
+#[inline(always)]
+fn times_column<const R: usize, const N: usize>(w: &[[f64; R]; N], col: &[f64; N]) -> [f64; R] {
+    let mut acc = [0.0; R];
+    for q in 0..N {
+        for i in 0..R {
+            acc[i] += w[q][i] * col[q];
+        }
+    }
+    acc
+}
+
 /// One step `cur ↦ next`: the same operations in the same order as the reference (the
 /// comments name the reference function each part mirrors). False when the reference would not
 /// take a fused step here (the clip acts, or a reduction may be needed): then the general loop
@@ -482,12 +495,7 @@ fn step<const N: usize, const P: usize>(
     if let Some((low, high)) = &k.bounds {
         let mut gsum = [0.0; P];
         for col in cols::<N>(g) {
-            let mut acc = [0.0; P];
-            for q in 0..N {
-                for i in 0..P {
-                    acc[i] += k.gain[q][i] * col[q];
-                }
-            }
+            let acc = times_column(&k.gain, col);
             for i in 0..P {
                 gsum[i] += acc[i].abs();
             }
@@ -517,12 +525,7 @@ fn step<const N: usize, const P: usize>(
     next.g.resize(N * m, 0.0);
     let mut s_next = [0.0; N];
     for (col, out) in cols::<N>(g).zip(cols_mut::<N>(&mut next.g)) {
-        let mut acc = [0.0; N];
-        for q in 0..N {
-            for i in 0..N {
-                acc[i] += k.m[q][i] * col[q];
-            }
-        }
+        let acc = times_column(&k.m, col);
         for i in 0..N {
             s_next[i] += acc[i].abs();
         }

@@ -158,18 +158,6 @@ impl BoxSequence for [IntervalBox] {
     }
 }
 
-impl BoxSequence for Vec<IntervalBox> {
-    fn num_boxes(&self) -> usize {
-        self.len()
-    }
-    fn lower_of(&self, t: usize) -> &[f64] {
-        self[t].lower.as_slice()
-    }
-    fn upper_of(&self, t: usize) -> &[f64] {
-        self[t].upper.as_slice()
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -211,7 +199,7 @@ mod tests {
             bound: -1.0,
         });
         let from_flat = crate::verify::rollout_loss(&flat, 5, &unsat, None);
-        let from_vec = crate::verify::rollout_loss(&boxes, 5, &unsat, None);
+        let from_vec = crate::verify::rollout_loss(boxes.as_slice(), 5, &unsat, None);
         assert_eq!(from_flat.total, from_vec.total);
         assert!(from_flat.total > 0.0, "{from_flat:?}");
         let mut cut = flat.clone();

@@ -258,7 +258,7 @@ pub fn tvlg_rollout_loss(
     safe: &Property,
     reach: Option<&Property>,
 ) -> RolloutLoss {
-    let mut loss = rollout_loss(&rollout.boxes, horizon, safe, reach);
+    let mut loss = rollout_loss(rollout.boxes.as_slice(), horizon, safe, reach);
     if uncovered(rollout, horizon, &loss) {
         loss.total = f64::INFINITY;
     }
@@ -311,8 +311,15 @@ pub fn rollout_loss_gradient(
     let ro = symbolic_rollout(model, Controller::Policy(policy), s0, coverage, horizon);
     let steps = ro.zonotopes.len() - 1;
     let mut grads = Vec::new();
-    let reached_at = reach.and_then(|r| first_reach(&ro.boxes, r));
-    let mut loss = rollout_loss_grad(&ro.boxes, reached_at, steps, safe, reach, &mut grads);
+    let reached_at = reach.and_then(|r| first_reach(ro.boxes.as_slice(), r));
+    let mut loss = rollout_loss_grad(
+        ro.boxes.as_slice(),
+        reached_at,
+        steps,
+        safe,
+        reach,
+        &mut grads,
+    );
     // The gradient is that of the covered steps' loss (a direction to improve them); the
     // total says the policy is not verified when steps are missing.
     if uncovered(&ro, horizon, &loss) {
