@@ -163,6 +163,13 @@ pub fn run(args: &super::accuracy::Args, bench: &UnknownBenchmark) -> anyhow::Re
         r.fresh.batch.n
     );
     super::accuracy::print_counts(c, &bench.variables, 12);
+    // The real environment's verdict, whatever the model says (a crash in ACC).
+    let unsafe_rollouts = r.fresh.episode_terminated.iter().filter(|&&t| t).count();
+    println!(
+        "unsafe rollouts (the real state leaves phi_safe within {} steps): {}",
+        r.fresh.batch.horizon,
+        super::accuracy::percent_with_ci(unsafe_rollouts as u64, r.fresh.batch.n as u64)
+    );
     println!(
         "time: sampling {:.2} s, fitting {:.2} s",
         r.seconds_sampling, r.seconds_fitting

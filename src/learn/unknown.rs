@@ -24,6 +24,8 @@
 //! stop_when_safe = true  # end the run at the first policy with zero abstract loss
 //! process_noise = []    # native files only: std of a Gaussian disturbance added to each
 //!                        # state variable after every step (empty: deterministic)
+//! process_noise_low = []   # and the bounds each draw is clipped to, one number <= 0 per
+//! process_noise_high = []  # state variable (>= 0 for high); empty: unbounded
 //! init = "zero"          # or "lqr": after iteration 0's fit, start from the LQR gain of the
 //!                        # FITTED model (learn::marvel_loop::fitted_lqr_policy), both methods
 //! # MuJoCo files only (a known-dynamics file shapes its reward in [training]):
@@ -82,6 +84,13 @@ pub struct LoopSettings {
     /// the fitted `Σ_t` must find it.
     #[serde(default)]
     pub process_noise: Vec<f64>,
+    /// Bounds each disturbance draw is clipped to, `w_i = clamp(σ_i z, low_i, high_i)` (empty:
+    /// unbounded), e.g. a lead car's acceleration limits in ACC. The clip leaves the random
+    /// stream as it is: one standard normal per variable and step, bounded or not.
+    #[serde(default)]
+    pub process_noise_low: Vec<f64>,
+    #[serde(default)]
+    pub process_noise_high: Vec<f64>,
 }
 
 /// The policy a Marvel-loop run starts from.
@@ -114,6 +123,8 @@ struct TvlgTable {
     unsafe_penalty: Option<f64>,
     init: Option<String>,
     process_noise: Option<Vec<f64>>,
+    process_noise_low: Option<Vec<f64>>,
+    process_noise_high: Option<Vec<f64>>,
 }
 
 #[derive(Deserialize)]
@@ -303,8 +314,34 @@ fn read_settings(
         }
         Some(v) => v,
     };
+    let bound = |v: Option<Vec<f64>>, name: &str, sign: f64| match v {
+        None => Ok(Vec::new()),
+        Some(_) if process_noise.is_empty() => Err(field(
+            name,
+            "a bound of the process noise needs `tvlg.process_noise`".into(),
+        )),
+        Some(v) if v.len() != state_dim => Err(field(
+            name,
+            format!(
+                "expected {state_dim} numbers (one per state variable), found {}",
+                v.len()
+            ),
+        )),
+        Some(v) if v.iter().any(|x| x.is_nan() || sign * x < 0.0) => Err(field(
+            name,
+            format!(
+                "expected numbers {} 0 (the noise is centred at 0)",
+                if sign > 0.0 { ">=" } else { "<=" }
+            ),
+        )),
+        Some(v) => Ok(v),
+    };
+    let process_noise_low = bound(table.process_noise_low, "process_noise_low", -1.0)?;
+    let process_noise_high = bound(table.process_noise_high, "process_noise_high", 1.0)?;
     Ok(Some(LoopSettings {
         process_noise,
+        process_noise_low,
+        process_noise_high,
         init,
         rollouts,
         coverage: nonneg(
@@ -451,7 +488,7 @@ impl UnknownBenchmark {
                 n,
                 self.horizon,
                 seed,
-                &self.settings.process_noise,
+                &ProcessNoise::of(&self.settings),
             ),
             Plant::Mujoco { benchmark, model } => {
                 let info = benchmark.task;
@@ -504,6 +541,40 @@ impl UnknownBenchmark {
     }
 }
 
+/// The disturbance of a natively simulated environment: `w_i = clamp(σ_i z_i, low_i, high_i)`,
+/// `z_i` standard normal.
+struct ProcessNoise<'a> {
+    std: &'a [f64],
+    low: &'a [f64],
+    high: &'a [f64],
+}
+
+impl<'a> ProcessNoise<'a> {
+    fn of(settings: &'a LoopSettings) -> Self {
+        ProcessNoise {
+            std: &settings.process_noise,
+            low: &settings.process_noise_low,
+            high: &settings.process_noise_high,
+        }
+    }
+
+    /// One draw (`None` for a deterministic environment).
+    fn draw(&self, rng: &mut impl Rng) -> Option<Vec<f64>> {
+        (!self.std.is_empty()).then(|| {
+            self.std
+                .iter()
+                .enumerate()
+                .map(|(i, sd)| {
+                    let w = sd * rng.sample::<f64, _>(StandardNormal);
+                    let lo = self.low.get(i).copied().unwrap_or(f64::NEG_INFINITY);
+                    let hi = self.high.get(i).copied().unwrap_or(f64::INFINITY);
+                    w.clamp(lo, hi)
+                })
+                .collect()
+        })
+    }
+}
+
 /// One natively simulated rollout's rows (padded to the horizon).
 struct NativeRollout {
     states: Vec<f64>,
@@ -521,7 +592,7 @@ fn sample_native(
     n: usize,
     horizon: usize,
     seed: u64,
-    process_noise: &[f64],
+    process_noise: &ProcessNoise,
 ) -> Batch {
     let env = BenchmarkEnv {
         benchmark,
@@ -543,12 +614,7 @@ fn sample_native(
             let mut diverged = false;
             for _ in 0..horizon {
                 policy.sample_action(&s, &mut rng, &mut a);
-                let disturbance: Option<Vec<f64>> = (!process_noise.is_empty()).then(|| {
-                    process_noise
-                        .iter()
-                        .map(|sd| sd * rng.sample::<f64, _>(StandardNormal))
-                        .collect()
-                });
+                let disturbance = process_noise.draw(&mut rng);
                 let (next, r, _) = env.step_disturbed(&s, &a, disturbance.as_deref());
                 actions.extend_from_slice(&a);
                 rewards.push(r);
@@ -693,30 +759,50 @@ mod tests {
     }
 
     #[test]
-    fn process_noise_disturbs_the_native_plant_by_its_std_and_is_checked() {
+    fn process_noise_disturbs_the_native_plant_by_its_clipped_std_and_is_checked() {
         let acc = UnknownBenchmark::resolve("acc-unknown").unwrap().unwrap();
         assert_eq!(acc.settings.process_noise, vec![0.0, 0.01]);
+        assert_eq!(acc.settings.process_noise_low, vec![0.0, -0.02]);
+        assert_eq!(acc.settings.process_noise_high, vec![0.0, 0.03]);
         let zero = Policy::linear(
             crate::linalg::Matrix::zeros(1, 2),
             crate::linalg::Vector::zeros(1),
         );
         let mut quiet = acc.clone();
         quiet.settings.process_noise.clear();
-        let (noisy, calm) = (
-            acc.sample(&zero, 200, 3).unwrap(),
-            quiet.sample(&zero, 200, 3).unwrap(),
+        let mut unclipped = acc.clone();
+        unclipped.settings.process_noise_low.clear();
+        unclipped.settings.process_noise_high.clear();
+        let n = 2000;
+        let (noisy, calm, wide) = (
+            acc.sample(&zero, n, 3).unwrap(),
+            quiet.sample(&zero, n, 3).unwrap(),
+            unclipped.sample(&zero, n, 3).unwrap(),
         );
-        assert_eq!(noisy.batch, acc.sample(&zero, 200, 3).unwrap().batch);
-        // Zero action: v' = v + w. The first step's change in v has the configured std; x is
-        // not disturbed; without the noise v does not move.
-        let dv: Vec<f64> = (0..200)
-            .map(|i| noisy.batch.state(i, 1)[1] - noisy.batch.state(i, 0)[1])
-            .collect();
-        let sd = (dv.iter().map(|d| d * d).sum::<f64>() / 200.0).sqrt();
-        assert!((sd - 0.01).abs() < 0.002, "{sd}");
-        for i in 0..200 {
+        assert_eq!(noisy.batch, acc.sample(&zero, n, 3).unwrap().batch);
+        // Zero action: v' = v + w. The first step's change in v is the draw; x is not
+        // disturbed; without the noise v does not move.
+        let dv = |s: &Samples| -> Vec<f64> {
+            (0..n)
+                .map(|i| s.batch.state(i, 1)[1] - s.batch.state(i, 0)[1])
+                .collect()
+        };
+        let (clipped, free) = (dv(&noisy), dv(&wide));
+        let sd = (free.iter().map(|d| d * d).sum::<f64>() / n as f64).sqrt();
+        assert!((sd - 0.01).abs() < 0.001, "{sd}");
+        // The same normal draws (the clip leaves the stream alone), clipped to [-0.02, 0.03]
+        // (the lead car's acceleration in [-3, 2] times dt): N(0, 1) leaves [-2, 3] in 2.4 %.
+        let mut at_bound = 0;
+        for (c, f) in clipped.iter().zip(&free) {
+            let expected = f.clamp(-0.02, 0.03);
+            assert!((c - expected).abs() < 1e-15, "{c} {f}");
+            at_bound += usize::from(*f < -0.02 || *f > 0.03);
+        }
+        assert!((20..=80).contains(&at_bound), "{at_bound} of {n} clipped");
+        assert!(clipped.iter().all(|d| (-0.02 - 1e-15..=0.03 + 1e-15).contains(d)));
+        for i in 0..n {
             let (s0, s1) = (noisy.batch.state(i, 0), noisy.batch.state(i, 1));
-            assert!((s1[0] - (s0[0] + 0.02 * s0[1])).abs() < 1e-15);
+            assert!((s1[0] - (s0[0] + 0.01 * s0[1])).abs() < 1e-15);
             assert_eq!(calm.batch.state(i, 1)[1], calm.batch.state(i, 0)[1]);
         }
         let base = crate::benchmark::EMBEDDED
@@ -737,6 +823,41 @@ mod tests {
                 .to_string();
             assert!(
                 e.contains("a.toml: field `tvlg.process_noise`: ") && e.contains(message),
+                "{e}"
+            );
+        }
+        for (from, to, field, message) in [
+            (
+                "process_noise_low = [0.0, -0.02]",
+                "process_noise_low = [-0.02]",
+                "process_noise_low",
+                "expected 2 numbers (one per state variable)",
+            ),
+            (
+                "process_noise_low = [0.0, -0.02]",
+                "process_noise_low = [0.0, 0.02]",
+                "process_noise_low",
+                "expected numbers <= 0",
+            ),
+            (
+                "process_noise_high = [0.0, 0.03]",
+                "process_noise_high = [0.0, -0.03]",
+                "process_noise_high",
+                "expected numbers >= 0",
+            ),
+            (
+                "process_noise = [0.0, 0.01]",
+                "",
+                "process_noise_low",
+                "needs `tvlg.process_noise`",
+            ),
+        ] {
+            let text = base.replace(from, to);
+            let e = UnknownBenchmark::parse(&text, "a.toml")
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.contains(&format!("a.toml: field `tvlg.{field}`: ")) && e.contains(message),
                 "{e}"
             );
         }
