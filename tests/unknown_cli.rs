@@ -1,7 +1,7 @@
 //! End-to-end: the Marvel loop on unknown-dynamics benchmarks through `marvel train`: CartPole
 //! (Sec. 2) reaches zero abstract loss against its learned model, whose boxes hold fresh
 //! rollouts (`marvel accuracy`); every other unknown-dynamics benchmark file loads, is listed and
-//! trains for a few iterations.
+//! trains for a few iterations; `marvel accuracy` counts the real rollouts that leave φ_safe.
 
 mod common;
 use common::marvel;
@@ -109,5 +109,42 @@ fn every_new_unknown_dynamics_benchmark_is_listed_and_trains_for_two_iterations(
             assert!(loss > 0.0, "{name}: the zero policy is not safe: {csv}");
             assert!(out.join("model.json").is_file() && out.join("summary.json").is_file());
         }
+    }
+}
+
+#[test]
+fn accuracy_counts_the_real_rollouts_that_crash_in_acc() {
+    // Revel's ACC starts 0.9–1.1 behind the lead car: full throttle (a = 2) closes that gap in
+    // about 1 s (100 of 300 steps) whatever the lead car does; full braking (a = −3) never does.
+    let tmp = tempfile::tempdir().unwrap();
+    for (bias, expected) in [(2.0, "(20/20)"), (-3.0, "(0/20)")] {
+        let policy = tmp.path().join(format!("policy{bias}.json"));
+        std::fs::write(
+            &policy,
+            format!(
+                r#"{{"kind": "linear", "obs_dim": 2, "act_dim": 1, "gain": [[0.0, 0.0]], "bias": [{bias}], "log_std": [-3.0]}}"#
+            ),
+        )
+        .unwrap();
+        let (ok, stdout, stderr) = marvel(&[
+            "accuracy",
+            "acc-unknown",
+            "--policy",
+            policy.to_str().unwrap(),
+            "--fit-rollouts",
+            "10",
+            "--controller",
+            "policy",
+            "--rollouts",
+            "20",
+            "--out",
+            tmp.path().join("accuracy.h5").to_str().unwrap(),
+        ]);
+        assert!(ok, "{stdout}{stderr}");
+        let line = stdout
+            .lines()
+            .find(|l| l.starts_with("unsafe rollouts"))
+            .unwrap_or_else(|| panic!("{stdout}"));
+        assert!(line.ends_with(expected), "a = {bias}: {line}");
     }
 }

@@ -799,7 +799,9 @@ mod tests {
             at_bound += usize::from(*f < -0.02 || *f > 0.03);
         }
         assert!((20..=80).contains(&at_bound), "{at_bound} of {n} clipped");
-        assert!(clipped.iter().all(|d| (-0.02 - 1e-15..=0.03 + 1e-15).contains(d)));
+        assert!(clipped
+            .iter()
+            .all(|d| (-0.02 - 1e-15..=0.03 + 1e-15).contains(d)));
         for i in 0..n {
             let (s0, s1) = (noisy.batch.state(i, 0), noisy.batch.state(i, 1));
             assert!((s1[0] - (s0[0] + 0.01 * s0[1])).abs() < 1e-15);
