@@ -102,6 +102,10 @@ fn every_new_unknown_dynamics_benchmark_is_listed_and_trains_for_two_iterations(
             ]);
             assert!(ok, "{name} {method}: {stdout}{stderr}");
             let csv = std::fs::read_to_string(out.join("progress.csv")).unwrap();
+            assert!(
+                csv.lines().next().unwrap().ends_with(",kl,unsafe_rollouts"),
+                "{name}: {csv}"
+            );
             // One row per iteration (fewer when a zero loss stopped the run early).
             let rows: Vec<&str> = csv.lines().skip(1).collect();
             assert!(!rows.is_empty() && rows.len() <= 2, "{name}: {csv}");

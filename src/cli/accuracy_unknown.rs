@@ -164,7 +164,7 @@ pub fn run(args: &super::accuracy::Args, bench: &UnknownBenchmark) -> anyhow::Re
     );
     super::accuracy::print_counts(c, &bench.variables, 12);
     // The real environment's verdict, whatever the model says (a crash in ACC).
-    let unsafe_rollouts = r.fresh.episode_terminated.iter().filter(|&&t| t).count();
+    let unsafe_rollouts = r.fresh.unsafe_rollouts();
     println!(
         "unsafe rollouts (the real state leaves phi_safe within {} steps): {}",
         r.fresh.batch.horizon,

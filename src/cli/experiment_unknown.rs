@@ -88,7 +88,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             return Ok(());
         }
         let summary: LoopSummary = dir.read_json("summary.json")?;
-        summaries.push((summary, state.history, config.settings.coverage));
+        summaries.push((
+            summary,
+            state.history,
+            config.settings.coverage,
+            config.settings.rollouts,
+        ));
     }
     let (ml, mr) = curves(&summaries[0].1);
     let (nl, nr) = curves(&summaries[1].1);
@@ -115,20 +120,23 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let mut text = format!(
             "# {}: Marvel against the NPG baseline (seed {}, budget {} iterations, {} rollouts per iteration)\n\n\
              A zero loss holds {}.\n\n\
-             | method | iterations | first zero loss | best loss | final loss | final reward | best reward | seconds | sampling | fitting | verifying | updating |\n\
-             |---|---|---|---|---|---|---|---|---|---|---|---|\n",
+             | method | iterations | first zero loss | best loss | final loss | final reward | best reward | unsafe sampled rollouts | seconds | sampling | fitting | verifying | updating |\n\
+             |---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
             bench.name,
             args.seed,
             args.iters,
             args.rollouts.unwrap_or(bench.settings.rollouts),
             summaries[0].0.semantics
         );
-        for (s, _, _) in &summaries {
+        for (s, history, _, rollouts) in &summaries {
+            // The real environment's verdict on every policy the run sampled.
+            let unsafe_rollouts: usize = history.iter().map(|r| r.unsafe_rollouts).sum();
+            let sampled: usize = history.len() * rollouts;
             let t =
                 s.seconds_sampling + s.seconds_fitting + s.seconds_verifying + s.seconds_updating;
             let pct = |x: f64| if t > 0.0 { 100.0 * x / t } else { 0.0 };
             text.push_str(&format!(
-                "| {} | {} | {} | {} | {} | {:.2} | {:.2} | {:.1} | {:.1} % | {:.1} % | {:.1} % | {:.1} % |\n",
+                "| {} | {} | {} | {} | {} | {:.2} | {:.2} | {} of {} | {:.1} | {:.1} % | {:.1} % | {:.1} % | {:.1} % |\n",
                 s.method.name(),
                 s.iterations,
                 s.first_safe.map_or("none".to_string(), |i| i.to_string()),
@@ -136,6 +144,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 loss_text(s.final_abstract_loss),
                 s.final_reward,
                 s.best_reward,
+                unsafe_rollouts,
+                sampled,
                 s.seconds,
                 pct(s.seconds_sampling),
                 pct(s.seconds_fitting),

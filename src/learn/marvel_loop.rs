@@ -41,7 +41,7 @@
 //!   config.json      format marvel-loop/1: method, seed, budget, [tvlg] settings, benchmark text
 //!   state.json       θ, the value baseline, the history (for --resume)
 //!   progress.csv     iteration,abstract_loss,reward,seconds,sampling,fitting,verifying,updating,
-//!                    model_horizon,kl
+//!                    model_horizon,kl,unsafe_rollouts
 //!   policy.json      the current policy
 //!   model.json       the TVLG model of the last iteration, model_policy.json its policy
 //!   safe/iter-NNNNN/ policy.json, model.json, report.txt for every policy with zero loss
@@ -103,6 +103,11 @@ pub struct LoopRow {
     pub model_horizon: usize,
     /// Mean KL(π_old ‖ π_new) over the sampled states, of this iteration's whole update.
     pub kl: f64,
+    /// This iteration's sampled rollouts whose real state left φ_safe (or diverged): what the
+    /// real environment says of the sampled policy, whatever the model says (0 in runs written
+    /// before it was recorded).
+    #[serde(default)]
+    pub unsafe_rollouts: usize,
 }
 
 /// `state.json` of a Marvel-loop run.
@@ -308,11 +313,11 @@ pub fn load(dir: &RunDir) -> Result<(LoopConfig, LoopState), RunDirError> {
 /// `progress.csv` from the history.
 pub fn write_progress(dir: &RunDir, history: &[LoopRow]) -> Result<(), RunDirError> {
     let mut csv = String::from(
-        "iteration,abstract_loss,reward,seconds,sampling,fitting,verifying,updating,model_horizon,kl\n",
+        "iteration,abstract_loss,reward,seconds,sampling,fitting,verifying,updating,model_horizon,kl,unsafe_rollouts\n",
     );
     for r in history {
         csv.push_str(&format!(
-            "{},{},{},{:.3},{:.4},{:.4},{:.4},{:.4},{},{:.3e}\n",
+            "{},{},{},{:.3},{:.4},{:.4},{:.4},{:.4},{},{:.3e},{}\n",
             r.iteration,
             csv_loss(r.abstract_loss),
             r.reward,
@@ -322,7 +327,8 @@ pub fn write_progress(dir: &RunDir, history: &[LoopRow]) -> Result<(), RunDirErr
             r.verifying,
             r.updating,
             r.model_horizon,
-            r.kl
+            r.kl,
+            r.unsafe_rollouts
         ));
     }
     dir.write_text("progress.csv", &csv)
@@ -635,6 +641,7 @@ fn iteration(
                 updating: clock.elapsed().as_secs_f64(),
                 model_horizon: model.horizon(),
                 kl,
+                unsafe_rollouts: samples.unsafe_rollouts(),
             },
             policy: lqr,
             baseline: fitted_baseline(baseline, &eps, s.gamma),
@@ -679,6 +686,7 @@ fn iteration(
             updating,
             model_horizon: model.as_ref().map_or(0, Tvlg::horizon),
             kl,
+            unsafe_rollouts: samples.unsafe_rollouts(),
         },
         policy: next,
         baseline,

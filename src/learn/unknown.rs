@@ -210,6 +210,11 @@ impl Samples {
             .sum();
         total / b.n.max(1) as f64
     }
+
+    /// Rollouts whose reward episode ended by leaving φ_safe (or by divergence).
+    pub fn unsafe_rollouts(&self) -> usize {
+        self.episode_terminated.iter().filter(|&&t| t).count()
+    }
 }
 
 fn read_settings(
@@ -891,5 +896,6 @@ mod tests {
             assert!(!c.safe.holds(a.batch.state(i, len)));
             assert!((1..len).all(|t| c.safe.holds(a.batch.state(i, t))));
         }
+        assert_eq!(a.unsafe_rollouts(), 6);
     }
 }
