@@ -573,7 +573,8 @@ impl<'a> ProcessNoise<'a> {
                     let w = sd * rng.sample::<f64, _>(StandardNormal);
                     let lo = self.low.get(i).copied().unwrap_or(f64::NEG_INFINITY);
                     let hi = self.high.get(i).copied().unwrap_or(f64::INFINITY);
-                    w.clamp(lo, hi)
+                    // max/min, not clamp: no panic on a hand-edited config.json's bounds.
+                    w.max(lo).min(hi)
                 })
                 .collect()
         })
