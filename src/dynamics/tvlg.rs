@@ -32,6 +32,7 @@
 
 use std::path::Path;
 
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::gmm::{cholesky_with_jitter, symmetrize, Gmm, NiwPrior};
@@ -108,6 +109,13 @@ pub struct FitOptions {
     /// without it, hence the serde default `false`).
     #[serde(default)]
     pub residual_dof_correction: bool,
+    /// Raise each step's `Σ_t` to the covariance of the fit's leave-one-out prediction errors
+    /// where that is larger ([`held_out_residual_covariance`], [`covariance_upper_bound`]): the
+    /// n·σ boxes must hold fresh states, whose one-step error is the noise plus the error of
+    /// the estimated `A_t, B_t, c_t` (module docs). On by default; models saved before it
+    /// existed were fitted without it, hence the serde default `false`.
+    #[serde(default)]
+    pub held_out_noise: bool,
 }
 
 impl Default for FitOptions {
@@ -118,6 +126,7 @@ impl Default for FitOptions {
             min_step_samples: 1,
             seed: 0,
             residual_dof_correction: true,
+            held_out_noise: true,
         }
     }
 }
@@ -272,24 +281,43 @@ pub fn gauss_fit_joint_prior(
     prior: Option<&NiwPrior>,
     regularization: f64,
 ) -> (Matrix, Vector, Matrix) {
-    let (n_pts, d) = points.shape();
-    let out_dim = d - input_dim;
-    let nf = n_pts as f64;
-    let w = vec![1.0 / nf; n_pts];
+    let n_pts = points.nrows();
+    let w = vec![1.0 / n_pts as f64; n_pts];
     let (mu, emp) = super::gmm::weighted_moments(points, &w, 0.0, 1.0);
+    let sigma = map_joint_covariance(&mu, &emp, n_pts as f64, prior, input_dim, regularization);
+    condition_joint(&sigma, &mu, input_dim)
+}
+
+/// The MAP joint covariance of `count` points with mean `mu` and (1/count) covariance `emp`
+/// under the NIW `prior` (module docs), symmetrised, plus `regularization·I` on the input block.
+fn map_joint_covariance(
+    mu: &Vector,
+    emp: &Matrix,
+    count: f64,
+    prior: Option<&NiwPrior>,
+    input_dim: usize,
+    regularization: f64,
+) -> Matrix {
     let mut sigma = match prior {
         Some(p) => {
-            let diff = &mu - &p.mu0;
-            let mut s = &emp * nf + &p.phi;
-            s.ger(nf * p.m / (nf + p.m), &diff, &diff, 1.0);
-            s / (nf + p.n0)
+            let diff = mu - &p.mu0;
+            let mut s = emp * count + &p.phi;
+            s.ger(count * p.m / (count + p.m), &diff, &diff, 1.0);
+            s / (count + p.n0)
         }
-        None => emp,
+        None => emp.clone(),
     };
     symmetrize(&mut sigma);
     for i in 0..input_dim {
         sigma[(i, i)] += regularization;
     }
+    sigma
+}
+
+/// Conditions the joint Gaussian `(mu, sigma)` on its first `input_dim` coordinates:
+/// `(F, f, Σ_out|in)` with `F = (Σ_in⁻¹ Σ_in,out)ᵀ`, `f = μ_out − F μ_in`.
+fn condition_joint(sigma: &Matrix, mu: &Vector, input_dim: usize) -> (Matrix, Vector, Matrix) {
+    let out_dim = sigma.nrows() - input_dim;
     let s_in = sigma.view((0, 0), (input_dim, input_dim)).into_owned();
     let s_in_out = sigma
         .view((0, input_dim), (input_dim, out_dim))
@@ -306,6 +334,63 @@ pub fn gauss_fit_joint_prior(
     let mut cond = s_out - &f_mat * &s_in * f_mat.transpose();
     symmetrize(&mut cond);
     (f_mat, f_vec, cond)
+}
+
+/// The covariance `(1/N) Σ_i e_i e_iᵀ` of the *leave-one-out* prediction errors of the fit of
+/// [`gauss_fit_joint_prior`]: `e_i = output_i − F₋ᵢ input_i − f₋ᵢ`, where `(F₋ᵢ, f₋ᵢ)` is the same
+/// MAP fit from all points but `i` (exact, by downdating the mean and scatter; the NIW `prior`
+/// is kept as given). This is what the fitted model's one-step error is on a point it was not
+/// fitted to: the noise *plus* the error of the estimated `F, f` at that point, with whatever
+/// distribution the data have. `None` when fewer than 3 points are given (a fit from one point
+/// says nothing).
+pub fn held_out_residual_covariance(
+    points: &Matrix,
+    input_dim: usize,
+    prior: Option<&NiwPrior>,
+    regularization: f64,
+) -> Option<Matrix> {
+    let (n_pts, d) = points.shape();
+    if n_pts < 3 {
+        return None;
+    }
+    let out_dim = d - input_dim;
+    let nf = n_pts as f64;
+    let w = vec![1.0 / nf; n_pts];
+    let (mu, emp) = super::gmm::weighted_moments(points, &w, 0.0, 1.0);
+    let rest = nf - 1.0;
+    let mut acc = Matrix::zeros(out_dim, out_dim);
+    let mut emp_rest = Matrix::zeros(d, d);
+    for i in 0..n_pts {
+        // d_i = y_i − μ; without point i: μ₋ᵢ = μ − d_i/(N−1), and the scatter
+        // N·emp − (N/(N−1)) d_i d_iᵀ, divided by N − 1 points.
+        let dev = points.row(i).transpose() - &mu;
+        let mu_rest = &mu - &dev / rest;
+        emp_rest.copy_from(&emp);
+        emp_rest *= nf / rest;
+        emp_rest.ger(-nf / (rest * rest), &dev, &dev, 1.0);
+        let sigma =
+            map_joint_covariance(&mu_rest, &emp_rest, rest, prior, input_dim, regularization);
+        let (f_mat, f_vec, _) = condition_joint(&sigma, &mu_rest, input_dim);
+        let y = points.row(i).transpose();
+        let e = y.rows(input_dim, out_dim) - &f_mat * y.rows(0, input_dim) - f_vec;
+        acc.ger(1.0 / nf, &e, &e, 1.0);
+    }
+    symmetrize(&mut acc);
+    Some(acc)
+}
+
+/// The smallest covariance (in the Loewner order, along the eigenvectors of the difference)
+/// that is at least both `a` and `b`: `a + (b − a)₊`, where `(·)₊` keeps the positive
+/// eigenvalues. It is `a` where `b ⪯ a` and `b` where `a ⪯ b`.
+pub fn covariance_upper_bound(a: &Matrix, b: &Matrix) -> Matrix {
+    let mut diff = b - a;
+    symmetrize(&mut diff);
+    let eig = diff.symmetric_eigen();
+    let pos = eig.eigenvalues.map(|v| v.max(0.0));
+    let mut out =
+        a + &eig.eigenvectors * Matrix::from_diagonal(&pos) * eig.eigenvectors.transpose();
+    symmetrize(&mut out);
+    out
 }
 
 /// The degrees-of-freedom factor `N / (N − p)` of a residual covariance fitted from `N`
@@ -370,12 +455,14 @@ impl Tvlg {
             acc += len;
         }
         let prepared = gmm.as_ref().map(|(g, _, _)| g.prepare());
-        let mut steps = Vec::new();
-        for t in 0..data.horizon {
+        // The model ends at the first step with too few rollouts; the steps before it are
+        // fitted independently (in parallel: each step's result does not depend on the thread
+        // count, and the first failing step is reported, as a serial loop would).
+        let horizon = (0..data.horizon)
+            .find(|&t| data.at_step(t).len() < need)
+            .unwrap_or(data.horizon);
+        let fit_step = |t: usize| -> Result<TvlgStep, TvlgError> {
             let rollouts = data.at_step(t);
-            if rollouts.len() < need {
-                break;
-            }
             let y = data.triples(t, &rollouts);
             let prior = match (&gmm, &prepared) {
                 (Some((g, post, strength)), Some(prep)) => Some(if rollouts[0] >= first {
@@ -398,6 +485,14 @@ impl Tvlg {
             if options.residual_dof_correction {
                 sigma *= residual_dof_factor(rollouts.len(), n + m);
             }
+            // Without a prior a held-out fit needs more points than coefficients.
+            if options.held_out_noise && (prior.is_some() || rollouts.len() > n + m + 2) {
+                if let Some(held_out) =
+                    held_out_residual_covariance(&y, n + m, prior.as_ref(), options.regularization)
+                {
+                    sigma = covariance_upper_bound(&sigma, &held_out);
+                }
+            }
             if f.iter()
                 .chain(c.iter())
                 .chain(sigma.iter())
@@ -405,14 +500,17 @@ impl Tvlg {
             {
                 return Err(TvlgError::NonFinite { step: t });
             }
-            steps.push(TvlgStep {
+            Ok(TvlgStep {
                 a: f.columns(0, n).into_owned(),
                 b: f.columns(n, m).into_owned(),
                 c,
                 sigma,
                 samples: rollouts.len(),
-            });
-        }
+            })
+        };
+        let results: Vec<Result<TvlgStep, TvlgError>> =
+            (0..horizon).into_par_iter().map(fit_step).collect();
+        let steps = results.into_iter().collect::<Result<Vec<_>, _>>()?;
         drop(prepared);
         Ok((
             Tvlg {
