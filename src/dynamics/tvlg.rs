@@ -879,6 +879,8 @@ pub(crate) mod tests {
     fn residual_covariance_is_unbiased_from_few_rollouts() {
         // 40 rollouts, 8 states + 2 actions: p = 11 coefficients per output, so the in-sample
         // residual scatter is (40 − 11)/40 = 0.73 of the noise; the corrected Σ_t is not.
+        // (The in-sample noise estimate alone: the held-out one estimates the prediction
+        // error instead, see the next test.)
         let (n, m, horizon, count) = (8, 2, 40, 40);
         let tr = truth(n, m, horizon, 11);
         let (s, a) = simulate(&tr, count, 1.0, 12);
@@ -887,6 +889,7 @@ pub(crate) mod tests {
             let opts = FitOptions {
                 prior: None,
                 residual_dof_correction: correct,
+                held_out_noise: false,
                 ..FitOptions::default()
             };
             let model = Tvlg::fit(&data, &opts).unwrap();
@@ -900,6 +903,119 @@ pub(crate) mod tests {
         assert_eq!(residual_dof_factor(40, 10), 40.0 / 29.0);
         // Underdetermined steps are left to the prior.
         assert_eq!(residual_dof_factor(12, 10), 1.0);
+    }
+
+    /// `Σ_t tr E[e eᵀ]` of the one-step prediction errors `e = x_{t+1} − A_t x_t − B_t u_t − c_t`
+    /// of `model` on the rollouts of `fresh`, and `Σ_t tr Σ_t` of the model.
+    fn fresh_error_and_model_traces(model: &Tvlg, fresh: &Trajectories<'_>) -> (f64, f64) {
+        let mut err = 0.0;
+        for (t, st) in model.steps.iter().enumerate() {
+            for i in 0..fresh.n {
+                let x = Vector::from_column_slice(fresh.state(i, t));
+                let u = Vector::from_column_slice(fresh.action(i, t));
+                let next = Vector::from_column_slice(fresh.state(i, t + 1));
+                err += (next - &st.a * x - &st.b * u - &st.c).norm_squared() / fresh.n as f64;
+            }
+        }
+        (err, model.steps.iter().map(|st| st.sigma.trace()).sum())
+    }
+
+    #[test]
+    fn held_out_sigma_matches_the_one_step_error_on_fresh_rollouts_where_the_in_sample_one_is_short(
+    ) {
+        // 30 rollouts, 8 states + 2 actions (p = 11): the fitted A_t, B_t, c_t are off by
+        // enough that a fresh rollout's one-step error is about (N − 1)/(N − p − 1) = 1.6 times
+        // the noise. The unbiased noise estimate covers only the noise; the held-out
+        // (leave-one-out) estimate covers the error the boxes actually meet.
+        let (n, m, horizon, count) = (8, 2, 40, 30);
+        let tr = truth(n, m, horizon, 13);
+        let (s, a) = simulate(&tr, count, 1.0, 14);
+        let data = Trajectories::new(count, horizon, n, m, &s, &a).unwrap();
+        let (fs, fa) = simulate(&tr, 2000, 1.0, 15);
+        let fresh = Trajectories::new(2000, horizon, n, m, &fs, &fa).unwrap();
+        for prior in [None, Some(PriorOptions::default())] {
+            let ratio = |held_out: bool| {
+                let model = Tvlg::fit(
+                    &data,
+                    &FitOptions {
+                        prior,
+                        held_out_noise: held_out,
+                        ..FitOptions::default()
+                    },
+                )
+                .unwrap();
+                let (err, fitted) = fresh_error_and_model_traces(&model, &fresh);
+                fitted / err
+            };
+            let (in_sample, held_out) = (ratio(false), ratio(true));
+            if prior.is_none() {
+                assert!(
+                    in_sample < 0.8,
+                    "the in-sample Σ_t covers {in_sample} of the fresh error"
+                );
+                assert!(
+                    (0.9..1.15).contains(&held_out),
+                    "the held-out Σ_t is {held_out} of the fresh error"
+                );
+            } else {
+                // The GMM prior (pooled over the time-varying steps) already widens Σ_t here;
+                // the held-out estimate only ever raises it.
+                assert!(
+                    held_out >= in_sample.max(0.9),
+                    "with the prior: held-out {held_out}, in-sample {in_sample}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn held_out_residuals_equal_refits_without_each_point() {
+        // The downdated leave-one-out fit against fitting the other N − 1 points from scratch.
+        let (n, m, horizon, count) = (3, 2, 2, 12);
+        let tr = truth(n, m, horizon, 17);
+        let (s, a) = simulate(&tr, count, 1.0, 18);
+        let data = Trajectories::new(count, horizon, n, m, &s, &a).unwrap();
+        let y = data.triples(1, &data.at_step(1));
+        let gmm = Gmm::fit(&data.pooled_triples(0), 2, 20, 0, None);
+        for prior in [None, Some(gmm.niw_prior(&y, 1.0))] {
+            let got = held_out_residual_covariance(&y, n + m, prior.as_ref(), 1e-6).unwrap();
+            let mut want = Matrix::zeros(n, n);
+            for i in 0..count {
+                let rest = y.clone().remove_row(i);
+                let (f, c, _) = gauss_fit_joint_prior(&rest, n + m, prior.as_ref(), 1e-6);
+                let row = y.row(i).transpose();
+                let e = row.rows(n + m, n) - &f * row.rows(0, n + m) - c;
+                want += &e * e.transpose() / count as f64;
+            }
+            assert!(
+                (&got - &want).amax() < 1e-10 * want.amax(),
+                "{got} vs {want}"
+            );
+        }
+        assert!(
+            held_out_residual_covariance(&y.rows(0, 2).into_owned(), n + m, None, 1e-6).is_none()
+        );
+    }
+
+    #[test]
+    fn covariance_upper_bound_dominates_both_and_is_the_larger_when_ordered() {
+        let mut rng = ChaCha8Rng::seed_from_u64(19);
+        let mut spd = |d: usize| {
+            let l = Matrix::from_fn(d, d, |_, _| StandardNormal.sample(&mut rng));
+            &l * l.transpose()
+        };
+        for _ in 0..200 {
+            let (a, b) = (spd(4), spd(4));
+            let u = covariance_upper_bound(&a, &b);
+            for other in [&a, &b] {
+                let gap = (&u - other).symmetric_eigenvalues().min();
+                assert!(gap >= -1e-9 * u.amax(), "not an upper bound: {gap}");
+            }
+            // Ordered pairs: the bound is the larger one.
+            let bigger = &a + &b;
+            assert!((covariance_upper_bound(&a, &bigger) - &bigger).amax() < 1e-9 * bigger.amax());
+            assert!((covariance_upper_bound(&bigger, &a) - &bigger).amax() < 1e-9 * bigger.amax());
+        }
     }
 
     fn is_spd(m: &Matrix) -> bool {
