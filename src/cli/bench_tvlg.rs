@@ -228,6 +228,17 @@ pub fn bench_tvlg(a: TvlgArgs) -> anyhow::Result<()> {
         )
     });
     plain?;
+    // The fit with the in-sample Σ_t only (what the held-out estimate costs on top).
+    let (t_in_sample, c_in_sample, in_sample) = best_of_cpu(a.rounds, || {
+        Tvlg::fit(
+            &traj,
+            &FitOptions {
+                held_out_noise: false,
+                ..options
+            },
+        )
+    });
+    in_sample?;
     // The EM alone, and the straightforward EM per iteration, on the same pooled triples.
     let prior = options.prior.unwrap_or_default();
     let pooled = traj.pooled_triples(0);
@@ -295,6 +306,10 @@ pub fn bench_tvlg(a: TvlgArgs) -> anyhow::Result<()> {
         1e3 * t_em_iter
     );
     println!("  refit warm-started from the previous iteration's GMM {t_warm:>7.3} s   ({c_warm:.3} CPU-s; {warm_iters} EM iterations; the steady state of the Marvel loop)");
+    println!(
+        "  baseline: fit with the in-sample Σ_t only {t_in_sample:>7.3} s   ({c_in_sample:.3} CPU-s; the held-out Σ_t costs {:.2}× CPU)",
+        c_fit / c_in_sample.max(1e-12)
+    );
     println!(
         "  baseline: fit without prior {t_plain:>9.3} s   (the prior costs {:.1}× the plain fit)",
         t_fit / t_plain.max(1e-12)

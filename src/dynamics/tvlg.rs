@@ -342,7 +342,7 @@ fn condition_joint(sigma: &Matrix, mu: &Vector, input_dim: usize) -> (Matrix, Ve
 /// is kept as given). This is what the fitted model's one-step error is on a point it was not
 /// fitted to: the noise *plus* the error of the estimated `F, f` at that point, with whatever
 /// distribution the data have. `None` when fewer than 3 points are given (a fit from one point
-/// says nothing).
+/// says nothing) or a leave-one-out fit is degenerate (a non-finite error).
 pub fn held_out_residual_covariance(
     points: &Matrix,
     input_dim: usize,
@@ -353,26 +353,70 @@ pub fn held_out_residual_covariance(
     if n_pts < 3 {
         return None;
     }
-    let out_dim = d - input_dim;
+    let (p, q) = (input_dim, d - input_dim);
     let nf = n_pts as f64;
+    let rest = nf - 1.0;
     let w = vec![1.0 / nf; n_pts];
     let (mu, emp) = super::gmm::weighted_moments(points, &w, 0.0, 1.0);
-    let rest = nf - 1.0;
-    let mut acc = Matrix::zeros(out_dim, out_dim);
-    let mut emp_rest = Matrix::zeros(d, d);
+    // Without point i (d_i = y_i − μ, δ = μ − μ₀), the MAP joint covariance times its
+    // normaliser (N − 1 + n₀) is `M − α d_i d_iᵀ − β (δ d_iᵀ + d_i δᵀ)` with one `M` for all i
+    // (the downdated scatter and the downdated prior term of the module docs). The conditioning
+    // only needs `Σ₋ᵢ,in⁻¹ d_i,in`, which the push-through (Woodbury) identity gives from one
+    // Cholesky factorisation of `M_in` per step and a 2 × 2 solve per point.
+    let (mut big_m, delta, alpha, beta) = match prior {
+        Some(pr) => {
+            let delta = &mu - &pr.mu0;
+            let c = rest * pr.m / (rest + pr.m);
+            let mut mm = &emp * nf + &pr.phi;
+            mm.ger(c, &delta, &delta, 1.0);
+            for i in 0..p {
+                mm[(i, i)] += regularization * (rest + pr.n0);
+            }
+            (mm, delta, nf / rest - c / (rest * rest), c / rest)
+        }
+        None => {
+            let mut mm = &emp * nf;
+            for i in 0..p {
+                mm[(i, i)] += regularization * rest;
+            }
+            (mm, Vector::zeros(d), nf / rest, 0.0)
+        }
+    };
+    symmetrize(&mut big_m);
+    let g = big_m.view((0, 0), (p, p)).into_owned();
+    let chol = nalgebra::Cholesky::pack_dirty(cholesky_with_jitter(&g));
+    let m_in_out = big_m.view((0, p), (p, q)).into_owned();
+    let delta_in = delta.rows(0, p).into_owned();
+    let delta_out = delta.rows(p, q).into_owned();
+    let g_delta = chol.solve(&delta_in);
+    let delta_g_delta = delta_in.dot(&g_delta);
+    let mut acc = Matrix::zeros(q, q);
     for i in 0..n_pts {
-        // d_i = y_i − μ; without point i: μ₋ᵢ = μ − d_i/(N−1), and the scatter
-        // N·emp − (N/(N−1)) d_i d_iᵀ, divided by N − 1 points.
         let dev = points.row(i).transpose() - &mu;
-        let mu_rest = &mu - &dev / rest;
-        emp_rest.copy_from(&emp);
-        emp_rest *= nf / rest;
-        emp_rest.ger(-nf / (rest * rest), &dev, &dev, 1.0);
-        let sigma =
-            map_joint_covariance(&mu_rest, &emp_rest, rest, prior, input_dim, regularization);
-        let (f_mat, f_vec, _) = condition_joint(&sigma, &mu_rest, input_dim);
-        let y = points.row(i).transpose();
-        let e = y.rows(input_dim, out_dim) - &f_mat * y.rows(0, input_dim) - f_vec;
+        let d_in = dev.rows(0, p).into_owned();
+        let d_out = dev.rows(p, q);
+        let g_d = chol.solve(&d_in);
+        let (dgd, dg_delta) = (d_in.dot(&g_d), d_in.dot(&g_delta));
+        // (G + U C Uᵀ)⁻¹ d = G⁻¹d − G⁻¹U (I + C UᵀG⁻¹U)⁻¹ C UᵀG⁻¹d, U = [d, δ],
+        // C = [[−α, −β], [−β, 0]].
+        let (k11, k12) = (
+            1.0 - alpha * dgd - beta * dg_delta,
+            -alpha * dg_delta - beta * delta_g_delta,
+        );
+        let (k21, k22) = (-beta * dgd, 1.0 - beta * dg_delta);
+        let (r1, r2) = (-alpha * dgd - beta * dg_delta, -beta * dgd);
+        let det = k11 * k22 - k12 * k21;
+        let (s1, s2) = ((k22 * r1 - k12 * r2) / det, (k11 * r2 - k21 * r1) / det);
+        let v = &g_d * (1.0 - s1) - &g_delta * s2;
+        let (dv, delta_v) = (d_in.dot(&v), delta_in.dot(&v));
+        // F₋ᵢ d_in = Σ₋ᵢ,in,outᵀ v, with Σ₋ᵢ,in,out = M_in,out − α d_in d_outᵀ − β (δ_in d_outᵀ + d_in δ_outᵀ).
+        let pred =
+            m_in_out.tr_mul(&v) - d_out * (alpha * dv + beta * delta_v) - &delta_out * (beta * dv);
+        // y_i − μ₋ᵢ = N/(N−1) d_i.
+        let e = (d_out - pred) * (nf / rest);
+        if e.iter().any(|x| !x.is_finite()) {
+            return None;
+        }
         acc.ger(1.0 / nf, &e, &e, 1.0);
     }
     symmetrize(&mut acc);
