@@ -32,6 +32,17 @@ pub enum ControllerChoice {
     Policy,
 }
 
+/// Which actions the model's `B_t` is regressed on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum FitActions {
+    /// The actions the policy sampled (before MuJoCo clamps them to the control range): the
+    /// same unclipped actions the symbolic rollout feeds the model with `--controller policy`.
+    Sampled,
+    /// The actions the environment applied (clipped to the control range), as the Marvel loop
+    /// fits its models.
+    Applied,
+}
+
 /// Measure a learned TVLG model's accuracy on fresh rollouts of the real environment.
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -70,6 +81,9 @@ pub struct Args {
     /// Also write the fitted model (JSON) here.
     #[arg(long)]
     pub save_model: Option<PathBuf>,
+    /// The actions the fit regresses on (when no `--model` is given).
+    #[arg(long, value_enum, default_value_t = FitActions::Sampled)]
+    pub fit_actions: FitActions,
 }
 
 /// Everything one accuracy measurement produced.
@@ -167,7 +181,26 @@ pub fn measure(args: &Args) -> anyhow::Result<AccuracyRun> {
             bar.finish_and_clear();
             seconds_sampling += start.elapsed().as_secs_f64();
             let start = Instant::now();
-            let data = Trajectories::from_batch(&batch);
+            let mut data = Trajectories::from_batch(&batch);
+            let applied: Vec<f64>;
+            if args.fit_actions == FitActions::Applied {
+                let range = model.ctrl_range();
+                let m = range.len();
+                applied = batch
+                    .actions
+                    .iter()
+                    .enumerate()
+                    .map(|(k, a)| {
+                        let (lo, hi) = range[k % m];
+                        if lo < hi {
+                            a.clamp(lo, hi)
+                        } else {
+                            *a
+                        }
+                    })
+                    .collect();
+                data.actions = &applied;
+            }
             let mut m = Tvlg::fit(
                 &data,
                 &FitOptions {

@@ -7,7 +7,9 @@ use std::path::PathBuf;
 
 use crate::io::AtomicOutput;
 
-use super::accuracy::{measure, percent_with_ci, Args as AccuracyArgs, ControllerChoice};
+use super::accuracy::{
+    measure, percent_with_ci, Args as AccuracyArgs, ControllerChoice, FitActions,
+};
 
 /// The paper's inaccuracy percentages (Sec. 5.2).
 pub const PAPER_INACCURACY: &[(&str, f64)] = &[
@@ -96,6 +98,7 @@ fn accuracy(a: ExperimentAccuracyArgs) -> anyhow::Result<()> {
             threads: a.threads,
             out: Some(h5.clone()),
             save_model: Some(a.out_dir.join(format!("{task}-model.json"))),
+            fit_actions: FitActions::Sampled,
         };
         eprintln!(
             "{task}: fitting from {} rollouts, measuring on {}",
