@@ -134,3 +134,57 @@ fn accuracy_bad_inputs_get_one_line_errors_and_no_output() {
         "only the bad model file remains"
     );
 }
+
+#[test]
+fn accuracy_fit_actions_applied_regresses_on_the_clipped_actions() {
+    // Action noise σ = e ≈ 2.7 on Reacher's ±1 control range: most sampled actions are clipped.
+    // The fitted controller's action variance is the sampled one (≈ 7.4) by default and at
+    // most about 1 (a variable inside [−1, 1]) when the fit sees the applied actions.
+    let dir = tempfile::tempdir().unwrap();
+    let policy = dir.path().join("wide.json");
+    std::fs::write(
+        &policy,
+        r#"{ "kind": "zero", "obs_dim": 11, "act_dim": 2, "log_std": [1, 1] }"#,
+    )
+    .unwrap();
+    let mean_action_variance = |which: &str| {
+        let model = dir.path().join(format!("{which}.json"));
+        let o = marvel(&[
+            "accuracy",
+            "reacher",
+            "--policy",
+            policy.to_str().unwrap(),
+            "--rollouts",
+            "2",
+            "--fit-rollouts",
+            "30",
+            "--horizon",
+            "10",
+            "--threads",
+            "1",
+            "--fit-actions",
+            which,
+            "--out",
+            dir.path().join(format!("{which}.h5")).to_str().unwrap(),
+            "--save-model",
+            model.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let json: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&model).unwrap()).unwrap();
+        let covs = json["controller"]["covariances"].as_array().unwrap();
+        let mut sum = 0.0;
+        for c in covs {
+            // nalgebra's layout: [column-major entries, rows, columns].
+            let v = c[0].as_array().unwrap();
+            sum += (v[0].as_f64().unwrap() + v[3].as_f64().unwrap()) / 2.0;
+        }
+        sum / covs.len() as f64
+    };
+    let (sampled, applied) = (
+        mean_action_variance("sampled"),
+        mean_action_variance("applied"),
+    );
+    assert!(sampled > 4.0, "sampled: {sampled}");
+    assert!(applied < 1.6, "applied: {applied}");
+}
