@@ -15,6 +15,18 @@
 //! the degrees-of-freedom factor `N_t/(N_t − p)` of [`residual_dof_factor`] (`p = n + m + 1`,
 //! only where `N_t > p + 1`; [`FitOptions::residual_dof_correction`]), which GPS does not do.
 //!
+//! **Held-out noise** ([`FitOptions::held_out_noise`], on by default; not in GPS). The n·σ boxes
+//! of TVLG verification must hold *fresh* states, and a fresh state's one-step error is the
+//! noise plus the error of the estimated `A_t, B_t, c_t` at that state. The corrected in-sample
+//! `Σ_t` estimates only the noise, and only for linear-Gaussian data: on the trained Hopper
+//! policy (contacts, residual kurtosis 30–550) the fresh one-step error was 1.6–2.2 times it on
+//! the velocities, and fresh rollouts left the boxes far more often than at the rate n
+//! promises. So `Σ_t` is raised to `Σ_t + (Σ_t^LOO − Σ_t)₊` ([`covariance_upper_bound`]), where
+//! `Σ_t^LOO` is the covariance of the leave-one-out errors of the same MAP fit
+//! ([`held_out_residual_covariance`]): a cross-validated estimate of the error the model makes on
+//! a rollout it did not see, without assuming Gaussian residuals. It only ever widens `Σ_t` (so
+//! the boxes only grow) and leaves `A_t, B_t, c_t` as they are.
+//!
 //! **Which rollouts count at step t.** A rollout contributes the transition `t` if it took step
 //! `t` and that step did not diverge (a diverged step's state is not meaningful). The model's
 //! horizon is the first step with fewer than [`FitOptions::min_step_samples`] contributing
