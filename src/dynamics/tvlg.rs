@@ -15,6 +15,18 @@
 //! the degrees-of-freedom factor `N_t/(N_t − p)` of [`residual_dof_factor`] (`p = n + m + 1`,
 //! only where `N_t > p + 1`; [`FitOptions::residual_dof_correction`]), which GPS does not do.
 //!
+//! **Held-out noise** ([`FitOptions::held_out_noise`], on by default; not in GPS). The n·σ boxes
+//! of TVLG verification must hold *fresh* states, and a fresh state's one-step error is the
+//! noise plus the error of the estimated `A_t, B_t, c_t` at that state. The corrected in-sample
+//! `Σ_t` estimates only the noise, and only for linear-Gaussian data: on the trained Hopper
+//! policy (contacts, residual kurtosis 30–550) the fresh one-step error was 1.6–2.2 times it on
+//! the velocities, and fresh rollouts left the boxes far more often than at the rate n
+//! promises. So `Σ_t` is raised to `Σ_t + (Σ_t^LOO − Σ_t)₊` ([`covariance_upper_bound`]), where
+//! `Σ_t^LOO` is the covariance of the leave-one-out errors of the same MAP fit
+//! ([`held_out_residual_covariance`]): a cross-validated estimate of the error the model makes on
+//! a rollout it did not see, without assuming Gaussian residuals. It only ever widens `Σ_t` (so
+//! the boxes only grow) and leaves `A_t, B_t, c_t` as they are.
+//!
 //! **Which rollouts count at step t.** A rollout contributes the transition `t` if it took step
 //! `t` and that step did not diverge (a diverged step's state is not meaningful). The model's
 //! horizon is the first step with fewer than [`FitOptions::min_step_samples`] contributing
@@ -32,6 +44,7 @@
 
 use std::path::Path;
 
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::gmm::{cholesky_with_jitter, symmetrize, Gmm, NiwPrior};
@@ -108,6 +121,13 @@ pub struct FitOptions {
     /// without it, hence the serde default `false`).
     #[serde(default)]
     pub residual_dof_correction: bool,
+    /// Raise each step's `Σ_t` to the covariance of the fit's leave-one-out prediction errors
+    /// where that is larger ([`held_out_residual_covariance`], [`covariance_upper_bound`]): the
+    /// n·σ boxes must hold fresh states, whose one-step error is the noise plus the error of
+    /// the estimated `A_t, B_t, c_t` (module docs). On by default; models saved before it
+    /// existed were fitted without it, hence the serde default `false`.
+    #[serde(default)]
+    pub held_out_noise: bool,
 }
 
 impl Default for FitOptions {
@@ -118,6 +138,7 @@ impl Default for FitOptions {
             min_step_samples: 1,
             seed: 0,
             residual_dof_correction: true,
+            held_out_noise: true,
         }
     }
 }
@@ -272,24 +293,43 @@ pub fn gauss_fit_joint_prior(
     prior: Option<&NiwPrior>,
     regularization: f64,
 ) -> (Matrix, Vector, Matrix) {
-    let (n_pts, d) = points.shape();
-    let out_dim = d - input_dim;
-    let nf = n_pts as f64;
-    let w = vec![1.0 / nf; n_pts];
+    let n_pts = points.nrows();
+    let w = vec![1.0 / n_pts as f64; n_pts];
     let (mu, emp) = super::gmm::weighted_moments(points, &w, 0.0, 1.0);
+    let sigma = map_joint_covariance(&mu, &emp, n_pts as f64, prior, input_dim, regularization);
+    condition_joint(&sigma, &mu, input_dim)
+}
+
+/// The MAP joint covariance of `count` points with mean `mu` and (1/count) covariance `emp`
+/// under the NIW `prior` (module docs), symmetrised, plus `regularization·I` on the input block.
+fn map_joint_covariance(
+    mu: &Vector,
+    emp: &Matrix,
+    count: f64,
+    prior: Option<&NiwPrior>,
+    input_dim: usize,
+    regularization: f64,
+) -> Matrix {
     let mut sigma = match prior {
         Some(p) => {
-            let diff = &mu - &p.mu0;
-            let mut s = &emp * nf + &p.phi;
-            s.ger(nf * p.m / (nf + p.m), &diff, &diff, 1.0);
-            s / (nf + p.n0)
+            let diff = mu - &p.mu0;
+            let mut s = emp * count + &p.phi;
+            s.ger(count * p.m / (count + p.m), &diff, &diff, 1.0);
+            s / (count + p.n0)
         }
-        None => emp,
+        None => emp.clone(),
     };
     symmetrize(&mut sigma);
     for i in 0..input_dim {
         sigma[(i, i)] += regularization;
     }
+    sigma
+}
+
+/// Conditions the joint Gaussian `(mu, sigma)` on its first `input_dim` coordinates:
+/// `(F, f, Σ_out|in)` with `F = (Σ_in⁻¹ Σ_in,out)ᵀ`, `f = μ_out − F μ_in`.
+fn condition_joint(sigma: &Matrix, mu: &Vector, input_dim: usize) -> (Matrix, Vector, Matrix) {
+    let out_dim = sigma.nrows() - input_dim;
     let s_in = sigma.view((0, 0), (input_dim, input_dim)).into_owned();
     let s_in_out = sigma
         .view((0, input_dim), (input_dim, out_dim))
@@ -306,6 +346,107 @@ pub fn gauss_fit_joint_prior(
     let mut cond = s_out - &f_mat * &s_in * f_mat.transpose();
     symmetrize(&mut cond);
     (f_mat, f_vec, cond)
+}
+
+/// The covariance `(1/N) Σ_i e_i e_iᵀ` of the *leave-one-out* prediction errors of the fit of
+/// [`gauss_fit_joint_prior`]: `e_i = output_i − F₋ᵢ input_i − f₋ᵢ`, where `(F₋ᵢ, f₋ᵢ)` is the same
+/// MAP fit from all points but `i` (exact, by downdating the mean and scatter; the NIW `prior`
+/// is kept as given). This is what the fitted model's one-step error is on a point it was not
+/// fitted to: the noise *plus* the error of the estimated `F, f` at that point, with whatever
+/// distribution the data have. `None` when fewer than 3 points are given (a fit from one point
+/// says nothing) or a leave-one-out fit is degenerate (a non-finite error).
+pub fn held_out_residual_covariance(
+    points: &Matrix,
+    input_dim: usize,
+    prior: Option<&NiwPrior>,
+    regularization: f64,
+) -> Option<Matrix> {
+    let (n_pts, d) = points.shape();
+    if n_pts < 3 {
+        return None;
+    }
+    let (p, q) = (input_dim, d - input_dim);
+    let nf = n_pts as f64;
+    let rest = nf - 1.0;
+    let w = vec![1.0 / nf; n_pts];
+    let (mu, emp) = super::gmm::weighted_moments(points, &w, 0.0, 1.0);
+    // Without point i (d_i = y_i − μ, δ = μ − μ₀), the MAP joint covariance times its
+    // normaliser (N − 1 + n₀) is `M − α d_i d_iᵀ − β (δ d_iᵀ + d_i δᵀ)` with one `M` for all i
+    // (the downdated scatter and the downdated prior term of the module docs). The conditioning
+    // only needs `Σ₋ᵢ,in⁻¹ d_i,in`, which the push-through (Woodbury) identity gives from one
+    // Cholesky factorisation of `M_in` per step and a 2 × 2 solve per point.
+    let (mut big_m, delta, alpha, beta) = match prior {
+        Some(pr) => {
+            let delta = &mu - &pr.mu0;
+            let c = rest * pr.m / (rest + pr.m);
+            let mut mm = &emp * nf + &pr.phi;
+            mm.ger(c, &delta, &delta, 1.0);
+            for i in 0..p {
+                mm[(i, i)] += regularization * (rest + pr.n0);
+            }
+            (mm, delta, nf / rest - c / (rest * rest), c / rest)
+        }
+        None => {
+            let mut mm = &emp * nf;
+            for i in 0..p {
+                mm[(i, i)] += regularization * rest;
+            }
+            (mm, Vector::zeros(d), nf / rest, 0.0)
+        }
+    };
+    symmetrize(&mut big_m);
+    let g = big_m.view((0, 0), (p, p)).into_owned();
+    let chol = nalgebra::Cholesky::pack_dirty(cholesky_with_jitter(&g));
+    let m_in_out = big_m.view((0, p), (p, q)).into_owned();
+    let delta_in = delta.rows(0, p).into_owned();
+    let delta_out = delta.rows(p, q).into_owned();
+    let g_delta = chol.solve(&delta_in);
+    let delta_g_delta = delta_in.dot(&g_delta);
+    let mut acc = Matrix::zeros(q, q);
+    for i in 0..n_pts {
+        let dev = points.row(i).transpose() - &mu;
+        let d_in = dev.rows(0, p).into_owned();
+        let d_out = dev.rows(p, q);
+        let g_d = chol.solve(&d_in);
+        let (dgd, dg_delta) = (d_in.dot(&g_d), d_in.dot(&g_delta));
+        // (G + U C Uᵀ)⁻¹ d = G⁻¹d − G⁻¹U (I + C UᵀG⁻¹U)⁻¹ C UᵀG⁻¹d, U = [d, δ],
+        // C = [[−α, −β], [−β, 0]].
+        let (k11, k12) = (
+            1.0 - alpha * dgd - beta * dg_delta,
+            -alpha * dg_delta - beta * delta_g_delta,
+        );
+        let (k21, k22) = (-beta * dgd, 1.0 - beta * dg_delta);
+        let (r1, r2) = (-alpha * dgd - beta * dg_delta, -beta * dgd);
+        let det = k11 * k22 - k12 * k21;
+        let (s1, s2) = ((k22 * r1 - k12 * r2) / det, (k11 * r2 - k21 * r1) / det);
+        let v = &g_d * (1.0 - s1) - &g_delta * s2;
+        let (dv, delta_v) = (d_in.dot(&v), delta_in.dot(&v));
+        // F₋ᵢ d_in = Σ₋ᵢ,in,outᵀ v, with Σ₋ᵢ,in,out = M_in,out − α d_in d_outᵀ − β (δ_in d_outᵀ + d_in δ_outᵀ).
+        let pred =
+            m_in_out.tr_mul(&v) - d_out * (alpha * dv + beta * delta_v) - &delta_out * (beta * dv);
+        // y_i − μ₋ᵢ = N/(N−1) d_i.
+        let e = (d_out - pred) * (nf / rest);
+        if e.iter().any(|x| !x.is_finite()) {
+            return None;
+        }
+        acc.ger(1.0 / nf, &e, &e, 1.0);
+    }
+    symmetrize(&mut acc);
+    Some(acc)
+}
+
+/// The smallest covariance (in the Loewner order, along the eigenvectors of the difference)
+/// that is at least both `a` and `b`: `a + (b − a)₊`, where `(·)₊` keeps the positive
+/// eigenvalues. It is `a` where `b ⪯ a` and `b` where `a ⪯ b`.
+pub fn covariance_upper_bound(a: &Matrix, b: &Matrix) -> Matrix {
+    let mut diff = b - a;
+    symmetrize(&mut diff);
+    let eig = diff.symmetric_eigen();
+    let pos = eig.eigenvalues.map(|v| v.max(0.0));
+    let mut out =
+        a + &eig.eigenvectors * Matrix::from_diagonal(&pos) * eig.eigenvectors.transpose();
+    symmetrize(&mut out);
+    out
 }
 
 /// The degrees-of-freedom factor `N / (N − p)` of a residual covariance fitted from `N`
@@ -370,12 +511,14 @@ impl Tvlg {
             acc += len;
         }
         let prepared = gmm.as_ref().map(|(g, _, _)| g.prepare());
-        let mut steps = Vec::new();
-        for t in 0..data.horizon {
+        // The model ends at the first step with too few rollouts; the steps before it are
+        // fitted independently (in parallel: each step's result does not depend on the thread
+        // count, and the first failing step is reported, as a serial loop would).
+        let horizon = (0..data.horizon)
+            .find(|&t| data.at_step(t).len() < need)
+            .unwrap_or(data.horizon);
+        let fit_step = |t: usize| -> Result<TvlgStep, TvlgError> {
             let rollouts = data.at_step(t);
-            if rollouts.len() < need {
-                break;
-            }
             let y = data.triples(t, &rollouts);
             let prior = match (&gmm, &prepared) {
                 (Some((g, post, strength)), Some(prep)) => Some(if rollouts[0] >= first {
@@ -398,6 +541,14 @@ impl Tvlg {
             if options.residual_dof_correction {
                 sigma *= residual_dof_factor(rollouts.len(), n + m);
             }
+            // Without a prior a held-out fit needs more points than coefficients.
+            if options.held_out_noise && (prior.is_some() || rollouts.len() > n + m + 2) {
+                if let Some(held_out) =
+                    held_out_residual_covariance(&y, n + m, prior.as_ref(), options.regularization)
+                {
+                    sigma = covariance_upper_bound(&sigma, &held_out);
+                }
+            }
             if f.iter()
                 .chain(c.iter())
                 .chain(sigma.iter())
@@ -405,14 +556,17 @@ impl Tvlg {
             {
                 return Err(TvlgError::NonFinite { step: t });
             }
-            steps.push(TvlgStep {
+            Ok(TvlgStep {
                 a: f.columns(0, n).into_owned(),
                 b: f.columns(n, m).into_owned(),
                 c,
                 sigma,
                 samples: rollouts.len(),
-            });
-        }
+            })
+        };
+        let results: Vec<Result<TvlgStep, TvlgError>> =
+            (0..horizon).into_par_iter().map(fit_step).collect();
+        let steps = results.into_iter().collect::<Result<Vec<_>, _>>()?;
         drop(prepared);
         Ok((
             Tvlg {
@@ -781,6 +935,8 @@ pub(crate) mod tests {
     fn residual_covariance_is_unbiased_from_few_rollouts() {
         // 40 rollouts, 8 states + 2 actions: p = 11 coefficients per output, so the in-sample
         // residual scatter is (40 − 11)/40 = 0.73 of the noise; the corrected Σ_t is not.
+        // (The in-sample noise estimate alone: the held-out one estimates the prediction
+        // error instead, see the next test.)
         let (n, m, horizon, count) = (8, 2, 40, 40);
         let tr = truth(n, m, horizon, 11);
         let (s, a) = simulate(&tr, count, 1.0, 12);
@@ -789,6 +945,7 @@ pub(crate) mod tests {
             let opts = FitOptions {
                 prior: None,
                 residual_dof_correction: correct,
+                held_out_noise: false,
                 ..FitOptions::default()
             };
             let model = Tvlg::fit(&data, &opts).unwrap();
@@ -802,6 +959,119 @@ pub(crate) mod tests {
         assert_eq!(residual_dof_factor(40, 10), 40.0 / 29.0);
         // Underdetermined steps are left to the prior.
         assert_eq!(residual_dof_factor(12, 10), 1.0);
+    }
+
+    /// `Σ_t tr E[e eᵀ]` of the one-step prediction errors `e = x_{t+1} − A_t x_t − B_t u_t − c_t`
+    /// of `model` on the rollouts of `fresh`, and `Σ_t tr Σ_t` of the model.
+    fn fresh_error_and_model_traces(model: &Tvlg, fresh: &Trajectories<'_>) -> (f64, f64) {
+        let mut err = 0.0;
+        for (t, st) in model.steps.iter().enumerate() {
+            for i in 0..fresh.n {
+                let x = Vector::from_column_slice(fresh.state(i, t));
+                let u = Vector::from_column_slice(fresh.action(i, t));
+                let next = Vector::from_column_slice(fresh.state(i, t + 1));
+                err += (next - &st.a * x - &st.b * u - &st.c).norm_squared() / fresh.n as f64;
+            }
+        }
+        (err, model.steps.iter().map(|st| st.sigma.trace()).sum())
+    }
+
+    #[test]
+    fn held_out_sigma_matches_the_one_step_error_on_fresh_rollouts_where_the_in_sample_one_is_short(
+    ) {
+        // 30 rollouts, 8 states + 2 actions (p = 11): the fitted A_t, B_t, c_t are off by
+        // enough that a fresh rollout's one-step error is about (N − 1)/(N − p − 1) = 1.6 times
+        // the noise. The unbiased noise estimate covers only the noise; the held-out
+        // (leave-one-out) estimate covers the error the boxes actually meet.
+        let (n, m, horizon, count) = (8, 2, 40, 30);
+        let tr = truth(n, m, horizon, 13);
+        let (s, a) = simulate(&tr, count, 1.0, 14);
+        let data = Trajectories::new(count, horizon, n, m, &s, &a).unwrap();
+        let (fs, fa) = simulate(&tr, 2000, 1.0, 15);
+        let fresh = Trajectories::new(2000, horizon, n, m, &fs, &fa).unwrap();
+        for prior in [None, Some(PriorOptions::default())] {
+            let ratio = |held_out: bool| {
+                let model = Tvlg::fit(
+                    &data,
+                    &FitOptions {
+                        prior,
+                        held_out_noise: held_out,
+                        ..FitOptions::default()
+                    },
+                )
+                .unwrap();
+                let (err, fitted) = fresh_error_and_model_traces(&model, &fresh);
+                fitted / err
+            };
+            let (in_sample, held_out) = (ratio(false), ratio(true));
+            if prior.is_none() {
+                assert!(
+                    in_sample < 0.8,
+                    "the in-sample Σ_t covers {in_sample} of the fresh error"
+                );
+                assert!(
+                    (0.9..1.15).contains(&held_out),
+                    "the held-out Σ_t is {held_out} of the fresh error"
+                );
+            } else {
+                // The GMM prior (pooled over the time-varying steps) already widens Σ_t here;
+                // the held-out estimate only ever raises it.
+                assert!(
+                    held_out >= in_sample.max(0.9),
+                    "with the prior: held-out {held_out}, in-sample {in_sample}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn held_out_residuals_equal_refits_without_each_point() {
+        // The downdated leave-one-out fit against fitting the other N − 1 points from scratch.
+        let (n, m, horizon, count) = (3, 2, 2, 12);
+        let tr = truth(n, m, horizon, 17);
+        let (s, a) = simulate(&tr, count, 1.0, 18);
+        let data = Trajectories::new(count, horizon, n, m, &s, &a).unwrap();
+        let y = data.triples(1, &data.at_step(1));
+        let gmm = Gmm::fit(&data.pooled_triples(0), 2, 20, 0, None);
+        for prior in [None, Some(gmm.niw_prior(&y, 1.0))] {
+            let got = held_out_residual_covariance(&y, n + m, prior.as_ref(), 1e-6).unwrap();
+            let mut want = Matrix::zeros(n, n);
+            for i in 0..count {
+                let rest = y.clone().remove_row(i);
+                let (f, c, _) = gauss_fit_joint_prior(&rest, n + m, prior.as_ref(), 1e-6);
+                let row = y.row(i).transpose();
+                let e = row.rows(n + m, n) - &f * row.rows(0, n + m) - c;
+                want += &e * e.transpose() / count as f64;
+            }
+            assert!(
+                (&got - &want).amax() < 1e-10 * want.amax(),
+                "{got} vs {want}"
+            );
+        }
+        assert!(
+            held_out_residual_covariance(&y.rows(0, 2).into_owned(), n + m, None, 1e-6).is_none()
+        );
+    }
+
+    #[test]
+    fn covariance_upper_bound_dominates_both_and_is_the_larger_when_ordered() {
+        let mut rng = ChaCha8Rng::seed_from_u64(19);
+        let mut spd = |d: usize| {
+            let l = Matrix::from_fn(d, d, |_, _| StandardNormal.sample(&mut rng));
+            &l * l.transpose()
+        };
+        for _ in 0..200 {
+            let (a, b) = (spd(4), spd(4));
+            let u = covariance_upper_bound(&a, &b);
+            for other in [&a, &b] {
+                let gap = (&u - other).symmetric_eigenvalues().min();
+                assert!(gap >= -1e-9 * u.amax(), "not an upper bound: {gap}");
+            }
+            // Ordered pairs: the bound is the larger one.
+            let bigger = &a + &b;
+            assert!((covariance_upper_bound(&a, &bigger) - &bigger).amax() < 1e-9 * bigger.amax());
+            assert!((covariance_upper_bound(&bigger, &a) - &bigger).amax() < 1e-9 * bigger.amax());
+        }
     }
 
     fn is_spd(m: &Matrix) -> bool {
