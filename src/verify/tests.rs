@@ -1132,3 +1132,167 @@ fn linear_loop_kernel_gradient_matches_finite_differences_with_and_without_hand_
     let err = gradient_error(&bench, &policy, PolicyDomain::DeepPoly);
     assert!(err < 1e-5, "kernel then general loop: relative error {err}");
 }
+
+/// Writes the bit patterns of every step box, loss and gradient of a fixed set of MLP rollouts
+/// (and of the DeepPoly / DeepZ transformers on random nets) to `$MARVEL_DUMP`, one value per
+/// line: the record of the reference outputs that an optimization must reproduce bit for bit.
+#[test]
+#[ignore = "writes a reference dump; run by hand with MARVEL_DUMP=path"]
+fn dump_reference_outputs() {
+    use crate::absint::{deeppoly, deepz, LayerAdjoint, Zonotope, ZonotopeAdjoint};
+    use std::fmt::Write as _;
+    let Ok(path) = std::env::var("MARVEL_DUMP") else {
+        return;
+    };
+    let mut out = String::new();
+    let mut put = |out: &mut String, tag: &str, xs: &[f64]| {
+        let _ = write!(out, "{tag}");
+        for x in xs {
+            let _ = write!(out, " {:016x}", x.to_bits());
+        }
+        out.push('\n');
+    };
+    let mut cases: Vec<(String, Benchmark, Policy)> = Vec::new();
+    let bench = Benchmark::resolve("cartpole-linear").unwrap();
+    let gain = [0.953, 2.215, -31.255, -8.018];
+    let bench_mlp = Policy::mlp(vec![
+        Layer {
+            weight: Matrix::identity(4, 4) * 0.1,
+            bias: Vector::zeros(4),
+            activation: Activation::Tanh,
+        },
+        Layer {
+            weight: Matrix::identity(4, 4),
+            bias: Vector::zeros(4),
+            activation: Activation::Tanh,
+        },
+        Layer {
+            weight: Matrix::from_row_slice(1, 4, &gain) * 10.0,
+            bias: Vector::zeros(1),
+            activation: Activation::Linear,
+        },
+    ]);
+    cases.push(("bench".into(), bench.clone(), bench_mlp));
+    cases.push(("lqr-like".into(), bench.clone(), lqr_like_mlp()));
+    for seed in 0..12u64 {
+        let mut b = bench.clone();
+        b.horizon = 30 + 10 * seed as usize;
+        let mut p = mlp_policy(100 + seed, 0.2 + 0.1 * seed as f64);
+        if seed % 3 == 1 {
+            p.action_clip = Some((Vector::from_element(1, -0.7), Vector::from_element(1, 0.6)));
+        }
+        cases.push((format!("random{seed}"), b, p));
+    }
+    for (name, seed) in [("cartpole", 7u64), ("cartpole", 8)] {
+        let mut b = Benchmark::resolve(name).unwrap();
+        b.horizon = 40;
+        cases.push((format!("{name}{seed}"), b, mlp_policy(seed, 0.5)));
+    }
+    for (name, b, p) in &cases {
+        for domain in [PolicyDomain::DeepPoly, PolicyDomain::DeepZ] {
+            let options = VerifyOptions {
+                domain,
+                ..VerifyOptions::default()
+            };
+            let cl = closed_loop(b, p, &options).unwrap();
+            let s0 = s0_box(b);
+            let tag = format!("{name}/{}", domain.name());
+            match rollout_loss_gradient(&cl, &s0, b.horizon, &b.safe, b.reach.as_ref()) {
+                Ok(g) => {
+                    for t in 0..g.boxes.len() {
+                        put(&mut out, &format!("{tag} box{t}"), g.boxes.lower(t));
+                        put(&mut out, &format!("{tag} box{t}u"), g.boxes.upper(t));
+                    }
+                    put(&mut out, &format!("{tag} loss"), &[g.loss.total]);
+                    put(&mut out, &format!("{tag} theta"), &g.theta);
+                    put(&mut out, &format!("{tag} dc"), &g.s0_center);
+                    put(&mut out, &format!("{tag} dr"), &g.s0_radius);
+                }
+                Err(e) => {
+                    let _ = writeln!(out, "{tag} error {e}");
+                }
+            }
+            let r = cl
+                .symbolic_rollout(&s0, b.horizon, b.reach.as_ref(), false)
+                .unwrap();
+            let last = r.boxes.len() - 1;
+            put(&mut out, &format!("{tag} untaped-last"), r.boxes.upper(last));
+        }
+    }
+    // The transformers on random nets and zonotopes, with their backward.
+    let mut rng = ChaCha8Rng::seed_from_u64(77);
+    for case in 0..300 {
+        let acts = [Activation::Tanh, Activation::Relu, Activation::Linear];
+        let widths: Vec<usize> = (0..rng.gen_range(2..5))
+            .map(|_| rng.gen_range(1..6))
+            .collect();
+        let n = widths[0];
+        let mut layers = Vec::new();
+        for k in 1..widths.len() {
+            let act = if k + 1 == widths.len() && rng.gen_bool(0.5) {
+                Activation::Linear
+            } else {
+                acts[rng.gen_range(0..2)]
+            };
+            let s = rng.gen_range(0.2..2.0);
+            layers.push(Layer {
+                weight: Matrix::from_fn(widths[k], widths[k - 1], |_, _| rng.gen_range(-s..s)),
+                bias: Vector::from_fn(widths[k], |_, _| rng.gen_range(-0.3..0.3)),
+                activation: act,
+            });
+        }
+        let _ = acts[2];
+        let m = rng.gen_range(0..30);
+        let mut z = Zonotope::new(
+            Vector::from_fn(n, |_, _| rng.gen_range(-1.0..1.0)),
+            Matrix::from_fn(n, m, |_, _| rng.gen_range(-0.3..0.3)),
+        );
+        for i in 0..n {
+            z.rounding[i] = rng.gen_range(0.0..1e-6);
+        }
+        let p = widths[widths.len() - 1];
+        let clip = rng
+            .gen_bool(0.3)
+            .then(|| (Vector::from_element(p, -0.5), Vector::from_element(p, 0.4)));
+        for dp in [true, false] {
+            let tag = format!("net{case}/{}", if dp { "dp" } else { "dz" });
+            let res = if dp {
+                deeppoly(&layers, &z, clip.as_ref()).map(|(a, s)| (a, Some(s), None))
+            } else {
+                deepz(&layers, &z, clip.as_ref()).map(|(a, s)| (a, None, Some(s)))
+            };
+            let Ok((a, sp, sz)) = res else {
+                let _ = writeln!(out, "{tag} error");
+                continue;
+            };
+            put(&mut out, &format!("{tag} c"), a.center.as_slice());
+            put(&mut out, &format!("{tag} g"), a.generators.as_slice());
+            put(&mut out, &format!("{tag} r"), a.rounding.as_slice());
+            let adj = ZonotopeAdjoint {
+                center: Vector::from_fn(a.dims(), |_, _| rng.gen_range(-1.0..1.0)),
+                generators: Matrix::from_fn(a.dims(), a.num_generators(), |_, _| {
+                    rng.gen_range(-1.0..1.0)
+                }),
+            };
+            let mut in_adj = ZonotopeAdjoint::zeros_like(&z);
+            let mut la = LayerAdjoint::zeros_like(&layers);
+            if let Some(s) = sp {
+                s.backward(&layers, &z, &adj, Some(&mut in_adj), &mut la);
+                for (k, b) in s.bounds().iter().enumerate() {
+                    put(&mut out, &format!("{tag} bounds{k}"), b.lower.as_slice());
+                    put(&mut out, &format!("{tag} bounds{k}u"), b.upper.as_slice());
+                }
+            }
+            if let Some(s) = sz {
+                s.backward(&layers, &z, &adj, Some(&mut in_adj), &mut la);
+            }
+            put(&mut out, &format!("{tag} dc"), in_adj.center.as_slice());
+            put(&mut out, &format!("{tag} dg"), in_adj.generators.as_slice());
+            for (k, l) in la.iter().enumerate() {
+                put(&mut out, &format!("{tag} dw{k}"), l.weight.as_slice());
+                put(&mut out, &format!("{tag} db{k}"), l.bias.as_slice());
+            }
+        }
+    }
+    std::fs::write(path, out).unwrap();
+}
