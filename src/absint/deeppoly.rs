@@ -45,7 +45,10 @@ use super::nonlinear::UnaryOp;
 use super::rounding::{
     dot_error, down, down_n, gamma, inflate, up, up_n, ETA, LIBM_ULPS, UNIT_ROUNDOFF,
 };
-use super::zonotope::{sign, ElementwiseSaved, Zonotope, ZonotopeAdjoint};
+use super::zonotope::{
+    copy_matrix, copy_vector, sign, zero_matrix, zero_vector, ElementwiseSaved, Scratch, Zonotope,
+    ZonotopeAdjoint,
+};
 use super::{check_layers, AbsintError, IntervalBox, LayerAdjoint};
 use crate::linalg::{Matrix, Vector};
 use crate::policy::{Activation, Layer};
@@ -77,11 +80,32 @@ struct Relaxation {
     ends: Vec<Endpoints>,
 }
 
+impl Relaxation {
+    fn empty() -> Relaxation {
+        Relaxation {
+            a_l: Vector::zeros(0),
+            b_l: Vector::zeros(0),
+            a_u: Vector::zeros(0),
+            b_u: Vector::zeros(0),
+            lines: Vec::new(),
+            ends: Vec::new(),
+        }
+    }
+}
+
 /// Saved interval-propagation bound of one layer.
 #[derive(Debug, Clone)]
 struct IbpSaved {
     mid: Vector,
     rad: Vector,
+}
+
+/// An empty box (a buffer to be filled).
+fn empty_box() -> IntervalBox {
+    IntervalBox {
+        lower: Vector::zeros(0),
+        upper: Vector::zeros(0),
+    }
 }
 
 /// One back-substitution chain (to `ε`), with every intermediate coefficient matrix.
@@ -101,29 +125,39 @@ struct Chain {
 }
 
 impl Chain {
-    /// The sound bias: `bias ± slack`.
-    fn sound_bias(&self) -> Vector {
-        if self.upper {
-            Vector::from_fn(self.bias.len(), |i, _| up(self.bias[i] + self.slack[i]))
-        } else {
-            Vector::from_fn(self.bias.len(), |i, _| down(self.bias[i] - self.slack[i]))
+    /// A chain with no steps yet (the buffers for [`Net::chain_into`]).
+    fn empty() -> Chain {
+        Chain {
+            upper: true,
+            start: 0,
+            lam_act: Vec::new(),
+            lam_aff: Vec::new(),
+            a: Matrix::zeros(0, 0),
+            bias: Vector::zeros(0),
+            slack: Vector::zeros(0),
         }
     }
 
-    /// The concrete bound `max/min over ε` of each row, rounded outward.
-    fn concrete(&self) -> Vector {
+    /// Row `i`'s sound bias: `bias ± slack`.
+    fn sound_bias(&self, i: usize) -> f64 {
+        if self.upper {
+            up(self.bias[i] + self.slack[i])
+        } else {
+            down(self.bias[i] - self.slack[i])
+        }
+    }
+
+    /// The concrete bound `max/min over ε` of each row, rounded outward, into `out`.
+    fn concrete_into(&self, out: &mut Vec<f64>) {
         let (rows, m) = self.a.shape();
-        let b = self.sound_bias();
-        let mut s = vec![0.0; rows];
-        kernels::abs_row_sums_acc(rows, self.a.as_slice(), &mut s);
-        Vector::from_fn(rows, |i, _| {
-            let s = inflate(s[i], m);
-            if self.upper {
-                up(b[i] + s)
-            } else {
-                down(b[i] - s)
-            }
-        })
+        out.clear();
+        out.resize(rows, 0.0);
+        kernels::abs_row_sums_acc(rows, self.a.as_slice(), out);
+        for (i, o) in out.iter_mut().enumerate() {
+            let b = self.sound_bias(i);
+            let s = inflate(*o, m);
+            *o = if self.upper { up(b + s) } else { down(b - s) };
+        }
     }
 }
 
@@ -134,8 +168,9 @@ enum Output {
     Exact,
     /// Last layer linear: its pre-activation chains are the output expressions.
     LayerChains,
-    /// Last layer nonlinear: chains from the identity over its post-activation.
-    OwnChains(Box<(Chain, Chain)>),
+    /// Last layer nonlinear: chains from the identity over its post-activation (in
+    /// [`DeepPolySaved::own`]).
+    OwnChains,
 }
 
 /// What [`deeppoly`]'s backward needs.
@@ -153,8 +188,56 @@ pub struct DeepPolySaved {
     /// / upper bound.
     chosen: Vec<(Vec<bool>, Vec<bool>)>,
     output: Output,
+    /// The output chains of [`Output::OwnChains`] (a kept buffer otherwise).
+    own: Box<(Chain, Chain)>,
     /// The unclipped output and the clip's enclosures, when clipping.
     clip: Option<(Zonotope, ElementwiseSaved)>,
+    /// Buffers of the forward pass that its backward does not read, kept for the next call.
+    work: ForwardWork,
+}
+
+/// The forward pass's own buffers (see [`DeepPolySaved::work`]).
+#[derive(Debug, Clone)]
+struct ForwardWork {
+    first_abs_rows: Vector,
+    post: Vec<IntervalBox>,
+    pre_mag: Vec<Vector>,
+    post_mag: Vec<Vector>,
+    concrete: Vec<f64>,
+    bs_hi: Vec<f64>,
+    bs_lo: Vec<f64>,
+    ibp_center: Vector,
+    identity: Matrix,
+    zero_bias: Vec<f64>,
+}
+
+impl DeepPolySaved {
+    /// Nothing saved yet: the buffers for [`deeppoly_into`].
+    pub fn empty() -> DeepPolySaved {
+        DeepPolySaved {
+            first: Zonotope::new(Vector::zeros(0), Matrix::zeros(0, 0)),
+            bounds: Vec::new(),
+            relax: Vec::new(),
+            chains: Vec::new(),
+            ibp: Vec::new(),
+            chosen: Vec::new(),
+            output: Output::Exact,
+            own: Box::new((Chain::empty(), Chain::empty())),
+            clip: None,
+            work: ForwardWork {
+                first_abs_rows: Vector::zeros(0),
+                post: Vec::new(),
+                pre_mag: Vec::new(),
+                post_mag: Vec::new(),
+                concrete: Vec::new(),
+                bs_hi: Vec::new(),
+                bs_lo: Vec::new(),
+                ibp_center: Vector::zeros(0),
+                identity: Matrix::zeros(0, 0),
+                zero_bias: Vec::new(),
+            },
+        }
+    }
 }
 
 impl DeepPolySaved {
@@ -264,16 +347,15 @@ fn intercept_d(line: &Line, e: &Endpoints) -> [f64; 2] {
     d
 }
 
-fn relax_layer(act: Activation, b: &IntervalBox) -> Relaxation {
+/// The relaxation of a layer with pre-activation bounds `b`, into `r` (its buffers reused).
+fn relax_layer_into(act: Activation, b: &IntervalBox, r: &mut Relaxation) {
     let n = b.dims();
-    let mut r = Relaxation {
-        a_l: Vector::zeros(n),
-        b_l: Vector::zeros(n),
-        a_u: Vector::zeros(n),
-        b_u: Vector::zeros(n),
-        lines: Vec::with_capacity(n),
-        ends: Vec::with_capacity(n),
-    };
+    zero_vector(&mut r.a_l, n);
+    zero_vector(&mut r.b_l, n);
+    zero_vector(&mut r.a_u, n);
+    zero_vector(&mut r.b_u, n);
+    r.lines.clear();
+    r.ends.clear();
     for i in 0..n {
         let (l, u) = (b.lower[i], b.upper[i]);
         let e = Endpoints::new(act, l, u);
@@ -296,45 +378,51 @@ fn relax_layer(act: Activation, b: &IntervalBox) -> Relaxation {
         r.lines.push((lo, hi));
         r.ends.push(e);
     }
-    r
 }
 
 /// Outward bounds of the post-activation of a monotone activation (`relax` holds the values at
-/// the endpoints for nonlinear layers).
-fn post_bounds(b: &IntervalBox, relax: Option<&Relaxation>) -> IntervalBox {
+/// the endpoints for nonlinear layers), into `out`.
+fn post_bounds_into(b: &IntervalBox, relax: Option<&Relaxation>, out: &mut IntervalBox) {
     match relax {
-        None => b.clone(),
+        None => {
+            copy_vector(&mut out.lower, b.lower.as_slice());
+            copy_vector(&mut out.upper, b.upper.as_slice());
+        }
         Some(r) => {
             let n = b.dims();
+            zero_vector(&mut out.lower, n);
+            zero_vector(&mut out.upper, n);
             // LIBM_ULPS for libm's error at the endpoint, as many again for the concrete
             // activation's own libm error at any point of the range.
-            IntervalBox {
-                lower: Vector::from_fn(n, |i, _| down_n(r.ends[i].g[0], 2 * LIBM_ULPS)),
-                upper: Vector::from_fn(n, |i, _| up_n(r.ends[i].g[1], 2 * LIBM_ULPS)),
+            for i in 0..n {
+                out.lower[i] = down_n(r.ends[i].g[0], 2 * LIBM_ULPS);
+                out.upper[i] = up_n(r.ends[i].g[1], 2 * LIBM_ULPS);
             }
         }
     }
 }
 
 /// Per neuron of `layer`, a bound on `|fl(W y + b) − (W y + b)|` for every `y` with
-/// `|y| ≤ mag` (the concrete f64 pre-activation, a dot product of `n + 1` terms).
-fn concrete_affine_error(layer: &Layer, mag: &Vector) -> Vec<f64> {
+/// `|y| ≤ mag` (the concrete f64 pre-activation, a dot product of `n + 1` terms), into `out`.
+fn concrete_affine_error_into(layer: &Layer, mag: &Vector, out: &mut Vec<f64>) {
     let (rows, n) = layer.weight.shape();
     let g = gamma(n + 1);
-    (0..rows)
-        .map(|i| {
-            let s: f64 = layer.bias[i].abs()
-                + (0..n)
-                    .map(|j| layer.weight[(i, j)].abs() * mag[j])
-                    .sum::<f64>();
-            up(g * inflate(s, 2 * n + 1) + (n + 1) as f64 * ETA)
-        })
-        .collect()
+    out.clear();
+    out.extend((0..rows).map(|i| {
+        let s: f64 = layer.bias[i].abs()
+            + (0..n)
+                .map(|j| layer.weight[(i, j)].abs() * mag[j])
+                .sum::<f64>();
+        up(g * inflate(s, 2 * n + 1) + (n + 1) as f64 * ETA)
+    }));
 }
 
-/// `max(|lower|, |upper|)` per coordinate.
-fn magnitude(b: &IntervalBox) -> Vector {
-    Vector::from_fn(b.dims(), |i, _| b.lower[i].abs().max(b.upper[i].abs()))
+/// `max(|lower|, |upper|)` per coordinate, into `out`.
+fn magnitude_into(b: &IntervalBox, out: &mut Vector) {
+    zero_vector(out, b.dims());
+    for i in 0..b.dims() {
+        out[i] = b.lower[i].abs().max(b.upper[i].abs());
+    }
 }
 
 struct Net<'a> {
@@ -354,64 +442,94 @@ impl Net<'_> {
     /// asserts): an activation step's coefficients are single products, off by `u·|Λx|` times the
     /// magnitude of the variable; an affine step `Λx W` is off by `γ_p (|Λx||W|)` times the
     /// magnitudes of the previous layer's outputs; the bias sums by `γ` of their absolute terms.
-    fn chain(&self, start: usize, lam: Matrix, bias: Vector, upper: bool) -> Chain {
-        let rows = lam.nrows();
-        let mut lam = lam;
-        let mut bias = bias;
-        let mut slack = Vector::zeros(rows);
-        let mut lam_act = vec![None; start + 1];
-        let mut lam_aff = Vec::with_capacity(start + 1);
+    fn chain_into(
+        &self,
+        start: usize,
+        lam0: &Matrix,
+        bias0: &[f64],
+        upper: bool,
+        c: &mut Chain,
+    ) {
+        let rows = lam0.nrows();
+        c.upper = upper;
+        c.start = start;
+        c.lam_act.resize_with(start + 1, || None);
+        c.lam_aff.resize_with(start + 1, || Matrix::zeros(0, 0));
+        copy_vector(&mut c.bias, bias0);
+        zero_vector(&mut c.slack, rows);
+        // `Λ` over `y_j` lives in `lam_act[j]` for a nonlinear layer j, else directly in
+        // `lam_aff[j]` (the activation step is then the identity).
+        {
+            let slot = if self.relax[start].is_some() {
+                c.lam_act[start].get_or_insert_with(|| Matrix::zeros(0, 0))
+            } else {
+                c.lam_act[start] = None;
+                &mut c.lam_aff[start]
+            };
+            copy_matrix(slot, lam0);
+        }
         for j in (0..=start).rev() {
             // Activation step over y_j → x_j.
-            let lam_x = match &self.relax[j] {
-                Some(r) => {
-                    let p = lam.ncols();
-                    let mut lx = Matrix::zeros(rows, p);
-                    let (bs, ss) = (bias.as_mut_slice(), slack.as_mut_slice());
-                    let ls = lam.as_slice();
-                    let lxs = lx.as_mut_slice();
-                    for c in 0..p {
-                        let (a_pos, b_pos, a_neg, b_neg) = if upper {
-                            (r.a_u[c], r.b_u[c], r.a_l[c], r.b_l[c])
+            if let Some(r) = &self.relax[j] {
+                let lam = c.lam_act[j]
+                    .as_ref()
+                    .expect("a nonlinear layer's coefficients are in lam_act");
+                let p = lam.ncols();
+                let lx = &mut c.lam_aff[j];
+                zero_matrix(lx, rows, p);
+                let (bs, ss) = (c.bias.as_mut_slice(), c.slack.as_mut_slice());
+                let ls = lam.as_slice();
+                let lxs = lx.as_mut_slice();
+                for col_index in 0..p {
+                    let (a_pos, b_pos, a_neg, b_neg) = if upper {
+                        (
+                            r.a_u[col_index],
+                            r.b_u[col_index],
+                            r.a_l[col_index],
+                            r.b_l[col_index],
+                        )
+                    } else {
+                        (
+                            r.a_l[col_index],
+                            r.b_l[col_index],
+                            r.a_u[col_index],
+                            r.b_u[col_index],
+                        )
+                    };
+                    let mag = self.pre_mag[j][col_index];
+                    let col = &ls[col_index * rows..(col_index + 1) * rows];
+                    let ocol = &mut lxs[col_index * rows..(col_index + 1) * rows];
+                    for i in 0..rows {
+                        let v = col[i];
+                        let (a, b) = if v >= 0.0 {
+                            (a_pos, b_pos)
                         } else {
-                            (r.a_l[c], r.b_l[c], r.a_u[c], r.b_u[c])
+                            (a_neg, b_neg)
                         };
-                        let mag = self.pre_mag[j][c];
-                        let col = &ls[c * rows..(c + 1) * rows];
-                        let ocol = &mut lxs[c * rows..(c + 1) * rows];
-                        for i in 0..rows {
-                            let v = col[i];
-                            let (a, b) = if v >= 0.0 {
-                                (a_pos, b_pos)
-                            } else {
-                                (a_neg, b_neg)
-                            };
-                            let x = v * a;
-                            ocol[i] = x;
-                            let prod = v * b;
-                            bs[i] += prod;
-                            ss[i] +=
-                                UNIT_ROUNDOFF * (x.abs() * mag + 2.0 * prod.abs() + bs[i].abs());
-                        }
+                        let x = v * a;
+                        ocol[i] = x;
+                        let prod = v * b;
+                        bs[i] += prod;
+                        ss[i] += UNIT_ROUNDOFF * (x.abs() * mag + 2.0 * prod.abs() + bs[i].abs());
                     }
-                    lam_act[j] = Some(lam);
-                    lx
                 }
-                None => lam,
-            };
+            }
+            let (lower_aff, upper_aff) = c.lam_aff.split_at_mut(j);
+            let lam_x = &upper_aff[0];
             let p = lam_x.ncols();
             let lxs = lam_x.as_slice();
             if j == 0 {
                 // Final step over x₀ = c₀ + G₀ε + δ₀.
                 let f = self.first;
                 let m = f.num_generators();
-                let mut a = Matrix::zeros(rows, m);
-                kernels::gemm_acc(rows, p, lxs, f.generators.as_slice(), a.as_mut_slice());
+                zero_matrix(&mut c.a, rows, m);
+                kernels::gemm_acc(rows, p, lxs, f.generators.as_slice(), c.a.as_mut_slice());
                 let g = gamma(p + 2);
                 let tiny = (p * (m + 2)) as f64 * ETA;
-                let (bs, ss) = (bias.as_mut_slice(), slack.as_mut_slice());
-                let mut abs = vec![0.0; rows];
-                let mut prop = vec![0.0; rows];
+                let (bs, ss) = (c.bias.as_mut_slice(), c.slack.as_mut_slice());
+                let mut abs_s = Scratch::new(rows);
+                let mut prop_s = Scratch::new(rows);
+                let (abs, prop) = (abs_s.get(), prop_s.get());
                 for k in 0..p {
                     let col = &lxs[k * rows..(k + 1) * rows];
                     let (ck, mk, ek) = (
@@ -429,23 +547,21 @@ impl Net<'_> {
                 for i in 0..rows {
                     ss[i] += g * (abs[i] + bs[i].abs()) + prop[i] + tiny;
                 }
-                lam_aff.push(lam_x);
-                lam_aff.reverse();
-                let slack = Vector::from_fn(rows, |i, _| inflate(slack[i], 8 * (start + 2) + m));
-                return Chain {
-                    upper,
-                    start,
-                    lam_act,
-                    lam_aff,
-                    a,
-                    bias,
-                    slack,
-                };
+                for v in ss.iter_mut() {
+                    *v = inflate(*v, 8 * (start + 2) + m);
+                }
+                return;
             }
             // Affine step over x_j = W_j y_{j−1} + b_j.
             let layer = &self.layers[j];
             let nj = layer.weight.ncols();
-            let mut next = Matrix::zeros(rows, nj);
+            let next = if self.relax[j - 1].is_some() {
+                c.lam_act[j - 1].get_or_insert_with(|| Matrix::zeros(0, 0))
+            } else {
+                c.lam_act[j - 1] = None;
+                &mut lower_aff[j - 1]
+            };
+            zero_matrix(next, rows, nj);
             kernels::gemm_acc(rows, p, lxs, layer.weight.as_slice(), next.as_mut_slice());
             let mag = &self.post_mag[j - 1];
             let ws = layer.weight.as_slice();
@@ -454,7 +570,7 @@ impl Net<'_> {
             // by γ_{nj+1}(Σ_l |W_kl|·mag_l + |b_k|), which its coefficient carries into the bound.
             let g = gamma(p + 2) + gamma(nj + 1);
             let tiny = (p * (2 * nj + 3)) as f64 * ETA;
-            let (bs, ss) = (bias.as_mut_slice(), slack.as_mut_slice());
+            let (bs, ss) = (c.bias.as_mut_slice(), c.slack.as_mut_slice());
             for k in 0..p {
                 // Σ_l |W_kl|·mag_l and |b_k|, shared by every row.
                 let wm: f64 = (0..nj).map(|l| ws[l * p + k].abs() * mag[l]).sum::<f64>()
@@ -469,10 +585,7 @@ impl Net<'_> {
             for i in 0..rows {
                 ss[i] += g * bs[i].abs() + tiny;
             }
-            lam_aff.push(lam_x);
-            lam = next;
         }
-        unreachable!("the loop returns at j = 0")
     }
 }
 
@@ -484,51 +597,111 @@ pub fn deeppoly(
     input: &Zonotope,
     clip: Option<&(Vector, Vector)>,
 ) -> Result<(Zonotope, DeepPolySaved), AbsintError> {
+    let mut out = Zonotope::new(Vector::zeros(0), Matrix::zeros(0, 0));
+    let mut saved = DeepPolySaved::empty();
+    deeppoly_into(layers, input, clip, &mut out, &mut saved)?;
+    Ok((out, saved))
+}
+
+/// [`deeppoly`] into existing buffers: `out` and `saved` (from an earlier call, of any shapes)
+/// keep their allocations, so a closed loop that runs it every step allocates (almost) nothing
+/// once the shapes have settled. The result is the same bit for bit as [`deeppoly`]'s: every
+/// buffer is overwritten or zeroed before it is read, and the arithmetic is the same code. On an
+/// error, `out` and `saved` hold no meaningful value.
+pub fn deeppoly_into(
+    layers: &[Layer],
+    input: &Zonotope,
+    clip: Option<&(Vector, Vector)>,
+    out: &mut Zonotope,
+    s: &mut DeepPolySaved,
+) -> Result<(), AbsintError> {
     check_layers(layers, input.dims())?;
     let nl = layers.len();
-    let first = input.affine_map(&layers[0].weight, Some(&layers[0].bias));
-    let m = first.num_generators();
-    let first_abs_rows = first.abs_row_sums();
-    let mut bounds = vec![first.concretize()];
-    let mut relax: Vec<Option<Relaxation>> = Vec::with_capacity(nl);
-    let mut post: Vec<IntervalBox> = Vec::with_capacity(nl);
-    let mut pre_mag: Vec<Vector> = Vec::with_capacity(nl);
-    let mut post_mag: Vec<Vector> = Vec::with_capacity(nl);
-    let mut chains = Vec::with_capacity(nl.saturating_sub(1));
-    let mut ibp = vec![None];
-    let mut chosen = vec![(Vec::new(), Vec::new())];
+    Zonotope::affine_sum_into(
+        &[(&layers[0].weight, input)],
+        Some(&layers[0].bias),
+        &mut s.first,
+    );
+    let m = s.first.num_generators();
+    let w = &mut s.work;
+    {
+        // `Zonotope::abs_row_sums`, into the kept buffer.
+        let n = s.first.dims();
+        zero_vector(&mut w.first_abs_rows, n);
+        for col in s.first.generators.as_slice().chunks_exact(n.max(1)) {
+            for i in 0..n {
+                w.first_abs_rows[i] += col[i].abs();
+            }
+        }
+    }
+    s.bounds.resize_with(nl, empty_box);
+    s.first.concretize_into(&mut s.bounds[0]);
+    s.relax.resize_with(nl, || None);
+    w.post.resize_with(nl, empty_box);
+    w.pre_mag.resize_with(nl, || Vector::zeros(0));
+    w.post_mag.resize_with(nl, || Vector::zeros(0));
+    s.chains
+        .resize_with(nl - 1, || (Chain::empty(), Chain::empty()));
+    s.ibp.resize_with(nl, || None);
+    s.ibp[0] = None;
+    s.chosen.resize_with(nl, || (Vec::new(), Vec::new()));
+    s.chosen[0].0.clear();
+    s.chosen[0].1.clear();
     for k in 0..nl {
         if k > 0 {
             let layer = &layers[k];
             let net = Net {
                 layers,
-                first: &first,
-                first_abs_rows: &first_abs_rows,
-                relax: &relax,
-                pre_mag: &pre_mag,
-                post_mag: &post_mag,
+                first: &s.first,
+                first_abs_rows: &w.first_abs_rows,
+                relax: &s.relax,
+                pre_mag: &w.pre_mag,
+                post_mag: &w.post_mag,
             };
-            let mut cu = net.chain(k - 1, layer.weight.clone(), layer.bias.clone(), true);
-            let mut cl = net.chain(k - 1, layer.weight.clone(), layer.bias.clone(), false);
+            let (cu, cl) = &mut s.chains[k - 1];
+            net.chain_into(k - 1, &layer.weight, layer.bias.as_slice(), true, cu);
+            net.chain_into(k - 1, &layer.weight, layer.bias.as_slice(), false, cl);
             // The concrete pre-activation `fl(W_k y + b_k)` is off from the exact `W_k y + b_k`
             // the chains bound by at most γ_{n+1}(|b_k| + |W_k|·mag(y)).
-            let concrete = concrete_affine_error(layer, &post_mag[k - 1]);
+            concrete_affine_error_into(layer, &w.post_mag[k - 1], &mut w.concrete);
+            let concrete = &w.concrete;
             for (i, e) in concrete.iter().enumerate() {
                 cu.slack[i] = up(cu.slack[i] + e);
                 cl.slack[i] = up(cl.slack[i] + e);
             }
-            let (bs_hi, bs_lo) = (cu.concrete(), cl.concrete());
+            cu.concrete_into(&mut w.bs_hi);
+            cl.concrete_into(&mut w.bs_lo);
+            let (bs_hi, bs_lo) = (&w.bs_hi, &w.bs_lo);
             // Interval bound from the previous layer's concrete post-activation bounds.
-            let pb = &post[k - 1];
+            let pb = &w.post[k - 1];
             let p = pb.dims();
-            let mid = Vector::from_fn(p, |i, _| 0.5 * (pb.lower[i] + pb.upper[i]));
-            let rad = Vector::from_fn(p, |i, _| {
-                up(pb.upper[i] - mid[i]).max(up(mid[i] - pb.lower[i]))
+            let ib = s.ibp[k].get_or_insert_with(|| IbpSaved {
+                mid: Vector::zeros(0),
+                rad: Vector::zeros(0),
             });
-            let c = &layer.weight * &mid + &layer.bias;
+            zero_vector(&mut ib.mid, p);
+            zero_vector(&mut ib.rad, p);
+            for i in 0..p {
+                ib.mid[i] = 0.5 * (pb.lower[i] + pb.upper[i]);
+            }
+            for i in 0..p {
+                ib.rad[i] = up(pb.upper[i] - ib.mid[i]).max(up(ib.mid[i] - pb.lower[i]));
+            }
+            let (mid, rad) = (&ib.mid, &ib.rad);
+            // `W_k·mid + b_k` (the product as nalgebra's `*` computes it: a gemv).
             let rows = layer.weight.nrows();
-            let (mut lo, mut hi) = (Vector::zeros(rows), Vector::zeros(rows));
-            let (mut ch_lo, mut ch_hi) = (vec![true; rows], vec![true; rows]);
+            zero_vector(&mut w.ibp_center, rows);
+            w.ibp_center.gemv(1.0, &layer.weight, mid, 0.0);
+            w.ibp_center += &layer.bias;
+            let c = &w.ibp_center;
+            let bk = &mut s.bounds[k];
+            zero_vector(&mut bk.lower, rows);
+            zero_vector(&mut bk.upper, rows);
+            let (ch_lo, ch_hi) = &mut s.chosen[k];
+            ch_lo.clear();
+            ch_lo.resize(rows, true);
+            ch_hi.clear();
+            ch_hi.resize(rows, true);
             for i in 0..rows {
                 let mut r = 0.0;
                 let mut abs_c = layer.bias[i].abs();
@@ -540,81 +713,78 @@ pub fn deeppoly(
                 let (ib_lo, ib_hi) = (down(c[i] - r), up(c[i] + r));
                 ch_lo[i] = bs_lo[i] >= ib_lo;
                 ch_hi[i] = bs_hi[i] <= ib_hi;
-                lo[i] = bs_lo[i].max(ib_lo);
-                hi[i] = bs_hi[i].min(ib_hi);
+                bk.lower[i] = bs_lo[i].max(ib_lo);
+                bk.upper[i] = bs_hi[i].min(ib_hi);
             }
-            bounds.push(IntervalBox {
-                lower: lo,
-                upper: hi,
-            });
-            chains.push((cu, cl));
-            ibp.push(Some(IbpSaved { mid, rad }));
-            chosen.push((ch_lo, ch_hi));
         }
         let act = layers[k].activation;
-        relax.push(match act {
-            Activation::Linear => None,
-            _ => Some(relax_layer(act, &bounds[k])),
-        });
-        let pb = post_bounds(&bounds[k], relax[k].as_ref());
-        pre_mag.push(magnitude(&bounds[k]));
-        post_mag.push(magnitude(&pb));
-        post.push(pb);
+        match act {
+            Activation::Linear => s.relax[k] = None,
+            _ => relax_layer_into(
+                act,
+                &s.bounds[k],
+                s.relax[k].get_or_insert_with(Relaxation::empty),
+            ),
+        }
+        post_bounds_into(&s.bounds[k], s.relax[k].as_ref(), &mut w.post[k]);
+        magnitude_into(&s.bounds[k], &mut w.pre_mag[k]);
+        magnitude_into(&w.post[k], &mut w.post_mag[k]);
     }
-    // Output expressions.
+    // Output expressions (into the unclipped buffer when clipping).
+    let mut unclipped = match (clip, s.clip.take()) {
+        (Some(_), Some((z, _))) => Some(z),
+        (Some(_), None) => Some(Zonotope::new(Vector::zeros(0), Matrix::zeros(0, 0))),
+        (None, _) => None,
+    };
+    let target = unclipped.as_mut().unwrap_or(&mut *out);
     let last = nl - 1;
-    let (output, out) = if layers[last].activation == Activation::Linear {
+    s.output = if layers[last].activation == Activation::Linear {
         if nl == 1 {
-            (Output::Exact, first.clone())
+            *target = s.first.clone();
+            Output::Exact
         } else {
-            let (cu, cl) = &chains[last - 1];
-            (Output::LayerChains, action_zonotope(cu, cl, m))
+            let (cu, cl) = &s.chains[last - 1];
+            action_zonotope_into(cu, cl, m, target);
+            Output::LayerChains
         }
     } else {
         let p = layers[last].weight.nrows();
+        zero_matrix(&mut w.identity, p, p);
+        w.identity.fill_with_identity();
+        w.zero_bias.clear();
+        w.zero_bias.resize(p, 0.0);
         let net = Net {
             layers,
-            first: &first,
-            first_abs_rows: &first_abs_rows,
-            relax: &relax,
-            pre_mag: &pre_mag,
-            post_mag: &post_mag,
+            first: &s.first,
+            first_abs_rows: &w.first_abs_rows,
+            relax: &s.relax,
+            pre_mag: &w.pre_mag,
+            post_mag: &w.post_mag,
         };
-        let cu = net.chain(last, Matrix::identity(p, p), Vector::zeros(p), true);
-        let cl = net.chain(last, Matrix::identity(p, p), Vector::zeros(p), false);
-        let z = action_zonotope(&cu, &cl, m);
-        (Output::OwnChains(Box::new((cu, cl))), z)
+        let (cu, cl) = &mut *s.own;
+        net.chain_into(last, &w.identity, &w.zero_bias, true, cu);
+        net.chain_into(last, &w.identity, &w.zero_bias, false, cl);
+        action_zonotope_into(cu, cl, m, target);
+        Output::OwnChains
     };
-    let (out, clip_saved) = match clip {
-        Some(c) => {
-            let (clipped, s) = clip_rows(&out, c)?;
-            (clipped, Some((out, s)))
-        }
-        None => (out, None),
-    };
-    Ok((
-        out,
-        DeepPolySaved {
-            first,
-            bounds,
-            relax,
-            chains,
-            ibp,
-            chosen,
-            output,
-            clip: clip_saved,
-        },
-    ))
+    if let (Some(c), Some(unclipped)) = (clip, unclipped) {
+        let (clipped, cs) = clip_rows(&unclipped, c)?;
+        *out = clipped;
+        s.clip = Some((unclipped, cs));
+    }
+    Ok(())
 }
 
-/// `½(A_L + A_U)ε + ½(b_L + b_U) + r ⊙ ε_new` with a sound radius `r`.
-fn action_zonotope(cu: &Chain, cl: &Chain, m: usize) -> Zonotope {
+/// `½(A_L + A_U)ε + ½(b_L + b_U) + r ⊙ ε_new` with a sound radius `r`, into `out`.
+fn action_zonotope_into(cu: &Chain, cl: &Chain, m: usize, out: &mut Zonotope) {
     let p = cu.bias.len();
-    let (bu, bl) = (cu.sound_bias(), cl.sound_bias());
-    let mut g = Matrix::zeros(p, m + p);
-    let mut center = Vector::zeros(p);
+    zero_matrix(&mut out.generators, p, m + p);
+    zero_vector(&mut out.center, p);
+    zero_vector(&mut out.rounding, p);
+    let (g, center) = (&mut out.generators, &mut out.center);
     for i in 0..p {
-        center[i] = 0.5 * (bu[i] + bl[i]);
+        let (bu, bl) = (cu.sound_bias(i), cl.sound_bias(i));
+        center[i] = 0.5 * (bu + bl);
         let (mut du, mut dl) = (0.0, 0.0);
         for j in 0..m {
             let mid = 0.5 * (cu.a[(i, j)] + cl.a[(i, j)]);
@@ -622,11 +792,10 @@ fn action_zonotope(cu: &Chain, cl: &Chain, m: usize) -> Zonotope {
             du += (cu.a[(i, j)] - mid).abs();
             dl += (mid - cl.a[(i, j)]).abs();
         }
-        let ru = inflate(du, 2 * m + 2) + up(bu[i] - center[i]).abs();
-        let rl = inflate(dl, 2 * m + 2) + up(center[i] - bl[i]).abs();
+        let ru = inflate(du, 2 * m + 2) + up(bu - center[i]).abs();
+        let rl = inflate(dl, 2 * m + 2) + up(center[i] - bl).abs();
         g[(i, m + i)] = up(up(ru.max(rl)) * (1.0 + 4.0 * UNIT_ROUNDOFF));
     }
-    Zonotope::new(center, g)
 }
 
 /// Adjoints of one layer's relaxation coefficients.
@@ -639,29 +808,104 @@ struct RelaxAdjoint {
 }
 
 struct Adjoints<'a> {
-    relax: Vec<Option<RelaxAdjoint>>,
-    first: ZonotopeAdjoint,
+    relax: &'a mut [Option<RelaxAdjoint>],
+    first: &'a mut ZonotopeAdjoint,
     layer: &'a mut [LayerAdjoint],
 }
 
+/// The adjoints of a chain's result: upper A, upper bias, lower A, lower bias.
+type ChainPairAdjoint = (Matrix, Vector, Matrix, Vector);
+
+/// Buffers of [`DeepPolySaved::backward`], reused from call to call (see [`BACKWARD_SCRATCH`]).
+struct BackwardScratch {
+    /// `∂L/∂(unclipped output)`, when clipping.
+    unclipped: ZonotopeAdjoint,
+    relax: Vec<Option<RelaxAdjoint>>,
+    first: ZonotopeAdjoint,
+    /// Adjoints of every layer's concrete (lower, upper) bounds.
+    bound_adj: Vec<(Vector, Vector)>,
+    /// Adjoints of the chain results of layer k ≥ 1.
+    chain_adj: Vec<ChainPairAdjoint>,
+    /// Adjoints of the output chains of [`Output::OwnChains`].
+    own_adj: ChainPairAdjoint,
+    /// The two coefficient adjoints of [`DeepPolySaved::chain_backward`].
+    lam: (Matrix, Matrix),
+    ibp_c: Vector,
+    ibp_r: Vector,
+}
+
+impl BackwardScratch {
+    fn new() -> BackwardScratch {
+        let pair = || {
+            (
+                Matrix::zeros(0, 0),
+                Vector::zeros(0),
+                Matrix::zeros(0, 0),
+                Vector::zeros(0),
+            )
+        };
+        BackwardScratch {
+            unclipped: ZonotopeAdjoint::zeros(0, 0),
+            relax: Vec::new(),
+            first: ZonotopeAdjoint::zeros(0, 0),
+            bound_adj: Vec::new(),
+            chain_adj: Vec::new(),
+            own_adj: pair(),
+            lam: (Matrix::zeros(0, 0), Matrix::zeros(0, 0)),
+            ibp_c: Vector::zeros(0),
+            ibp_r: Vector::zeros(0),
+        }
+    }
+}
+
+thread_local! {
+    /// The buffers [`DeepPolySaved::backward`] reuses: a closed loop runs it once per step with
+    /// the same shapes, and allocating its dozens of small adjoints every time cost more than
+    /// its products. Per thread, so rayon workers never share.
+    static BACKWARD_SCRATCH: std::cell::RefCell<BackwardScratch> =
+        std::cell::RefCell::new(BackwardScratch::new());
+}
+
+/// A zero pair of chain adjoints shaped like `cu.a` (rows × m), in `out`'s buffers.
+fn zero_pair(out: &mut ChainPairAdjoint, rows: usize, m: usize) {
+    zero_matrix(&mut out.0, rows, m);
+    zero_vector(&mut out.1, rows);
+    zero_matrix(&mut out.2, rows, m);
+    zero_vector(&mut out.3, rows);
+}
+
+/// An empty pair (taken out of a buffer slot without allocating).
+fn empty_pair() -> ChainPairAdjoint {
+    (
+        Matrix::zeros(0, 0),
+        Vector::zeros(0),
+        Matrix::zeros(0, 0),
+        Vector::zeros(0),
+    )
+}
+
 impl DeepPolySaved {
-    /// Back-propagates a chain: `a_adj`, `bias_adj` are the adjoints of its result.
-    fn chain_backward(
+    /// Back-propagates a chain: `a_adj`, `bias_adj` are the adjoints of its result. Returns the
+    /// adjoint of the chain's starting coefficients, which lives in `lam.0`.
+    fn chain_backward<'b>(
         &self,
         layers: &[Layer],
         chain: &Chain,
         a_adj: &Matrix,
         bias_adj: &Vector,
         adj: &mut Adjoints,
-    ) -> Matrix {
+        lam: &'b mut (Matrix, Matrix),
+    ) -> &'b Matrix {
         let f = &self.first;
         let rows = bias_adj.len();
         let n0 = f.dims();
         let ba = bias_adj.as_slice();
+        // `lam.0` holds the current coefficient adjoint, `lam.1` is where the next is built.
+        let (cur, spare) = (&mut lam.0, &mut lam.1);
         // Final step: A = Λx G₀, bias += Λx c₀.
         let lx = &chain.lam_aff[0];
-        let mut lam_x_adj = Matrix::zeros(rows, n0);
-        let lxa = lam_x_adj.as_mut_slice();
+        zero_matrix(cur, rows, n0);
+        let lxa = cur.as_mut_slice();
         kernels::gemm_nt_acc(rows, n0, a_adj.as_slice(), f.generators.as_slice(), lxa);
         kernels::gemm_nt_acc(rows, n0, ba, f.center.as_slice(), lxa);
         adj.first.ensure_columns(a_adj.ncols());
@@ -676,54 +920,59 @@ impl DeepPolySaved {
         let mut j = 0;
         loop {
             // Activation step j (backward): Λx = Λ⁺ a_pos + Λ⁻ a_neg; bias += Λ⁺ b_pos + Λ⁻ b_neg.
-            let lam_adj = match (&chain.lam_act[j], &self.relax[j], &mut adj.relax[j]) {
-                (Some(lam), Some(r), Some(ra)) => {
-                    let (rows, p) = lam.shape();
-                    let mut la = Matrix::zeros(rows, p);
-                    for c in 0..p {
-                        for i in 0..rows {
-                            let v = lam[(i, c)];
-                            let pos = v >= 0.0;
-                            let use_upper = pos == chain.upper;
-                            let (a, b) = if use_upper {
-                                (r.a_u[c], r.b_u[c])
-                            } else {
-                                (r.a_l[c], r.b_l[c])
-                            };
-                            la[(i, c)] = lam_x_adj[(i, c)] * a + bias_adj[i] * b;
-                            if use_upper {
-                                ra.a_u[c] += lam_x_adj[(i, c)] * v;
-                                ra.b_u[c] += bias_adj[i] * v;
-                            } else {
-                                ra.a_l[c] += lam_x_adj[(i, c)] * v;
-                                ra.b_l[c] += bias_adj[i] * v;
-                            }
+            if let (Some(lam), Some(r), Some(ra)) =
+                (&chain.lam_act[j], &self.relax[j], &mut adj.relax[j])
+            {
+                let lam_x_adj = &*cur;
+                let (rows, p) = lam.shape();
+                zero_matrix(spare, rows, p);
+                let la = &mut *spare;
+                for c in 0..p {
+                    for i in 0..rows {
+                        let v = lam[(i, c)];
+                        let pos = v >= 0.0;
+                        let use_upper = pos == chain.upper;
+                        let (a, b) = if use_upper {
+                            (r.a_u[c], r.b_u[c])
+                        } else {
+                            (r.a_l[c], r.b_l[c])
+                        };
+                        la[(i, c)] = lam_x_adj[(i, c)] * a + bias_adj[i] * b;
+                        if use_upper {
+                            ra.a_u[c] += lam_x_adj[(i, c)] * v;
+                            ra.b_u[c] += bias_adj[i] * v;
+                        } else {
+                            ra.a_l[c] += lam_x_adj[(i, c)] * v;
+                            ra.b_l[c] += bias_adj[i] * v;
                         }
                     }
-                    la
                 }
-                _ => lam_x_adj,
-            };
+                std::mem::swap(cur, spare);
+            }
+            // `cur` is now the adjoint of the coefficients over y_j.
             if j == chain.start {
-                return lam_adj;
+                return &lam.0;
             }
             // Affine step j + 1: Λ_{j} = Λx_{j+1} W_{j+1}, bias += Λx_{j+1} b_{j+1}.
             let lx = chain.lam_aff[j + 1].as_slice();
             let w = &layers[j + 1].weight;
             let pj1 = w.nrows();
             let la = &mut adj.layer[j + 1];
-            kernels::gemm_tn_acc(rows, pj1, lx, lam_adj.as_slice(), la.weight.as_mut_slice());
+            let lam_adj = cur.as_slice();
+            kernels::gemm_tn_acc(rows, pj1, lx, lam_adj, la.weight.as_mut_slice());
             kernels::gemm_tn_acc(rows, pj1, lx, ba, la.bias.as_mut_slice());
-            lam_x_adj = Matrix::zeros(rows, pj1);
-            let lxa = lam_x_adj.as_mut_slice();
-            kernels::gemm_nt_acc(rows, pj1, lam_adj.as_slice(), w.as_slice(), lxa);
+            zero_matrix(spare, rows, pj1);
+            let lxa = spare.as_mut_slice();
+            kernels::gemm_nt_acc(rows, pj1, lam_adj, w.as_slice(), lxa);
             kernels::gemm_nt_acc(rows, pj1, ba, layers[j + 1].bias.as_slice(), lxa);
+            std::mem::swap(cur, spare);
             j += 1;
         }
     }
 
     /// Backward of [`deeppoly`]: accumulates `∂L/∂(input center, generators)` into `in_adj` (if
-    /// given) and `∂L/∂(W_k, b_k)` into `layer_adj[k]`.
+    /// given) and `∂L/∂(W_k, b_k)` into `layer_adj[k]`. Its intermediate adjoints live in
+    /// buffers reused from call to call (per thread).
     pub fn backward(
         &self,
         layers: &[Layer],
@@ -732,60 +981,85 @@ impl DeepPolySaved {
         in_adj: Option<&mut ZonotopeAdjoint>,
         layer_adj: &mut [LayerAdjoint],
     ) {
+        BACKWARD_SCRATCH.with(|cell| match cell.try_borrow_mut() {
+            Ok(mut scratch) => {
+                self.backward_with(layers, input, out_adj, in_adj, layer_adj, &mut scratch)
+            }
+            // Only a re-entrant call (none today) would find the buffers taken.
+            Err(_) => self.backward_with(
+                layers,
+                input,
+                out_adj,
+                in_adj,
+                layer_adj,
+                &mut BackwardScratch::new(),
+            ),
+        });
+    }
+
+    fn backward_with(
+        &self,
+        layers: &[Layer],
+        input: &Zonotope,
+        out_adj: &ZonotopeAdjoint,
+        in_adj: Option<&mut ZonotopeAdjoint>,
+        layer_adj: &mut [LayerAdjoint],
+        sc: &mut BackwardScratch,
+    ) {
         let nl = layers.len();
         let m = self.first.num_generators();
-        let mut out_adj = out_adj.clone();
-        if let Some((unclipped, s)) = &self.clip {
-            let mut a = ZonotopeAdjoint::zeros_like(unclipped);
-            unclipped.elementwise_backward(s, &out_adj, &mut a);
-            out_adj = a;
+        let out_adj = match &self.clip {
+            Some((unclipped, s)) => {
+                sc.unclipped.reset_like(unclipped);
+                unclipped.elementwise_backward(s, out_adj, &mut sc.unclipped);
+                &sc.unclipped
+            }
+            None => out_adj,
+        };
+        sc.relax.resize_with(nl, || None);
+        for (ra, r) in sc.relax.iter_mut().zip(&self.relax) {
+            match r {
+                Some(r) => {
+                    let n = r.a_l.len();
+                    let ra = ra.get_or_insert_with(|| RelaxAdjoint {
+                        a_l: Vector::zeros(0),
+                        b_l: Vector::zeros(0),
+                        a_u: Vector::zeros(0),
+                        b_u: Vector::zeros(0),
+                    });
+                    zero_vector(&mut ra.a_l, n);
+                    zero_vector(&mut ra.b_l, n);
+                    zero_vector(&mut ra.a_u, n);
+                    zero_vector(&mut ra.b_u, n);
+                }
+                None => *ra = None,
+            }
         }
+        sc.first.reset_like(&self.first);
         let mut adj = Adjoints {
-            relax: self
-                .relax
-                .iter()
-                .map(|r| {
-                    r.as_ref().map(|r| {
-                        let n = r.a_l.len();
-                        RelaxAdjoint {
-                            a_l: Vector::zeros(n),
-                            b_l: Vector::zeros(n),
-                            a_u: Vector::zeros(n),
-                            b_u: Vector::zeros(n),
-                        }
-                    })
-                })
-                .collect(),
-            first: ZonotopeAdjoint::zeros_like(&self.first),
+            relax: &mut sc.relax,
+            first: &mut sc.first,
             layer: layer_adj,
         };
         // Adjoints of every layer's concrete (lower, upper) bounds.
-        let mut bound_adj: Vec<(Vector, Vector)> = self
-            .bounds
-            .iter()
-            .map(|b| (Vector::zeros(b.dims()), Vector::zeros(b.dims())))
-            .collect();
+        let bound_adj = &mut sc.bound_adj;
+        bound_adj.resize_with(nl, || (Vector::zeros(0), Vector::zeros(0)));
+        for (ba, b) in bound_adj.iter_mut().zip(&self.bounds) {
+            zero_vector(&mut ba.0, b.dims());
+            zero_vector(&mut ba.1, b.dims());
+        }
         // Adjoints of the chain results of layer k ≥ 1 (upper A, upper bias, lower A, lower bias).
-        let mut chain_adj: Vec<(Matrix, Vector, Matrix, Vector)> = self
-            .chains
-            .iter()
-            .map(|(cu, _)| {
-                let (r, c) = cu.a.shape();
-                (
-                    Matrix::zeros(r, c),
-                    Vector::zeros(r),
-                    Matrix::zeros(r, c),
-                    Vector::zeros(r),
-                )
-            })
-            .collect();
+        let chain_adj = &mut sc.chain_adj;
+        chain_adj.resize_with(self.chains.len(), empty_pair);
+        for (ca, (cu, _)) in chain_adj.iter_mut().zip(&self.chains) {
+            let (r, c) = cu.a.shape();
+            zero_pair(ca, r, c);
+        }
         // Output: center = ½(b_U + b_L), mid = ½(A_U + A_L), r = ½(Σ|A_U − A_L| + b_U − b_L).
-        let output_chain_adj = |cu: &Chain, cl: &Chain| {
+        let output_chain_adj = |cu: &Chain, cl: &Chain, out: &mut ChainPairAdjoint| {
             let (p, _) = cu.a.shape();
-            let mut au = Matrix::zeros(p, m);
-            let mut al = Matrix::zeros(p, m);
-            let mut bu = Vector::zeros(p);
-            let mut bl = Vector::zeros(p);
+            zero_pair(out, p, m);
+            let (au, bu, al, bl) = out;
             for i in 0..p {
                 let r_adj = out_adj.generators[(i, m + i)];
                 bu[i] = 0.5 * (out_adj.center[i] + r_adj);
@@ -797,21 +1071,21 @@ impl DeepPolySaved {
                     al[(i, j)] = g - s;
                 }
             }
-            (au, bu, al, bl)
         };
         match &self.output {
             Output::Exact => {
-                Zonotope::add_backward(&out_adj, &mut adj.first);
+                Zonotope::add_backward(out_adj, adj.first);
             }
             Output::LayerChains => {
                 let (cu, cl) = &self.chains[nl - 2];
-                chain_adj[nl - 2] = output_chain_adj(cu, cl);
+                output_chain_adj(cu, cl, &mut chain_adj[nl - 2]);
             }
-            Output::OwnChains(c) => {
-                let (cu, cl) = c.as_ref();
-                let (au, bu, al, bl) = output_chain_adj(cu, cl);
-                self.chain_backward(layers, cu, &au, &bu, &mut adj);
-                self.chain_backward(layers, cl, &al, &bl, &mut adj);
+            Output::OwnChains => {
+                let (cu, cl) = &*self.own;
+                let oa = &mut sc.own_adj;
+                output_chain_adj(cu, cl, oa);
+                self.chain_backward(layers, cu, &oa.0, &oa.1, &mut adj, &mut sc.lam);
+                self.chain_backward(layers, cl, &oa.2, &oa.3, &mut adj, &mut sc.lam);
             }
         }
         for k in (0..nl).rev() {
@@ -837,11 +1111,9 @@ impl DeepPolySaved {
             let (lo_adj, hi_adj) =
                 std::mem::replace(&mut bound_adj[k], (Vector::zeros(0), Vector::zeros(0)));
             if k == 0 {
-                self.first.concretize_backward(
-                    lo_adj.as_slice(),
-                    hi_adj.as_slice(),
-                    &mut adj.first,
-                );
+                self.first
+                    .concretize_backward(lo_adj.as_slice(), hi_adj.as_slice(), adj.first);
+                bound_adj[k] = (lo_adj, hi_adj);
                 break;
             }
             // Bounds of layer k: back-substitution or IBP, whichever was chosen.
@@ -849,8 +1121,9 @@ impl DeepPolySaved {
             let (cu, cl) = &self.chains[k - 1];
             let ca = &mut chain_adj[k - 1];
             let rows = lo_adj.len();
-            let mut ibp_c = Vector::zeros(rows);
-            let mut ibp_r = Vector::zeros(rows);
+            zero_vector(&mut sc.ibp_c, rows);
+            zero_vector(&mut sc.ibp_r, rows);
+            let (ibp_c, ibp_r) = (&mut sc.ibp_c, &mut sc.ibp_r);
             for i in 0..rows {
                 if ch_hi[i] {
                     ca.1[i] += hi_adj[i];
@@ -871,19 +1144,20 @@ impl DeepPolySaved {
                     ibp_r[i] -= lo_adj[i];
                 }
             }
+            bound_adj[k] = (lo_adj, hi_adj);
             if let Some(ib) = &self.ibp[k] {
                 if ibp_c.iter().chain(ibp_r.iter()).any(|v| *v != 0.0) {
                     let w = &layers[k].weight;
                     let la = &mut adj.layer[k];
-                    la.bias += &ibp_c;
-                    la.weight.ger(1.0, &ibp_c, &ib.mid, 1.0);
+                    la.bias += &*ibp_c;
+                    la.weight.ger(1.0, ibp_c, &ib.mid, 1.0);
                     for i in 0..w.nrows() {
                         for j in 0..w.ncols() {
                             la.weight[(i, j)] += ibp_r[i] * sign(w[(i, j)]) * ib.rad[j];
                         }
                     }
-                    let mid_adj = w.transpose() * &ibp_c;
-                    let rad_adj = w.abs().transpose() * &ibp_r;
+                    let mid_adj = w.transpose() * &*ibp_c;
+                    let rad_adj = w.abs().transpose() * &*ibp_r;
                     let prev = self.relax[k - 1].as_ref();
                     for j in 0..w.ncols() {
                         let ylo_adj = 0.5 * (mid_adj[j] - rad_adj[j]);
@@ -895,25 +1169,21 @@ impl DeepPolySaved {
                     }
                 }
             }
-            let empty = (
-                Matrix::zeros(0, 0),
-                Vector::zeros(0),
-                Matrix::zeros(0, 0),
-                Vector::zeros(0),
-            );
-            let (au, bu, al, bl) = std::mem::replace(&mut chain_adj[k - 1], empty);
-            let lam_u = self.chain_backward(layers, cu, &au, &bu, &mut adj);
-            let lam_l = self.chain_backward(layers, cl, &al, &bl, &mut adj);
-            // The chain started from Λ = W_k, bias = b_k.
+            let (au, bu, al, bl) = std::mem::replace(&mut chain_adj[k - 1], empty_pair());
+            // The chain started from Λ = W_k, bias = b_k. (The lower chain's backward reaches
+            // layers below k only, so adding the upper one's part first changes no sum.)
+            let lam_u = self.chain_backward(layers, cu, &au, &bu, &mut adj, &mut sc.lam);
+            adj.layer[k].weight += lam_u;
+            let lam_l = self.chain_backward(layers, cl, &al, &bl, &mut adj, &mut sc.lam);
             let la = &mut adj.layer[k];
-            la.weight += &lam_u;
-            la.weight += &lam_l;
+            la.weight += lam_l;
             la.bias += &bu;
             la.bias += &bl;
+            chain_adj[k - 1] = (au, bu, al, bl);
         }
         input.affine_map_backward(
             &layers[0].weight,
-            &adj.first,
+            adj.first,
             in_adj,
             Some(&mut adj.layer[0].weight),
             Some(&mut adj.layer[0].bias),

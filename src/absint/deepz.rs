@@ -18,7 +18,8 @@ use crate::policy::{Activation, Layer};
 /// What [`deepz`]'s backward needs: every intermediate zonotope and enclosure.
 #[derive(Debug, Clone)]
 pub struct DeepZSaved {
-    /// Pre-activation zonotope of every nonlinear layer (an empty zonotope for linear ones, which need none).
+    /// Pre-activation zonotope of every nonlinear layer (for a linear layer, whose backward
+    /// needs none, whatever an earlier call left in the buffer).
     pub pre: Vec<Zonotope>,
     /// Post-activation zonotope of every layer but the last (the next layer's input).
     pub post: Vec<Zonotope>,
@@ -26,6 +27,21 @@ pub struct DeepZSaved {
     pub act: Vec<Option<ElementwiseSaved>>,
     /// The unclipped output and the clip's enclosures, when clipping.
     pub clip: Option<(Zonotope, ElementwiseSaved)>,
+    /// The elementwise ops of the current layer (a reused buffer, not read by the backward).
+    ops: Vec<UnaryOp>,
+}
+
+impl DeepZSaved {
+    /// Nothing saved yet: the buffers for [`deepz_into`].
+    pub fn empty() -> DeepZSaved {
+        DeepZSaved {
+            pre: Vec::new(),
+            post: Vec::new(),
+            act: Vec::new(),
+            clip: None,
+            ops: Vec::new(),
+        }
+    }
 }
 
 /// The elementwise op of an activation (`None`: identity).
@@ -66,51 +82,71 @@ pub fn deepz(
     input: &Zonotope,
     clip: Option<&(Vector, Vector)>,
 ) -> Result<(Zonotope, DeepZSaved), AbsintError> {
+    let mut out = Zonotope::new(Vector::zeros(0), crate::linalg::Matrix::zeros(0, 0));
+    let mut saved = DeepZSaved::empty();
+    deepz_into(layers, input, clip, &mut out, &mut saved)?;
+    Ok((out, saved))
+}
+
+/// [`deepz`] into existing buffers: `out` and `saved` (from an earlier call, of any shapes)
+/// keep their allocations, so a closed loop that runs it every step allocates nothing once the
+/// shapes have settled. The result is the same bit for bit as [`deepz`]'s (every buffer is
+/// overwritten or zeroed before it is read). On an error, `out` and `saved` hold no
+/// meaningful value.
+pub fn deepz_into(
+    layers: &[Layer],
+    input: &Zonotope,
+    clip: Option<&(Vector, Vector)>,
+    out: &mut Zonotope,
+    saved: &mut DeepZSaved,
+) -> Result<(), AbsintError> {
     check_layers(layers, input.dims())?;
-    let mut pre = Vec::with_capacity(layers.len());
-    let mut post: Vec<Zonotope> = Vec::with_capacity(layers.len());
-    let mut act = Vec::with_capacity(layers.len());
-    let mut out = None;
+    let nl = layers.len();
+    let empty = || Zonotope::new(Vector::zeros(0), crate::linalg::Matrix::zeros(0, 0));
+    saved.pre.resize_with(nl, empty);
+    saved.post.resize_with(nl.saturating_sub(1), empty);
+    saved.act.resize_with(nl, || None);
+    // The last layer writes into `out`, or into the unclipped buffer when clipping.
+    let mut unclipped = match (clip, saved.clip.take()) {
+        (Some(_), Some((z, _))) => Some(z),
+        (Some(_), None) => Some(empty()),
+        (None, _) => None,
+    };
     for (k, layer) in layers.iter().enumerate() {
-        let x_in = if k == 0 { input } else { &post[k - 1] };
-        let x = x_in.affine_map(&layer.weight, Some(&layer.bias));
-        // A linear layer's output is its pre-activation; its backward never reads `pre[k]`,
-        // which then holds an empty zonotope instead of a copy.
-        let (y, saved) = match activation_op(layer.activation) {
+        let (done, rest) = saved.post.split_at_mut(k);
+        let x_in = if k == 0 { input } else { &done[k - 1] };
+        let target = if k + 1 < nl {
+            &mut rest[0]
+        } else {
+            unclipped.as_mut().unwrap_or(&mut *out)
+        };
+        match activation_op(layer.activation) {
             Some(op) => {
-                let ops = vec![op; x.dims()];
-                let (y, s) = x.elementwise(&ops)?;
-                pre.push(x);
-                (y, Some(s))
+                let x = &mut saved.pre[k];
+                Zonotope::affine_sum_into(&[(&layer.weight, x_in)], Some(&layer.bias), x);
+                saved.ops.clear();
+                saved.ops.resize(x.dims(), op);
+                let act = saved.act[k].get_or_insert_with(|| ElementwiseSaved {
+                    bounds: Vec::new(),
+                    first_symbol: 0,
+                });
+                x.elementwise_into(&saved.ops, target, act)?;
             }
             None => {
-                pre.push(Zonotope::point(&Vector::zeros(0)));
-                (x, None)
+                // A linear layer's output is its pre-activation; its backward never reads
+                // `pre[k]`.
+                Zonotope::affine_sum_into(&[(&layer.weight, x_in)], Some(&layer.bias), target);
+                saved.act[k] = None;
             }
-        };
-        act.push(saved);
-        if k + 1 < layers.len() {
-            post.push(y);
-        } else {
-            out = Some(y);
         }
     }
-    let mut out = out.unwrap_or_else(|| input.clone());
-    let mut clip_saved = None;
-    if let Some(c) = clip {
-        let (clipped, s) = clip_rows(&out, c)?;
-        clip_saved = Some((out, s));
-        out = clipped;
+    saved.clip = None;
+    if let (Some(c), Some(unclipped)) = (clip, unclipped) {
+        let (clipped, s) = clip_rows(&unclipped, c)?;
+        *out = clipped;
+        saved.clip = Some((unclipped, s));
     }
-    Ok((
-        out,
-        DeepZSaved {
-            pre,
-            post,
-            act,
-            clip: clip_saved,
-        },
-    ))
+    Ok(())
 }
 
 thread_local! {

@@ -11,7 +11,9 @@
 //! their adjoint through, and a boxed entry `G_rj` gets `adj(d_r)·sign(G_rj)`.
 
 use super::rounding::inflate;
-use super::zonotope::{sign, Zonotope, ZonotopeAdjoint};
+use super::zonotope::{
+    copy_matrix, copy_vector, sign, zero_matrix, Scratch, Zonotope, ZonotopeAdjoint,
+};
 use crate::linalg::Matrix;
 
 /// The column map of one reduction.
@@ -66,71 +68,102 @@ impl Reduction {
     }
 }
 
+thread_local! {
+    /// The `(h_j, j)` pairs of [`Zonotope::reduce_girard_into`], reused from call to call.
+    static SCORES: std::cell::RefCell<Vec<(f64, usize)>> =
+        const { std::cell::RefCell::new(Vec::new()) };
+}
+
+impl Reduction {
+    /// An identity reduction of no columns (a buffer for [`Zonotope::reduce_girard_into`]).
+    pub fn empty() -> Reduction {
+        Reduction {
+            kept: Vec::new(),
+            boxed: Vec::new(),
+            input_columns: 0,
+        }
+    }
+}
+
 impl Zonotope {
     /// Girard reduction to at most `n·order` generators (`order ≥ 1`); the identity when the
     /// zonotope already has that few (also when `n·order` exceeds `usize`: no zonotope has that
     /// many generators).
     pub fn reduce_girard(&self, order: usize) -> (Zonotope, Reduction) {
+        let mut out = Zonotope::new(crate::linalg::Vector::zeros(0), Matrix::zeros(0, 0));
+        let mut reduction = Reduction::empty();
+        self.reduce_girard_into(order, &mut out, &mut reduction);
+        (out, reduction)
+    }
+
+    /// [`Zonotope::reduce_girard`] into existing buffers (`out`, `reduction`), which keep their
+    /// allocations; the same result bit for bit.
+    ///
+    /// The kept columns are the `n(ρ − 1)` first in the order "larger `h` first, then smaller
+    /// index": one selection finds the last of them (the pivot), and a pass in column order
+    /// then sorts every column into kept or boxed by comparing it with the pivot, which yields
+    /// both lists already ascending (no sort).
+    pub fn reduce_girard_into(&self, order: usize, out: &mut Zonotope, reduction: &mut Reduction) {
         let (n, m) = self.generators.shape();
         let order = order.max(1);
+        reduction.input_columns = m;
+        reduction.kept.clear();
+        reduction.boxed.clear();
+        copy_vector(&mut out.center, self.center.as_slice());
+        copy_vector(&mut out.rounding, self.rounding.as_slice());
         if m <= n.saturating_mul(order) {
-            return (
-                self.clone(),
-                Reduction {
-                    kept: (0..m).collect(),
-                    boxed: Vec::new(),
-                    input_columns: m,
-                },
-            );
+            copy_matrix(&mut out.generators, &self.generators);
+            reduction.kept.extend(0..m);
+            return;
         }
         let keep_count = n * (order - 1);
         let gs = self.generators.as_slice();
-        let mut h: Vec<(f64, usize)> = gs
-            .chunks_exact(n)
-            .enumerate()
-            .map(|(j, col)| {
-                let (l1, linf) = col.iter().fold((0.0f64, 0.0f64), |(s, mx), x| {
-                    (s + x.abs(), mx.max(x.abs()))
-                });
-                (l1 - linf, j)
-            })
-            .collect();
+        let h = |col: &[f64]| {
+            let (l1, linf) = col.iter().fold((0.0f64, 0.0f64), |(s, mx), x| {
+                (s + x.abs(), mx.max(x.abs()))
+            });
+            l1 - linf
+        };
         // Largest h first; ties by column index (a total order, so the choice is deterministic).
         let order_desc =
             |a: &(f64, usize), b: &(f64, usize)| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1));
-        if keep_count > 0 {
-            h.select_nth_unstable_by(keep_count - 1, order_desc);
-        }
-        let mut kept: Vec<usize> = h[..keep_count].iter().map(|x| x.1).collect();
-        let mut boxed: Vec<usize> = h[keep_count..].iter().map(|x| x.1).collect();
-        kept.sort_unstable();
-        boxed.sort_unstable();
-        let mut g = Matrix::zeros(n, keep_count + n);
-        let out = g.as_mut_slice();
+        SCORES.with(|cell| {
+            let mut scores = cell.borrow_mut();
+            scores.clear();
+            scores.extend(gs.chunks_exact(n).enumerate().map(|(j, col)| (h(col), j)));
+            if keep_count == 0 {
+                reduction.boxed.extend(0..m);
+                return;
+            }
+            let pivot = *scores.select_nth_unstable_by(keep_count - 1, order_desc).1;
+            // `select_nth_unstable_by` moved the entries; recompute each column's score in
+            // column order (the same fold, so the same value).
+            for (j, col) in gs.chunks_exact(n).enumerate() {
+                if order_desc(&(h(col), j), &pivot) != std::cmp::Ordering::Greater {
+                    reduction.kept.push(j);
+                } else {
+                    reduction.boxed.push(j);
+                }
+            }
+        });
+        let kept = &reduction.kept;
+        let boxed = &reduction.boxed;
+        debug_assert_eq!(kept.len(), keep_count);
+        zero_matrix(&mut out.generators, n, keep_count + n);
+        let g = out.generators.as_mut_slice();
         for (i, &j) in kept.iter().enumerate() {
-            out[i * n..(i + 1) * n].copy_from_slice(&gs[j * n..(j + 1) * n]);
+            g[i * n..(i + 1) * n].copy_from_slice(&gs[j * n..(j + 1) * n]);
         }
-        let mut d = vec![0.0; n];
-        for &j in &boxed {
+        let mut d_scratch = Scratch::new(n);
+        let d = d_scratch.get();
+        for &j in boxed {
             for (dr, x) in d.iter_mut().zip(&gs[j * n..(j + 1) * n]) {
                 *dr += x.abs();
             }
         }
         for (r, dr) in d.iter().enumerate() {
-            out[(keep_count + r) * n + r] = inflate(*dr, boxed.len());
+            g[(keep_count + r) * n + r] = inflate(*dr, boxed.len());
         }
-        (
-            Zonotope {
-                center: self.center.clone(),
-                generators: g,
-                rounding: self.rounding.clone(),
-            },
-            Reduction {
-                kept,
-                boxed,
-                input_columns: m,
-            },
-        )
     }
 }
 

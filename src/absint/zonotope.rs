@@ -135,6 +135,64 @@ pub(crate) fn sign(x: f64) -> f64 {
     f64::from(u8::from(x > 0.0)) - f64::from(u8::from(x < 0.0))
 }
 
+/// Makes `m` the zero `rows × cols` matrix, keeping its allocation when it is large enough
+/// (the hot loops reuse one buffer per role instead of allocating every step).
+pub(crate) fn zero_matrix(m: &mut Matrix, rows: usize, cols: usize) {
+    if m.shape() == (rows, cols) {
+        m.as_mut_slice().fill(0.0);
+        return;
+    }
+    let old = std::mem::replace(m, Matrix::zeros(0, 0));
+    let mut buffer: Vec<f64> = old.data.into();
+    buffer.clear();
+    buffer.resize(rows * cols, 0.0);
+    *m = Matrix::from_vec(rows, cols, buffer);
+}
+
+/// Makes `v` the zero vector of length `n`, keeping its allocation when it is large enough.
+pub(crate) fn zero_vector(v: &mut Vector, n: usize) {
+    if v.len() == n {
+        v.as_mut_slice().fill(0.0);
+        return;
+    }
+    let old = std::mem::replace(v, Vector::zeros(0));
+    let mut buffer: Vec<f64> = old.data.into();
+    buffer.clear();
+    buffer.resize(n, 0.0);
+    *v = Vector::from_vec(buffer);
+}
+
+/// Makes `dst` a copy of `src`, keeping `dst`'s allocation when it is large enough.
+pub(crate) fn copy_matrix(dst: &mut Matrix, src: &Matrix) {
+    let (r, c) = src.shape();
+    if dst.shape() != (r, c) {
+        zero_matrix(dst, r, c);
+    }
+    dst.as_mut_slice().copy_from_slice(src.as_slice());
+}
+
+/// Makes `dst` a copy of `src`, keeping `dst`'s allocation when it is large enough.
+pub(crate) fn copy_vector(dst: &mut Vector, src: &[f64]) {
+    if dst.len() != src.len() {
+        zero_vector(dst, src.len());
+    }
+    dst.as_mut_slice().copy_from_slice(src);
+}
+
+/// Resizes `m` to `cols` columns in place: new columns are zero, surplus columns are dropped
+/// (column-major: both happen at the end of the buffer, and growing uses its spare capacity).
+/// The same matrix as `resize_horizontally(cols, 0.0)`, without a new allocation.
+pub(crate) fn set_columns(m: &mut Matrix, cols: usize) {
+    let rows = m.nrows();
+    if cols == m.ncols() {
+        return;
+    }
+    let old = std::mem::replace(m, Matrix::zeros(0, 0));
+    let mut buffer: Vec<f64> = old.data.into();
+    buffer.resize(rows * cols, 0.0);
+    *m = Matrix::from_vec(rows, cols, buffer);
+}
+
 impl Zonotope {
     /// `c + G ε` with no rounding term.
     pub fn new(center: Vector, generators: Matrix) -> Zonotope {
@@ -637,20 +695,41 @@ impl Zonotope {
         &self,
         ops: &[UnaryOp],
     ) -> Result<(Zonotope, ElementwiseSaved), AbsintError> {
+        let mut out = Zonotope::new(Vector::zeros(0), Matrix::zeros(0, 0));
+        let mut saved = ElementwiseSaved {
+            bounds: Vec::with_capacity(ops.len()),
+            first_symbol: 0,
+        };
+        self.elementwise_into(ops, &mut out, &mut saved)?;
+        Ok((out, saved))
+    }
+
+    /// [`Zonotope::elementwise`] into existing buffers (`out` and `saved` keep their
+    /// allocations; the result is the same bit for bit). On an error, `out` and `saved` hold
+    /// no meaningful value.
+    pub fn elementwise_into(
+        &self,
+        ops: &[UnaryOp],
+        out: &mut Zonotope,
+        saved: &mut ElementwiseSaved,
+    ) -> Result<(), AbsintError> {
         let (n, m) = self.generators.shape();
         debug_assert_eq!(ops.len(), n);
         let mut sums = Scratch::new(n);
         let s = sums.get();
         kernels::abs_row_sums_acc(n, self.generators.as_slice(), s);
         let fac = 1.0 + gamma(m + 2);
-        let mut bounds = Vec::with_capacity(n);
+        let bounds = &mut saved.bounds;
+        bounds.clear();
+        saved.first_symbol = m;
         for (i, op) in ops.iter().enumerate() {
             let (lo, hi) = row_bounds(self.center[i], s[i], self.rounding[i], fac);
             bounds.push(op.bound(lo, hi)?);
         }
-        let mut g = Matrix::zeros(n, m + n);
-        let mut center = Vector::zeros(n);
-        let mut rounding = Vector::zeros(n);
+        zero_matrix(&mut out.generators, n, m + n);
+        zero_vector(&mut out.center, n);
+        zero_vector(&mut out.rounding, n);
+        let (center, rounding) = (&mut out.center, &mut out.rounding);
         for (i, b) in bounds.iter().enumerate() {
             center[i] = b.lambda * self.center[i] + b.mu;
             let err = UNIT_ROUNDOFF
@@ -659,13 +738,13 @@ impl Zonotope {
             rounding[i] = inflate(err, m + 4);
         }
         if n > 0 {
-            let gs = g.as_mut_slice();
+            let gs = out.generators.as_mut_slice();
             let (gs_old, gs_new) = gs.split_at_mut(n * m);
             for (ocol, icol) in gs_old
                 .chunks_exact_mut(n)
                 .zip(self.generators.as_slice().chunks_exact(n))
             {
-                for ((o, &x), b) in ocol.iter_mut().zip(icol).zip(&bounds) {
+                for ((o, &x), b) in ocol.iter_mut().zip(icol).zip(bounds.iter()) {
                     *o = b.lambda * x;
                 }
             }
@@ -677,7 +756,7 @@ impl Zonotope {
         // `rel·max|f| + abs`, with max|f| bounded by the row's own range.
         // Row i is λx + μ + βε with |x| ≤ |c| + s + rounding_in, so |f| ≤ |λ|(|c| + s + r) + |μ| + β
         // (+ the row's own rounding).
-        for (i, (op, b)) in ops.iter().zip(&bounds).enumerate() {
+        for (i, (op, b)) in ops.iter().zip(bounds.iter()).enumerate() {
             let (rel, abs) = op.concrete_error();
             if rel > 0.0 || abs > 0.0 {
                 let x = self.center[i].abs() + s[i] + self.rounding[i];
@@ -686,17 +765,7 @@ impl Zonotope {
                 rounding[i] = up(rounding[i] + up(rel * mag + abs));
             }
         }
-        Ok((
-            Zonotope {
-                center,
-                generators: g,
-                rounding,
-            },
-            ElementwiseSaved {
-                bounds,
-                first_symbol: m,
-            },
-        ))
+        Ok(())
     }
 
     /// Backward of [`Zonotope::elementwise`] (`self` is its input): per row, the direct path

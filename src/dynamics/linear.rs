@@ -63,6 +63,14 @@ impl LinearDynamics {
     }
 }
 
+impl LinearDynamics {
+    /// The abstract step `A z + B u + c` into `out`, whose buffers are reused (a closed loop
+    /// runs it every step); the same zonotope as [`Dynamics::abstract_step`].
+    pub fn abstract_step_into(&self, state: &Zonotope, action: &Zonotope, out: &mut Zonotope) {
+        Zonotope::affine_sum_into(&[(&self.a, state), (&self.b, action)], Some(&self.c), out);
+    }
+}
+
 impl Dynamics for LinearDynamics {
     type Saved = ();
 
@@ -95,11 +103,7 @@ impl Dynamics for LinearDynamics {
         action: &Zonotope,
     ) -> Result<(Zonotope, ()), DynamicsError> {
         let mut out = Zonotope::new(Vector::zeros(0), Matrix::zeros(0, 0));
-        Zonotope::affine_sum_into(
-            &[(&self.a, state), (&self.b, action)],
-            Some(&self.c),
-            &mut out,
-        );
+        self.abstract_step_into(state, action, &mut out);
         Ok((out, ()))
     }
 

@@ -6,6 +6,8 @@
 //! affine map; `Mlp` goes through DeepPoly (default) or DeepZ from `absint`. The policy's own
 //! `action_clip` is applied abstractly as well, with the clip enclosure.
 
+use crate::absint::deeppoly::deeppoly_into;
+use crate::absint::deepz::deepz_into;
 use crate::absint::{
     deeppoly, deepz, AbsintError, DeepPolySaved, DeepZSaved, ElementwiseSaved, LayerAdjoint,
     UnaryOp, Zonotope, ZonotopeAdjoint,
@@ -104,6 +106,53 @@ impl Policy {
                 Ok((z, PolicySaved::Constant))
             }
         }
+    }
+
+    /// [`Policy::abstract_action`] into existing buffers: an MLP's transformer writes into
+    /// `out` and reuses the buffers of `saved` (when it holds the saved state of the same
+    /// domain), so a closed loop allocates nothing per step; the result is the same bit for bit.
+    /// Other policies compute a fresh action. On an error, `out` and `saved` hold no meaningful
+    /// value.
+    pub fn abstract_action_into(
+        &self,
+        state: &Zonotope,
+        domain: PolicyDomain,
+        out: &mut Zonotope,
+        saved: &mut PolicySaved,
+    ) -> Result<(), AbsintError> {
+        let PolicyKind::Mlp { layers } = &self.kind else {
+            let (a, s) = self.abstract_action(state, domain)?;
+            *out = a;
+            *saved = s;
+            return Ok(());
+        };
+        if state.dims() != self.obs_dim {
+            return Err(AbsintError::DimensionMismatch {
+                what: "policy input",
+                expected: self.obs_dim,
+                found: state.dims(),
+            });
+        }
+        let clip = self.action_clip.as_ref();
+        match domain {
+            PolicyDomain::DeepPoly => {
+                if !matches!(saved, PolicySaved::DeepPoly(_)) {
+                    *saved = PolicySaved::DeepPoly(DeepPolySaved::empty());
+                }
+                if let PolicySaved::DeepPoly(s) = saved {
+                    deeppoly_into(layers, state, clip, out, s)?;
+                }
+            }
+            PolicyDomain::DeepZ => {
+                if !matches!(saved, PolicySaved::DeepZ(_)) {
+                    *saved = PolicySaved::DeepZ(DeepZSaved::empty());
+                }
+                if let PolicySaved::DeepZ(s) = saved {
+                    deepz_into(layers, state, clip, out, s)?;
+                }
+            }
+        }
+        Ok(())
     }
 
     /// Backward of [`Policy::abstract_action`]: accumulates `∂L/∂state` into `state_adj` and

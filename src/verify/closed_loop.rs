@@ -19,6 +19,7 @@
 //! long as its steps are fused steps, and continues here from where the kernel stopped.
 
 use crate::absint::rounding::{down, inflate, up};
+use crate::absint::zonotope::set_columns;
 use crate::absint::{ElementwiseSaved, IntervalBox, Reduction, Zonotope, ZonotopeAdjoint};
 use crate::dynamics::{Dynamics, SystemDynamics, SystemSaved};
 use crate::linalg::{Matrix, Vector};
@@ -49,13 +50,13 @@ pub fn symbolize_rounding(z: &mut Zonotope) -> bool {
     if !large {
         return false;
     }
-    let g = std::mem::replace(&mut z.generators, Matrix::zeros(0, 0));
-    let mut g = g.resize_horizontally(m + n, 0.0);
+    // Growing in place (the same matrix as `resize_horizontally`) uses the spare capacity of
+    // a recycled buffer instead of reallocating.
+    set_columns(&mut z.generators, m + n);
     for i in 0..n {
-        g[(i, m + i)] = z.rounding[i];
+        z.generators[(i, m + i)] = z.rounding[i];
         z.rounding[i] = 0.0;
     }
-    z.generators = g;
     true
 }
 
@@ -68,6 +69,13 @@ thread_local! {
     /// zonotope of the right shape allocates nothing. Per thread, so rayon workers never share.
     static ZONOTOPE_POOL: std::cell::RefCell<Vec<Zonotope>> =
         const { std::cell::RefCell::new(Vec::new()) };
+    /// The saved states of general steps (policy abstraction, actuator clip, dynamics) and of
+    /// order reductions, for the same reuse: an MLP's DeepPoly or DeepZ state is dozens of small
+    /// matrices, whose allocation used to cost more than the arithmetic.
+    static MAPS_POOL: std::cell::RefCell<Vec<Box<GeneralMaps>>> =
+        const { std::cell::RefCell::new(Vec::new()) };
+    static REDUCTION_POOL: std::cell::RefCell<Vec<Reduction>> =
+        const { std::cell::RefCell::new(Vec::new()) };
 }
 
 /// A zonotope from this thread's pool (an empty one when the pool is empty).
@@ -77,23 +85,68 @@ fn pooled_zonotope() -> Zonotope {
         .unwrap_or_else(|| Zonotope::new(Vector::zeros(0), Matrix::zeros(0, 0)))
 }
 
-/// Hands the state zonotopes of a finished tape to this thread's pool, for the next taped
-/// rollout to reuse (see [`ZONOTOPE_POOL`]). Dropping a tape instead is always correct; this
-/// only saves the allocations.
-pub fn recycle_tape(tape: Vec<StepTape>) {
+/// Saved general-step buffers from this thread's pool (fresh ones when the pool is empty).
+/// Their contents are stale: every field is overwritten by [`ClosedLoop::general_maps`].
+fn pooled_maps() -> Box<GeneralMaps> {
+    MAPS_POOL
+        .with(|p| p.borrow_mut().pop())
+        .unwrap_or_else(|| {
+            let empty = || Zonotope::new(Vector::zeros(0), Matrix::zeros(0, 0));
+            Box::new(GeneralMaps {
+                policy_saved: PolicySaved::Constant,
+                actuator_clip: None,
+                action: empty(),
+                dynamics_saved: SystemSaved::Linear,
+            })
+        })
+}
+
+/// A reduction buffer from this thread's pool.
+fn pooled_reduction() -> Reduction {
+    REDUCTION_POOL
+        .with(|p| p.borrow_mut().pop())
+        .unwrap_or_else(Reduction::empty)
+}
+
+/// Hands the buffers of one step's saved state to this thread's pools.
+fn recycle_step(maps: StepMaps, reduced_from: Option<(Zonotope, Reduction)>) {
+    if let StepMaps::General(g) = maps {
+        MAPS_POOL.with(|p| {
+            let mut pool = p.borrow_mut();
+            if pool.len() < POOL_CAPACITY {
+                pool.push(g);
+            }
+        });
+    }
+    if let Some((z, r)) = reduced_from {
+        recycle_zonotope(z);
+        REDUCTION_POOL.with(|p| {
+            let mut pool = p.borrow_mut();
+            if pool.len() < POOL_CAPACITY {
+                pool.push(r);
+            }
+        });
+    }
+}
+
+/// Hands a zonotope's buffers to this thread's pool.
+fn recycle_zonotope(z: Zonotope) {
     ZONOTOPE_POOL.with(|p| {
         let mut pool = p.borrow_mut();
-        // Only fused steps take their output from the pool; the states of general steps would
-        // only sit there (and keep memory away from the allocator).
-        for entry in tape {
-            if pool.len() >= POOL_CAPACITY {
-                break;
-            }
-            if matches!(entry.maps, StepMaps::FusedLinear) {
-                pool.push(entry.state);
-            }
+        if pool.len() < POOL_CAPACITY {
+            pool.push(z);
         }
     });
+}
+
+/// Hands the buffers of a finished tape (states, saved policy and dynamics states, reductions)
+/// to this thread's pools, for the next rollout to reuse (see [`ZONOTOPE_POOL`]). Dropping a
+/// tape instead is always correct; this only saves the allocations.
+pub fn recycle_tape(tape: Vec<StepTape>) {
+    for entry in tape {
+        recycle_zonotope(entry.state);
+        recycle_step(entry.maps, entry.reduced_from);
+    }
 }
 
 /// A policy deployed on known dynamics, with the abstract-domain settings.
@@ -358,7 +411,15 @@ impl ClosedLoop<'_> {
                 f.add_concrete_error(&state, &mut next);
                 (next, StepMaps::FusedLinear)
             }
-            _ => self.general_maps(&state)?,
+            _ => {
+                let empty = Zonotope::new(Vector::zeros(0), Matrix::zeros(0, 0));
+                let mut next = match std::mem::replace(spare, empty) {
+                    z if z.dims() == 0 => pooled_zonotope(),
+                    z => z,
+                };
+                let maps = self.general_maps(&state, &mut next)?;
+                (next, maps)
+            }
         };
         let dynamics_columns = unreduced.num_generators();
         symbolize_rounding(&mut unreduced);
@@ -366,7 +427,9 @@ impl ClosedLoop<'_> {
             if unreduced.num_generators() <= unreduced.dims().saturating_mul(self.order.max(1)) {
                 (unreduced, None)
             } else {
-                let (next, reduction) = unreduced.reduce_girard(self.order);
+                let mut next = pooled_zonotope();
+                let mut reduction = pooled_reduction();
+                unreduced.reduce_girard_into(self.order, &mut next, &mut reduction);
                 (next, Some((unreduced, reduction)))
             };
         let tape = if taped {
@@ -378,35 +441,48 @@ impl ClosedLoop<'_> {
             })
         } else {
             *spare = state;
+            recycle_step(maps, reduced_from);
             None
         };
         Ok((next, tape))
     }
 
-    /// Steps 1–3 of the module docs: policy abstraction, actuator clip, dynamics.
-    fn general_maps(&self, state: &Zonotope) -> Result<(Zonotope, StepMaps), VerifyError> {
-        let (action, policy_saved) = self.policy.abstract_action(state, self.domain)?;
-        let mut actuator_clip = None;
-        let action = match &self.action_bounds {
-            Some(bounds) => {
-                if rows_inside(&action, bounds) {
-                    action
-                } else {
-                    let (clipped, saved) = clip_rows(&action, bounds)?;
-                    actuator_clip = Some((action, saved));
-                    clipped
-                }
-            }
-            None => action,
-        };
-        let (unreduced, dynamics_saved) = self.dynamics.abstract_step(state, &action)?;
-        let maps = StepMaps::General(Box::new(GeneralMaps {
+    /// Steps 1–3 of the module docs: policy abstraction, actuator clip, dynamics (into
+    /// `unreduced`). The saved state is built in recycled buffers ([`MAPS_POOL`]).
+    fn general_maps(
+        &self,
+        state: &Zonotope,
+        unreduced: &mut Zonotope,
+    ) -> Result<StepMaps, VerifyError> {
+        let mut maps = pooled_maps();
+        let GeneralMaps {
             policy_saved,
             actuator_clip,
             action,
             dynamics_saved,
-        }));
-        Ok((unreduced, maps))
+        } = &mut *maps;
+        self.policy
+            .abstract_action_into(state, self.domain, action, policy_saved)?;
+        *actuator_clip = None;
+        if let Some(bounds) = &self.action_bounds {
+            if !rows_inside(action, bounds) {
+                let (clipped, saved) = clip_rows(action, bounds)?;
+                let unclipped = std::mem::replace(action, clipped);
+                *actuator_clip = Some((unclipped, saved));
+            }
+        }
+        match self.dynamics {
+            SystemDynamics::Linear(lin) => {
+                lin.abstract_step_into(state, action, unreduced);
+                *dynamics_saved = SystemSaved::Linear;
+            }
+            dynamics => {
+                let (z, saved) = dynamics.abstract_step(state, action)?;
+                *unreduced = z;
+                *dynamics_saved = saved;
+            }
+        }
+        Ok(StepMaps::General(maps))
     }
 
     /// The symbolic rollout from the box `s0` for up to `horizon` steps, stopping at the first
@@ -556,8 +632,7 @@ impl ClosedLoop<'_> {
             }
         }
         if unreduced_adj.generators.ncols() > tape.dynamics_columns {
-            let g = std::mem::replace(&mut unreduced_adj.generators, Matrix::zeros(0, 0));
-            unreduced_adj.generators = g.resize_horizontally(tape.dynamics_columns, 0.0);
+            set_columns(&mut unreduced_adj.generators, tape.dynamics_columns);
         }
         let (policy_saved, actuator_clip, action, dynamics_saved) = match &tape.maps {
             StepMaps::General(g) => (
