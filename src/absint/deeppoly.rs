@@ -1536,6 +1536,127 @@ mod tests {
         );
     }
 
+    /// A random case of [`random_case`]'s kind, sometimes with an output clip and a rounding
+    /// term, with more generators (so that buffers change shape from case to case).
+    fn random_reuse_case(
+        r: &mut rand_chacha::ChaCha8Rng,
+    ) -> (Vec<Layer>, Zonotope, Option<(Vector, Vector)>) {
+        let (layers, mut z) = random_case(r);
+        if r.gen_bool(0.5) {
+            let m = r.gen_range(0..30);
+            z = random_zonotope(r, z.dims(), m);
+        }
+        if r.gen_bool(0.5) {
+            for i in 0..z.dims() {
+                z.rounding[i] = r.gen_range(0.0..1e-6);
+            }
+        }
+        let p = layers.last().map_or(0, |l| l.weight.nrows());
+        let clip = r
+            .gen_bool(0.25)
+            .then(|| (Vector::from_element(p, -0.4), Vector::from_element(p, 0.5)));
+        (layers, z, clip)
+    }
+
+    #[test]
+    fn deeppoly_into_reused_buffers_equals_a_fresh_run_bit_for_bit() {
+        // One set of buffers serves thousands of nets of changing shapes (as the closed loop's
+        // pools do); every output, saved bound and gradient must equal a run on fresh buffers.
+        let mut r = rng(45);
+        let mut out = Zonotope::point(&Vector::zeros(0));
+        let mut saved = DeepPolySaved::empty();
+        let mut checked = 0;
+        for case in 0..3000 {
+            let (layers, z, clip) = random_reuse_case(&mut r);
+            let fresh = deeppoly(&layers, &z, clip.as_ref());
+            let reused = deeppoly_into(&layers, &z, clip.as_ref(), &mut out, &mut saved);
+            let (fresh_out, fresh_saved) = match (fresh, reused) {
+                (Ok(f), Ok(())) => f,
+                (Err(a), Err(b)) => {
+                    assert_eq!(a, b, "case {case}");
+                    // The buffers hold no meaningful value now; start over.
+                    saved = DeepPolySaved::empty();
+                    continue;
+                }
+                (f, u) => panic!("case {case}: fresh {:?} vs reused {:?}", f.err(), u.err()),
+            };
+            assert_same_zonotope(&out, &fresh_out, &format!("case {case} output"));
+            for (k, (a, b)) in saved.bounds().iter().zip(fresh_saved.bounds()).enumerate() {
+                assert_eq!(bits(a.lower.as_slice()), bits(b.lower.as_slice()), "{case}/{k}");
+                assert_eq!(bits(a.upper.as_slice()), bits(b.upper.as_slice()), "{case}/{k}");
+            }
+            assert_eq!(saved.bounds().len(), fresh_saved.bounds().len());
+            // Backward: the per-thread buffers (dirty from earlier cases) against new ones.
+            let fun = Functional::random(&mut r, out.dims(), out.num_generators());
+            let mut in_a = ZonotopeAdjoint::zeros_like(&z);
+            let mut in_b = ZonotopeAdjoint::zeros_like(&z);
+            let mut la_a = LayerAdjoint::zeros_like(&layers);
+            let mut la_b = LayerAdjoint::zeros_like(&layers);
+            saved.backward(&layers, &z, &fun.adj, Some(&mut in_a), &mut la_a);
+            fresh_saved.backward_with(
+                &layers,
+                &z,
+                &fun.adj,
+                Some(&mut in_b),
+                &mut la_b,
+                &mut BackwardScratch::new(),
+            );
+            assert_eq!(bits(in_a.center.as_slice()), bits(in_b.center.as_slice()));
+            assert_eq!(
+                bits(in_a.generators.as_slice()),
+                bits(in_b.generators.as_slice())
+            );
+            for (a, b) in la_a.iter().zip(&la_b) {
+                assert_eq!(bits(a.weight.as_slice()), bits(b.weight.as_slice()), "{case}");
+                assert_eq!(bits(a.bias.as_slice()), bits(b.bias.as_slice()), "{case}");
+            }
+            checked += 1;
+        }
+        assert!(checked >= 2500, "{checked} cases ran without an error");
+    }
+
+    #[test]
+    fn deepz_into_reused_buffers_equals_a_fresh_run_bit_for_bit() {
+        use crate::absint::deepz::{deepz_into, DeepZSaved};
+        let mut r = rng(46);
+        let mut out = Zonotope::point(&Vector::zeros(0));
+        let mut saved = DeepZSaved::empty();
+        let mut checked = 0;
+        for case in 0..3000 {
+            let (layers, z, clip) = random_reuse_case(&mut r);
+            let fresh = deepz(&layers, &z, clip.as_ref());
+            let reused = deepz_into(&layers, &z, clip.as_ref(), &mut out, &mut saved);
+            let (fresh_out, fresh_saved) = match (fresh, reused) {
+                (Ok(f), Ok(())) => f,
+                (Err(a), Err(b)) => {
+                    assert_eq!(a, b, "case {case}");
+                    saved = DeepZSaved::empty();
+                    continue;
+                }
+                (f, u) => panic!("case {case}: fresh {:?} vs reused {:?}", f.err(), u.err()),
+            };
+            assert_same_zonotope(&out, &fresh_out, &format!("case {case} output"));
+            let fun = Functional::random(&mut r, out.dims(), out.num_generators());
+            let mut in_a = ZonotopeAdjoint::zeros_like(&z);
+            let mut in_b = ZonotopeAdjoint::zeros_like(&z);
+            let mut la_a = LayerAdjoint::zeros_like(&layers);
+            let mut la_b = LayerAdjoint::zeros_like(&layers);
+            saved.backward(&layers, &z, &fun.adj, Some(&mut in_a), &mut la_a);
+            fresh_saved.backward(&layers, &z, &fun.adj, Some(&mut in_b), &mut la_b);
+            assert_eq!(bits(in_a.center.as_slice()), bits(in_b.center.as_slice()));
+            assert_eq!(
+                bits(in_a.generators.as_slice()),
+                bits(in_b.generators.as_slice())
+            );
+            for (a, b) in la_a.iter().zip(&la_b) {
+                assert_eq!(bits(a.weight.as_slice()), bits(b.weight.as_slice()), "{case}");
+                assert_eq!(bits(a.bias.as_slice()), bits(b.bias.as_slice()), "{case}");
+            }
+            checked += 1;
+        }
+        assert!(checked >= 2500, "{checked} cases ran without an error");
+    }
+
     #[test]
     fn mismatched_layers_are_an_error_not_a_panic() {
         let layers = tanh_net_1();

@@ -201,6 +201,88 @@ mod tests {
         }
     }
 
+    /// The straightforward Girard reduction (score every column, sort by "larger h first, then
+    /// smaller index", keep the first n(ρ − 1) in index order, box the rest in index order).
+    fn reference_girard(z: &Zonotope, order: usize) -> (Zonotope, Reduction) {
+        let (n, m) = z.generators.shape();
+        let order = order.max(1);
+        if m <= n.saturating_mul(order) {
+            let kept = (0..m).collect();
+            return (z.clone(), Reduction { kept, boxed: Vec::new(), input_columns: m });
+        }
+        let keep_count = n * (order - 1);
+        let mut h: Vec<(f64, usize)> = (0..m)
+            .map(|j| {
+                let col = z.generators.column(j);
+                let (l1, linf) = col.iter().fold((0.0f64, 0.0f64), |(s, mx), x| {
+                    (s + x.abs(), mx.max(x.abs()))
+                });
+                (l1 - linf, j)
+            })
+            .collect();
+        h.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+        let mut kept: Vec<usize> = h[..keep_count].iter().map(|x| x.1).collect();
+        let mut boxed: Vec<usize> = h[keep_count..].iter().map(|x| x.1).collect();
+        kept.sort_unstable();
+        boxed.sort_unstable();
+        let mut g = Matrix::zeros(n, keep_count + n);
+        for (i, &j) in kept.iter().enumerate() {
+            g.set_column(i, &z.generators.column(j));
+        }
+        for r in 0..n {
+            let mut d = 0.0;
+            for &j in &boxed {
+                d += z.generators[(r, j)].abs();
+            }
+            g[(r, keep_count + r)] = inflate(d, boxed.len());
+        }
+        let out = Zonotope {
+            center: z.center.clone(),
+            generators: g,
+            rounding: z.rounding.clone(),
+        };
+        (out, Reduction { kept, boxed, input_columns: m })
+    }
+
+    #[test]
+    fn girard_into_reused_buffers_equals_the_sorting_reference_bit_for_bit() {
+        let mut r = rng(23);
+        let mut out = Zonotope::new(Vector::zeros(0), Matrix::zeros(0, 0));
+        let mut map = Reduction::empty();
+        let mut reduced = 0;
+        for case in 0..4000 {
+            let n = r.gen_range(1..6);
+            let order = r.gen_range(1..5);
+            let m = r.gen_range(0..(n * order + 12));
+            let mut z = random_zonotope(&mut r, n, m);
+            // Ties: repeated columns, zero columns, axis-aligned columns (h = 0), sign flips.
+            for j in 0..m {
+                match r.gen_range(0..6) {
+                    0 if j > 0 => {
+                        let c = z.generators.column(r.gen_range(0..j)).into_owned();
+                        z.generators.set_column(j, &c);
+                    }
+                    1 => z.generators.column_mut(j).fill(0.0),
+                    2 => {
+                        z.generators.column_mut(j).fill(0.0);
+                        z.generators[(r.gen_range(0..n), j)] = r.gen_range(-1.0..1.0);
+                    }
+                    3 if j > 0 => {
+                        let c = -z.generators.column(r.gen_range(0..j)).into_owned();
+                        z.generators.set_column(j, &c);
+                    }
+                    _ => {}
+                }
+            }
+            let (want, want_map) = reference_girard(&z, order);
+            z.reduce_girard_into(order, &mut out, &mut map);
+            assert_same_zonotope(&out, &want, &format!("case {case}"));
+            assert_eq!(map, want_map, "case {case}");
+            reduced += usize::from(!map.is_identity());
+        }
+        assert!(reduced > 1000, "only {reduced} cases reduced");
+    }
+
     #[test]
     fn girard_keeps_the_least_axis_aligned_generators() {
         // Columns: (1, 0) axis-aligned h = 0; (1, 1) h = 1; (2, −1) h = 1; (0.1, 0.1) h = 0.1.

@@ -236,3 +236,21 @@ pub fn assert_close(fd: f64, an: f64, what: &str) {
         "{what}: finite difference {fd:e} vs adjoint {an:e}"
     );
 }
+
+/// The bit patterns of `xs` (for bit-for-bit comparisons: `-0.0 ≠ 0.0`, NaN equals itself).
+pub fn bits(xs: &[f64]) -> Vec<u64> {
+    xs.iter().map(|x| x.to_bits()).collect()
+}
+
+/// Asserts that two zonotopes are the same bit for bit (center, generators with their shape,
+/// rounding).
+pub fn assert_same_zonotope(a: &Zonotope, b: &Zonotope, what: &str) {
+    assert_eq!(a.generators.shape(), b.generators.shape(), "{what}: shape");
+    assert_eq!(bits(a.center.as_slice()), bits(b.center.as_slice()), "{what}: center");
+    assert_eq!(
+        bits(a.generators.as_slice()),
+        bits(b.generators.as_slice()),
+        "{what}: generators"
+    );
+    assert_eq!(bits(a.rounding.as_slice()), bits(b.rounding.as_slice()), "{what}: rounding");
+}

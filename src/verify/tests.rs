@@ -1133,6 +1133,72 @@ fn linear_loop_kernel_gradient_matches_finite_differences_with_and_without_hand_
     assert!(err < 1e-5, "kernel then general loop: relative error {err}");
 }
 
+/// Everything a rollout with its gradient computes, as bit patterns.
+fn gradient_bits(g: &crate::grad::RolloutGradient) -> Vec<u64> {
+    let mut out = Vec::new();
+    for t in 0..g.boxes.len() {
+        out.extend(g.boxes.lower(t).iter().chain(g.boxes.upper(t)).map(|x| x.to_bits()));
+    }
+    out.push(g.loss.total.to_bits());
+    for v in [&g.theta, &g.s0_center, &g.s0_radius] {
+        out.extend(v.iter().map(|x| x.to_bits()));
+    }
+    out
+}
+
+#[test]
+fn mlp_rollouts_on_recycled_buffers_equal_rollouts_on_fresh_ones_bit_for_bit() {
+    // The closed loop builds each step's saved state in buffers recycled from earlier rollouts
+    // (per-thread pools). A rollout with gradient on a new thread (empty pools: every buffer
+    // fresh) must compute exactly what this thread computes after its pools have served other
+    // policies, domains, systems and horizons.
+    let mut rng = ChaCha8Rng::seed_from_u64(61);
+    let linear = Benchmark::resolve("cartpole-linear").unwrap();
+    let nonlinear = Benchmark::resolve("cartpole").unwrap();
+    let mut cases = Vec::new();
+    for case in 0..24u64 {
+        let mut b = if case % 4 == 3 { nonlinear.clone() } else { linear.clone() };
+        b.horizon = rng.gen_range(5..60);
+        let mut p = mlp_policy(200 + case, rng.gen_range(0.1..1.5));
+        if case % 3 == 1 {
+            p.action_clip = Some((Vector::from_element(1, -0.5), Vector::from_element(1, 0.6)));
+        }
+        let domain = if case % 2 == 0 {
+            PolicyDomain::DeepPoly
+        } else {
+            PolicyDomain::DeepZ
+        };
+        cases.push((b, p, domain));
+    }
+    let run = |(b, p, domain): &(Benchmark, Policy, PolicyDomain)| {
+        let options = VerifyOptions {
+            domain: *domain,
+            ..VerifyOptions::default()
+        };
+        let cl = closed_loop(b, p, &options).unwrap();
+        let g = rollout_loss_gradient(&cl, &s0_box(b), b.horizon, &b.safe, b.reach.as_ref());
+        g.map(|g| gradient_bits(&g)).map_err(|e| e.to_string())
+    };
+    // Twice through every case on this thread, in an order that changes the shapes each time.
+    let mut warm = Vec::new();
+    for round in 0..2 {
+        for (i, case) in cases.iter().enumerate() {
+            let r = run(case);
+            if round == 1 {
+                warm.push((i, r));
+            }
+        }
+    }
+    let mut nonzero = 0;
+    for (i, warm_result) in warm {
+        let case = cases[i].clone();
+        let fresh = std::thread::spawn(move || run(&case)).join().unwrap();
+        assert_eq!(warm_result, fresh, "case {i}");
+        nonzero += usize::from(fresh.is_ok());
+    }
+    assert!(nonzero >= 20, "{nonzero} cases ran");
+}
+
 /// Writes the bit patterns of every step box, loss and gradient of a fixed set of MLP rollouts
 /// (and of the DeepPoly / DeepZ transformers on random nets) to `$MARVEL_DUMP`, one value per
 /// line: the record of the reference outputs that an optimization must reproduce bit for bit.
@@ -1145,7 +1211,7 @@ fn dump_reference_outputs() {
         return;
     };
     let mut out = String::new();
-    let mut put = |out: &mut String, tag: &str, xs: &[f64]| {
+    let put = |out: &mut String, tag: &str, xs: &[f64]| {
         let _ = write!(out, "{tag}");
         for x in xs {
             let _ = write!(out, " {:016x}", x.to_bits());
