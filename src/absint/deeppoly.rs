@@ -781,20 +781,24 @@ fn action_zonotope_into(cu: &Chain, cl: &Chain, m: usize, out: &mut Zonotope) {
     zero_matrix(&mut out.generators, p, m + p);
     zero_vector(&mut out.center, p);
     zero_vector(&mut out.rounding, p);
-    let (g, center) = (&mut out.generators, &mut out.center);
+    let (g, center) = (out.generators.as_mut_slice(), &mut out.center);
+    let (au, al) = (cu.a.as_slice(), cl.a.as_slice());
     for i in 0..p {
         let (bu, bl) = (cu.sound_bias(i), cl.sound_bias(i));
         center[i] = 0.5 * (bu + bl);
         let (mut du, mut dl) = (0.0, 0.0);
-        for j in 0..m {
-            let mid = 0.5 * (cu.a[(i, j)] + cl.a[(i, j)]);
-            g[(i, j)] = mid;
-            du += (cu.a[(i, j)] - mid).abs();
-            dl += (mid - cl.a[(i, j)]).abs();
+        // Row i of the column-major p × m matrices: entries i, i + p, i + 2p, …
+        let row_u = au.iter().skip(i).step_by(p);
+        let row_l = al.iter().skip(i).step_by(p);
+        for ((&u, &l), gv) in row_u.zip(row_l).zip(g.iter_mut().skip(i).step_by(p)).take(m) {
+            let mid = 0.5 * (u + l);
+            *gv = mid;
+            du += (u - mid).abs();
+            dl += (mid - l).abs();
         }
         let ru = inflate(du, 2 * m + 2) + up(bu - center[i]).abs();
         let rl = inflate(dl, 2 * m + 2) + up(center[i] - bl).abs();
-        g[(i, m + i)] = up(up(ru.max(rl)) * (1.0 + 4.0 * UNIT_ROUNDOFF));
+        g[(m + i) * p + i] = up(up(ru.max(rl)) * (1.0 + 4.0 * UNIT_ROUNDOFF));
     }
 }
 
@@ -926,10 +930,12 @@ impl DeepPolySaved {
                 let lam_x_adj = &*cur;
                 let (rows, p) = lam.shape();
                 zero_matrix(spare, rows, p);
-                let la = &mut *spare;
+                let la = spare.as_mut_slice();
+                let (ls, lxa) = (lam.as_slice(), lam_x_adj.as_slice());
                 for c in 0..p {
                     for i in 0..rows {
-                        let v = lam[(i, c)];
+                        let e = c * rows + i;
+                        let v = ls[e];
                         let pos = v >= 0.0;
                         let use_upper = pos == chain.upper;
                         let (a, b) = if use_upper {
@@ -937,13 +943,13 @@ impl DeepPolySaved {
                         } else {
                             (r.a_l[c], r.b_l[c])
                         };
-                        la[(i, c)] = lam_x_adj[(i, c)] * a + bias_adj[i] * b;
+                        la[e] = lxa[e] * a + ba[i] * b;
                         if use_upper {
-                            ra.a_u[c] += lam_x_adj[(i, c)] * v;
-                            ra.b_u[c] += bias_adj[i] * v;
+                            ra.a_u[c] += lxa[e] * v;
+                            ra.b_u[c] += ba[i] * v;
                         } else {
-                            ra.a_l[c] += lam_x_adj[(i, c)] * v;
-                            ra.b_l[c] += bias_adj[i] * v;
+                            ra.a_l[c] += lxa[e] * v;
+                            ra.b_l[c] += ba[i] * v;
                         }
                     }
                 }
@@ -1060,15 +1066,20 @@ impl DeepPolySaved {
             let (p, _) = cu.a.shape();
             zero_pair(out, p, m);
             let (au, bu, al, bl) = out;
+            let og = out_adj.generators.as_slice();
+            let (cua, cla) = (cu.a.as_slice(), cl.a.as_slice());
+            let (aus, als) = (au.as_mut_slice(), al.as_mut_slice());
             for i in 0..p {
-                let r_adj = out_adj.generators[(i, m + i)];
+                let r_adj = og[(m + i) * p + i];
                 bu[i] = 0.5 * (out_adj.center[i] + r_adj);
                 bl[i] = 0.5 * (out_adj.center[i] - r_adj);
+                // Column-major p × m: entry (i, j) at j·p + i.
                 for j in 0..m {
-                    let g = 0.5 * out_adj.generators[(i, j)];
-                    let s = 0.5 * r_adj * sign(cu.a[(i, j)] - cl.a[(i, j)]);
-                    au[(i, j)] = g + s;
-                    al[(i, j)] = g - s;
+                    let e = j * p + i;
+                    let g = 0.5 * og[e];
+                    let s = 0.5 * r_adj * sign(cua[e] - cla[e]);
+                    aus[e] = g + s;
+                    als[e] = g - s;
                 }
             }
         };
@@ -1127,21 +1138,31 @@ impl DeepPolySaved {
             for i in 0..rows {
                 if ch_hi[i] {
                     ca.1[i] += hi_adj[i];
-                    for j in 0..m {
-                        ca.0[(i, j)] += hi_adj[i] * sign(cu.a[(i, j)]);
-                    }
                 } else {
                     ibp_c[i] += hi_adj[i];
                     ibp_r[i] += hi_adj[i];
                 }
                 if ch_lo[i] {
                     ca.3[i] += lo_adj[i];
-                    for j in 0..m {
-                        ca.2[(i, j)] -= lo_adj[i] * sign(cl.a[(i, j)]);
-                    }
                 } else {
                     ibp_c[i] += lo_adj[i];
                     ibp_r[i] -= lo_adj[i];
+                }
+            }
+            // `∂/∂A` of the concrete bounds, `±adj·sign(A)` on the rows back-substitution chose
+            // (column by column; every entry is updated once, so the order changes nothing).
+            let (cua, cla) = (cu.a.as_slice(), cl.a.as_slice());
+            let (a_hi, a_lo) = (ca.0.as_mut_slice(), ca.2.as_mut_slice());
+            let (hi_s, lo_s) = (hi_adj.as_slice(), lo_adj.as_slice());
+            for j in 0..m {
+                let col = j * rows;
+                for i in 0..rows {
+                    if ch_hi[i] {
+                        a_hi[col + i] += hi_s[i] * sign(cua[col + i]);
+                    }
+                    if ch_lo[i] {
+                        a_lo[col + i] -= lo_s[i] * sign(cla[col + i]);
+                    }
                 }
             }
             bound_adj[k] = (lo_adj, hi_adj);

@@ -4,6 +4,46 @@
 //! dominates. Each kernel dispatches on the row count `p` to a const-generic version whose inner
 //! loop is unrolled and keeps its accumulators in registers; the matrix products dispatch on both
 //! dimensions of `W` (≤ 8 each), larger sizes use the plain loop.
+//!
+//! On x86-64 CPUs with AVX every kernel runs a copy of itself compiled for AVX (4 doubles per
+//! register instead of 2), chosen at run time. The AVX copy performs the same IEEE operations in
+//! the same order (Rust never contracts a multiply and an add into an FMA on its own), so both
+//! copies give bit-identical results.
+
+/// Whether the AVX copies of the kernels can run (the detection result is cached by `std`).
+#[inline(always)]
+fn has_avx() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// Defines `pub(crate) fn $name($args)` that runs `$body` (an `#[inline(always)]` function
+/// with the same arguments) compiled for AVX when the CPU has it, else for the baseline target.
+macro_rules! avx_dispatch {
+    ($(#[$doc:meta])* $name:ident, $avx:ident, $body:ident, ($($arg:ident: $ty:ty),*)) => {
+        $(#[$doc])*
+        pub(crate) fn $name($($arg: $ty),*) {
+            #[cfg(target_arch = "x86_64")]
+            if has_avx() {
+                // SAFETY: the CPU supports AVX (checked just above).
+                return unsafe { $avx($($arg),*) };
+            }
+            $body($($arg),*)
+        }
+
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx")]
+        unsafe fn $avx($($arg: $ty),*) {
+            $body($($arg),*)
+        }
+    };
+}
 
 /// Calls `$f::<P, N>$args` for `1 ≤ p, n ≤ 8` (both dimensions of `W` known at compile time,
 /// so the inner loops are fully unrolled and `W` sits in registers), else evaluates `$fallback`.
@@ -61,8 +101,14 @@ fn small_matrix<const P: usize, const N: usize>(w: &[f64]) -> [[f64; P]; N] {
     out
 }
 
-/// `out[:, j] += W · g[:, j]` for every column `j`: `W` is p × n, `g` is n × m, `out` p × m.
-pub(crate) fn gemm_acc(p: usize, n: usize, w: &[f64], g: &[f64], out: &mut [f64]) {
+avx_dispatch!(
+    /// `out[:, j] += W · g[:, j]` for every column `j`: `W` is p × n, `g` is n × m, `out` p × m.
+    gemm_acc, gemm_acc_avx, gemm_acc_body,
+    (p: usize, n: usize, w: &[f64], g: &[f64], out: &mut [f64])
+);
+
+#[inline(always)]
+fn gemm_acc_body(p: usize, n: usize, w: &[f64], g: &[f64], out: &mut [f64]) {
     if p == 0 || n == 0 {
         return;
     }
@@ -77,6 +123,7 @@ pub(crate) fn gemm_acc(p: usize, n: usize, w: &[f64], g: &[f64], out: &mut [f64]
     })
 }
 
+#[inline(always)]
 fn gemm_acc_fixed<const P: usize, const N: usize>(w: &[f64], g: &[f64], out: &mut [f64]) {
     let w = small_matrix::<P, N>(w);
     for (gcol, ocol) in columns::<N>(g).zip(columns_mut::<P>(out)) {
@@ -90,8 +137,14 @@ fn gemm_acc_fixed<const P: usize, const N: usize>(w: &[f64], g: &[f64], out: &mu
     }
 }
 
-/// `out[:, j] += Wᵀ · a[:, j]` for every column `j`: `W` is p × n, `a` is p × m, `out` n × m.
-pub(crate) fn gemm_tn_acc(p: usize, n: usize, w: &[f64], a: &[f64], out: &mut [f64]) {
+avx_dispatch!(
+    /// `out[:, j] += Wᵀ · a[:, j]` for every column `j`: `W` is p × n, `a` is p × m, `out` n × m.
+    gemm_tn_acc, gemm_tn_acc_avx, gemm_tn_acc_body,
+    (p: usize, n: usize, w: &[f64], a: &[f64], out: &mut [f64])
+);
+
+#[inline(always)]
+fn gemm_tn_acc_body(p: usize, n: usize, w: &[f64], a: &[f64], out: &mut [f64]) {
     if p == 0 || n == 0 {
         return;
     }
@@ -104,21 +157,41 @@ pub(crate) fn gemm_tn_acc(p: usize, n: usize, w: &[f64], a: &[f64], out: &mut [f
     })
 }
 
+/// Output entry `k` is the dot product `s_k = (((0 + w_0k a_0) + w_1k a_1) + …)` summed in
+/// the order of `i`, then `out_k += s_k`. The loop runs over `i` outside and `k` inside, so the
+/// N sums advance together in vector registers; each sum still adds its terms in the same
+/// order, so the result is the same as one dot product after another.
+#[inline(always)]
 fn gemm_tn_acc_fixed<const P: usize, const N: usize>(w: &[f64], a: &[f64], out: &mut [f64]) {
+    // `wt[i][k] = W[i, k]`: row i of W, the coefficients of a_i in every sum.
     let w = small_matrix::<P, N>(w);
+    let mut wt = [[0.0; N]; P];
+    for k in 0..N {
+        for i in 0..P {
+            wt[i][k] = w[k][i];
+        }
+    }
     for (acol, ocol) in columns::<P>(a).zip(columns_mut::<N>(out)) {
-        for k in 0..N {
-            let mut s = 0.0;
-            for i in 0..P {
-                s += w[k][i] * acol[i];
+        let mut s = [0.0f64; N];
+        for i in 0..P {
+            for k in 0..N {
+                s[k] += wt[i][k] * acol[i];
             }
-            ocol[k] += s;
+        }
+        for k in 0..N {
+            ocol[k] += s[k];
         }
     }
 }
 
-/// `W_adj += a · gᵀ` summed over columns: `a` is p × m, `g` is n × m, `W_adj` p × n.
-pub(crate) fn gemm_nt_acc(p: usize, n: usize, a: &[f64], g: &[f64], w_adj: &mut [f64]) {
+avx_dispatch!(
+    /// `W_adj += a · gᵀ` summed over columns: `a` is p × m, `g` is n × m, `W_adj` p × n.
+    gemm_nt_acc, gemm_nt_acc_avx, gemm_nt_acc_body,
+    (p: usize, n: usize, a: &[f64], g: &[f64], w_adj: &mut [f64])
+);
+
+#[inline(always)]
+fn gemm_nt_acc_body(p: usize, n: usize, a: &[f64], g: &[f64], w_adj: &mut [f64]) {
     if p == 0 || n == 0 {
         return;
     }
@@ -133,6 +206,7 @@ pub(crate) fn gemm_nt_acc(p: usize, n: usize, a: &[f64], g: &[f64], w_adj: &mut 
     })
 }
 
+#[inline(always)]
 fn gemm_nt_acc_fixed<const P: usize, const N: usize>(a: &[f64], g: &[f64], w_adj: &mut [f64]) {
     let mut acc = small_matrix::<P, N>(w_adj);
     for (acol, gcol) in columns::<P>(a).zip(columns::<N>(g)) {
@@ -217,8 +291,14 @@ pub(crate) fn center_acc(
     }
 }
 
-/// Per-row `Σ_j |g_ij|` of an n × m column-major matrix, added into `out` (length n).
-pub(crate) fn abs_row_sums_acc(n: usize, g: &[f64], out: &mut [f64]) {
+avx_dispatch!(
+    /// Per-row `Σ_j |g_ij|` of an n × m column-major matrix, added into `out` (length n).
+    abs_row_sums_acc, abs_row_sums_acc_avx, abs_row_sums_acc_body,
+    (n: usize, g: &[f64], out: &mut [f64])
+);
+
+#[inline(always)]
+fn abs_row_sums_acc_body(n: usize, g: &[f64], out: &mut [f64]) {
     if n == 0 {
         return;
     }
@@ -241,6 +321,7 @@ pub(crate) fn abs_row_sums_acc(n: usize, g: &[f64], out: &mut [f64]) {
     }
 }
 
+#[inline(always)]
 fn abs_rows_fixed<const N: usize>(g: &[f64], out: &mut [f64]) {
     let mut acc = [0.0f64; N];
     for col in g.chunks_exact(N) {

@@ -53,25 +53,28 @@ impl Reduction {
         let n = input.dims();
         in_adj.ensure_columns(self.input_columns);
         in_adj.center += &out_adj.center;
+        // Column-major n-row matrices: entry (r, j) at j·n + r.
+        let (ig, og) = (in_adj.generators.as_mut_slice(), out_adj.generators.as_slice());
+        let g = input.generators.as_slice();
         for (i, &j) in self.kept.iter().enumerate() {
             for r in 0..n {
-                in_adj.generators[(r, j)] += out_adj.generators[(r, i)];
+                ig[j * n + r] += og[i * n + r];
             }
         }
         let k = self.kept.len();
         for &j in &self.boxed {
             for r in 0..n {
-                in_adj.generators[(r, j)] +=
-                    out_adj.generators[(r, k + r)] * sign(input.generators[(r, j)]);
+                ig[j * n + r] += og[(k + r) * n + r] * sign(g[j * n + r]);
             }
         }
     }
 }
 
 thread_local! {
-    /// The `(h_j, j)` pairs of [`Zonotope::reduce_girard_into`], reused from call to call.
-    static SCORES: std::cell::RefCell<Vec<(f64, usize)>> =
-        const { std::cell::RefCell::new(Vec::new()) };
+    /// The `(h_j, j)` pairs of [`Zonotope::reduce_girard_into`] (which the selection
+    /// reorders) and the scores `h_j` in column order, reused from call to call.
+    static SCORES: std::cell::RefCell<(Vec<(f64, usize)>, Vec<f64>)> =
+        const { std::cell::RefCell::new((Vec::new(), Vec::new())) };
 }
 
 impl Reduction {
@@ -128,18 +131,19 @@ impl Zonotope {
         let order_desc =
             |a: &(f64, usize), b: &(f64, usize)| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1));
         SCORES.with(|cell| {
-            let mut scores = cell.borrow_mut();
-            scores.clear();
-            scores.extend(gs.chunks_exact(n).enumerate().map(|(j, col)| (h(col), j)));
+            let (scores, by_column) = &mut *cell.borrow_mut();
+            by_column.clear();
+            by_column.extend(gs.chunks_exact(n).map(h));
             if keep_count == 0 {
                 reduction.boxed.extend(0..m);
                 return;
             }
+            scores.clear();
+            scores.extend(by_column.iter().enumerate().map(|(j, &hj)| (hj, j)));
             let pivot = *scores.select_nth_unstable_by(keep_count - 1, order_desc).1;
-            // `select_nth_unstable_by` moved the entries; recompute each column's score in
-            // column order (the same fold, so the same value).
-            for (j, col) in gs.chunks_exact(n).enumerate() {
-                if order_desc(&(h(col), j), &pivot) != std::cmp::Ordering::Greater {
+            // `select_nth_unstable_by` moved the pairs; go through the columns in order.
+            for (j, &hj) in by_column.iter().enumerate() {
+                if order_desc(&(hj, j), &pivot) != std::cmp::Ordering::Greater {
                     reduction.kept.push(j);
                 } else {
                     reduction.boxed.push(j);
