@@ -46,8 +46,8 @@ use super::rounding::{
     dot_error, down, down_n, gamma, inflate, up, up_n, ETA, LIBM_ULPS, UNIT_ROUNDOFF,
 };
 use super::zonotope::{
-    copy_matrix, copy_vector, sign, zero_matrix, zero_vector, ElementwiseSaved, Scratch, Zonotope,
-    ZonotopeAdjoint,
+    copy_matrix, copy_vector, row_bounds, sign, zero_matrix, zero_vector, ElementwiseSaved, Scratch,
+    Zonotope, ZonotopeAdjoint,
 };
 use super::{check_layers, AbsintError, IntervalBox, LayerAdjoint};
 use crate::linalg::{Matrix, Vector};
@@ -624,18 +624,23 @@ pub fn deeppoly_into(
     );
     let m = s.first.num_generators();
     let w = &mut s.work;
+    // `Zonotope::abs_row_sums`, into the kept buffer.
+    zero_vector(&mut w.first_abs_rows, s.first.dims());
+    s.first.abs_row_sums_into(w.first_abs_rows.as_mut_slice());
+    s.bounds.resize_with(nl, empty_box);
     {
-        // `Zonotope::abs_row_sums`, into the kept buffer.
-        let n = s.first.dims();
-        zero_vector(&mut w.first_abs_rows, n);
-        for col in s.first.generators.as_slice().chunks_exact(n.max(1)) {
-            for i in 0..n {
-                w.first_abs_rows[i] += col[i].abs();
-            }
+        // `Zonotope::concretize_into` from the row sums just computed (the same sums, so the
+        // same box, without a second pass over the generators).
+        let (n, f, b0) = (s.first.dims(), &s.first, &mut s.bounds[0]);
+        zero_vector(&mut b0.lower, n);
+        zero_vector(&mut b0.upper, n);
+        let fac = 1.0 + gamma(m + 2);
+        for i in 0..n {
+            let (lo, hi) = row_bounds(f.center[i], w.first_abs_rows[i], f.rounding[i], fac);
+            b0.lower[i] = lo;
+            b0.upper[i] = hi;
         }
     }
-    s.bounds.resize_with(nl, empty_box);
-    s.first.concretize_into(&mut s.bounds[0]);
     s.relax.resize_with(nl, || None);
     w.post.resize_with(nl, empty_box);
     w.pre_mag.resize_with(nl, || Vector::zeros(0));

@@ -277,6 +277,14 @@ impl Zonotope {
         s
     }
 
+    /// Per-row `Σ_j |G_ij|` (round to nearest, summed in column order: the same values as
+    /// [`Zonotope::abs_row_sums`]) into `out` (length n), without allocating.
+    pub(crate) fn abs_row_sums_into(&self, out: &mut [f64]) {
+        let n = self.dims();
+        out[..n].fill(0.0);
+        kernels::abs_row_sums_acc(n, self.generators.as_slice(), &mut out[..n]);
+    }
+
     /// Interval hull `c ± (Σ_j |G_ij| + rounding_i)`, rounded outward.
     pub fn concretize(&self) -> IntervalBox {
         let mut b = IntervalBox {

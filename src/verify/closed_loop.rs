@@ -19,7 +19,7 @@
 //! long as its steps are fused steps, and continues here from where the kernel stopped.
 
 use crate::absint::rounding::{down, inflate, up};
-use crate::absint::zonotope::set_columns;
+use crate::absint::zonotope::{set_columns, Scratch};
 use crate::absint::{ElementwiseSaved, IntervalBox, Reduction, Zonotope, ZonotopeAdjoint};
 use crate::dynamics::{Dynamics, SystemDynamics, SystemSaved};
 use crate::linalg::{Matrix, Vector};
@@ -43,8 +43,11 @@ pub const ROUNDING_TO_SYMBOLS: f64 = 1e-9;
 /// module docs). Returns whether it did. The set is unchanged.
 pub fn symbolize_rounding(z: &mut Zonotope) -> bool {
     let (n, m) = z.generators.shape();
+    let mut sums = Scratch::new(n);
+    let sums = sums.get();
+    z.abs_row_sums_into(sums);
     let large = (0..n).any(|i| {
-        let mag = z.center[i].abs() + (0..m).map(|j| z.generators[(i, j)].abs()).sum::<f64>();
+        let mag = z.center[i].abs() + sums[i];
         z.rounding[i] > ROUNDING_TO_SYMBOLS * mag
     });
     if !large {
@@ -285,8 +288,11 @@ pub struct SymbolicRollout {
 /// `Zonotope::concretize`) lies inside `[low_i, high_i]`. Allocation-free: it runs every step.
 fn rows_inside(z: &Zonotope, (low, high): &(Vector, Vector)) -> bool {
     let m = z.num_generators();
+    let mut sums = Scratch::new(z.dims());
+    let sums = sums.get();
+    z.abs_row_sums_into(sums);
     (0..z.dims()).all(|i| {
-        let s: f64 = (0..m).map(|j| z.generators[(i, j)].abs()).sum();
+        let s = sums[i];
         let r = up(inflate(s, m) + z.rounding[i]);
         low[i] <= down(z.center[i] - r) && up(z.center[i] + r) <= high[i]
     })
