@@ -748,13 +748,31 @@ impl Zonotope {
         if n > 0 {
             let gs = out.generators.as_mut_slice();
             let (gs_old, gs_new) = gs.split_at_mut(n * m);
-            for (ocol, icol) in gs_old
-                .chunks_exact_mut(n)
-                .zip(self.generators.as_slice().chunks_exact(n))
-            {
-                for ((o, &x), b) in ocol.iter_mut().zip(icol).zip(bounds.iter()) {
-                    *o = b.lambda * x;
-                }
+            let mut lam_s = Scratch::new(n);
+            let lam = lam_s.get();
+            for (l, b) in lam.iter_mut().zip(bounds.iter()) {
+                *l = b.lambda;
+            }
+            let g_in = &self.generators.as_slice()[..n * m];
+            macro_rules! columns {
+                ($n:expr) => {{
+                    for (ocol, icol) in gs_old.chunks_exact_mut($n).zip(g_in.chunks_exact($n)) {
+                        for i in 0..$n {
+                            ocol[i] = lam[i] * icol[i];
+                        }
+                    }
+                }};
+            }
+            match n {
+                1 => columns!(1),
+                2 => columns!(2),
+                3 => columns!(3),
+                4 => columns!(4),
+                5 => columns!(5),
+                6 => columns!(6),
+                7 => columns!(7),
+                8 => columns!(8),
+                _ => columns!(n),
             }
             for (i, b) in bounds.iter().enumerate() {
                 gs_new[i * n + i] = b.beta;
@@ -809,21 +827,38 @@ impl Zonotope {
             in_adj.center[i] += b.lambda * out_adj.center[i] + l_adj + u_adj;
             d[i] = u_adj - l_adj;
         }
-        let ia = in_adj.generators.as_mut_slice();
-        for ((acol, ocol), icol) in ia
-            .chunks_exact_mut(n)
-            .zip(og.chunks_exact(n))
-            .zip(ig.chunks_exact(n))
-            .take(m)
-        {
-            for (((a, &o), &x), (b, &dv)) in acol
-                .iter_mut()
-                .zip(ocol)
-                .zip(icol)
-                .zip(saved.bounds.iter().zip(d.iter()))
-            {
-                *a += b.lambda * o + dv * sign(x);
-            }
+        let mut lam_s = Scratch::new(n);
+        let lam = lam_s.get();
+        for (l, b) in lam.iter_mut().zip(&saved.bounds) {
+            *l = b.lambda;
+        }
+        let ia = &mut in_adj.generators.as_mut_slice()[..n * m];
+        let (og, ig) = (&og[..n * m], &ig[..n * m]);
+        // `a += λ·o + d·sign(x)` entrywise, with the row count known to the compiler for the
+        // small sizes (the same operations either way).
+        macro_rules! columns {
+            ($n:expr) => {{
+                for ((acol, ocol), icol) in ia
+                    .chunks_exact_mut($n)
+                    .zip(og.chunks_exact($n))
+                    .zip(ig.chunks_exact($n))
+                {
+                    for i in 0..$n {
+                        acol[i] += lam[i] * ocol[i] + d[i] * sign(icol[i]);
+                    }
+                }
+            }};
+        }
+        match n {
+            1 => columns!(1),
+            2 => columns!(2),
+            3 => columns!(3),
+            4 => columns!(4),
+            5 => columns!(5),
+            6 => columns!(6),
+            7 => columns!(7),
+            8 => columns!(8),
+            _ => columns!(n),
         }
     }
 }
