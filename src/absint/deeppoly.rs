@@ -46,8 +46,8 @@ use super::rounding::{
     dot_error, down, down_n, gamma, inflate, up, up_n, ETA, LIBM_ULPS, UNIT_ROUNDOFF,
 };
 use super::zonotope::{
-    copy_matrix, copy_vector, row_bounds, sign, zero_matrix, zero_vector, ElementwiseSaved, Scratch,
-    Zonotope, ZonotopeAdjoint,
+    copy_matrix, copy_vector, row_bounds, sign, zero_matrix, zero_vector, ElementwiseSaved,
+    Scratch, Zonotope, ZonotopeAdjoint,
 };
 use super::{check_layers, AbsintError, IntervalBox, LayerAdjoint};
 use crate::linalg::{Matrix, Vector};
@@ -442,14 +442,7 @@ impl Net<'_> {
     /// asserts): an activation step's coefficients are single products, off by `u·|Λx|` times the
     /// magnitude of the variable; an affine step `Λx W` is off by `γ_p (|Λx||W|)` times the
     /// magnitudes of the previous layer's outputs; the bias sums by `γ` of their absolute terms.
-    fn chain_into(
-        &self,
-        start: usize,
-        lam0: &Matrix,
-        bias0: &[f64],
-        upper: bool,
-        c: &mut Chain,
-    ) {
+    fn chain_into(&self, start: usize, lam0: &Matrix, bias0: &[f64], upper: bool, c: &mut Chain) {
         let rows = lam0.nrows();
         c.upper = upper;
         c.start = start;
@@ -795,7 +788,11 @@ fn action_zonotope_into(cu: &Chain, cl: &Chain, m: usize, out: &mut Zonotope) {
         // Row i of the column-major p × m matrices: entries i, i + p, i + 2p, …
         let row_u = au.iter().skip(i).step_by(p);
         let row_l = al.iter().skip(i).step_by(p);
-        for ((&u, &l), gv) in row_u.zip(row_l).zip(g.iter_mut().skip(i).step_by(p)).take(m) {
+        for ((&u, &l), gv) in row_u
+            .zip(row_l)
+            .zip(g.iter_mut().skip(i).step_by(p))
+            .take(m)
+        {
             let mid = 0.5 * (u + l);
             *gv = mid;
             du += (u - mid).abs();
@@ -1608,8 +1605,16 @@ mod tests {
             };
             assert_same_zonotope(&out, &fresh_out, &format!("case {case} output"));
             for (k, (a, b)) in saved.bounds().iter().zip(fresh_saved.bounds()).enumerate() {
-                assert_eq!(bits(a.lower.as_slice()), bits(b.lower.as_slice()), "{case}/{k}");
-                assert_eq!(bits(a.upper.as_slice()), bits(b.upper.as_slice()), "{case}/{k}");
+                assert_eq!(
+                    bits(a.lower.as_slice()),
+                    bits(b.lower.as_slice()),
+                    "{case}/{k}"
+                );
+                assert_eq!(
+                    bits(a.upper.as_slice()),
+                    bits(b.upper.as_slice()),
+                    "{case}/{k}"
+                );
             }
             assert_eq!(saved.bounds().len(), fresh_saved.bounds().len());
             // Backward: the per-thread buffers (dirty from earlier cases) against new ones.
@@ -1633,7 +1638,11 @@ mod tests {
                 bits(in_b.generators.as_slice())
             );
             for (a, b) in la_a.iter().zip(&la_b) {
-                assert_eq!(bits(a.weight.as_slice()), bits(b.weight.as_slice()), "{case}");
+                assert_eq!(
+                    bits(a.weight.as_slice()),
+                    bits(b.weight.as_slice()),
+                    "{case}"
+                );
                 assert_eq!(bits(a.bias.as_slice()), bits(b.bias.as_slice()), "{case}");
             }
             checked += 1;
@@ -1675,7 +1684,11 @@ mod tests {
                 bits(in_b.generators.as_slice())
             );
             for (a, b) in la_a.iter().zip(&la_b) {
-                assert_eq!(bits(a.weight.as_slice()), bits(b.weight.as_slice()), "{case}");
+                assert_eq!(
+                    bits(a.weight.as_slice()),
+                    bits(b.weight.as_slice()),
+                    "{case}"
+                );
                 assert_eq!(bits(a.bias.as_slice()), bits(b.bias.as_slice()), "{case}");
             }
             checked += 1;

@@ -54,7 +54,10 @@ impl Reduction {
         in_adj.ensure_columns(self.input_columns);
         in_adj.center += &out_adj.center;
         // Column-major n-row matrices: entry (r, j) at j·n + r.
-        let (ig, og) = (in_adj.generators.as_mut_slice(), out_adj.generators.as_slice());
+        let (ig, og) = (
+            in_adj.generators.as_mut_slice(),
+            out_adj.generators.as_slice(),
+        );
         let g = input.generators.as_slice();
         for (i, &j) in self.kept.iter().enumerate() {
             for r in 0..n {
@@ -70,11 +73,21 @@ impl Reduction {
     }
 }
 
+/// The column scores of one reduction: the `(h_j, j)` pairs (which the selection reorders)
+/// and the scores `h_j` in column order.
+struct Scores {
+    pairs: Vec<(f64, usize)>,
+    by_column: Vec<f64>,
+}
+
 thread_local! {
-    /// The `(h_j, j)` pairs of [`Zonotope::reduce_girard_into`] (which the selection
-    /// reorders) and the scores `h_j` in column order, reused from call to call.
-    static SCORES: std::cell::RefCell<(Vec<(f64, usize)>, Vec<f64>)> =
-        const { std::cell::RefCell::new((Vec::new(), Vec::new())) };
+    /// The scores of [`Zonotope::reduce_girard_into`], reused from call to call.
+    static SCORES: std::cell::RefCell<Scores> = const {
+        std::cell::RefCell::new(Scores {
+            pairs: Vec::new(),
+            by_column: Vec::new(),
+        })
+    };
 }
 
 impl Reduction {
@@ -131,7 +144,10 @@ impl Zonotope {
         let order_desc =
             |a: &(f64, usize), b: &(f64, usize)| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1));
         SCORES.with(|cell| {
-            let (scores, by_column) = &mut *cell.borrow_mut();
+            let Scores {
+                pairs: scores,
+                by_column,
+            } = &mut *cell.borrow_mut();
             by_column.clear();
             by_column.extend(gs.chunks_exact(n).map(h));
             if keep_count == 0 {
@@ -212,7 +228,14 @@ mod tests {
         let order = order.max(1);
         if m <= n.saturating_mul(order) {
             let kept = (0..m).collect();
-            return (z.clone(), Reduction { kept, boxed: Vec::new(), input_columns: m });
+            return (
+                z.clone(),
+                Reduction {
+                    kept,
+                    boxed: Vec::new(),
+                    input_columns: m,
+                },
+            );
         }
         let keep_count = n * (order - 1);
         let mut h: Vec<(f64, usize)> = (0..m)
@@ -245,7 +268,14 @@ mod tests {
             generators: g,
             rounding: z.rounding.clone(),
         };
-        (out, Reduction { kept, boxed, input_columns: m })
+        (
+            out,
+            Reduction {
+                kept,
+                boxed,
+                input_columns: m,
+            },
+        )
     }
 
     #[test]

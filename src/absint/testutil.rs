@@ -246,11 +246,19 @@ pub fn bits(xs: &[f64]) -> Vec<u64> {
 /// rounding).
 pub fn assert_same_zonotope(a: &Zonotope, b: &Zonotope, what: &str) {
     assert_eq!(a.generators.shape(), b.generators.shape(), "{what}: shape");
-    assert_eq!(bits(a.center.as_slice()), bits(b.center.as_slice()), "{what}: center");
+    assert_eq!(
+        bits(a.center.as_slice()),
+        bits(b.center.as_slice()),
+        "{what}: center"
+    );
     assert_eq!(
         bits(a.generators.as_slice()),
         bits(b.generators.as_slice()),
         "{what}: generators"
     );
-    assert_eq!(bits(a.rounding.as_slice()), bits(b.rounding.as_slice()), "{what}: rounding");
+    assert_eq!(
+        bits(a.rounding.as_slice()),
+        bits(b.rounding.as_slice()),
+        "{what}: rounding"
+    );
 }

@@ -36,6 +36,10 @@ impl PolicyDomain {
 }
 
 /// What the backward of [`Policy::abstract_action`] needs.
+// The DeepPoly variant is the large one; a closed loop keeps this enum inside its boxed, pooled
+// step state and rewrites it in place (`abstract_action_into`), so boxing the variant would only
+// add an allocation and an indirection.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone)]
 pub enum PolicySaved {
     /// `K z + k`; the unclipped action and the clip's enclosures when the clip was active.

@@ -75,6 +75,8 @@ thread_local! {
     /// The saved states of general steps (policy abstraction, actuator clip, dynamics) and of
     /// order reductions, for the same reuse: an MLP's DeepPoly or DeepZ state is dozens of small
     /// matrices, whose allocation used to cost more than the arithmetic.
+    // Boxed because `StepMaps::General` holds the box: pooling boxes keeps that allocation too.
+    #[allow(clippy::vec_box)]
     static MAPS_POOL: std::cell::RefCell<Vec<Box<GeneralMaps>>> =
         const { std::cell::RefCell::new(Vec::new()) };
     static REDUCTION_POOL: std::cell::RefCell<Vec<Reduction>> =
@@ -91,17 +93,15 @@ fn pooled_zonotope() -> Zonotope {
 /// Saved general-step buffers from this thread's pool (fresh ones when the pool is empty).
 /// Their contents are stale: every field is overwritten by [`ClosedLoop::general_maps`].
 fn pooled_maps() -> Box<GeneralMaps> {
-    MAPS_POOL
-        .with(|p| p.borrow_mut().pop())
-        .unwrap_or_else(|| {
-            let empty = || Zonotope::new(Vector::zeros(0), Matrix::zeros(0, 0));
-            Box::new(GeneralMaps {
-                policy_saved: PolicySaved::Constant,
-                actuator_clip: None,
-                action: empty(),
-                dynamics_saved: SystemSaved::Linear,
-            })
+    MAPS_POOL.with(|p| p.borrow_mut().pop()).unwrap_or_else(|| {
+        let empty = || Zonotope::new(Vector::zeros(0), Matrix::zeros(0, 0));
+        Box::new(GeneralMaps {
+            policy_saved: PolicySaved::Constant,
+            actuator_clip: None,
+            action: empty(),
+            dynamics_saved: SystemSaved::Linear,
         })
+    })
 }
 
 /// A reduction buffer from this thread's pool.

@@ -1137,7 +1137,13 @@ fn linear_loop_kernel_gradient_matches_finite_differences_with_and_without_hand_
 fn gradient_bits(g: &crate::grad::RolloutGradient) -> Vec<u64> {
     let mut out = Vec::new();
     for t in 0..g.boxes.len() {
-        out.extend(g.boxes.lower(t).iter().chain(g.boxes.upper(t)).map(|x| x.to_bits()));
+        out.extend(
+            g.boxes
+                .lower(t)
+                .iter()
+                .chain(g.boxes.upper(t))
+                .map(|x| x.to_bits()),
+        );
     }
     out.push(g.loss.total.to_bits());
     for v in [&g.theta, &g.s0_center, &g.s0_radius] {
@@ -1157,7 +1163,11 @@ fn mlp_rollouts_on_recycled_buffers_equal_rollouts_on_fresh_ones_bit_for_bit() {
     let nonlinear = Benchmark::resolve("cartpole").unwrap();
     let mut cases = Vec::new();
     for case in 0..24u64 {
-        let mut b = if case % 4 == 3 { nonlinear.clone() } else { linear.clone() };
+        let mut b = if case % 4 == 3 {
+            nonlinear.clone()
+        } else {
+            linear.clone()
+        };
         b.horizon = rng.gen_range(5..60);
         let mut p = mlp_policy(200 + case, rng.gen_range(0.1..1.5));
         if case % 3 == 1 {
@@ -1282,7 +1292,11 @@ fn dump_reference_outputs() {
                 .symbolic_rollout(&s0, b.horizon, b.reach.as_ref(), false)
                 .unwrap();
             let last = r.boxes.len() - 1;
-            put(&mut out, &format!("{tag} untaped-last"), r.boxes.upper(last));
+            put(
+                &mut out,
+                &format!("{tag} untaped-last"),
+                r.boxes.upper(last),
+            );
         }
     }
     // The transformers on random nets and zonotopes, with their backward.
