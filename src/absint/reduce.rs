@@ -11,7 +11,9 @@
 //! their adjoint through, and a boxed entry `G_rj` gets `adj(d_r)·sign(G_rj)`.
 
 use super::rounding::inflate;
-use super::zonotope::{sign, Zonotope, ZonotopeAdjoint};
+use super::zonotope::{
+    copy_matrix, copy_vector, sign, zero_matrix, Scratch, Zonotope, ZonotopeAdjoint,
+};
 use crate::linalg::Matrix;
 
 /// The column map of one reduction.
@@ -51,17 +53,50 @@ impl Reduction {
         let n = input.dims();
         in_adj.ensure_columns(self.input_columns);
         in_adj.center += &out_adj.center;
+        // Column-major n-row matrices: entry (r, j) at j·n + r.
+        let (ig, og) = (
+            in_adj.generators.as_mut_slice(),
+            out_adj.generators.as_slice(),
+        );
+        let g = input.generators.as_slice();
         for (i, &j) in self.kept.iter().enumerate() {
             for r in 0..n {
-                in_adj.generators[(r, j)] += out_adj.generators[(r, i)];
+                ig[j * n + r] += og[i * n + r];
             }
         }
         let k = self.kept.len();
         for &j in &self.boxed {
             for r in 0..n {
-                in_adj.generators[(r, j)] +=
-                    out_adj.generators[(r, k + r)] * sign(input.generators[(r, j)]);
+                ig[j * n + r] += og[(k + r) * n + r] * sign(g[j * n + r]);
             }
+        }
+    }
+}
+
+/// The column scores of one reduction: the `(h_j, j)` pairs (which the selection reorders)
+/// and the scores `h_j` in column order.
+struct Scores {
+    pairs: Vec<(f64, usize)>,
+    by_column: Vec<f64>,
+}
+
+thread_local! {
+    /// The scores of [`Zonotope::reduce_girard_into`], reused from call to call.
+    static SCORES: std::cell::RefCell<Scores> = const {
+        std::cell::RefCell::new(Scores {
+            pairs: Vec::new(),
+            by_column: Vec::new(),
+        })
+    };
+}
+
+impl Reduction {
+    /// An identity reduction of no columns (a buffer for [`Zonotope::reduce_girard_into`]).
+    pub fn empty() -> Reduction {
+        Reduction {
+            kept: Vec::new(),
+            boxed: Vec::new(),
+            input_columns: 0,
         }
     }
 }
@@ -71,66 +106,84 @@ impl Zonotope {
     /// zonotope already has that few (also when `n·order` exceeds `usize`: no zonotope has that
     /// many generators).
     pub fn reduce_girard(&self, order: usize) -> (Zonotope, Reduction) {
+        let mut out = Zonotope::new(crate::linalg::Vector::zeros(0), Matrix::zeros(0, 0));
+        let mut reduction = Reduction::empty();
+        self.reduce_girard_into(order, &mut out, &mut reduction);
+        (out, reduction)
+    }
+
+    /// [`Zonotope::reduce_girard`] into existing buffers (`out`, `reduction`), which keep their
+    /// allocations; the same result bit for bit.
+    ///
+    /// The kept columns are the `n(ρ − 1)` first in the order "larger `h` first, then smaller
+    /// index": one selection finds the last of them (the pivot), and a pass in column order
+    /// then sorts every column into kept or boxed by comparing it with the pivot, which yields
+    /// both lists already ascending (no sort).
+    pub fn reduce_girard_into(&self, order: usize, out: &mut Zonotope, reduction: &mut Reduction) {
         let (n, m) = self.generators.shape();
         let order = order.max(1);
+        reduction.input_columns = m;
+        reduction.kept.clear();
+        reduction.boxed.clear();
+        copy_vector(&mut out.center, self.center.as_slice());
+        copy_vector(&mut out.rounding, self.rounding.as_slice());
         if m <= n.saturating_mul(order) {
-            return (
-                self.clone(),
-                Reduction {
-                    kept: (0..m).collect(),
-                    boxed: Vec::new(),
-                    input_columns: m,
-                },
-            );
+            copy_matrix(&mut out.generators, &self.generators);
+            reduction.kept.extend(0..m);
+            return;
         }
         let keep_count = n * (order - 1);
         let gs = self.generators.as_slice();
-        let mut h: Vec<(f64, usize)> = gs
-            .chunks_exact(n)
-            .enumerate()
-            .map(|(j, col)| {
-                let (l1, linf) = col.iter().fold((0.0f64, 0.0f64), |(s, mx), x| {
-                    (s + x.abs(), mx.max(x.abs()))
-                });
-                (l1 - linf, j)
-            })
-            .collect();
+        let h = |col: &[f64]| {
+            let (l1, linf) = col.iter().fold((0.0f64, 0.0f64), |(s, mx), x| {
+                (s + x.abs(), mx.max(x.abs()))
+            });
+            l1 - linf
+        };
         // Largest h first; ties by column index (a total order, so the choice is deterministic).
         let order_desc =
             |a: &(f64, usize), b: &(f64, usize)| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1));
-        if keep_count > 0 {
-            h.select_nth_unstable_by(keep_count - 1, order_desc);
-        }
-        let mut kept: Vec<usize> = h[..keep_count].iter().map(|x| x.1).collect();
-        let mut boxed: Vec<usize> = h[keep_count..].iter().map(|x| x.1).collect();
-        kept.sort_unstable();
-        boxed.sort_unstable();
-        let mut g = Matrix::zeros(n, keep_count + n);
-        let out = g.as_mut_slice();
+        SCORES.with(|cell| {
+            let Scores {
+                pairs: scores,
+                by_column,
+            } = &mut *cell.borrow_mut();
+            by_column.clear();
+            by_column.extend(gs.chunks_exact(n).map(h));
+            if keep_count == 0 {
+                reduction.boxed.extend(0..m);
+                return;
+            }
+            scores.clear();
+            scores.extend(by_column.iter().enumerate().map(|(j, &hj)| (hj, j)));
+            let pivot = *scores.select_nth_unstable_by(keep_count - 1, order_desc).1;
+            // `select_nth_unstable_by` moved the pairs; go through the columns in order.
+            for (j, &hj) in by_column.iter().enumerate() {
+                if order_desc(&(hj, j), &pivot) != std::cmp::Ordering::Greater {
+                    reduction.kept.push(j);
+                } else {
+                    reduction.boxed.push(j);
+                }
+            }
+        });
+        let kept = &reduction.kept;
+        let boxed = &reduction.boxed;
+        debug_assert_eq!(kept.len(), keep_count);
+        zero_matrix(&mut out.generators, n, keep_count + n);
+        let g = out.generators.as_mut_slice();
         for (i, &j) in kept.iter().enumerate() {
-            out[i * n..(i + 1) * n].copy_from_slice(&gs[j * n..(j + 1) * n]);
+            g[i * n..(i + 1) * n].copy_from_slice(&gs[j * n..(j + 1) * n]);
         }
-        let mut d = vec![0.0; n];
-        for &j in &boxed {
+        let mut d_scratch = Scratch::new(n);
+        let d = d_scratch.get();
+        for &j in boxed {
             for (dr, x) in d.iter_mut().zip(&gs[j * n..(j + 1) * n]) {
                 *dr += x.abs();
             }
         }
         for (r, dr) in d.iter().enumerate() {
-            out[(keep_count + r) * n + r] = inflate(*dr, boxed.len());
+            g[(keep_count + r) * n + r] = inflate(*dr, boxed.len());
         }
-        (
-            Zonotope {
-                center: self.center.clone(),
-                generators: g,
-                rounding: self.rounding.clone(),
-            },
-            Reduction {
-                kept,
-                boxed,
-                input_columns: m,
-            },
-        )
     }
 }
 
@@ -166,6 +219,102 @@ mod tests {
                 assert_shared_containment_dd(&red, map.kept.len(), &kept_eps, &x, "girard");
             }
         }
+    }
+
+    /// The straightforward Girard reduction (score every column, sort by "larger h first, then
+    /// smaller index", keep the first n(ρ − 1) in index order, box the rest in index order).
+    fn reference_girard(z: &Zonotope, order: usize) -> (Zonotope, Reduction) {
+        let (n, m) = z.generators.shape();
+        let order = order.max(1);
+        if m <= n.saturating_mul(order) {
+            let kept = (0..m).collect();
+            return (
+                z.clone(),
+                Reduction {
+                    kept,
+                    boxed: Vec::new(),
+                    input_columns: m,
+                },
+            );
+        }
+        let keep_count = n * (order - 1);
+        let mut h: Vec<(f64, usize)> = (0..m)
+            .map(|j| {
+                let col = z.generators.column(j);
+                let (l1, linf) = col.iter().fold((0.0f64, 0.0f64), |(s, mx), x| {
+                    (s + x.abs(), mx.max(x.abs()))
+                });
+                (l1 - linf, j)
+            })
+            .collect();
+        h.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+        let mut kept: Vec<usize> = h[..keep_count].iter().map(|x| x.1).collect();
+        let mut boxed: Vec<usize> = h[keep_count..].iter().map(|x| x.1).collect();
+        kept.sort_unstable();
+        boxed.sort_unstable();
+        let mut g = Matrix::zeros(n, keep_count + n);
+        for (i, &j) in kept.iter().enumerate() {
+            g.set_column(i, &z.generators.column(j));
+        }
+        for r in 0..n {
+            let mut d = 0.0;
+            for &j in &boxed {
+                d += z.generators[(r, j)].abs();
+            }
+            g[(r, keep_count + r)] = inflate(d, boxed.len());
+        }
+        let out = Zonotope {
+            center: z.center.clone(),
+            generators: g,
+            rounding: z.rounding.clone(),
+        };
+        (
+            out,
+            Reduction {
+                kept,
+                boxed,
+                input_columns: m,
+            },
+        )
+    }
+
+    #[test]
+    fn girard_into_reused_buffers_equals_the_sorting_reference_bit_for_bit() {
+        let mut r = rng(23);
+        let mut out = Zonotope::new(Vector::zeros(0), Matrix::zeros(0, 0));
+        let mut map = Reduction::empty();
+        let mut reduced = 0;
+        for case in 0..4000 {
+            let n = r.gen_range(1..6);
+            let order = r.gen_range(1..5);
+            let m = r.gen_range(0..(n * order + 12));
+            let mut z = random_zonotope(&mut r, n, m);
+            // Ties: repeated columns, zero columns, axis-aligned columns (h = 0), sign flips.
+            for j in 0..m {
+                match r.gen_range(0..6) {
+                    0 if j > 0 => {
+                        let c = z.generators.column(r.gen_range(0..j)).into_owned();
+                        z.generators.set_column(j, &c);
+                    }
+                    1 => z.generators.column_mut(j).fill(0.0),
+                    2 => {
+                        z.generators.column_mut(j).fill(0.0);
+                        z.generators[(r.gen_range(0..n), j)] = r.gen_range(-1.0..1.0);
+                    }
+                    3 if j > 0 => {
+                        let c = -z.generators.column(r.gen_range(0..j)).into_owned();
+                        z.generators.set_column(j, &c);
+                    }
+                    _ => {}
+                }
+            }
+            let (want, want_map) = reference_girard(&z, order);
+            z.reduce_girard_into(order, &mut out, &mut map);
+            assert_same_zonotope(&out, &want, &format!("case {case}"));
+            assert_eq!(map, want_map, "case {case}");
+            reduced += usize::from(!map.is_identity());
+        }
+        assert!(reduced > 1000, "only {reduced} cases reduced");
     }
 
     #[test]
