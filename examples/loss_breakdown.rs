@@ -85,6 +85,111 @@ fn main() {
         }
         Err(e) => println!("fitted LQR: {e}"),
     }
+    if std::env::var("LQR_SWEEP").is_ok() {
+        let (nn, mm) = (model.state_dim, model.action_dim);
+        let mut a = marvel::linalg::Matrix::zeros(nn, nn);
+        let mut b = marvel::linalg::Matrix::zeros(nn, mm);
+        let lead = model.steps.len().min(20);
+        for st in &model.steps[..lead] {
+            a += &st.a;
+            b += &st.b;
+        }
+        let (a, b) = (a / lead as f64, b / lead as f64);
+        for (hp, hv, r) in [(0.2, 1.0, 1.0), (0.1, 0.5, 1.0), (0.05, 0.5, 1.0), (0.1, 1.0, 4.0), (0.2, 2.0, 1.0), (0.05, 0.2, 1.0), (0.02, 0.2, 1.0)] {
+            let h = [1.0, hp, hp, hv, hv, hv];
+            let q = marvel::linalg::Matrix::from_fn(nn, nn, |i, j| if i == j { 1.0 / (h[i] * h[i]) } else { 0.0 });
+            let rr = marvel::linalg::Matrix::from_element(mm, mm, r);
+            let k = marvel::learn::policy_init::lqr_gain(&a, &b, &q, &rr).unwrap();
+            let pol = LinearGaussianPolicy { gain: -&k, bias: marvel::linalg::Vector::zeros(mm), log_std: marvel::linalg::Vector::from_element(mm, (0.05f64).ln()) };
+            let l = loss(&model, &pol, n, safe).0.total;
+            let l0 = loss(&model, &pol, 0.0, safe).0.total;
+            println!("LQR hp {hp} hv {hv} r {r}: K {:?} loss {l:.3} mean-only {l0:.3} {}", pol.gain.as_slice().iter().map(|x| (x * 100.0).round() / 100.0).collect::<Vec<_>>(), real(&marvel::learn::marvel_loop::policy_file(&pol)));
+        }
+    }
+    if std::env::var("CORNERS").is_ok() {
+        use marvel::env::Env;
+        use rand::{Rng, SeedableRng};
+        let mut env = marvel::env::MujocoEnv::make("double-pendulum", None).unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let mut pols: Vec<(&str, LinearGaussianPolicy)> = vec![("policy", lg.clone())];
+        let rollouts = model.steps.iter().map(|s| s.samples).max().unwrap_or(0);
+        if let Ok(l) = marvel::learn::marvel_loop::fitted_lqr_policy(&bench, &model, rollouts, &lg.log_std) { pols.push(("fitted LQR", l)); }
+        for (name, pol) in pols {
+            let (mut bad_c, mut bad_u) = (0, 0);
+            let total = 64 + 2000;
+            for k in 0..total {
+                let s0: Vec<f64> = (0..6)
+                    .map(|i| {
+                        let (l, h) = (bench.s0.lower[i], bench.s0.upper[i]);
+                        if k < 64 { if (k >> i) & 1 == 1 { h } else { l } } else { rng.gen_range(l..h) }
+                    })
+                    .collect();
+                env.reset(&mut rng).unwrap();
+                env.data_mut().qpos_mut().copy_from_slice(&s0[..3]);
+                env.data_mut().qvel_mut().copy_from_slice(&s0[3..]);
+                env.data_mut().forward().unwrap();
+                let mut st = vec![0.0; 6];
+                let mut ok = true;
+                for _ in 0..t {
+                    env.verification_state(&mut st);
+                    let u = (&pol.gain * marvel::linalg::Vector::from_column_slice(&st) + &pol.bias)[0].clamp(-1.0, 1.0);
+                    env.step(&[u]).unwrap();
+                    env.verification_state(&mut st);
+                    if !safe.holds(&st) { ok = false; break; }
+                }
+                if !ok { if k < 64 { bad_c += 1 } else { bad_u += 1 } }
+            }
+            println!("{name}: deterministic real rollouts from S0 leaving phi_safe: {bad_c}/64 corners, {bad_u}/2000 uniform in S0");
+        }
+    }
+    if std::env::var("CEM").is_ok() {
+        use marvel::env::Env;
+        use rand::SeedableRng;
+        use rand_distr::Distribution;
+        let mut env = marvel::env::MujocoEnv::make("double-pendulum", None).unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
+        let mut eval = |gain: &[f64]| -> (f64, usize) {
+            let mut total = 0.0;
+            let mut bad = 0;
+            for k in 0..64 {
+                let s0: Vec<f64> = (0..6).map(|i| if (k >> i) & 1 == 1 { bench.s0.upper[i] } else { bench.s0.lower[i] }).collect();
+                env.reset(&mut rand_chacha::ChaCha8Rng::seed_from_u64(0)).unwrap();
+                env.data_mut().qpos_mut().copy_from_slice(&s0[..3]);
+                env.data_mut().qvel_mut().copy_from_slice(&s0[3..]);
+                env.data_mut().forward().unwrap();
+                let mut st = vec![0.0; 6];
+                let mut worst: f64 = 0.0;
+                for _ in 0..t {
+                    env.verification_state(&mut st);
+                    let u: f64 = gain.iter().zip(&st).map(|(a, b)| a * b).sum::<f64>().clamp(-1.0, 1.0);
+                    env.step(&[u]).unwrap();
+                    env.verification_state(&mut st);
+                    let l = safe.loss(&st);
+                    worst = worst.max(if l.is_finite() { l.min(10.0) } else { 10.0 });
+                }
+                total += worst;
+                if worst > 0.0 { bad += 1 }
+            }
+            (total, bad)
+        };
+        let mut mean: Vec<f64> = lg.gain.iter().copied().collect();
+        let mut sd = vec![2.0; 6];
+        for g in 0..40 {
+            let mut pop: Vec<(f64, usize, Vec<f64>)> = (0..40).map(|_| {
+                let k: Vec<f64> = (0..6).map(|i| mean[i] + sd[i] * { let z: f64 = rand_distr::StandardNormal.sample(&mut rng); z }).collect::<Vec<f64>>();
+                let (l, b) = eval(&k);
+                (l, b, k)
+            }).collect();
+            pop.sort_by(|a, b| a.0.partial_cmp(&b.0).unwrap());
+            let elite = &pop[..8];
+            for i in 0..6 {
+                mean[i] = elite.iter().map(|e| e.2[i]).sum::<f64>() / 8.0;
+                sd[i] = (elite.iter().map(|e| (e.2[i] - mean[i]).powi(2)).sum::<f64>() / 8.0).sqrt() + 0.05;
+            }
+            if g % 5 == 0 || pop[0].1 == 0 { println!("cem {g}: best corner loss {:.4}, {} of 64 corners unsafe, K {:?}", pop[0].0, pop[0].1, pop[0].2.iter().map(|x| (x*100.0).round()/100.0).collect::<Vec<_>>()); }
+            if pop[0].1 == 0 { break; }
+        }
+    }
     // Adam on the loss over this fixed model from the current policy.
     let iters: usize = args.get(4).map(|a| a.parse().unwrap()).unwrap_or(0);
     let lr: f64 = args.get(5).map(|a| a.parse().unwrap()).unwrap_or(0.01);

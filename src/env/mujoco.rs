@@ -146,6 +146,28 @@ impl MujocoEnv {
         self.dt
     }
 
+    /// Sets the simulator to the state whose verification state is `state`, for the tasks whose
+    /// verification state determines it: the double pendulum (`qpos ⊕ qvel`) and Hopper
+    /// (`qpos[1..] ⊕ qvel`; its forward position `qpos[0]` is kept, nothing depends on it). The
+    /// others' verification states hold derived coordinates (fingertip, object and ball
+    /// positions) that no state maps back from: `None`, and the state is left unchanged. Used
+    /// to start rollouts uniformly in a benchmark's S0 (`learn::unknown`, `reset = "s0"`).
+    pub fn set_verification_state(&mut self, state: &[f64]) -> Option<Result<(), EnvError>> {
+        if state.len() != self.info.verif_dim {
+            return None;
+        }
+        let nq = self.data.qpos().len();
+        let qpos_from = match self.info.kind {
+            TaskKind::DoublePendulum => 0,
+            TaskKind::Hopper => 1,
+            TaskKind::Reacher | TaskKind::Pusher | TaskKind::Thrower => return None,
+        };
+        let split = nq - qpos_from;
+        self.data.qpos_mut()[qpos_from..].copy_from_slice(&state[..split]);
+        self.data.qvel_mut().copy_from_slice(&state[split..]);
+        Some(self.data.forward().map_err(EnvError::from))
+    }
+
     /// Hopper-v2's healthy rule, as a termination test on the current state.
     fn hopper_terminated(&self) -> bool {
         let (qpos, qvel) = (self.data.qpos(), self.data.qvel());
@@ -582,6 +604,24 @@ mod tests {
             &obs[6..],
             "joint velocities and fingertip − target as in gym"
         );
+    }
+
+    #[test]
+    fn set_verification_state_is_the_inverse_of_verification_state_where_it_exists() {
+        for (task, n) in [("double-pendulum", 6), ("hopper", 11)] {
+            let mut env = MujocoEnv::make(task, None).unwrap();
+            env.reset(&mut ChaCha8Rng::seed_from_u64(5)).unwrap();
+            let want: Vec<f64> = (0..n).map(|i| 0.01 * (i as f64 + 1.0)).collect();
+            env.set_verification_state(&want).unwrap().unwrap();
+            let mut got = vec![0.0; n];
+            env.verification_state(&mut got);
+            assert_eq!(got, want, "{task}");
+        }
+        for task in ["reacher", "pusher", "thrower"] {
+            let mut env = MujocoEnv::make(task, None).unwrap();
+            let n = env.info().verif_dim;
+            assert!(env.set_verification_state(&vec![0.0; n]).is_none(), "{task}");
+        }
     }
 
     #[test]

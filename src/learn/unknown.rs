@@ -26,6 +26,10 @@
 //!                        # state variable after every step (empty: deterministic)
 //! init = "zero"          # or "lqr": after iteration 0's fit, start from the LQR gain of the
 //!                        # FITTED model (learn::marvel_loop::fitted_lqr_policy), both methods
+//! # MuJoCo files only: where rollouts start. "task": the task's own (gym's) reset; "s0":
+//! # uniformly in the S0 box, as a natively simulated file always starts (for the tasks whose
+//! # verification state determines the simulator state: double pendulum, Hopper).
+//! reset = "task"
 //! # MuJoCo files only (a known-dynamics file shapes its reward in [training]):
 //! safety_weight = 10.0   # reward − safety_weight·L(s', φ_safe)
 //! unsafe_penalty = 100.0 # and − unsafe_penalty at the first step that leaves φ_safe
@@ -82,6 +86,25 @@ pub struct LoopSettings {
     /// the fitted `Σ_t` must find it.
     #[serde(default)]
     pub process_noise: Vec<f64>,
+    /// Where a MuJoCo rollout starts (absent in runs written before it existed: the task's
+    /// reset).
+    #[serde(default)]
+    pub reset: ResetFrom,
+}
+
+/// Where the rollouts of a MuJoCo benchmark start.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ResetFrom {
+    /// The task's own reset (gym's distribution; S0 must contain its support, or be the hull
+    /// of seeded resets).
+    #[default]
+    Task,
+    /// A uniform draw from the S0 box, set as the simulator state (the task's reset runs
+    /// first, for the coordinates outside the verification state): the initial distribution
+    /// of a natively simulated benchmark. For an S0 smaller than the task's reset, so that
+    /// the rollouts, the fit and `marvel accuracy` all start where the verifier does.
+    S0,
 }
 
 /// The policy a Marvel-loop run starts from.
@@ -114,6 +137,7 @@ struct TvlgTable {
     unsafe_penalty: Option<f64>,
     init: Option<String>,
     process_noise: Option<Vec<f64>>,
+    reset: Option<String>,
 }
 
 #[derive(Deserialize)]
@@ -303,7 +327,25 @@ fn read_settings(
         }
         Some(v) => v,
     };
+    let reset = match table.reset.as_deref() {
+        None => ResetFrom::Task,
+        Some(_) if !mujoco => {
+            return Err(field(
+                "reset",
+                "only a MuJoCo benchmark takes a reset (a natively simulated one always starts uniformly in S0)".into(),
+            ))
+        }
+        Some("task") => ResetFrom::Task,
+        Some("s0") => ResetFrom::S0,
+        Some(other) => {
+            return Err(field(
+                "reset",
+                format!("expected \"task\" or \"s0\", found \"{other}\""),
+            ))
+        }
+    };
     Ok(Some(LoopSettings {
+        reset,
         process_noise,
         init,
         rollouts,
@@ -394,7 +436,23 @@ impl UnknownBenchmark {
             else {
                 return Err(UnknownError::NotUnknown(file.to_string()));
             };
-            let s0 = b.s0_box(&mut MujocoEnv::new(info, model.clone())?)?;
+            let mut env = MujocoEnv::new(info, model.clone())?;
+            let s0 = b.s0_box(&mut env)?;
+            if settings.reset == ResetFrom::S0 {
+                let center: Vec<f64> = (0..info.verif_dim)
+                    .map(|i| 0.5 * (s0.lower[i] + s0.upper[i]))
+                    .collect();
+                if env.set_verification_state(&center).is_none() {
+                    return Err(UnknownError::Field {
+                        file: file.to_string(),
+                        field: "reset".into(),
+                        message: format!(
+                            "\"s0\" needs a task whose verification state determines the simulator state (double-pendulum, hopper); {}'s holds derived coordinates",
+                            info.name
+                        ),
+                    });
+                }
+            }
             return Ok(Some(UnknownBenchmark {
                 name: b.name.clone(),
                 source_text: text.to_string(),
@@ -456,11 +514,13 @@ impl UnknownBenchmark {
             Plant::Mujoco { benchmark, model } => {
                 let info = benchmark.task;
                 let view = state_feedback_info(info);
+                let start = (self.settings.reset == ResetFrom::S0).then_some(&self.s0);
                 sample(
                     || {
                         Ok(StateFeedback {
                             env: MujocoEnv::new(info, model.clone())?,
                             info: view,
+                            start,
                         })
                     },
                     policy,
@@ -604,9 +664,11 @@ fn sample_native(
 
 /// A MuJoCo task whose observation is its verification state: the loop's policy is linear in
 /// the state the TVLG model describes.
-struct StateFeedback {
+struct StateFeedback<'a> {
     env: MujocoEnv,
     info: &'static TaskInfo,
+    /// `reset = "s0"`: the box every rollout starts in, uniformly.
+    start: Option<&'a IntervalBox>,
 }
 
 /// The task's description with `obs_dim = verif_dim` (one per task, made once).
@@ -624,12 +686,23 @@ fn state_feedback_info(info: &'static TaskInfo) -> &'static TaskInfo {
     views.iter().find(|t| t.name == info.name).unwrap_or(info)
 }
 
-impl Env for StateFeedback {
+impl Env for StateFeedback<'_> {
     fn info(&self) -> &'static TaskInfo {
         self.info
     }
     fn reset(&mut self, rng: &mut dyn rand::RngCore) -> Result<(), EnvError> {
-        self.env.reset(rng)
+        self.env.reset(rng)?;
+        let Some(s0) = self.start else {
+            return Ok(());
+        };
+        let state: Vec<f64> = s0
+            .lower
+            .iter()
+            .zip(s0.upper.iter())
+            .map(|(&l, &h)| if h > l { rng.gen_range(l..=h) } else { l })
+            .collect();
+        // Checked when the benchmark was parsed: this task has the inverse map.
+        self.env.set_verification_state(&state).unwrap_or(Ok(()))
     }
     fn observation(&self, out: &mut [f64]) {
         self.env.verification_state(out)
