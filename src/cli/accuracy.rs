@@ -270,6 +270,21 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         if let Ok(Some(bench)) = crate::learn::unknown::UnknownBenchmark::resolve(&args.bench) {
             return super::accuracy_unknown::run(&args, &bench);
         }
+    } else if let Ok(Some(bench)) = crate::learn::unknown::UnknownBenchmark::resolve(&args.bench)
+    {
+        // A MuJoCo benchmark measured as the Marvel loop samples it: when its rollouts start in
+        // S0 (`[tvlg] reset = "s0"`), or for a loop policy over the verification state where
+        // that differs from gym's observation (the double pendulum's 6 coordinates against 11).
+        let loop_policy = args.policy.as_ref().is_some_and(|p| {
+            Policy::load(p).is_ok_and(|pol| {
+                pol.obs_dim == bench.state_dim
+                    && matches!(&bench.plant, crate::learn::unknown::Plant::Mujoco { benchmark, .. }
+                        if benchmark.task.obs_dim != benchmark.task.verif_dim)
+            })
+        });
+        if bench.settings.reset == crate::learn::unknown::ResetFrom::S0 || loop_policy {
+            return super::accuracy_unknown::run(&args, &bench);
+        }
     }
     let out_path = args.out.clone().unwrap_or_else(|| {
         PathBuf::from(format!(
