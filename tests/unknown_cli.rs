@@ -111,3 +111,41 @@ fn every_new_unknown_dynamics_benchmark_is_listed_and_trains_for_two_iterations(
         }
     }
 }
+
+#[test]
+fn the_accuracy_of_a_double_pendulum_loop_policy_is_measured_from_s0_on_its_state() {
+    // The loop's policy reads the 6-coordinate verification state (gym's observation has 11)
+    // and the file's rollouts start uniformly in S0: `marvel accuracy` samples as the loop does.
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    let (ok, stdout, stderr) = marvel(&[
+        "train",
+        "double-pendulum",
+        "--iters",
+        "2",
+        "--quiet",
+        "--out",
+        run.to_str().unwrap(),
+    ]);
+    assert!(ok, "{stdout}{stderr}");
+    let (ok, stdout, stderr) = marvel(&[
+        "accuracy",
+        "double-pendulum",
+        "--policy",
+        run.join("model_policy.json").to_str().unwrap(),
+        "--model",
+        run.join("model.json").to_str().unwrap(),
+        "--controller",
+        "policy",
+        "--rollouts",
+        "20",
+        "--out",
+        tmp.path().join("acc.h5").to_str().unwrap(),
+    ]);
+    assert!(ok, "{stdout}{stderr}");
+    assert!(
+        stdout.contains("20 fresh rollouts") && stdout.contains("inaccuracy"),
+        "{stdout}"
+    );
+    assert!(tmp.path().join("acc.h5").is_file());
+}

@@ -270,8 +270,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         if let Ok(Some(bench)) = crate::learn::unknown::UnknownBenchmark::resolve(&args.bench) {
             return super::accuracy_unknown::run(&args, &bench);
         }
-    } else if let Ok(Some(bench)) = crate::learn::unknown::UnknownBenchmark::resolve(&args.bench)
-    {
+    } else if let Ok(Some(bench)) = crate::learn::unknown::UnknownBenchmark::resolve(&args.bench) {
         // A MuJoCo benchmark measured as the Marvel loop samples it: when its rollouts start in
         // S0 (`[tvlg] reset = "s0"`), or for a loop policy over the verification state where
         // that differs from gym's observation (the double pendulum's 6 coordinates against 11).

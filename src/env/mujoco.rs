@@ -620,7 +620,10 @@ mod tests {
         for task in ["reacher", "pusher", "thrower"] {
             let mut env = MujocoEnv::make(task, None).unwrap();
             let n = env.info().verif_dim;
-            assert!(env.set_verification_state(&vec![0.0; n]).is_none(), "{task}");
+            assert!(
+                env.set_verification_state(&vec![0.0; n]).is_none(),
+                "{task}"
+            );
         }
     }
 

@@ -822,6 +822,86 @@ mod tests {
     }
 
     #[test]
+    fn reset_s0_starts_every_mujoco_rollout_uniformly_inside_s0() {
+        let dp = UnknownBenchmark::resolve("double-pendulum")
+            .unwrap()
+            .unwrap();
+        assert_eq!(dp.settings.reset, ResetFrom::S0);
+        let zero = Policy::linear(
+            crate::linalg::Matrix::zeros(1, 6),
+            crate::linalg::Vector::zeros(1),
+        );
+        let n = 200;
+        let a = dp.sample(&zero, n, 9).unwrap();
+        assert_eq!(a.batch, dp.sample(&zero, n, 9).unwrap().batch, "seeded");
+        let starts: Vec<&[f64]> = (0..n).map(|i| a.batch.state(i, 0)).collect();
+        for s in &starts {
+            for (j, x) in s.iter().enumerate() {
+                assert!(dp.s0.lower[j] <= *x && *x <= dp.s0.upper[j], "{s:?}");
+            }
+        }
+        // Uniform over the box: every coordinate comes near both faces (gym's reset would put
+        // velocities far outside this S0, up to about +-0.3).
+        for j in 0..6 {
+            let lo = starts.iter().map(|s| s[j]).fold(f64::INFINITY, f64::min);
+            let hi = starts
+                .iter()
+                .map(|s| s[j])
+                .fold(f64::NEG_INFINITY, f64::max);
+            assert!(lo < -0.045 && hi > 0.045, "coordinate {j}: [{lo}, {hi}]");
+        }
+        // The task's own reset for comparison leaves this S0.
+        let mut gym = dp.clone();
+        gym.settings.reset = ResetFrom::Task;
+        let b = gym.sample(&zero, n, 9).unwrap();
+        assert!((0..n).any(|i| b.batch.state(i, 0)[4].abs() > 0.05));
+    }
+
+    #[test]
+    fn a_reset_the_benchmark_cannot_take_is_a_field_error() {
+        let dp = crate::benchmark::mujoco::EMBEDDED_MUJOCO
+            .iter()
+            .find(|(n, _)| *n == "double-pendulum")
+            .unwrap()
+            .1;
+        let e = UnknownBenchmark::parse(&dp.replace("reset = \"s0\"", "reset = \"gym\""), "d.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("d.toml: field `tvlg.reset`: expected \"task\" or \"s0\", found \"gym\""),
+            "{e}"
+        );
+        let reacher = crate::benchmark::mujoco::EMBEDDED_MUJOCO
+            .iter()
+            .find(|(n, _)| *n == "reacher")
+            .unwrap()
+            .1;
+        // Reacher has no [tvlg] table: its defaults apply.
+        let text = format!("{reacher}\n[tvlg]\nreset = \"s0\"\n");
+        let e = UnknownBenchmark::parse(&text, "r.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("r.toml: field `tvlg.reset`")
+                && e.contains("reacher's holds derived coordinates"),
+            "{e}"
+        );
+        let cartpole = crate::benchmark::EMBEDDED
+            .iter()
+            .find(|(n, _)| *n == "cartpole-unknown")
+            .unwrap()
+            .1;
+        let text = cartpole.replace("[tvlg]\n", "[tvlg]\nreset = \"s0\"\n");
+        let e = UnknownBenchmark::parse(&text, "c.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("c.toml: field `tvlg.reset`: only a MuJoCo benchmark"),
+            "{e}"
+        );
+    }
+
+    #[test]
     fn native_samples_run_to_the_horizon_and_end_the_reward_episode_at_the_first_unsafe_step() {
         let c = UnknownBenchmark::resolve("cartpole-unknown")
             .unwrap()
