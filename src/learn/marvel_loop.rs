@@ -548,6 +548,15 @@ pub fn fitted_lqr_policy(
     }
 }
 
+/// `init = "lqr"`: the iterations (0 included) whose update may be the LQR gain of their own
+/// fitted model. After iteration 0 (the zero policy's rollouts, which fall within a few steps,
+/// so its model covers only those), the start is solved again from each iteration's model as
+/// long as that model is shorter than the horizon, i.e. the previous LQR start's rollouts still
+/// fell: each refit sees longer rollouts near the set point. Both methods run the same
+/// iterations from the same seeds until then, so they still share the start. The count is our
+/// choice (measured on the double pendulum, README).
+pub const LQR_START_ITERATIONS: usize = 5;
+
 /// What one iteration produced.
 struct IterationResult {
     row: LoopRow,
@@ -616,7 +625,12 @@ fn iteration(
     let clock = Instant::now();
     let states = acted_states(&samples);
     let eps = episodes(&samples);
-    if i == 0 && s.init == LoopInit::Lqr {
+    // The LQR start: at iteration 0, and again while the start's own rollouts still fall
+    // before T (its model is shorter than T), for at most LQR_START_ITERATIONS iterations.
+    let refit = i > 0
+        && i < LQR_START_ITERATIONS
+        && matches!((&verdict, &model), (Some((_, _, false)), Some(_)));
+    if s.init == LoopInit::Lqr && (i == 0 || refit) {
         let model = model
             .as_ref()
             .ok_or_else(|| anyhow::anyhow!("init = \"lqr\": the TVLG fit of iteration 0 failed"))?;
