@@ -1154,6 +1154,42 @@ npg_step = 0.05
     }
 
     #[test]
+    fn the_lqr_start_is_solved_again_from_a_model_shorter_than_the_horizon() {
+        // The double pendulum: the first LQR start's rollouts still fall before T = 100, so
+        // iteration 1's update is the LQR gain of iteration 1's own fitted model, for both
+        // methods alike.
+        let b = UnknownBenchmark::resolve("double-pendulum")
+            .unwrap()
+            .unwrap();
+        assert_eq!(b.settings.init, LoopInit::Lqr);
+        let tmp = tempfile::tempdir().unwrap();
+        let mut thetas = Vec::new();
+        for method in [Method::Marvel, Method::Npg] {
+            let dir = start(
+                &b,
+                &LoopStart::new(method, 0, 2),
+                &tmp.path().join(method.name()),
+            )
+            .unwrap();
+            let (_, state) = run(&dir, None, &never(), &mut |_| {}).unwrap();
+            assert!(
+                state.history[1].model_horizon < b.horizon,
+                "{:?}",
+                state.history
+            );
+            let model = Tvlg::load(&dir.path("model.json")).unwrap();
+            let sampled = LinearGaussianPolicy::from_policy(
+                &Policy::load(&dir.path("model_policy.json")).unwrap(),
+            )
+            .unwrap();
+            let lqr = fitted_lqr_policy(&b, &model, b.settings.rollouts, &sampled.log_std).unwrap();
+            assert_eq!(state.theta, theta_of(&lqr), "{method:?}");
+            thetas.push(state.theta);
+        }
+        assert_eq!(thetas[0], thetas[1], "the same start for Marvel and NPG");
+    }
+
+    #[test]
     fn an_unknown_init_is_a_field_error() {
         let text = UNSTABLE.replace("[tvlg]\n", "[tvlg]\ninit = \"random\"\n");
         let e = UnknownBenchmark::parse(&text, "unstable.toml")
