@@ -25,7 +25,8 @@
 //! process_noise = []    # native files only: std of a Gaussian disturbance added to each
 //!                        # state variable after every step (empty: deterministic)
 //! init = "zero"          # or "lqr": after iteration 0's fit, start from the LQR gain of the
-//!                        # FITTED model (learn::marvel_loop::fitted_lqr_policy), both methods
+//!                        # FITTED model (learn::marvel_loop::fitted_lqr_policy), both methods;
+//!                        # re-solved while the model is shorter than T (at most 5 iterations)
 //! # MuJoCo files only: where rollouts start. "task": the task's own (gym's) reset; "s0":
 //! # uniformly in the S0 box, as a natively simulated file always starts (for the tasks whose
 //! # verification state determines the simulator state: double pendulum, Hopper).
@@ -117,7 +118,9 @@ pub enum LoopInit {
     /// Iteration 0 samples the zero policy and fits the model as usual; its policy update is
     /// replaced by the LQR gain of that *fitted* model (the learner never reads the
     /// environment's equations), for both methods alike, so the comparison of Marvel and NPG
-    /// starts from the same policy at iteration 1.
+    /// starts from the same policy at iteration 1. While the start's own rollouts still fall
+    /// before the horizon (the model is shorter than T), the gain is solved again from each
+    /// iteration's model, up to `marvel_loop::LQR_START_ITERATIONS` iterations in all.
     Lqr,
 }
 
