@@ -554,6 +554,15 @@ pub fn fitted_lqr_policy(
     }
 }
 
+/// `init = "lqr"`: the iterations (0 included) whose update may be the LQR gain of their own
+/// fitted model. After iteration 0 (the zero policy's rollouts, which fall within a few steps,
+/// so its model covers only those), the start is solved again from each iteration's model as
+/// long as that model is shorter than the horizon, i.e. the previous LQR start's rollouts still
+/// fell: each refit sees longer rollouts near the set point. Both methods run the same
+/// iterations from the same seeds until then, so they still share the start. The count is our
+/// choice (measured on the double pendulum, README).
+pub const LQR_START_ITERATIONS: usize = 5;
+
 /// What one iteration produced.
 struct IterationResult {
     row: LoopRow,
@@ -622,7 +631,12 @@ fn iteration(
     let clock = Instant::now();
     let states = acted_states(&samples);
     let eps = episodes(&samples);
-    if i == 0 && s.init == LoopInit::Lqr {
+    // The LQR start: at iteration 0, and again while the start's own rollouts still fall
+    // before T (its model is shorter than T), for at most LQR_START_ITERATIONS iterations.
+    let refit = i > 0
+        && i < LQR_START_ITERATIONS
+        && matches!((&verdict, &model), (Some((_, _, false)), Some(_)));
+    if s.init == LoopInit::Lqr && (i == 0 || refit) {
         let model = model
             .as_ref()
             .ok_or_else(|| anyhow::anyhow!("init = \"lqr\": the TVLG fit of iteration 0 failed"))?;
@@ -1145,6 +1159,42 @@ npg_step = 0.05
             .fold(0.0, f64::max);
         assert!(radius < 1.0, "{closed} has spectral radius {radius}");
         assert_eq!(p.log_std[0], 0.3f64.ln(), "σ is kept");
+    }
+
+    #[test]
+    fn the_lqr_start_is_solved_again_from_a_model_shorter_than_the_horizon() {
+        // The double pendulum: the first LQR start's rollouts still fall before T = 100, so
+        // iteration 1's update is the LQR gain of iteration 1's own fitted model, for both
+        // methods alike.
+        let b = UnknownBenchmark::resolve("double-pendulum")
+            .unwrap()
+            .unwrap();
+        assert_eq!(b.settings.init, LoopInit::Lqr);
+        let tmp = tempfile::tempdir().unwrap();
+        let mut thetas = Vec::new();
+        for method in [Method::Marvel, Method::Npg] {
+            let dir = start(
+                &b,
+                &LoopStart::new(method, 0, 2),
+                &tmp.path().join(method.name()),
+            )
+            .unwrap();
+            let (_, state) = run(&dir, None, &never(), &mut |_| {}).unwrap();
+            assert!(
+                state.history[1].model_horizon < b.horizon,
+                "{:?}",
+                state.history
+            );
+            let model = Tvlg::load(&dir.path("model.json")).unwrap();
+            let sampled = LinearGaussianPolicy::from_policy(
+                &Policy::load(&dir.path("model_policy.json")).unwrap(),
+            )
+            .unwrap();
+            let lqr = fitted_lqr_policy(&b, &model, b.settings.rollouts, &sampled.log_std).unwrap();
+            assert_eq!(state.theta, theta_of(&lqr), "{method:?}");
+            thetas.push(state.theta);
+        }
+        assert_eq!(thetas[0], thetas[1], "the same start for Marvel and NPG");
     }
 
     #[test]

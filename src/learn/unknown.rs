@@ -27,7 +27,12 @@
 //! process_noise_low = []   # and the bounds each draw is clipped to, one number <= 0 per
 //! process_noise_high = []  # state variable (>= 0 for high); empty: unbounded
 //! init = "zero"          # or "lqr": after iteration 0's fit, start from the LQR gain of the
-//!                        # FITTED model (learn::marvel_loop::fitted_lqr_policy), both methods
+//!                        # FITTED model (learn::marvel_loop::fitted_lqr_policy), both methods;
+//!                        # re-solved while the model is shorter than T (at most 5 iterations)
+//! # MuJoCo files only: where rollouts start. "task": the task's own (gym's) reset; "s0":
+//! # uniformly in the S0 box, as a natively simulated file always starts (for the tasks whose
+//! # verification state determines the simulator state: double pendulum, Hopper).
+//! reset = "task"
 //! # MuJoCo files only (a known-dynamics file shapes its reward in [training]):
 //! safety_weight = 10.0   # reward − safety_weight·L(s', φ_safe)
 //! unsafe_penalty = 100.0 # and − unsafe_penalty at the first step that leaves φ_safe
@@ -91,6 +96,25 @@ pub struct LoopSettings {
     pub process_noise_low: Vec<f64>,
     #[serde(default)]
     pub process_noise_high: Vec<f64>,
+    /// Where a MuJoCo rollout starts (absent in runs written before it existed: the task's
+    /// reset).
+    #[serde(default)]
+    pub reset: ResetFrom,
+}
+
+/// Where the rollouts of a MuJoCo benchmark start.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ResetFrom {
+    /// The task's own reset (gym's distribution; S0 must contain its support, or be the hull
+    /// of seeded resets).
+    #[default]
+    Task,
+    /// A uniform draw from the S0 box, set as the simulator state (the task's reset runs
+    /// first, for the coordinates outside the verification state): the initial distribution
+    /// of a natively simulated benchmark. For an S0 smaller than the task's reset, so that
+    /// the rollouts, the fit and `marvel accuracy` all start where the verifier does.
+    S0,
 }
 
 /// The policy a Marvel-loop run starts from.
@@ -103,7 +127,9 @@ pub enum LoopInit {
     /// Iteration 0 samples the zero policy and fits the model as usual; its policy update is
     /// replaced by the LQR gain of that *fitted* model (the learner never reads the
     /// environment's equations), for both methods alike, so the comparison of Marvel and NPG
-    /// starts from the same policy at iteration 1.
+    /// starts from the same policy at iteration 1. While the start's own rollouts still fall
+    /// before the horizon (the model is shorter than T), the gain is solved again from each
+    /// iteration's model, up to `marvel_loop::LQR_START_ITERATIONS` iterations in all.
     Lqr,
 }
 
@@ -125,6 +151,7 @@ struct TvlgTable {
     process_noise: Option<Vec<f64>>,
     process_noise_low: Option<Vec<f64>>,
     process_noise_high: Option<Vec<f64>>,
+    reset: Option<String>,
 }
 
 #[derive(Deserialize)]
@@ -343,7 +370,25 @@ fn read_settings(
     };
     let process_noise_low = bound(table.process_noise_low, "process_noise_low", -1.0)?;
     let process_noise_high = bound(table.process_noise_high, "process_noise_high", 1.0)?;
+    let reset = match table.reset.as_deref() {
+        None => ResetFrom::Task,
+        Some(_) if !mujoco => {
+            return Err(field(
+                "reset",
+                "only a MuJoCo benchmark takes a reset (a natively simulated one always starts uniformly in S0)".into(),
+            ))
+        }
+        Some("task") => ResetFrom::Task,
+        Some("s0") => ResetFrom::S0,
+        Some(other) => {
+            return Err(field(
+                "reset",
+                format!("expected \"task\" or \"s0\", found \"{other}\""),
+            ))
+        }
+    };
     Ok(Some(LoopSettings {
+        reset,
         process_noise,
         process_noise_low,
         process_noise_high,
@@ -436,7 +481,23 @@ impl UnknownBenchmark {
             else {
                 return Err(UnknownError::NotUnknown(file.to_string()));
             };
-            let s0 = b.s0_box(&mut MujocoEnv::new(info, model.clone())?)?;
+            let mut env = MujocoEnv::new(info, model.clone())?;
+            let s0 = b.s0_box(&mut env)?;
+            if settings.reset == ResetFrom::S0 {
+                let center: Vec<f64> = (0..info.verif_dim)
+                    .map(|i| 0.5 * (s0.lower[i] + s0.upper[i]))
+                    .collect();
+                if env.set_verification_state(&center).is_none() {
+                    return Err(UnknownError::Field {
+                        file: file.to_string(),
+                        field: "reset".into(),
+                        message: format!(
+                            "\"s0\" needs a task whose verification state determines the simulator state (double-pendulum, hopper); {}'s holds derived coordinates",
+                            info.name
+                        ),
+                    });
+                }
+            }
             return Ok(Some(UnknownBenchmark {
                 name: b.name.clone(),
                 source_text: text.to_string(),
@@ -498,11 +559,13 @@ impl UnknownBenchmark {
             Plant::Mujoco { benchmark, model } => {
                 let info = benchmark.task;
                 let view = state_feedback_info(info);
+                let start = (self.settings.reset == ResetFrom::S0).then_some(&self.s0);
                 sample(
                     || {
                         Ok(StateFeedback {
                             env: MujocoEnv::new(info, model.clone())?,
                             info: view,
+                            start,
                         })
                     },
                     policy,
@@ -676,9 +739,11 @@ fn sample_native(
 
 /// A MuJoCo task whose observation is its verification state: the loop's policy is linear in
 /// the state the TVLG model describes.
-struct StateFeedback {
+struct StateFeedback<'a> {
     env: MujocoEnv,
     info: &'static TaskInfo,
+    /// `reset = "s0"`: the box every rollout starts in, uniformly.
+    start: Option<&'a IntervalBox>,
 }
 
 /// The task's description with `obs_dim = verif_dim` (one per task, made once).
@@ -696,12 +761,23 @@ fn state_feedback_info(info: &'static TaskInfo) -> &'static TaskInfo {
     views.iter().find(|t| t.name == info.name).unwrap_or(info)
 }
 
-impl Env for StateFeedback {
+impl Env for StateFeedback<'_> {
     fn info(&self) -> &'static TaskInfo {
         self.info
     }
     fn reset(&mut self, rng: &mut dyn rand::RngCore) -> Result<(), EnvError> {
-        self.env.reset(rng)
+        self.env.reset(rng)?;
+        let Some(s0) = self.start else {
+            return Ok(());
+        };
+        let state: Vec<f64> = s0
+            .lower
+            .iter()
+            .zip(s0.upper.iter())
+            .map(|(&l, &h)| if h > l { rng.gen_range(l..=h) } else { l })
+            .collect();
+        // Checked when the benchmark was parsed: this task has the inverse map.
+        self.env.set_verification_state(&state).unwrap_or(Ok(()))
     }
     fn observation(&self, out: &mut [f64]) {
         self.env.verification_state(out)
@@ -875,6 +951,86 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("only a natively simulated benchmark"), "{e}");
+    }
+
+    #[test]
+    fn reset_s0_starts_every_mujoco_rollout_uniformly_inside_s0() {
+        let dp = UnknownBenchmark::resolve("double-pendulum")
+            .unwrap()
+            .unwrap();
+        assert_eq!(dp.settings.reset, ResetFrom::S0);
+        let zero = Policy::linear(
+            crate::linalg::Matrix::zeros(1, 6),
+            crate::linalg::Vector::zeros(1),
+        );
+        let n = 200;
+        let a = dp.sample(&zero, n, 9).unwrap();
+        assert_eq!(a.batch, dp.sample(&zero, n, 9).unwrap().batch, "seeded");
+        let starts: Vec<&[f64]> = (0..n).map(|i| a.batch.state(i, 0)).collect();
+        for s in &starts {
+            for (j, x) in s.iter().enumerate() {
+                assert!(dp.s0.lower[j] <= *x && *x <= dp.s0.upper[j], "{s:?}");
+            }
+        }
+        // Uniform over the box: every coordinate comes near both faces (gym's reset would put
+        // velocities far outside this S0, up to about +-0.3).
+        for j in 0..6 {
+            let lo = starts.iter().map(|s| s[j]).fold(f64::INFINITY, f64::min);
+            let hi = starts
+                .iter()
+                .map(|s| s[j])
+                .fold(f64::NEG_INFINITY, f64::max);
+            assert!(lo < -0.045 && hi > 0.045, "coordinate {j}: [{lo}, {hi}]");
+        }
+        // The task's own reset for comparison leaves this S0.
+        let mut gym = dp.clone();
+        gym.settings.reset = ResetFrom::Task;
+        let b = gym.sample(&zero, n, 9).unwrap();
+        assert!((0..n).any(|i| b.batch.state(i, 0)[4].abs() > 0.05));
+    }
+
+    #[test]
+    fn a_reset_the_benchmark_cannot_take_is_a_field_error() {
+        let dp = crate::benchmark::mujoco::EMBEDDED_MUJOCO
+            .iter()
+            .find(|(n, _)| *n == "double-pendulum")
+            .unwrap()
+            .1;
+        let e = UnknownBenchmark::parse(&dp.replace("reset = \"s0\"", "reset = \"gym\""), "d.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("d.toml: field `tvlg.reset`: expected \"task\" or \"s0\", found \"gym\""),
+            "{e}"
+        );
+        let reacher = crate::benchmark::mujoco::EMBEDDED_MUJOCO
+            .iter()
+            .find(|(n, _)| *n == "reacher")
+            .unwrap()
+            .1;
+        // Reacher has no [tvlg] table: its defaults apply.
+        let text = format!("{reacher}\n[tvlg]\nreset = \"s0\"\n");
+        let e = UnknownBenchmark::parse(&text, "r.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("r.toml: field `tvlg.reset`")
+                && e.contains("reacher's holds derived coordinates"),
+            "{e}"
+        );
+        let cartpole = crate::benchmark::EMBEDDED
+            .iter()
+            .find(|(n, _)| *n == "cartpole-unknown")
+            .unwrap()
+            .1;
+        let text = cartpole.replace("[tvlg]\n", "[tvlg]\nreset = \"s0\"\n");
+        let e = UnknownBenchmark::parse(&text, "c.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("c.toml: field `tvlg.reset`: only a MuJoCo benchmark"),
+            "{e}"
+        );
     }
 
     #[test]
