@@ -35,6 +35,9 @@ enum Command {
     Accuracy(cli::accuracy::Args),
     /// Paper experiments: model accuracy (Sec. 5.2), Table 1 and ACC (Sec. 5.1).
     Experiment(cli::experiment::Args),
+    /// Split a TVLG abstract safety loss into the mean boxes, the fitted noise and the policy
+    /// noise, per variable, and run the policy in the real environment.
+    Breakdown(cli::breakdown::Args),
     /// Plot a TVLG symbolic rollout's bounds against real rollouts, per dimension (PNG).
     Plot(cli::plot::Args),
 }
@@ -53,6 +56,7 @@ fn main() -> ExitCode {
         Command::Bench(a) => cli::bench::run(a),
         Command::Accuracy(a) => cli::accuracy::run(a),
         Command::Experiment(a) => cli::experiment::run(a),
+        Command::Breakdown(a) => cli::breakdown::run(a),
         Command::Plot(a) => cli::plot::run(a),
     };
     match result {

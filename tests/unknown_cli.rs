@@ -190,3 +190,67 @@ fn the_accuracy_of_a_double_pendulum_loop_policy_is_measured_from_s0_on_its_stat
     );
     assert!(tmp.path().join("acc.h5").is_file());
 }
+
+#[test]
+fn breakdown_splits_a_double_pendulum_loss_and_runs_the_policy_from_s0s_corners() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    let (ok, stdout, stderr) = marvel(&[
+        "train",
+        "double-pendulum",
+        "--iters",
+        "2",
+        "--quiet",
+        "--out",
+        run.to_str().unwrap(),
+    ]);
+    assert!(ok, "{stdout}{stderr}");
+    let policy = run.join("model_policy.json");
+    let model = run.join("model.json");
+    let (ok, stdout, stderr) = marvel(&[
+        "breakdown",
+        "double-pendulum",
+        "--policy",
+        policy.to_str().unwrap(),
+        "--model",
+        model.to_str().unwrap(),
+        "--rollouts",
+        "10",
+        "--corners",
+        "--points",
+        "5",
+    ]);
+    assert!(ok, "{stdout}{stderr}");
+    // The total, its three parts, a line per constrained variable (x and both pole angles),
+    // the real rollouts and the 2^6 corners.
+    assert!(stdout.contains("mean boxes only"), "{stdout}");
+    let per_variable = stdout
+        .lines()
+        .filter(|l| l.starts_with("  ") && l.contains("no Sigma_t"))
+        .count();
+    assert_eq!(per_variable, 3, "{stdout}");
+    assert!(stdout.contains("/10 rollouts leave phi_safe"), "{stdout}");
+    assert!(stdout.contains("/64 corners of S0, "), "{stdout}");
+    assert!(stdout.contains("/5 uniform points"), "{stdout}");
+
+    // A policy over another state is refused with the file and the dimensions.
+    let wrong = tmp.path().join("wrong.json");
+    std::fs::write(
+        &wrong,
+        r#"{"kind": "linear", "obs_dim": 4, "act_dim": 1, "gain": [[0.0, 0.0, 0.0, 0.0]], "bias": [0.0], "log_std": [-1.0]}"#,
+    )
+    .unwrap();
+    let (ok, _, stderr) = marvel(&[
+        "breakdown",
+        "double-pendulum",
+        "--policy",
+        wrong.to_str().unwrap(),
+        "--model",
+        model.to_str().unwrap(),
+    ]);
+    assert!(!ok);
+    assert!(
+        stderr.contains("wrong.json") && stderr.contains("expected a policy from 6 states"),
+        "{stderr}"
+    );
+}

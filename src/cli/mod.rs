@@ -6,6 +6,7 @@ pub mod accuracy_unknown;
 pub mod bench;
 pub mod bench_tvlg;
 pub mod bench_verify;
+pub mod breakdown;
 pub mod benchmarks;
 pub mod check_certificate;
 pub mod experiment;

@@ -1,49 +1,85 @@
-//! Where a TVLG abstract safety loss comes from (the diagnostic behind the README's floor
-//! breakdowns): the loss of a policy under a model recomputed with parts of the widening
-//! switched off, per constrained variable, and how the policy does in the real environment.
-//!
-//! ```text
-//! cargo run --release --example loss_breakdown -- BENCH POLICY.json MODEL.json [--corners]
-//! ```
+//! `marvel breakdown`: where a TVLG abstract safety loss comes from (the diagnostic behind the
+//! README's floor breakdowns). The loss of a policy under a model is recomputed with parts of
+//! the widening switched off, per constrained variable, and the policy is run in the real
+//! environment:
 //!
 //! - **mean boxes only**: coverage n = 0, the hull of the means (Eq. 5) alone;
 //! - **no Σ_t**: the fitted transition noise set to 0 (what is left widens by the policy noise);
 //! - **no policy noise**: σ = 0 (what is left widens by the fitted `Σ_t`);
-//! - **real**: 200 rollouts of the stochastic policy as the loop samples them: how many leave
-//!   φ_safe, how often the mean action lies outside the actuator limits;
-//! - `--corners` (MuJoCo tasks whose verification state sets the simulator state): deterministic
-//!   rollouts of the mean policy, actions clipped, from the 2^n corners of S0 and 2000 uniform
-//!   points in it. A corner that leaves φ_safe is a real counterexample: no model can verify it.
+//! - **real**: `--rollouts` rollouts of the stochastic policy as the loop samples them: how many
+//!   leave φ_safe, how often the action lies outside the actuator limits;
+//! - `--corners` (MuJoCo tasks whose verification state sets the simulator state):
+//!   deterministic rollouts of the mean policy, actions clipped, from the 2^n corners of S0 and
+//!   `--points` uniform points in it. A corner that leaves φ_safe is a real counterexample: no
+//!   model can verify that policy.
+//!
+//! If the mean boxes alone carry most of the loss, the policy itself does not contract S0 into
+//! the property (a policy problem); if Σ_t does, the model's noise is (more data or a smaller
+//! coverage would help); a real counterexample ends the question.
 
-use std::path::Path;
+use std::path::PathBuf;
 
 use anyhow::Context;
-use marvel::dynamics::tvlg::Tvlg;
-use marvel::env::{Env, MujocoEnv};
-use marvel::learn::unknown::{Plant, UnknownBenchmark};
-use marvel::linalg::Vector;
-use marvel::policy::Policy;
-use marvel::spec::Property;
-use marvel::verify::tvlg::{
-    symbolic_rollout, tvlg_rollout_loss, Controller, LinearGaussianPolicy, TvlgRollout,
-};
 use rand::{Rng, SeedableRng};
 
-fn main() -> anyhow::Result<()> {
-    let args: Vec<String> = std::env::args().collect();
+use crate::cli::accuracy_unknown::{linear_policy, load_model};
+use crate::dynamics::tvlg::Tvlg;
+use crate::env::{Env, MujocoEnv};
+use crate::learn::unknown::{Plant, UnknownBenchmark};
+use crate::linalg::Vector;
+use crate::policy::Policy;
+use crate::spec::Property;
+use crate::verify::tvlg::{
+    symbolic_rollout, tvlg_rollout_loss, Controller, LinearGaussianPolicy, TvlgRollout,
+};
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// An unknown-dynamics benchmark (a MuJoCo task's file or a file with a [tvlg] table).
+    pub bench: String,
+    /// The linear-Gaussian policy over the verification state (e.g. a run's policy.json).
+    #[arg(long)]
+    pub policy: PathBuf,
+    /// The TVLG model (e.g. the run's model.json, fitted for model_policy.json).
+    #[arg(long)]
+    pub model: PathBuf,
+    /// Coverage n (default: the benchmark's `tvlg.coverage`).
+    #[arg(long)]
+    pub coverage: Option<f64>,
+    /// Real rollouts of the stochastic policy to sample.
+    #[arg(long, default_value_t = 200)]
+    pub rollouts: usize,
+    /// Also run the mean policy deterministically from S0's corners and uniform points
+    /// (MuJoCo tasks whose verification state sets the simulator state).
+    #[arg(long)]
+    pub corners: bool,
+    /// Uniform points in S0 for --corners.
+    #[arg(long, default_value_t = 2000)]
+    pub points: usize,
+    /// Seed of the sampled rollouts and points.
+    #[arg(long, default_value_t = 12345)]
+    pub seed: u64,
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let bench = UnknownBenchmark::resolve(&args.bench)?.ok_or_else(|| {
+        anyhow::anyhow!(
+            "{}: not an unknown-dynamics benchmark (a MuJoCo task or a file with a [tvlg] table)",
+            args.bench
+        )
+    })?;
+    anyhow::ensure!(args.rollouts >= 1, "--rollouts must be at least 1");
+    let n = args.coverage.unwrap_or(bench.settings.coverage);
     anyhow::ensure!(
-        args.len() >= 4,
-        "usage: loss_breakdown BENCH POLICY.json MODEL.json [--corners]"
+        n.is_finite() && n >= 0.0,
+        "--coverage must be a finite number >= 0, got {n}"
     );
-    let bench = UnknownBenchmark::resolve(&args[1])?
-        .ok_or_else(|| anyhow::anyhow!("{}: not an unknown-dynamics benchmark", args[1]))?;
-    let policy = Policy::load(Path::new(&args[2]))?;
-    let model = Tvlg::load(Path::new(&args[3]))?;
-    let lg = LinearGaussianPolicy::from_policy(&policy)
-        .map_err(|e| anyhow::anyhow!("{}: {e}", args[2]))?;
-    let (n, horizon) = (bench.settings.coverage, bench.horizon);
+    let policy = Policy::load(&args.policy)?;
+    let lg = linear_policy(&policy, &args.policy.display().to_string(), &bench)?;
+    let model = load_model(&args.model, &bench)?;
+    let horizon = bench.horizon;
     println!(
-        "K = {:?}, k = {:?}, sigma = {:?}; model horizon {}",
+        "K = {:?}, k = {:?}, sigma = {:?}; model horizon {} of {horizon}",
         lg.gain.as_slice(),
         lg.bias.as_slice(),
         lg.log_std.map(f64::exp).as_slice(),
@@ -71,15 +107,15 @@ fn main() -> anyhow::Result<()> {
     };
     let [full, mean, sigma0, noise0] = parts(&bench.safe);
     println!(
-        "loss {full:.4}: mean boxes only {mean:.4}, no Sigma_t {sigma0:.4}, no policy noise {noise0:.4}"
+        "loss {full:.4} (n = {n}): mean boxes only {mean:.4}, no Sigma_t {sigma0:.4}, no policy noise {noise0:.4}"
     );
     // Per variable: the atoms of φ_safe that constrain it.
     let mut atoms = Vec::new();
-    flatten(&bench.safe, &mut atoms);
+    conjuncts(&bench.safe, &mut atoms);
     for (i, v) in bench.variables.iter().enumerate() {
         let mine: Vec<Property> = atoms
             .iter()
-            .filter(|a| matches!(a, Property::Atom(at) if at.coeffs[i] != 0.0))
+            .filter(|a| matches!(a, Property::Atom(at) if at.coeffs.get(i).is_some_and(|c| *c != 0.0)))
             .cloned()
             .collect();
         if !mine.is_empty() {
@@ -90,16 +126,17 @@ fn main() -> anyhow::Result<()> {
         }
     }
     print_boxes(&bench, &loss(&model, &lg, n, &bench.safe).1, n);
-    println!("{}", real(&bench, &policy)?);
-    if args.iter().any(|a| a == "--corners") {
-        println!("{}", corners(&bench, &lg)?);
+    println!("{}", real(&bench, &policy, args.rollouts, args.seed)?);
+    if args.corners {
+        println!("{}", corners(&bench, &lg, args.points, args.seed)?);
     }
     Ok(())
 }
 
-fn flatten(p: &Property, out: &mut Vec<Property>) {
+/// The conjuncts of a property (an atom or disjunction is one conjunct).
+fn conjuncts(p: &Property, out: &mut Vec<Property>) {
     match p {
-        Property::And(v) => v.iter().for_each(|q| flatten(q, out)),
+        Property::And(v) => v.iter().for_each(|q| conjuncts(q, out)),
         q => out.push(q.clone()),
     }
 }
@@ -126,11 +163,15 @@ fn print_boxes(bench: &UnknownBenchmark, ro: &TvlgRollout, n: f64) {
     }
 }
 
-/// 200 rollouts as the loop samples them.
-fn real(bench: &UnknownBenchmark, policy: &Policy) -> anyhow::Result<String> {
-    let count = 200;
-    let s = bench.sample(policy, count, 12345)?;
-    let left = s.episode_terminated.iter().filter(|x| **x).count();
+/// `count` rollouts as the loop samples them.
+fn real(
+    bench: &UnknownBenchmark,
+    policy: &Policy,
+    count: usize,
+    seed: u64,
+) -> anyhow::Result<String> {
+    let s = bench.sample(policy, count, seed)?;
+    let left = s.unsafe_rollouts();
     let mean_len = s.episode_len.iter().sum::<usize>() as f64 / count as f64;
     let saturated = match bench.action_limits() {
         Some((lo, hi)) => {
@@ -154,18 +195,25 @@ fn real(bench: &UnknownBenchmark, policy: &Policy) -> anyhow::Result<String> {
 }
 
 /// Deterministic rollouts of the mean policy from S0's corners and uniform points.
-fn corners(bench: &UnknownBenchmark, p: &LinearGaussianPolicy) -> anyhow::Result<String> {
+fn corners(
+    bench: &UnknownBenchmark,
+    p: &LinearGaussianPolicy,
+    points: usize,
+    seed: u64,
+) -> anyhow::Result<String> {
     let Plant::Mujoco { benchmark, model } = &bench.plant else {
-        anyhow::bail!("--corners: a MuJoCo benchmark is needed");
+        anyhow::bail!("--corners: {} is not a MuJoCo benchmark", bench.name);
     };
     let mut env = MujocoEnv::new(benchmark.task, model.clone())?;
     let limits = bench.action_limits();
     let dim = bench.state_dim;
-    anyhow::ensure!(dim <= 12, "--corners: 2^{dim} corners are too many");
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+    anyhow::ensure!(
+        dim <= 12,
+        "--corners: S0 has 2^{dim} corners, too many (at most 12 dimensions)"
+    );
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let corner_count = 1usize << dim;
     let (mut bad_corners, mut bad_points) = (0, 0);
-    let points = 2000;
     for k in 0..corner_count + points {
         let start: Vec<f64> = (0..dim)
             .map(|i| {
@@ -184,8 +232,12 @@ fn corners(bench: &UnknownBenchmark, p: &LinearGaussianPolicy) -> anyhow::Result
             })
             .collect();
         env.reset(&mut rng)?;
-        env.set_verification_state(&start)
-            .context("--corners: this task's verification state does not set its state")??;
+        env.set_verification_state(&start).with_context(|| {
+            format!(
+                "--corners: the verification state of {} does not set its simulator state",
+                bench.name
+            )
+        })??;
         let mut s = vec![0.0; dim];
         let mut safe = true;
         for _ in 0..bench.horizon {
@@ -193,7 +245,7 @@ fn corners(bench: &UnknownBenchmark, p: &LinearGaussianPolicy) -> anyhow::Result
             let mut u = &p.gain * Vector::from_column_slice(&s) + &p.bias;
             if let Some((lo, hi)) = &limits {
                 for (j, a) in u.iter_mut().enumerate() {
-                    *a = a.clamp(lo[j], hi[j]);
+                    *a = a.max(lo[j]).min(hi[j]);
                 }
             }
             if env.step(u.as_slice())?.diverged {
