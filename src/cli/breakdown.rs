@@ -115,7 +115,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     for (i, v) in bench.variables.iter().enumerate() {
         let mine: Vec<Property> = atoms
             .iter()
-            .filter(|a| matches!(a, Property::Atom(at) if at.coeffs.get(i).is_some_and(|c| *c != 0.0)))
+            .filter(
+                |a| matches!(a, Property::Atom(at) if at.coeffs.get(i).is_some_and(|c| *c != 0.0)),
+            )
             .cloned()
             .collect();
         if !mine.is_empty() {
