@@ -543,10 +543,19 @@ impl Tvlg {
             }
             // Without a prior a held-out fit needs more points than coefficients.
             if options.held_out_noise && (prior.is_some() || rollouts.len() > n + m + 2) {
-                if let Some(held_out) =
-                    held_out_residual_covariance(&y, n + m, prior.as_ref(), options.regularization)
-                {
-                    sigma = covariance_upper_bound(&sigma, &held_out);
+                match held_out_residual_covariance(
+                    &y,
+                    n + m,
+                    prior.as_ref(),
+                    options.regularization,
+                ) {
+                    Some(held_out) => sigma = covariance_upper_bound(&sigma, &held_out),
+                    // Fewer than 3 points: no held-out estimate exists; the in-sample (prior-
+                    // dominated) Σ_t stays.
+                    None if rollouts.len() < 3 => {}
+                    // A degenerate leave-one-out fit: keeping the in-sample Σ_t would be the
+                    // optimistic choice exactly where it is least trustworthy, so no model.
+                    None => return Err(TvlgError::NonFinite { step: t }),
                 }
             }
             if f.iter()
