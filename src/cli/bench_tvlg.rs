@@ -302,7 +302,7 @@ pub fn bench_tvlg(a: TvlgArgs) -> anyhow::Result<()> {
     println!("  sampling            {t_sample:>9.3} s");
     println!("  TVLG fit with prior {t_fit:>9.3} s   ({c_fit:.3} CPU-s; goal < 1 s; numpy/sklearn GPS-style: 16 s on one core)");
     println!(
-        "    of which GMM EM   {t_em:>9.3} s   ({c_em:.3} CPU-s; {em_iters} iterations, {:.1} ms each)",
+        "  GMM EM alone        {t_em:>9.3} s   ({c_em:.3} CPU-s; {em_iters} iterations, {:.1} ms each; on the pooled triples from its own start, so its iteration count can differ from the fit's)",
         1e3 * t_em_iter
     );
     println!("  refit warm-started from the previous iteration's GMM {t_warm:>7.3} s   ({c_warm:.3} CPU-s; {warm_iters} EM iterations; the steady state of the Marvel loop)");
