@@ -158,17 +158,7 @@ fn the_accuracy_of_a_double_pendulum_loop_policy_is_measured_from_s0_on_its_stat
     // The loop's policy reads the 6-coordinate verification state (gym's observation has 11)
     // and the file's rollouts start uniformly in S0: `marvel accuracy` samples as the loop does.
     let tmp = tempfile::tempdir().unwrap();
-    let run = tmp.path().join("run");
-    let (ok, stdout, stderr) = marvel(&[
-        "train",
-        "double-pendulum",
-        "--iters",
-        "2",
-        "--quiet",
-        "--out",
-        run.to_str().unwrap(),
-    ]);
-    assert!(ok, "{stdout}{stderr}");
+    let run = trained_double_pendulum(tmp.path());
     let (ok, stdout, stderr) = marvel(&[
         "accuracy",
         "double-pendulum",
@@ -194,17 +184,7 @@ fn the_accuracy_of_a_double_pendulum_loop_policy_is_measured_from_s0_on_its_stat
 #[test]
 fn breakdown_splits_a_double_pendulum_loss_and_runs_the_policy_from_s0s_corners() {
     let tmp = tempfile::tempdir().unwrap();
-    let run = tmp.path().join("run");
-    let (ok, stdout, stderr) = marvel(&[
-        "train",
-        "double-pendulum",
-        "--iters",
-        "2",
-        "--quiet",
-        "--out",
-        run.to_str().unwrap(),
-    ]);
-    assert!(ok, "{stdout}{stderr}");
+    let run = trained_double_pendulum(tmp.path());
     let policy = run.join("model_policy.json");
     let model = run.join("model.json");
     let (ok, stdout, stderr) = marvel(&[
@@ -253,4 +233,21 @@ fn breakdown_splits_a_double_pendulum_loss_and_runs_the_policy_from_s0s_corners(
         stderr.contains("wrong.json") && stderr.contains("expected a policy from 6 states"),
         "{stderr}"
     );
+}
+
+/// A two-iteration Marvel-loop run of the double pendulum in `dir/run` (its model.json and
+/// model_policy.json are the last iteration's model and the policy it was fitted for).
+fn trained_double_pendulum(dir: &std::path::Path) -> std::path::PathBuf {
+    let run = dir.join("run");
+    let (ok, stdout, stderr) = marvel(&[
+        "train",
+        "double-pendulum",
+        "--iters",
+        "2",
+        "--quiet",
+        "--out",
+        run.to_str().unwrap(),
+    ]);
+    assert!(ok, "{stdout}{stderr}");
+    run
 }
