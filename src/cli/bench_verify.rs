@@ -43,15 +43,20 @@ pub struct Args {
 
 /// LQR gain of the Euler cart-pole with Q = I, R = 1: stabilizing, but its box does not return
 /// into S0 within 200 steps, so the rollout runs the whole horizon with a positive loss.
-const GAIN: [f64; 4] = [0.953, 2.215, -31.255, -8.018];
+pub(crate) const GAIN: [f64; 4] = [0.953, 2.215, -31.255, -8.018];
 
 fn linear_policy() -> Policy {
     Policy::linear(Matrix::from_row_slice(1, 4, &GAIN), Vector::zeros(1))
 }
 
-/// A 2×(4×4) tanh MLP that acts like the linear gain near the origin:
-/// `a = 10 K tanh(tanh(0.1 s))`.
+/// The benchmark's 2×(4×4) tanh MLP, [`mlp_like_gain`] of [`GAIN`].
 fn mlp_policy() -> Policy {
+    mlp_like_gain(&GAIN)
+}
+
+/// A 2×(4×4) tanh MLP that acts like the linear gain `K` near the origin:
+/// `a = 10 K tanh(tanh(0.1 s))` (also the verifier tests' MLP).
+pub(crate) fn mlp_like_gain(gain: &[f64; 4]) -> Policy {
     Policy::mlp(vec![
         Layer {
             weight: Matrix::identity(4, 4) * 0.1,
@@ -64,7 +69,7 @@ fn mlp_policy() -> Policy {
             activation: Activation::Tanh,
         },
         Layer {
-            weight: Matrix::from_row_slice(1, 4, &GAIN) * 10.0,
+            weight: Matrix::from_row_slice(1, 4, gain) * 10.0,
             bias: Vector::zeros(1),
             activation: Activation::Linear,
         },

@@ -619,24 +619,7 @@ fn gradient_matches_finite_differences_nonlinear_system_linear_policy() {
 
 /// `a = 10 K tanh(tanh(0.1 s))` with the LQR gain: an MLP that acts like the LQR near 0.
 fn lqr_like_mlp() -> Policy {
-    let gain = [9.403, 9.534, -57.299, -14.788];
-    Policy::mlp(vec![
-        Layer {
-            weight: Matrix::identity(4, 4) * 0.1,
-            bias: Vector::zeros(4),
-            activation: Activation::Tanh,
-        },
-        Layer {
-            weight: Matrix::identity(4, 4),
-            bias: Vector::zeros(4),
-            activation: Activation::Tanh,
-        },
-        Layer {
-            weight: Matrix::from_row_slice(1, 4, &gain) * 10.0,
-            bias: Vector::zeros(1),
-            activation: Activation::Linear,
-        },
-    ])
+    crate::cli::bench_verify::mlp_like_gain(&[9.403, 9.534, -57.299, -14.788])
 }
 
 #[test]
@@ -1230,24 +1213,7 @@ fn dump_reference_outputs() {
     };
     let mut cases: Vec<(String, Benchmark, Policy)> = Vec::new();
     let bench = Benchmark::resolve("cartpole-linear").unwrap();
-    let gain = [0.953, 2.215, -31.255, -8.018];
-    let bench_mlp = Policy::mlp(vec![
-        Layer {
-            weight: Matrix::identity(4, 4) * 0.1,
-            bias: Vector::zeros(4),
-            activation: Activation::Tanh,
-        },
-        Layer {
-            weight: Matrix::identity(4, 4),
-            bias: Vector::zeros(4),
-            activation: Activation::Tanh,
-        },
-        Layer {
-            weight: Matrix::from_row_slice(1, 4, &gain) * 10.0,
-            bias: Vector::zeros(1),
-            activation: Activation::Linear,
-        },
-    ]);
+    let bench_mlp = crate::cli::bench_verify::mlp_like_gain(&crate::cli::bench_verify::GAIN);
     cases.push(("bench".into(), bench.clone(), bench_mlp));
     cases.push(("lqr-like".into(), bench.clone(), lqr_like_mlp()));
     for seed in 0..12u64 {
