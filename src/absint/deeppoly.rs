@@ -194,6 +194,9 @@ pub struct DeepPolySaved {
     clip: Option<(Zonotope, ElementwiseSaved)>,
     /// Buffers of the forward pass that its backward does not read, kept for the next call.
     work: ForwardWork,
+    /// Whether [`DeepPolySaved::release_recomputable`] gave away the generators of
+    /// [`DeepPolySaved::first`] and the chains' result matrices (the backward recomputes them).
+    released: bool,
 }
 
 /// The forward pass's own buffers (see [`DeepPolySaved::work`]).
@@ -236,8 +239,75 @@ impl DeepPolySaved {
                 identity: Matrix::zeros(0, 0),
                 zero_bias: Vec::new(),
             },
+            released: false,
         }
     }
+
+    /// Hands the largest matrices of the saved state to this thread's spare buffers: the
+    /// generators of `x₀ = W₁ s + b₁` (n₁ × m) and every chain's result `A` (rows × m). They are
+    /// exact functions of the input zonotope and of the small matrices that stay saved, and the
+    /// backward recomputes them with the same kernels on the same operands, so the gradient is
+    /// the same bit for bit. A closed loop calls this on every taped step: it cuts the saved
+    /// state of a step by more than half (a 200-step tape then fits the core's cache), and the
+    /// next step's forward writes into the same few hot buffers. The concrete bounds and the
+    /// action are computed before and are unaffected.
+    pub fn release_recomputable(&mut self) {
+        if self.released {
+            return;
+        }
+        SPARE_MATRICES.with(|cell| {
+            let mut spare = cell.borrow_mut();
+            let mut give = |m: &mut Matrix| {
+                if !m.is_empty() && spare.len() < SPARE_CAPACITY {
+                    spare.push(std::mem::replace(m, Matrix::zeros(0, 0)));
+                }
+            };
+            give(&mut self.first.generators);
+            for (cu, cl) in self.chains.iter_mut() {
+                give(&mut cu.a);
+                give(&mut cl.a);
+            }
+            let (cu, cl) = &mut *self.own;
+            give(&mut cu.a);
+            give(&mut cl.a);
+        });
+        self.released = true;
+    }
+}
+
+/// Most matrices kept in one thread's [`SPARE_MATRICES`].
+const SPARE_CAPACITY: usize = 64;
+
+thread_local! {
+    /// Matrices given away by [`DeepPolySaved::release_recomputable`], for the next forward to
+    /// write into (per thread, so rayon workers never share).
+    static SPARE_MATRICES: std::cell::RefCell<Vec<Matrix>> =
+        const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// Gives `m` a spare buffer when it has none (it is about to be overwritten), so that a
+/// forward after [`DeepPolySaved::release_recomputable`] allocates nothing.
+fn reclaim(m: &mut Matrix) {
+    if m.is_empty() {
+        if let Some(spare) = SPARE_MATRICES.with(|cell| cell.borrow_mut().pop()) {
+            *m = spare;
+        }
+    }
+}
+
+/// The result `A = Λx G₀` of a chain's final step (over `x₀ = c₀ + G₀ε + δ₀`), into `out`:
+/// the one code path of [`Net::chain_into`] and of the backward's recomputation.
+fn chain_result_into(lam_x: &Matrix, first: &Zonotope, out: &mut Matrix) {
+    let (rows, p) = lam_x.shape();
+    let m = first.num_generators();
+    zero_matrix(out, rows, m);
+    kernels::gemm_acc(
+        rows,
+        p,
+        lam_x.as_slice(),
+        first.generators.as_slice(),
+        out.as_mut_slice(),
+    );
 }
 
 impl DeepPolySaved {
@@ -515,8 +585,8 @@ impl Net<'_> {
                 // Final step over x₀ = c₀ + G₀ε + δ₀.
                 let f = self.first;
                 let m = f.num_generators();
-                zero_matrix(&mut c.a, rows, m);
-                kernels::gemm_acc(rows, p, lxs, f.generators.as_slice(), c.a.as_mut_slice());
+                reclaim(&mut c.a);
+                chain_result_into(lam_x, f, &mut c.a);
                 let g = gamma(p + 2);
                 let tiny = (p * (m + 2)) as f64 * ETA;
                 let (bs, ss) = (c.bias.as_mut_slice(), c.slack.as_mut_slice());
@@ -610,6 +680,8 @@ pub fn deeppoly_into(
 ) -> Result<(), AbsintError> {
     check_layers(layers, input.dims())?;
     let nl = layers.len();
+    s.released = false;
+    reclaim(&mut s.first.generators);
     Zonotope::affine_sum_into(
         &[(&layers[0].weight, input)],
         Some(&layers[0].bias),
@@ -838,6 +910,11 @@ struct BackwardScratch {
     lam: (Matrix, Matrix),
     ibp_c: Vector,
     ibp_r: Vector,
+    /// `x₀` with its generators recomputed, after [`DeepPolySaved::release_recomputable`].
+    first_x: Zonotope,
+    /// The chains' results `A` recomputed (upper, lower of every layer k ≥ 1, then of the
+    /// output chains), after [`DeepPolySaved::release_recomputable`].
+    results: Vec<Matrix>,
 }
 
 impl BackwardScratch {
@@ -860,6 +937,8 @@ impl BackwardScratch {
             lam: (Matrix::zeros(0, 0), Matrix::zeros(0, 0)),
             ibp_c: Vector::zeros(0),
             ibp_r: Vector::zeros(0),
+            first_x: Zonotope::new(Vector::zeros(0), Matrix::zeros(0, 0)),
+            results: Vec::new(),
         }
     }
 }
@@ -891,18 +970,20 @@ fn empty_pair() -> ChainPairAdjoint {
 }
 
 impl DeepPolySaved {
-    /// Back-propagates a chain: `a_adj`, `bias_adj` are the adjoints of its result. Returns the
-    /// adjoint of the chain's starting coefficients, which lives in `lam.0`.
+    /// Back-propagates a chain: `a_adj`, `bias_adj` are the adjoints of its result; `f` is
+    /// `x₀` (with its generators). Returns the adjoint of the chain's starting coefficients,
+    /// which lives in `lam.0`.
+    #[allow(clippy::too_many_arguments)]
     fn chain_backward<'b>(
         &self,
         layers: &[Layer],
+        f: &Zonotope,
         chain: &Chain,
         a_adj: &Matrix,
         bias_adj: &Vector,
         adj: &mut Adjoints,
         lam: &'b mut (Matrix, Matrix),
     ) -> &'b Matrix {
-        let f = &self.first;
         let rows = bias_adj.len();
         let n0 = f.dims();
         let ba = bias_adj.as_slice();
@@ -1015,7 +1096,21 @@ impl DeepPolySaved {
         sc: &mut BackwardScratch,
     ) {
         let nl = layers.len();
-        let m = self.first.num_generators();
+        // `x₀` and the chains' results: saved, or recomputed after `release_recomputable`.
+        let mut first_x = std::mem::replace(
+            &mut sc.first_x,
+            Zonotope::new(Vector::zeros(0), Matrix::zeros(0, 0)),
+        );
+        let mut results = std::mem::take(&mut sc.results);
+        if self.released {
+            self.recompute(layers, input, &mut first_x, &mut results);
+        }
+        let first = if self.released {
+            &first_x
+        } else {
+            &self.first
+        };
+        let m = first.num_generators();
         let out_adj = match &self.clip {
             Some((unclipped, s)) => {
                 sc.unclipped.reset_like(unclipped);
@@ -1043,7 +1138,7 @@ impl DeepPolySaved {
                 None => *ra = None,
             }
         }
-        sc.first.reset_like(&self.first);
+        sc.first.reset_like(first);
         let mut adj = Adjoints {
             relax: &mut sc.relax,
             first: &mut sc.first,
@@ -1060,16 +1155,15 @@ impl DeepPolySaved {
         let chain_adj = &mut sc.chain_adj;
         chain_adj.resize_with(self.chains.len(), empty_pair);
         for (ca, (cu, _)) in chain_adj.iter_mut().zip(&self.chains) {
-            let (r, c) = cu.a.shape();
-            zero_pair(ca, r, c);
+            zero_pair(ca, cu.bias.len(), m);
         }
         // Output: center = ½(b_U + b_L), mid = ½(A_U + A_L), r = ½(Σ|A_U − A_L| + b_U − b_L).
-        let output_chain_adj = |cu: &Chain, cl: &Chain, out: &mut ChainPairAdjoint| {
-            let (p, _) = cu.a.shape();
+        let output_chain_adj = |cua: &Matrix, cla: &Matrix, out: &mut ChainPairAdjoint| {
+            let p = cua.nrows();
             zero_pair(out, p, m);
             let (au, bu, al, bl) = out;
             let og = out_adj.generators.as_slice();
-            let (cua, cla) = (cu.a.as_slice(), cl.a.as_slice());
+            let (cua, cla) = (cua.as_slice(), cla.as_slice());
             let (aus, als) = (au.as_mut_slice(), al.as_mut_slice());
             for i in 0..p {
                 let r_adj = og[(m + i) * p + i];
@@ -1091,14 +1185,22 @@ impl DeepPolySaved {
             }
             Output::LayerChains => {
                 let (cu, cl) = &self.chains[nl - 2];
-                output_chain_adj(cu, cl, &mut chain_adj[nl - 2]);
+                output_chain_adj(
+                    self.result(&results, 2 * (nl - 2), cu),
+                    self.result(&results, 2 * (nl - 2) + 1, cl),
+                    &mut chain_adj[nl - 2],
+                );
             }
             Output::OwnChains => {
                 let (cu, cl) = &*self.own;
                 let oa = &mut sc.own_adj;
-                output_chain_adj(cu, cl, oa);
-                self.chain_backward(layers, cu, &oa.0, &oa.1, &mut adj, &mut sc.lam);
-                self.chain_backward(layers, cl, &oa.2, &oa.3, &mut adj, &mut sc.lam);
+                output_chain_adj(
+                    self.result(&results, 2 * (nl - 1), cu),
+                    self.result(&results, 2 * (nl - 1) + 1, cl),
+                    oa,
+                );
+                self.chain_backward(layers, first, cu, &oa.0, &oa.1, &mut adj, &mut sc.lam);
+                self.chain_backward(layers, first, cl, &oa.2, &oa.3, &mut adj, &mut sc.lam);
             }
         }
         for k in (0..nl).rev() {
@@ -1124,8 +1226,7 @@ impl DeepPolySaved {
             let (lo_adj, hi_adj) =
                 std::mem::replace(&mut bound_adj[k], (Vector::zeros(0), Vector::zeros(0)));
             if k == 0 {
-                self.first
-                    .concretize_backward(lo_adj.as_slice(), hi_adj.as_slice(), adj.first);
+                first.concretize_backward(lo_adj.as_slice(), hi_adj.as_slice(), adj.first);
                 bound_adj[k] = (lo_adj, hi_adj);
                 break;
             }
@@ -1153,7 +1254,10 @@ impl DeepPolySaved {
             }
             // `∂/∂A` of the concrete bounds, `±adj·sign(A)` on the rows back-substitution chose
             // (column by column; every entry is updated once, so the order changes nothing).
-            let (cua, cla) = (cu.a.as_slice(), cl.a.as_slice());
+            let (cua, cla) = (
+                self.result(&results, 2 * (k - 1), cu).as_slice(),
+                self.result(&results, 2 * (k - 1) + 1, cl).as_slice(),
+            );
             let (a_hi, a_lo) = (ca.0.as_mut_slice(), ca.2.as_mut_slice());
             let (hi_s, lo_s) = (hi_adj.as_slice(), lo_adj.as_slice());
             for j in 0..m {
@@ -1195,9 +1299,9 @@ impl DeepPolySaved {
             let (au, bu, al, bl) = std::mem::replace(&mut chain_adj[k - 1], empty_pair());
             // The chain started from Λ = W_k, bias = b_k. (The lower chain's backward reaches
             // layers below k only, so adding the upper one's part first changes no sum.)
-            let lam_u = self.chain_backward(layers, cu, &au, &bu, &mut adj, &mut sc.lam);
+            let lam_u = self.chain_backward(layers, first, cu, &au, &bu, &mut adj, &mut sc.lam);
             adj.layer[k].weight += lam_u;
-            let lam_l = self.chain_backward(layers, cl, &al, &bl, &mut adj, &mut sc.lam);
+            let lam_l = self.chain_backward(layers, first, cl, &al, &bl, &mut adj, &mut sc.lam);
             let la = &mut adj.layer[k];
             la.weight += lam_l;
             la.bias += &bu;
@@ -1211,6 +1315,60 @@ impl DeepPolySaved {
             Some(&mut adj.layer[0].weight),
             Some(&mut adj.layer[0].bias),
         );
+        sc.first_x = first_x;
+        sc.results = results;
+    }
+
+    /// Chain result `index` of [`BackwardScratch::results`] (2(k − 1) and 2(k − 1) + 1: the
+    /// upper and lower chain of layer k; then the output chains): recomputed, or `chain`'s own.
+    fn result<'a>(&'a self, recomputed: &'a [Matrix], index: usize, chain: &'a Chain) -> &'a Matrix {
+        if self.released {
+            &recomputed[index]
+        } else {
+            &chain.a
+        }
+    }
+
+    /// Recomputes what [`DeepPolySaved::release_recomputable`] gave away: `x₀` (its center and
+    /// rounding term are kept; its generators are `W₁ G`, the product of
+    /// [`Zonotope::affine_sum_into`] with the same kernel on the same operands) into `first_x`,
+    /// and every chain's result `A = Λx G₀` with [`chain_result_into`], the code of the forward,
+    /// into `results`. The same values bit for bit as the forward's.
+    fn recompute(
+        &self,
+        layers: &[Layer],
+        input: &Zonotope,
+        first_x: &mut Zonotope,
+        results: &mut Vec<Matrix>,
+    ) {
+        let w = &layers[0].weight;
+        let (p, n) = w.shape();
+        let m = input.num_generators();
+        copy_vector(&mut first_x.center, self.first.center.as_slice());
+        copy_vector(&mut first_x.rounding, self.first.rounding.as_slice());
+        zero_matrix(&mut first_x.generators, p, m);
+        if p > 0 && n > 0 {
+            kernels::gemm_acc(
+                p,
+                n,
+                w.as_slice(),
+                input.generators.as_slice(),
+                first_x.generators.as_mut_slice(),
+            );
+        }
+        let own = matches!(self.output, Output::OwnChains);
+        let count = 2 * self.chains.len() + if own { 2 } else { 0 };
+        results.resize_with(count.max(results.len()), || Matrix::zeros(0, 0));
+        for (k, (cu, cl)) in self.chains.iter().enumerate() {
+            chain_result_into(&cu.lam_aff[0], first_x, &mut results[2 * k]);
+            chain_result_into(&cl.lam_aff[0], first_x, &mut results[2 * k + 1]);
+        }
+        if own {
+            let (cu, cl) = &*self.own;
+            let base = 2 * self.chains.len();
+            chain_result_into(&cu.lam_aff[0], first_x, &mut results[base]);
+            chain_result_into(&cl.lam_aff[0], first_x, &mut results[base + 1]);
+        }
     }
 }
 

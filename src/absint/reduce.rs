@@ -71,6 +71,47 @@ impl Reduction {
             }
         }
     }
+
+    /// `sign(G_rj)` of every boxed column `j` of `input` (n per column, in the order of
+    /// [`Reduction::boxed`]) into `out`: all that [`Reduction::backward`] reads of the input, so
+    /// a tape can keep these few numbers instead of the whole unreduced zonotope.
+    pub fn boxed_signs_into(&self, input: &Zonotope, out: &mut Vec<f64>) {
+        let n = input.dims();
+        let g = input.generators.as_slice();
+        out.clear();
+        for &j in &self.boxed {
+            out.extend(g[j * n..(j + 1) * n].iter().map(|&x| sign(x)));
+        }
+    }
+
+    /// [`Reduction::backward`] from the boxed signs of [`Reduction::boxed_signs_into`] (n rows):
+    /// the same products in the same order, so the same adjoint bit for bit. `in_adj` must
+    /// already have the input's shape (n × `input_columns`) or be grown to it here.
+    pub fn backward_from_signs(
+        &self,
+        n: usize,
+        boxed_signs: &[f64],
+        out_adj: &ZonotopeAdjoint,
+        in_adj: &mut ZonotopeAdjoint,
+    ) {
+        in_adj.ensure_columns(self.input_columns);
+        in_adj.center += &out_adj.center;
+        let (ig, og) = (
+            in_adj.generators.as_mut_slice(),
+            out_adj.generators.as_slice(),
+        );
+        for (i, &j) in self.kept.iter().enumerate() {
+            for r in 0..n {
+                ig[j * n + r] += og[i * n + r];
+            }
+        }
+        let k = self.kept.len();
+        for (b, &j) in self.boxed.iter().enumerate() {
+            for r in 0..n {
+                ig[j * n + r] += og[(k + r) * n + r] * boxed_signs[b * n + r];
+            }
+        }
+    }
 }
 
 /// The column scores of one reduction: the `(h_j, j)` pairs (which the selection reorders)

@@ -54,11 +54,16 @@ impl ZonotopeAdjoint {
     /// Makes this the zero adjoint shaped like `z`, reusing the allocation when the shape matches
     /// (backward sweeps reuse one buffer per role instead of allocating every step).
     pub fn reset_like(&mut self, z: &Zonotope) {
-        if self.center.len() == z.dims() && self.generators.shape() == z.generators.shape() {
+        self.reset(z.dims(), z.num_generators());
+    }
+
+    /// Makes this the zero adjoint of an n × m zonotope, reusing the allocation (as
+    /// [`ZonotopeAdjoint::reset_like`], for a zonotope that is known only by its shape).
+    pub fn reset(&mut self, n: usize, m: usize) {
+        if self.center.len() == n && self.generators.shape() == (n, m) {
             self.fill_zero();
         } else {
             // Another shape: keep the buffers (a pooled adjoint serves layers of several shapes).
-            let (n, m) = (z.dims(), z.num_generators());
             let center = std::mem::replace(&mut self.center, Vector::zeros(0));
             let mut c: Vec<f64> = center.data.into();
             c.clear();

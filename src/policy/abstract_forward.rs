@@ -50,6 +50,17 @@ pub enum PolicySaved {
     Constant,
 }
 
+impl PolicySaved {
+    /// Gives away the parts of the saved state that the backward can recompute from the state
+    /// zonotope (DeepPoly: see `DeepPolySaved::release_recomputable`; the backward's result is
+    /// the same bit for bit). A taped closed loop calls it on every step to keep the tape small.
+    pub fn release_recomputable(&mut self) {
+        if let PolicySaved::DeepPoly(s) = self {
+            s.release_recomputable();
+        }
+    }
+}
+
 impl Policy {
     /// The action zonotope for every state of `state` (see the module docs).
     pub fn abstract_action(

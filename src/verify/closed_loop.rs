@@ -79,7 +79,7 @@ thread_local! {
     #[allow(clippy::vec_box)]
     static MAPS_POOL: std::cell::RefCell<Vec<Box<GeneralMaps>>> =
         const { std::cell::RefCell::new(Vec::new()) };
-    static REDUCTION_POOL: std::cell::RefCell<Vec<Reduction>> =
+    static REDUCTION_POOL: std::cell::RefCell<Vec<ReducedFrom>> =
         const { std::cell::RefCell::new(Vec::new()) };
 }
 
@@ -105,14 +105,18 @@ fn pooled_maps() -> Box<GeneralMaps> {
 }
 
 /// A reduction buffer from this thread's pool.
-fn pooled_reduction() -> Reduction {
+fn pooled_reduction() -> ReducedFrom {
     REDUCTION_POOL
         .with(|p| p.borrow_mut().pop())
-        .unwrap_or_else(Reduction::empty)
+        .unwrap_or_else(|| ReducedFrom {
+            reduction: Reduction::empty(),
+            dims: 0,
+            boxed_signs: Vec::new(),
+        })
 }
 
 /// Hands the buffers of one step's saved state to this thread's pools.
-fn recycle_step(maps: StepMaps, reduced_from: Option<(Zonotope, Reduction)>) {
+fn recycle_step(maps: StepMaps, reduced_from: Option<ReducedFrom>) {
     if let StepMaps::General(g) = maps {
         MAPS_POOL.with(|p| {
             let mut pool = p.borrow_mut();
@@ -121,8 +125,7 @@ fn recycle_step(maps: StepMaps, reduced_from: Option<(Zonotope, Reduction)>) {
             }
         });
     }
-    if let Some((z, r)) = reduced_from {
-        recycle_zonotope(z);
+    if let Some(r) = reduced_from {
         REDUCTION_POOL.with(|p| {
             let mut pool = p.borrow_mut();
             if pool.len() < POOL_CAPACITY {
@@ -174,9 +177,22 @@ pub struct StepTape {
     pub maps: StepMaps,
     /// Columns of `F^D(Z_t, U)` before its rounding terms became generators.
     pub dynamics_columns: usize,
-    /// `F^D(Z_t, U)` (rounding symbolized) before order reduction, with the reduction's column
-    /// map; `None` when the reduction was the identity (then nothing is stored or copied).
-    pub reduced_from: Option<(Zonotope, Reduction)>,
+    /// The order reduction of `F^D(Z_t, U)` (rounding symbolized); `None` when the reduction
+    /// was the identity (then nothing is stored or copied).
+    pub reduced_from: Option<ReducedFrom>,
+}
+
+/// What the backward of one step's Girard reduction reads: the column map and the signs of the
+/// boxed entries. The unreduced zonotope itself (≈ n·(n·ρ + n + p) numbers) is not kept: its
+/// buffers go back to the pool at once, which keeps a taped rollout's saved state small enough
+/// for the cache, and the forward reuses one hot buffer for it.
+#[derive(Debug, Clone)]
+pub struct ReducedFrom {
+    pub reduction: Reduction,
+    /// Rows of the reduced zonotope.
+    pub dims: usize,
+    /// [`Reduction::boxed_signs_into`] of the unreduced zonotope.
+    pub boxed_signs: Vec<f64>,
 }
 
 /// The policy and dynamics part of a taped step.
@@ -423,7 +439,7 @@ impl ClosedLoop<'_> {
                     z if z.dims() == 0 => pooled_zonotope(),
                     z => z,
                 };
-                let maps = self.general_maps(&state, &mut next)?;
+                let maps = self.general_maps(&state, &mut next, taped)?;
                 (next, maps)
             }
         };
@@ -434,9 +450,14 @@ impl ClosedLoop<'_> {
                 (unreduced, None)
             } else {
                 let mut next = pooled_zonotope();
-                let mut reduction = pooled_reduction();
-                unreduced.reduce_girard_into(self.order, &mut next, &mut reduction);
-                (next, Some((unreduced, reduction)))
+                let mut r = pooled_reduction();
+                unreduced.reduce_girard_into(self.order, &mut next, &mut r.reduction);
+                r.dims = unreduced.dims();
+                if taped {
+                    r.reduction.boxed_signs_into(&unreduced, &mut r.boxed_signs);
+                }
+                recycle_zonotope(unreduced);
+                (next, Some(r))
             };
         let tape = if taped {
             Some(StepTape {
@@ -454,11 +475,13 @@ impl ClosedLoop<'_> {
     }
 
     /// Steps 1–3 of the module docs: policy abstraction, actuator clip, dynamics (into
-    /// `unreduced`). The saved state is built in recycled buffers ([`MAPS_POOL`]).
+    /// `unreduced`). The saved state is built in recycled buffers ([`MAPS_POOL`]); `taped`, the
+    /// policy's saved state gives away what its backward recomputes (a smaller tape).
     fn general_maps(
         &self,
         state: &Zonotope,
         unreduced: &mut Zonotope,
+        taped: bool,
     ) -> Result<StepMaps, VerifyError> {
         let mut maps = pooled_maps();
         let GeneralMaps {
@@ -469,6 +492,9 @@ impl ClosedLoop<'_> {
         } = &mut *maps;
         self.policy
             .abstract_action_into(state, self.domain, action, policy_saved)?;
+        if taped {
+            policy_saved.release_recomputable();
+        }
         *actuator_clip = None;
         if let Some(bounds) = &self.action_bounds {
             if !rows_inside(action, bounds) {
@@ -620,9 +646,10 @@ impl ClosedLoop<'_> {
         // generators (they are constants).
         let unreduced_adj = &mut scratch.unreduced;
         match &tape.reduced_from {
-            Some((unreduced, reduction)) => {
-                unreduced_adj.reset_like(unreduced);
-                reduction.backward(unreduced, next_adj, unreduced_adj);
+            Some(r) => {
+                unreduced_adj.reset(r.dims, r.reduction.input_columns);
+                r.reduction
+                    .backward_from_signs(r.dims, &r.boxed_signs, next_adj, unreduced_adj);
             }
             None => {
                 // Same shapes every step: copy into the buffers instead of reallocating.
