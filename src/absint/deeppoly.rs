@@ -195,8 +195,53 @@ pub struct DeepPolySaved {
     /// Buffers of the forward pass that its backward does not read, kept for the next call.
     work: ForwardWork,
     /// Whether [`DeepPolySaved::release_recomputable`] gave away the generators of
-    /// [`DeepPolySaved::first`] and the chains' result matrices (the backward recomputes them).
+    /// [`DeepPolySaved::first`] (the backward recomputes them) and the chains' result matrices
+    /// (the backward reads only their signs, kept in `signs`).
     released: bool,
+    signs: ResultSigns,
+}
+
+/// What the backward reads of the chains' results `A`: their signs (the subgradient of the
+/// concrete bounds' `Σ|A|`), one byte per entry instead of eight.
+#[derive(Debug, Clone, Default)]
+struct ResultSigns {
+    /// Per layer k ≥ 1 (index k − 1): `sign(A)` of the upper and the lower chain (rows × m,
+    /// column-major, as `A`).
+    chains: Vec<(Vec<i8>, Vec<i8>)>,
+    /// `sign(A_U − A_L)` of the output chains (p × m), for the radius of the action.
+    output: Vec<i8>,
+}
+
+/// `sign(x)` as a byte: `f64::from` of it is exactly [`sign`]`(x)` (−1, +0 or 1; 0 for NaN).
+#[inline]
+fn sign_byte(x: f64) -> i8 {
+    i8::from(x > 0.0) - i8::from(x < 0.0)
+}
+
+impl ResultSigns {
+    /// The signs of `saved`'s chain results (which must still hold them).
+    fn fill(&mut self, saved: &DeepPolySaved) {
+        let of = |a: &Matrix, out: &mut Vec<i8>| {
+            out.clear();
+            out.extend(a.as_slice().iter().map(|&x| sign_byte(x)));
+        };
+        self.chains.resize_with(saved.chains.len(), Default::default);
+        for ((su, sl), (cu, cl)) in self.chains.iter_mut().zip(&saved.chains) {
+            of(&cu.a, su);
+            of(&cl.a, sl);
+        }
+        let output = match saved.output {
+            Output::Exact => None,
+            Output::LayerChains => saved.chains.last(),
+            Output::OwnChains => Some(&*saved.own),
+        };
+        self.output.clear();
+        if let Some((cu, cl)) = output {
+            let (u, l) = (cu.a.as_slice(), cl.a.as_slice());
+            self.output
+                .extend(u.iter().zip(l).map(|(&u, &l)| sign_byte(u - l)));
+        }
+    }
 }
 
 /// The forward pass's own buffers (see [`DeepPolySaved::work`]).
@@ -240,21 +285,26 @@ impl DeepPolySaved {
                 zero_bias: Vec::new(),
             },
             released: false,
+            signs: ResultSigns::default(),
         }
     }
 
     /// Hands the largest matrices of the saved state to this thread's spare buffers: the
-    /// generators of `x₀ = W₁ s + b₁` (n₁ × m) and every chain's result `A` (rows × m). They are
-    /// exact functions of the input zonotope and of the small matrices that stay saved, and the
-    /// backward recomputes them with the same kernels on the same operands, so the gradient is
-    /// the same bit for bit. A closed loop calls this on every taped step: it cuts the saved
-    /// state of a step by more than half (a 200-step tape then fits the core's cache), and the
-    /// next step's forward writes into the same few hot buffers. The concrete bounds and the
-    /// action are computed before and are unaffected.
+    /// generators of `x₀ = W₁ s + b₁` (n₁ × m) and every chain's result `A` (rows × m). `x₀`'s
+    /// generators are an exact function of the input zonotope, and the backward recomputes them
+    /// with the same kernel on the same operands; of the results `A` the backward reads only
+    /// the signs, which are kept (one byte per entry). So the gradient is the same bit for bit.
+    /// A closed loop calls this on every taped step: it cuts the saved state of a step by more
+    /// than half (a 200-step tape then nearly fits the core's cache), and the next step's
+    /// forward writes into the same few hot buffers. The concrete bounds and the action are
+    /// computed before and are unaffected.
     pub fn release_recomputable(&mut self) {
         if self.released {
             return;
         }
+        let mut signs = std::mem::take(&mut self.signs);
+        signs.fill(self);
+        self.signs = signs;
         SPARE_MATRICES.with(|cell| {
             let mut spare = cell.borrow_mut();
             let mut give = |m: &mut Matrix| {
@@ -912,9 +962,8 @@ struct BackwardScratch {
     ibp_r: Vector,
     /// `x₀` with its generators recomputed, after [`DeepPolySaved::release_recomputable`].
     first_x: Zonotope,
-    /// The chains' results `A` recomputed (upper, lower of every layer k ≥ 1, then of the
-    /// output chains), after [`DeepPolySaved::release_recomputable`].
-    results: Vec<Matrix>,
+    /// The signs of the chains' results, when the saved state still holds the results.
+    signs: ResultSigns,
 }
 
 impl BackwardScratch {
@@ -938,7 +987,7 @@ impl BackwardScratch {
             ibp_c: Vector::zeros(0),
             ibp_r: Vector::zeros(0),
             first_x: Zonotope::new(Vector::zeros(0), Matrix::zeros(0, 0)),
-            results: Vec::new(),
+            signs: ResultSigns::default(),
         }
     }
 }
@@ -1101,14 +1150,16 @@ impl DeepPolySaved {
             &mut sc.first_x,
             Zonotope::new(Vector::zeros(0), Matrix::zeros(0, 0)),
         );
-        let mut results = std::mem::take(&mut sc.results);
+        let mut own_signs = std::mem::take(&mut sc.signs);
         if self.released {
-            self.recompute(layers, input, &mut first_x, &mut results);
-        }
-        let first = if self.released {
-            &first_x
+            self.recompute_first(layers, input, &mut first_x);
         } else {
-            &self.first
+            own_signs.fill(self);
+        }
+        let (first, signs) = if self.released {
+            (&first_x, &self.signs)
+        } else {
+            (&self.first, &own_signs)
         };
         let m = first.num_generators();
         let out_adj = match &self.clip {
@@ -1158,12 +1209,11 @@ impl DeepPolySaved {
             zero_pair(ca, cu.bias.len(), m);
         }
         // Output: center = ½(b_U + b_L), mid = ½(A_U + A_L), r = ½(Σ|A_U − A_L| + b_U − b_L).
-        let output_chain_adj = |cua: &Matrix, cla: &Matrix, out: &mut ChainPairAdjoint| {
-            let p = cua.nrows();
+        let output_chain_adj = |p: usize, out: &mut ChainPairAdjoint| {
             zero_pair(out, p, m);
             let (au, bu, al, bl) = out;
             let og = out_adj.generators.as_slice();
-            let (cua, cla) = (cua.as_slice(), cla.as_slice());
+            let diff_sign = signs.output.as_slice();
             let (aus, als) = (au.as_mut_slice(), al.as_mut_slice());
             for i in 0..p {
                 let r_adj = og[(m + i) * p + i];
@@ -1173,7 +1223,7 @@ impl DeepPolySaved {
                 for j in 0..m {
                     let e = j * p + i;
                     let g = 0.5 * og[e];
-                    let s = 0.5 * r_adj * sign(cua[e] - cla[e]);
+                    let s = 0.5 * r_adj * f64::from(diff_sign[e]);
                     aus[e] = g + s;
                     als[e] = g - s;
                 }
@@ -1184,21 +1234,12 @@ impl DeepPolySaved {
                 Zonotope::add_backward(out_adj, adj.first);
             }
             Output::LayerChains => {
-                let (cu, cl) = &self.chains[nl - 2];
-                output_chain_adj(
-                    self.result(&results, 2 * (nl - 2), cu),
-                    self.result(&results, 2 * (nl - 2) + 1, cl),
-                    &mut chain_adj[nl - 2],
-                );
+                output_chain_adj(self.chains[nl - 2].0.bias.len(), &mut chain_adj[nl - 2]);
             }
             Output::OwnChains => {
                 let (cu, cl) = &*self.own;
                 let oa = &mut sc.own_adj;
-                output_chain_adj(
-                    self.result(&results, 2 * (nl - 1), cu),
-                    self.result(&results, 2 * (nl - 1) + 1, cl),
-                    oa,
-                );
+                output_chain_adj(cu.bias.len(), oa);
                 self.chain_backward(layers, first, cu, &oa.0, &oa.1, &mut adj, &mut sc.lam);
                 self.chain_backward(layers, first, cl, &oa.2, &oa.3, &mut adj, &mut sc.lam);
             }
@@ -1254,20 +1295,17 @@ impl DeepPolySaved {
             }
             // `∂/∂A` of the concrete bounds, `±adj·sign(A)` on the rows back-substitution chose
             // (column by column; every entry is updated once, so the order changes nothing).
-            let (cua, cla) = (
-                self.result(&results, 2 * (k - 1), cu).as_slice(),
-                self.result(&results, 2 * (k - 1) + 1, cl).as_slice(),
-            );
+            let (sua, sla) = (&signs.chains[k - 1].0, &signs.chains[k - 1].1);
             let (a_hi, a_lo) = (ca.0.as_mut_slice(), ca.2.as_mut_slice());
             let (hi_s, lo_s) = (hi_adj.as_slice(), lo_adj.as_slice());
             for j in 0..m {
                 let col = j * rows;
                 for i in 0..rows {
                     if ch_hi[i] {
-                        a_hi[col + i] += hi_s[i] * sign(cua[col + i]);
+                        a_hi[col + i] += hi_s[i] * f64::from(sua[col + i]);
                     }
                     if ch_lo[i] {
-                        a_lo[col + i] -= lo_s[i] * sign(cla[col + i]);
+                        a_lo[col + i] -= lo_s[i] * f64::from(sla[col + i]);
                     }
                 }
             }
@@ -1316,31 +1354,14 @@ impl DeepPolySaved {
             Some(&mut adj.layer[0].bias),
         );
         sc.first_x = first_x;
-        sc.results = results;
+        sc.signs = own_signs;
     }
 
-    /// Chain result `index` of [`BackwardScratch::results`] (2(k − 1) and 2(k − 1) + 1: the
-    /// upper and lower chain of layer k; then the output chains): recomputed, or `chain`'s own.
-    fn result<'a>(&'a self, recomputed: &'a [Matrix], index: usize, chain: &'a Chain) -> &'a Matrix {
-        if self.released {
-            &recomputed[index]
-        } else {
-            &chain.a
-        }
-    }
-
-    /// Recomputes what [`DeepPolySaved::release_recomputable`] gave away: `x₀` (its center and
-    /// rounding term are kept; its generators are `W₁ G`, the product of
-    /// [`Zonotope::affine_sum_into`] with the same kernel on the same operands) into `first_x`,
-    /// and every chain's result `A = Λx G₀` with [`chain_result_into`], the code of the forward,
-    /// into `results`. The same values bit for bit as the forward's.
-    fn recompute(
-        &self,
-        layers: &[Layer],
-        input: &Zonotope,
-        first_x: &mut Zonotope,
-        results: &mut Vec<Matrix>,
-    ) {
+    /// Recomputes `x₀` after [`DeepPolySaved::release_recomputable`] into `first_x`: its
+    /// center and rounding term are kept; its generators are `W₁ G`, the product of
+    /// [`Zonotope::affine_sum_into`] (zeroed, then the same kernel on the same operands), so
+    /// the same values bit for bit as the forward's.
+    fn recompute_first(&self, layers: &[Layer], input: &Zonotope, first_x: &mut Zonotope) {
         let w = &layers[0].weight;
         let (p, n) = w.shape();
         let m = input.num_generators();
@@ -1355,19 +1376,6 @@ impl DeepPolySaved {
                 input.generators.as_slice(),
                 first_x.generators.as_mut_slice(),
             );
-        }
-        let own = matches!(self.output, Output::OwnChains);
-        let count = 2 * self.chains.len() + if own { 2 } else { 0 };
-        results.resize_with(count.max(results.len()), || Matrix::zeros(0, 0));
-        for (k, (cu, cl)) in self.chains.iter().enumerate() {
-            chain_result_into(&cu.lam_aff[0], first_x, &mut results[2 * k]);
-            chain_result_into(&cl.lam_aff[0], first_x, &mut results[2 * k + 1]);
-        }
-        if own {
-            let (cu, cl) = &*self.own;
-            let base = 2 * self.chains.len();
-            chain_result_into(&cu.lam_aff[0], first_x, &mut results[base]);
-            chain_result_into(&cl.lam_aff[0], first_x, &mut results[base + 1]);
         }
     }
 }
