@@ -46,8 +46,8 @@ use super::rounding::{
     dot_error, down, down_n, gamma, inflate, up, up_n, ETA, LIBM_ULPS, UNIT_ROUNDOFF,
 };
 use super::zonotope::{
-    copy_matrix, copy_vector, row_bounds, sign, zero_matrix, zero_vector, ElementwiseSaved,
-    Scratch, Zonotope, ZonotopeAdjoint,
+    copy_matrix, copy_vector, row_bounds, shape_matrix, sign, zero_matrix, zero_vector,
+    ElementwiseSaved, Scratch, Zonotope, ZonotopeAdjoint,
 };
 use super::{check_layers, AbsintError, IntervalBox, LayerAdjoint};
 use crate::linalg::{Matrix, Vector};
@@ -345,13 +345,13 @@ fn reclaim(m: &mut Matrix) {
     }
 }
 
-/// The result `A = Λx G₀` of a chain's final step (over `x₀ = c₀ + G₀ε + δ₀`), into `out`:
-/// the one code path of [`Net::chain_into`] and of the backward's recomputation.
+/// The result `A = Λx G₀` of a chain's final step (over `x₀ = c₀ + G₀ε + δ₀`), into `out`
+/// (overwritten: [`kernels::gemm_set`], the values of zeroing and accumulating).
 fn chain_result_into(lam_x: &Matrix, first: &Zonotope, out: &mut Matrix) {
     let (rows, p) = lam_x.shape();
     let m = first.num_generators();
-    zero_matrix(out, rows, m);
-    kernels::gemm_acc(
+    shape_matrix(out, rows, m);
+    kernels::gemm_set(
         rows,
         p,
         lam_x.as_slice(),
@@ -1000,11 +1000,13 @@ thread_local! {
         std::cell::RefCell::new(BackwardScratch::new());
 }
 
-/// A zero pair of chain adjoints shaped like `cu.a` (rows × m), in `out`'s buffers.
-fn zero_pair(out: &mut ChainPairAdjoint, rows: usize, m: usize) {
-    zero_matrix(&mut out.0, rows, m);
+/// A pair of chain adjoints shaped like `cu.a` (rows × m) in `out`'s buffers, for a caller that
+/// overwrites every entry of the two matrices (the bias adjoints, which are accumulated, are
+/// zeroed).
+fn shape_pair(out: &mut ChainPairAdjoint, rows: usize, m: usize) {
+    shape_matrix(&mut out.0, rows, m);
     zero_vector(&mut out.1, rows);
-    zero_matrix(&mut out.2, rows, m);
+    shape_matrix(&mut out.2, rows, m);
     zero_vector(&mut out.3, rows);
 }
 
@@ -1205,12 +1207,16 @@ impl DeepPolySaved {
         // Adjoints of the chain results of layer k ≥ 1 (upper A, upper bias, lower A, lower bias).
         let chain_adj = &mut sc.chain_adj;
         chain_adj.resize_with(self.chains.len(), empty_pair);
+        // Their matrices are overwritten: by the output's adjoint (the output chains of
+        // `Output::LayerChains`, whose bound step then accumulates onto it), else by the bound
+        // step of their layer (`fresh` below).
         for (ca, (cu, _)) in chain_adj.iter_mut().zip(&self.chains) {
-            zero_pair(ca, cu.bias.len(), m);
+            shape_pair(ca, cu.bias.len(), m);
         }
         // Output: center = ½(b_U + b_L), mid = ½(A_U + A_L), r = ½(Σ|A_U − A_L| + b_U − b_L).
+        // Assigns every entry of `out`.
         let output_chain_adj = |p: usize, out: &mut ChainPairAdjoint| {
-            zero_pair(out, p, m);
+            shape_pair(out, p, m);
             let (au, bu, al, bl) = out;
             let og = out_adj.generators.as_slice();
             let diff_sign = signs.output.as_slice();
@@ -1298,14 +1304,35 @@ impl DeepPolySaved {
             let (sua, sla) = (&signs.chains[k - 1].0, &signs.chains[k - 1].1);
             let (a_hi, a_lo) = (ca.0.as_mut_slice(), ca.2.as_mut_slice());
             let (hi_s, lo_s) = (hi_adj.as_slice(), lo_adj.as_slice());
-            for j in 0..m {
-                let col = j * rows;
-                for i in 0..rows {
-                    if ch_hi[i] {
-                        a_hi[col + i] += hi_s[i] * f64::from(sua[col + i]);
+            let fresh = !(matches!(self.output, Output::LayerChains) && k == nl - 1);
+            if fresh {
+                // The first and only write to these matrices: `0 ± x` is what adding to a
+                // zeroed buffer gives (bit for bit, signed zeros included).
+                for j in 0..m {
+                    let col = j * rows;
+                    for i in 0..rows {
+                        a_hi[col + i] = if ch_hi[i] {
+                            0.0 + hi_s[i] * f64::from(sua[col + i])
+                        } else {
+                            0.0
+                        };
+                        a_lo[col + i] = if ch_lo[i] {
+                            0.0 - lo_s[i] * f64::from(sla[col + i])
+                        } else {
+                            0.0
+                        };
                     }
-                    if ch_lo[i] {
-                        a_lo[col + i] -= lo_s[i] * f64::from(sla[col + i]);
+                }
+            } else {
+                for j in 0..m {
+                    let col = j * rows;
+                    for i in 0..rows {
+                        if ch_hi[i] {
+                            a_hi[col + i] += hi_s[i] * f64::from(sua[col + i]);
+                        }
+                        if ch_lo[i] {
+                            a_lo[col + i] -= lo_s[i] * f64::from(sla[col + i]);
+                        }
                     }
                 }
             }
@@ -1359,17 +1386,19 @@ impl DeepPolySaved {
 
     /// Recomputes `x₀` after [`DeepPolySaved::release_recomputable`] into `first_x`: its
     /// center and rounding term are kept; its generators are `W₁ G`, the product of
-    /// [`Zonotope::affine_sum_into`] (zeroed, then the same kernel on the same operands), so
-    /// the same values bit for bit as the forward's.
+    /// [`Zonotope::affine_sum_into`] (zeroed, then `gemm_acc`; here [`kernels::gemm_set`],
+    /// which gives the same values), so the same values bit for bit as the forward's.
     fn recompute_first(&self, layers: &[Layer], input: &Zonotope, first_x: &mut Zonotope) {
         let w = &layers[0].weight;
         let (p, n) = w.shape();
         let m = input.num_generators();
         copy_vector(&mut first_x.center, self.first.center.as_slice());
         copy_vector(&mut first_x.rounding, self.first.rounding.as_slice());
-        zero_matrix(&mut first_x.generators, p, m);
-        if p > 0 && n > 0 {
-            kernels::gemm_acc(
+        shape_matrix(&mut first_x.generators, p, m);
+        if p > 0 {
+            // Overwrites every entry (0 when n = 0): the zeroed buffer plus `gemm_acc` of
+            // `affine_sum_into`, bit for bit.
+            kernels::gemm_set(
                 p,
                 n,
                 w.as_slice(),

@@ -138,6 +138,49 @@ fn gemm_acc_fixed<const P: usize, const N: usize>(w: &[f64], g: &[f64], out: &mu
 }
 
 avx_dispatch!(
+    /// `out[:, j] = W · g[:, j]` for every column `j` (`out` is overwritten, not read): the same
+    /// values bit for bit as zeroing `out` and calling [`gemm_acc`] (each sum starts from +0.0
+    /// and adds the same products in the same order), without the pass that zeroes `out`.
+    gemm_set, gemm_set_avx, gemm_set_body,
+    (p: usize, n: usize, w: &[f64], g: &[f64], out: &mut [f64])
+);
+
+#[inline(always)]
+fn gemm_set_body(p: usize, n: usize, w: &[f64], g: &[f64], out: &mut [f64]) {
+    if p == 0 {
+        return;
+    }
+    if n == 0 {
+        out.fill(0.0);
+        return;
+    }
+    dispatch_small!(p, n, gemm_set_fixed, (w, g, out), {
+        for (gcol, ocol) in g.chunks_exact(n).zip(out.chunks_exact_mut(p)) {
+            ocol.fill(0.0);
+            for (wcol, &gk) in w.chunks_exact(p).zip(gcol) {
+                for (o, &wik) in ocol.iter_mut().zip(wcol) {
+                    *o += wik * gk;
+                }
+            }
+        }
+    })
+}
+
+#[inline(always)]
+fn gemm_set_fixed<const P: usize, const N: usize>(w: &[f64], g: &[f64], out: &mut [f64]) {
+    let w = small_matrix::<P, N>(w);
+    for (gcol, ocol) in columns::<N>(g).zip(columns_mut::<P>(out)) {
+        let mut acc = [0.0f64; P];
+        for k in 0..N {
+            for i in 0..P {
+                acc[i] += w[k][i] * gcol[k];
+            }
+        }
+        *ocol = acc;
+    }
+}
+
+avx_dispatch!(
     /// `out[:, j] += Wᵀ · a[:, j]` for every column `j`: `W` is p × n, `a` is p × m, `out` n × m.
     gemm_tn_acc, gemm_tn_acc_avx, gemm_tn_acc_body,
     (p: usize, n: usize, w: &[f64], a: &[f64], out: &mut [f64])
@@ -338,6 +381,33 @@ fn abs_rows_fixed<const N: usize>(g: &[f64], out: &mut [f64]) {
 mod tests {
     use super::*;
     use crate::absint::testutil::*;
+
+    #[test]
+    fn gemm_set_equals_zeroing_then_gemm_acc_bit_for_bit() {
+        let mut r = rng(52);
+        for p in 1..11 {
+            for n in 0..11 {
+                for m in [0, 1, 5, 17] {
+                    let w = random_matrix(&mut r, p, n, 1.0);
+                    let mut g = random_matrix(&mut r, n, m, 1.0);
+                    // Signed zeros and exact cancellations, where `0 + x` and `x` differ.
+                    if n > 0 && m > 0 {
+                        g[(0, 0)] = -0.0;
+                        g[(n - 1, m - 1)] = 0.0;
+                    }
+                    let mut reference = crate::linalg::Matrix::zeros(p, m);
+                    gemm_acc(p, n, w.as_slice(), g.as_slice(), reference.as_mut_slice());
+                    // A dirty output buffer: every entry must be overwritten.
+                    let mut out = crate::linalg::Matrix::from_element(p, m, f64::NAN);
+                    gemm_set(p, n, w.as_slice(), g.as_slice(), out.as_mut_slice());
+                    let bits = |x: &crate::linalg::Matrix| -> Vec<u64> {
+                        x.iter().map(|v| v.to_bits()).collect()
+                    };
+                    assert_eq!(bits(&out), bits(&reference), "p {p} n {n} m {m}");
+                }
+            }
+        }
+    }
 
     #[test]
     fn kernels_agree_with_nalgebra_for_every_dispatched_size() {

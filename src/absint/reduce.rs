@@ -12,7 +12,7 @@
 
 use super::rounding::inflate;
 use super::zonotope::{
-    copy_matrix, copy_vector, sign, zero_matrix, Scratch, Zonotope, ZonotopeAdjoint,
+    copy_matrix, copy_vector, shape_matrix, sign, Scratch, Zonotope, ZonotopeAdjoint,
 };
 use crate::linalg::Matrix;
 
@@ -84,9 +84,11 @@ impl Reduction {
         }
     }
 
-    /// [`Reduction::backward`] from the boxed signs of [`Reduction::boxed_signs_into`] (n rows):
-    /// the same products in the same order, so the same adjoint bit for bit. `in_adj` must
-    /// already have the input's shape (n × `input_columns`) or be grown to it here.
+    /// Sets `in_adj` to the adjoint of the reduced zonotope (n rows, `input_columns`
+    /// columns) from the output adjoint and the boxed signs of
+    /// [`Reduction::boxed_signs_into`]: the values of [`Reduction::backward`] into a zero
+    /// adjoint, bit for bit (every input column is kept or boxed, so each entry is written once,
+    /// as `0 + x` like an addition to a zeroed entry), without zeroing `in_adj` first.
     pub fn backward_from_signs(
         &self,
         n: usize,
@@ -94,21 +96,27 @@ impl Reduction {
         out_adj: &ZonotopeAdjoint,
         in_adj: &mut ZonotopeAdjoint,
     ) {
-        in_adj.ensure_columns(self.input_columns);
-        in_adj.center += &out_adj.center;
+        debug_assert_eq!(self.kept.len() + self.boxed.len(), self.input_columns);
+        if in_adj.center.len() != n {
+            in_adj.center = crate::linalg::Vector::zeros(n);
+        }
+        for (c, &o) in in_adj.center.iter_mut().zip(out_adj.center.iter()) {
+            *c = 0.0 + o;
+        }
+        shape_matrix(&mut in_adj.generators, n, self.input_columns);
         let (ig, og) = (
             in_adj.generators.as_mut_slice(),
             out_adj.generators.as_slice(),
         );
         for (i, &j) in self.kept.iter().enumerate() {
             for r in 0..n {
-                ig[j * n + r] += og[i * n + r];
+                ig[j * n + r] = 0.0 + og[i * n + r];
             }
         }
         let k = self.kept.len();
         for (b, &j) in self.boxed.iter().enumerate() {
             for r in 0..n {
-                ig[j * n + r] += og[(k + r) * n + r] * boxed_signs[b * n + r];
+                ig[j * n + r] = 0.0 + og[(k + r) * n + r] * boxed_signs[b * n + r];
             }
         }
     }
@@ -210,11 +218,14 @@ impl Zonotope {
         let kept = &reduction.kept;
         let boxed = &reduction.boxed;
         debug_assert_eq!(kept.len(), keep_count);
-        zero_matrix(&mut out.generators, n, keep_count + n);
+        // Every entry is written below: the kept columns copied, the diagonal block zeroed and
+        // its diagonal set (no pass zeroing the whole matrix first).
+        shape_matrix(&mut out.generators, n, keep_count + n);
         let g = out.generators.as_mut_slice();
         for (i, &j) in kept.iter().enumerate() {
             g[i * n..(i + 1) * n].copy_from_slice(&gs[j * n..(j + 1) * n]);
         }
+        g[keep_count * n..].fill(0.0);
         let mut d_scratch = Scratch::new(n);
         let d = d_scratch.get();
         for &j in boxed {

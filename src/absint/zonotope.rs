@@ -167,6 +167,15 @@ pub(crate) fn zero_vector(v: &mut Vector, n: usize) {
     *v = Vector::from_vec(buffer);
 }
 
+/// Makes `m` a `rows × cols` matrix of unspecified contents (for a caller that overwrites
+/// every entry), keeping its allocation when it is large enough: [`zero_matrix`] without the
+/// pass that zeroes a buffer of the right shape.
+pub(crate) fn shape_matrix(m: &mut Matrix, rows: usize, cols: usize) {
+    if m.shape() != (rows, cols) {
+        zero_matrix(m, rows, cols);
+    }
+}
+
 /// Makes `dst` a copy of `src`, keeping `dst`'s allocation when it is large enough.
 pub(crate) fn copy_matrix(dst: &mut Matrix, src: &Matrix) {
     let (r, c) = src.shape();
@@ -429,6 +438,12 @@ impl Zonotope {
             .map(|t| t.1.num_generators())
             .max()
             .unwrap_or(0);
+        // When the first term has every column, its product overwrites the whole output
+        // (`gemm_set`: the values of zeroing and accumulating), and the zeroing is skipped.
+        let first_sets = p > 0
+            && terms
+                .first()
+                .is_some_and(|(_, z)| z.dims() > 0 && z.num_generators() == m);
         if out.generators.shape() != (p, m) {
             // Reuse the old buffer when it is large enough: a recycled zonotope of a rollout
             // often has the other of two generator counts (before / after the rounding terms
@@ -438,7 +453,7 @@ impl Zonotope {
             buffer.clear();
             buffer.resize(p * m, 0.0);
             out.generators = Matrix::from_vec(p, m, buffer);
-        } else {
+        } else if !first_sets {
             out.generators.as_mut_slice().fill(0.0);
         }
         if out.center.len() != p {
@@ -486,7 +501,11 @@ impl Zonotope {
             }
             let ws = w.as_slice();
             let zg = z.generators.as_slice();
-            kernels::gemm_acc(p, n, ws, zg, &mut g_out[..p * z.num_generators()]);
+            if t == 0 && first_sets {
+                kernels::gemm_set(p, n, ws, zg, g_out);
+            } else {
+                kernels::gemm_acc(p, n, ws, zg, &mut g_out[..p * z.num_generators()]);
+            }
             // Center and error bookkeeping, with S_k = Σ_j |G_kj|.
             let mut s_scratch = Scratch::new(n);
             let sk = s_scratch.get();

@@ -647,7 +647,7 @@ impl ClosedLoop<'_> {
         let unreduced_adj = &mut scratch.unreduced;
         match &tape.reduced_from {
             Some(r) => {
-                unreduced_adj.reset(r.dims, r.reduction.input_columns);
+                // Sets every entry (no zeroing pass needed).
                 r.reduction
                     .backward_from_signs(r.dims, &r.boxed_signs, next_adj, unreduced_adj);
             }
