@@ -122,6 +122,10 @@ impl Reduction {
     }
 }
 
+/// Up to this many boxed columns, [`Zonotope::reduce_girard_into`] finds them with a small
+/// sorted buffer instead of a selection over all columns.
+const FEW_BOXED: usize = 16;
+
 /// The column scores of one reduction: the `(h_j, j)` pairs (which the selection reorders)
 /// and the scores `h_j` in column order.
 struct Scores {
@@ -167,7 +171,9 @@ impl Zonotope {
     /// The kept columns are the `n(ρ − 1)` first in the order "larger `h` first, then smaller
     /// index": one selection finds the last of them (the pivot), and a pass in column order
     /// then sorts every column into kept or boxed by comparing it with the pivot, which yields
-    /// both lists already ascending (no sort).
+    /// both lists already ascending (no sort). When at most [`FEW_BOXED`] columns are boxed, a
+    /// small sorted buffer of the last columns of the order finds them instead (the same
+    /// partition: the order is total).
     pub fn reduce_girard_into(&self, order: usize, out: &mut Zonotope, reduction: &mut Reduction) {
         let (n, m) = self.generators.shape();
         let order = order.max(1);
@@ -201,6 +207,50 @@ impl Zonotope {
             by_column.extend(gs.chunks_exact(n).map(h));
             if keep_count == 0 {
                 reduction.boxed.extend(0..m);
+                return;
+            }
+            let box_count = m - keep_count;
+            if box_count <= FEW_BOXED {
+                // Few columns are boxed (the usual case: a step adds a few symbols over the
+                // cap): find the `box_count` last columns of the order with a small sorted
+                // buffer, one comparison per column for most columns. The order is total (ties
+                // broken by index), so this is the same partition as the selection below.
+                let mut last = [(0.0f64, 0usize); FEW_BOXED];
+                let mut len = 0;
+                for (j, &hj) in by_column.iter().enumerate() {
+                    let e = (hj, j);
+                    if len == box_count {
+                        // `last[0]` is the earliest of the buffer; `e` replaces it if later.
+                        if order_desc(&e, &last[0]) != std::cmp::Ordering::Greater {
+                            continue;
+                        }
+                        last.copy_within(1..len, 0);
+                        len -= 1;
+                    }
+                    // Insert `e`, keeping `last[..len]` ascending in the order.
+                    let at = last[..len]
+                        .iter()
+                        .position(|x| order_desc(&e, x) == std::cmp::Ordering::Less)
+                        .unwrap_or(len);
+                    last.copy_within(at..len, at + 1);
+                    last[at] = e;
+                    len += 1;
+                }
+                let mut boxed_columns = [0usize; FEW_BOXED];
+                for (b, x) in boxed_columns.iter_mut().zip(&last[..len]) {
+                    *b = x.1;
+                }
+                let boxed_columns = &mut boxed_columns[..len];
+                boxed_columns.sort_unstable();
+                let mut next = 0;
+                for j in 0..m {
+                    if next < len && boxed_columns[next] == j {
+                        reduction.boxed.push(j);
+                        next += 1;
+                    } else {
+                        reduction.kept.push(j);
+                    }
+                }
                 return;
             }
             scores.clear();
