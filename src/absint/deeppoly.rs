@@ -325,6 +325,78 @@ impl DeepPolySaved {
     }
 }
 
+#[cfg(test)]
+impl DeepPolySaved {
+    /// Bytes of heap this saved state holds (buffer capacities), for the tape-size tests.
+    pub(crate) fn heap_bytes(&self) -> usize {
+        use std::mem::size_of;
+        let mat = |x: &Matrix| x.data.as_vec().capacity() * 8;
+        let vec = |x: &Vector| x.data.as_vec().capacity() * 8;
+        let zon = |z: &Zonotope| vec(&z.center) + mat(&z.generators) + vec(&z.rounding);
+        let bx = |b: &IntervalBox| vec(&b.lower) + vec(&b.upper);
+        let chain = |c: &Chain| {
+            c.lam_act.iter().flatten().map(mat).sum::<usize>()
+                + c.lam_act.capacity() * size_of::<Option<Matrix>>()
+                + c.lam_aff.iter().map(mat).sum::<usize>()
+                + c.lam_aff.capacity() * size_of::<Matrix>()
+                + mat(&c.a)
+                + vec(&c.bias)
+                + vec(&c.slack)
+        };
+        let w = &self.work;
+        zon(&self.first)
+            + self.bounds.iter().map(bx).sum::<usize>()
+            + self
+                .relax
+                .iter()
+                .flatten()
+                .map(|r| {
+                    vec(&r.a_l)
+                        + vec(&r.b_l)
+                        + vec(&r.a_u)
+                        + vec(&r.b_u)
+                        + r.lines.capacity() * size_of::<(Line, Line)>()
+                        + r.ends.capacity() * size_of::<Endpoints>()
+                })
+                .sum::<usize>()
+            + self
+                .chains
+                .iter()
+                .map(|(u, l)| chain(u) + chain(l))
+                .sum::<usize>()
+            + self
+                .ibp
+                .iter()
+                .flatten()
+                .map(|i| vec(&i.mid) + vec(&i.rad))
+                .sum::<usize>()
+            + self
+                .chosen
+                .iter()
+                .map(|(l, u)| l.capacity() + u.capacity())
+                .sum::<usize>()
+            + chain(&self.own.0)
+            + chain(&self.own.1)
+            + self.clip.as_ref().map_or(0, |(z, e)| {
+                zon(z) + e.bounds.capacity() * size_of::<crate::absint::LinearBound>()
+            })
+            + vec(&w.first_abs_rows)
+            + w.post.iter().map(bx).sum::<usize>()
+            + w.pre_mag.iter().chain(&w.post_mag).map(vec).sum::<usize>()
+            + 8 * (w.concrete.capacity() + w.bs_hi.capacity() + w.bs_lo.capacity())
+            + vec(&w.ibp_center)
+            + mat(&w.identity)
+            + 8 * w.zero_bias.capacity()
+            + self
+                .signs
+                .chains
+                .iter()
+                .map(|(u, l)| u.capacity() + l.capacity())
+                .sum::<usize>()
+            + self.signs.output.capacity()
+    }
+}
+
 /// Most matrices kept in one thread's [`SPARE_MATRICES`].
 const SPARE_CAPACITY: usize = 64;
 
@@ -1774,6 +1846,67 @@ mod tests {
             .gen_bool(0.25)
             .then(|| (Vector::from_element(p, -0.4), Vector::from_element(p, 0.5)));
         (layers, z, clip)
+    }
+
+    #[test]
+    fn released_saved_state_gives_the_same_gradient_bit_for_bit_and_keeps_less() {
+        // `release_recomputable` (what a taped closed loop does on every step) against the full
+        // saved state: the backward recomputes x₀'s generators and reads the kept signs, so every
+        // gradient must be the same bit for bit, on nets of every output kind (one layer, last
+        // layer linear or not, clipped). The released buffers go to the spare pool and the next
+        // forward into the same saved state (`saved`) takes them back.
+        let mut r = rng(46);
+        let mut out = Zonotope::point(&Vector::zeros(0));
+        let mut saved = DeepPolySaved::empty();
+        let mut checked = 0;
+        for case in 0..3000 {
+            let (layers, z, clip) = random_reuse_case(&mut r);
+            let Ok((fresh_out, full)) = deeppoly(&layers, &z, clip.as_ref()) else {
+                continue;
+            };
+            deeppoly_into(&layers, &z, clip.as_ref(), &mut out, &mut saved).unwrap();
+            assert_same_zonotope(&out, &fresh_out, &format!("case {case} output"));
+            let before = saved.heap_bytes();
+            saved.release_recomputable();
+            assert!(saved.released);
+            if layers.len() > 1 && z.num_generators() >= 8 {
+                assert!(
+                    saved.heap_bytes() < before,
+                    "case {case}: {} bytes kept of {before}",
+                    saved.heap_bytes()
+                );
+            }
+            let fun = Functional::random(&mut r, out.dims(), out.num_generators());
+            let mut in_a = ZonotopeAdjoint::zeros_like(&z);
+            let mut in_b = ZonotopeAdjoint::zeros_like(&z);
+            let mut la_a = LayerAdjoint::zeros_like(&layers);
+            let mut la_b = LayerAdjoint::zeros_like(&layers);
+            saved.backward(&layers, &z, &fun.adj, Some(&mut in_a), &mut la_a);
+            full.backward_with(
+                &layers,
+                &z,
+                &fun.adj,
+                Some(&mut in_b),
+                &mut la_b,
+                &mut BackwardScratch::new(),
+            );
+            assert_eq!(bits(in_a.center.as_slice()), bits(in_b.center.as_slice()));
+            assert_eq!(
+                bits(in_a.generators.as_slice()),
+                bits(in_b.generators.as_slice()),
+                "{case}"
+            );
+            for (a, b) in la_a.iter().zip(&la_b) {
+                assert_eq!(
+                    bits(a.weight.as_slice()),
+                    bits(b.weight.as_slice()),
+                    "{case}"
+                );
+                assert_eq!(bits(a.bias.as_slice()), bits(b.bias.as_slice()), "{case}");
+            }
+            checked += 1;
+        }
+        assert!(checked >= 2500, "{checked} cases ran without an error");
     }
 
     #[test]

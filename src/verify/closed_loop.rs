@@ -195,6 +195,37 @@ pub struct ReducedFrom {
     pub boxed_signs: Vec<f64>,
 }
 
+#[cfg(test)]
+impl StepTape {
+    /// Bytes of heap this step's saved state holds (buffer capacities; a DeepPoly policy's
+    /// saved state in full, other policies' only their action), for the tape-size tests.
+    pub(crate) fn heap_bytes(&self) -> usize {
+        let zon = |z: &Zonotope| {
+            8 * (z.center.data.as_vec().capacity()
+                + z.generators.data.as_vec().capacity()
+                + z.rounding.data.as_vec().capacity())
+        };
+        let maps = match &self.maps {
+            StepMaps::General(g) => {
+                std::mem::size_of::<GeneralMaps>()
+                    + zon(&g.action)
+                    + g.actuator_clip.as_ref().map_or(0, |(z, _)| zon(z))
+                    + match &g.policy_saved {
+                        PolicySaved::DeepPoly(s) => s.heap_bytes(),
+                        _ => 0,
+                    }
+            }
+            StepMaps::FusedLinear => 0,
+        };
+        let reduction = self.reduced_from.as_ref().map_or(0, |r| {
+            8 * (r.reduction.kept.capacity()
+                + r.reduction.boxed.capacity()
+                + r.boxed_signs.capacity())
+        });
+        zon(&self.state) + maps + reduction
+    }
+}
+
 /// The policy and dynamics part of a taped step.
 #[derive(Debug, Clone)]
 pub enum StepMaps {

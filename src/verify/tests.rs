@@ -1192,6 +1192,50 @@ fn mlp_rollouts_on_recycled_buffers_equal_rollouts_on_fresh_ones_bit_for_bit() {
     assert!(nonzero >= 20, "{nonzero} cases ran");
 }
 
+#[test]
+fn a_taped_deeppoly_rollout_keeps_no_unreduced_zonotope_and_a_small_policy_state() {
+    // The bench's MLP on the linear cart-pole (≈ 80 generators per state): each taped step keeps
+    // its state, the action, the DeepPoly state without x₀'s generators and the chains'
+    // results, and of the Girard reduction only its column map and the boxed signs.
+    use crate::absint::deeppoly;
+    let bench = Benchmark::resolve("cartpole-linear").unwrap();
+    let policy = crate::cli::bench_verify::mlp_like_gain(&crate::cli::bench_verify::GAIN);
+    let cl = closed_loop(&bench, &policy, &VerifyOptions::default()).unwrap();
+    let rollout = cl
+        .symbolic_rollout(&s0_box(&bench), bench.horizon, None, true)
+        .unwrap();
+    assert_eq!(rollout.tape.len(), bench.horizon);
+    let (mut kept, mut full) = (0usize, 0usize);
+    for entry in &rollout.tape {
+        let crate::verify::closed_loop::StepMaps::General(g) = &entry.maps else {
+            panic!("an MLP step is a general step");
+        };
+        let crate::policy::PolicySaved::DeepPoly(released) = &g.policy_saved else {
+            panic!("the default domain is DeepPoly");
+        };
+        let crate::policy::PolicyKind::Mlp { layers } = &policy.kind else {
+            panic!("an MLP policy");
+        };
+        let (_, unreleased) = deeppoly(layers, &entry.state, None).unwrap();
+        kept += released.heap_bytes();
+        full += unreleased.heap_bytes();
+    }
+    assert!(
+        2 * kept < full,
+        "the DeepPoly states keep {kept} of {full} bytes"
+    );
+    let per_step = rollout
+        .tape
+        .iter()
+        .map(crate::verify::closed_loop::StepTape::heap_bytes)
+        .sum::<usize>()
+        / bench.horizon;
+    // State 4 × ~80, action 1 × ~81, the small DeepPoly matrices and one-byte signs (≈ 9.8 kB;
+    // with the unreduced zonotope and the full DeepPoly state it was ≈ 19 kB).
+    assert!(per_step < 12_000, "{per_step} bytes per taped step");
+    crate::verify::closed_loop::recycle_tape(rollout.tape);
+}
+
 /// Writes the bit patterns of every step box, loss and gradient of a fixed set of MLP rollouts
 /// (and of the DeepPoly / DeepZ transformers on random nets) to `$MARVEL_DUMP`, one value per
 /// line: the record of the reference outputs that an optimization must reproduce bit for bit.
