@@ -222,10 +222,11 @@ impl ResultSigns {
     /// The signs of `saved`'s chain results (which must still hold them).
     fn fill(&mut self, saved: &DeepPolySaved) {
         let of = |a: &Matrix, out: &mut Vec<i8>| {
-            out.clear();
-            out.extend(a.as_slice().iter().map(|&x| sign_byte(x)));
+            out.resize(a.len(), 0);
+            kernels::sign_bytes(a.as_slice(), out);
         };
-        self.chains.resize_with(saved.chains.len(), Default::default);
+        self.chains
+            .resize_with(saved.chains.len(), Default::default);
         for ((su, sl), (cu, cl)) in self.chains.iter_mut().zip(&saved.chains) {
             of(&cu.a, su);
             of(&cl.a, sl);
@@ -235,11 +236,15 @@ impl ResultSigns {
             Output::LayerChains => saved.chains.last(),
             Output::OwnChains => Some(&*saved.own),
         };
-        self.output.clear();
-        if let Some((cu, cl)) = output {
-            let (u, l) = (cu.a.as_slice(), cl.a.as_slice());
-            self.output
-                .extend(u.iter().zip(l).map(|(&u, &l)| sign_byte(u - l)));
+        match output {
+            Some((cu, cl)) => {
+                let (u, l) = (cu.a.as_slice(), cl.a.as_slice());
+                self.output.resize(u.len(), 0);
+                for ((o, &u), &l) in self.output.iter_mut().zip(u).zip(l) {
+                    *o = sign_byte(u - l);
+                }
+            }
+            None => self.output.clear(),
         }
     }
 }

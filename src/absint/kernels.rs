@@ -335,6 +335,20 @@ pub(crate) fn center_acc(
 }
 
 avx_dispatch!(
+    /// `out[e] = sign(x[e])` as a byte (−1, 0 or 1; 0 for ±0 and NaN), over the shorter of the
+    /// two slices.
+    sign_bytes, sign_bytes_avx, sign_bytes_body,
+    (x: &[f64], out: &mut [i8])
+);
+
+#[inline(always)]
+fn sign_bytes_body(x: &[f64], out: &mut [i8]) {
+    for (o, &v) in out.iter_mut().zip(x) {
+        *o = i8::from(v > 0.0) - i8::from(v < 0.0);
+    }
+}
+
+avx_dispatch!(
     /// Per-row `Σ_j |g_ij|` of an n × m column-major matrix, added into `out` (length n).
     abs_row_sums_acc, abs_row_sums_acc_avx, abs_row_sums_acc_body,
     (n: usize, g: &[f64], out: &mut [f64])
