@@ -366,12 +366,16 @@ impl Env for MujocoEnv {
                 out[14..17].copy_from_slice(&d.xpos(self.ids.a));
                 out[17..20].copy_from_slice(&d.xpos(self.ids.b));
             }
-            // Arm joints, the ball and the goal's x-y (its height is constant).
+            // Arm joints, the ball's x-y offset from the goal and its height, the goal's x-y
+            // (its height is constant; see `TaskInfo::verif_coords` in `tasks.rs` for why the
+            // offset).
             TaskKind::Thrower => {
                 out[..7].copy_from_slice(&qpos[..7]);
                 out[7..14].copy_from_slice(&qvel[..7]);
-                out[14..17].copy_from_slice(&d.xpos(self.ids.b));
-                let goal = d.xpos(self.ids.c);
+                let (ball, goal) = (d.xpos(self.ids.b), d.xpos(self.ids.c));
+                out[14] = ball[0] - goal[0];
+                out[15] = ball[1] - goal[1];
+                out[16] = ball[2];
                 out[17] = goal[0];
                 out[18] = goal[1];
             }
@@ -604,6 +608,35 @@ mod tests {
             &obs[6..],
             "joint velocities and fingertip − target as in gym"
         );
+    }
+
+    #[test]
+    fn thrower_verification_state_holds_ball_minus_goal_in_x_y() {
+        let mut env = MujocoEnv::make("thrower", None).unwrap();
+        for seed in 0..5 {
+            env.reset(&mut ChaCha8Rng::seed_from_u64(seed)).unwrap();
+            // Swing the arm for a while so that the ball moves (and the goal was random).
+            for t in 0..30 {
+                let a = if t < 15 { 5.0 } else { -5.0 };
+                env.step(&[a, -a, 0.5 * a, a, 0.0, -a, a]).unwrap();
+            }
+            let (mut obs, mut v) = (vec![0.0; 23], vec![0.0; 19]);
+            env.observation(&mut obs);
+            env.verification_state(&mut v);
+            let (ball, goal) = (&obs[17..20], &obs[20..23]);
+            let d = env.data();
+            assert_eq!(ball, d.xpos(env.ids.b), "gym's observation holds the ball");
+            assert_eq!(goal, d.xpos(env.ids.c), "and the goal");
+            assert_eq!(&v[..14], &obs[..14], "arm qpos and qvel");
+            assert_eq!(v[14], ball[0] - goal[0], "seed {seed}");
+            assert_eq!(v[15], ball[1] - goal[1], "seed {seed}");
+            assert_eq!(v[16], ball[2]);
+            assert_eq!(&v[17..], &goal[..2]);
+            let q = d.qpos();
+            // The goal body sits at (0.575, 0.5) plus its slides (qpos[8] is x, qpos[7] is y).
+            assert!((v[17] - (0.575 + q[8])).abs() < 1e-12, "{v:?} {q:?}");
+            assert!((v[18] - (0.5 + q[7])).abs() < 1e-12, "{v:?} {q:?}");
+        }
     }
 
     #[test]

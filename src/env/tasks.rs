@@ -81,8 +81,8 @@ const THROWER_COORDS: [&str; 19] = [
     "qvel r_forearm_roll",
     "qvel r_wrist_flex",
     "qvel r_wrist_roll",
-    "ball x",
-    "ball y",
+    "ball - goal x",
+    "ball - goal y",
     "ball z",
     "goal x",
     "goal y",
@@ -195,6 +195,13 @@ pub static TASKS: [TaskInfo; 5] = [
         model_xml: include_str!("../../models/thrower.xml"),
         obs_dim: 23,
         act_dim: 7,
+        // The ball's offset from the goal in x-y (as Reacher's fingertip − target), the ball's
+        // height, and the goal's x-y (its height is constant). The reach property relates ball
+        // and goal; with both as separate coordinates its atom `ball_x − goal_x` would be
+        // evaluated on a box whose goal side alone spans the random goal's 0.61, so no policy
+        // could verify. The offset is a coordinate, so the box of the offset itself is what
+        // φ_reach checks. The map from (ball, goal) is linear and invertible: a linear policy
+        // of this state is a linear policy of the old one.
         verif_dim: 19,
         verif_coords: &THROWER_COORDS,
         frame_skip: 5,
