@@ -602,6 +602,7 @@ fn iteration(
         &data,
         &FitOptions {
             seed,
+            regularization: s.fit_regularization,
             ..FitOptions::default()
         },
         warm,

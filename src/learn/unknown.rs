@@ -33,6 +33,11 @@
 //! # uniformly in the S0 box, as a natively simulated file always starts (for the tasks whose
 //! # verification state determines the simulator state: double pendulum, Hopper).
 //! reset = "task"
+//! fit_regularization = 1e-6  # GPS's sig_reg, added to the [x, u] block of each step's joint
+//!                        # covariance before conditioning (dynamics::tvlg); it is also a floor
+//!                        # of about fit_regularization on each coordinate's Σ_t (the
+//!                        # conditional variance of a coordinate the inputs predict exactly is
+//!                        # var·λ/(var + λ) ≈ λ), whatever the coordinate's units
 //! # MuJoCo files only (a known-dynamics file shapes its reward in [training]):
 //! safety_weight = 10.0   # reward − safety_weight·L(s', φ_safe)
 //! unsafe_penalty = 100.0 # and − unsafe_penalty at the first step that leaves φ_safe
@@ -100,6 +105,18 @@ pub struct LoopSettings {
     /// reset).
     #[serde(default)]
     pub reset: ResetFrom,
+    /// `FitOptions::regularization` of every fit of the loop (absent in runs written before it
+    /// existed: GPS's 1e-6, the default). The conditional covariance of the fit carries a
+    /// floor of about this value on every coordinate's `Σ_t`, which a long horizon
+    /// accumulates: at 1e-6, √Σ ≈ 1.5·10⁻³ per step (with the degrees-of-freedom factor), a
+    /// ±0.075 box after 100 steps at n = 5 on a coordinate that never moves (Thrower's goal).
+    #[serde(default = "default_fit_regularization")]
+    pub fit_regularization: f64,
+}
+
+/// GPS's `sig_reg` (`FitOptions::default().regularization`).
+fn default_fit_regularization() -> f64 {
+    crate::dynamics::tvlg::FitOptions::default().regularization
 }
 
 /// Where the rollouts of a MuJoCo benchmark start.
@@ -152,6 +169,7 @@ struct TvlgTable {
     process_noise_low: Option<Vec<f64>>,
     process_noise_high: Option<Vec<f64>>,
     reset: Option<String>,
+    fit_regularization: Option<f64>,
 }
 
 #[derive(Deserialize)]
@@ -389,6 +407,11 @@ fn read_settings(
     };
     Ok(Some(LoopSettings {
         reset,
+        fit_regularization: positive(
+            table.fit_regularization,
+            default_fit_regularization(),
+            "fit_regularization",
+        )?,
         process_noise,
         process_noise_low,
         process_noise_high,
