@@ -1210,6 +1210,41 @@ npg_step = 0.05
         );
     }
 
+    #[test]
+    fn the_loop_fits_with_the_files_regularization_and_refuses_one_not_above_zero() {
+        assert_eq!(
+            bench().settings.fit_regularization,
+            FitOptions::default().regularization,
+            "GPS's sig_reg when the file names none"
+        );
+        let text = UNSTABLE.replace("[tvlg]\n", "[tvlg]\nfit_regularization = 1e-9\n");
+        let b = UnknownBenchmark::parse(&text, "unstable.toml")
+            .unwrap()
+            .unwrap();
+        assert_eq!(b.settings.fit_regularization, 1e-9);
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = start(
+            &b,
+            &LoopStart::new(Method::Marvel, 0, 1),
+            &tmp.path().join("run"),
+        )
+        .unwrap();
+        run(&dir, None, &never(), &mut |_| {}).unwrap();
+        let model = Tvlg::load(&dir.path("model.json")).unwrap();
+        assert_eq!(model.fit.regularization, 1e-9);
+        for bad in ["0.0", "-1e-6"] {
+            let text =
+                UNSTABLE.replace("[tvlg]\n", &format!("[tvlg]\nfit_regularization = {bad}\n"));
+            let e = UnknownBenchmark::parse(&text, "unstable.toml")
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.contains("unstable.toml: field `tvlg.fit_regularization`: expected a number > 0"),
+                "{e}"
+            );
+        }
+    }
+
     fn bits(state: &LoopState) -> Vec<u64> {
         state.theta.iter().map(|x| x.to_bits()).collect()
     }
