@@ -209,7 +209,8 @@ pub fn measure(args: &Args) -> anyhow::Result<AccuracyRun> {
                 },
             )
             .with_context(|| format!("fitting a TVLG model of {}", info.name))?;
-            let mut fitted = FittedController::fit(&data, m.horizon(), m.fit.regularization);
+            let mut fitted = FittedController::fit(&data, m.horizon(), &m.fit)
+                .with_context(|| format!("fitting the controller of {}", info.name))?;
             fitted.policy_sha256 = Some(policy.content_hash());
             m.controller = Some(fitted);
             seconds_fitting = start.elapsed().as_secs_f64();

@@ -760,10 +760,21 @@ pub struct FittedController {
 }
 
 impl FittedController {
-    /// Fits `K_t, k_t, S_t` for every step `0..horizon` of `data` that has rollouts (`S_t` with
-    /// the degrees-of-freedom factor of [`residual_dof_factor`], as the default model fit).
-    pub fn fit(data: &Trajectories<'_>, horizon: usize, regularization: f64) -> FittedController {
+    /// Fits `K_t, k_t, S_t` for every step `0..horizon` of `data` that has rollouts, with the
+    /// noise rule of the model fit in `options`: `S_t` scaled by the degrees-of-freedom factor
+    /// of [`residual_dof_factor`] ([`FitOptions::residual_dof_correction`]) and raised to the
+    /// covariance of the leave-one-out action errors ([`FitOptions::held_out_noise`]). The
+    /// controller stands in for the policy in a symbolic rollout whose boxes must hold *fresh*
+    /// rollouts, so its action noise needs the same held-out estimate as the model's `Σ_t`
+    /// (module docs); with the in-sample `S_t` the fitted controller was the one part of the
+    /// closed loop still fitted optimistically.
+    pub fn fit(
+        data: &Trajectories<'_>,
+        horizon: usize,
+        options: &FitOptions,
+    ) -> Result<FittedController, TvlgError> {
         let (n, m) = (data.state_dim, data.action_dim);
+        let regularization = options.regularization;
         let pooled = data.pooled_triples(0);
         let xu = pooled.columns(0, n + m).into_owned();
         let prior = if xu.nrows() > 0 {
@@ -781,12 +792,23 @@ impl FittedController {
             let rollouts = data.at_step(t);
             let y = data.triples(t, &rollouts).columns(0, n + m).into_owned();
             let (k, b, mut s) = gauss_fit_joint_prior(&y, n, prior.as_ref(), regularization);
-            s *= residual_dof_factor(rollouts.len(), n);
+            if options.residual_dof_correction {
+                s *= residual_dof_factor(rollouts.len(), n);
+            }
+            if options.held_out_noise {
+                match held_out_residual_covariance(&y, n, prior.as_ref(), regularization) {
+                    Some(held_out) => s = covariance_upper_bound(&s, &held_out),
+                    // Fewer than 3 points: no held-out estimate; the prior-dominated S_t stays.
+                    None if rollouts.len() < 3 => {}
+                    // As in the model fit: no optimistic fallback where the fit is degenerate.
+                    None => return Err(TvlgError::NonFinite { step: t }),
+                }
+            }
             out.gains.push(k);
             out.biases.push(b);
             out.covariances.push(s);
         }
-        out
+        Ok(out)
     }
 }
 
@@ -1208,7 +1230,8 @@ pub(crate) mod tests {
         let (s, a) = simulate(&tr, 30, 1.0, 8);
         let data = Trajectories::new(30, horizon, n, m, &s, &a).unwrap();
         let mut model = Tvlg::fit(&data, &FitOptions::default()).unwrap();
-        model.controller = Some(FittedController::fit(&data, horizon, 1e-6));
+        model.controller =
+            Some(FittedController::fit(&data, horizon, &FitOptions::default()).unwrap());
         assert_eq!(model.validate(), Ok(()));
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("model.json");
@@ -1263,5 +1286,64 @@ pub(crate) mod tests {
             e.to_string().contains("expected n·(T+1)·state_dim = 16"),
             "{e}"
         );
+    }
+
+    /// The fitted controller's `S_t` must bound the action error on rollouts it was not fitted
+    /// from, as the model's `Σ_t` does (`held_out_noise`): with 20 rollouts of a 6-state,
+    /// 2-action linear-Gaussian policy, the in-sample `S_t` (even with the degrees-of-freedom
+    /// factor) is short of the fresh error by the estimation error of `K_t, k_t`.
+    #[test]
+    fn fitted_controller_noise_covers_the_action_error_of_fresh_rollouts() {
+        let (n, m, horizon) = (6, 2, 40);
+        let tr = truth(n, m, horizon, 31);
+        let (s, a) = simulate(&tr, 20, 1.0, 32);
+        let data = Trajectories::new(20, horizon, n, m, &s, &a).unwrap();
+        let held_out = FittedController::fit(&data, horizon, &FitOptions::default()).unwrap();
+        let in_sample = FittedController::fit(
+            &data,
+            horizon,
+            &FitOptions {
+                held_out_noise: false,
+                ..FitOptions::default()
+            },
+        )
+        .unwrap();
+        let fresh_count = 2000;
+        let (fs, fa) = simulate(&tr, fresh_count, 1.0, 33);
+        // The fresh mean squared action error over S_t's diagonal, both summed over the steps
+        // and actions.
+        let ratio = |c: &FittedController| -> f64 {
+            let (mut total, mut width) = (0.0, 0.0);
+            for t in 0..horizon {
+                for j in 0..m {
+                    let mut sq = 0.0;
+                    for r in 0..fresh_count {
+                        let x = Vector::from_fn(n, |i, _| fs[(r * (horizon + 1) + t) * n + i]);
+                        let pred = (&c.gains[t] * &x + &c.biases[t])[j];
+                        sq += (fa[(r * horizon + t) * m + j] - pred).powi(2);
+                    }
+                    total += sq / fresh_count as f64;
+                    width += c.covariances[t][(j, j)];
+                }
+            }
+            total / width
+        };
+        let (old, new) = (ratio(&in_sample), ratio(&held_out));
+        // Measured: 1.37 and 1.12. The held-out S_t is still a little short, as the model's Σ_t
+        // is with a prior: the pooled prior has seen the held-out point (the model-fit test).
+        assert!(old > 1.25, "in-sample S_t was expected short: {old}");
+        assert!(
+            new < 1.15 && new < old - 0.2,
+            "held-out {new}, in-sample {old}"
+        );
+        for t in 0..horizon {
+            let gap = (&held_out.covariances[t] - &in_sample.covariances[t])
+                .symmetric_eigenvalues()
+                .min();
+            assert!(
+                gap >= -1e-12,
+                "step {t}: the held-out S_t is not wider ({gap})"
+            );
+        }
     }
 }
