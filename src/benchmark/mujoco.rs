@@ -31,6 +31,10 @@ use crate::spec::{parse_property, Property};
 pub const EMBEDDED_MUJOCO: &[(&str, &str)] = &[
     ("hopper", include_str!("../../benchmarks/hopper.toml")),
     ("reacher", include_str!("../../benchmarks/reacher.toml")),
+    (
+        "reacher-front",
+        include_str!("../../benchmarks/reacher-front.toml"),
+    ),
     ("pusher", include_str!("../../benchmarks/pusher.toml")),
     ("thrower", include_str!("../../benchmarks/thrower.toml")),
     (

@@ -34,6 +34,14 @@ pub enum EnvError {
         got: usize,
         expected: usize,
     },
+    /// A start drawn uniformly in a benchmark's S0 box whose derived coordinates (Reacher's
+    /// fingertip − target) never landed inside the box.
+    #[error("task {task}: no start inside S0 in {tries} uniform draws (coordinate {coord} derives from the others and its S0 range does not meet them)")]
+    StartOutsideS0 {
+        task: String,
+        tries: usize,
+        coord: String,
+    },
     #[error(transparent)]
     Sim(#[from] SimError),
 }

@@ -147,11 +147,14 @@ impl MujocoEnv {
     }
 
     /// Sets the simulator to the state whose verification state is `state`, for the tasks whose
-    /// verification state determines it: the double pendulum (`qpos ⊕ qvel`) and Hopper
-    /// (`qpos[1..] ⊕ qvel`; its forward position `qpos[0]` is kept, nothing depends on it). The
-    /// others' verification states hold derived coordinates (fingertip, object and ball
-    /// positions) that no state maps back from: `None`, and the state is left unchanged. Used
-    /// to start rollouts uniformly in a benchmark's S0 (`learn::unknown`, `reset = "s0"`).
+    /// verification state determines it: the double pendulum (`qpos ⊕ qvel`), Hopper
+    /// (`qpos[1..] ⊕ qvel`; its forward position `qpos[0]` is kept, nothing depends on it) and
+    /// Reacher (joint angles and target as `qpos`, joint velocities as `qvel`, the target at
+    /// rest as in gym's reset; the given fingertip − target is *not* used, it follows from the
+    /// rest, so the state read back differs there unless `state` was consistent). Pusher's and
+    /// Thrower's verification states hold derived coordinates (object and ball positions) that
+    /// no state maps back from: `None`, and the state is left unchanged. Used to start rollouts
+    /// uniformly in a benchmark's S0 (`learn::unknown`, `reset = "s0"`).
     pub fn set_verification_state(&mut self, state: &[f64]) -> Option<Result<(), EnvError>> {
         if state.len() != self.info.verif_dim {
             return None;
@@ -160,7 +163,14 @@ impl MujocoEnv {
         let qpos_from = match self.info.kind {
             TaskKind::DoublePendulum => 0,
             TaskKind::Hopper => 1,
-            TaskKind::Reacher | TaskKind::Pusher | TaskKind::Thrower => return None,
+            TaskKind::Reacher => {
+                self.data.qpos_mut().copy_from_slice(&state[..4]);
+                let qvel = self.data.qvel_mut();
+                qvel[..2].copy_from_slice(&state[4..6]);
+                qvel[2..].fill(0.0);
+                return Some(self.data.forward().map_err(EnvError::from));
+            }
+            TaskKind::Pusher | TaskKind::Thrower => return None,
         };
         let split = nq - qpos_from;
         self.data.qpos_mut()[qpos_from..].copy_from_slice(&state[..split]);
@@ -617,7 +627,24 @@ mod tests {
             env.verification_state(&mut got);
             assert_eq!(got, want, "{task}");
         }
-        for task in ["reacher", "pusher", "thrower"] {
+        // Reacher: the angles, target and joint velocities are set; fingertip − target follows.
+        let mut env = MujocoEnv::make("reacher", None).unwrap();
+        env.reset(&mut ChaCha8Rng::seed_from_u64(5)).unwrap();
+        let want = [0.3, -0.4, 0.12, -0.05, 0.5, -0.6, 9.0, 9.0, 9.0];
+        env.set_verification_state(&want).unwrap().unwrap();
+        let mut got = [0.0; 9];
+        env.verification_state(&mut got);
+        assert_eq!(&got[..6], &want[..6]);
+        assert_eq!(&env.data().qvel()[2..], &[0.0, 0.0]);
+        // The fingertip of a (0.1, 0.11) arm at those angles, minus the target.
+        let (q0, q1) = (want[0], want[1]);
+        let tip = [
+            0.1 * f64::cos(q0) + 0.11 * f64::cos(q0 + q1),
+            0.1 * f64::sin(q0) + 0.11 * f64::sin(q0 + q1),
+        ];
+        assert!((got[6] - (tip[0] - want[2])).abs() < 1e-9, "{got:?}");
+        assert!((got[7] - (tip[1] - want[3])).abs() < 1e-9, "{got:?}");
+        for task in ["pusher", "thrower"] {
             let mut env = MujocoEnv::make(task, None).unwrap();
             let n = env.info().verif_dim;
             assert!(

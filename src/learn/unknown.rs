@@ -492,7 +492,7 @@ impl UnknownBenchmark {
                         file: file.to_string(),
                         field: "reset".into(),
                         message: format!(
-                            "\"s0\" needs a task whose verification state determines the simulator state (double-pendulum, hopper); {}'s holds derived coordinates",
+                            "\"s0\" needs a task whose verification state determines the simulator state (double-pendulum, hopper, reacher); {}'s holds derived coordinates",
                             info.name
                         ),
                     });
@@ -737,6 +737,9 @@ fn sample_native(
     batch
 }
 
+/// Uniform draws from S0 before a `reset = "s0"` start gives up (see `StateFeedback::reset`).
+const START_TRIES: usize = 10_000;
+
 /// A MuJoCo task whose observation is its verification state: the loop's policy is linear in
 /// the state the TVLG model describes.
 struct StateFeedback<'a> {
@@ -770,14 +773,32 @@ impl Env for StateFeedback<'_> {
         let Some(s0) = self.start else {
             return Ok(());
         };
-        let state: Vec<f64> = s0
-            .lower
-            .iter()
-            .zip(s0.upper.iter())
-            .map(|(&l, &h)| if h > l { rng.gen_range(l..=h) } else { l })
-            .collect();
-        // Checked when the benchmark was parsed: this task has the inverse map.
-        self.env.set_verification_state(&state).unwrap_or(Ok(()))
+        // Rejection sampling: where the verification state holds coordinates derived from the
+        // others (Reacher's fingertip − target), the state read back after setting a uniform
+        // draw must itself lie in S0, or the verifier's S0 would not contain the start. Where
+        // every coordinate is set (double pendulum, Hopper) the first draw is accepted.
+        let mut got = vec![0.0; s0.lower.len()];
+        let mut outside = 0;
+        for _ in 0..START_TRIES {
+            let state: Vec<f64> = s0
+                .lower
+                .iter()
+                .zip(s0.upper.iter())
+                .map(|(&l, &h)| if h > l { rng.gen_range(l..=h) } else { l })
+                .collect();
+            // Checked when the benchmark was parsed: this task has the inverse map.
+            self.env.set_verification_state(&state).unwrap_or(Ok(()))?;
+            self.env.verification_state(&mut got);
+            match (0..got.len()).find(|&i| !(s0.lower[i] <= got[i] && got[i] <= s0.upper[i])) {
+                None => return Ok(()),
+                Some(i) => outside = i,
+            }
+        }
+        Err(EnvError::StartOutsideS0 {
+            task: self.info.name.to_string(),
+            tries: START_TRIES,
+            coord: self.info.verif_coords[outside].to_string(),
+        })
     }
     fn observation(&self, out: &mut [f64]) {
         self.env.verification_state(out)
@@ -990,6 +1011,68 @@ mod tests {
     }
 
     #[test]
+    fn reacher_s0_starts_are_drawn_until_the_derived_fingertip_offset_lies_in_s0() {
+        let reacher = crate::benchmark::mujoco::EMBEDDED_MUJOCO
+            .iter()
+            .find(|(n, _)| *n == "reacher")
+            .unwrap()
+            .1;
+        let with_s0 = |dx: &str| {
+            let s0 = format!(
+                "s0 = \"-0.1 <= q0 <= 0.1 && -0.1 <= q1 <= 0.1 && 0.1 <= target_x <= 0.18 && -0.08 <= target_y <= 0.08 && -0.005 <= v0 <= 0.005 && -0.005 <= v1 <= 0.005 && {dx} && -0.113 <= dy <= 0.113 && -0.001 <= dz <= 0.001\""
+            );
+            let text = reacher
+                .lines()
+                .map(|l| {
+                    if l.starts_with("s0 =") {
+                        s0.as_str()
+                    } else {
+                        l
+                    }
+                })
+                .collect::<Vec<_>>()
+                .join("\n");
+            // Whatever [tvlg] table the embedded file has, reset comes first in a new one.
+            let text = if text.contains("[tvlg]") {
+                text.replace("[tvlg]\n", "[tvlg]\nreset = \"s0\"\n")
+            } else {
+                format!("{text}\n[tvlg]\nreset = \"s0\"\n")
+            };
+            UnknownBenchmark::parse(&text, "r.toml").unwrap().unwrap()
+        };
+        let zero = Policy::linear(
+            crate::linalg::Matrix::zeros(2, 9),
+            crate::linalg::Vector::zeros(2),
+        );
+        // dx spans [0.026, 0.111] over this box of angles and targets: a narrower S0 range for
+        // it rejects some draws, and every accepted start lies in S0, derived coordinates too.
+        let b = with_s0("0.05 <= dx <= 0.111");
+        let n = 100;
+        let a = b.sample(&zero, n, 3).unwrap();
+        for i in 0..n {
+            let s = a.batch.state(i, 0);
+            for (j, x) in s.iter().enumerate() {
+                assert!(b.s0.lower[j] <= *x && *x <= b.s0.upper[j], "{s:?}");
+            }
+        }
+        let tx: Vec<f64> = (0..n).map(|i| a.batch.state(i, 0)[2]).collect();
+        // dx >= 0.05 needs target_x <= 0.21 - 0.05: the draws beyond were rejected.
+        assert!(tx.iter().any(|&x| x < 0.12) && tx.iter().any(|&x| x > 0.14));
+        assert!(tx.iter().all(|&x| x <= 0.16 + 1e-12), "{tx:?}");
+        // A dx range no draw can meet is a clear error, not an endless loop or a start
+        // outside S0.
+        let impossible = with_s0("0.5 <= dx <= 0.6");
+        let e = format!(
+            "{:#}",
+            anyhow::Error::from(impossible.sample(&zero, 4, 3).unwrap_err())
+        );
+        assert!(
+            e.contains("no start inside S0") && e.contains("fingertip - target x"),
+            "{e}"
+        );
+    }
+
+    #[test]
     fn a_reset_the_benchmark_cannot_take_is_a_field_error() {
         let dp = crate::benchmark::mujoco::EMBEDDED_MUJOCO
             .iter()
@@ -1003,19 +1086,19 @@ mod tests {
             e.contains("d.toml: field `tvlg.reset`: expected \"task\" or \"s0\", found \"gym\""),
             "{e}"
         );
-        let reacher = crate::benchmark::mujoco::EMBEDDED_MUJOCO
+        let pusher = crate::benchmark::mujoco::EMBEDDED_MUJOCO
             .iter()
-            .find(|(n, _)| *n == "reacher")
+            .find(|(n, _)| *n == "pusher")
             .unwrap()
             .1;
-        // Reacher has no [tvlg] table: its defaults apply.
-        let text = format!("{reacher}\n[tvlg]\nreset = \"s0\"\n");
-        let e = UnknownBenchmark::parse(&text, "r.toml")
+        // Pusher has no [tvlg] table: its defaults apply.
+        let text = format!("{pusher}\n[tvlg]\nreset = \"s0\"\n");
+        let e = UnknownBenchmark::parse(&text, "p.toml")
             .unwrap_err()
             .to_string();
         assert!(
-            e.contains("r.toml: field `tvlg.reset`")
-                && e.contains("reacher's holds derived coordinates"),
+            e.contains("p.toml: field `tvlg.reset`")
+                && e.contains("pusher's holds derived coordinates"),
             "{e}"
         );
         let cartpole = crate::benchmark::EMBEDDED
