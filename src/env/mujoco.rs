@@ -151,9 +151,10 @@ impl MujocoEnv {
     /// (`qpos[1..] ⊕ qvel`; its forward position `qpos[0]` is kept, nothing depends on it) and
     /// Reacher (joint angles and target as `qpos`, joint velocities as `qvel`, the target at
     /// rest as in gym's reset; the given fingertip − target is *not* used, it follows from the
-    /// rest, so the state read back differs there unless `state` was consistent). Pusher's and
-    /// Thrower's verification states hold derived coordinates (object and ball positions) that
-    /// no state maps back from: `None`, and the state is left unchanged. Used to start rollouts
+    /// rest, so the state read back differs there unless `state` was consistent) and Pusher
+    /// (the arm's `qpos` and `qvel`, the object's x-y through its slides, at rest; the tip and
+    /// the object's height follow). Thrower's verification state holds the flying ball's
+    /// position, which no state maps back from: `None`, and the state is left unchanged. Used to start rollouts
     /// uniformly in a benchmark's S0 (`learn::unknown`, `reset = "s0"`).
     pub fn set_verification_state(&mut self, state: &[f64]) -> Option<Result<(), EnvError>> {
         if state.len() != self.info.verif_dim {
@@ -170,7 +171,26 @@ impl MujocoEnv {
                 qvel[2..].fill(0.0);
                 return Some(self.data.forward().map_err(EnvError::from));
             }
-            TaskKind::Pusher | TaskKind::Thrower => return None,
+            // Pusher: the arm's qpos and qvel, and the object's x-y through its slides (the
+            // object at rest, the goal at its reset place); the tip and the object's height
+            // follow.
+            TaskKind::Pusher => {
+                let qpos = self.data.qpos_mut();
+                qpos[..7].copy_from_slice(&state[..7]);
+                qpos[7..].fill(0.0);
+                let qvel = self.data.qvel_mut();
+                qvel[..7].copy_from_slice(&state[7..14]);
+                qvel[7..].fill(0.0);
+                if let Err(e) = self.data.forward() {
+                    return Some(Err(e.into()));
+                }
+                let base = self.data.xpos(self.ids.b);
+                // gym's slide order (y, x), as in the reset.
+                self.data.qpos_mut()[7] = state[18] - base[1];
+                self.data.qpos_mut()[8] = state[17] - base[0];
+                return Some(self.data.forward().map_err(EnvError::from));
+            }
+            TaskKind::Thrower => return None,
         };
         let split = nq - qpos_from;
         self.data.qpos_mut()[qpos_from..].copy_from_slice(&state[..split]);
@@ -644,7 +664,28 @@ mod tests {
         ];
         assert!((got[6] - (tip[0] - want[2])).abs() < 1e-9, "{got:?}");
         assert!((got[7] - (tip[1] - want[3])).abs() < 1e-9, "{got:?}");
-        for task in ["pusher", "thrower"] {
+        // Pusher: the arm and the object's x-y are set; the tip and the object's height follow.
+        let mut env = MujocoEnv::make("pusher", None).unwrap();
+        env.reset(&mut ChaCha8Rng::seed_from_u64(5)).unwrap();
+        let mut want = [0.0; 20];
+        for (i, w) in want.iter_mut().enumerate().take(14) {
+            *w = 0.01 * (i as f64 + 1.0);
+        }
+        want[17] = 0.55;
+        want[18] = -0.22;
+        env.set_verification_state(&want).unwrap().unwrap();
+        let mut got = [0.0; 20];
+        env.verification_state(&mut got);
+        assert_eq!(&got[..14], &want[..14]);
+        assert!(
+            (got[17] - 0.55).abs() < 1e-12 && (got[18] + 0.22).abs() < 1e-12,
+            "{got:?}"
+        );
+        assert!(
+            (got[19] + 0.275).abs() < 1e-9,
+            "the object rests on the table: {got:?}"
+        );
+        for task in ["thrower"] {
             let mut env = MujocoEnv::make(task, None).unwrap();
             let n = env.info().verif_dim;
             assert!(

@@ -492,7 +492,7 @@ impl UnknownBenchmark {
                         file: file.to_string(),
                         field: "reset".into(),
                         message: format!(
-                            "\"s0\" needs a task whose verification state determines the simulator state (double-pendulum, hopper, reacher); {}'s holds derived coordinates",
+                            "\"s0\" needs a task whose verification state determines the simulator state (double-pendulum, hopper, reacher, pusher); {}'s holds derived coordinates",
                             info.name
                         ),
                     });
@@ -1086,19 +1086,22 @@ mod tests {
             e.contains("d.toml: field `tvlg.reset`: expected \"task\" or \"s0\", found \"gym\""),
             "{e}"
         );
-        let pusher = crate::benchmark::mujoco::EMBEDDED_MUJOCO
+        let thrower = crate::benchmark::mujoco::EMBEDDED_MUJOCO
             .iter()
-            .find(|(n, _)| *n == "pusher")
+            .find(|(n, _)| *n == "thrower")
             .unwrap()
             .1;
-        // Pusher has no [tvlg] table: its defaults apply.
-        let text = format!("{pusher}\n[tvlg]\nreset = \"s0\"\n");
-        let e = UnknownBenchmark::parse(&text, "p.toml")
+        let text = if thrower.contains("[tvlg]\n") {
+            thrower.replace("[tvlg]\n", "[tvlg]\nreset = \"s0\"\n")
+        } else {
+            format!("{thrower}\n[tvlg]\nreset = \"s0\"\n")
+        };
+        let e = UnknownBenchmark::parse(&text, "t.toml")
             .unwrap_err()
             .to_string();
         assert!(
-            e.contains("p.toml: field `tvlg.reset`")
-                && e.contains("pusher's holds derived coordinates"),
+            e.contains("t.toml: field `tvlg.reset`")
+                && e.contains("thrower's holds derived coordinates"),
             "{e}"
         );
         let cartpole = crate::benchmark::EMBEDDED
