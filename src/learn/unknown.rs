@@ -31,7 +31,8 @@
 //!                        # re-solved while the model is shorter than T (at most 5 iterations)
 //! # MuJoCo files only: where rollouts start. "task": the task's own (gym's) reset; "s0":
 //! # uniformly in the S0 box, as a natively simulated file always starts (for the tasks whose
-//! # verification state determines the simulator state: double pendulum, Hopper).
+//! # verification state determines the simulator state: double pendulum, Hopper, Reacher,
+//! # Pusher; derived coordinates are read back and a start outside S0 is drawn again).
 //! reset = "task"
 //! # MuJoCo files only (a known-dynamics file shapes its reward in [training]):
 //! safety_weight = 10.0   # reward − safety_weight·L(s', φ_safe)
