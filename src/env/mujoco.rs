@@ -685,14 +685,10 @@ mod tests {
             (got[19] + 0.275).abs() < 1e-9,
             "the object rests on the table: {got:?}"
         );
-        for task in ["thrower"] {
-            let mut env = MujocoEnv::make(task, None).unwrap();
-            let n = env.info().verif_dim;
-            assert!(
-                env.set_verification_state(&vec![0.0; n]).is_none(),
-                "{task}"
-            );
-        }
+        // Thrower's flying ball has no inverse map.
+        let mut env = MujocoEnv::make("thrower", None).unwrap();
+        let n = env.info().verif_dim;
+        assert!(env.set_verification_state(&vec![0.0; n]).is_none());
     }
 
     #[test]
