@@ -79,6 +79,7 @@ fn every_new_unknown_dynamics_benchmark_is_listed_and_trains_for_two_iterations(
         ("obstacle-unknown", "4    2  200"),
         ("airplane-unknown", "12    6   20"),
         ("double-pendulum", "6    1  100"),
+        ("reacher-front", "9    2   50"),
     ] {
         assert!(
             listing
