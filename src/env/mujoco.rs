@@ -147,11 +147,15 @@ impl MujocoEnv {
     }
 
     /// Sets the simulator to the state whose verification state is `state`, for the tasks whose
-    /// verification state determines it: the double pendulum (`qpos ⊕ qvel`) and Hopper
-    /// (`qpos[1..] ⊕ qvel`; its forward position `qpos[0]` is kept, nothing depends on it). The
-    /// others' verification states hold derived coordinates (fingertip, object and ball
-    /// positions) that no state maps back from: `None`, and the state is left unchanged. Used
-    /// to start rollouts uniformly in a benchmark's S0 (`learn::unknown`, `reset = "s0"`).
+    /// verification state determines it: the double pendulum (`qpos ⊕ qvel`), Hopper
+    /// (`qpos[1..] ⊕ qvel`; its forward position `qpos[0]` is kept, nothing depends on it) and
+    /// Reacher (joint angles and target as `qpos`, joint velocities as `qvel`, the target at
+    /// rest as in gym's reset; the given fingertip − target is *not* used, it follows from the
+    /// rest, so the state read back differs there unless `state` was consistent) and Pusher
+    /// (the arm's `qpos` and `qvel`, the object's x-y through its slides, at rest; the tip and
+    /// the object's height follow). Thrower's verification state holds the flying ball's
+    /// position, which no state maps back from: `None`, and the state is left unchanged. Used to start rollouts
+    /// uniformly in a benchmark's S0 (`learn::unknown`, `reset = "s0"`).
     pub fn set_verification_state(&mut self, state: &[f64]) -> Option<Result<(), EnvError>> {
         if state.len() != self.info.verif_dim {
             return None;
@@ -160,7 +164,33 @@ impl MujocoEnv {
         let qpos_from = match self.info.kind {
             TaskKind::DoublePendulum => 0,
             TaskKind::Hopper => 1,
-            TaskKind::Reacher | TaskKind::Pusher | TaskKind::Thrower => return None,
+            TaskKind::Reacher => {
+                self.data.qpos_mut().copy_from_slice(&state[..4]);
+                let qvel = self.data.qvel_mut();
+                qvel[..2].copy_from_slice(&state[4..6]);
+                qvel[2..].fill(0.0);
+                return Some(self.data.forward().map_err(EnvError::from));
+            }
+            // Pusher: the arm's qpos and qvel, and the object's x-y through its slides (the
+            // object at rest, the goal at its reset place); the tip and the object's height
+            // follow.
+            TaskKind::Pusher => {
+                let qpos = self.data.qpos_mut();
+                qpos[..7].copy_from_slice(&state[..7]);
+                qpos[7..].fill(0.0);
+                let qvel = self.data.qvel_mut();
+                qvel[..7].copy_from_slice(&state[7..14]);
+                qvel[7..].fill(0.0);
+                if let Err(e) = self.data.forward() {
+                    return Some(Err(e.into()));
+                }
+                let base = self.data.xpos(self.ids.b);
+                // gym's slide order (y, x), as in the reset.
+                self.data.qpos_mut()[7] = state[18] - base[1];
+                self.data.qpos_mut()[8] = state[17] - base[0];
+                return Some(self.data.forward().map_err(EnvError::from));
+            }
+            TaskKind::Thrower => return None,
         };
         let split = nq - qpos_from;
         self.data.qpos_mut()[qpos_from..].copy_from_slice(&state[..split]);
@@ -650,14 +680,48 @@ mod tests {
             env.verification_state(&mut got);
             assert_eq!(got, want, "{task}");
         }
-        for task in ["reacher", "pusher", "thrower"] {
-            let mut env = MujocoEnv::make(task, None).unwrap();
-            let n = env.info().verif_dim;
-            assert!(
-                env.set_verification_state(&vec![0.0; n]).is_none(),
-                "{task}"
-            );
+        // Reacher: the angles, target and joint velocities are set; fingertip − target follows.
+        let mut env = MujocoEnv::make("reacher", None).unwrap();
+        env.reset(&mut ChaCha8Rng::seed_from_u64(5)).unwrap();
+        let want = [0.3, -0.4, 0.12, -0.05, 0.5, -0.6, 9.0, 9.0, 9.0];
+        env.set_verification_state(&want).unwrap().unwrap();
+        let mut got = [0.0; 9];
+        env.verification_state(&mut got);
+        assert_eq!(&got[..6], &want[..6]);
+        assert_eq!(&env.data().qvel()[2..], &[0.0, 0.0]);
+        // The fingertip of a (0.1, 0.11) arm at those angles, minus the target.
+        let (q0, q1) = (want[0], want[1]);
+        let tip = [
+            0.1 * f64::cos(q0) + 0.11 * f64::cos(q0 + q1),
+            0.1 * f64::sin(q0) + 0.11 * f64::sin(q0 + q1),
+        ];
+        assert!((got[6] - (tip[0] - want[2])).abs() < 1e-9, "{got:?}");
+        assert!((got[7] - (tip[1] - want[3])).abs() < 1e-9, "{got:?}");
+        // Pusher: the arm and the object's x-y are set; the tip and the object's height follow.
+        let mut env = MujocoEnv::make("pusher", None).unwrap();
+        env.reset(&mut ChaCha8Rng::seed_from_u64(5)).unwrap();
+        let mut want = [0.0; 20];
+        for (i, w) in want.iter_mut().enumerate().take(14) {
+            *w = 0.01 * (i as f64 + 1.0);
         }
+        want[17] = 0.55;
+        want[18] = -0.22;
+        env.set_verification_state(&want).unwrap().unwrap();
+        let mut got = [0.0; 20];
+        env.verification_state(&mut got);
+        assert_eq!(&got[..14], &want[..14]);
+        assert!(
+            (got[17] - 0.55).abs() < 1e-12 && (got[18] + 0.22).abs() < 1e-12,
+            "{got:?}"
+        );
+        assert!(
+            (got[19] + 0.275).abs() < 1e-9,
+            "the object rests on the table: {got:?}"
+        );
+        // Thrower's flying ball has no inverse map.
+        let mut env = MujocoEnv::make("thrower", None).unwrap();
+        let n = env.info().verif_dim;
+        assert!(env.set_verification_state(&vec![0.0; n]).is_none());
     }
 
     #[test]
