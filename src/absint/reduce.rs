@@ -389,7 +389,9 @@ mod tests {
         for case in 0..4000 {
             let n = r.gen_range(1..6);
             let order = r.gen_range(1..5);
-            let m = r.gen_range(0..(n * order + 12));
+            // Up to 40 columns past the cap: both the small sorted buffer (at most 16 boxed
+            // columns) and the selection path beyond it.
+            let m = r.gen_range(0..(n * order + 40));
             let mut z = random_zonotope(&mut r, n, m);
             // Ties: repeated columns, zero columns, axis-aligned columns (h = 0), sign flips.
             for j in 0..m {

@@ -87,6 +87,8 @@ pub fn measure(
                 &Trajectories::from_batch(&fit.batch),
                 &FitOptions {
                     seed,
+                    // The loop's fit: the file's regulariser, not the default.
+                    regularization: bench.settings.fit_regularization,
                     ..FitOptions::default()
                 },
             )?;

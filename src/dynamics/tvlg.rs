@@ -1288,12 +1288,14 @@ pub(crate) mod tests {
         );
     }
 
-    /// The fitted controller's `S_t` must bound the action error on rollouts it was not fitted
-    /// from, as the model's `Σ_t` does (`held_out_noise`): with 20 rollouts of a 6-state,
-    /// 2-action linear-Gaussian policy, the in-sample `S_t` (even with the degrees-of-freedom
-    /// factor) is short of the fresh error by the estimation error of `K_t, k_t`.
+    /// The fitted controller's `S_t` should bound the action error on rollouts it was not
+    /// fitted from, as the model's `Σ_t` does (`held_out_noise`): with 20 rollouts of a
+    /// 6-state, 2-action linear-Gaussian policy, the in-sample `S_t` (even with the
+    /// degrees-of-freedom factor) is short of the fresh error by the estimation error of
+    /// `K_t, k_t`. The held-out `S_t` closes most of that gap, not all of it (fresh error
+    /// 1.12 × its width against 1.37 × the in-sample one), and is never narrower.
     #[test]
-    fn fitted_controller_noise_covers_the_action_error_of_fresh_rollouts() {
+    fn fitted_controller_held_out_noise_closes_most_of_the_gap_to_the_fresh_action_error() {
         let (n, m, horizon) = (6, 2, 40);
         let tr = truth(n, m, horizon, 31);
         let (s, a) = simulate(&tr, 20, 1.0, 32);

@@ -764,6 +764,10 @@ fn sample_native(
 /// Uniform draws from S0 before a `reset = "s0"` start gives up (see `StateFeedback::reset`).
 const START_TRIES: usize = 10_000;
 
+/// How far (relative to the bound, at least absolute) a read-back start may lie outside S0 and
+/// still be accepted (see `StateFeedback::reset`): a few ulps of MuJoCo's own recomputation.
+const START_SLACK: f64 = 1e-12;
+
 /// A MuJoCo task whose observation is its verification state: the loop's policy is linear in
 /// the state the TVLG model describes.
 struct StateFeedback<'a> {
@@ -800,7 +804,13 @@ impl Env for StateFeedback<'_> {
         // Rejection sampling: where the verification state holds coordinates derived from the
         // others (Reacher's fingertip − target), the state read back after setting a uniform
         // draw must itself lie in S0, or the verifier's S0 would not contain the start. Where
-        // every coordinate is set (double pendulum, Hopper) the first draw is accepted.
+        // every coordinate is set (double pendulum, Hopper) the first draw is accepted. The
+        // check allows `START_SLACK` (relative, at least absolute): a coordinate set directly can
+        // read back a few ulps off, because MuJoCo recomputes it (Pusher's object x-y is the
+        // slide's base plus the slide, and -0.22 reads back as -0.21999999999999997 whatever
+        // the slide), and an S0 pinned to one value would otherwise reject every draw. The
+        // starts only feed the model fit, so a start 1e-12 outside S0 changes nothing the
+        // verifier relies on.
         let mut got = vec![0.0; s0.lower.len()];
         let mut outside = 0;
         for _ in 0..START_TRIES {
@@ -813,7 +823,11 @@ impl Env for StateFeedback<'_> {
             // Checked when the benchmark was parsed: this task has the inverse map.
             self.env.set_verification_state(&state).unwrap_or(Ok(()))?;
             self.env.verification_state(&mut got);
-            match (0..got.len()).find(|&i| !(s0.lower[i] <= got[i] && got[i] <= s0.upper[i])) {
+            let inside = |i: usize| {
+                let slack = START_SLACK * s0.lower[i].abs().max(s0.upper[i].abs()).max(1.0);
+                s0.lower[i] - slack <= got[i] && got[i] <= s0.upper[i] + slack
+            };
+            match (0..got.len()).find(|&i| !inside(i)) {
                 None => return Ok(()),
                 Some(i) => outside = i,
             }
@@ -1032,6 +1046,46 @@ mod tests {
         gym.settings.reset = ResetFrom::Task;
         let b = gym.sample(&zero, n, 9).unwrap();
         assert!((0..n).any(|i| b.batch.state(i, 0)[4].abs() > 0.05));
+    }
+
+    #[test]
+    fn a_pusher_s0_pinned_where_mujoco_reads_back_an_ulp_off_still_starts() {
+        // MuJoCo recomputes the object's x-y as the slide's base plus the slide, and no slide
+        // gives -0.22 back exactly (it reads -0.21999999999999997 or -0.22000000000000003):
+        // an exact read-back check rejected every draw of this S0.
+        let text = crate::benchmark::mujoco::EMBEDDED_MUJOCO
+            .iter()
+            .find(|(n, _)| *n == "pusher")
+            .unwrap()
+            .1
+            .lines()
+            .map(|l| {
+                if l.starts_with("s0 =") {
+                    "s0 = \"0 <= q0 <= 0 && 0 <= q1 <= 0 && 0 <= q2 <= 0 && 0 <= q3 <= 0 && 0 <= q4 <= 0 && 0 <= q5 <= 0 && 0 <= q6 <= 0 && 0 <= v0 <= 0 && 0 <= v1 <= 0 && 0 <= v2 <= 0 && 0 <= v3 <= 0 && 0 <= v4 <= 0 && 0 <= v5 <= 0 && 0 <= v6 <= 0 && 0.80 <= tip_x <= 0.84 && -0.62 <= tip_y <= -0.58 && -0.02 <= tip_z <= 0.02 && 0.55 <= obj_x <= 0.55 && -0.22 <= obj_y <= -0.22 && -0.276 <= obj_z <= -0.274\""
+                } else {
+                    l
+                }
+            })
+            .collect::<Vec<_>>()
+            .join("\n");
+        let text = if text.contains("[tvlg]") {
+            text.replace("[tvlg]\n", "[tvlg]\nreset = \"s0\"\n")
+        } else {
+            format!("{text}\n[tvlg]\nreset = \"s0\"\n")
+        };
+        let b = UnknownBenchmark::parse(&text, "p.toml").unwrap().unwrap();
+        let zero = Policy::linear(
+            crate::linalg::Matrix::zeros(7, 20),
+            crate::linalg::Vector::zeros(7),
+        );
+        let a = b.sample(&zero, 3, 1).unwrap();
+        for i in 0..3 {
+            let s = a.batch.state(i, 0);
+            assert!(
+                (s[17] - 0.55).abs() <= 1e-12 && (s[18] + 0.22).abs() <= 1e-12,
+                "{s:?}"
+            );
+        }
     }
 
     #[test]
