@@ -666,7 +666,8 @@ impl Net<'_> {
                     .expect("a nonlinear layer's coefficients are in lam_act");
                 let p = lam.ncols();
                 let lx = &mut c.lam_aff[j];
-                zero_matrix(lx, rows, p);
+                // Every entry is written below (`ocol[i] = x`), so no zeroing pass.
+                shape_matrix(lx, rows, p);
                 let (bs, ss) = (c.bias.as_mut_slice(), c.slack.as_mut_slice());
                 let ls = lam.as_slice();
                 let lxs = lx.as_mut_slice();
@@ -751,8 +752,9 @@ impl Net<'_> {
                 c.lam_act[j - 1] = None;
                 &mut lower_aff[j - 1]
             };
-            zero_matrix(next, rows, nj);
-            kernels::gemm_acc(rows, p, lxs, layer.weight.as_slice(), next.as_mut_slice());
+            // `gemm_set`: the values of zeroing `next` and accumulating (`gemm_acc`), bit for bit.
+            shape_matrix(next, rows, nj);
+            kernels::gemm_set(rows, p, lxs, layer.weight.as_slice(), next.as_mut_slice());
             let mag = &self.post_mag[j - 1];
             let ws = layer.weight.as_slice();
             // `g`: the step's own products; `gc`: the concrete f64 pre-activation
@@ -899,12 +901,17 @@ pub fn deeppoly_into(
             ch_lo.resize(rows, true);
             ch_hi.clear();
             ch_hi.resize(rows, true);
+            // `W_k` column-major (rows × p) as a slice: entry (i, j) at j·rows + i, read
+            // without nalgebra's per-index shape checks.
+            let ws = &layer.weight.as_slice()[..rows * p];
+            let (rad, mid) = (&rad.as_slice()[..p], &mid.as_slice()[..p]);
             for i in 0..rows {
                 let mut r = 0.0;
                 let mut abs_c = layer.bias[i].abs();
                 for j in 0..p {
-                    r += layer.weight[(i, j)].abs() * rad[j];
-                    abs_c += (layer.weight[(i, j)] * mid[j]).abs();
+                    let wij = ws[j * rows + i];
+                    r += wij.abs() * rad[j];
+                    abs_c += (wij * mid[j]).abs();
                 }
                 let r = up(up(inflate(r, p) + dot_error(p + 1, abs_c)) + concrete[i]);
                 let (ib_lo, ib_hi) = (down(c[i] - r), up(c[i] + r));
@@ -1140,7 +1147,8 @@ impl DeepPolySaved {
             {
                 let lam_x_adj = &*cur;
                 let (rows, p) = lam.shape();
-                zero_matrix(spare, rows, p);
+                // Every entry is written below (`la[e] = …`), so no zeroing pass.
+                shape_matrix(spare, rows, p);
                 let la = spare.as_mut_slice();
                 let (ls, lxa) = (lam.as_slice(), lam_x_adj.as_slice());
                 for c in 0..p {
@@ -1385,16 +1393,24 @@ impl DeepPolySaved {
             if fresh {
                 // The first and only write to these matrices: `0 ± x` is what adding to a
                 // zeroed buffer gives (bit for bit, signed zeros included).
-                for j in 0..m {
-                    let col = j * rows;
+                // Column by column through `chunks_exact` (the lengths are known, so no bounds
+                // checks in the inner loop); the same operations on the same entries.
+                let (ch_hi, ch_lo) = (&ch_hi[..rows], &ch_lo[..rows]);
+                let (hi_s, lo_s) = (&hi_s[..rows], &lo_s[..rows]);
+                let cols = a_hi[..rows * m]
+                    .chunks_exact_mut(rows)
+                    .zip(a_lo[..rows * m].chunks_exact_mut(rows))
+                    .zip(sua[..rows * m].chunks_exact(rows))
+                    .zip(sla[..rows * m].chunks_exact(rows));
+                for (((h, l), su), sl) in cols {
                     for i in 0..rows {
-                        a_hi[col + i] = if ch_hi[i] {
-                            0.0 + hi_s[i] * f64::from(sua[col + i])
+                        h[i] = if ch_hi[i] {
+                            0.0 + hi_s[i] * f64::from(su[i])
                         } else {
                             0.0
                         };
-                        a_lo[col + i] = if ch_lo[i] {
-                            0.0 - lo_s[i] * f64::from(sla[col + i])
+                        l[i] = if ch_lo[i] {
+                            0.0 - lo_s[i] * f64::from(sl[i])
                         } else {
                             0.0
                         };

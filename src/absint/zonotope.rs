@@ -172,7 +172,12 @@ pub(crate) fn zero_vector(v: &mut Vector, n: usize) {
 /// pass that zeroes a buffer of the right shape.
 pub(crate) fn shape_matrix(m: &mut Matrix, rows: usize, cols: usize) {
     if m.shape() != (rows, cols) {
-        zero_matrix(m, rows, cols);
+        // Another shape: keep the old entries (the caller overwrites them), zero only a
+        // grown tail (a buffer recycled across steps whose generator counts differ).
+        let old = std::mem::replace(m, Matrix::zeros(0, 0));
+        let mut buffer: Vec<f64> = old.data.into();
+        buffer.resize(rows * cols, 0.0);
+        *m = Matrix::from_vec(rows, cols, buffer);
     }
 }
 
