@@ -755,7 +755,7 @@ impl Net<'_> {
             // `gemm_set`: the values of zeroing `next` and accumulating (`gemm_acc`), bit for bit.
             shape_matrix(next, rows, nj);
             kernels::gemm_set(rows, p, lxs, layer.weight.as_slice(), next.as_mut_slice());
-            let mag = &self.post_mag[j - 1];
+            let mag = &self.post_mag[j - 1].as_slice()[..nj];
             let ws = layer.weight.as_slice();
             // `g`: the step's own products; `gc`: the concrete f64 pre-activation
             // `x_j = fl(W_j y + b_j)` (a dot product of nj + 1 terms) is off from the exact one
@@ -1151,26 +1151,37 @@ impl DeepPolySaved {
                 shape_matrix(spare, rows, p);
                 let la = spare.as_mut_slice();
                 let (ls, lxa) = (lam.as_slice(), lam_x_adj.as_slice());
+                let ba = &ba[..rows];
                 for c in 0..p {
+                    // Column c's coefficients, and its four adjoint sums in locals (each sum
+                    // adds the same terms in the same order as accumulating in place).
+                    let (r_au, r_bu, r_al, r_bl) = (r.a_u[c], r.b_u[c], r.a_l[c], r.b_l[c]);
+                    let (mut s_au, mut s_bu, mut s_al, mut s_bl) =
+                        (ra.a_u[c], ra.b_u[c], ra.a_l[c], ra.b_l[c]);
+                    let col = c * rows..(c + 1) * rows;
+                    let (lcol, xcol, ocol) = (&ls[col.clone()], &lxa[col.clone()], &mut la[col]);
                     for i in 0..rows {
-                        let e = c * rows + i;
-                        let v = ls[e];
+                        let v = lcol[i];
                         let pos = v >= 0.0;
                         let use_upper = pos == chain.upper;
                         let (a, b) = if use_upper {
-                            (r.a_u[c], r.b_u[c])
+                            (r_au, r_bu)
                         } else {
-                            (r.a_l[c], r.b_l[c])
+                            (r_al, r_bl)
                         };
-                        la[e] = lxa[e] * a + ba[i] * b;
+                        ocol[i] = xcol[i] * a + ba[i] * b;
                         if use_upper {
-                            ra.a_u[c] += lxa[e] * v;
-                            ra.b_u[c] += ba[i] * v;
+                            s_au += xcol[i] * v;
+                            s_bu += ba[i] * v;
                         } else {
-                            ra.a_l[c] += lxa[e] * v;
-                            ra.b_l[c] += ba[i] * v;
+                            s_al += xcol[i] * v;
+                            s_bl += ba[i] * v;
                         }
                     }
+                    ra.a_u[c] = s_au;
+                    ra.b_u[c] = s_bu;
+                    ra.a_l[c] = s_al;
+                    ra.b_l[c] = s_bl;
                 }
                 std::mem::swap(cur, spare);
             }
@@ -1306,17 +1317,35 @@ impl DeepPolySaved {
             let og = out_adj.generators.as_slice();
             let diff_sign = signs.output.as_slice();
             let (aus, als) = (au.as_mut_slice(), al.as_mut_slice());
+            // The radius adjoints `og[(m + i)·p + i]` (on the stack for a few rows).
+            let mut r_stack = [0.0f64; 16];
+            let mut r_heap = Vec::new();
+            let r_adj: &mut [f64] = if p <= r_stack.len() {
+                &mut r_stack[..p]
+            } else {
+                r_heap.resize(p, 0.0);
+                &mut r_heap
+            };
             for i in 0..p {
-                let r_adj = og[(m + i) * p + i];
-                bu[i] = 0.5 * (out_adj.center[i] + r_adj);
-                bl[i] = 0.5 * (out_adj.center[i] - r_adj);
-                // Column-major p × m: entry (i, j) at j·p + i.
-                for j in 0..m {
-                    let e = j * p + i;
-                    let g = 0.5 * og[e];
-                    let s = 0.5 * r_adj * f64::from(diff_sign[e]);
-                    aus[e] = g + s;
-                    als[e] = g - s;
+                r_adj[i] = og[(m + i) * p + i];
+                bu[i] = 0.5 * (out_adj.center[i] + r_adj[i]);
+                bl[i] = 0.5 * (out_adj.center[i] - r_adj[i]);
+            }
+            // Column-major p × m, column by column (each entry is computed on its own, so the
+            // order of the entries changes no value).
+            if p > 0 {
+                let cols = og[..p * m]
+                    .chunks_exact(p)
+                    .zip(diff_sign[..p * m].chunks_exact(p))
+                    .zip(aus[..p * m].chunks_exact_mut(p))
+                    .zip(als[..p * m].chunks_exact_mut(p));
+                for (((oc, sc), uc), lc) in cols {
+                    for i in 0..p {
+                        let g = 0.5 * oc[i];
+                        let s = 0.5 * r_adj[i] * f64::from(sc[i]);
+                        uc[i] = g + s;
+                        lc[i] = g - s;
+                    }
                 }
             }
         };

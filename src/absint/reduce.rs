@@ -108,15 +108,21 @@ impl Reduction {
             in_adj.generators.as_mut_slice(),
             out_adj.generators.as_slice(),
         );
+        // Column slices of length n (one bounds check per column, not per entry).
         for (i, &j) in self.kept.iter().enumerate() {
-            for r in 0..n {
-                ig[j * n + r] = 0.0 + og[i * n + r];
+            let (dst, src) = (&mut ig[j * n..(j + 1) * n], &og[i * n..(i + 1) * n]);
+            for (d, &o) in dst.iter_mut().zip(src) {
+                *d = 0.0 + o;
             }
         }
         let k = self.kept.len();
         for (b, &j) in self.boxed.iter().enumerate() {
-            for r in 0..n {
-                ig[j * n + r] = 0.0 + og[(k + r) * n + r] * boxed_signs[b * n + r];
+            let (dst, signs) = (
+                &mut ig[j * n..(j + 1) * n],
+                &boxed_signs[b * n..(b + 1) * n],
+            );
+            for (r, (d, &s)) in dst.iter_mut().zip(signs).enumerate() {
+                *d = 0.0 + og[(k + r) * n + r] * s;
             }
         }
     }

@@ -360,10 +360,31 @@ impl Zonotope {
         }
         let g = self.generators.as_slice();
         let a = adj.generators.as_mut_slice();
-        if n > 0 {
-            for (gc, ac) in g.chunks_exact(n).zip(a.chunks_exact_mut(n)) {
-                for ((av, &gv), &dv) in ac.iter_mut().zip(gc).zip(d.iter()) {
-                    *av += dv * sign(gv);
+        // The same update of every entry; for a few rows with the column length known at
+        // compile time (the loop body unrolled, no per-entry bounds checks).
+        fn columns_fixed<const N: usize>(g: &[f64], a: &mut [f64], d: &[f64]) {
+            let d: [f64; N] = d.try_into().expect("d has N entries");
+            for (gc, ac) in g.chunks_exact(N).zip(a.chunks_exact_mut(N)) {
+                for r in 0..N {
+                    ac[r] += d[r] * sign(gc[r]);
+                }
+            }
+        }
+        match n {
+            0 => {}
+            1 => columns_fixed::<1>(g, a, d),
+            2 => columns_fixed::<2>(g, a, d),
+            3 => columns_fixed::<3>(g, a, d),
+            4 => columns_fixed::<4>(g, a, d),
+            5 => columns_fixed::<5>(g, a, d),
+            6 => columns_fixed::<6>(g, a, d),
+            7 => columns_fixed::<7>(g, a, d),
+            8 => columns_fixed::<8>(g, a, d),
+            _ => {
+                for (gc, ac) in g.chunks_exact(n).zip(a.chunks_exact_mut(n)) {
+                    for ((av, &gv), &dv) in ac.iter_mut().zip(gc).zip(d.iter()) {
+                        *av += dv * sign(gv);
+                    }
                 }
             }
         }
@@ -443,22 +464,27 @@ impl Zonotope {
             .map(|t| t.1.num_generators())
             .max()
             .unwrap_or(0);
-        // When the first term has every column, its product overwrites the whole output
-        // (`gemm_set`: the values of zeroing and accumulating), and the zeroing is skipped.
-        let first_sets = p > 0
-            && terms
-                .first()
-                .is_some_and(|(_, z)| z.dims() > 0 && z.num_generators() == m);
+        // The first term's product overwrites its columns of the output (`gemm_set`: the
+        // values of zeroing and accumulating) and the columns it lacks are zeroed after it, so
+        // the whole output is written without a zeroing pass first. `first_cols`: its column
+        // count, when it has rows and columns to multiply.
+        let first_cols = match terms.first() {
+            Some((_, z)) if p > 0 && z.dims() > 0 => Some(z.num_generators()),
+            _ => None,
+        };
         if out.generators.shape() != (p, m) {
             // Reuse the old buffer when it is large enough: a recycled zonotope of a rollout
             // often has the other of two generator counts (before / after the rounding terms
             // became symbols), and reallocating then would cost more than the step's product.
+            // Its old entries are kept only when every one is overwritten below.
             let old = std::mem::replace(&mut out.generators, Matrix::zeros(0, 0));
             let mut buffer: Vec<f64> = old.data.into();
-            buffer.clear();
+            if first_cols.is_none() {
+                buffer.clear();
+            }
             buffer.resize(p * m, 0.0);
             out.generators = Matrix::from_vec(p, m, buffer);
-        } else if !first_sets {
+        } else if first_cols.is_none() {
             out.generators.as_mut_slice().fill(0.0);
         }
         if out.center.len() != p {
@@ -506,8 +532,10 @@ impl Zonotope {
             }
             let ws = w.as_slice();
             let zg = z.generators.as_slice();
-            if t == 0 && first_sets {
-                kernels::gemm_set(p, n, ws, zg, g_out);
+            if let (0, Some(m0)) = (t, first_cols) {
+                let (set, rest) = g_out.split_at_mut(p * m0);
+                kernels::gemm_set(p, n, ws, zg, set);
+                rest.fill(0.0);
             } else {
                 kernels::gemm_acc(p, n, ws, zg, &mut g_out[..p * z.num_generators()]);
             }
