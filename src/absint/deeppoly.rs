@@ -1094,6 +1094,64 @@ fn shape_pair(out: &mut ChainPairAdjoint, rows: usize, m: usize) {
     zero_vector(&mut out.3, rows);
 }
 
+/// `∂/∂A` of the concrete bounds of one layer: `±adj·sign(A)` on the rows back-substitution
+/// chose, added into the chain results' adjoints `a_hi`, `a_lo` (rows × m, column-major), or,
+/// when `fresh`, written as `0 ± x` (what adding to a zeroed buffer gives, bit for bit, signed
+/// zeros included; the other rows 0). Every entry is updated once, so the order changes nothing.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn bound_rows_adj(
+    rows: usize,
+    fresh: bool,
+    ch_hi: &[bool],
+    ch_lo: &[bool],
+    hi_s: &[f64],
+    lo_s: &[f64],
+    sua: &[i8],
+    sla: &[i8],
+    a_hi: &mut [f64],
+    a_lo: &mut [f64],
+    m: usize,
+) {
+    if rows == 0 {
+        return;
+    }
+    let (ch_hi, ch_lo) = (&ch_hi[..rows], &ch_lo[..rows]);
+    let (hi_s, lo_s) = (&hi_s[..rows], &lo_s[..rows]);
+    let cols = a_hi[..rows * m]
+        .chunks_exact_mut(rows)
+        .zip(a_lo[..rows * m].chunks_exact_mut(rows))
+        .zip(sua[..rows * m].chunks_exact(rows))
+        .zip(sla[..rows * m].chunks_exact(rows));
+    if fresh {
+        for (((h, l), su), sl) in cols {
+            for i in 0..rows {
+                h[i] = if ch_hi[i] {
+                    0.0 + hi_s[i] * f64::from(su[i])
+                } else {
+                    0.0
+                };
+                l[i] = if ch_lo[i] {
+                    0.0 - lo_s[i] * f64::from(sl[i])
+                } else {
+                    0.0
+                };
+            }
+        }
+    } else {
+        for (((h, l), su), sl) in cols {
+            for i in 0..rows {
+                if ch_hi[i] {
+                    h[i] += hi_s[i] * f64::from(su[i]);
+                }
+                if ch_lo[i] {
+                    l[i] -= lo_s[i] * f64::from(sl[i]);
+                }
+            }
+        }
+    }
+}
+
 /// An empty pair (taken out of a buffer slot without allocating).
 fn empty_pair() -> ChainPairAdjoint {
     (
@@ -1155,9 +1213,18 @@ impl DeepPolySaved {
                 for c in 0..p {
                     // Column c's coefficients, and its four adjoint sums in locals (each sum
                     // adds the same terms in the same order as accumulating in place).
-                    let (r_au, r_bu, r_al, r_bl) = (r.a_u[c], r.b_u[c], r.a_l[c], r.b_l[c]);
-                    let (mut s_au, mut s_bu, mut s_al, mut s_bl) =
-                        (ra.a_u[c], ra.b_u[c], ra.a_l[c], ra.b_l[c]);
+                    let (r_au, r_bu, r_al, r_bl) = (
+                        r.a_u.as_slice()[c],
+                        r.b_u.as_slice()[c],
+                        r.a_l.as_slice()[c],
+                        r.b_l.as_slice()[c],
+                    );
+                    let (mut s_au, mut s_bu, mut s_al, mut s_bl) = (
+                        ra.a_u.as_slice()[c],
+                        ra.b_u.as_slice()[c],
+                        ra.a_l.as_slice()[c],
+                        ra.b_l.as_slice()[c],
+                    );
                     let col = c * rows..(c + 1) * rows;
                     let (lcol, xcol, ocol) = (&ls[col.clone()], &lxa[col.clone()], &mut la[col]);
                     for i in 0..rows {
@@ -1178,10 +1245,10 @@ impl DeepPolySaved {
                             s_bl += ba[i] * v;
                         }
                     }
-                    ra.a_u[c] = s_au;
-                    ra.b_u[c] = s_bu;
-                    ra.a_l[c] = s_al;
-                    ra.b_l[c] = s_bl;
+                    ra.a_u.as_mut_slice()[c] = s_au;
+                    ra.b_u.as_mut_slice()[c] = s_bu;
+                    ra.a_l.as_mut_slice()[c] = s_al;
+                    ra.b_l.as_mut_slice()[c] = s_bl;
                 }
                 std::mem::swap(cur, spare);
             }
@@ -1419,44 +1486,25 @@ impl DeepPolySaved {
             let (a_hi, a_lo) = (ca.0.as_mut_slice(), ca.2.as_mut_slice());
             let (hi_s, lo_s) = (hi_adj.as_slice(), lo_adj.as_slice());
             let fresh = !(matches!(self.output, Output::LayerChains) && k == nl - 1);
-            if fresh {
-                // The first and only write to these matrices: `0 ± x` is what adding to a
-                // zeroed buffer gives (bit for bit, signed zeros included).
-                // Column by column through `chunks_exact` (the lengths are known, so no bounds
-                // checks in the inner loop); the same operations on the same entries.
-                let (ch_hi, ch_lo) = (&ch_hi[..rows], &ch_lo[..rows]);
-                let (hi_s, lo_s) = (&hi_s[..rows], &lo_s[..rows]);
-                let cols = a_hi[..rows * m]
-                    .chunks_exact_mut(rows)
-                    .zip(a_lo[..rows * m].chunks_exact_mut(rows))
-                    .zip(sua[..rows * m].chunks_exact(rows))
-                    .zip(sla[..rows * m].chunks_exact(rows));
-                for (((h, l), su), sl) in cols {
-                    for i in 0..rows {
-                        h[i] = if ch_hi[i] {
-                            0.0 + hi_s[i] * f64::from(su[i])
-                        } else {
-                            0.0
-                        };
-                        l[i] = if ch_lo[i] {
-                            0.0 - lo_s[i] * f64::from(sl[i])
-                        } else {
-                            0.0
-                        };
-                    }
-                }
-            } else {
-                for j in 0..m {
-                    let col = j * rows;
-                    for i in 0..rows {
-                        if ch_hi[i] {
-                            a_hi[col + i] += hi_s[i] * f64::from(sua[col + i]);
-                        }
-                        if ch_lo[i] {
-                            a_lo[col + i] -= lo_s[i] * f64::from(sla[col + i]);
-                        }
-                    }
-                }
+            // `rows` as a literal for the common sizes: the helper is inlined into each arm, so
+            // its inner loop is unrolled for that row count (the same operations).
+            macro_rules! update {
+                ($rows:expr) => {
+                    bound_rows_adj(
+                        $rows, fresh, ch_hi, ch_lo, hi_s, lo_s, sua, sla, a_hi, a_lo, m,
+                    )
+                };
+            }
+            match rows {
+                1 => update!(1),
+                2 => update!(2),
+                3 => update!(3),
+                4 => update!(4),
+                5 => update!(5),
+                6 => update!(6),
+                7 => update!(7),
+                8 => update!(8),
+                _ => update!(rows),
             }
             bound_adj[k] = (lo_adj, hi_adj);
             if let Some(ib) = &self.ibp[k] {
