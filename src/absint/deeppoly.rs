@@ -640,7 +640,32 @@ impl Net<'_> {
     /// magnitude of the variable; an affine step `Λx W` is off by `γ_p (|Λx||W|)` times the
     /// magnitudes of the previous layer's outputs; the bias sums by `γ` of their absolute terms.
     fn chain_into(&self, start: usize, lam0: &Matrix, bias0: &[f64], upper: bool, c: &mut Chain) {
-        let rows = lam0.nrows();
+        // The row count as a literal for the common sizes: the body is inlined into each arm,
+        // so its loops over the rows are unrolled for that count (the same operations).
+        match lam0.nrows() {
+            1 => self.chain_rows_into(1, start, lam0, bias0, upper, c),
+            2 => self.chain_rows_into(2, start, lam0, bias0, upper, c),
+            3 => self.chain_rows_into(3, start, lam0, bias0, upper, c),
+            4 => self.chain_rows_into(4, start, lam0, bias0, upper, c),
+            5 => self.chain_rows_into(5, start, lam0, bias0, upper, c),
+            6 => self.chain_rows_into(6, start, lam0, bias0, upper, c),
+            7 => self.chain_rows_into(7, start, lam0, bias0, upper, c),
+            8 => self.chain_rows_into(8, start, lam0, bias0, upper, c),
+            rows => self.chain_rows_into(rows, start, lam0, bias0, upper, c),
+        }
+    }
+
+    /// [`Net::chain_into`] for `rows = lam0.nrows()`.
+    #[inline(always)]
+    fn chain_rows_into(
+        &self,
+        rows: usize,
+        start: usize,
+        lam0: &Matrix,
+        bias0: &[f64],
+        upper: bool,
+        c: &mut Chain,
+    ) {
         c.upper = upper;
         c.start = start;
         c.lam_act.resize_with(start + 1, || None);
@@ -1177,7 +1202,39 @@ impl DeepPolySaved {
         adj: &mut Adjoints,
         lam: &'b mut (Matrix, Matrix),
     ) -> &'b Matrix {
-        let rows = bias_adj.len();
+        // The row count as a literal for the common sizes (as in [`Net::chain_into`]).
+        macro_rules! rows {
+            ($rows:expr) => {
+                self.chain_rows_backward($rows, layers, f, chain, a_adj, bias_adj, adj, lam)
+            };
+        }
+        match bias_adj.len() {
+            1 => rows!(1),
+            2 => rows!(2),
+            3 => rows!(3),
+            4 => rows!(4),
+            5 => rows!(5),
+            6 => rows!(6),
+            7 => rows!(7),
+            8 => rows!(8),
+            rows => rows!(rows),
+        }
+    }
+
+    /// [`DeepPolySaved::chain_backward`] for `rows = bias_adj.len()`.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn chain_rows_backward<'b>(
+        &self,
+        rows: usize,
+        layers: &[Layer],
+        f: &Zonotope,
+        chain: &Chain,
+        a_adj: &Matrix,
+        bias_adj: &Vector,
+        adj: &mut Adjoints,
+        lam: &'b mut (Matrix, Matrix),
+    ) -> &'b Matrix {
         let n0 = f.dims();
         let ba = bias_adj.as_slice();
         // `lam.0` holds the current coefficient adjoint, `lam.1` is where the next is built.
@@ -1204,7 +1261,8 @@ impl DeepPolySaved {
                 (&chain.lam_act[j], &self.relax[j], &mut adj.relax[j])
             {
                 let lam_x_adj = &*cur;
-                let (rows, p) = lam.shape();
+                let p = lam.ncols();
+                debug_assert_eq!(lam.nrows(), rows);
                 // Every entry is written below (`la[e] = …`), so no zeroing pass.
                 shape_matrix(spare, rows, p);
                 let la = spare.as_mut_slice();
