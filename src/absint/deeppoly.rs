@@ -640,7 +640,32 @@ impl Net<'_> {
     /// magnitude of the variable; an affine step `Λx W` is off by `γ_p (|Λx||W|)` times the
     /// magnitudes of the previous layer's outputs; the bias sums by `γ` of their absolute terms.
     fn chain_into(&self, start: usize, lam0: &Matrix, bias0: &[f64], upper: bool, c: &mut Chain) {
-        let rows = lam0.nrows();
+        // The row count as a literal for the common sizes: the body is inlined into each arm,
+        // so its loops over the rows are unrolled for that count (the same operations).
+        match lam0.nrows() {
+            1 => self.chain_rows_into(1, start, lam0, bias0, upper, c),
+            2 => self.chain_rows_into(2, start, lam0, bias0, upper, c),
+            3 => self.chain_rows_into(3, start, lam0, bias0, upper, c),
+            4 => self.chain_rows_into(4, start, lam0, bias0, upper, c),
+            5 => self.chain_rows_into(5, start, lam0, bias0, upper, c),
+            6 => self.chain_rows_into(6, start, lam0, bias0, upper, c),
+            7 => self.chain_rows_into(7, start, lam0, bias0, upper, c),
+            8 => self.chain_rows_into(8, start, lam0, bias0, upper, c),
+            rows => self.chain_rows_into(rows, start, lam0, bias0, upper, c),
+        }
+    }
+
+    /// [`Net::chain_into`] for `rows = lam0.nrows()`.
+    #[inline(always)]
+    fn chain_rows_into(
+        &self,
+        rows: usize,
+        start: usize,
+        lam0: &Matrix,
+        bias0: &[f64],
+        upper: bool,
+        c: &mut Chain,
+    ) {
         c.upper = upper;
         c.start = start;
         c.lam_act.resize_with(start + 1, || None);
@@ -666,7 +691,8 @@ impl Net<'_> {
                     .expect("a nonlinear layer's coefficients are in lam_act");
                 let p = lam.ncols();
                 let lx = &mut c.lam_aff[j];
-                zero_matrix(lx, rows, p);
+                // Every entry is written below (`ocol[i] = x`), so no zeroing pass.
+                shape_matrix(lx, rows, p);
                 let (bs, ss) = (c.bias.as_mut_slice(), c.slack.as_mut_slice());
                 let ls = lam.as_slice();
                 let lxs = lx.as_mut_slice();
@@ -751,9 +777,10 @@ impl Net<'_> {
                 c.lam_act[j - 1] = None;
                 &mut lower_aff[j - 1]
             };
-            zero_matrix(next, rows, nj);
-            kernels::gemm_acc(rows, p, lxs, layer.weight.as_slice(), next.as_mut_slice());
-            let mag = &self.post_mag[j - 1];
+            // `gemm_set`: the values of zeroing `next` and accumulating (`gemm_acc`), bit for bit.
+            shape_matrix(next, rows, nj);
+            kernels::gemm_set(rows, p, lxs, layer.weight.as_slice(), next.as_mut_slice());
+            let mag = &self.post_mag[j - 1].as_slice()[..nj];
             let ws = layer.weight.as_slice();
             // `g`: the step's own products; `gc`: the concrete f64 pre-activation
             // `x_j = fl(W_j y + b_j)` (a dot product of nj + 1 terms) is off from the exact one
@@ -899,12 +926,17 @@ pub fn deeppoly_into(
             ch_lo.resize(rows, true);
             ch_hi.clear();
             ch_hi.resize(rows, true);
+            // `W_k` column-major (rows × p) as a slice: entry (i, j) at j·rows + i, read
+            // without nalgebra's per-index shape checks.
+            let ws = &layer.weight.as_slice()[..rows * p];
+            let (rad, mid) = (&rad.as_slice()[..p], &mid.as_slice()[..p]);
             for i in 0..rows {
                 let mut r = 0.0;
                 let mut abs_c = layer.bias[i].abs();
                 for j in 0..p {
-                    r += layer.weight[(i, j)].abs() * rad[j];
-                    abs_c += (layer.weight[(i, j)] * mid[j]).abs();
+                    let wij = ws[j * rows + i];
+                    r += wij.abs() * rad[j];
+                    abs_c += (wij * mid[j]).abs();
                 }
                 let r = up(up(inflate(r, p) + dot_error(p + 1, abs_c)) + concrete[i]);
                 let (ib_lo, ib_hi) = (down(c[i] - r), up(c[i] + r));
@@ -1087,6 +1119,64 @@ fn shape_pair(out: &mut ChainPairAdjoint, rows: usize, m: usize) {
     zero_vector(&mut out.3, rows);
 }
 
+/// `∂/∂A` of the concrete bounds of one layer: `±adj·sign(A)` on the rows back-substitution
+/// chose, added into the chain results' adjoints `a_hi`, `a_lo` (rows × m, column-major), or,
+/// when `fresh`, written as `0 ± x` (what adding to a zeroed buffer gives, bit for bit, signed
+/// zeros included; the other rows 0). Every entry is updated once, so the order changes nothing.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn bound_rows_adj(
+    rows: usize,
+    fresh: bool,
+    ch_hi: &[bool],
+    ch_lo: &[bool],
+    hi_s: &[f64],
+    lo_s: &[f64],
+    sua: &[i8],
+    sla: &[i8],
+    a_hi: &mut [f64],
+    a_lo: &mut [f64],
+    m: usize,
+) {
+    if rows == 0 {
+        return;
+    }
+    let (ch_hi, ch_lo) = (&ch_hi[..rows], &ch_lo[..rows]);
+    let (hi_s, lo_s) = (&hi_s[..rows], &lo_s[..rows]);
+    let cols = a_hi[..rows * m]
+        .chunks_exact_mut(rows)
+        .zip(a_lo[..rows * m].chunks_exact_mut(rows))
+        .zip(sua[..rows * m].chunks_exact(rows))
+        .zip(sla[..rows * m].chunks_exact(rows));
+    if fresh {
+        for (((h, l), su), sl) in cols {
+            for i in 0..rows {
+                h[i] = if ch_hi[i] {
+                    0.0 + hi_s[i] * f64::from(su[i])
+                } else {
+                    0.0
+                };
+                l[i] = if ch_lo[i] {
+                    0.0 - lo_s[i] * f64::from(sl[i])
+                } else {
+                    0.0
+                };
+            }
+        }
+    } else {
+        for (((h, l), su), sl) in cols {
+            for i in 0..rows {
+                if ch_hi[i] {
+                    h[i] += hi_s[i] * f64::from(su[i]);
+                }
+                if ch_lo[i] {
+                    l[i] -= lo_s[i] * f64::from(sl[i]);
+                }
+            }
+        }
+    }
+}
+
 /// An empty pair (taken out of a buffer slot without allocating).
 fn empty_pair() -> ChainPairAdjoint {
     (
@@ -1112,7 +1202,39 @@ impl DeepPolySaved {
         adj: &mut Adjoints,
         lam: &'b mut (Matrix, Matrix),
     ) -> &'b Matrix {
-        let rows = bias_adj.len();
+        // The row count as a literal for the common sizes (as in [`Net::chain_into`]).
+        macro_rules! rows {
+            ($rows:expr) => {
+                self.chain_rows_backward($rows, layers, f, chain, a_adj, bias_adj, adj, lam)
+            };
+        }
+        match bias_adj.len() {
+            1 => rows!(1),
+            2 => rows!(2),
+            3 => rows!(3),
+            4 => rows!(4),
+            5 => rows!(5),
+            6 => rows!(6),
+            7 => rows!(7),
+            8 => rows!(8),
+            rows => rows!(rows),
+        }
+    }
+
+    /// [`DeepPolySaved::chain_backward`] for `rows = bias_adj.len()`.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn chain_rows_backward<'b>(
+        &self,
+        rows: usize,
+        layers: &[Layer],
+        f: &Zonotope,
+        chain: &Chain,
+        a_adj: &Matrix,
+        bias_adj: &Vector,
+        adj: &mut Adjoints,
+        lam: &'b mut (Matrix, Matrix),
+    ) -> &'b Matrix {
         let n0 = f.dims();
         let ba = bias_adj.as_slice();
         // `lam.0` holds the current coefficient adjoint, `lam.1` is where the next is built.
@@ -1139,30 +1261,52 @@ impl DeepPolySaved {
                 (&chain.lam_act[j], &self.relax[j], &mut adj.relax[j])
             {
                 let lam_x_adj = &*cur;
-                let (rows, p) = lam.shape();
-                zero_matrix(spare, rows, p);
+                let p = lam.ncols();
+                debug_assert_eq!(lam.nrows(), rows);
+                // Every entry is written below (`la[e] = …`), so no zeroing pass.
+                shape_matrix(spare, rows, p);
                 let la = spare.as_mut_slice();
                 let (ls, lxa) = (lam.as_slice(), lam_x_adj.as_slice());
+                let ba = &ba[..rows];
                 for c in 0..p {
+                    // Column c's coefficients, and its four adjoint sums in locals (each sum
+                    // adds the same terms in the same order as accumulating in place).
+                    let (r_au, r_bu, r_al, r_bl) = (
+                        r.a_u.as_slice()[c],
+                        r.b_u.as_slice()[c],
+                        r.a_l.as_slice()[c],
+                        r.b_l.as_slice()[c],
+                    );
+                    let (mut s_au, mut s_bu, mut s_al, mut s_bl) = (
+                        ra.a_u.as_slice()[c],
+                        ra.b_u.as_slice()[c],
+                        ra.a_l.as_slice()[c],
+                        ra.b_l.as_slice()[c],
+                    );
+                    let col = c * rows..(c + 1) * rows;
+                    let (lcol, xcol, ocol) = (&ls[col.clone()], &lxa[col.clone()], &mut la[col]);
                     for i in 0..rows {
-                        let e = c * rows + i;
-                        let v = ls[e];
+                        let v = lcol[i];
                         let pos = v >= 0.0;
                         let use_upper = pos == chain.upper;
                         let (a, b) = if use_upper {
-                            (r.a_u[c], r.b_u[c])
+                            (r_au, r_bu)
                         } else {
-                            (r.a_l[c], r.b_l[c])
+                            (r_al, r_bl)
                         };
-                        la[e] = lxa[e] * a + ba[i] * b;
+                        ocol[i] = xcol[i] * a + ba[i] * b;
                         if use_upper {
-                            ra.a_u[c] += lxa[e] * v;
-                            ra.b_u[c] += ba[i] * v;
+                            s_au += xcol[i] * v;
+                            s_bu += ba[i] * v;
                         } else {
-                            ra.a_l[c] += lxa[e] * v;
-                            ra.b_l[c] += ba[i] * v;
+                            s_al += xcol[i] * v;
+                            s_bl += ba[i] * v;
                         }
                     }
+                    ra.a_u.as_mut_slice()[c] = s_au;
+                    ra.b_u.as_mut_slice()[c] = s_bu;
+                    ra.a_l.as_mut_slice()[c] = s_al;
+                    ra.b_l.as_mut_slice()[c] = s_bl;
                 }
                 std::mem::swap(cur, spare);
             }
@@ -1298,17 +1442,35 @@ impl DeepPolySaved {
             let og = out_adj.generators.as_slice();
             let diff_sign = signs.output.as_slice();
             let (aus, als) = (au.as_mut_slice(), al.as_mut_slice());
+            // The radius adjoints `og[(m + i)·p + i]` (on the stack for a few rows).
+            let mut r_stack = [0.0f64; 16];
+            let mut r_heap = Vec::new();
+            let r_adj: &mut [f64] = if p <= r_stack.len() {
+                &mut r_stack[..p]
+            } else {
+                r_heap.resize(p, 0.0);
+                &mut r_heap
+            };
             for i in 0..p {
-                let r_adj = og[(m + i) * p + i];
-                bu[i] = 0.5 * (out_adj.center[i] + r_adj);
-                bl[i] = 0.5 * (out_adj.center[i] - r_adj);
-                // Column-major p × m: entry (i, j) at j·p + i.
-                for j in 0..m {
-                    let e = j * p + i;
-                    let g = 0.5 * og[e];
-                    let s = 0.5 * r_adj * f64::from(diff_sign[e]);
-                    aus[e] = g + s;
-                    als[e] = g - s;
+                r_adj[i] = og[(m + i) * p + i];
+                bu[i] = 0.5 * (out_adj.center[i] + r_adj[i]);
+                bl[i] = 0.5 * (out_adj.center[i] - r_adj[i]);
+            }
+            // Column-major p × m, column by column (each entry is computed on its own, so the
+            // order of the entries changes no value).
+            if p > 0 {
+                let cols = og[..p * m]
+                    .chunks_exact(p)
+                    .zip(diff_sign[..p * m].chunks_exact(p))
+                    .zip(aus[..p * m].chunks_exact_mut(p))
+                    .zip(als[..p * m].chunks_exact_mut(p));
+                for (((oc, sc), uc), lc) in cols {
+                    for i in 0..p {
+                        let g = 0.5 * oc[i];
+                        let s = 0.5 * r_adj[i] * f64::from(sc[i]);
+                        uc[i] = g + s;
+                        lc[i] = g - s;
+                    }
                 }
             }
         };
@@ -1382,36 +1544,25 @@ impl DeepPolySaved {
             let (a_hi, a_lo) = (ca.0.as_mut_slice(), ca.2.as_mut_slice());
             let (hi_s, lo_s) = (hi_adj.as_slice(), lo_adj.as_slice());
             let fresh = !(matches!(self.output, Output::LayerChains) && k == nl - 1);
-            if fresh {
-                // The first and only write to these matrices: `0 ± x` is what adding to a
-                // zeroed buffer gives (bit for bit, signed zeros included).
-                for j in 0..m {
-                    let col = j * rows;
-                    for i in 0..rows {
-                        a_hi[col + i] = if ch_hi[i] {
-                            0.0 + hi_s[i] * f64::from(sua[col + i])
-                        } else {
-                            0.0
-                        };
-                        a_lo[col + i] = if ch_lo[i] {
-                            0.0 - lo_s[i] * f64::from(sla[col + i])
-                        } else {
-                            0.0
-                        };
-                    }
-                }
-            } else {
-                for j in 0..m {
-                    let col = j * rows;
-                    for i in 0..rows {
-                        if ch_hi[i] {
-                            a_hi[col + i] += hi_s[i] * f64::from(sua[col + i]);
-                        }
-                        if ch_lo[i] {
-                            a_lo[col + i] -= lo_s[i] * f64::from(sla[col + i]);
-                        }
-                    }
-                }
+            // `rows` as a literal for the common sizes: the helper is inlined into each arm, so
+            // its inner loop is unrolled for that row count (the same operations).
+            macro_rules! update {
+                ($rows:expr) => {
+                    bound_rows_adj(
+                        $rows, fresh, ch_hi, ch_lo, hi_s, lo_s, sua, sla, a_hi, a_lo, m,
+                    )
+                };
+            }
+            match rows {
+                1 => update!(1),
+                2 => update!(2),
+                3 => update!(3),
+                4 => update!(4),
+                5 => update!(5),
+                6 => update!(6),
+                7 => update!(7),
+                8 => update!(8),
+                _ => update!(rows),
             }
             bound_adj[k] = (lo_adj, hi_adj);
             if let Some(ib) = &self.ibp[k] {
