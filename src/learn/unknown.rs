@@ -1048,24 +1048,16 @@ mod tests {
         assert!((0..n).any(|i| b.batch.state(i, 0)[4].abs() > 0.05));
     }
 
-    #[test]
-    fn a_pusher_s0_pinned_where_mujoco_reads_back_an_ulp_off_still_starts() {
-        // MuJoCo recomputes the object's x-y as the slide's base plus the slide, and no slide
-        // gives -0.22 back exactly (it reads -0.21999999999999997 or -0.22000000000000003):
-        // an exact read-back check rejected every draw of this S0.
+    /// The embedded MuJoCo benchmark `name` with its `s0` line replaced by `s0_line` and
+    /// `reset = "s0"` first in its `[tvlg]` table (a new table if it has none).
+    fn embedded_with_s0_start(name: &str, s0_line: &str) -> UnknownBenchmark {
         let text = crate::benchmark::mujoco::EMBEDDED_MUJOCO
             .iter()
-            .find(|(n, _)| *n == "pusher")
+            .find(|(n, _)| *n == name)
             .unwrap()
             .1
             .lines()
-            .map(|l| {
-                if l.starts_with("s0 =") {
-                    "s0 = \"0 <= q0 <= 0 && 0 <= q1 <= 0 && 0 <= q2 <= 0 && 0 <= q3 <= 0 && 0 <= q4 <= 0 && 0 <= q5 <= 0 && 0 <= q6 <= 0 && 0 <= v0 <= 0 && 0 <= v1 <= 0 && 0 <= v2 <= 0 && 0 <= v3 <= 0 && 0 <= v4 <= 0 && 0 <= v5 <= 0 && 0 <= v6 <= 0 && 0.80 <= tip_x <= 0.84 && -0.62 <= tip_y <= -0.58 && -0.02 <= tip_z <= 0.02 && 0.55 <= obj_x <= 0.55 && -0.22 <= obj_y <= -0.22 && -0.276 <= obj_z <= -0.274\""
-                } else {
-                    l
-                }
-            })
+            .map(|l| if l.starts_with("s0 =") { s0_line } else { l })
             .collect::<Vec<_>>()
             .join("\n");
         let text = if text.contains("[tvlg]") {
@@ -1073,7 +1065,17 @@ mod tests {
         } else {
             format!("{text}\n[tvlg]\nreset = \"s0\"\n")
         };
-        let b = UnknownBenchmark::parse(&text, "p.toml").unwrap().unwrap();
+        UnknownBenchmark::parse(&text, &format!("{name}.toml"))
+            .unwrap()
+            .unwrap()
+    }
+
+    #[test]
+    fn a_pusher_s0_pinned_where_mujoco_reads_back_an_ulp_off_still_starts() {
+        // MuJoCo recomputes the object's x-y as the slide's base plus the slide, and no slide
+        // gives -0.22 back exactly (it reads -0.21999999999999997 or -0.22000000000000003):
+        // an exact read-back check rejected every draw of this S0.
+        let b = embedded_with_s0_start("pusher", "s0 = \"0 <= q0 <= 0 && 0 <= q1 <= 0 && 0 <= q2 <= 0 && 0 <= q3 <= 0 && 0 <= q4 <= 0 && 0 <= q5 <= 0 && 0 <= q6 <= 0 && 0 <= v0 <= 0 && 0 <= v1 <= 0 && 0 <= v2 <= 0 && 0 <= v3 <= 0 && 0 <= v4 <= 0 && 0 <= v5 <= 0 && 0 <= v6 <= 0 && 0.80 <= tip_x <= 0.84 && -0.62 <= tip_y <= -0.58 && -0.02 <= tip_z <= 0.02 && 0.55 <= obj_x <= 0.55 && -0.22 <= obj_y <= -0.22 && -0.276 <= obj_z <= -0.274\"");
         let zero = Policy::linear(
             crate::linalg::Matrix::zeros(7, 20),
             crate::linalg::Vector::zeros(7),
@@ -1090,33 +1092,10 @@ mod tests {
 
     #[test]
     fn reacher_s0_starts_are_drawn_until_the_derived_fingertip_offset_lies_in_s0() {
-        let reacher = crate::benchmark::mujoco::EMBEDDED_MUJOCO
-            .iter()
-            .find(|(n, _)| *n == "reacher")
-            .unwrap()
-            .1;
         let with_s0 = |dx: &str| {
-            let s0 = format!(
-                "s0 = \"-0.1 <= q0 <= 0.1 && -0.1 <= q1 <= 0.1 && 0.1 <= target_x <= 0.18 && -0.08 <= target_y <= 0.08 && -0.005 <= v0 <= 0.005 && -0.005 <= v1 <= 0.005 && {dx} && -0.113 <= dy <= 0.113 && -0.001 <= dz <= 0.001\""
-            );
-            let text = reacher
-                .lines()
-                .map(|l| {
-                    if l.starts_with("s0 =") {
-                        s0.as_str()
-                    } else {
-                        l
-                    }
-                })
-                .collect::<Vec<_>>()
-                .join("\n");
-            // Whatever [tvlg] table the embedded file has, reset comes first in a new one.
-            let text = if text.contains("[tvlg]") {
-                text.replace("[tvlg]\n", "[tvlg]\nreset = \"s0\"\n")
-            } else {
-                format!("{text}\n[tvlg]\nreset = \"s0\"\n")
-            };
-            UnknownBenchmark::parse(&text, "r.toml").unwrap().unwrap()
+            embedded_with_s0_start("reacher", &format!(
+            "s0 = \"-0.1 <= q0 <= 0.1 && -0.1 <= q1 <= 0.1 && 0.1 <= target_x <= 0.18 && -0.08 <= target_y <= 0.08 && -0.005 <= v0 <= 0.005 && -0.005 <= v1 <= 0.005 && {dx} && -0.113 <= dy <= 0.113 && -0.001 <= dz <= 0.001\""
+        ))
         };
         let zero = Policy::linear(
             crate::linalg::Matrix::zeros(2, 9),
