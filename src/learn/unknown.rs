@@ -495,9 +495,11 @@ impl UnknownBenchmark {
     /// Parses a file's text (`file` names it in errors); `Ok(None)` for a known-dynamics file
     /// without a `[tvlg]` table.
     pub fn parse(text: &str, file: &str) -> Result<Option<UnknownBenchmark>, UnknownError> {
+        // A file TOML cannot read (e.g. `1e400`) still goes to the parser of its kind, so that
+        // the error is TOML's, with its line, and not the other parser's "unknown field".
         let is_mujoco = toml::from_str::<toml::Table>(text)
             .map(|t| t.contains_key("mujoco"))
-            .unwrap_or(false);
+            .unwrap_or_else(|_| text.lines().any(|l| l.trim_start().starts_with("[mujoco]")));
         if is_mujoco {
             let b = MujocoBenchmark::parse(text, file)?;
             let (info, model) = load_task_model(b.task.name, None)?;
@@ -1068,6 +1070,26 @@ mod tests {
         UnknownBenchmark::parse(&text, &format!("{name}.toml"))
             .unwrap()
             .unwrap()
+    }
+
+    #[test]
+    fn a_mujoco_file_toml_cannot_read_gets_tomls_error_with_its_line() {
+        let thrower = crate::benchmark::mujoco::EMBEDDED_MUJOCO
+            .iter()
+            .find(|(n, _)| *n == "thrower")
+            .unwrap()
+            .1;
+        let text = thrower.replace("[tvlg]\n", "[tvlg]\nfit_regularization = 1e400\n");
+        assert_ne!(text, thrower, "the embedded file has a [tvlg] table");
+        let e = UnknownBenchmark::parse(&text, "t.toml")
+            .err()
+            .expect("an overflowing number is an error")
+            .to_string();
+        // Before: the known-dynamics parser's "unknown field `mujoco`".
+        assert!(
+            e.contains("t.toml") && e.contains("line") && !e.contains("unknown field"),
+            "{e}"
+        );
     }
 
     #[test]
