@@ -1081,10 +1081,10 @@ mod tests {
             .1;
         let text = thrower.replace("[tvlg]\n", "[tvlg]\nfit_regularization = 1e400\n");
         assert_ne!(text, thrower, "the embedded file has a [tvlg] table");
-        let e = UnknownBenchmark::parse(&text, "t.toml")
-            .err()
-            .expect("an overflowing number is an error")
-            .to_string();
+        let e = match UnknownBenchmark::parse(&text, "t.toml") {
+            Err(e) => e.to_string(),
+            Ok(_) => panic!("an overflowing number must be an error"),
+        };
         // Before: the known-dynamics parser's "unknown field `mujoco`".
         assert!(
             e.contains("t.toml") && e.contains("line") && !e.contains("unknown field"),
