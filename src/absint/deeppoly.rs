@@ -2046,20 +2046,7 @@ mod tests {
                 &mut la_b,
                 &mut BackwardScratch::new(),
             );
-            assert_eq!(bits(in_a.center.as_slice()), bits(in_b.center.as_slice()));
-            assert_eq!(
-                bits(in_a.generators.as_slice()),
-                bits(in_b.generators.as_slice()),
-                "{case}"
-            );
-            for (a, b) in la_a.iter().zip(&la_b) {
-                assert_eq!(
-                    bits(a.weight.as_slice()),
-                    bits(b.weight.as_slice()),
-                    "{case}"
-                );
-                assert_eq!(bits(a.bias.as_slice()), bits(b.bias.as_slice()), "{case}");
-            }
+            assert_same_adjoints((&in_a, &la_a), (&in_b, &la_b), &format!("case {case}"));
             checked += 1;
         }
         assert!(checked >= 2500, "{checked} cases ran without an error");
@@ -2116,19 +2103,7 @@ mod tests {
                 &mut la_b,
                 &mut BackwardScratch::new(),
             );
-            assert_eq!(bits(in_a.center.as_slice()), bits(in_b.center.as_slice()));
-            assert_eq!(
-                bits(in_a.generators.as_slice()),
-                bits(in_b.generators.as_slice())
-            );
-            for (a, b) in la_a.iter().zip(&la_b) {
-                assert_eq!(
-                    bits(a.weight.as_slice()),
-                    bits(b.weight.as_slice()),
-                    "{case}"
-                );
-                assert_eq!(bits(a.bias.as_slice()), bits(b.bias.as_slice()), "{case}");
-            }
+            assert_same_adjoints((&in_a, &la_a), (&in_b, &la_b), &format!("case {case}"));
             checked += 1;
         }
         assert!(checked >= 2500, "{checked} cases ran without an error");
@@ -2162,19 +2137,7 @@ mod tests {
             let mut la_b = LayerAdjoint::zeros_like(&layers);
             saved.backward(&layers, &z, &fun.adj, Some(&mut in_a), &mut la_a);
             fresh_saved.backward(&layers, &z, &fun.adj, Some(&mut in_b), &mut la_b);
-            assert_eq!(bits(in_a.center.as_slice()), bits(in_b.center.as_slice()));
-            assert_eq!(
-                bits(in_a.generators.as_slice()),
-                bits(in_b.generators.as_slice())
-            );
-            for (a, b) in la_a.iter().zip(&la_b) {
-                assert_eq!(
-                    bits(a.weight.as_slice()),
-                    bits(b.weight.as_slice()),
-                    "{case}"
-                );
-                assert_eq!(bits(a.bias.as_slice()), bits(b.bias.as_slice()), "{case}");
-            }
+            assert_same_adjoints((&in_a, &la_a), (&in_b, &la_b), &format!("case {case}"));
             checked += 1;
         }
         assert!(checked >= 2500, "{checked} cases ran without an error");

@@ -242,6 +242,38 @@ pub fn bits(xs: &[f64]) -> Vec<u64> {
     xs.iter().map(|x| x.to_bits()).collect()
 }
 
+/// Asserts that two backward sweeps gave the same adjoints bit for bit: the input zonotope's
+/// (center, generators) and every layer's (weight, bias).
+pub fn assert_same_adjoints(
+    (in_a, la_a): (&ZonotopeAdjoint, &[super::LayerAdjoint]),
+    (in_b, la_b): (&ZonotopeAdjoint, &[super::LayerAdjoint]),
+    what: &str,
+) {
+    assert_eq!(
+        bits(in_a.center.as_slice()),
+        bits(in_b.center.as_slice()),
+        "{what}: input center"
+    );
+    assert_eq!(
+        bits(in_a.generators.as_slice()),
+        bits(in_b.generators.as_slice()),
+        "{what}: input generators"
+    );
+    assert_eq!(la_a.len(), la_b.len(), "{what}: layers");
+    for (a, b) in la_a.iter().zip(la_b) {
+        assert_eq!(
+            bits(a.weight.as_slice()),
+            bits(b.weight.as_slice()),
+            "{what}: weight"
+        );
+        assert_eq!(
+            bits(a.bias.as_slice()),
+            bits(b.bias.as_slice()),
+            "{what}: bias"
+        );
+    }
+}
+
 /// Asserts that two zonotopes are the same bit for bit (center, generators with their shape,
 /// rounding).
 pub fn assert_same_zonotope(a: &Zonotope, b: &Zonotope, what: &str) {
