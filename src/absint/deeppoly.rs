@@ -1208,17 +1208,7 @@ impl DeepPolySaved {
                 self.chain_rows_backward($rows, layers, f, chain, a_adj, bias_adj, adj, lam)
             };
         }
-        match bias_adj.len() {
-            1 => rows!(1),
-            2 => rows!(2),
-            3 => rows!(3),
-            4 => rows!(4),
-            5 => rows!(5),
-            6 => rows!(6),
-            7 => rows!(7),
-            8 => rows!(8),
-            rows => rows!(rows),
-        }
+        kernels::unrolled_for!(bias_adj.len(), rows)
     }
 
     /// [`DeepPolySaved::chain_backward`] for `rows = bias_adj.len()`.
@@ -1553,17 +1543,7 @@ impl DeepPolySaved {
                     )
                 };
             }
-            match rows {
-                1 => update!(1),
-                2 => update!(2),
-                3 => update!(3),
-                4 => update!(4),
-                5 => update!(5),
-                6 => update!(6),
-                7 => update!(7),
-                8 => update!(8),
-                _ => update!(rows),
-            }
+            kernels::unrolled_for!(rows, update);
             bound_adj[k] = (lo_adj, hi_adj);
             if let Some(ib) = &self.ibp[k] {
                 if ibp_c.iter().chain(ibp_r.iter()).any(|v| *v != 0.0) {

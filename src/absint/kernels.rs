@@ -10,6 +10,26 @@
 //! the same order (Rust never contracts a multiply and an add into an FMA on its own), so both
 //! copies give bit-identical results.
 
+/// Expands `$body!(k)` with the literal `k` when the count `$n` is 1 to 8, so that loops over
+/// `k` rows are unrolled, and `$body!($n)` for any other count: the one row-count dispatch of
+/// the unrolled DeepPoly and zonotope loops.
+macro_rules! unrolled_for {
+    ($n:expr, $body:ident) => {
+        match $n {
+            1 => $body!(1),
+            2 => $body!(2),
+            3 => $body!(3),
+            4 => $body!(4),
+            5 => $body!(5),
+            6 => $body!(6),
+            7 => $body!(7),
+            8 => $body!(8),
+            count => $body!(count),
+        }
+    };
+}
+pub(crate) use unrolled_for;
+
 /// Whether the AVX copies of the kernels can run (the detection result is cached by `std`).
 #[inline(always)]
 fn has_avx() -> bool {

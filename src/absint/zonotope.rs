@@ -820,17 +820,7 @@ impl Zonotope {
                     }
                 }};
             }
-            match n {
-                1 => columns!(1),
-                2 => columns!(2),
-                3 => columns!(3),
-                4 => columns!(4),
-                5 => columns!(5),
-                6 => columns!(6),
-                7 => columns!(7),
-                8 => columns!(8),
-                _ => columns!(n),
-            }
+            kernels::unrolled_for!(n, columns);
             for (i, b) in bounds.iter().enumerate() {
                 gs_new[i * n + i] = b.beta;
             }
@@ -906,17 +896,7 @@ impl Zonotope {
                 }
             }};
         }
-        match n {
-            1 => columns!(1),
-            2 => columns!(2),
-            3 => columns!(3),
-            4 => columns!(4),
-            5 => columns!(5),
-            6 => columns!(6),
-            7 => columns!(7),
-            8 => columns!(8),
-            _ => columns!(n),
-        }
+        kernels::unrolled_for!(n, columns)
     }
 }
 
