@@ -189,6 +189,7 @@ mod tests {
             steps: tr.steps.clone(),
             fit: FitOptions::default(),
             controller: None,
+            state_layout: None,
         };
         let policy = LinearGaussianPolicy {
             gain: tr.gain.clone(),

@@ -18,6 +18,7 @@
 //!
 //! To add an embedded benchmark: put the file into `benchmarks/` and add one line to [`EMBEDDED`].
 
+pub mod layout;
 pub mod mujoco;
 
 use std::collections::BTreeMap;

@@ -10,6 +10,7 @@ use std::time::Instant;
 use anyhow::Context;
 
 use crate::accuracy::{clopper_pearson, count_outside, write_log, AccuracyCounts, AccuracyMeta};
+use crate::benchmark::layout::StateLayout;
 use crate::benchmark::mujoco::{InitialSet, MujocoBenchmark};
 use crate::dynamics::tvlg::{FitOptions, FittedController, Trajectories, Tvlg};
 use crate::env::mujoco::load_task_model;
@@ -117,6 +118,7 @@ pub fn exploration_policy(obs_dim: usize, ctrl_range: &[(f64, f64)]) -> Policy {
                 .iter()
                 .map(|r| (0.1 * (r.1 - r.0)).max(1e-6).ln()),
         )),
+        state_layout: None,
     }
 }
 
@@ -150,6 +152,8 @@ pub fn measure(args: &Args) -> anyhow::Result<AccuracyRun> {
     let tvlg = match &args.model {
         Some(path) => {
             let m = Tvlg::load(path)?;
+            // The model is over the task's verification state (what `sample` records).
+            StateLayout::of_task(info).check(&path.display().to_string(), m.state_layout.as_deref())?;
             anyhow::ensure!(
                 m.state_dim == info.verif_dim && m.action_dim == info.act_dim,
                 "model {} has state_dim {} and action_dim {}, task {} has {} and {}",
@@ -213,6 +217,7 @@ pub fn measure(args: &Args) -> anyhow::Result<AccuracyRun> {
                 .with_context(|| format!("fitting the controller of {}", info.name))?;
             fitted.policy_sha256 = Some(policy.content_hash());
             m.controller = Some(fitted);
+            m.state_layout = Some(StateLayout::of_task(info).id);
             seconds_fitting = start.elapsed().as_secs_f64();
             if let Some(p) = &args.save_model {
                 m.save(p)?;

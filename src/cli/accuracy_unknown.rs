@@ -26,6 +26,7 @@ pub struct UnknownAccuracy {
 /// Loads a model and checks it fits the benchmark.
 pub fn load_model(path: &Path, bench: &UnknownBenchmark) -> anyhow::Result<Tvlg> {
     let m = Tvlg::load(path)?;
+    bench.check_model_layout(&m, &path.display().to_string())?;
     anyhow::ensure!(
         m.state_dim == bench.state_dim && m.action_dim == bench.action_dim,
         "model {} has state_dim {} and action_dim {}, benchmark {} has {} and {}",
@@ -93,7 +94,10 @@ pub fn measure(
                 },
             )?;
             seconds_fitting = clock.elapsed().as_secs_f64();
-            m
+            Tvlg {
+                state_layout: Some(bench.state_layout().id),
+                ..m
+            }
         }
     };
     let s0: &IntervalBox = &bench.s0;
@@ -136,6 +140,8 @@ pub fn run(args: &super::accuracy::Args, bench: &UnknownBenchmark) -> anyhow::Re
     };
     let policy = Policy::load(policy_path)?;
     let policy_name = policy_path.display().to_string();
+    // The policy acts on the benchmark's state (as in the Marvel loop).
+    bench.check_policy_layout(&policy, &policy_name)?;
     let model = args
         .model
         .as_ref()

@@ -75,6 +75,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "--coverage must be a finite number >= 0, got {n}"
     );
     let policy = Policy::load(&args.policy)?;
+    bench.check_policy_layout(&policy, &args.policy.display().to_string())?;
     let lg = linear_policy(&policy, &args.policy.display().to_string(), &bench)?;
     let model = load_model(&args.model, &bench)?;
     let horizon = bench.horizon;

@@ -66,6 +66,7 @@ pub fn load_policy(
                 kind: PolicyKind::Uniform { low, high },
                 action_clip: None,
                 log_std: None,
+                state_layout: None,
             };
             let json = policy.to_json_string();
             Ok((

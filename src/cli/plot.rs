@@ -90,6 +90,7 @@ fn from_run(args: &Args, root: &Path) -> anyhow::Result<(AbstractionPlot, PathBu
         ),
     };
     let policy = Policy::load(&policy_path)?;
+    bench.check_policy_layout(&policy, &policy_path.display().to_string())?;
     let model = super::accuracy_unknown::load_model(&model_path, &bench)?;
     let r = super::accuracy_unknown::measure(
         &bench,

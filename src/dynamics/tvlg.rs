@@ -78,6 +78,11 @@ pub struct Tvlg {
     /// from, used to verify a policy that is not itself linear in the model's state.
     #[serde(default)]
     pub controller: Option<FittedController>,
+    /// The layout of the state the model is over (`crate::benchmark::layout`, e.g.
+    /// `"thrower/2"`), set by whoever fits the model for a benchmark and compared on load by
+    /// whoever uses it with one (`None`: not recorded, as in models written before it existed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub state_layout: Option<String>,
 }
 
 /// The GMM prior's settings (`DYN_PRIOR_GMM` in GPS; defaults are VELM's, the closest public
@@ -584,6 +589,7 @@ impl Tvlg {
                 steps,
                 fit: *options,
                 controller: None,
+                state_layout: None,
             },
             gmm.map(|(g, _, _)| g),
         ))
@@ -1184,6 +1190,7 @@ pub(crate) mod tests {
             steps: tr.steps.clone(),
             fit: FitOptions::default(),
             controller: None,
+            state_layout: None,
         };
         let cov_a = Matrix::from_diagonal(&tr.action_std.map(|x| x * x));
         let omegas = model.propagate_covariance(&tr.gain, &cov_a, &Matrix::zeros(n, n));

@@ -33,6 +33,15 @@ pub struct TaskInfo {
     pub verif_dim: usize,
     /// What each verification-state coordinate is.
     pub verif_coords: &'static [&'static str],
+    /// Version of the verification-state layout (what each coordinate means), raised whenever
+    /// `verif_coords` changes meaning. Files whose meaning depends on it (TVLG models, Marvel-loop
+    /// runs, policies over the verification state) record `"<name>/<version>"` in their
+    /// `state_layout` field ([`crate::benchmark::layout`]); a file without the field was written
+    /// for layout 1.
+    pub layout_version: u32,
+    /// What changed at `layout_version` (for the error that refuses an older file); `None`
+    /// while the version is 1.
+    pub layout_change: Option<&'static str>,
     /// Physics steps per environment step.
     pub frame_skip: usize,
     /// gym's `max_episode_steps` (the default rollout horizon).
@@ -112,6 +121,8 @@ pub static TASKS: [TaskInfo; 5] = [
             "qvel leg_joint",
             "qvel foot_joint",
         ],
+        layout_version: 1,
+        layout_change: None,
         frame_skip: 4,
         max_episode_steps: 1000,
         nq: 6,
@@ -151,6 +162,8 @@ pub static TASKS: [TaskInfo; 5] = [
             "fingertip - target y",
             "fingertip - target z",
         ],
+        layout_version: 1,
+        layout_change: None,
         frame_skip: 2,
         max_episode_steps: 50,
         nq: 4,
@@ -174,6 +187,8 @@ pub static TASKS: [TaskInfo; 5] = [
         act_dim: 7,
         verif_dim: 20,
         verif_coords: &PUSHER_COORDS,
+        layout_version: 1,
+        layout_change: None,
         frame_skip: 5,
         max_episode_steps: 100,
         nq: 11,
@@ -204,6 +219,10 @@ pub static TASKS: [TaskInfo; 5] = [
         // of this state is a linear policy of the old one.
         verif_dim: 19,
         verif_coords: &THROWER_COORDS,
+        layout_version: 2,
+        layout_change: Some(
+            "coordinates 14-15 became ball - goal x-y (layout 1: ball x-y, with the goal at 17-18 as now)",
+        ),
         frame_skip: 5,
         max_episode_steps: 100,
         nq: 16,
@@ -234,6 +253,8 @@ pub static TASKS: [TaskInfo; 5] = [
             "qvel hinge",
             "qvel hinge2",
         ],
+        layout_version: 1,
+        layout_change: None,
         frame_skip: 5,
         max_episode_steps: 1000,
         nq: 3,

@@ -62,6 +62,7 @@ use crate::learn::npg::{conjugate_gradient, discounted, gae, whiten, LinearBasel
 use crate::learn::plot::{plot_losses, plot_values};
 use crate::learn::run_dir::{csv_loss, Method, RunDir, RunDirError};
 use crate::learn::train::{mix, Outcome};
+use crate::benchmark::layout::StateLayout;
 use crate::learn::unknown::{LoopInit, LoopSettings, Samples, UnknownBenchmark};
 use crate::linalg::{Matrix, Vector};
 use crate::policy::{Policy, PolicyKind};
@@ -83,6 +84,11 @@ pub struct LoopConfig {
     pub seed: u64,
     pub iters: usize,
     pub settings: LoopSettings,
+    /// The layout of the state θ, the models and the policies of the run are over
+    /// (`crate::benchmark::layout`), checked against the benchmark text on resume (absent in
+    /// runs written before it existed: layout 1 of the task).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub state_layout: Option<String>,
 }
 
 /// One row of `progress.csv`.
@@ -210,10 +216,11 @@ fn theta_of(p: &LinearGaussianPolicy) -> Vec<f64> {
     v
 }
 
-/// The policy file of a linear-Gaussian policy.
-pub fn policy_file(p: &LinearGaussianPolicy) -> Policy {
+/// The policy file of a linear-Gaussian policy over the state of `layout`.
+pub fn policy_file(p: &LinearGaussianPolicy, layout: &StateLayout) -> Policy {
     let mut policy = Policy::linear(p.gain.clone(), p.bias.clone());
     policy.log_std = Some(p.log_std.clone());
+    policy.state_layout = Some(layout.id.clone());
     policy
 }
 
@@ -223,6 +230,11 @@ pub fn benchmark_of(config: &LoopConfig, dir: &RunDir) -> anyhow::Result<Unknown
     let mut b = UnknownBenchmark::parse(&config.benchmark_text, &source)?
         .ok_or_else(|| anyhow::anyhow!("{source}: not an unknown-dynamics benchmark"))?;
     b.settings = config.settings.clone();
+    // θ, the models and the policies of the run are over the state the run was started with.
+    b.state_layout().check(
+        &dir.path("config.json").display().to_string(),
+        config.state_layout.as_deref(),
+    )?;
     Ok(b)
 }
 
@@ -258,6 +270,7 @@ pub fn start(
         seed: settings.seed,
         iters: settings.iters,
         settings: loop_settings,
+        state_layout: Some(benchmark.state_layout().id),
     };
     let (n, m) = (benchmark.state_dim, benchmark.action_dim);
     // mjrl's initial linear policy: (almost) zero mean, the configured σ.
@@ -278,7 +291,7 @@ pub fn start(
         prior_gmm: None,
     };
     dir.write_json("config.json", &config)?;
-    policy_file(&initial).save(&dir.path("policy.json"))?;
+    policy_file(&initial, &benchmark.state_layout()).save(&dir.path("policy.json"))?;
     write_progress(&dir, &[])?;
     dir.write_json("state.json", &state)?;
     Ok(dir)
@@ -586,7 +599,8 @@ fn iteration(
     let s = &config.settings;
     let seed = mix(config.seed, i as u64);
     let clock = Instant::now();
-    let samples = bench.sample(&policy_file(policy), s.rollouts, seed)?;
+    let layout = bench.state_layout();
+    let samples = bench.sample(&policy_file(policy, &layout), s.rollouts, seed)?;
     let sampling = clock.elapsed().as_secs_f64();
 
     let clock = Instant::now();
@@ -607,7 +621,13 @@ fn iteration(
         },
         warm,
     ) {
-        Ok((model, gmm)) => (Some(model), gmm),
+        Ok((model, gmm)) => (
+            Some(Tvlg {
+                state_layout: Some(layout.id.clone()),
+                ..model
+            }),
+            gmm,
+        ),
         Err(_) => (None, warm.cloned()),
     };
     let fitting = clock.elapsed().as_secs_f64();
@@ -852,6 +872,9 @@ pub fn run(
     on_iteration: &mut dyn FnMut(&LoopRow),
 ) -> anyhow::Result<(Outcome, LoopState)> {
     let (mut config, mut state) = load(dir)?;
+    // Before anything is rewritten: a run of another state layout is refused as it is.
+    let bench = benchmark_of(&config, dir)?;
+    let layout = bench.state_layout();
     if let Some(n) = iters {
         config.iters = n;
         if state.done && state.iteration < n {
@@ -861,7 +884,6 @@ pub fn run(
         }
         dir.write_json("config.json", &config)?;
     }
-    let bench = benchmark_of(&config, dir)?;
     let (n, m) = (bench.state_dim, bench.action_dim);
     anyhow::ensure!(
         state.theta.len() == m * n + 2 * m,
@@ -890,7 +912,7 @@ pub fn run(
                 path: dir.path(&sub).display().to_string(),
                 source,
             })?;
-            policy_file(&policy).save(&dir.path(&format!("{sub}/policy.json")))?;
+            policy_file(&policy, &layout).save(&dir.path(&format!("{sub}/policy.json")))?;
             model.save(&dir.path(&format!("{sub}/model.json")))?;
             dir.write_text(
                 &format!("{sub}/report.txt"),
@@ -900,7 +922,7 @@ pub fn run(
         }
         if let Some(model) = &it.model {
             // The model with the policy whose rollouts it was fitted from (for `marvel plot`).
-            policy_file(&policy).save(&dir.path("model_policy.json"))?;
+            policy_file(&policy, &layout).save(&dir.path("model_policy.json"))?;
             model.save(&dir.path("model.json"))?;
         }
         state.seconds += started.elapsed().as_secs_f64();
@@ -916,7 +938,7 @@ pub fn run(
             state.theta = theta_of(&it.policy);
             state.baseline = it.baseline;
         }
-        policy_file(&policy_of(&state.theta, n, m)).save(&dir.path("policy.json"))?;
+        policy_file(&policy_of(&state.theta, n, m), &layout).save(&dir.path("policy.json"))?;
         write_progress(dir, &state.history)?;
         dir.write_json("state.json", &state)?;
         on_iteration(&row);

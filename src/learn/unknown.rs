@@ -61,7 +61,9 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::absint::IntervalBox;
+use crate::benchmark::layout::{LayoutError, StateLayout};
 use crate::benchmark::mujoco::{MujocoBenchmark, MujocoBenchmarkError};
+use crate::dynamics::tvlg::Tvlg;
 use crate::benchmark::{Benchmark, BenchmarkError};
 use crate::env::mujoco::load_task_model;
 use crate::env::{Env, EnvError, MujocoEnv, TaskInfo, Transition, TASKS};
@@ -468,6 +470,28 @@ impl UnknownBenchmark {
             }
         }
         out
+    }
+
+    /// The layout of the state the loop's models, runs and policies are over
+    /// ([`crate::benchmark::layout`]): the MuJoCo task's versioned verification state, or a
+    /// natively simulated file's variables.
+    pub fn state_layout(&self) -> StateLayout {
+        match &self.plant {
+            Plant::Mujoco { benchmark, .. } => StateLayout::of_task(benchmark.task),
+            Plant::Native { .. } => StateLayout::of_variables(&self.variables),
+        }
+    }
+
+    /// Checks that a policy file fed this benchmark's state (a loop policy) was written for its
+    /// layout: a policy over the verification state records it (`state_layout`).
+    pub fn check_policy_layout(&self, policy: &Policy, file: &str) -> Result<(), LayoutError> {
+        self.state_layout()
+            .check(file, policy.state_layout.as_deref())
+    }
+
+    /// Checks that a TVLG model was fitted over this benchmark's state layout.
+    pub fn check_model_layout(&self, model: &Tvlg, file: &str) -> Result<(), LayoutError> {
+        self.state_layout().check(file, model.state_layout.as_deref())
     }
 
     /// `spec` (a file path, or an embedded name) as an unknown-dynamics benchmark, or

@@ -17,7 +17,9 @@
 //!
 //! Matrices are lists of rows. `log_std` (optional) turns the policy Gaussian; `action_low` /
 //! `action_high` (optional for linear and mlp) clip the mean action, which is how an MLP's output is
-//! kept inside the action bounds.
+//! kept inside the action bounds. `state_layout` (optional, a string) names the verification-state
+//! layout a policy over a benchmark's verification state was trained for (the Marvel loop writes
+//! it; `crate::benchmark::layout`); it is checked where such a policy is used with a benchmark.
 //!
 //! The parameters θ of a policy are one flat vector (`params` / `set_params`): for `Linear` the gain
 //! row-major then the bias; for `Mlp` each layer's weight row-major then its bias, layer by layer.
@@ -118,6 +120,11 @@ pub struct Policy {
     pub action_clip: Option<(Vector, Vector)>,
     /// Per-action log standard deviation; `None` means deterministic.
     pub log_std: Option<Vector>,
+    /// The layout of the verification state the policy's input is, for a policy over a
+    /// benchmark's verification state (a Marvel-loop policy: `crate::benchmark::layout`, e.g.
+    /// `"thrower/2"`); `None` for a policy over gym's observation or a known-dynamics benchmark's
+    /// state, and in files written before it existed.
+    pub state_layout: Option<String>,
 }
 
 impl Policy {
@@ -129,6 +136,7 @@ impl Policy {
             kind: PolicyKind::Linear { gain, bias },
             action_clip: None,
             log_std: None,
+            state_layout: None,
         }
     }
 
@@ -142,6 +150,7 @@ impl Policy {
             kind: PolicyKind::Mlp { layers },
             action_clip: None,
             log_std: None,
+            state_layout: None,
         }
     }
 
@@ -153,6 +162,7 @@ impl Policy {
             kind: PolicyKind::Zero,
             action_clip: None,
             log_std: None,
+            state_layout: None,
         }
     }
 
@@ -509,6 +519,8 @@ struct PolicyFile {
     action_high: Option<Vec<f64>>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     log_std: Option<Vec<f64>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    state_layout: Option<String>,
 }
 
 #[derive(Serialize, Deserialize, Clone, Copy)]
@@ -631,6 +643,7 @@ impl PolicyFile {
             kind,
             action_clip,
             log_std: self.log_std.map(Vector::from_vec),
+            state_layout: self.state_layout,
         };
         policy.validate(source)?;
         Ok(policy)
@@ -647,6 +660,7 @@ impl PolicyFile {
             action_low: p.action_clip.as_ref().map(|(l, _)| l.as_slice().to_vec()),
             action_high: p.action_clip.as_ref().map(|(_, h)| h.as_slice().to_vec()),
             log_std: p.log_std.as_ref().map(|v| v.as_slice().to_vec()),
+            state_layout: p.state_layout.clone(),
         };
         match &p.kind {
             PolicyKind::Linear { gain, bias } => {

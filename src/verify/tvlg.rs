@@ -397,6 +397,7 @@ mod tests {
             steps: tr.steps.clone(),
             fit: FitOptions::default(),
             controller: None,
+            state_layout: None,
         }
     }
 
