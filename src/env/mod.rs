@@ -34,14 +34,12 @@ pub enum EnvError {
         got: usize,
         expected: usize,
     },
-    /// A start drawn uniformly in a benchmark's S0 box whose derived coordinates (Reacher's
-    /// fingertip − target) never landed inside the box.
-    #[error("task {task}: no start inside S0 in {tries} uniform draws (coordinate {coord} derives from the others and its S0 range does not meet them)")]
-    StartOutsideS0 {
-        task: String,
-        tries: usize,
-        coord: String,
-    },
+    /// `reset = "s0"`: uniform draws from a benchmark's S0 box whose derived coordinates
+    /// (Reacher's fingertip − target, read back from the simulator) too rarely or never landed
+    /// inside the box. `detail` names the benchmark variable that fell outside most often, its
+    /// task coordinate, the range it read back and S0's range for it.
+    #[error("{file}: field `s0`: {detail}")]
+    StartOutsideS0 { file: String, detail: String },
     #[error(transparent)]
     Sim(#[from] SimError),
 }

@@ -223,6 +223,8 @@ pub struct UnknownBenchmark {
     pub name: String,
     /// The file text (a run directory keeps it, so it does not depend on files outside).
     pub source_text: String,
+    /// What the file is called in errors (its path, `<embedded NAME>`, or a run's config.json).
+    pub source_file: String,
     pub variables: Vec<String>,
     pub state_dim: usize,
     pub action_dim: usize,
@@ -547,10 +549,14 @@ impl UnknownBenchmark {
                         ),
                     });
                 }
+                // Before anything is written: an S0 whose derived coordinates the draws (almost)
+                // never meet is an error in the file, not in a rollout of iteration 0.
+                check_s0_starts(&mut env, &s0, file, &b.variables)?;
             }
             return Ok(Some(UnknownBenchmark {
                 name: b.name.clone(),
                 source_text: text.to_string(),
+                source_file: file.to_string(),
                 variables: b.variables.clone(),
                 state_dim: info.verif_dim,
                 action_dim: info.act_dim,
@@ -578,6 +584,7 @@ impl UnknownBenchmark {
         Ok(Some(UnknownBenchmark {
             name: b.name.clone(),
             source_text: text.to_string(),
+            source_file: file.to_string(),
             variables: b.variables.clone(),
             state_dim: b.state_dim(),
             action_dim: b.action_dim(),
@@ -609,7 +616,11 @@ impl UnknownBenchmark {
             Plant::Mujoco { benchmark, model } => {
                 let info = benchmark.task;
                 let view = state_feedback_info(info);
-                let start = (self.settings.reset == ResetFrom::S0).then_some(&self.s0);
+                let start = (self.settings.reset == ResetFrom::S0).then_some(StartBox {
+                    s0: &self.s0,
+                    file: &self.source_file,
+                    variables: &self.variables,
+                });
                 sample(
                     || {
                         Ok(StateFeedback {
@@ -790,6 +801,13 @@ fn sample_native(
 /// Uniform draws from S0 before a `reset = "s0"` start gives up (see `StateFeedback::reset`).
 const START_TRIES: usize = 10_000;
 
+/// Of [`START_TRIES`] seeded draws at parse time, how many must give a start inside S0
+/// (`check_s0_starts`): an acceptance rate of at least 10⁻³.
+const START_MIN_ACCEPTED: usize = 10;
+
+/// The seed of those draws.
+const START_CHECK_SEED: u64 = 0x5_0c4e;
+
 /// How far (relative to the bound, at least absolute) a read-back start may lie outside S0 and
 /// still be accepted (see `StateFeedback::reset`): a few ulps of MuJoCo's own recomputation.
 const START_SLACK: f64 = 1e-12;
@@ -799,8 +817,125 @@ const START_SLACK: f64 = 1e-12;
 struct StateFeedback<'a> {
     env: MujocoEnv,
     info: &'static TaskInfo,
-    /// `reset = "s0"`: the box every rollout starts in, uniformly.
-    start: Option<&'a IntervalBox>,
+    /// `reset = "s0"`: the box every rollout starts in, uniformly, with the benchmark's file and
+    /// variable names for the error when no draw lands in it.
+    start: Option<StartBox<'a>>,
+}
+
+/// The S0 box of a `reset = "s0"` start and what an error about it names.
+#[derive(Clone, Copy)]
+struct StartBox<'a> {
+    s0: &'a IntervalBox,
+    file: &'a str,
+    variables: &'a [String],
+}
+
+/// What a run of uniform draws from S0 found (see [`draw_starts`]).
+struct StartDraws {
+    draws: usize,
+    accepted: usize,
+    /// Per coordinate: in how many draws it read back outside S0, and the range it read back.
+    outside: Vec<usize>,
+    read_low: Vec<f64>,
+    read_high: Vec<f64>,
+}
+
+/// Draws uniformly from `s0`, sets each draw as the simulator state and reads the verification
+/// state back, until `accept` draws lie in `s0` (up to `START_SLACK`) or `tries` draws are used.
+/// The environment is left at the last draw (an accepted one if `accepted == accept`).
+fn draw_starts(
+    env: &mut MujocoEnv,
+    s0: &IntervalBox,
+    rng: &mut dyn rand::RngCore,
+    accept: usize,
+    tries: usize,
+) -> Result<StartDraws, EnvError> {
+    let d = s0.lower.len();
+    let mut out = StartDraws {
+        draws: 0,
+        accepted: 0,
+        outside: vec![0; d],
+        read_low: vec![f64::INFINITY; d],
+        read_high: vec![f64::NEG_INFINITY; d],
+    };
+    let mut got = vec![0.0; d];
+    while out.draws < tries && out.accepted < accept {
+        let state: Vec<f64> = s0
+            .lower
+            .iter()
+            .zip(s0.upper.iter())
+            .map(|(&l, &h)| if h > l { rng.gen_range(l..=h) } else { l })
+            .collect();
+        // Checked when the benchmark was parsed: this task has the inverse map.
+        env.set_verification_state(&state).unwrap_or(Ok(()))?;
+        env.verification_state(&mut got);
+        out.draws += 1;
+        let mut inside = true;
+        for i in 0..d {
+            let slack = START_SLACK * s0.lower[i].abs().max(s0.upper[i].abs()).max(1.0);
+            if !(s0.lower[i] - slack <= got[i] && got[i] <= s0.upper[i] + slack) {
+                out.outside[i] += 1;
+                inside = false;
+            }
+            out.read_low[i] = out.read_low[i].min(got[i]);
+            out.read_high[i] = out.read_high[i].max(got[i]);
+        }
+        if inside {
+            out.accepted += 1;
+        }
+    }
+    Ok(out)
+}
+
+impl StartDraws {
+    /// The error of too few accepted draws: which benchmark variable fell outside most often,
+    /// the task coordinate it is, the range it read back and S0's range for it.
+    fn error(&self, s0: &IntervalBox, file: &str, info: &TaskInfo, variables: &[String]) -> EnvError {
+        let worst = (0..self.outside.len())
+            .max_by_key(|&i| self.outside[i])
+            .unwrap_or(0);
+        let what = if self.accepted == 0 {
+            format!("no start inside S0 in {} uniform draws", self.draws)
+        } else {
+            format!(
+                "only {} of {} uniform draws gave a start inside S0 (`reset = \"s0\"` needs at least {})",
+                self.accepted, self.draws, START_MIN_ACCEPTED
+            )
+        };
+        EnvError::StartOutsideS0 {
+            file: file.to_string(),
+            detail: format!(
+                "{what}: variable `{}` ({}'s coordinate {worst}, {}) derives from the others and read back outside its range in {} of them, within [{:.4}, {:.4}] against S0's [{}, {}]",
+                variables.get(worst).map_or("?", |v| v.as_str()),
+                info.name,
+                info.verif_coords.get(worst).copied().unwrap_or("?"),
+                self.outside[worst],
+                self.read_low[worst],
+                self.read_high[worst],
+                s0.lower[worst],
+                s0.upper[worst]
+            ),
+        }
+    }
+}
+
+/// At parse time, for `reset = "s0"`: at least [`START_MIN_ACCEPTED`] of [`START_TRIES`] seeded
+/// draws from S0 must read back inside S0, so that a rollout's own [`START_TRIES`] draws find a
+/// start with a failure probability below `(1 − 10⁻³)^10⁴ ≈ 5·10⁻⁵` (and the error, naming the
+/// file, the field and the variable, comes before any run directory or output exists). A box
+/// where every draw is accepted (no derived coordinates) costs [`START_MIN_ACCEPTED`] draws.
+fn check_s0_starts(
+    env: &mut MujocoEnv,
+    s0: &IntervalBox,
+    file: &str,
+    variables: &[String],
+) -> Result<(), EnvError> {
+    let mut rng = rollout_rng(START_CHECK_SEED, 0);
+    let draws = draw_starts(env, s0, &mut rng, START_MIN_ACCEPTED, START_TRIES)?;
+    if draws.accepted < START_MIN_ACCEPTED {
+        return Err(draws.error(s0, file, env.info(), variables));
+    }
+    Ok(())
 }
 
 /// The task's description with `obs_dim = verif_dim` (one per task, made once).
@@ -824,7 +959,7 @@ impl Env for StateFeedback<'_> {
     }
     fn reset(&mut self, rng: &mut dyn rand::RngCore) -> Result<(), EnvError> {
         self.env.reset(rng)?;
-        let Some(s0) = self.start else {
+        let Some(start) = self.start else {
             return Ok(());
         };
         // Rejection sampling: where the verification state holds coordinates derived from the
@@ -836,33 +971,13 @@ impl Env for StateFeedback<'_> {
         // slide's base plus the slide, and -0.22 reads back as -0.21999999999999997 whatever
         // the slide), and an S0 pinned to one value would otherwise reject every draw. The
         // starts only feed the model fit, so a start 1e-12 outside S0 changes nothing the
-        // verifier relies on.
-        let mut got = vec![0.0; s0.lower.len()];
-        let mut outside = 0;
-        for _ in 0..START_TRIES {
-            let state: Vec<f64> = s0
-                .lower
-                .iter()
-                .zip(s0.upper.iter())
-                .map(|(&l, &h)| if h > l { rng.gen_range(l..=h) } else { l })
-                .collect();
-            // Checked when the benchmark was parsed: this task has the inverse map.
-            self.env.set_verification_state(&state).unwrap_or(Ok(()))?;
-            self.env.verification_state(&mut got);
-            let inside = |i: usize| {
-                let slack = START_SLACK * s0.lower[i].abs().max(s0.upper[i].abs()).max(1.0);
-                s0.lower[i] - slack <= got[i] && got[i] <= s0.upper[i] + slack
-            };
-            match (0..got.len()).find(|&i| !inside(i)) {
-                None => return Ok(()),
-                Some(i) => outside = i,
-            }
+        // verifier relies on. The benchmark's parse already checked that draws are accepted
+        // often enough (`check_s0_starts`); this error is the backstop.
+        let draws = draw_starts(&mut self.env, start.s0, rng, 1, START_TRIES)?;
+        if draws.accepted == 0 {
+            return Err(draws.error(start.s0, start.file, self.env.info(), start.variables));
         }
-        Err(EnvError::StartOutsideS0 {
-            task: self.info.name.to_string(),
-            tries: START_TRIES,
-            coord: self.info.verif_coords[outside].to_string(),
-        })
+        Ok(())
     }
     fn observation(&self, out: &mut [f64]) {
         self.env.verification_state(out)
@@ -1077,6 +1192,13 @@ mod tests {
     /// The embedded MuJoCo benchmark `name` with its `s0` line replaced by `s0_line` and
     /// `reset = "s0"` first in its `[tvlg]` table (a new table if it has none).
     fn embedded_with_s0_start(name: &str, s0_line: &str) -> UnknownBenchmark {
+        UnknownBenchmark::parse(&embedded_s0_text(name, s0_line), &format!("{name}.toml"))
+            .unwrap()
+            .unwrap()
+    }
+
+    /// The text of [`embedded_with_s0_start`]'s file.
+    pub(crate) fn embedded_s0_text(name: &str, s0_line: &str) -> String {
         let text = crate::benchmark::mujoco::EMBEDDED_MUJOCO
             .iter()
             .find(|(n, _)| *n == name)
@@ -1086,14 +1208,11 @@ mod tests {
             .map(|l| if l.starts_with("s0 =") { s0_line } else { l })
             .collect::<Vec<_>>()
             .join("\n");
-        let text = if text.contains("[tvlg]") {
+        if text.contains("[tvlg]") {
             text.replace("[tvlg]\n", "[tvlg]\nreset = \"s0\"\n")
         } else {
             format!("{text}\n[tvlg]\nreset = \"s0\"\n")
-        };
-        UnknownBenchmark::parse(&text, &format!("{name}.toml"))
-            .unwrap()
-            .unwrap()
+        }
     }
 
     #[test]
@@ -1138,10 +1257,12 @@ mod tests {
 
     #[test]
     fn reacher_s0_starts_are_drawn_until_the_derived_fingertip_offset_lies_in_s0() {
-        let with_s0 = |dx: &str| {
-            embedded_with_s0_start("reacher", &format!(
+        let line = |dx: &str| format!(
             "s0 = \"-0.1 <= q0 <= 0.1 && -0.1 <= q1 <= 0.1 && 0.1 <= target_x <= 0.18 && -0.08 <= target_y <= 0.08 && -0.005 <= v0 <= 0.005 && -0.005 <= v1 <= 0.005 && {dx} && -0.113 <= dy <= 0.113 && -0.001 <= dz <= 0.001\""
-        ))
+        );
+        let with_s0 = |dx: &str| embedded_with_s0_start("reacher", &line(dx));
+        let with_s0_text = |dx: &str| {
+            UnknownBenchmark::parse(&embedded_s0_text("reacher", &line(dx)), "reacher.toml")
         };
         let zero = Policy::linear(
             crate::linalg::Matrix::zeros(2, 9),
@@ -1163,14 +1284,31 @@ mod tests {
         assert!(tx.iter().any(|&x| x < 0.12) && tx.iter().any(|&x| x > 0.14));
         assert!(tx.iter().all(|&x| x <= 0.16 + 1e-12), "{tx:?}");
         // A dx range no draw can meet is a clear error, not an endless loop or a start
-        // outside S0.
-        let impossible = with_s0("0.5 <= dx <= 0.6");
+        // outside S0: when the file is read, naming the file, the field, the variable and the
+        // range the draws read back (before: only the task's coordinate, at the first rollout).
+        let e = with_s0_text("0.5 <= dx <= 0.6").unwrap_err().to_string();
+        for part in [
+            "reacher.toml: field `s0`: no start inside S0 in 10000 uniform draws",
+            "variable `dx` (reacher's coordinate 6, fingertip - target x)",
+            "in 10000 of them",
+            "against S0's [0.5, 0.6]",
+        ] {
+            assert!(e.contains(part), "{part}: {e}");
+        }
+        // A range met by a few draws in 10^4 is refused too: a rollout's own draws would miss.
+        let e = with_s0_text("0.1098 <= dx <= 0.111").unwrap_err().to_string();
+        assert!(e.contains("reacher.toml: field `s0`: only "), "{e}");
+        // The rollout's own check is the backstop, with the same naming.
+        let mut impossible = b.clone();
+        impossible.s0.lower[6] = 0.5;
+        impossible.s0.upper[6] = 0.6;
         let e = format!(
             "{:#}",
             anyhow::Error::from(impossible.sample(&zero, 4, 3).unwrap_err())
         );
         assert!(
-            e.contains("no start inside S0") && e.contains("fingertip - target x"),
+            e.contains("reacher.toml: field `s0`: no start inside S0")
+                && e.contains("variable `dx`"),
             "{e}"
         );
     }
