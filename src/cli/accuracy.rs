@@ -245,6 +245,9 @@ pub fn measure(args: &Args) -> anyhow::Result<AccuracyRun> {
                     "marvel: warning: the model does not record which policy its controller was fitted to; the result assumes it was {policy_file}"
                 ),
             }
+            if let Some(path) = &args.model {
+                check_fitted_noise(fitted, &path.display().to_string())?;
+            }
             Controller::Fitted(fitted)
         }
         ControllerChoice::Policy => {
@@ -289,6 +292,23 @@ pub fn measure(args: &Args) -> anyhow::Result<AccuracyRun> {
         seconds_fitting,
         seconds_verifying,
     })
+}
+
+/// Refuses a saved model whose fitted controller does not record how its action noise `S_t`
+/// was estimated (`controller.held_out_noise`, absent in files written before session 6). Such
+/// a file's `S_t` is either the in-sample estimate of sessions 1–4 (the fresh action error was
+/// 1.37 times it, against 1.12 times the held-out one, in the test
+/// `fitted_controller_held_out_noise_closes_most_of_the_gap_to_the_fresh_action_error`) or
+/// session 5's held-out one, and the file cannot tell which: a measurement with it could not be
+/// compared with one of a model fitted today, and would silently be optimistic. Refitting the
+/// controller needs the model's own fit rollouts, which the file does not hold, so the user
+/// fits a new model (a warning would let the optimistic count through unnoticed).
+pub fn check_fitted_noise(fitted: &FittedController, file: &str) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        fitted.held_out_noise.is_some(),
+        "{file}: field `controller.held_out_noise` is missing: the model predates the fitted controller's held-out S_t (its S_t may be the in-sample estimate, narrower than the action error of fresh rollouts); fit a new model (omit --model, and add --save-model FILE to keep it) or use --controller policy with a linear policy"
+    );
+    Ok(())
 }
 
 /// `k / n` as a percentage with its 95 % Clopper–Pearson interval.

@@ -763,6 +763,13 @@ pub struct FittedController {
     /// a saved model is not used to stand in for a different policy (`None`: not recorded).
     #[serde(default)]
     pub policy_sha256: Option<String>,
+    /// Whether `S_t` was raised to the covariance of the leave-one-out action errors
+    /// ([`FitOptions::held_out_noise`] of the fit). `None` in files written before it was
+    /// recorded: their `S_t` is the in-sample estimate (before session 5) or the held-out one
+    /// (session 5), which the file does not tell apart, so `marvel accuracy --controller
+    /// fitted` refuses them (README, "Model accuracy").
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub held_out_noise: Option<bool>,
 }
 
 impl FittedController {
@@ -793,6 +800,7 @@ impl FittedController {
             biases: Vec::new(),
             covariances: Vec::new(),
             policy_sha256: None,
+            held_out_noise: Some(options.held_out_noise),
         };
         for t in 0..horizon {
             let rollouts = data.at_step(t);
