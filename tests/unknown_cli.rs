@@ -252,3 +252,132 @@ fn trained_double_pendulum(dir: &std::path::Path) -> std::path::PathBuf {
     assert!(ok, "{stdout}{stderr}");
     run
 }
+
+/// `path`'s JSON with the key path `keys` removed (e.g. `["controller", "held_out_noise"]`),
+/// written to `out`: a file as marvel wrote it before the field existed.
+fn without_field(path: &std::path::Path, keys: &[&str], out: &std::path::Path) {
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    let (last, parents) = keys.split_last().unwrap();
+    let mut obj = &mut v;
+    for k in parents {
+        obj = obj.get_mut(*k).unwrap();
+    }
+    assert!(obj.as_object_mut().unwrap().remove(*last).is_some(), "{keys:?}");
+    std::fs::write(out, serde_json::to_string(&v).unwrap()).unwrap();
+}
+
+#[test]
+fn thrower_files_without_the_state_layout_or_the_controllers_noise_rule_are_refused() {
+    let tmp = tempfile::tempdir().unwrap();
+    let path = |name: &str| tmp.path().join(name).to_str().unwrap().to_string();
+    let model = path("model.json");
+    let accuracy = |extra: &[&str]| {
+        let mut args = vec![
+            "accuracy",
+            "thrower",
+            "--fit-rollouts",
+            "5",
+            "--rollouts",
+            "5",
+            "--horizon",
+            "5",
+        ];
+        args.extend_from_slice(extra);
+        marvel(&args)
+    };
+    let out = path("a.h5");
+    let (ok, stdout, stderr) = accuracy(&["--save-model", &model, "--out", &out]);
+    assert!(ok, "{stdout}{stderr}");
+    let saved: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&model).unwrap()).unwrap();
+    assert_eq!(saved["state_layout"], "thrower/2");
+    assert_eq!(saved["controller"]["held_out_noise"], true);
+    // The current file loads.
+    let (ok, stdout, stderr) = accuracy(&["--model", &model, "--out", &out]);
+    assert!(ok, "{stdout}{stderr}");
+
+    // A model from before the ball − goal state: refused, naming the file and the field.
+    let old = path("old.json");
+    without_field(model.as_ref(), &["state_layout"], old.as_ref());
+    let (ok, _, stderr) = accuracy(&["--model", &old, "--out", &out]);
+    assert!(!ok);
+    assert!(
+        stderr.contains(&format!("{old}: field `state_layout` is missing"))
+            && stderr.contains("expected \"thrower/2\"")
+            && stderr.contains("ball - goal"),
+        "{stderr}"
+    );
+    // A fitted controller that does not say how its S_t was estimated: refused.
+    let in_sample = path("in-sample.json");
+    without_field(
+        model.as_ref(),
+        &["controller", "held_out_noise"],
+        in_sample.as_ref(),
+    );
+    let (ok, _, stderr) = accuracy(&["--model", &in_sample, "--out", &out]);
+    assert!(!ok);
+    assert!(
+        stderr.contains(&format!(
+            "{in_sample}: field `controller.held_out_noise` is missing"
+        )),
+        "{stderr}"
+    );
+
+    // A loop policy over Thrower's 19 coordinates without the field: refused before sampling.
+    let policy = path("policy.json");
+    let zeros = format!("[{}]", vec!["0.0"; 19].join(", "));
+    std::fs::write(
+        &policy,
+        format!(
+            r#"{{"kind": "linear", "obs_dim": 19, "act_dim": 7, "gain": [{}], "bias": [0, 0, 0, 0, 0, 0, 0], "log_std": [-1, -1, -1, -1, -1, -1, -1]}}"#,
+            vec![zeros.as_str(); 7].join(", ")
+        ),
+    )
+    .unwrap();
+    let (ok, _, stderr) = accuracy(&["--policy", &policy, "--out", &out]);
+    assert!(!ok);
+    assert!(
+        stderr.contains(&format!("{policy}: field `state_layout` is missing")),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn an_s0_no_start_can_meet_is_refused_with_the_file_field_and_variable_before_any_output() {
+    let tmp = tempfile::tempdir().unwrap();
+    // reacher-front with a fingertip offset dx no arm pose and target of S0 gives.
+    let file = tmp.path().join("far.toml");
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/benchmarks/reacher-front.toml"
+    ))
+    .unwrap();
+    let far = text.replace("0.036 <= dx <= 0.141", "0.5 <= dx <= 0.6");
+    assert_ne!(far, text);
+    std::fs::write(&file, far).unwrap();
+    let file_s = file.to_str().unwrap();
+    let run = tmp.path().join("run");
+    let (ok, _, stderr) = marvel(&[
+        "train",
+        file_s,
+        "--iters",
+        "1",
+        "--quiet",
+        "--out",
+        run.to_str().unwrap(),
+    ]);
+    assert!(!ok);
+    for part in [
+        format!("{file_s}: field `s0`: no start inside S0 in 10000 uniform draws"),
+        "variable `dx` (reacher's coordinate 6, fingertip - target x)".to_string(),
+        "against S0's [0.5, 0.6]".to_string(),
+    ] {
+        assert!(stderr.contains(&part), "{part}: {stderr}");
+    }
+    assert!(!run.exists(), "no run directory is left behind");
+    let h5 = tmp.path().join("acc.h5");
+    let (ok, _, stderr) = marvel(&["accuracy", file_s, "--out", h5.to_str().unwrap()]);
+    assert!(!ok && stderr.contains("field `s0`"), "{stderr}");
+    assert!(!h5.exists());
+}

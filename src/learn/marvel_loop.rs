@@ -1104,6 +1104,9 @@ npg_step = 0.05
         // The dumped pair really has zero loss: recompute it from the files alone.
         let policy = Policy::load(&dir.path(&format!("{sub}/policy.json"))).unwrap();
         let model = Tvlg::load(&dir.path(&format!("{sub}/model.json"))).unwrap();
+        // Both record the state they are over (the variables of a native file).
+        assert_eq!(policy.state_layout.as_deref(), Some("variables/x,v"));
+        assert_eq!(model.state_layout.as_deref(), Some("variables/x,v"));
         let lg = LinearGaussianPolicy::from_policy(&policy).unwrap();
         let b = bench();
         let (_, loss, _) = rollout_loss_gradient(&model, &lg, &b.s0, 5.0, b.horizon, &b.safe, None);
@@ -1116,6 +1119,77 @@ npg_step = 0.05
             "iteration,abstract_loss,reward,seconds,sampling,fitting,verifying,updating"
         ));
         assert_eq!(csv.lines().count(), first + 2);
+    }
+
+    /// `config.json` of `dir` with its `state_layout` set to `layout` (`None`: removed, as in
+    /// runs written before the field existed); returns the text written.
+    fn set_config_layout(dir: &RunDir, layout: Option<&str>) -> String {
+        let path = dir.path("config.json");
+        let mut v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        let obj = v.as_object_mut().unwrap();
+        match layout {
+            Some(l) => obj.insert("state_layout".into(), l.into()),
+            None => obj.remove("state_layout"),
+        };
+        let text = serde_json::to_string_pretty(&v).unwrap();
+        std::fs::write(&path, &text).unwrap();
+        text
+    }
+
+    #[test]
+    fn a_resumed_run_of_another_state_layout_is_refused_before_anything_is_rewritten() {
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = start(
+            &bench(),
+            &LoopStart::new(Method::Marvel, 0, 1),
+            &tmp.path().join("native"),
+        )
+        .unwrap();
+        assert_eq!(
+            load(&dir).unwrap().0.state_layout.as_deref(),
+            Some("variables/x,v")
+        );
+        let other = set_config_layout(&dir, Some("variables/v,x"));
+        let e = run(&dir, Some(3), &never(), &mut |_| {})
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("config.json: field `state_layout` is \"variables/v,x\", expected \"variables/x,v\""),
+            "{e}"
+        );
+        // Refused as it was: the new budget was not written, no iteration ran.
+        assert_eq!(
+            std::fs::read_to_string(dir.path("config.json")).unwrap(),
+            other
+        );
+        assert_eq!(load(&dir).unwrap().1.iteration, 0);
+        // A native run written before the field existed still resumes.
+        set_config_layout(&dir, None);
+        let (config, _) = load(&dir).unwrap();
+        assert!(benchmark_of(&config, &dir).is_ok());
+
+        // Thrower: a run without the field predates the ball − goal state and is refused.
+        let thrower = UnknownBenchmark::resolve("thrower").unwrap().unwrap();
+        let dir = start(
+            &thrower,
+            &LoopStart::new(Method::Marvel, 0, 1),
+            &tmp.path().join("thrower"),
+        )
+        .unwrap();
+        let (config, _) = load(&dir).unwrap();
+        assert_eq!(config.state_layout.as_deref(), Some("thrower/2"));
+        assert!(benchmark_of(&config, &dir).is_ok());
+        set_config_layout(&dir, None);
+        let e = run(&dir, Some(2), &never(), &mut |_| {})
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("config.json: field `state_layout` is missing")
+                && e.contains("expected \"thrower/2\"")
+                && e.contains("ball - goal"),
+            "{e}"
+        );
     }
 
     #[test]
