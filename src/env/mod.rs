@@ -2,7 +2,10 @@
 //! frame skip, observation, reward, termination, episode length; plus each task's
 //! *verification state*, the state vector the verifier reasons about.
 //!
-//! The MuJoCo tasks live in [`mujoco`]; [`tasks`] is the registry that names them.
+//! The MuJoCo tasks live in [`mujoco`]; [`tasks`] is the registry that names them. After a step,
+//! the body positions in a verification state are one physics substep behind its joints, as in
+//! gym ([`mujoco`]'s module docs say why). Each task's verification state has a versioned layout
+//! ([`TaskInfo::layout_version`], `crate::benchmark::layout`) that files over it record.
 
 pub mod mujoco;
 pub mod tasks;

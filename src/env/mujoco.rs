@@ -6,6 +6,17 @@
 //! double pendulum use the state after it. Actions are passed to the controls unclipped
 //! (MuJoCo clamps them to the control range) and the control cost uses the raw action, as in
 //! gym. Body positions are body frame origins (`xpos`, what gym's `get_body_com` returns).
+//!
+//! **Body positions lag the joints by one physics substep after a step.** `step` runs
+//! `frame_skip` `mj_step`s and no `mj_forward` after them, as gym's `do_simulation` does:
+//! `mj_step` computes the kinematics (`xpos`) at the start of each substep, from the joints
+//! *before* it integrates them. So after a step `qpos`/`qvel` are the step's end, while the body
+//! positions in the verification state (Reacher's fingertip − target, Pusher's `tips_arm` and
+//! object, Thrower's ball − goal, ball height and goal) are those of the joints one substep
+//! (`timestep`, 0.01 s in all three) earlier. We keep gym's timing so that states, rewards and
+//! observations match gym's; a TVLG model fits either timing (the lag is a fixed function of
+//! the state and action). After a reset or `set_verification_state` (which run `mj_forward`) the
+//! two agree.
 
 use std::path::Path;
 use std::sync::Arc;
@@ -638,6 +649,42 @@ mod tests {
             &obs[6..],
             "joint velocities and fingertip − target as in gym"
         );
+    }
+
+    #[test]
+    fn body_positions_after_a_step_are_one_physics_substep_behind_the_joints_as_in_gym() {
+        // gym reads `get_body_com` after `do_simulation` without `mj_forward`, so the bodies
+        // are where the joints were before the step's last `mj_step`; so are ours.
+        let action = [0.5, -0.5];
+        let mut env = MujocoEnv::make("reacher", None).unwrap();
+        env.reset(&mut ChaCha8Rng::seed_from_u64(3)).unwrap();
+        let mut manual = MujocoEnv::make("reacher", None).unwrap();
+        manual.reset(&mut ChaCha8Rng::seed_from_u64(3)).unwrap();
+        env.step(&action).unwrap();
+        let mut after = vec![0.0; 9];
+        env.verification_state(&mut after);
+        // The same step by hand, with the kinematics of the joints before its last substep.
+        let skip = manual.info.frame_skip;
+        manual.data_mut().set_ctrl(&action).unwrap();
+        manual.data_mut().step_n(skip - 1).unwrap();
+        manual.data_mut().forward().unwrap();
+        let mut before_last = vec![0.0; 9];
+        manual.verification_state(&mut before_last);
+        manual.data_mut().step_n(1).unwrap();
+        assert_eq!(manual.data().qpos(), env.data().qpos(), "the same step");
+        for i in 6..9 {
+            assert!(
+                (after[i] - before_last[i]).abs() < 1e-12,
+                "fingertip - target, coordinate {i}: {after:?} {before_last:?}"
+            );
+        }
+        assert!((after[0] - before_last[0]).abs() > 1e-6, "the joints moved");
+        // mj_forward would bring the bodies to the joints of the step's end.
+        env.data_mut().forward().unwrap();
+        let mut fresh = vec![0.0; 9];
+        env.verification_state(&mut fresh);
+        assert!((fresh[6] - after[6]).abs() + (fresh[7] - after[7]).abs() > 1e-6);
+        assert_eq!(&fresh[..6], &after[..6]);
     }
 
     #[test]
