@@ -263,7 +263,10 @@ fn without_field(path: &std::path::Path, keys: &[&str], out: &std::path::Path) {
     for k in parents {
         obj = obj.get_mut(*k).unwrap();
     }
-    assert!(obj.as_object_mut().unwrap().remove(*last).is_some(), "{keys:?}");
+    assert!(
+        obj.as_object_mut().unwrap().remove(*last).is_some(),
+        "{keys:?}"
+    );
     std::fs::write(out, serde_json::to_string(&v).unwrap()).unwrap();
 }
 

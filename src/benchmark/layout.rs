@@ -107,7 +107,10 @@ mod tests {
     fn a_thrower_file_without_the_field_is_refused_as_predating_the_ball_minus_goal_state() {
         let thrower = StateLayout::of_task(find_task("thrower").unwrap());
         assert_eq!(thrower.id, "thrower/2");
-        let e = thrower.check("run/model.json", None).unwrap_err().to_string();
+        let e = thrower
+            .check("run/model.json", None)
+            .unwrap_err()
+            .to_string();
         for part in [
             "run/model.json",
             "field `state_layout` is missing",
@@ -119,7 +122,9 @@ mod tests {
         }
         assert!(thrower.check("m.json", Some("thrower/2")).is_ok());
         let e = thrower.check("m.json", Some("thrower/1")).unwrap_err();
-        assert!(e.to_string().contains("is \"thrower/1\", expected \"thrower/2\""));
+        assert!(e
+            .to_string()
+            .contains("is \"thrower/1\", expected \"thrower/2\""));
     }
 
     #[test]

@@ -153,7 +153,8 @@ pub fn measure(args: &Args) -> anyhow::Result<AccuracyRun> {
         Some(path) => {
             let m = Tvlg::load(path)?;
             // The model is over the task's verification state (what `sample` records).
-            StateLayout::of_task(info).check(&path.display().to_string(), m.state_layout.as_deref())?;
+            StateLayout::of_task(info)
+                .check(&path.display().to_string(), m.state_layout.as_deref())?;
             anyhow::ensure!(
                 m.state_dim == info.verif_dim && m.action_dim == info.act_dim,
                 "model {} has state_dim {} and action_dim {}, task {} has {} and {}",
@@ -329,7 +330,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         if let Ok(Some(bench)) = crate::learn::unknown::UnknownBenchmark::resolve(&args.bench) {
             return super::accuracy_unknown::run(&args, &bench);
         }
-    } else if let Ok(Some(bench)) = crate::learn::unknown::UnknownBenchmark::resolve(&args.bench) {
+    } else if let Some(bench) = crate::learn::unknown::UnknownBenchmark::resolve(&args.bench)? {
+        // (An error in the file's [tvlg] table or its `reset = "s0"` S0 is the user's to see:
+        // ignoring it would measure from gym's reset what the file says starts in S0.)
         // A MuJoCo benchmark measured as the Marvel loop samples it: when its rollouts start in
         // S0 (`[tvlg] reset = "s0"`), or for a loop policy over the verification state where
         // that differs from gym's observation (the double pendulum's 6 coordinates against 11).

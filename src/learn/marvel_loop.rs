@@ -54,6 +54,7 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
+use crate::benchmark::layout::StateLayout;
 use crate::dynamics::gmm::Gmm;
 use crate::dynamics::tvlg::{FitOptions, Trajectories, Tvlg};
 use crate::kl_step::{kl_constrained_step, mean_kl, FISHER_DAMPING};
@@ -62,7 +63,6 @@ use crate::learn::npg::{conjugate_gradient, discounted, gae, whiten, LinearBasel
 use crate::learn::plot::{plot_losses, plot_values};
 use crate::learn::run_dir::{csv_loss, Method, RunDir, RunDirError};
 use crate::learn::train::{mix, Outcome};
-use crate::benchmark::layout::StateLayout;
 use crate::learn::unknown::{LoopInit, LoopSettings, Samples, UnknownBenchmark};
 use crate::linalg::{Matrix, Vector};
 use crate::policy::{Policy, PolicyKind};

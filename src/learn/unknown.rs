@@ -63,8 +63,8 @@ use serde::{Deserialize, Serialize};
 use crate::absint::IntervalBox;
 use crate::benchmark::layout::{LayoutError, StateLayout};
 use crate::benchmark::mujoco::{MujocoBenchmark, MujocoBenchmarkError};
-use crate::dynamics::tvlg::Tvlg;
 use crate::benchmark::{Benchmark, BenchmarkError};
+use crate::dynamics::tvlg::Tvlg;
 use crate::env::mujoco::load_task_model;
 use crate::env::{Env, EnvError, MujocoEnv, TaskInfo, Transition, TASKS};
 use crate::learn::native_env::BenchmarkEnv;
@@ -493,7 +493,8 @@ impl UnknownBenchmark {
 
     /// Checks that a TVLG model was fitted over this benchmark's state layout.
     pub fn check_model_layout(&self, model: &Tvlg, file: &str) -> Result<(), LayoutError> {
-        self.state_layout().check(file, model.state_layout.as_deref())
+        self.state_layout()
+            .check(file, model.state_layout.as_deref())
     }
 
     /// `spec` (a file path, or an embedded name) as an unknown-dynamics benchmark, or
@@ -890,7 +891,13 @@ fn draw_starts(
 impl StartDraws {
     /// The error of too few accepted draws: which benchmark variable fell outside most often,
     /// the task coordinate it is, the range it read back and S0's range for it.
-    fn error(&self, s0: &IntervalBox, file: &str, info: &TaskInfo, variables: &[String]) -> EnvError {
+    fn error(
+        &self,
+        s0: &IntervalBox,
+        file: &str,
+        info: &TaskInfo,
+        variables: &[String],
+    ) -> EnvError {
         let worst = (0..self.outside.len())
             .max_by_key(|&i| self.outside[i])
             .unwrap_or(0);
@@ -1257,9 +1264,11 @@ mod tests {
 
     #[test]
     fn reacher_s0_starts_are_drawn_until_the_derived_fingertip_offset_lies_in_s0() {
-        let line = |dx: &str| format!(
+        let line = |dx: &str| {
+            format!(
             "s0 = \"-0.1 <= q0 <= 0.1 && -0.1 <= q1 <= 0.1 && 0.1 <= target_x <= 0.18 && -0.08 <= target_y <= 0.08 && -0.005 <= v0 <= 0.005 && -0.005 <= v1 <= 0.005 && {dx} && -0.113 <= dy <= 0.113 && -0.001 <= dz <= 0.001\""
-        );
+        )
+        };
         let with_s0 = |dx: &str| embedded_with_s0_start("reacher", &line(dx));
         let with_s0_text = |dx: &str| {
             UnknownBenchmark::parse(&embedded_s0_text("reacher", &line(dx)), "reacher.toml")
@@ -1296,7 +1305,9 @@ mod tests {
             assert!(e.contains(part), "{part}: {e}");
         }
         // A range met by a few draws in 10^4 is refused too: a rollout's own draws would miss.
-        let e = with_s0_text("0.1098 <= dx <= 0.111").unwrap_err().to_string();
+        let e = with_s0_text("0.1098 <= dx <= 0.111")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("reacher.toml: field `s0`: only "), "{e}");
         // The rollout's own check is the backstop, with the same naming.
         let mut impossible = b.clone();
