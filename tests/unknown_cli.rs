@@ -329,12 +329,12 @@ fn thrower_files_without_the_state_layout_or_the_controllers_noise_rule_are_refu
 
     // A loop policy over Thrower's 19 coordinates without the field: refused before sampling.
     let policy = path("policy.json");
-    let zeros = format!("[{}]", vec!["0.0"; 19].join(", "));
+    let zeros = format!("[{}]", ["0.0"; 19].join(", "));
     std::fs::write(
         &policy,
         format!(
             r#"{{"kind": "linear", "obs_dim": 19, "act_dim": 7, "gain": [{}], "bias": [0, 0, 0, 0, 0, 0, 0], "log_std": [-1, -1, -1, -1, -1, -1, -1]}}"#,
-            vec![zeros.as_str(); 7].join(", ")
+            [zeros.as_str(); 7].join(", ")
         ),
     )
     .unwrap();

@@ -872,14 +872,14 @@ fn draw_starts(
         env.verification_state(&mut got);
         out.draws += 1;
         let mut inside = true;
-        for i in 0..d {
+        for (i, &x) in got.iter().enumerate() {
             let slack = START_SLACK * s0.lower[i].abs().max(s0.upper[i].abs()).max(1.0);
-            if !(s0.lower[i] - slack <= got[i] && got[i] <= s0.upper[i] + slack) {
+            if !(s0.lower[i] - slack <= x && x <= s0.upper[i] + slack) {
                 out.outside[i] += 1;
                 inside = false;
             }
-            out.read_low[i] = out.read_low[i].min(got[i]);
-            out.read_high[i] = out.read_high[i].max(got[i]);
+            out.read_low[i] = out.read_low[i].min(x);
+            out.read_high[i] = out.read_high[i].max(x);
         }
         if inside {
             out.accepted += 1;
