@@ -41,7 +41,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 "observation {}, action {}, frame skip {}, horizon {}",
                 t.obs_dim, t.act_dim, t.frame_skip, t.max_episode_steps
             );
-            println!("verification state ({}):", t.verif_dim);
+            println!(
+                "verification state ({}, layout {}):",
+                t.verif_dim,
+                crate::benchmark::layout::StateLayout::of_task(t).id
+            );
             for (i, c) in t.verif_coords.iter().enumerate() {
                 println!("  {i:>2}  {c}");
             }

@@ -3,8 +3,9 @@
 //! *verification state*, the state vector the verifier reasons about.
 //!
 //! The MuJoCo tasks live in [`mujoco`]; [`tasks`] is the registry that names them. After a step,
-//! the body positions in a verification state are one physics substep behind its joints, as in
-//! gym ([`mujoco`]'s module docs say why). Each task's verification state has a versioned layout
+//! the body positions in a verification state lag its joints, as in gym: by one physics substep
+//! with the Euler integrator (Pusher, Thrower), by a fraction of a micrometre with RK4 (Reacher;
+//! [`mujoco`]'s module docs say why). Each task's verification state has a versioned layout
 //! ([`TaskInfo::layout_version`], `crate::benchmark::layout`) that files over it record.
 
 pub mod mujoco;

@@ -7,16 +7,19 @@
 //! (MuJoCo clamps them to the control range) and the control cost uses the raw action, as in
 //! gym. Body positions are body frame origins (`xpos`, what gym's `get_body_com` returns).
 //!
-//! **Body positions lag the joints by one physics substep after a step.** `step` runs
-//! `frame_skip` `mj_step`s and no `mj_forward` after them, as gym's `do_simulation` does:
-//! `mj_step` computes the kinematics (`xpos`) at the start of each substep, from the joints
-//! *before* it integrates them. So after a step `qpos`/`qvel` are the step's end, while the body
+//! **Body positions lag the joints after a step, as in gym.** `step` runs `frame_skip`
+//! `mj_step`s and no `mj_forward` after them, as gym's `do_simulation` does, so the body
 //! positions in the verification state (Reacher's fingertip − target, Pusher's `tips_arm` and
-//! object, Thrower's ball − goal, ball height and goal) are those of the joints one substep
-//! (`timestep`, 0.01 s in all three) earlier. We keep gym's timing so that states, rewards and
-//! observations match gym's; a TVLG model fits either timing (the lag is a fixed function of
-//! the state and action). After a reset or `set_verification_state` (which run `mj_forward`) the
-//! two agree.
+//! object, Thrower's ball − goal, ball height and goal) are those of MuJoCo's last kinematics
+//! pass, while `qpos`/`qvel` are the step's end. With the Euler integrator (Pusher, Thrower)
+//! that pass is at the start of the last substep: the bodies are where the joints were one
+//! `timestep` (0.01 s) earlier. With RK4 (Reacher) it is the last substep's fourth stage, at its
+//! start plus one substep along the third stage's velocity: within O(h³) of the step's end
+//! (measured 8.4e-7 m, against 1.5e-3 m for one substep). We keep gym's timing so that states,
+//! rewards and observations match gym's; a TVLG model fits either timing (the lag is a fixed
+//! function of the state and action). After a reset or `set_verification_state` (which run
+//! `mj_forward`) the two agree. The test `body_positions_after_a_step_lag_the_joints_as_in_gym`
+//! pins all of this.
 
 use std::path::Path;
 use std::sync::Arc;
@@ -651,39 +654,69 @@ mod tests {
         );
     }
 
-    #[test]
-    fn body_positions_after_a_step_are_one_physics_substep_behind_the_joints_as_in_gym() {
-        // gym reads `get_body_com` after `do_simulation` without `mj_forward`, so the bodies
-        // are where the joints were before the step's last `mj_step`; so are ours.
-        let action = [0.5, -0.5];
-        let mut env = MujocoEnv::make("reacher", None).unwrap();
+    /// One step of `task` from a seeded reset with `action`: the verification state after it as
+    /// `step` leaves it, the same step's state with the kinematics of the joints before its last
+    /// substep (`mj_forward` there), and after `mj_forward` at the step's end.
+    fn body_position_timings(task: &str, action: &[f64]) -> [Vec<f64>; 3] {
+        let mut env = MujocoEnv::make(task, None).unwrap();
         env.reset(&mut ChaCha8Rng::seed_from_u64(3)).unwrap();
-        let mut manual = MujocoEnv::make("reacher", None).unwrap();
+        let mut manual = MujocoEnv::make(task, None).unwrap();
         manual.reset(&mut ChaCha8Rng::seed_from_u64(3)).unwrap();
-        env.step(&action).unwrap();
-        let mut after = vec![0.0; 9];
+        env.step(action).unwrap();
+        let n = env.info.verif_dim;
+        let mut after = vec![0.0; n];
         env.verification_state(&mut after);
-        // The same step by hand, with the kinematics of the joints before its last substep.
         let skip = manual.info.frame_skip;
-        manual.data_mut().set_ctrl(&action).unwrap();
+        manual.data_mut().set_ctrl(action).unwrap();
         manual.data_mut().step_n(skip - 1).unwrap();
         manual.data_mut().forward().unwrap();
-        let mut before_last = vec![0.0; 9];
+        let mut before_last = vec![0.0; n];
         manual.verification_state(&mut before_last);
         manual.data_mut().step_n(1).unwrap();
-        assert_eq!(manual.data().qpos(), env.data().qpos(), "the same step");
-        for i in 6..9 {
-            assert!(
-                (after[i] - before_last[i]).abs() < 1e-12,
-                "fingertip - target, coordinate {i}: {after:?} {before_last:?}"
-            );
+        // The same step, up to the rounding the extra `mj_forward` brings into the solver's
+        // warm start.
+        for (a, b) in manual.data().qpos().iter().zip(env.data().qpos()) {
+            assert!((a - b).abs() < 1e-12, "{task}: the same step");
         }
-        assert!((after[0] - before_last[0]).abs() > 1e-6, "the joints moved");
-        // mj_forward would bring the bodies to the joints of the step's end.
         env.data_mut().forward().unwrap();
-        let mut fresh = vec![0.0; 9];
+        let mut fresh = vec![0.0; n];
         env.verification_state(&mut fresh);
-        assert!((fresh[6] - after[6]).abs() + (fresh[7] - after[7]).abs() > 1e-6);
+        [after, before_last, fresh]
+    }
+
+    #[test]
+    fn body_positions_after_a_step_lag_the_joints_as_in_gym() {
+        // gym reads `get_body_com` after `do_simulation` without `mj_forward`; so do we. With
+        // the Euler integrator (Pusher, Thrower) `mj_step` computes the kinematics before it
+        // integrates: the bodies are where the joints were one substep earlier.
+        for (task, bodies) in [("pusher", 14..20), ("thrower", 14..19)] {
+            let [after, before_last, fresh] = body_position_timings(task, &[2.0; 7]);
+            for i in bodies.clone() {
+                assert!(
+                    (after[i] - before_last[i]).abs() < 1e-10,
+                    "{task} coordinate {i}: {after:?} {before_last:?}"
+                );
+            }
+            let moved: f64 = bodies.map(|i| (fresh[i] - after[i]).abs()).sum();
+            assert!(
+                moved > 1e-6,
+                "{task}: mj_forward moves the bodies by {moved}"
+            );
+            assert_eq!(&fresh[..14], &after[..14], "{task}: the joints");
+        }
+        // With RK4 (Reacher) the last kinematics are those of the last substep's fourth stage,
+        // at the start plus one substep along the third stage's velocity: near the step's end,
+        // not one substep behind.
+        let [after, before_last, fresh] = body_position_timings("reacher", &[0.5, -0.5]);
+        let gap = |a: &[f64], b: &[f64]| (6..8).map(|i| (a[i] - b[i]).abs()).sum::<f64>();
+        eprintln!(
+            "reacher: |after - end| = {:e}, |after - substep before| = {:e}",
+            gap(&after, &fresh),
+            gap(&after, &before_last)
+        );
+        assert!(gap(&after, &fresh) > 0.0);
+        // Measured: 8.4e-7 m from the end, 1.5e-3 m from the joints one substep earlier.
+        assert!(gap(&after, &fresh) < 1e-2 * gap(&after, &before_last));
         assert_eq!(&fresh[..6], &after[..6]);
     }
 
