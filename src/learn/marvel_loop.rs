@@ -38,7 +38,8 @@
 //!
 //! ```text
 //! RUN_DIR/
-//!   config.json      format marvel-loop/1: method, seed, budget, [tvlg] settings, benchmark text
+//!   config.json      format marvel-loop/1: method, seed, budget, [tvlg] settings, benchmark text,
+//!                    state_layout (checked on resume: crate::benchmark::layout)
 //!   state.json       θ, the value baseline, the history (for --resume)
 //!   progress.csv     iteration,abstract_loss,reward,seconds,sampling,fitting,verifying,updating,
 //!                    model_horizon,kl,unsafe_rollouts

@@ -32,7 +32,9 @@
 //! # MuJoCo files only: where rollouts start. "task": the task's own (gym's) reset; "s0":
 //! # uniformly in the S0 box, as a natively simulated file always starts (for the tasks whose
 //! # verification state determines the simulator state: double pendulum, Hopper, Reacher,
-//! # Pusher; derived coordinates are read back and a start outside S0 is drawn again).
+//! # Pusher; derived coordinates are read back and a start outside S0 is drawn again; when the
+//! # file is read, at least 10 of 10 000 seeded draws must lie in S0, or the error names the
+//! # file, `s0`, and the variable that fell outside most often).
 //! reset = "task"
 //! fit_regularization = 1e-6  # GPS's sig_reg, added to the [x, u] block of each step's joint
 //!                        # covariance before conditioning (dynamics::tvlg); it is also a floor
