@@ -50,7 +50,7 @@ pub enum LayoutError {
         found: String,
         expected: String,
     },
-    #[error("{file}: field `{FIELD}` is missing, so the file has layout \"{implied}\", expected \"{expected}\": it predates the change ({change}); fit a new model or start a new run")]
+    #[error("{file}: field `{FIELD}` is missing, so the file has layout \"{implied}\", expected \"{expected}\": it predates the change ({change}); fit a new model or start a new run (a file written by hand for the current state: add \"{FIELD}\": \"{expected}\")")]
     Predates {
         file: String,
         implied: String,
