@@ -300,14 +300,16 @@ fn thrower_files_without_the_state_layout_or_the_controllers_noise_rule_are_refu
     let (ok, stdout, stderr) = accuracy(&["--model", &model, "--out", &out]);
     assert!(ok, "{stdout}{stderr}");
 
-    // A model from before the ball − goal state: refused, naming the file and the field.
+    // A model without the field (session 5's or older): nothing in it tells the ball − goal
+    // state from the old one, so it is refused, naming the file, the field and how to mark it.
     let old = path("old.json");
     without_field(model.as_ref(), &["state_layout"], old.as_ref());
     let (ok, _, stderr) = accuracy(&["--model", &old, "--out", &out]);
     assert!(!ok);
     assert!(
-        stderr.contains(&format!("{old}: field `state_layout` is missing"))
-            && stderr.contains("expected \"thrower/2\"")
+        stderr.contains(&format!(
+            "{old}: field `state_layout` is missing and nothing in the file tells which verification state it is over"
+        )) && stderr.contains("add \"state_layout\": \"thrower/2\" to it")
             && stderr.contains("ball - goal"),
         "{stderr}"
     );

@@ -10,7 +10,7 @@ use std::time::Instant;
 use anyhow::Context;
 
 use crate::accuracy::{clopper_pearson, count_outside, write_log, AccuracyCounts, AccuracyMeta};
-use crate::benchmark::layout::StateLayout;
+use crate::benchmark::layout::{Recorded, StateLayout};
 use crate::benchmark::mujoco::{InitialSet, MujocoBenchmark};
 use crate::dynamics::tvlg::{FitOptions, FittedController, Trajectories, Tvlg};
 use crate::env::mujoco::load_task_model;
@@ -79,8 +79,8 @@ pub struct Args {
     /// HDF5 log (default: accuracy-<bench>.h5).
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Also write the fitted model (JSON) here.
-    #[arg(long)]
+    /// Also write the model fitted here (JSON) to this file (not with --model).
+    #[arg(long, conflicts_with = "model")]
     pub save_model: Option<PathBuf>,
     /// The actions the fit regresses on (when no `--model` is given).
     #[arg(long, value_enum, default_value_t = FitActions::Sampled)]
@@ -153,8 +153,10 @@ pub fn measure(args: &Args) -> anyhow::Result<AccuracyRun> {
         Some(path) => {
             let m = Tvlg::load(path)?;
             // The model is over the task's verification state (what `sample` records).
-            StateLayout::of_task(info)
-                .check(&path.display().to_string(), m.state_layout.as_deref())?;
+            StateLayout::of_task(info).check(
+                &path.display().to_string(),
+                Recorded::field_or(m.state_layout.as_deref(), Recorded::Missing),
+            )?;
             anyhow::ensure!(
                 m.state_dim == info.verif_dim && m.action_dim == info.act_dim,
                 "model {} has state_dim {} and action_dim {}, task {} has {} and {}",
@@ -218,7 +220,7 @@ pub fn measure(args: &Args) -> anyhow::Result<AccuracyRun> {
                 .with_context(|| format!("fitting the controller of {}", info.name))?;
             fitted.policy_sha256 = Some(policy.content_hash());
             m.controller = Some(fitted);
-            m.state_layout = Some(StateLayout::of_task(info).id);
+            let m = StateLayout::of_task(info).stamp(m);
             seconds_fitting = start.elapsed().as_secs_f64();
             if let Some(p) = &args.save_model {
                 m.save(p)?;
@@ -252,6 +254,12 @@ pub fn measure(args: &Args) -> anyhow::Result<AccuracyRun> {
             Controller::Fitted(fitted)
         }
         ControllerChoice::Policy => {
+            // The policy acts on the verification state in the symbolic rollout: it must be
+            // over this task's layout (as a loop policy is checked in `accuracy_unknown`).
+            StateLayout::of_task(info).check(
+                &policy_file,
+                Recorded::field_or(policy.state_layout.as_deref(), Recorded::Missing),
+            )?;
             linear = LinearGaussianPolicy::from_policy(&policy)
                 .map_err(|e| anyhow::anyhow!("{policy_file}: {e}"))?;
             anyhow::ensure!(
@@ -327,8 +335,16 @@ pub fn percent_with_ci(k: u64, n: u64) -> String {
 pub fn run(args: Args) -> anyhow::Result<()> {
     // A natively simulated unknown-dynamics benchmark (e.g. cartpole-unknown).
     if crate::benchmark::mujoco::MujocoBenchmark::resolve(&args.bench).is_err() {
-        if let Ok(Some(bench)) = crate::learn::unknown::UnknownBenchmark::resolve(&args.bench) {
-            return super::accuracy_unknown::run(&args, &bench);
+        // A native file's own error (e.g. `rollouts = -3` in its [tvlg] table) is the one to
+        // report, as `marvel train` does; only a name neither parser knows, or a known-dynamics
+        // file without [tvlg], goes on to the MuJoCo parser's error below.
+        match crate::learn::unknown::UnknownBenchmark::resolve(&args.bench) {
+            Ok(Some(bench)) => return super::accuracy_unknown::run(&args, &bench),
+            Ok(None)
+            | Err(crate::learn::unknown::UnknownError::Benchmark(
+                crate::benchmark::BenchmarkError::Unknown(_),
+            )) => {}
+            Err(e) => return Err(e.into()),
         }
     } else if let Some(bench) = crate::learn::unknown::UnknownBenchmark::resolve(&args.bench)? {
         // (An error in the file's [tvlg] table or its `reset = "s0"` S0 is the user's to see:

@@ -8,6 +8,7 @@ use std::time::Instant;
 
 use crate::absint::IntervalBox;
 use crate::accuracy::{count_outside, AccuracyCounts};
+use crate::benchmark::layout::Recorded;
 use crate::dynamics::tvlg::{FitOptions, Trajectories, Tvlg};
 use crate::learn::unknown::{Samples, UnknownBenchmark};
 use crate::policy::Policy;
@@ -23,10 +24,15 @@ pub struct UnknownAccuracy {
     pub seconds_fitting: f64,
 }
 
-/// Loads a model and checks it fits the benchmark.
-pub fn load_model(path: &Path, bench: &UnknownBenchmark) -> anyhow::Result<Tvlg> {
+/// Loads a model and checks it fits the benchmark: its layout (`otherwise`: what shows it
+/// where the file has no `state_layout`, `Recorded::Missing` for a loose file) and dimensions.
+pub fn load_model(
+    path: &Path,
+    bench: &UnknownBenchmark,
+    otherwise: Recorded,
+) -> anyhow::Result<Tvlg> {
     let m = Tvlg::load(path)?;
-    bench.check_model_layout(&m, &path.display().to_string())?;
+    bench.check_model_layout(&m, &path.display().to_string(), otherwise)?;
     anyhow::ensure!(
         m.state_dim == bench.state_dim && m.action_dim == bench.action_dim,
         "model {} has state_dim {} and action_dim {}, benchmark {} has {} and {}",
@@ -94,10 +100,7 @@ pub fn measure(
                 },
             )?;
             seconds_fitting = clock.elapsed().as_secs_f64();
-            Tvlg {
-                state_layout: Some(bench.state_layout().id),
-                ..m
-            }
+            bench.state_layout().stamp(m)
         }
     };
     let s0: &IntervalBox = &bench.s0;
@@ -141,11 +144,11 @@ pub fn run(args: &super::accuracy::Args, bench: &UnknownBenchmark) -> anyhow::Re
     let policy = Policy::load(policy_path)?;
     let policy_name = policy_path.display().to_string();
     // The policy acts on the benchmark's state (as in the Marvel loop).
-    bench.check_policy_layout(&policy, &policy_name)?;
+    bench.check_policy_layout(&policy, &policy_name, Recorded::Missing)?;
     let model = args
         .model
         .as_ref()
-        .map(|p| load_model(p, bench))
+        .map(|p| load_model(p, bench, Recorded::Missing))
         .transpose()?;
     let horizon = args.horizon.unwrap_or(bench.horizon);
     anyhow::ensure!(horizon >= 1, "--horizon must be at least 1");
@@ -197,6 +200,11 @@ pub fn run(args: &super::accuracy::Args, bench: &UnknownBenchmark) -> anyhow::Re
             args.fit_rollouts
         },
     };
+    if let Some(p) = &args.save_model {
+        // (clap refuses it with --model: only a model fitted here is saved.)
+        r.model.save(p)?;
+        println!("wrote {}", p.display());
+    }
     crate::accuracy::write_log(out, &r.fresh.batch, &r.rollout, c, &meta)?;
     println!("wrote {}", out_path.display());
     Ok(())

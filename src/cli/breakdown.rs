@@ -22,6 +22,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 use rand::{Rng, SeedableRng};
 
+use crate::benchmark::layout::Recorded;
 use crate::cli::accuracy_unknown::{linear_policy, load_model};
 use crate::dynamics::tvlg::Tvlg;
 use crate::env::{Env, MujocoEnv};
@@ -75,9 +76,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "--coverage must be a finite number >= 0, got {n}"
     );
     let policy = Policy::load(&args.policy)?;
-    bench.check_policy_layout(&policy, &args.policy.display().to_string())?;
+    bench.check_policy_layout(
+        &policy,
+        &args.policy.display().to_string(),
+        Recorded::Missing,
+    )?;
     let lg = linear_policy(&policy, &args.policy.display().to_string(), &bench)?;
-    let model = load_model(&args.model, &bench)?;
+    let model = load_model(&args.model, &bench, Recorded::Missing)?;
     let horizon = bench.horizon;
     println!(
         "K = {:?}, k = {:?}, sigma = {:?}; model horizon {} of {horizon}",
@@ -214,6 +219,7 @@ fn corners(
         dim <= 12,
         "--corners: S0 has 2^{dim} corners, too many (at most 12 dimensions)"
     );
+    crate::learn::unknown::check_uniform_width(&bench.s0, &bench.variables, &bench.source_file)?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let corner_count = 1usize << dim;
     let (mut bad_corners, mut bad_points) = (0, 0);

@@ -139,6 +139,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         (None, Some(out)) => {
             let name = args.bench.as_deref().unwrap_or(DEFAULT_BENCHMARK);
             let bench = Benchmark::resolve(name)?;
+            crate::learn::unknown::check_uniform_width(
+                &crate::verify::s0_box(&bench),
+                &bench.variables,
+                name,
+            )?;
             if args.directions == 0 || args.nu.is_nan() || args.nu <= 0.0 {
                 bail!("--directions must be at least 1 and --nu positive");
             }

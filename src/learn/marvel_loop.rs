@@ -55,7 +55,7 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
-use crate::benchmark::layout::StateLayout;
+use crate::benchmark::layout::{Recorded, StateLayout};
 use crate::dynamics::gmm::Gmm;
 use crate::dynamics::tvlg::{FitOptions, Trajectories, Tvlg};
 use crate::kl_step::{kl_constrained_step, mean_kl, FISHER_DAMPING};
@@ -232,9 +232,13 @@ pub fn benchmark_of(config: &LoopConfig, dir: &RunDir) -> anyhow::Result<Unknown
         .ok_or_else(|| anyhow::anyhow!("{source}: not an unknown-dynamics benchmark"))?;
     b.settings = config.settings.clone();
     // θ, the models and the policies of the run are over the state the run was started with.
+    // A run written before the field existed: its benchmark text's variable names may show it.
     b.state_layout().check(
         &dir.path("config.json").display().to_string(),
-        config.state_layout.as_deref(),
+        Recorded::field_or(
+            config.state_layout.as_deref(),
+            b.layout_shown_by_variables(),
+        ),
     )?;
     Ok(b)
 }
@@ -622,13 +626,7 @@ fn iteration(
         },
         warm,
     ) {
-        Ok((model, gmm)) => (
-            Some(Tvlg {
-                state_layout: Some(layout.id.clone()),
-                ..model
-            }),
-            gmm,
-        ),
+        Ok((model, gmm)) => (Some(layout.stamp(model)), gmm),
         Err(_) => (None, warm.cloned()),
     };
     let fitting = clock.elapsed().as_secs_f64();
@@ -1122,20 +1120,13 @@ npg_step = 0.05
         assert_eq!(csv.lines().count(), first + 2);
     }
 
-    /// `config.json` of `dir` with its `state_layout` set to `layout` (`None`: removed, as in
-    /// runs written before the field existed); returns the text written.
-    fn set_config_layout(dir: &RunDir, layout: Option<&str>) -> String {
-        let path = dir.path("config.json");
-        let mut v: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
-        let obj = v.as_object_mut().unwrap();
-        match layout {
-            Some(l) => obj.insert("state_layout".into(), l.into()),
-            None => obj.remove("state_layout"),
-        };
-        let text = serde_json::to_string_pretty(&v).unwrap();
-        std::fs::write(&path, &text).unwrap();
-        text
+    /// `config.json` of `dir` edited by `edit` (e.g. its `state_layout` removed, as in runs
+    /// written before the field existed); returns the text written.
+    fn edit_config(dir: &RunDir, edit: impl FnOnce(&mut LoopConfig)) -> String {
+        let (mut config, _) = load(dir).unwrap();
+        edit(&mut config);
+        dir.write_json("config.json", &config).unwrap();
+        std::fs::read_to_string(dir.path("config.json")).unwrap()
     }
 
     #[test]
@@ -1151,7 +1142,7 @@ npg_step = 0.05
             load(&dir).unwrap().0.state_layout.as_deref(),
             Some("variables/x,v")
         );
-        let other = set_config_layout(&dir, Some("variables/v,x"));
+        let other = edit_config(&dir, |c| c.state_layout = Some("variables/v,x".into()));
         let e = run(&dir, Some(3), &never(), &mut |_| {})
             .unwrap_err()
             .to_string();
@@ -1166,11 +1157,13 @@ npg_step = 0.05
         );
         assert_eq!(load(&dir).unwrap().1.iteration, 0);
         // A native run written before the field existed still resumes.
-        set_config_layout(&dir, None);
+        edit_config(&dir, |c| c.state_layout = None);
         let (config, _) = load(&dir).unwrap();
         assert!(benchmark_of(&config, &dir).is_ok());
 
-        // Thrower: a run without the field predates the ball − goal state and is refused.
+        // Thrower without the field: the run's benchmark text decides. Session 5's (dx, dy at
+        // coordinates 14-15, the ball − goal state) resumes; session 4's (ball_x, ball_y) is
+        // refused.
         let thrower = UnknownBenchmark::resolve("thrower").unwrap().unwrap();
         let dir = start(
             &thrower,
@@ -1181,15 +1174,27 @@ npg_step = 0.05
         let (config, _) = load(&dir).unwrap();
         assert_eq!(config.state_layout.as_deref(), Some("thrower/2"));
         assert!(benchmark_of(&config, &dir).is_ok());
-        set_config_layout(&dir, None);
+        edit_config(&dir, |c| c.state_layout = None);
+        let (config, _) = load(&dir).unwrap();
+        assert!(benchmark_of(&config, &dir).is_ok());
+        let session4 = edit_config(&dir, |c| {
+            c.benchmark_text = c
+                .benchmark_text
+                .replace("\"dx\", \"dy\"", "\"ball_x\", \"ball_y\"")
+                .replace("<= dx <=", "<= ball_x - goal_x <=")
+                .replace("<= dy <=", "<= ball_y - goal_y <=")
+        });
         let e = run(&dir, Some(2), &never(), &mut |_| {})
             .unwrap_err()
             .to_string();
         assert!(
-            e.contains("config.json: field `state_layout` is missing")
-                && e.contains("expected \"thrower/2\"")
+            e.contains("config.json: field `state_layout` is missing and the file's layout, shown by its benchmark's variables 14, 15 (`ball_x`, `ball_y`), is \"thrower/1\", expected \"thrower/2\"")
                 && e.contains("ball - goal"),
             "{e}"
+        );
+        assert_eq!(
+            std::fs::read_to_string(dir.path("config.json")).unwrap(),
+            session4
         );
     }
 

@@ -63,7 +63,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::absint::IntervalBox;
-use crate::benchmark::layout::{LayoutError, StateLayout};
+use crate::benchmark::layout::{LayoutError, Recorded, StateLayout};
 use crate::benchmark::mujoco::{MujocoBenchmark, MujocoBenchmarkError};
 use crate::benchmark::{Benchmark, BenchmarkError};
 use crate::dynamics::tvlg::Tvlg;
@@ -196,6 +196,9 @@ pub enum UnknownError {
         field: String,
         message: String,
     },
+    /// An S0 rollouts are drawn from uniformly that has no finite width in some variable.
+    #[error("{file}: field `s0`: {message}")]
+    S0 { file: String, message: String },
     #[error(
         "`{0}` is not an unknown-dynamics benchmark (a MuJoCo benchmark, or a benchmark file with a [tvlg] table)"
     )]
@@ -486,17 +489,54 @@ impl UnknownBenchmark {
         }
     }
 
-    /// Checks that a policy file fed this benchmark's state (a loop policy) was written for its
-    /// layout: a policy over the verification state records it (`state_layout`).
-    pub fn check_policy_layout(&self, policy: &Policy, file: &str) -> Result<(), LayoutError> {
-        self.state_layout()
-            .check(file, policy.state_layout.as_deref())
+    /// What this benchmark's own variable names show about the layout a file embedding its
+    /// text was written for (a run's `config.json` without `state_layout`;
+    /// [`StateLayout::shown_by_variables`]).
+    pub fn layout_shown_by_variables(&self) -> Recorded<'static> {
+        match &self.plant {
+            Plant::Mujoco { benchmark, .. } => {
+                StateLayout::shown_by_variables(benchmark.task, &self.variables)
+            }
+            Plant::Native { .. } => Recorded::Missing,
+        }
     }
 
-    /// Checks that a TVLG model was fitted over this benchmark's state layout.
-    pub fn check_model_layout(&self, model: &Tvlg, file: &str) -> Result<(), LayoutError> {
-        self.state_layout()
-            .check(file, model.state_layout.as_deref())
+    /// Checks that a policy file fed this benchmark's state (a loop policy) was written for its
+    /// layout: a policy over the verification state records it (`state_layout`); without the
+    /// field, `otherwise` says what else shows its layout (e.g. the run directory it is in).
+    pub fn check_policy_layout(
+        &self,
+        policy: &Policy,
+        file: &str,
+        otherwise: Recorded,
+    ) -> Result<(), LayoutError> {
+        self.state_layout().check(
+            file,
+            Recorded::field_or(policy.state_layout.as_deref(), otherwise),
+        )
+    }
+
+    /// Checks that a TVLG model was fitted over this benchmark's state layout (`otherwise` as
+    /// for [`Self::check_policy_layout`]).
+    pub fn check_model_layout(
+        &self,
+        model: &Tvlg,
+        file: &str,
+        otherwise: Recorded,
+    ) -> Result<(), LayoutError> {
+        self.state_layout().check(
+            file,
+            Recorded::field_or(model.state_layout.as_deref(), otherwise),
+        )
+    }
+
+    /// What shows the layout of a policy or model in a run directory of this benchmark whose
+    /// `config.json` passed [`crate::learn::marvel_loop::benchmark_of`]: the run's layout.
+    pub fn run_layout(&self) -> Recorded<'static> {
+        Recorded::Shown {
+            id: self.state_layout().id,
+            by: "the run directory's config.json".into(),
+        }
     }
 
     /// `spec` (a file path, or an embedded name) as an unknown-dynamics benchmark, or
@@ -552,6 +592,7 @@ impl UnknownBenchmark {
                         ),
                     });
                 }
+                check_uniform_width(&s0, &b.variables, file)?;
                 // Before anything is written: an S0 whose derived coordinates the draws (almost)
                 // never meet is an error in the file, not in a rollout of iteration 0.
                 check_s0_starts(&mut env, &s0, file, &b.variables)?;
@@ -584,6 +625,9 @@ impl UnknownBenchmark {
             field: "*".into(),
             message: e.to_string(),
         })?;
+        // Every rollout of a native file starts uniformly in S0.
+        let s0 = crate::verify::s0_box(&b);
+        check_uniform_width(&s0, &b.variables, file)?;
         Ok(Some(UnknownBenchmark {
             name: b.name.clone(),
             source_text: text.to_string(),
@@ -592,7 +636,7 @@ impl UnknownBenchmark {
             state_dim: b.state_dim(),
             action_dim: b.action_dim(),
             horizon: b.horizon,
-            s0: crate::verify::s0_box(&b),
+            s0,
             safe: b.safe.clone(),
             reach: b.reach.clone(),
             settings,
@@ -799,6 +843,30 @@ fn sample_native(
     }
     batch.observations = batch.states.clone();
     batch
+}
+
+/// Refuses an S0 box that rollouts cannot be drawn from uniformly: a variable whose width
+/// `upper − lower` is not a finite number (e.g. `-1e308 <= q0 <= 1e308`, whose width overflows
+/// to infinity; uniform sampling needs a finite one). Checked when the file is read, before any
+/// output exists (also for a known-dynamics file by `marvel train`, whose reward episodes and
+/// sampling check start there too).
+pub fn check_uniform_width(
+    s0: &IntervalBox,
+    variables: &[String],
+    file: &str,
+) -> Result<(), UnknownError> {
+    for (i, (&l, &h)) in s0.lower.iter().zip(s0.upper.iter()).enumerate() {
+        if !(h - l).is_finite() {
+            return Err(UnknownError::S0 {
+                file: file.to_string(),
+                message: format!(
+                    "variable `{}` ranges over [{l:e}, {h:e}], whose width is not a finite number; rollouts start uniformly in S0, which needs a finite width in every variable",
+                    variables.get(i).map_or("?", |v| v.as_str())
+                ),
+            });
+        }
+    }
+    Ok(())
 }
 
 /// Uniform draws from S0 before a `reset = "s0"` start gives up (see `StateFeedback::reset`).
@@ -1262,6 +1330,38 @@ mod tests {
                 "{s:?}"
             );
         }
+    }
+
+    #[test]
+    fn an_s0_without_a_finite_width_is_refused_when_read_not_a_panic_in_a_rollout() {
+        // Both bounds finite, their difference not: uniform sampling would panic.
+        let front = crate::benchmark::mujoco::EMBEDDED_MUJOCO
+            .iter()
+            .find(|(n, _)| *n == "reacher-front")
+            .unwrap()
+            .1;
+        let huge = front.replace("-0.1 <= q0 <= 0.1", "-1e308 <= q0 <= 1e308");
+        assert_ne!(huge, front);
+        let e = UnknownBenchmark::parse(&huge, "front.toml")
+            .unwrap_err()
+            .to_string();
+        assert_eq!(
+            e,
+            "front.toml: field `s0`: variable `q0` ranges over [-1e308, 1e308], whose width is not a finite number; rollouts start uniformly in S0, which needs a finite width in every variable"
+        );
+        let native = crate::benchmark::EMBEDDED
+            .iter()
+            .find(|(n, _)| *n == "cartpole-unknown")
+            .unwrap()
+            .1
+            .replace("-0.05 <= theta <= 0.05", "-1e308 <= theta <= 1e308");
+        let e = UnknownBenchmark::parse(&native, "cp.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.starts_with("cp.toml: field `s0`: variable `theta` ranges over [-1e308, 1e308]"),
+            "{e}"
+        );
     }
 
     #[test]
