@@ -180,6 +180,29 @@ fn the_accuracy_of_a_double_pendulum_loop_policy_is_measured_from_s0_on_its_stat
         "{stdout}"
     );
     assert!(tmp.path().join("acc.h5").is_file());
+
+    // --save-model writes the model fitted here, with its layout.
+    let saved = tmp.path().join("saved.json");
+    let (ok, stdout, stderr) = marvel(&[
+        "accuracy",
+        "double-pendulum",
+        "--policy",
+        run.join("model_policy.json").to_str().unwrap(),
+        "--fit-rollouts",
+        "5",
+        "--controller",
+        "policy",
+        "--rollouts",
+        "5",
+        "--save-model",
+        saved.to_str().unwrap(),
+        "--out",
+        tmp.path().join("acc.h5").to_str().unwrap(),
+    ]);
+    assert!(ok, "{stdout}{stderr}");
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&saved).unwrap()).unwrap();
+    assert_eq!(v["state_layout"], "double-pendulum/1");
 }
 
 #[test]
@@ -234,6 +257,157 @@ fn breakdown_splits_a_double_pendulum_loss_and_runs_the_policy_from_s0s_corners(
         stderr.contains("wrong.json") && stderr.contains("expected a policy from 6 states"),
         "{stderr}"
     );
+
+    // A policy or a model recording another layout is refused, naming the file.
+    let (other_policy, other_model) = (tmp.path().join("p.json"), tmp.path().join("m.json"));
+    with_field(&policy, "state_layout", "pusher/1", &other_policy);
+    with_field(&model, "state_layout", "thrower/2", &other_model);
+    for (p, m, bad) in [
+        (&other_policy, &model, &other_policy),
+        (&policy, &other_model, &other_model),
+    ] {
+        let (ok, _, stderr) = marvel(&[
+            "breakdown",
+            "double-pendulum",
+            "--policy",
+            p.to_str().unwrap(),
+            "--model",
+            m.to_str().unwrap(),
+            "--rollouts",
+            "1",
+        ]);
+        assert!(!ok);
+        assert!(
+            stderr.contains(&format!("{}: field `state_layout` is \"", bad.display()))
+                && stderr.contains("expected \"double-pendulum/1\""),
+            "{stderr}"
+        );
+    }
+}
+
+#[test]
+fn plot_takes_a_runs_files_without_the_field_as_the_runs_and_refuses_another_layout() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = trained_double_pendulum(tmp.path());
+    let plot = |out: &str| {
+        marvel(&[
+            "plot",
+            "--run",
+            run.to_str().unwrap(),
+            "--rollouts",
+            "2",
+            "--out",
+            tmp.path().join(out).to_str().unwrap(),
+        ])
+    };
+    let (policy, model) = (run.join("model_policy.json"), run.join("model.json"));
+    // As written before the field existed (its config.json too: the double pendulum's layout
+    // never changed).
+    for f in [&policy, &model, &run.join("config.json")] {
+        without_field(f, &["state_layout"], f);
+    }
+    let (ok, stdout, stderr) = plot("a.png");
+    assert!(ok, "{stdout}{stderr}");
+    with_field(&policy, "state_layout", "pusher/1", &policy);
+    let (ok, _, stderr) = plot("b.png");
+    assert!(!ok);
+    assert!(
+        stderr.contains("model_policy.json: field `state_layout` is \"pusher/1\", expected \"double-pendulum/1\""),
+        "{stderr}"
+    );
+    assert!(!tmp.path().join("b.png").exists());
+}
+
+#[test]
+fn hopper_files_without_the_state_layout_load_and_a_policy_of_another_layout_is_refused() {
+    let tmp = tempfile::tempdir().unwrap();
+    let path = |name: &str| tmp.path().join(name).to_str().unwrap().to_string();
+    let (model, out) = (path("model.json"), path("a.h5"));
+    let accuracy = |extra: &[&str]| {
+        let mut args = vec![
+            "accuracy",
+            "hopper",
+            "--fit-rollouts",
+            "5",
+            "--rollouts",
+            "3",
+            "--horizon",
+            "5",
+            "--out",
+            &out,
+        ];
+        args.extend_from_slice(extra);
+        marvel(&args)
+    };
+    let (ok, stdout, stderr) = accuracy(&["--save-model", &model]);
+    assert!(ok, "{stdout}{stderr}");
+    // A current Hopper model without the field (as written before it existed) loads.
+    let old = path("old.json");
+    without_field(model.as_ref(), &["state_layout"], old.as_ref());
+    let (ok, stdout, stderr) = accuracy(&["--model", &old]);
+    assert!(ok, "{stdout}{stderr}");
+    // --save-model saves what is fitted here: not with --model.
+    let (ok, _, stderr) = accuracy(&["--model", &old, "--save-model", &model]);
+    assert!(!ok && stderr.contains("cannot be used with"), "{stderr}");
+
+    // --controller policy: a linear policy over the verification state without the field runs;
+    // one recording another task's layout is refused before anything is sampled.
+    let policy = path("policy.json");
+    let zeros = format!("[{}]", ["0.0"; 11].join(", "));
+    let text = format!(
+        r#"{{"kind": "linear", "obs_dim": 11, "act_dim": 3, "gain": [{}], "bias": [0, 0, 0], "log_std": [-1, -1, -1]}}"#,
+        [zeros.as_str(); 3].join(", ")
+    );
+    std::fs::write(&policy, &text).unwrap();
+    let (ok, stdout, stderr) = accuracy(&[
+        "--model",
+        &old,
+        "--controller",
+        "policy",
+        "--policy",
+        &policy,
+    ]);
+    assert!(ok, "{stdout}{stderr}");
+    with_field(policy.as_ref(), "state_layout", "pusher/1", policy.as_ref());
+    let (ok, _, stderr) = accuracy(&["--controller", "policy", "--policy", &policy]);
+    assert!(!ok);
+    assert!(
+        stderr.contains(&format!(
+            "{policy}: field `state_layout` is \"pusher/1\", expected \"hopper/1\""
+        )),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn accuracy_reports_a_native_files_own_error_not_the_mujoco_parsers() {
+    let tmp = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/benchmarks/cartpole-unknown.toml"
+    ))
+    .unwrap();
+    let bad = text.replace("\nrollouts = 50\n", "\nrollouts = -3\n");
+    assert_ne!(bad, text);
+    let file = tmp.path().join("neg.toml");
+    std::fs::write(&file, bad).unwrap();
+    let policy = tmp.path().join("zero.json");
+    std::fs::write(&policy, r#"{"kind": "zero", "obs_dim": 4, "act_dim": 1}"#).unwrap();
+    let (ok, _, stderr) = marvel(&[
+        "accuracy",
+        file.to_str().unwrap(),
+        "--policy",
+        policy.to_str().unwrap(),
+        "--out",
+        tmp.path().join("n.h5").to_str().unwrap(),
+    ]);
+    assert!(!ok);
+    assert!(
+        stderr.contains("neg.toml: field `tvlg.")
+            && stderr.contains("integer `-3`, expected usize"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("action_high"), "{stderr}");
 }
 
 /// A two-iteration Marvel-loop run of the double pendulum in `dir/run` (its model.json and
@@ -251,6 +425,14 @@ fn trained_double_pendulum(dir: &std::path::Path) -> std::path::PathBuf {
     ]);
     assert!(ok, "{stdout}{stderr}");
     run
+}
+
+/// `path`'s JSON with the top-level `key` set to the string `value`, written to `out`.
+fn with_field(path: &std::path::Path, key: &str, value: &str, out: &std::path::Path) {
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    v[key] = value.into();
+    std::fs::write(out, serde_json::to_string(&v).unwrap()).unwrap();
 }
 
 /// `path`'s JSON with the key path `keys` removed (e.g. `["controller", "held_out_noise"]`),
@@ -384,5 +566,7 @@ fn an_s0_no_start_can_meet_is_refused_with_the_file_field_and_variable_before_an
     let h5 = tmp.path().join("acc.h5");
     let (ok, _, stderr) = marvel(&["accuracy", file_s, "--out", h5.to_str().unwrap()]);
     assert!(!ok && stderr.contains("field `s0`"), "{stderr}");
+    // A guard (the log is written atomically and only at the end, so it was never left before
+    // either); the run directory's assert above is the one this check is for.
     assert!(!h5.exists());
 }

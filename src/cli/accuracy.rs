@@ -136,6 +136,15 @@ pub fn measure(args: &Args) -> anyhow::Result<AccuracyRun> {
             "(Gaussian exploration: action-range center, σ = 0.1 of the range)".to_string(),
         ),
     };
+    if args.controller == ControllerChoice::Policy {
+        // The policy acts on the verification state in the symbolic rollout: it must be over
+        // this task's layout (as a loop policy is checked in `accuracy_unknown`), checked
+        // before anything is sampled.
+        StateLayout::of_task(info).check(
+            &policy_file,
+            Recorded::field_or(policy.state_layout.as_deref(), Recorded::Missing),
+        )?;
+    }
     let horizon = args.horizon.unwrap_or(bench.horizon);
     anyhow::ensure!(horizon >= 1, "--horizon must be at least 1");
     anyhow::ensure!(args.rollouts >= 1, "--rollouts must be at least 1");
@@ -254,12 +263,6 @@ pub fn measure(args: &Args) -> anyhow::Result<AccuracyRun> {
             Controller::Fitted(fitted)
         }
         ControllerChoice::Policy => {
-            // The policy acts on the verification state in the symbolic rollout: it must be
-            // over this task's layout (as a loop policy is checked in `accuracy_unknown`).
-            StateLayout::of_task(info).check(
-                &policy_file,
-                Recorded::field_or(policy.state_layout.as_deref(), Recorded::Missing),
-            )?;
             linear = LinearGaussianPolicy::from_policy(&policy)
                 .map_err(|e| anyhow::anyhow!("{policy_file}: {e}"))?;
             anyhow::ensure!(

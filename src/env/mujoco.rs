@@ -16,10 +16,12 @@
 //! `timestep` (0.01 s) earlier. With RK4 (Reacher) it is the last substep's fourth stage, at its
 //! start plus one substep along the third stage's velocity: within O(h³) of the step's end
 //! (measured 8.4e-7 m, against 1.5e-3 m for one substep). We keep gym's timing so that states,
-//! rewards and observations match gym's; a TVLG model fits either timing (the lag is a fixed
-//! function of the state and action). After a reset or `set_verification_state` (which run
-//! `mj_forward`) the two agree. The test `body_positions_after_a_step_lag_the_joints_as_in_gym`
-//! pins all of this.
+//! rewards and observations match gym's. The lagged body coordinates are still a fixed function
+//! of the previous state and the action, so a TVLG model regresses them like the rest of the
+//! dynamics (whether it fits one timing better than the other is not measured). After a reset
+//! or `set_verification_state` (which run `mj_forward`) the bodies and the joints agree. The
+//! test `body_positions_after_a_step_lag_the_joints_as_in_gym` checks the lag of each task, and
+//! that a reset and `set_verification_state` leave nothing for `mj_forward` to move.
 
 use std::path::Path;
 use std::sync::Arc;
@@ -709,15 +711,36 @@ mod tests {
         // not one substep behind.
         let [after, before_last, fresh] = body_position_timings("reacher", &[0.5, -0.5]);
         let gap = |a: &[f64], b: &[f64]| (6..8).map(|i| (a[i] - b[i]).abs()).sum::<f64>();
-        eprintln!(
-            "reacher: |after - end| = {:e}, |after - substep before| = {:e}",
-            gap(&after, &fresh),
-            gap(&after, &before_last)
-        );
         assert!(gap(&after, &fresh) > 0.0);
         // Measured: 8.4e-7 m from the end, 1.5e-3 m from the joints one substep earlier.
         assert!(gap(&after, &fresh) < 1e-2 * gap(&after, &before_last));
         assert_eq!(&fresh[..6], &after[..6]);
+
+        // After a reset, and after `set_verification_state` where it exists, the bodies are
+        // where the joints are: `mj_forward` moves nothing.
+        for task in ["reacher", "pusher", "thrower"] {
+            let mut env = MujocoEnv::make(task, None).unwrap();
+            let n = env.info.verif_dim;
+            let read_then_forward = |env: &mut MujocoEnv| {
+                let (mut before, mut after) = (vec![0.0; n], vec![0.0; n]);
+                env.verification_state(&mut before);
+                env.data_mut().forward().unwrap();
+                env.verification_state(&mut after);
+                (before, after)
+            };
+            env.reset(&mut ChaCha8Rng::seed_from_u64(4)).unwrap();
+            let (reset, forwarded) = read_then_forward(&mut env);
+            assert_eq!(reset, forwarded, "{task}: after a reset");
+            // From a state one step on (whose bodies lagged), set back as a start.
+            env.step(&vec![0.5; env.info.act_dim]).unwrap();
+            let mut stepped = vec![0.0; n];
+            env.verification_state(&mut stepped);
+            if let Some(r) = env.set_verification_state(&stepped) {
+                r.unwrap();
+                let (set, forwarded) = read_then_forward(&mut env);
+                assert_eq!(set, forwarded, "{task}: after set_verification_state");
+            }
+        }
     }
 
     #[test]

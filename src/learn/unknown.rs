@@ -873,7 +873,7 @@ pub fn check_uniform_width(
 const START_TRIES: usize = 10_000;
 
 /// Of [`START_TRIES`] seeded draws at parse time, how many must give a start inside S0
-/// (`check_s0_starts`): an acceptance rate of at least 10⁻³.
+/// (`check_s0_starts`): an estimated acceptance rate of at least 10⁻³.
 const START_MIN_ACCEPTED: usize = 10;
 
 /// The seed of those draws.
@@ -907,6 +907,9 @@ struct StartDraws {
     accepted: usize,
     /// Per coordinate: in how many draws it read back outside S0, and the range it read back.
     outside: Vec<usize>,
+    /// Per coordinate: whether it ever read back other than drawn (beyond `START_SLACK`), i.e.
+    /// the simulator derives it from the other coordinates (Reacher's fingertip − target).
+    derived: Vec<bool>,
     read_low: Vec<f64>,
     read_high: Vec<f64>,
 }
@@ -926,6 +929,7 @@ fn draw_starts(
         draws: 0,
         accepted: 0,
         outside: vec![0; d],
+        derived: vec![false; d],
         read_low: vec![f64::INFINITY; d],
         read_high: vec![f64::NEG_INFINITY; d],
     };
@@ -947,6 +951,9 @@ fn draw_starts(
             if !(s0.lower[i] - slack <= x && x <= s0.upper[i] + slack) {
                 out.outside[i] += 1;
                 inside = false;
+            }
+            if (x - state[i]).abs() > slack {
+                out.derived[i] = true;
             }
             out.read_low[i] = out.read_low[i].min(x);
             out.read_high[i] = out.read_high[i].max(x);
@@ -982,10 +989,15 @@ impl StartDraws {
         EnvError::StartOutsideS0 {
             file: file.to_string(),
             detail: format!(
-                "{what}: variable `{}` ({}'s coordinate {worst}, {}) derives from the others and read back outside its range in {} of them, within [{:.4}, {:.4}] against S0's [{}, {}]",
+                "{what}: variable `{}` ({}'s coordinate {worst}, {}) {} and read back outside its range in {} of them, within [{:.4}, {:.4}] against S0's [{}, {}]",
                 variables.get(worst).map_or("?", |v| v.as_str()),
                 info.name,
                 info.verif_coords.get(worst).copied().unwrap_or("?"),
+                if self.derived[worst] {
+                    "derives from the others"
+                } else {
+                    "is set from the draw"
+                },
                 self.outside[worst],
                 self.read_low[worst],
                 self.read_high[worst],
@@ -997,8 +1009,9 @@ impl StartDraws {
 }
 
 /// At parse time, for `reset = "s0"`: at least [`START_MIN_ACCEPTED`] of [`START_TRIES`] seeded
-/// draws from S0 must read back inside S0, so that a rollout's own [`START_TRIES`] draws find a
-/// start with a failure probability below `(1 − 10⁻³)^10⁴ ≈ 5·10⁻⁵` (and the error, naming the
+/// draws from S0 must read back inside S0: an estimated acceptance rate of at least 10⁻³, at
+/// which a rollout's own [`START_TRIES`] draws miss with a probability of about
+/// `(1 − 10⁻³)^10⁴ ≈ 5·10⁻⁵` (an estimate from these draws, not a bound; and the error, naming the
 /// file, the field and the variable, comes before any run directory or output exists). A box
 /// where every draw is accepted (no derived coordinates) costs [`START_MIN_ACCEPTED`] draws.
 fn check_s0_starts(
@@ -1365,7 +1378,8 @@ mod tests {
     }
 
     #[test]
-    fn reacher_s0_starts_are_drawn_until_the_derived_fingertip_offset_lies_in_s0() {
+    fn reacher_s0_starts_are_drawn_until_the_derived_offset_lies_in_s0_and_an_unmet_s0_is_an_error_when_read(
+    ) {
         let line = |dx: &str| {
             format!(
             "s0 = \"-0.1 <= q0 <= 0.1 && -0.1 <= q1 <= 0.1 && 0.1 <= target_x <= 0.18 && -0.08 <= target_y <= 0.08 && -0.005 <= v0 <= 0.005 && -0.005 <= v1 <= 0.005 && {dx} && -0.113 <= dy <= 0.113 && -0.001 <= dz <= 0.001\""
@@ -1400,7 +1414,7 @@ mod tests {
         let e = with_s0_text("0.5 <= dx <= 0.6").unwrap_err().to_string();
         for part in [
             "reacher.toml: field `s0`: no start inside S0 in 10000 uniform draws",
-            "variable `dx` (reacher's coordinate 6, fingertip - target x)",
+            "variable `dx` (reacher's coordinate 6, fingertip - target x) derives from the others",
             "in 10000 of them",
             "against S0's [0.5, 0.6]",
         ] {
@@ -1422,6 +1436,28 @@ mod tests {
         assert!(
             e.contains("reacher.toml: field `s0`: no start inside S0")
                 && e.contains("variable `dx`"),
+            "{e}"
+        );
+        // The error says "derives from the others" only of a coordinate that read back other
+        // than drawn.
+        let set = StartDraws {
+            draws: 4,
+            accepted: 0,
+            outside: vec![0, 4, 0, 0, 0, 0, 0, 0, 0],
+            derived: vec![false; 9],
+            read_low: vec![0.0; 9],
+            read_high: vec![0.0; 9],
+        };
+        let e = set
+            .error(
+                &b.s0,
+                "r.toml",
+                crate::env::find_task("reacher").unwrap(),
+                &b.variables,
+            )
+            .to_string();
+        assert!(
+            e.contains("variable `q1` (reacher's coordinate 1, qpos joint1) is set from the draw and read back outside its range in 4 of them"),
             "{e}"
         );
     }
