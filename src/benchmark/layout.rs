@@ -39,10 +39,13 @@ use crate::env::TaskInfo;
 /// The name of the field in every file format that records a layout.
 pub const FIELD: &str = "state_layout";
 
+/// Benchmark variables that identify a layout: (coordinate, name) pairs.
+type Names = [(usize, &'static str); 2];
+
 /// Benchmark variable names that identify a task's layout in a file's embedded benchmark text
 /// (the names marvel's own embedded file used for that layout): task, version, coordinates and
 /// their names.
-const NAMED: &[(&str, u32, [(usize, &str); 2])] = &[
+const NAMED: &[(&str, u32, Names)] = &[
     ("thrower", 1, [(14, "ball_x"), (15, "ball_y")]),
     ("thrower", 2, [(14, "dx"), (15, "dy")]),
 ];
