@@ -874,6 +874,9 @@ pub fn run(
     // Before anything is rewritten: a run of another state layout is refused as it is.
     let bench = benchmark_of(&config, dir)?;
     let layout = bench.state_layout();
+    // A run written before the field existed, whose layout its benchmark text showed: recorded
+    // from now on (written with the new budget; the files the run writes record it too).
+    config.state_layout.get_or_insert_with(|| layout.id.clone());
     if let Some(n) = iters {
         config.iters = n;
         if state.done && state.iteration < n {
@@ -1156,10 +1159,16 @@ npg_step = 0.05
             other
         );
         assert_eq!(load(&dir).unwrap().1.iteration, 0);
-        // A native run written before the field existed still resumes.
+        // A native run written before the field existed still resumes, and records the field
+        // from then on.
         edit_config(&dir, |c| c.state_layout = None);
         let (config, _) = load(&dir).unwrap();
         assert!(benchmark_of(&config, &dir).is_ok());
+        run(&dir, Some(1), &never(), &mut |_| {}).unwrap();
+        assert_eq!(
+            load(&dir).unwrap().0.state_layout.as_deref(),
+            Some("variables/x,v")
+        );
 
         // Thrower without the field: the run's benchmark text decides. Session 5's (dx, dy at
         // coordinates 14-15, the ball − goal state) resumes; session 4's (ball_x, ball_y) is
