@@ -427,29 +427,37 @@ fn trained_double_pendulum(dir: &std::path::Path) -> std::path::PathBuf {
     run
 }
 
-/// `path`'s JSON with the top-level `key` set to the string `value`, written to `out`.
-fn with_field(path: &std::path::Path, key: &str, value: &str, out: &std::path::Path) {
+/// `path`'s JSON edited by `edit`, written to `out`.
+fn edit_json(
+    path: &std::path::Path,
+    out: &std::path::Path,
+    edit: impl FnOnce(&mut serde_json::Value),
+) {
     let mut v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
-    v[key] = value.into();
+    edit(&mut v);
     std::fs::write(out, serde_json::to_string(&v).unwrap()).unwrap();
+}
+
+/// `path`'s JSON with the top-level `key` set to the string `value`, written to `out`.
+fn with_field(path: &std::path::Path, key: &str, value: &str, out: &std::path::Path) {
+    edit_json(path, out, |v| v[key] = value.into());
 }
 
 /// `path`'s JSON with the key path `keys` removed (e.g. `["controller", "held_out_noise"]`),
 /// written to `out`: a file as marvel wrote it before the field existed.
 fn without_field(path: &std::path::Path, keys: &[&str], out: &std::path::Path) {
-    let mut v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
-    let (last, parents) = keys.split_last().unwrap();
-    let mut obj = &mut v;
-    for k in parents {
-        obj = obj.get_mut(*k).unwrap();
-    }
-    assert!(
-        obj.as_object_mut().unwrap().remove(*last).is_some(),
-        "{keys:?}"
-    );
-    std::fs::write(out, serde_json::to_string(&v).unwrap()).unwrap();
+    edit_json(path, out, |v| {
+        let (last, parents) = keys.split_last().unwrap();
+        let mut obj = v;
+        for k in parents {
+            obj = obj.get_mut(*k).unwrap();
+        }
+        assert!(
+            obj.as_object_mut().unwrap().remove(*last).is_some(),
+            "{keys:?}"
+        );
+    });
 }
 
 #[test]
