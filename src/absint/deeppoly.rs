@@ -192,8 +192,6 @@ pub struct DeepPolySaved {
     own: Box<(Chain, Chain)>,
     /// The unclipped output and the clip's enclosures, when clipping.
     clip: Option<(Zonotope, ElementwiseSaved)>,
-    /// Buffers of the forward pass that its backward does not read, kept for the next call.
-    work: ForwardWork,
     /// Whether [`DeepPolySaved::release_recomputable`] gave away the generators of
     /// [`DeepPolySaved::first`] (the backward recomputes them) and the chains' result matrices
     /// (the backward reads only their signs, kept in `signs`).
@@ -249,7 +247,10 @@ impl ResultSigns {
     }
 }
 
-/// The forward pass's own buffers (see [`DeepPolySaved::work`]).
+/// The forward pass's own buffers, which its backward does not read: one set per thread
+/// ([`FORWARD_WORK`]), not one per saved state, so that a taped closed loop's saved states hold
+/// only what the backward reads (a smaller tape) and every step's forward writes into the same
+/// few hot buffers.
 #[derive(Debug, Clone)]
 struct ForwardWork {
     first_abs_rows: Vector,
@@ -262,6 +263,29 @@ struct ForwardWork {
     ibp_center: Vector,
     identity: Matrix,
     zero_bias: Vec<f64>,
+}
+
+impl ForwardWork {
+    fn new() -> ForwardWork {
+        ForwardWork {
+            first_abs_rows: Vector::zeros(0),
+            post: Vec::new(),
+            pre_mag: Vec::new(),
+            post_mag: Vec::new(),
+            concrete: Vec::new(),
+            bs_hi: Vec::new(),
+            bs_lo: Vec::new(),
+            ibp_center: Vector::zeros(0),
+            identity: Matrix::zeros(0, 0),
+            zero_bias: Vec::new(),
+        }
+    }
+}
+
+thread_local! {
+    /// The [`ForwardWork`] of [`deeppoly_into`] (per thread, so rayon workers never share).
+    static FORWARD_WORK: std::cell::RefCell<ForwardWork> =
+        std::cell::RefCell::new(ForwardWork::new());
 }
 
 impl DeepPolySaved {
@@ -277,18 +301,6 @@ impl DeepPolySaved {
             output: Output::Exact,
             own: Box::new((Chain::empty(), Chain::empty())),
             clip: None,
-            work: ForwardWork {
-                first_abs_rows: Vector::zeros(0),
-                post: Vec::new(),
-                pre_mag: Vec::new(),
-                post_mag: Vec::new(),
-                concrete: Vec::new(),
-                bs_hi: Vec::new(),
-                bs_lo: Vec::new(),
-                ibp_center: Vector::zeros(0),
-                identity: Matrix::zeros(0, 0),
-                zero_bias: Vec::new(),
-            },
             released: false,
             signs: ResultSigns::default(),
         }
@@ -348,7 +360,6 @@ impl DeepPolySaved {
                 + vec(&c.bias)
                 + vec(&c.slack)
         };
-        let w = &self.work;
         zon(&self.first)
             + self.bounds.iter().map(bx).sum::<usize>()
             + self
@@ -385,13 +396,6 @@ impl DeepPolySaved {
             + self.clip.as_ref().map_or(0, |(z, e)| {
                 zon(z) + e.bounds.capacity() * size_of::<crate::absint::LinearBound>()
             })
-            + vec(&w.first_abs_rows)
-            + w.post.iter().map(bx).sum::<usize>()
-            + w.pre_mag.iter().chain(&w.post_mag).map(vec).sum::<usize>()
-            + 8 * (w.concrete.capacity() + w.bs_hi.capacity() + w.bs_lo.capacity())
-            + vec(&w.ibp_center)
-            + mat(&w.identity)
-            + 8 * w.zero_bias.capacity()
             + self
                 .signs
                 .chains
@@ -832,6 +836,23 @@ pub fn deeppoly_into(
     out: &mut Zonotope,
     s: &mut DeepPolySaved,
 ) -> Result<(), AbsintError> {
+    FORWARD_WORK.with(|cell| match cell.try_borrow_mut() {
+        Ok(mut w) => deeppoly_with(layers, input, clip, out, s, &mut w),
+        // Only a re-entrant call (none today) would find the buffers taken.
+        Err(_) => deeppoly_with(layers, input, clip, out, s, &mut ForwardWork::new()),
+    })
+}
+
+/// [`deeppoly_into`] with the forward's own buffers `w` (every one is overwritten or zeroed
+/// before it is read, so their earlier contents and shapes do not matter).
+fn deeppoly_with(
+    layers: &[Layer],
+    input: &Zonotope,
+    clip: Option<&(Vector, Vector)>,
+    out: &mut Zonotope,
+    s: &mut DeepPolySaved,
+    w: &mut ForwardWork,
+) -> Result<(), AbsintError> {
     check_layers(layers, input.dims())?;
     let nl = layers.len();
     s.released = false;
@@ -842,7 +863,6 @@ pub fn deeppoly_into(
         &mut s.first,
     );
     let m = s.first.num_generators();
-    let w = &mut s.work;
     // `Zonotope::abs_row_sums`, into the kept buffer.
     zero_vector(&mut w.first_abs_rows, s.first.dims());
     s.first.abs_row_sums_into(w.first_abs_rows.as_mut_slice());

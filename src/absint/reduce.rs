@@ -73,56 +73,72 @@ impl Reduction {
     }
 
     /// `sign(G_rj)` of every boxed column `j` of `input` (n per column, in the order of
-    /// [`Reduction::boxed`]) into `out`: all that [`Reduction::backward`] reads of the input, so
-    /// a tape can keep these few numbers instead of the whole unreduced zonotope.
-    pub fn boxed_signs_into(&self, input: &Zonotope, out: &mut Vec<f64>) {
+    /// [`Reduction::boxed`]) into `out`, one byte each (`f64::from` of a byte is exactly
+    /// [`sign`]): all that [`Reduction::backward`] reads of the input, so a tape can keep these
+    /// few bytes instead of the whole unreduced zonotope.
+    pub fn boxed_signs_into(&self, input: &Zonotope, out: &mut Vec<i8>) {
         let n = input.dims();
         let g = input.generators.as_slice();
         out.clear();
         for &j in &self.boxed {
-            out.extend(g[j * n..(j + 1) * n].iter().map(|&x| sign(x)));
+            out.extend(
+                g[j * n..(j + 1) * n]
+                    .iter()
+                    .map(|&x| i8::from(x > 0.0) - i8::from(x < 0.0)),
+            );
         }
     }
 
-    /// Sets `in_adj` to the adjoint of the reduced zonotope (n rows, `input_columns`
-    /// columns) from the output adjoint and the boxed signs of
-    /// [`Reduction::boxed_signs_into`]: the values of [`Reduction::backward`] into a zero
+    /// Sets `in_adj` to the adjoint of a reduced zonotope (n rows, `input_columns` columns)
+    /// from the output adjoint, the reduction's `boxed` columns and their signs
+    /// ([`Reduction::boxed_signs_into`]): the values of [`Reduction::backward`] into a zero
     /// adjoint, bit for bit (every input column is kept or boxed, so each entry is written once,
-    /// as `0 + x` like an addition to a zeroed entry), without zeroing `in_adj` first.
-    pub fn backward_from_signs(
-        &self,
+    /// as `0 + x` like an addition to a zeroed entry), without zeroing `in_adj` first. The kept
+    /// columns are not passed: they are the other columns in ascending order, so a tape keeps
+    /// only the few boxed ones.
+    pub fn backward_from_boxed(
         n: usize,
-        boxed_signs: &[f64],
+        input_columns: usize,
+        boxed: &[usize],
+        boxed_signs: &[i8],
         out_adj: &ZonotopeAdjoint,
         in_adj: &mut ZonotopeAdjoint,
     ) {
-        debug_assert_eq!(self.kept.len() + self.boxed.len(), self.input_columns);
+        debug_assert!(boxed.windows(2).all(|w| w[0] < w[1]));
         if in_adj.center.len() != n {
             in_adj.center = crate::linalg::Vector::zeros(n);
         }
         for (c, &o) in in_adj.center.iter_mut().zip(out_adj.center.iter()) {
             *c = 0.0 + o;
         }
-        shape_matrix(&mut in_adj.generators, n, self.input_columns);
+        shape_matrix(&mut in_adj.generators, n, input_columns);
         let (ig, og) = (
             in_adj.generators.as_mut_slice(),
             out_adj.generators.as_slice(),
         );
-        // Column slices of length n (one bounds check per column, not per entry).
-        for (i, &j) in self.kept.iter().enumerate() {
-            let (dst, src) = (&mut ig[j * n..(j + 1) * n], &og[i * n..(i + 1) * n]);
-            for (d, &o) in dst.iter_mut().zip(src) {
-                *d = 0.0 + o;
-            }
-        }
-        let k = self.kept.len();
-        for (b, &j) in self.boxed.iter().enumerate() {
-            let (dst, signs) = (
-                &mut ig[j * n..(j + 1) * n],
-                &boxed_signs[b * n..(b + 1) * n],
-            );
-            for (r, (d, &s)) in dst.iter_mut().zip(signs).enumerate() {
-                *d = 0.0 + og[(k + r) * n + r] * s;
+        let k = input_columns - boxed.len();
+        // Column slices of length n (one bounds check per column, not per entry). `kept`
+        // counts the kept columns so far: the output column of the next kept one.
+        let mut kept = 0;
+        let mut next_boxed = boxed.iter().enumerate().peekable();
+        for (j, dst) in ig
+            .chunks_exact_mut(n.max(1))
+            .take(input_columns)
+            .enumerate()
+        {
+            match next_boxed.next_if(|(_, &bj)| bj == j) {
+                Some((b, _)) => {
+                    let signs = &boxed_signs[b * n..(b + 1) * n];
+                    for (r, (d, &s)) in dst.iter_mut().zip(signs).enumerate() {
+                        *d = 0.0 + og[(k + r) * n + r] * f64::from(s);
+                    }
+                }
+                None => {
+                    for (d, &o) in dst.iter_mut().zip(&og[kept * n..(kept + 1) * n]) {
+                        *d = 0.0 + o;
+                    }
+                    kept += 1;
+                }
             }
         }
     }

@@ -81,6 +81,14 @@ thread_local! {
         const { std::cell::RefCell::new(Vec::new()) };
     static REDUCTION_POOL: std::cell::RefCell<Vec<ReducedFrom>> =
         const { std::cell::RefCell::new(Vec::new()) };
+    /// The column map of the step being reduced: its kept columns are written here, in one hot
+    /// buffer, and a taped step keeps only its few boxed columns ([`ReducedFrom`]).
+    static REDUCTION_SCRATCH: std::cell::RefCell<Reduction> =
+        const { std::cell::RefCell::new(Reduction {
+            kept: Vec::new(),
+            boxed: Vec::new(),
+            input_columns: 0,
+        }) };
 }
 
 /// A zonotope from this thread's pool (an empty one when the pool is empty).
@@ -109,7 +117,8 @@ fn pooled_reduction() -> ReducedFrom {
     REDUCTION_POOL
         .with(|p| p.borrow_mut().pop())
         .unwrap_or_else(|| ReducedFrom {
-            reduction: Reduction::empty(),
+            boxed: Vec::new(),
+            input_columns: 0,
             dims: 0,
             boxed_signs: Vec::new(),
         })
@@ -148,8 +157,13 @@ fn recycle_zonotope(z: Zonotope) {
 /// Hands the buffers of a finished tape (states, saved policy and dynamics states, reductions)
 /// to this thread's pools, for the next rollout to reuse (see [`ZONOTOPE_POOL`]). Dropping a
 /// tape instead is always correct; this only saves the allocations.
+///
+/// The entries go back last step first, so that the pools (stacks) hand out step 0's buffers
+/// first: a backward sweep reads the tape from its last step to step 0, so step 0's buffers are
+/// the ones most recently in the cache, and the next rollout's first steps write into them
+/// (handed out in the other order, every step's writes would go to the coldest buffers).
 pub fn recycle_tape(tape: Vec<StepTape>) {
-    for entry in tape {
+    for entry in tape.into_iter().rev() {
         recycle_zonotope(entry.state);
         recycle_step(entry.maps, entry.reduced_from);
     }
@@ -182,17 +196,21 @@ pub struct StepTape {
     pub reduced_from: Option<ReducedFrom>,
 }
 
-/// What the backward of one step's Girard reduction reads: the column map and the signs of the
-/// boxed entries. The unreduced zonotope itself (≈ n·(n·ρ + n + p) numbers) is not kept: its
-/// buffers go back to the pool at once, which keeps a taped rollout's saved state small enough
-/// for the cache, and the forward reuses one hot buffer for it.
+/// What the backward of one step's Girard reduction reads: the boxed columns (the kept ones
+/// are the others, in order) and the signs of the boxed entries, one byte each. The unreduced
+/// zonotope itself (≈ n·(n·ρ + n + p) numbers) and the list of kept columns (≈ n·ρ indices) are
+/// not kept: their buffers are reused at once, which keeps a taped rollout's saved state small
+/// enough for the cache, and the forward writes them into the same hot buffers every step.
 #[derive(Debug, Clone)]
 pub struct ReducedFrom {
-    pub reduction: Reduction,
+    /// [`Reduction::boxed`] (ascending).
+    pub boxed: Vec<usize>,
+    /// [`Reduction::input_columns`].
+    pub input_columns: usize,
     /// Rows of the reduced zonotope.
     pub dims: usize,
     /// [`Reduction::boxed_signs_into`] of the unreduced zonotope.
-    pub boxed_signs: Vec<f64>,
+    pub boxed_signs: Vec<i8>,
 }
 
 #[cfg(test)]
@@ -217,11 +235,10 @@ impl StepTape {
             }
             StepMaps::FusedLinear => 0,
         };
-        let reduction = self.reduced_from.as_ref().map_or(0, |r| {
-            8 * (r.reduction.kept.capacity()
-                + r.reduction.boxed.capacity()
-                + r.boxed_signs.capacity())
-        });
+        let reduction = self
+            .reduced_from
+            .as_ref()
+            .map_or(0, |r| 8 * r.boxed.capacity() + r.boxed_signs.capacity());
         zon(&self.state) + maps + reduction
     }
 }
@@ -481,14 +498,20 @@ impl ClosedLoop<'_> {
                 (unreduced, None)
             } else {
                 let mut next = pooled_zonotope();
-                let mut r = pooled_reduction();
-                unreduced.reduce_girard_into(self.order, &mut next, &mut r.reduction);
-                r.dims = unreduced.dims();
-                if taped {
-                    r.reduction.boxed_signs_into(&unreduced, &mut r.boxed_signs);
-                }
+                let reduced_from = REDUCTION_SCRATCH.with(|cell| {
+                    let reduction = &mut *cell.borrow_mut();
+                    unreduced.reduce_girard_into(self.order, &mut next, reduction);
+                    taped.then(|| {
+                        let mut r = pooled_reduction();
+                        r.boxed.clone_from(&reduction.boxed);
+                        r.input_columns = reduction.input_columns;
+                        r.dims = unreduced.dims();
+                        reduction.boxed_signs_into(&unreduced, &mut r.boxed_signs);
+                        r
+                    })
+                });
                 recycle_zonotope(unreduced);
-                (next, Some(r))
+                (next, reduced_from)
             };
         let tape = if taped {
             Some(StepTape {
@@ -679,8 +702,14 @@ impl ClosedLoop<'_> {
         match &tape.reduced_from {
             Some(r) => {
                 // Sets every entry (no zeroing pass needed).
-                r.reduction
-                    .backward_from_signs(r.dims, &r.boxed_signs, next_adj, unreduced_adj);
+                Reduction::backward_from_boxed(
+                    r.dims,
+                    r.input_columns,
+                    &r.boxed,
+                    &r.boxed_signs,
+                    next_adj,
+                    unreduced_adj,
+                );
             }
             None => {
                 // Same shapes every step: copy into the buffers instead of reallocating.
