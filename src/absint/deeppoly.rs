@@ -41,7 +41,7 @@
 
 use super::deepz::{activation_op, clip_rows};
 use super::kernels;
-use super::nonlinear::{LinearBound, UnaryOp};
+use super::nonlinear::UnaryOp;
 use super::rounding::{
     dot_error, down, down_n, gamma, inflate, up, up_n, ETA, LIBM_ULPS, UNIT_ROUNDOFF,
 };
@@ -189,18 +189,14 @@ pub struct DeepPolySaved {
     chosen: Vec<(Vec<bool>, Vec<bool>)>,
     output: Output,
     /// The output chains of [`Output::OwnChains`] (a kept buffer otherwise).
-    own: (Chain, Chain),
+    own: Box<(Chain, Chain)>,
     /// The unclipped output and the clip's enclosures, when clipping.
     clip: Option<(Zonotope, ElementwiseSaved)>,
-    /// Whether the backward must recompute the generators of [`DeepPolySaved::first`] and read
-    /// the chains' results only through `signs` (the matrices are not read). True in a state
-    /// packed by [`DeepPolySaved::release_recomputable`] (all of whose other fields are then
-    /// empty) and in the state the backward unpacks it into.
+    /// Whether [`DeepPolySaved::release_recomputable`] gave away the generators of
+    /// [`DeepPolySaved::first`] (the backward recomputes them) and the chains' result matrices
+    /// (the backward reads only their signs, kept in `signs`).
     released: bool,
     signs: ResultSigns,
-    /// What the backward reads, packed by [`DeepPolySaved::release_recomputable`] (empty
-    /// otherwise; its buffers are kept for the next packing).
-    packed: Packed,
 }
 
 /// What the backward reads of the chains' results `A`: their signs (the subgradient of the
@@ -236,7 +232,7 @@ impl ResultSigns {
         let output = match saved.output {
             Output::Exact => None,
             Output::LayerChains => saved.chains.last(),
-            Output::OwnChains => Some(&saved.own),
+            Output::OwnChains => Some(&*saved.own),
         };
         match output {
             Some((cu, cl)) => {
@@ -303,26 +299,22 @@ impl DeepPolySaved {
             ibp: Vec::new(),
             chosen: Vec::new(),
             output: Output::Exact,
-            own: (Chain::empty(), Chain::empty()),
+            own: Box::new((Chain::empty(), Chain::empty())),
             clip: None,
             released: false,
             signs: ResultSigns::default(),
-            packed: Packed::default(),
         }
     }
 
-    /// Packs what the backward reads into three flat buffers and hands the rest of the saved
-    /// state (dozens of small buffers, and the largest matrices: the generators of
-    /// `x₀ = W₁ s + b₁` and every chain's result `A`) to this thread's spare states, for the
-    /// next forward to write into. `x₀`'s generators are an exact function of the input
-    /// zonotope, and the backward recomputes them with the same kernel on the same operands; of
-    /// the results `A` the backward reads only the signs, which are packed (one byte per
-    /// entry); every other value is packed as it is. So the gradient is the same bit for bit.
-    /// A closed loop calls this on every taped step: a step's DeepPoly state then takes a few
-    /// contiguous kilobytes instead of ~80 separate small buffers, so a 200-step tape comes
-    /// near the core's cache, and every step's forward writes into the same hot buffers. The
-    /// concrete bounds and the action are computed before and are unaffected; a packed state
-    /// has no [`DeepPolySaved::bounds`].
+    /// Hands the largest matrices of the saved state to this thread's spare buffers: the
+    /// generators of `x₀ = W₁ s + b₁` (n₁ × m) and every chain's result `A` (rows × m). `x₀`'s
+    /// generators are an exact function of the input zonotope, and the backward recomputes them
+    /// with the same kernel on the same operands; of the results `A` the backward reads only
+    /// the signs, which are kept (one byte per entry). So the gradient is the same bit for bit.
+    /// A closed loop calls this on every taped step: it cuts the saved state of a step by more
+    /// than half (a 200-step tape then nearly fits the core's cache), and the next step's
+    /// forward writes into the same few hot buffers. The concrete bounds and the action are
+    /// computed before and are unaffected.
     pub fn release_recomputable(&mut self) {
         if self.released {
             return;
@@ -330,369 +322,23 @@ impl DeepPolySaved {
         let mut signs = std::mem::take(&mut self.signs);
         signs.fill(self);
         self.signs = signs;
-        let mut packed = std::mem::take(&mut self.packed);
-        self.pack_into(&mut packed);
-        let full = std::mem::replace(self, DeepPolySaved::empty());
-        self.packed = packed;
-        self.released = true;
-        SPARE_STATES.with(|cell| {
+        SPARE_MATRICES.with(|cell| {
             let mut spare = cell.borrow_mut();
-            if spare.len() < SPARE_CAPACITY {
-                spare.push(full);
+            let mut give = |m: &mut Matrix| {
+                if !m.is_empty() && spare.len() < SPARE_CAPACITY {
+                    spare.push(std::mem::replace(m, Matrix::zeros(0, 0)));
+                }
+            };
+            give(&mut self.first.generators);
+            for (cu, cl) in self.chains.iter_mut() {
+                give(&mut cu.a);
+                give(&mut cl.a);
             }
+            let (cu, cl) = &mut *self.own;
+            give(&mut cu.a);
+            give(&mut cl.a);
         });
-    }
-
-    /// Writes into `p` every field the backward of a released state reads (see
-    /// [`DeepPolySaved::unpack_from`], which reads them back in the same order).
-    fn pack_into(&self, p: &mut Packed) {
-        p.clear();
-        p.floats(self.first.center.as_slice());
-        p.floats(self.first.rounding.as_slice());
-        p.num(self.bounds.len());
-        for b in &self.bounds {
-            p.floats(b.lower.as_slice());
-            p.floats(b.upper.as_slice());
-        }
-        p.num(self.relax.len());
-        for r in &self.relax {
-            p.num(usize::from(r.is_some()));
-            if let Some(r) = r {
-                for v in [&r.a_l, &r.b_l, &r.a_u, &r.b_u] {
-                    p.floats(v.as_slice());
-                }
-                p.num(r.lines.len());
-                for (lo, hi) in &r.lines {
-                    for line in [lo, hi] {
-                        p.num(line.anchor as usize);
-                        p.f.extend_from_slice(&[line.slope, line.ds[0], line.ds[1]]);
-                    }
-                }
-                for e in &r.ends {
-                    for xs in [e.x, e.g, e.d, e.dd] {
-                        p.f.extend_from_slice(&xs);
-                    }
-                }
-            }
-        }
-        p.num(self.chains.len());
-        for (cu, cl) in &self.chains {
-            cu.pack_into(p);
-            cl.pack_into(p);
-        }
-        p.num(self.ibp.len());
-        for ib in &self.ibp {
-            p.num(usize::from(ib.is_some()));
-            if let Some(ib) = ib {
-                p.floats(ib.mid.as_slice());
-                p.floats(ib.rad.as_slice());
-            }
-        }
-        p.num(self.chosen.len());
-        for (lo, hi) in &self.chosen {
-            p.bools(lo);
-            p.bools(hi);
-        }
-        p.num(match self.output {
-            Output::Exact => 0,
-            Output::LayerChains => 1,
-            Output::OwnChains => 2,
-        });
-        self.own.0.pack_into(p);
-        self.own.1.pack_into(p);
-        p.num(usize::from(self.clip.is_some()));
-        if let Some((z, e)) = &self.clip {
-            p.floats(z.center.as_slice());
-            p.matrix(&z.generators);
-            p.floats(z.rounding.as_slice());
-            p.num(e.first_symbol);
-            p.num(e.bounds.len());
-            for b in &e.bounds {
-                p.f.extend_from_slice(&[b.lambda, b.mu, b.beta]);
-                for xs in [b.d_lambda, b.d_mu, b.d_beta] {
-                    p.f.extend_from_slice(&xs);
-                }
-            }
-        }
-        p.num(self.signs.chains.len());
-        for (su, sl) in &self.signs.chains {
-            p.bytes(su);
-            p.bytes(sl);
-        }
-        p.bytes(&self.signs.output);
-    }
-
-    /// Makes this the released state `p` was packed from (its buffers reused): every field the
-    /// backward reads is overwritten; `x₀`'s generators and the chains' results are not (the
-    /// backward of a released state reads neither).
-    fn unpack_from(&mut self, p: &Packed) {
-        let mut u = Unpacker::new(p);
-        u.vector_into(&mut self.first.center);
-        u.vector_into(&mut self.first.rounding);
-        self.bounds.resize_with(u.num(), empty_box);
-        for b in self.bounds.iter_mut() {
-            u.vector_into(&mut b.lower);
-            u.vector_into(&mut b.upper);
-        }
-        self.relax.resize_with(u.num(), || None);
-        for r in self.relax.iter_mut() {
-            if u.num() == 0 {
-                *r = None;
-                continue;
-            }
-            let r = r.get_or_insert_with(Relaxation::empty);
-            for v in [&mut r.a_l, &mut r.b_l, &mut r.a_u, &mut r.b_u] {
-                u.vector_into(v);
-            }
-            let n = u.num();
-            r.lines.clear();
-            for _ in 0..n {
-                let mut line = || {
-                    let anchor = if u.num() == 0 {
-                        Anchor::Lower
-                    } else {
-                        Anchor::Upper
-                    };
-                    let [slope, d0, d1] = u.array();
-                    Line {
-                        slope,
-                        anchor,
-                        ds: [d0, d1],
-                    }
-                };
-                let lo = line();
-                let hi = line();
-                r.lines.push((lo, hi));
-            }
-            r.ends.clear();
-            for _ in 0..n {
-                let mut two = || u.array::<2>();
-                let (x, g, d, dd) = (two(), two(), two(), two());
-                r.ends.push(Endpoints { x, g, d, dd });
-            }
-        }
-        self.chains
-            .resize_with(u.num(), || (Chain::empty(), Chain::empty()));
-        for (cu, cl) in self.chains.iter_mut() {
-            cu.unpack_from(&mut u);
-            cl.unpack_from(&mut u);
-        }
-        self.ibp.resize_with(u.num(), || None);
-        for ib in self.ibp.iter_mut() {
-            if u.num() == 0 {
-                *ib = None;
-                continue;
-            }
-            let ib = ib.get_or_insert_with(|| IbpSaved {
-                mid: Vector::zeros(0),
-                rad: Vector::zeros(0),
-            });
-            u.vector_into(&mut ib.mid);
-            u.vector_into(&mut ib.rad);
-        }
-        self.chosen
-            .resize_with(u.num(), || (Vec::new(), Vec::new()));
-        for (lo, hi) in self.chosen.iter_mut() {
-            u.bools_into(lo);
-            u.bools_into(hi);
-        }
-        self.output = match u.num() {
-            0 => Output::Exact,
-            1 => Output::LayerChains,
-            _ => Output::OwnChains,
-        };
-        self.own.0.unpack_from(&mut u);
-        self.own.1.unpack_from(&mut u);
-        self.clip = (u.num() != 0).then(|| {
-            let mut z = Zonotope::new(Vector::zeros(0), Matrix::zeros(0, 0));
-            u.vector_into(&mut z.center);
-            u.matrix_into(&mut z.generators);
-            u.vector_into(&mut z.rounding);
-            let first_symbol = u.num();
-            let bounds = (0..u.num())
-                .map(|_| {
-                    let [lambda, mu, beta] = u.array();
-                    LinearBound {
-                        lambda,
-                        mu,
-                        beta,
-                        d_lambda: u.array(),
-                        d_mu: u.array(),
-                        d_beta: u.array(),
-                    }
-                })
-                .collect();
-            (
-                z,
-                ElementwiseSaved {
-                    bounds,
-                    first_symbol,
-                },
-            )
-        });
-        self.signs.chains.resize_with(u.num(), Default::default);
-        for (su, sl) in self.signs.chains.iter_mut() {
-            u.bytes_into(su);
-            u.bytes_into(sl);
-        }
-        u.bytes_into(&mut self.signs.output);
-        debug_assert!(u.at_end(), "unpacking read all that was packed");
         self.released = true;
-    }
-}
-
-impl Chain {
-    /// The fields of a chain that the backward reads (not the result `A`), for
-    /// [`DeepPolySaved::pack_into`].
-    fn pack_into(&self, p: &mut Packed) {
-        p.num(usize::from(self.upper));
-        p.num(self.start);
-        p.num(self.lam_act.len());
-        for lam in &self.lam_act {
-            p.num(usize::from(lam.is_some()));
-            if let Some(lam) = lam {
-                p.matrix(lam);
-            }
-        }
-        p.num(self.lam_aff.len());
-        for lam in &self.lam_aff {
-            p.matrix(lam);
-        }
-        p.floats(self.bias.as_slice());
-        p.floats(self.slack.as_slice());
-    }
-
-    /// Reads back what [`Chain::pack_into`] wrote.
-    fn unpack_from(&mut self, u: &mut Unpacker) {
-        self.upper = u.num() != 0;
-        self.start = u.num();
-        self.lam_act.resize_with(u.num(), || None);
-        for lam in self.lam_act.iter_mut() {
-            if u.num() == 0 {
-                *lam = None;
-            } else {
-                u.matrix_into(lam.get_or_insert_with(|| Matrix::zeros(0, 0)));
-            }
-        }
-        self.lam_aff.resize_with(u.num(), || Matrix::zeros(0, 0));
-        for lam in self.lam_aff.iter_mut() {
-            u.matrix_into(lam);
-        }
-        u.vector_into(&mut self.bias);
-        u.vector_into(&mut self.slack);
-    }
-}
-
-/// A saved state flattened into three contiguous buffers (numbers, counts and flags, sign and
-/// boolean bytes): what a taped step keeps of its DeepPoly state (see
-/// [`DeepPolySaved::release_recomputable`]). Every f64 is stored as it is.
-#[derive(Debug, Clone, Default)]
-struct Packed {
-    f: Vec<f64>,
-    n: Vec<usize>,
-    b: Vec<i8>,
-}
-
-impl Packed {
-    fn clear(&mut self) {
-        self.f.clear();
-        self.n.clear();
-        self.b.clear();
-    }
-
-    fn num(&mut self, x: usize) {
-        self.n.push(x);
-    }
-
-    /// A slice with its length.
-    fn floats(&mut self, xs: &[f64]) {
-        self.n.push(xs.len());
-        self.f.extend_from_slice(xs);
-    }
-
-    fn matrix(&mut self, m: &Matrix) {
-        self.n.push(m.nrows());
-        self.n.push(m.ncols());
-        self.f.extend_from_slice(m.as_slice());
-    }
-
-    fn bytes(&mut self, xs: &[i8]) {
-        self.n.push(xs.len());
-        self.b.extend_from_slice(xs);
-    }
-
-    fn bools(&mut self, xs: &[bool]) {
-        self.n.push(xs.len());
-        self.b.extend(xs.iter().map(|&x| i8::from(x)));
-    }
-}
-
-/// Reads a [`Packed`] in the order it was written.
-struct Unpacker<'a> {
-    p: &'a Packed,
-    f: usize,
-    n: usize,
-    b: usize,
-}
-
-impl<'a> Unpacker<'a> {
-    fn new(p: &'a Packed) -> Unpacker<'a> {
-        Unpacker {
-            p,
-            f: 0,
-            n: 0,
-            b: 0,
-        }
-    }
-
-    fn num(&mut self) -> usize {
-        self.n += 1;
-        self.p.n[self.n - 1]
-    }
-
-    fn take_floats(&mut self, len: usize) -> &'a [f64] {
-        self.f += len;
-        &self.p.f[self.f - len..self.f]
-    }
-
-    fn array<const K: usize>(&mut self) -> [f64; K] {
-        let mut out = [0.0; K];
-        out.copy_from_slice(self.take_floats(K));
-        out
-    }
-
-    fn vector_into(&mut self, v: &mut Vector) {
-        let len = self.num();
-        copy_vector(v, self.take_floats(len));
-    }
-
-    fn matrix_into(&mut self, m: &mut Matrix) {
-        let (rows, cols) = (self.num(), self.num());
-        shape_matrix(m, rows, cols);
-        m.as_mut_slice()
-            .copy_from_slice(self.take_floats(rows * cols));
-    }
-
-    fn take_bytes(&mut self) -> &'a [i8] {
-        let len = self.num();
-        self.b += len;
-        &self.p.b[self.b - len..self.b]
-    }
-
-    fn bytes_into(&mut self, out: &mut Vec<i8>) {
-        let xs = self.take_bytes();
-        out.clear();
-        out.extend_from_slice(xs);
-    }
-
-    fn bools_into(&mut self, out: &mut Vec<bool>) {
-        let xs = self.take_bytes();
-        out.clear();
-        out.extend(xs.iter().map(|&x| x != 0));
-    }
-
-    fn at_end(&self) -> bool {
-        (self.f, self.n, self.b) == (self.p.f.len(), self.p.n.len(), self.p.b.len())
     }
 }
 
@@ -760,19 +406,24 @@ impl DeepPolySaved {
     }
 }
 
-/// Most states kept in one thread's [`SPARE_STATES`].
-const SPARE_CAPACITY: usize = 8;
+/// Most matrices kept in one thread's [`SPARE_MATRICES`].
+const SPARE_CAPACITY: usize = 64;
 
 thread_local! {
-    /// The buffers of saved states packed by [`DeepPolySaved::release_recomputable`], for the
-    /// next forward into a packed (or new) state to write into (per thread, so rayon workers
-    /// never share): a taped closed loop packs every step's state and reuses one set of hot
-    /// buffers for all of its forwards.
-    static SPARE_STATES: std::cell::RefCell<Vec<DeepPolySaved>> =
+    /// Matrices given away by [`DeepPolySaved::release_recomputable`], for the next forward to
+    /// write into (per thread, so rayon workers never share).
+    static SPARE_MATRICES: std::cell::RefCell<Vec<Matrix>> =
         const { std::cell::RefCell::new(Vec::new()) };
-    /// The state a packed state's backward unpacks into (per thread).
-    static UNPACKED: std::cell::RefCell<DeepPolySaved> =
-        std::cell::RefCell::new(DeepPolySaved::empty());
+}
+
+/// Gives `m` a spare buffer when it has none (it is about to be overwritten), so that a
+/// forward after [`DeepPolySaved::release_recomputable`] allocates nothing.
+fn reclaim(m: &mut Matrix) {
+    if m.is_empty() {
+        if let Some(spare) = SPARE_MATRICES.with(|cell| cell.borrow_mut().pop()) {
+            *m = spare;
+        }
+    }
 }
 
 /// The result `A = Λx G₀` of a chain's final step (over `x₀ = c₀ + G₀ε + δ₀`), into `out`
@@ -1091,6 +742,7 @@ impl Net<'_> {
                 // Final step over x₀ = c₀ + G₀ε + δ₀.
                 let f = self.first;
                 let m = f.num_generators();
+                reclaim(&mut c.a);
                 chain_result_into(lam_x, f, &mut c.a);
                 let g = gamma(p + 2);
                 let tiny = (p * (m + 2)) as f64 * ETA;
@@ -1203,15 +855,8 @@ fn deeppoly_with(
 ) -> Result<(), AbsintError> {
     check_layers(layers, input.dims())?;
     let nl = layers.len();
-    if s.bounds.is_empty() {
-        // A new or packed state has no buffers of its own: take a spare state's (all of them
-        // are overwritten below), keeping the packed buffers for the next packing.
-        if let Some(mut full) = SPARE_STATES.with(|cell| cell.borrow_mut().pop()) {
-            full.packed = std::mem::take(&mut s.packed);
-            *s = full;
-        }
-    }
     s.released = false;
+    reclaim(&mut s.first.generators);
     Zonotope::affine_sum_into(
         &[(&layers[0].weight, input)],
         Some(&layers[0].bias),
@@ -1365,7 +1010,7 @@ fn deeppoly_with(
             pre_mag: &w.pre_mag,
             post_mag: &w.post_mag,
         };
-        let (cu, cl) = &mut s.own;
+        let (cu, cl) = &mut *s.own;
         net.chain_into(last, &w.identity, &w.zero_bias, true, cu);
         net.chain_into(last, &w.identity, &w.zero_bias, false, cl);
         action_zonotope_into(cu, cl, m, target);
@@ -1707,33 +1352,6 @@ impl DeepPolySaved {
         in_adj: Option<&mut ZonotopeAdjoint>,
         layer_adj: &mut [LayerAdjoint],
     ) {
-        if self.released && self.bounds.is_empty() {
-            // Packed (`release_recomputable`): unpack into this thread's state and run there.
-            UNPACKED.with(|cell| match cell.try_borrow_mut() {
-                Ok(mut state) => {
-                    state.unpack_from(&self.packed);
-                    state.backward_scratch(layers, input, out_adj, in_adj, layer_adj);
-                }
-                Err(_) => {
-                    let mut state = DeepPolySaved::empty();
-                    state.unpack_from(&self.packed);
-                    state.backward_scratch(layers, input, out_adj, in_adj, layer_adj);
-                }
-            });
-        } else {
-            self.backward_scratch(layers, input, out_adj, in_adj, layer_adj);
-        }
-    }
-
-    /// [`DeepPolySaved::backward`] of an unpacked state, with this thread's scratch buffers.
-    fn backward_scratch(
-        &self,
-        layers: &[Layer],
-        input: &Zonotope,
-        out_adj: &ZonotopeAdjoint,
-        in_adj: Option<&mut ZonotopeAdjoint>,
-        layer_adj: &mut [LayerAdjoint],
-    ) {
         BACKWARD_SCRATCH.with(|cell| match cell.try_borrow_mut() {
             Ok(mut scratch) => {
                 self.backward_with(layers, input, out_adj, in_adj, layer_adj, &mut scratch)
@@ -1874,7 +1492,7 @@ impl DeepPolySaved {
                 output_chain_adj(self.chains[nl - 2].0.bias.len(), &mut chain_adj[nl - 2]);
             }
             Output::OwnChains => {
-                let (cu, cl) = &self.own;
+                let (cu, cl) = &*self.own;
                 let oa = &mut sc.own_adj;
                 output_chain_adj(cu.bias.len(), oa);
                 self.chain_backward(layers, first, cu, &oa.0, &oa.1, &mut adj, &mut sc.lam);

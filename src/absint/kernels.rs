@@ -96,27 +96,34 @@ macro_rules! dispatch_small {
     };
 }
 
-/// The columns of length `K` of a column-major matrix, as arrays (the length is then known to
-/// the compiler; `chunks_exact` makes the conversions infallible).
+/// Column `j` of length `K` of a column-major matrix, as an array (the length is then known to
+/// the compiler).
+///
+/// The fixed-size kernels index their columns by a count computed with a division by the
+/// constant `K`, instead of zipping `chunks_exact` iterators: in the AVX copies the compiler
+/// left the zipped length to an out-of-line call that divides at run time, twice per kernel
+/// call (≈ 40 instructions and two integer divisions, for products of a few hundred).
 #[inline(always)]
-fn columns<const K: usize>(x: &[f64]) -> impl Iterator<Item = &[f64; K]> {
-    x.chunks_exact(K)
-        .map(|c| c.try_into().expect("chunks_exact yields K elements"))
+fn col<const K: usize>(x: &[f64], j: usize) -> &[f64; K] {
+    x[j * K..(j + 1) * K]
+        .try_into()
+        .expect("a range of K elements")
 }
 
-/// [`columns`], mutable.
+/// [`col`], mutable.
 #[inline(always)]
-fn columns_mut<const K: usize>(x: &mut [f64]) -> impl Iterator<Item = &mut [f64; K]> {
-    x.chunks_exact_mut(K)
-        .map(|c| c.try_into().expect("chunks_exact yields K elements"))
+fn col_mut<const K: usize>(x: &mut [f64], j: usize) -> &mut [f64; K] {
+    (&mut x[j * K..(j + 1) * K])
+        .try_into()
+        .expect("a range of K elements")
 }
 
 /// The p × n matrix `w` (column-major) as `N` columns of `P`, copied to the stack.
 #[inline(always)]
 fn small_matrix<const P: usize, const N: usize>(w: &[f64]) -> [[f64; P]; N] {
     let mut out = [[0.0; P]; N];
-    for (o, c) in out.iter_mut().zip(columns::<P>(w)) {
-        *o = *c;
+    for (k, o) in out.iter_mut().enumerate().take(w.len() / P) {
+        *o = *col::<P>(w, k);
     }
     out
 }
@@ -146,7 +153,8 @@ fn gemm_acc_body(p: usize, n: usize, w: &[f64], g: &[f64], out: &mut [f64]) {
 #[inline(always)]
 fn gemm_acc_fixed<const P: usize, const N: usize>(w: &[f64], g: &[f64], out: &mut [f64]) {
     let w = small_matrix::<P, N>(w);
-    for (gcol, ocol) in columns::<N>(g).zip(columns_mut::<P>(out)) {
+    for j in 0..(g.len() / N).min(out.len() / P) {
+        let (gcol, ocol) = (col::<N>(g, j), col_mut::<P>(out, j));
         let mut acc = *ocol;
         for k in 0..N {
             for i in 0..P {
@@ -189,7 +197,8 @@ fn gemm_set_body(p: usize, n: usize, w: &[f64], g: &[f64], out: &mut [f64]) {
 #[inline(always)]
 fn gemm_set_fixed<const P: usize, const N: usize>(w: &[f64], g: &[f64], out: &mut [f64]) {
     let w = small_matrix::<P, N>(w);
-    for (gcol, ocol) in columns::<N>(g).zip(columns_mut::<P>(out)) {
+    for j in 0..(g.len() / N).min(out.len() / P) {
+        let (gcol, ocol) = (col::<N>(g, j), col_mut::<P>(out, j));
         let mut acc = [0.0f64; P];
         for k in 0..N {
             for i in 0..P {
@@ -234,7 +243,8 @@ fn gemm_tn_acc_fixed<const P: usize, const N: usize>(w: &[f64], a: &[f64], out: 
             wt[i][k] = w[k][i];
         }
     }
-    for (acol, ocol) in columns::<P>(a).zip(columns_mut::<N>(out)) {
+    for j in 0..(a.len() / P).min(out.len() / N) {
+        let (acol, ocol) = (col::<P>(a, j), col_mut::<N>(out, j));
         let mut s = [0.0f64; N];
         for i in 0..P {
             for k in 0..N {
@@ -272,15 +282,16 @@ fn gemm_nt_acc_body(p: usize, n: usize, a: &[f64], g: &[f64], w_adj: &mut [f64])
 #[inline(always)]
 fn gemm_nt_acc_fixed<const P: usize, const N: usize>(a: &[f64], g: &[f64], w_adj: &mut [f64]) {
     let mut acc = small_matrix::<P, N>(w_adj);
-    for (acol, gcol) in columns::<P>(a).zip(columns::<N>(g)) {
+    for j in 0..(a.len() / P).min(g.len() / N) {
+        let (acol, gcol) = (col::<P>(a, j), col::<N>(g, j));
         for k in 0..N {
             for i in 0..P {
                 acc[k][i] += acol[i] * gcol[k];
             }
         }
     }
-    for (wcol, col) in columns_mut::<P>(w_adj).zip(acc) {
-        *wcol = col;
+    for (k, c) in acc.into_iter().enumerate().take(w_adj.len() / P) {
+        *col_mut::<P>(w_adj, k) = c;
     }
 }
 

@@ -118,27 +118,25 @@ impl Reduction {
         );
         let k = input_columns - boxed.len();
         // Column slices of length n (one bounds check per column, not per entry). `kept`
-        // counts the kept columns so far: the output column of the next kept one.
-        let mut kept = 0;
-        let mut next_boxed = boxed.iter().enumerate().peekable();
+        // counts the kept columns so far (the output column of the next kept one), `b` the
+        // boxed ones.
+        let (mut kept, mut b) = (0, 0);
         for (j, dst) in ig
             .chunks_exact_mut(n.max(1))
             .take(input_columns)
             .enumerate()
         {
-            match next_boxed.next_if(|(_, &bj)| bj == j) {
-                Some((b, _)) => {
-                    let signs = &boxed_signs[b * n..(b + 1) * n];
-                    for (r, (d, &s)) in dst.iter_mut().zip(signs).enumerate() {
-                        *d = 0.0 + og[(k + r) * n + r] * f64::from(s);
-                    }
+            if b < boxed.len() && boxed[b] == j {
+                let signs = &boxed_signs[b * n..(b + 1) * n];
+                for (r, (d, &s)) in dst.iter_mut().zip(signs).enumerate() {
+                    *d = 0.0 + og[(k + r) * n + r] * f64::from(s);
                 }
-                None => {
-                    for (d, &o) in dst.iter_mut().zip(&og[kept * n..(kept + 1) * n]) {
-                        *d = 0.0 + o;
-                    }
-                    kept += 1;
+                b += 1;
+            } else {
+                for (d, &o) in dst.iter_mut().zip(&og[kept * n..(kept + 1) * n]) {
+                    *d = 0.0 + o;
                 }
+                kept += 1;
             }
         }
     }
