@@ -646,17 +646,12 @@ impl Net<'_> {
     fn chain_into(&self, start: usize, lam0: &Matrix, bias0: &[f64], upper: bool, c: &mut Chain) {
         // The row count as a literal for the common sizes: the body is inlined into each arm,
         // so its loops over the rows are unrolled for that count (the same operations).
-        match lam0.nrows() {
-            1 => self.chain_rows_into(1, start, lam0, bias0, upper, c),
-            2 => self.chain_rows_into(2, start, lam0, bias0, upper, c),
-            3 => self.chain_rows_into(3, start, lam0, bias0, upper, c),
-            4 => self.chain_rows_into(4, start, lam0, bias0, upper, c),
-            5 => self.chain_rows_into(5, start, lam0, bias0, upper, c),
-            6 => self.chain_rows_into(6, start, lam0, bias0, upper, c),
-            7 => self.chain_rows_into(7, start, lam0, bias0, upper, c),
-            8 => self.chain_rows_into(8, start, lam0, bias0, upper, c),
-            rows => self.chain_rows_into(rows, start, lam0, bias0, upper, c),
+        macro_rules! rows {
+            ($rows:expr) => {
+                self.chain_rows_into($rows, start, lam0, bias0, upper, c)
+            };
         }
+        kernels::unrolled_for!(lam0.nrows(), rows)
     }
 
     /// [`Net::chain_into`] for `rows = lam0.nrows()`.

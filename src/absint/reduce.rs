@@ -317,6 +317,67 @@ mod tests {
     use rand::Rng;
 
     #[test]
+    fn backward_from_boxed_columns_equals_the_full_backward_bit_for_bit() {
+        // A taped step keeps only the boxed columns and their signs as bytes; the adjoint built
+        // from them into a dirty buffer of another shape must equal `Reduction::backward` into
+        // a zero adjoint bit for bit (signed zeros included), identity reductions too.
+        let mut r = rng(23);
+        for case in 0..2000 {
+            let n = r.gen_range(1..6);
+            let order = r.gen_range(1..4);
+            let m = r.gen_range(0..(n * order + 12));
+            let mut z = random_zonotope(&mut r, n, m);
+            for x in z.generators.iter_mut() {
+                match r.gen_range(0..8) {
+                    0 => *x = 0.0,
+                    1 => *x = -0.0,
+                    _ => {}
+                }
+            }
+            let (red, map) = z.reduce_girard(order);
+            let mut out_adj = ZonotopeAdjoint::zeros_like(&red);
+            for x in out_adj
+                .generators
+                .iter_mut()
+                .chain(out_adj.center.iter_mut())
+            {
+                *x = match r.gen_range(0..6) {
+                    0 => -0.0,
+                    1 => 0.0,
+                    _ => r.gen_range(-2.0..2.0),
+                };
+            }
+            let mut reference = ZonotopeAdjoint::zeros_like(&z);
+            map.backward(&z, &out_adj, &mut reference);
+            let mut signs = Vec::new();
+            map.boxed_signs_into(&z, &mut signs);
+            let mut fast = ZonotopeAdjoint {
+                center: Vector::from_element(n + 1, f64::NAN),
+                generators: Matrix::from_element(n, m + 3, f64::NAN),
+            };
+            Reduction::backward_from_boxed(
+                n,
+                map.input_columns,
+                &map.boxed,
+                &signs,
+                &out_adj,
+                &mut fast,
+            );
+            assert_eq!(fast.generators.shape(), (n, m), "case {case}");
+            assert_eq!(
+                bits(fast.center.as_slice()),
+                bits(reference.center.as_slice()),
+                "case {case} center"
+            );
+            assert_eq!(
+                bits(fast.generators.as_slice()),
+                bits(reference.generators.as_slice()),
+                "case {case} generators"
+            );
+        }
+    }
+
+    #[test]
     fn girard_reduction_contains_the_input_with_the_same_kept_symbols() {
         let mut r = rng(21);
         for _ in 0..300 {

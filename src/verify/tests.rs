@@ -1230,9 +1230,11 @@ fn a_taped_deeppoly_rollout_keeps_no_unreduced_zonotope_and_a_small_policy_state
         .map(crate::verify::closed_loop::StepTape::heap_bytes)
         .sum::<usize>()
         / bench.horizon;
-    // State 4 × ~80, action 1 × ~81, the small DeepPoly matrices and one-byte signs (≈ 9.8 kB;
-    // with the unreduced zonotope and the full DeepPoly state it was ≈ 19 kB).
-    assert!(per_step < 12_000, "{per_step} bytes per taped step");
+    // State 4 × ~80, action 1 × ~81, the small DeepPoly matrices and one-byte signs, the
+    // reduction's boxed columns (≈ 8.2 kB; 9.8 kB with the DeepPoly forward's own buffers and
+    // the reduction's kept columns and f64 signs; with the unreduced zonotope and the full
+    // DeepPoly state it was ≈ 19 kB).
+    assert!(per_step < 9_000, "{per_step} bytes per taped step");
     crate::verify::closed_loop::recycle_tape(rollout.tape);
 }
 
