@@ -146,6 +146,27 @@ impl Reduction {
 /// sorted buffer instead of a selection over all columns.
 const FEW_BOXED: usize = 16;
 
+/// The position of column `j` with score `h` in the order of [`Zonotope::reduce_girard_into`]
+/// ("larger `h` first by [`f64::total_cmp`], then smaller index") as one integer: two ranks
+/// compare as their pairs do. `total_cmp` is defined as the integer order of the key below, so
+/// this is the same order exactly (NaN and signed zeros included), with one comparison instead
+/// of two.
+#[inline]
+fn rank(h: f64, j: usize) -> u128 {
+    let bits = h.to_bits() as i64;
+    // `f64::total_cmp`'s key, then as an unsigned number in the same order.
+    let key = bits ^ ((((bits >> 63) as u64) >> 1) as i64);
+    let ascending = (key as u64) ^ (1 << 63);
+    (u128::from(!ascending) << 64) | j as u128
+}
+
+/// The column index of a [`rank`].
+#[inline]
+fn rank_column(rank: u128) -> usize {
+    // The low 64 bits hold the index, which came from a usize.
+    (rank as u64) as usize
+}
+
 /// The column scores of one reduction: the `(h_j, j)` pairs (which the selection reorders)
 /// and the scores `h_j` in column order.
 struct Scores {
@@ -235,30 +256,28 @@ impl Zonotope {
                 // cap): find the `box_count` last columns of the order with a small sorted
                 // buffer, one comparison per column for most columns. The order is total (ties
                 // broken by index), so this is the same partition as the selection below.
-                let mut last = [(0.0f64, 0usize); FEW_BOXED];
+                // Ranks in the order (one integer comparison each, see `rank`).
+                let mut last = [0u128; FEW_BOXED];
                 let mut len = 0;
                 for (j, &hj) in by_column.iter().enumerate() {
-                    let e = (hj, j);
+                    let e = rank(hj, j);
                     if len == box_count {
                         // `last[0]` is the earliest of the buffer; `e` replaces it if later.
-                        if order_desc(&e, &last[0]) != std::cmp::Ordering::Greater {
+                        if e <= last[0] {
                             continue;
                         }
                         last.copy_within(1..len, 0);
                         len -= 1;
                     }
                     // Insert `e`, keeping `last[..len]` ascending in the order.
-                    let at = last[..len]
-                        .iter()
-                        .position(|x| order_desc(&e, x) == std::cmp::Ordering::Less)
-                        .unwrap_or(len);
+                    let at = last[..len].iter().position(|&x| e < x).unwrap_or(len);
                     last.copy_within(at..len, at + 1);
                     last[at] = e;
                     len += 1;
                 }
                 let mut boxed_columns = [0usize; FEW_BOXED];
-                for (b, x) in boxed_columns.iter_mut().zip(&last[..len]) {
-                    *b = x.1;
+                for (b, &x) in boxed_columns.iter_mut().zip(&last[..len]) {
+                    *b = rank_column(x);
                 }
                 let boxed_columns = &mut boxed_columns[..len];
                 boxed_columns.sort_unstable();
@@ -315,6 +334,42 @@ mod tests {
     use crate::absint::testutil::*;
     use crate::linalg::Vector;
     use rand::Rng;
+
+    #[test]
+    fn ranks_compare_as_the_girard_order_of_score_and_column() {
+        // `rank` must order (h, j) exactly as "larger h first by total_cmp, then smaller j",
+        // for special values and ties too.
+        let mut r = rng(24);
+        let special = [
+            0.0,
+            -0.0,
+            1.0,
+            -1.0,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NAN,
+            -f64::NAN,
+            f64::MIN_POSITIVE,
+            5e-324,
+            f64::MAX,
+        ];
+        let pick = |r: &mut rand_chacha::ChaCha8Rng| {
+            if r.gen_bool(0.5) {
+                special[r.gen_range(0..special.len())]
+            } else {
+                r.gen_range(-3.0..3.0)
+            }
+        };
+        for _ in 0..20_000 {
+            let (a, b) = (
+                (pick(&mut r), r.gen_range(0..4)),
+                (pick(&mut r), r.gen_range(0..4)),
+            );
+            let order = b.0.total_cmp(&a.0).then(a.1.cmp(&b.1));
+            assert_eq!(rank(a.0, a.1).cmp(&rank(b.0, b.1)), order, "{a:?} {b:?}");
+            assert_eq!(rank_column(rank(a.0, a.1)), a.1);
+        }
+    }
 
     #[test]
     fn backward_from_boxed_columns_equals_the_full_backward_bit_for_bit() {
