@@ -30,6 +30,8 @@ macro_rules! unrolled_for {
 }
 pub(crate) use unrolled_for;
 
+use super::zonotope::sign;
+
 /// Whether the AVX copies of the kernels can run (the detection result is cached by `std`).
 #[inline(always)]
 fn has_avx() -> bool {
@@ -380,6 +382,45 @@ fn sign_bytes_body(x: &[f64], out: &mut [i8]) {
 }
 
 avx_dispatch!(
+    /// `a[:, j] += d ⊙ sign(g[:, j])` for every column `j` of the n-row column-major `g` (as
+    /// many as `a` has too): the concretization's backward, each entry updated once.
+    sign_scale_acc, sign_scale_acc_avx, sign_scale_acc_body,
+    (n: usize, g: &[f64], d: &[f64], a: &mut [f64])
+);
+
+#[inline(always)]
+fn sign_scale_acc_body(n: usize, g: &[f64], d: &[f64], a: &mut [f64]) {
+    if n == 0 {
+        return;
+    }
+    // The row count as a literal for the common sizes (the loop over the rows unrolled).
+    macro_rules! rows {
+        ($k:literal) => {
+            sign_scale_fixed::<$k>(g, d, a)
+        };
+        ($k:ident) => {
+            for (gc, ac) in g.chunks_exact($k).zip(a.chunks_exact_mut($k)) {
+                for ((av, &gv), &dv) in ac.iter_mut().zip(gc).zip(d) {
+                    *av += dv * sign(gv);
+                }
+            }
+        };
+    }
+    unrolled_for!(n, rows)
+}
+
+#[inline(always)]
+fn sign_scale_fixed<const N: usize>(g: &[f64], d: &[f64], a: &mut [f64]) {
+    let d: &[f64; N] = col::<N>(d, 0);
+    for j in 0..(g.len() / N).min(a.len() / N) {
+        let (gc, ac) = (col::<N>(g, j), col_mut::<N>(a, j));
+        for r in 0..N {
+            ac[r] += d[r] * sign(gc[r]);
+        }
+    }
+}
+
+avx_dispatch!(
     /// Per-row `Σ_j |g_ij|` of an n × m column-major matrix, added into `out` (length n).
     abs_row_sums_acc, abs_row_sums_acc_avx, abs_row_sums_acc_body,
     (n: usize, g: &[f64], out: &mut [f64])
@@ -450,6 +491,39 @@ mod tests {
                     };
                     assert_eq!(bits(&out), bits(&reference), "p {p} n {n} m {m}");
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn sign_scale_acc_equals_the_plain_loop_bit_for_bit() {
+        // Every dispatched row count and the fallback, with zeros of both signs and NaN in `g`.
+        let mut r = rng(53);
+        for n in 1..11 {
+            for m in [0, 1, 7, 40] {
+                let mut g = random_matrix(&mut r, n, m, 1.0);
+                for (e, x) in g.iter_mut().enumerate() {
+                    match e % 7 {
+                        0 => *x = 0.0,
+                        1 => *x = -0.0,
+                        2 if e % 3 == 0 => *x = f64::NAN,
+                        _ => {}
+                    }
+                }
+                let d: Vec<f64> = (0..n).map(|i| i as f64 - 1.5).collect();
+                let a0 = random_matrix(&mut r, n, m + 2, 1.0);
+                let mut reference = a0.clone();
+                for j in 0..m {
+                    for i in 0..n {
+                        reference[(i, j)] += d[i] * sign(g[(i, j)]);
+                    }
+                }
+                let mut out = a0.clone();
+                sign_scale_acc(n, g.as_slice(), &d, out.as_mut_slice());
+                let bits = |x: &crate::linalg::Matrix| -> Vec<u64> {
+                    x.iter().map(|v| v.to_bits()).collect()
+                };
+                assert_eq!(bits(&out), bits(&reference), "n {n} m {m}");
             }
         }
     }

@@ -358,36 +358,12 @@ impl Zonotope {
             adj.center[i] += lower_adj[i] + upper_adj[i];
             d[i] = upper_adj[i] - lower_adj[i];
         }
-        let g = self.generators.as_slice();
-        let a = adj.generators.as_mut_slice();
-        // The same update of every entry; for a few rows with the column length known at
-        // compile time (the loop body unrolled, no per-entry bounds checks).
-        fn columns_fixed<const N: usize>(g: &[f64], a: &mut [f64], d: &[f64]) {
-            let d: [f64; N] = d.try_into().expect("d has N entries");
-            for (gc, ac) in g.chunks_exact(N).zip(a.chunks_exact_mut(N)) {
-                for r in 0..N {
-                    ac[r] += d[r] * sign(gc[r]);
-                }
-            }
-        }
-        match n {
-            0 => {}
-            1 => columns_fixed::<1>(g, a, d),
-            2 => columns_fixed::<2>(g, a, d),
-            3 => columns_fixed::<3>(g, a, d),
-            4 => columns_fixed::<4>(g, a, d),
-            5 => columns_fixed::<5>(g, a, d),
-            6 => columns_fixed::<6>(g, a, d),
-            7 => columns_fixed::<7>(g, a, d),
-            8 => columns_fixed::<8>(g, a, d),
-            _ => {
-                for (gc, ac) in g.chunks_exact(n).zip(a.chunks_exact_mut(n)) {
-                    for ((av, &gv), &dv) in ac.iter_mut().zip(gc).zip(d.iter()) {
-                        *av += dv * sign(gv);
-                    }
-                }
-            }
-        }
+        kernels::sign_scale_acc(
+            n,
+            self.generators.as_slice(),
+            d,
+            adj.generators.as_mut_slice(),
+        );
     }
 
     /// Row `i` as an affine form over this zonotope's symbols.
