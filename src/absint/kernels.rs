@@ -30,6 +30,8 @@ macro_rules! unrolled_for {
 }
 pub(crate) use unrolled_for;
 
+use super::zonotope::sign;
+
 /// Whether the AVX copies of the kernels can run (the detection result is cached by `std`).
 #[inline(always)]
 fn has_avx() -> bool {
@@ -96,27 +98,34 @@ macro_rules! dispatch_small {
     };
 }
 
-/// The columns of length `K` of a column-major matrix, as arrays (the length is then known to
-/// the compiler; `chunks_exact` makes the conversions infallible).
+/// Column `j` of length `K` of a column-major matrix, as an array (the length is then known to
+/// the compiler).
+///
+/// The fixed-size kernels index their columns by a count computed with a division by the
+/// constant `K`, instead of zipping `chunks_exact` iterators: in the AVX copies the compiler
+/// left the zipped length to an out-of-line call that divides at run time, twice per kernel
+/// call (≈ 40 instructions and two integer divisions, for products of a few hundred).
 #[inline(always)]
-fn columns<const K: usize>(x: &[f64]) -> impl Iterator<Item = &[f64; K]> {
-    x.chunks_exact(K)
-        .map(|c| c.try_into().expect("chunks_exact yields K elements"))
+fn col<const K: usize>(x: &[f64], j: usize) -> &[f64; K] {
+    x[j * K..(j + 1) * K]
+        .try_into()
+        .expect("a range of K elements")
 }
 
-/// [`columns`], mutable.
+/// [`col`], mutable.
 #[inline(always)]
-fn columns_mut<const K: usize>(x: &mut [f64]) -> impl Iterator<Item = &mut [f64; K]> {
-    x.chunks_exact_mut(K)
-        .map(|c| c.try_into().expect("chunks_exact yields K elements"))
+fn col_mut<const K: usize>(x: &mut [f64], j: usize) -> &mut [f64; K] {
+    (&mut x[j * K..(j + 1) * K])
+        .try_into()
+        .expect("a range of K elements")
 }
 
 /// The p × n matrix `w` (column-major) as `N` columns of `P`, copied to the stack.
 #[inline(always)]
 fn small_matrix<const P: usize, const N: usize>(w: &[f64]) -> [[f64; P]; N] {
     let mut out = [[0.0; P]; N];
-    for (o, c) in out.iter_mut().zip(columns::<P>(w)) {
-        *o = *c;
+    for (k, o) in out.iter_mut().enumerate().take(w.len() / P) {
+        *o = *col::<P>(w, k);
     }
     out
 }
@@ -146,7 +155,8 @@ fn gemm_acc_body(p: usize, n: usize, w: &[f64], g: &[f64], out: &mut [f64]) {
 #[inline(always)]
 fn gemm_acc_fixed<const P: usize, const N: usize>(w: &[f64], g: &[f64], out: &mut [f64]) {
     let w = small_matrix::<P, N>(w);
-    for (gcol, ocol) in columns::<N>(g).zip(columns_mut::<P>(out)) {
+    for j in 0..(g.len() / N).min(out.len() / P) {
+        let (gcol, ocol) = (col::<N>(g, j), col_mut::<P>(out, j));
         let mut acc = *ocol;
         for k in 0..N {
             for i in 0..P {
@@ -189,7 +199,8 @@ fn gemm_set_body(p: usize, n: usize, w: &[f64], g: &[f64], out: &mut [f64]) {
 #[inline(always)]
 fn gemm_set_fixed<const P: usize, const N: usize>(w: &[f64], g: &[f64], out: &mut [f64]) {
     let w = small_matrix::<P, N>(w);
-    for (gcol, ocol) in columns::<N>(g).zip(columns_mut::<P>(out)) {
+    for j in 0..(g.len() / N).min(out.len() / P) {
+        let (gcol, ocol) = (col::<N>(g, j), col_mut::<P>(out, j));
         let mut acc = [0.0f64; P];
         for k in 0..N {
             for i in 0..P {
@@ -234,7 +245,8 @@ fn gemm_tn_acc_fixed<const P: usize, const N: usize>(w: &[f64], a: &[f64], out: 
             wt[i][k] = w[k][i];
         }
     }
-    for (acol, ocol) in columns::<P>(a).zip(columns_mut::<N>(out)) {
+    for j in 0..(a.len() / P).min(out.len() / N) {
+        let (acol, ocol) = (col::<P>(a, j), col_mut::<N>(out, j));
         let mut s = [0.0f64; N];
         for i in 0..P {
             for k in 0..N {
@@ -272,15 +284,16 @@ fn gemm_nt_acc_body(p: usize, n: usize, a: &[f64], g: &[f64], w_adj: &mut [f64])
 #[inline(always)]
 fn gemm_nt_acc_fixed<const P: usize, const N: usize>(a: &[f64], g: &[f64], w_adj: &mut [f64]) {
     let mut acc = small_matrix::<P, N>(w_adj);
-    for (acol, gcol) in columns::<P>(a).zip(columns::<N>(g)) {
+    for j in 0..(a.len() / P).min(g.len() / N) {
+        let (acol, gcol) = (col::<P>(a, j), col::<N>(g, j));
         for k in 0..N {
             for i in 0..P {
                 acc[k][i] += acol[i] * gcol[k];
             }
         }
     }
-    for (wcol, col) in columns_mut::<P>(w_adj).zip(acc) {
-        *wcol = col;
+    for (k, c) in acc.into_iter().enumerate().take(w_adj.len() / P) {
+        *col_mut::<P>(w_adj, k) = c;
     }
 }
 
@@ -369,6 +382,45 @@ fn sign_bytes_body(x: &[f64], out: &mut [i8]) {
 }
 
 avx_dispatch!(
+    /// `a[:, j] += d ⊙ sign(g[:, j])` for every column `j` of the n-row column-major `g` (as
+    /// many as `a` has too): the concretization's backward, each entry updated once.
+    sign_scale_acc, sign_scale_acc_avx, sign_scale_acc_body,
+    (n: usize, g: &[f64], d: &[f64], a: &mut [f64])
+);
+
+#[inline(always)]
+fn sign_scale_acc_body(n: usize, g: &[f64], d: &[f64], a: &mut [f64]) {
+    if n == 0 {
+        return;
+    }
+    // The row count as a literal for the common sizes (the loop over the rows unrolled).
+    macro_rules! rows {
+        ($k:literal) => {
+            sign_scale_fixed::<$k>(g, d, a)
+        };
+        ($k:ident) => {
+            for (gc, ac) in g.chunks_exact($k).zip(a.chunks_exact_mut($k)) {
+                for ((av, &gv), &dv) in ac.iter_mut().zip(gc).zip(d) {
+                    *av += dv * sign(gv);
+                }
+            }
+        };
+    }
+    unrolled_for!(n, rows)
+}
+
+#[inline(always)]
+fn sign_scale_fixed<const N: usize>(g: &[f64], d: &[f64], a: &mut [f64]) {
+    let d: &[f64; N] = col::<N>(d, 0);
+    for j in 0..(g.len() / N).min(a.len() / N) {
+        let (gc, ac) = (col::<N>(g, j), col_mut::<N>(a, j));
+        for r in 0..N {
+            ac[r] += d[r] * sign(gc[r]);
+        }
+    }
+}
+
+avx_dispatch!(
     /// Per-row `Σ_j |g_ij|` of an n × m column-major matrix, added into `out` (length n).
     abs_row_sums_acc, abs_row_sums_acc_avx, abs_row_sums_acc_body,
     (n: usize, g: &[f64], out: &mut [f64])
@@ -439,6 +491,39 @@ mod tests {
                     };
                     assert_eq!(bits(&out), bits(&reference), "p {p} n {n} m {m}");
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn sign_scale_acc_equals_the_plain_loop_bit_for_bit() {
+        // Every dispatched row count and the fallback, with zeros of both signs and NaN in `g`.
+        let mut r = rng(53);
+        for n in 1..11 {
+            for m in [0, 1, 7, 40] {
+                let mut g = random_matrix(&mut r, n, m, 1.0);
+                for (e, x) in g.iter_mut().enumerate() {
+                    match e % 7 {
+                        0 => *x = 0.0,
+                        1 => *x = -0.0,
+                        2 if e % 3 == 0 => *x = f64::NAN,
+                        _ => {}
+                    }
+                }
+                let d: Vec<f64> = (0..n).map(|i| i as f64 - 1.5).collect();
+                let a0 = random_matrix(&mut r, n, m + 2, 1.0);
+                let mut reference = a0.clone();
+                for j in 0..m {
+                    for i in 0..n {
+                        reference[(i, j)] += d[i] * sign(g[(i, j)]);
+                    }
+                }
+                let mut out = a0.clone();
+                sign_scale_acc(n, g.as_slice(), &d, out.as_mut_slice());
+                let bits = |x: &crate::linalg::Matrix| -> Vec<u64> {
+                    x.iter().map(|v| v.to_bits()).collect()
+                };
+                assert_eq!(bits(&out), bits(&reference), "n {n} m {m}");
             }
         }
     }

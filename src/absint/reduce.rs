@@ -73,56 +73,70 @@ impl Reduction {
     }
 
     /// `sign(G_rj)` of every boxed column `j` of `input` (n per column, in the order of
-    /// [`Reduction::boxed`]) into `out`: all that [`Reduction::backward`] reads of the input, so
-    /// a tape can keep these few numbers instead of the whole unreduced zonotope.
-    pub fn boxed_signs_into(&self, input: &Zonotope, out: &mut Vec<f64>) {
+    /// [`Reduction::boxed`]) into `out`, one byte each (`f64::from` of a byte is exactly
+    /// [`sign`]): all that [`Reduction::backward`] reads of the input, so a tape can keep these
+    /// few bytes instead of the whole unreduced zonotope.
+    pub fn boxed_signs_into(&self, input: &Zonotope, out: &mut Vec<i8>) {
         let n = input.dims();
         let g = input.generators.as_slice();
         out.clear();
         for &j in &self.boxed {
-            out.extend(g[j * n..(j + 1) * n].iter().map(|&x| sign(x)));
+            out.extend(
+                g[j * n..(j + 1) * n]
+                    .iter()
+                    .map(|&x| i8::from(x > 0.0) - i8::from(x < 0.0)),
+            );
         }
     }
 
-    /// Sets `in_adj` to the adjoint of the reduced zonotope (n rows, `input_columns`
-    /// columns) from the output adjoint and the boxed signs of
-    /// [`Reduction::boxed_signs_into`]: the values of [`Reduction::backward`] into a zero
+    /// Sets `in_adj` to the adjoint of a reduced zonotope (n rows, `input_columns` columns)
+    /// from the output adjoint, the reduction's `boxed` columns and their signs
+    /// ([`Reduction::boxed_signs_into`]): the values of [`Reduction::backward`] into a zero
     /// adjoint, bit for bit (every input column is kept or boxed, so each entry is written once,
-    /// as `0 + x` like an addition to a zeroed entry), without zeroing `in_adj` first.
-    pub fn backward_from_signs(
-        &self,
+    /// as `0 + x` like an addition to a zeroed entry), without zeroing `in_adj` first. The kept
+    /// columns are not passed: they are the other columns in ascending order, so a tape keeps
+    /// only the few boxed ones.
+    pub fn backward_from_boxed(
         n: usize,
-        boxed_signs: &[f64],
+        input_columns: usize,
+        boxed: &[usize],
+        boxed_signs: &[i8],
         out_adj: &ZonotopeAdjoint,
         in_adj: &mut ZonotopeAdjoint,
     ) {
-        debug_assert_eq!(self.kept.len() + self.boxed.len(), self.input_columns);
+        debug_assert!(boxed.windows(2).all(|w| w[0] < w[1]));
         if in_adj.center.len() != n {
             in_adj.center = crate::linalg::Vector::zeros(n);
         }
         for (c, &o) in in_adj.center.iter_mut().zip(out_adj.center.iter()) {
             *c = 0.0 + o;
         }
-        shape_matrix(&mut in_adj.generators, n, self.input_columns);
+        shape_matrix(&mut in_adj.generators, n, input_columns);
         let (ig, og) = (
             in_adj.generators.as_mut_slice(),
             out_adj.generators.as_slice(),
         );
-        // Column slices of length n (one bounds check per column, not per entry).
-        for (i, &j) in self.kept.iter().enumerate() {
-            let (dst, src) = (&mut ig[j * n..(j + 1) * n], &og[i * n..(i + 1) * n]);
-            for (d, &o) in dst.iter_mut().zip(src) {
-                *d = 0.0 + o;
-            }
-        }
-        let k = self.kept.len();
-        for (b, &j) in self.boxed.iter().enumerate() {
-            let (dst, signs) = (
-                &mut ig[j * n..(j + 1) * n],
-                &boxed_signs[b * n..(b + 1) * n],
-            );
-            for (r, (d, &s)) in dst.iter_mut().zip(signs).enumerate() {
-                *d = 0.0 + og[(k + r) * n + r] * s;
+        let k = input_columns - boxed.len();
+        // Column slices of length n (one bounds check per column, not per entry). `kept`
+        // counts the kept columns so far (the output column of the next kept one), `b` the
+        // boxed ones.
+        let (mut kept, mut b) = (0, 0);
+        for (j, dst) in ig
+            .chunks_exact_mut(n.max(1))
+            .take(input_columns)
+            .enumerate()
+        {
+            if b < boxed.len() && boxed[b] == j {
+                let signs = &boxed_signs[b * n..(b + 1) * n];
+                for (r, (d, &s)) in dst.iter_mut().zip(signs).enumerate() {
+                    *d = 0.0 + og[(k + r) * n + r] * f64::from(s);
+                }
+                b += 1;
+            } else {
+                for (d, &o) in dst.iter_mut().zip(&og[kept * n..(kept + 1) * n]) {
+                    *d = 0.0 + o;
+                }
+                kept += 1;
             }
         }
     }
@@ -131,6 +145,27 @@ impl Reduction {
 /// Up to this many boxed columns, [`Zonotope::reduce_girard_into`] finds them with a small
 /// sorted buffer instead of a selection over all columns.
 const FEW_BOXED: usize = 16;
+
+/// The position of column `j` with score `h` in the order of [`Zonotope::reduce_girard_into`]
+/// ("larger `h` first by [`f64::total_cmp`], then smaller index") as one integer: two ranks
+/// compare as their pairs do. `total_cmp` is defined as the integer order of the key below, so
+/// this is the same order exactly (NaN and signed zeros included), with one comparison instead
+/// of two.
+#[inline]
+fn rank(h: f64, j: usize) -> u128 {
+    let bits = h.to_bits() as i64;
+    // `f64::total_cmp`'s key, then as an unsigned number in the same order.
+    let key = bits ^ ((((bits >> 63) as u64) >> 1) as i64);
+    let ascending = (key as u64) ^ (1 << 63);
+    (u128::from(!ascending) << 64) | j as u128
+}
+
+/// The column index of a [`rank`].
+#[inline]
+fn rank_column(rank: u128) -> usize {
+    // The low 64 bits hold the index, which came from a usize.
+    (rank as u64) as usize
+}
 
 /// The column scores of one reduction: the `(h_j, j)` pairs (which the selection reorders)
 /// and the scores `h_j` in column order.
@@ -221,30 +256,28 @@ impl Zonotope {
                 // cap): find the `box_count` last columns of the order with a small sorted
                 // buffer, one comparison per column for most columns. The order is total (ties
                 // broken by index), so this is the same partition as the selection below.
-                let mut last = [(0.0f64, 0usize); FEW_BOXED];
+                // Ranks in the order (one integer comparison each, see `rank`).
+                let mut last = [0u128; FEW_BOXED];
                 let mut len = 0;
                 for (j, &hj) in by_column.iter().enumerate() {
-                    let e = (hj, j);
+                    let e = rank(hj, j);
                     if len == box_count {
                         // `last[0]` is the earliest of the buffer; `e` replaces it if later.
-                        if order_desc(&e, &last[0]) != std::cmp::Ordering::Greater {
+                        if e <= last[0] {
                             continue;
                         }
                         last.copy_within(1..len, 0);
                         len -= 1;
                     }
                     // Insert `e`, keeping `last[..len]` ascending in the order.
-                    let at = last[..len]
-                        .iter()
-                        .position(|x| order_desc(&e, x) == std::cmp::Ordering::Less)
-                        .unwrap_or(len);
+                    let at = last[..len].iter().position(|&x| e < x).unwrap_or(len);
                     last.copy_within(at..len, at + 1);
                     last[at] = e;
                     len += 1;
                 }
                 let mut boxed_columns = [0usize; FEW_BOXED];
-                for (b, x) in boxed_columns.iter_mut().zip(&last[..len]) {
-                    *b = x.1;
+                for (b, &x) in boxed_columns.iter_mut().zip(&last[..len]) {
+                    *b = rank_column(x);
                 }
                 let boxed_columns = &mut boxed_columns[..len];
                 boxed_columns.sort_unstable();
@@ -301,6 +334,103 @@ mod tests {
     use crate::absint::testutil::*;
     use crate::linalg::Vector;
     use rand::Rng;
+
+    #[test]
+    fn ranks_compare_as_the_girard_order_of_score_and_column() {
+        // `rank` must order (h, j) exactly as "larger h first by total_cmp, then smaller j",
+        // for special values and ties too.
+        let mut r = rng(24);
+        let special = [
+            0.0,
+            -0.0,
+            1.0,
+            -1.0,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NAN,
+            -f64::NAN,
+            f64::MIN_POSITIVE,
+            5e-324,
+            f64::MAX,
+        ];
+        let pick = |r: &mut rand_chacha::ChaCha8Rng| {
+            if r.gen_bool(0.5) {
+                special[r.gen_range(0..special.len())]
+            } else {
+                r.gen_range(-3.0..3.0)
+            }
+        };
+        for _ in 0..20_000 {
+            let (a, b) = (
+                (pick(&mut r), r.gen_range(0..4)),
+                (pick(&mut r), r.gen_range(0..4)),
+            );
+            let order = b.0.total_cmp(&a.0).then(a.1.cmp(&b.1));
+            assert_eq!(rank(a.0, a.1).cmp(&rank(b.0, b.1)), order, "{a:?} {b:?}");
+            assert_eq!(rank_column(rank(a.0, a.1)), a.1);
+        }
+    }
+
+    #[test]
+    fn backward_from_boxed_columns_equals_the_full_backward_bit_for_bit() {
+        // A taped step keeps only the boxed columns and their signs as bytes; the adjoint built
+        // from them into a dirty buffer of another shape must equal `Reduction::backward` into
+        // a zero adjoint bit for bit (signed zeros included), identity reductions too.
+        let mut r = rng(23);
+        for case in 0..2000 {
+            let n = r.gen_range(1..6);
+            let order = r.gen_range(1..4);
+            let m = r.gen_range(0..(n * order + 12));
+            let mut z = random_zonotope(&mut r, n, m);
+            for x in z.generators.iter_mut() {
+                match r.gen_range(0..8) {
+                    0 => *x = 0.0,
+                    1 => *x = -0.0,
+                    _ => {}
+                }
+            }
+            let (red, map) = z.reduce_girard(order);
+            let mut out_adj = ZonotopeAdjoint::zeros_like(&red);
+            for x in out_adj
+                .generators
+                .iter_mut()
+                .chain(out_adj.center.iter_mut())
+            {
+                *x = match r.gen_range(0..6) {
+                    0 => -0.0,
+                    1 => 0.0,
+                    _ => r.gen_range(-2.0..2.0),
+                };
+            }
+            let mut reference = ZonotopeAdjoint::zeros_like(&z);
+            map.backward(&z, &out_adj, &mut reference);
+            let mut signs = Vec::new();
+            map.boxed_signs_into(&z, &mut signs);
+            let mut fast = ZonotopeAdjoint {
+                center: Vector::from_element(n + 1, f64::NAN),
+                generators: Matrix::from_element(n, m + 3, f64::NAN),
+            };
+            Reduction::backward_from_boxed(
+                n,
+                map.input_columns,
+                &map.boxed,
+                &signs,
+                &out_adj,
+                &mut fast,
+            );
+            assert_eq!(fast.generators.shape(), (n, m), "case {case}");
+            assert_eq!(
+                bits(fast.center.as_slice()),
+                bits(reference.center.as_slice()),
+                "case {case} center"
+            );
+            assert_eq!(
+                bits(fast.generators.as_slice()),
+                bits(reference.generators.as_slice()),
+                "case {case} generators"
+            );
+        }
+    }
 
     #[test]
     fn girard_reduction_contains_the_input_with_the_same_kept_symbols() {
