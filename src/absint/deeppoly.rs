@@ -2057,7 +2057,21 @@ mod tests {
         let mut checked = 0;
         for case in 0..3000 {
             let (layers, z, clip) = random_reuse_case(&mut r);
-            let fresh = deeppoly(&layers, &z, clip.as_ref());
+            // The reference runs on new forward work buffers: `deeppoly` itself would use the
+            // same (dirty) per-thread ones as the reused run.
+            let fresh = {
+                let mut fresh_out = Zonotope::point(&Vector::zeros(0));
+                let mut fresh_saved = DeepPolySaved::empty();
+                deeppoly_with(
+                    &layers,
+                    &z,
+                    clip.as_ref(),
+                    &mut fresh_out,
+                    &mut fresh_saved,
+                    &mut ForwardWork::new(),
+                )
+                .map(|()| (fresh_out, fresh_saved))
+            };
             let reused = deeppoly_into(&layers, &z, clip.as_ref(), &mut out, &mut saved);
             let (fresh_out, fresh_saved) = match (fresh, reused) {
                 (Ok(f), Ok(())) => f,

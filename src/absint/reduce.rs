@@ -10,6 +10,7 @@
 //! Gradient: the choice of columns is piecewise constant and is held fixed; kept columns pass
 //! their adjoint through, and a boxed entry `G_rj` gets `adj(d_r)·sign(G_rj)`.
 
+use super::kernels;
 use super::rounding::inflate;
 use super::zonotope::{
     copy_matrix, copy_vector, shape_matrix, sign, Scratch, Zonotope, ZonotopeAdjoint,
@@ -80,12 +81,9 @@ impl Reduction {
         let n = input.dims();
         let g = input.generators.as_slice();
         out.clear();
-        for &j in &self.boxed {
-            out.extend(
-                g[j * n..(j + 1) * n]
-                    .iter()
-                    .map(|&x| i8::from(x > 0.0) - i8::from(x < 0.0)),
-            );
+        out.resize(self.boxed.len() * n, 0);
+        for (&j, signs) in self.boxed.iter().zip(out.chunks_exact_mut(n.max(1))) {
+            kernels::sign_bytes(&g[j * n..(j + 1) * n], signs);
         }
     }
 
@@ -105,6 +103,9 @@ impl Reduction {
         in_adj: &mut ZonotopeAdjoint,
     ) {
         debug_assert!(boxed.windows(2).all(|w| w[0] < w[1]));
+        // An index past the input would be read as a kept column, silently wrong.
+        debug_assert!(boxed.last().is_none_or(|&b| b < input_columns));
+        debug_assert_eq!(boxed_signs.len(), boxed.len() * n);
         if in_adj.center.len() != n {
             in_adj.center = crate::linalg::Vector::zeros(n);
         }
@@ -146,11 +147,16 @@ impl Reduction {
 /// sorted buffer instead of a selection over all columns.
 const FEW_BOXED: usize = 16;
 
-/// The position of column `j` with score `h` in the order of [`Zonotope::reduce_girard_into`]
-/// ("larger `h` first by [`f64::total_cmp`], then smaller index") as one integer: two ranks
+/// Girard's order of `(h, column)` pairs: larger `h` first by [`f64::total_cmp`], ties by the
+/// smaller column index (a total order, so the choice of boxed columns is deterministic).
+fn girard_order(a: &(f64, usize), b: &(f64, usize)) -> std::cmp::Ordering {
+    b.0.total_cmp(&a.0).then(a.1.cmp(&b.1))
+}
+
+/// The position of column `j` with score `h` in [`girard_order`] as one integer: two ranks
 /// compare as their pairs do. `total_cmp` is defined as the integer order of the key below, so
-/// this is the same order exactly (NaN and signed zeros included), with one comparison instead
-/// of two.
+/// this is the same order exactly (NaN and signed zeros included); comparing one `u128` took
+/// fewer instructions than the two-step comparison (callgrind).
 #[inline]
 fn rank(h: f64, j: usize) -> u128 {
     let bits = h.to_bits() as i64;
@@ -236,9 +242,6 @@ impl Zonotope {
             });
             l1 - linf
         };
-        // Largest h first; ties by column index (a total order, so the choice is deterministic).
-        let order_desc =
-            |a: &(f64, usize), b: &(f64, usize)| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1));
         SCORES.with(|cell| {
             let Scores {
                 pairs: scores,
@@ -294,10 +297,12 @@ impl Zonotope {
             }
             scores.clear();
             scores.extend(by_column.iter().enumerate().map(|(j, &hj)| (hj, j)));
-            let pivot = *scores.select_nth_unstable_by(keep_count - 1, order_desc).1;
+            let pivot = *scores
+                .select_nth_unstable_by(keep_count - 1, girard_order)
+                .1;
             // `select_nth_unstable_by` moved the pairs; go through the columns in order.
             for (j, &hj) in by_column.iter().enumerate() {
-                if order_desc(&(hj, j), &pivot) != std::cmp::Ordering::Greater {
+                if girard_order(&(hj, j), &pivot) != std::cmp::Ordering::Greater {
                     reduction.kept.push(j);
                 } else {
                     reduction.boxed.push(j);
@@ -365,7 +370,7 @@ mod tests {
                 (pick(&mut r), r.gen_range(0..4)),
                 (pick(&mut r), r.gen_range(0..4)),
             );
-            let order = b.0.total_cmp(&a.0).then(a.1.cmp(&b.1));
+            let order = girard_order(&a, &b);
             assert_eq!(rank(a.0, a.1).cmp(&rank(b.0, b.1)), order, "{a:?} {b:?}");
             assert_eq!(rank_column(rank(a.0, a.1)), a.1);
         }
@@ -380,7 +385,7 @@ mod tests {
         for case in 0..2000 {
             let n = r.gen_range(1..6);
             let order = r.gen_range(1..4);
-            let m = r.gen_range(0..(n * order + 12));
+            let m = r.gen_range(0..(n * order + 40));
             let mut z = random_zonotope(&mut r, n, m);
             for x in z.generators.iter_mut() {
                 match r.gen_range(0..8) {
@@ -485,7 +490,7 @@ mod tests {
                 (l1 - linf, j)
             })
             .collect();
-        h.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+        h.sort_by(girard_order);
         let mut kept: Vec<usize> = h[..keep_count].iter().map(|x| x.1).collect();
         let mut boxed: Vec<usize> = h[keep_count..].iter().map(|x| x.1).collect();
         kept.sort_unstable();
