@@ -2028,23 +2028,36 @@ mod tests {
                 );
             }
             let fun = Functional::random(&mut r, out.dims(), out.num_generators());
-            let mut in_a = ZonotopeAdjoint::zeros_like(&z);
-            let mut in_b = ZonotopeAdjoint::zeros_like(&z);
-            let mut la_a = LayerAdjoint::zeros_like(&layers);
-            let mut la_b = LayerAdjoint::zeros_like(&layers);
-            saved.backward(&layers, &z, &fun.adj, Some(&mut in_a), &mut la_a);
-            full.backward_with(
-                &layers,
-                &z,
-                &fun.adj,
-                Some(&mut in_b),
-                &mut la_b,
-                &mut BackwardScratch::new(),
-            );
-            assert_same_adjoints((&in_a, &la_a), (&in_b, &la_b), &format!("case {case}"));
+            assert_backward_on_new_scratch_is_the_same(&layers, &z, &fun, &saved, &full, case);
             checked += 1;
         }
         assert!(checked >= 2500, "{checked} cases ran without an error");
+    }
+
+    /// `saved`'s backward sweep (on this thread's buffers) and `reference`'s on new scratch
+    /// buffers give the same adjoints bit for bit.
+    fn assert_backward_on_new_scratch_is_the_same(
+        layers: &[Layer],
+        z: &Zonotope,
+        fun: &Functional,
+        saved: &DeepPolySaved,
+        reference: &DeepPolySaved,
+        case: usize,
+    ) {
+        let mut in_a = ZonotopeAdjoint::zeros_like(z);
+        let mut in_b = ZonotopeAdjoint::zeros_like(z);
+        let mut la_a = LayerAdjoint::zeros_like(layers);
+        let mut la_b = LayerAdjoint::zeros_like(layers);
+        saved.backward(layers, z, &fun.adj, Some(&mut in_a), &mut la_a);
+        reference.backward_with(
+            layers,
+            z,
+            &fun.adj,
+            Some(&mut in_b),
+            &mut la_b,
+            &mut BackwardScratch::new(),
+        );
+        assert_same_adjoints((&in_a, &la_a), (&in_b, &la_b), &format!("case {case}"));
     }
 
     #[test]
@@ -2099,20 +2112,14 @@ mod tests {
             assert_eq!(saved.bounds().len(), fresh_saved.bounds().len());
             // Backward: the per-thread buffers (dirty from earlier cases) against new ones.
             let fun = Functional::random(&mut r, out.dims(), out.num_generators());
-            let mut in_a = ZonotopeAdjoint::zeros_like(&z);
-            let mut in_b = ZonotopeAdjoint::zeros_like(&z);
-            let mut la_a = LayerAdjoint::zeros_like(&layers);
-            let mut la_b = LayerAdjoint::zeros_like(&layers);
-            saved.backward(&layers, &z, &fun.adj, Some(&mut in_a), &mut la_a);
-            fresh_saved.backward_with(
+            assert_backward_on_new_scratch_is_the_same(
                 &layers,
                 &z,
-                &fun.adj,
-                Some(&mut in_b),
-                &mut la_b,
-                &mut BackwardScratch::new(),
+                &fun,
+                &saved,
+                &fresh_saved,
+                case,
             );
-            assert_same_adjoints((&in_a, &la_a), (&in_b, &la_b), &format!("case {case}"));
             checked += 1;
         }
         assert!(checked >= 2500, "{checked} cases ran without an error");
