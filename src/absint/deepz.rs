@@ -6,7 +6,7 @@
 //! output shares the input's symbols: with m input columns and hidden nonlinear neurons
 //! `h_1 + … + h_k`, it has `m + Σ h_i` columns (`+ p` with the output clip), in that order.
 //!
-//! This is the cheaper, usually looser alternative to [`deeppoly`](super::deeppoly); both take
+//! This is the cheaper, usually looser alternative to [`deeppoly`](mod@super::deeppoly); both take
 //! and return the same shapes so a closed loop can switch between them.
 
 use super::nonlinear::UnaryOp;

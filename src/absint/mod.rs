@@ -11,7 +11,7 @@
 //!   New symbols are drawn from a [`Symbols`] counter.
 //! - [`LinearBound`]: the min-range / DeepZ enclosure `f(x) ∈ λx + μ + β ε_new` of a scalar
 //!   function over `[l, u]`, with the partial derivatives of `λ, μ, β` in `(l, u)`.
-//! - [`deeppoly`] and [`deepz`]: MLP transformers from a state zonotope to an action zonotope
+//! - [`deeppoly`](mod@deeppoly) and [`deepz`](mod@deepz): MLP transformers from a state zonotope to an action zonotope
 //!   that shares the state's symbols.
 //!
 //! Gradients: every transformer has a forward that also returns what its backward needs, and a

@@ -75,7 +75,7 @@ impl Reduction {
 
     /// `sign(G_rj)` of every boxed column `j` of `input` (n per column, in the order of
     /// [`Reduction::boxed`]) into `out`, one byte each (`f64::from` of a byte is exactly
-    /// [`sign`]): all that [`Reduction::backward`] reads of the input, so a tape can keep these
+    /// `sign`): all that [`Reduction::backward`] reads of the input, so a tape can keep these
     /// few bytes instead of the whole unreduced zonotope.
     pub fn boxed_signs_into(&self, input: &Zonotope, out: &mut Vec<i8>) {
         let n = input.dims();
@@ -218,7 +218,7 @@ impl Zonotope {
     /// The kept columns are the `n(ρ − 1)` first in the order "larger `h` first, then smaller
     /// index": one selection finds the last of them (the pivot), and a pass in column order
     /// then sorts every column into kept or boxed by comparing it with the pivot, which yields
-    /// both lists already ascending (no sort). When at most [`FEW_BOXED`] columns are boxed, a
+    /// both lists already ascending (no sort). When at most `FEW_BOXED` columns are boxed, a
     /// small sorted buffer of the last columns of the order finds them instead (the same
     /// partition: the order is total).
     pub fn reduce_girard_into(&self, order: usize, out: &mut Zonotope, reduction: &mut Reduction) {

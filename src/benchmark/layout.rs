@@ -128,7 +128,7 @@ impl StateLayout {
     }
 
     /// What the variable names of a MuJoCo benchmark file for `info` show about the layout it
-    /// was written for ([`NAMED`]), e.g. a run's embedded benchmark text; `Missing` where the
+    /// was written for (`NAMED`), e.g. a run's embedded benchmark text; `Missing` where the
     /// names identify none.
     pub fn shown_by_variables(info: &TaskInfo, variables: &[String]) -> Recorded<'static> {
         NAMED

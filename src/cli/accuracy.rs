@@ -76,7 +76,7 @@ pub struct Args {
     /// Worker threads (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
-    /// HDF5 log (default: accuracy-<bench>.h5).
+    /// HDF5 log (default: `accuracy-BENCH.h5`).
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Also write the model fitted here (JSON) to this file (not with --model).

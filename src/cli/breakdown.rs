@@ -36,7 +36,7 @@ use crate::verify::tvlg::{
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// An unknown-dynamics benchmark (a MuJoCo task's file or a file with a [tvlg] table).
+    /// An unknown-dynamics benchmark (a MuJoCo task's file or a file with a `[tvlg]` table).
     pub bench: String,
     /// The linear-Gaussian policy over the verification state (e.g. a run's policy.json).
     #[arg(long)]

@@ -15,7 +15,7 @@ use crate::learn::unknown::UnknownBenchmark;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// An unknown-dynamics benchmark: a MuJoCo task (hopper, ...) or a file with a [tvlg] table
+    /// An unknown-dynamics benchmark: a MuJoCo task (hopper, ...) or a file with a `[tvlg]` table
     /// (cartpole-unknown).
     pub bench: String,
     /// Iteration budget of each method.

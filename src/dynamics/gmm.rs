@@ -20,15 +20,15 @@
 //!   "rebooted" with uniform weights `1/P`, covariances symmetrised plus `1e-6·I`;
 //! - an optional warm start from a previous fit with the same `K`.
 //!
-//! Speed: an EM iteration is one pass over the points in fixed blocks of [`EM_BLOCK`] points.
+//! Speed: an EM iteration is one pass over the points in fixed blocks of `EM_BLOCK` points.
 //! A block's features `[ỹ_i ỹ_j (i ≤ j), ỹ]` (the points shifted by their mean, stored point
 //! by point) are built once in cache and serve both halves of the iteration:
 //! - the E-step's Mahalanobis distances to all K clusters are one product of the features with
 //!   the clusters' weights (from one Cholesky factorisation per cluster), computed by a
 //!   register-tiled kernel (6 points × 8 clusters, fused multiply-adds where the CPU has FMA;
-//!   [`simd`]);
+//!   `simd`);
 //! - the M-step's weighted moments `Σ_i r_ik [q(ỹ_i), ỹ_i]` take each point only into the
-//!   clusters it has a responsibility of at least [`RESP_FLOOR`] = 1e-14 for (on Hopper 3 of 20
+//!   clusters it has a responsibility of at least `RESP_FLOOR` = 1e-14 for (on Hopper 3 of 20
 //!   on average). This is the one approximation of the EM: the sums it leaves out weigh less
 //!   than `P · 1e-14` points per cluster, and on Hopper the fit takes the same 69 iterations to
 //!   the same log-likelihood (to 8 digits) as with the dense sums.

@@ -3,7 +3,7 @@
 //!
 //! The paper writes the estimate for one direction δ as `(L(θ + νδ) − L(θ − νδ)) / ν`. We use the
 //! standard unbiased form of that two-sided finite difference (Mania et al. 2018, the paper's
-//! ref. [29]): averaged over `N` Gaussian directions δ_k ~ N(0, I),
+//! ref. \[29\]): averaged over `N` Gaussian directions δ_k ~ N(0, I),
 //!
 //! `ĝ = 1/N Σ_k (L(θ + νδ_k) − L(θ − νδ_k)) / (2ν) · δ_k`,
 //!

@@ -15,7 +15,7 @@
 //!    loss `ℓ_D` with the gradient `g = ∇_θ ℓ_D` (`verify::tvlg`). If `ℓ_D = 0` over the whole
 //!    horizon (or up to a step inside φ_reach), `π_θ` and `G` go to the run's safe-policy list;
 //! 4. **update**: the KL-constrained step of Eq. 7 along `g` (Fisher from the sampled states,
-//!    `kl_step`; with a backtracking line search on the model, see [`eq7_step`]), then the off-policy NPG step on the *same* samples: the gradient of
+//!    `kl_step`; with a backtracking line search on the model, see `eq7_step`), then the off-policy NPG step on the *same* samples: the gradient of
 //!    `E[π_θ(a|s)/π_old(a|s) · Â(s, a)]` at the new θ, with GAE advantages `Â` of the old
 //!    samples, normalized to mjrl's step size `δ_n` under the Fisher at the new θ (Sec. 4.2.5).
 //!

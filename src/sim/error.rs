@@ -10,7 +10,7 @@
 //! not return. MuJoCo's own Python bindings solve this by throwing a C++ exception from the
 //! handler through the C frames of the engine; marvel does the Rust equivalent:
 //!
-//! * [`mujoco_error_handler`] is an `extern "C-unwind"` function that starts an unwind with a
+//! * `mujoco_error_handler` is an `extern "C-unwind"` function that starts an unwind with a
 //!   [`MujocoFatal`] payload (`std::panic::resume_unwind`, so the panic hook prints nothing);
 //! * every imported MuJoCo function is declared `"C-unwind"` (see `build.rs`), which is what
 //!   makes unwinding through those frames defined behaviour; the engine is C compiled with

@@ -155,7 +155,7 @@ fn recycle_zonotope(z: Zonotope) {
 }
 
 /// Hands the buffers of a finished tape (states, saved policy and dynamics states, reductions)
-/// to this thread's pools, for the next rollout to reuse (see [`ZONOTOPE_POOL`]). Dropping a
+/// to this thread's pools, for the next rollout to reuse (see `ZONOTOPE_POOL`). Dropping a
 /// tape instead is always correct; this only saves the allocations.
 ///
 /// The entries go back last step first, so that the pools (stacks) hand out step 0's buffers

@@ -1238,17 +1238,15 @@ fn a_taped_deeppoly_rollout_keeps_no_unreduced_zonotope_and_a_small_policy_state
     crate::verify::closed_loop::recycle_tape(rollout.tape);
 }
 
-/// Writes the bit patterns of every step box, loss and gradient of a fixed set of MLP rollouts
-/// (and of the DeepPoly / DeepZ transformers on random nets) to `$MARVEL_DUMP`, one value per
-/// line: the record of the reference outputs that an optimization must reproduce bit for bit.
-#[test]
-#[ignore = "writes a reference dump; run by hand with MARVEL_DUMP=path"]
-fn dump_reference_outputs() {
+/// The bit patterns of every step box, loss and gradient of a fixed set of MLP rollouts, of the
+/// DeepPoly / DeepZ transformers with their backward on random nets, and of a TVLG fit with its
+/// GMM prior, fitted controller and TVLG rollout gradient: one value per line, `tag hex...`.
+///
+/// These are the outputs that a change of speed must reproduce bit for bit; the test below
+/// compares them with the digests in `tests/data/reference_outputs.txt`.
+fn reference_outputs() -> String {
     use crate::absint::{deeppoly, deepz, LayerAdjoint, Zonotope, ZonotopeAdjoint};
     use std::fmt::Write as _;
-    let Ok(path) = std::env::var("MARVEL_DUMP") else {
-        return;
-    };
     let mut out = String::new();
     let put = |out: &mut String, tag: &str, xs: &[f64]| {
         let _ = write!(out, "{tag}");
@@ -1386,5 +1384,260 @@ fn dump_reference_outputs() {
             }
         }
     }
-    std::fs::write(path, out).unwrap();
+    reference_fit_outputs(&mut out, &put);
+    out
+}
+
+/// The TVLG part of [`reference_outputs`]: a fit with the GMM prior (and the mixture itself),
+/// the fitted controller, and the TVLG rollout loss with its gradient, on seeded rollouts of a
+/// noisy, mildly nonlinear 4-state system.
+fn reference_fit_outputs(out: &mut String, put: &dyn Fn(&mut String, &str, &[f64])) {
+    use crate::dynamics::tvlg::{FitOptions, FittedController, Trajectories, Tvlg};
+    use crate::verify::tvlg::{rollout_loss_gradient as tvlg_gradient, LinearGaussianPolicy};
+    use rand_distr::{Distribution, Normal};
+    let (rollouts, horizon, n, m) = (40usize, 30usize, 4usize, 1usize);
+    let a = Matrix::from_row_slice(
+        n,
+        n,
+        &[
+            1.0, 0.02, 0.0, 0.0, 0.0, 1.0, -0.015, 0.0, 0.0, 0.0, 1.0, 0.02, 0.0, 0.0, 0.3, 1.0,
+        ],
+    );
+    let b = Matrix::from_row_slice(n, m, &[0.0, 0.02, 0.0, -0.03]);
+    let gain = Matrix::from_row_slice(m, n, &[0.9, 2.1, 30.6, 7.8]);
+    let mut rng = ChaCha8Rng::seed_from_u64(2718);
+    let noise = Normal::new(0.0, 1.0).unwrap();
+    let mut states = Vec::with_capacity(rollouts * (horizon + 1) * n);
+    let mut actions = Vec::with_capacity(rollouts * horizon * m);
+    for _ in 0..rollouts {
+        let mut x = Vector::from_fn(n, |_, _| rng.gen_range(-0.05..0.05));
+        states.extend(x.iter());
+        for _ in 0..horizon {
+            let u = &gain * &x + Vector::from_fn(m, |_, _| 0.3 * noise.sample(&mut rng));
+            actions.extend(u.iter());
+            let mut next = &a * &x + &b * &u;
+            next[1] += 0.01 * x[2].sin();
+            for v in next.iter_mut() {
+                *v += 1e-3 * noise.sample(&mut rng);
+            }
+            x = next;
+            states.extend(x.iter());
+        }
+    }
+    let data = Trajectories::new(rollouts, horizon, n, m, &states, &actions).unwrap();
+    let options = FitOptions::default();
+    // The E-step's product uses fused multiply-adds where the CPU has them (`dynamics::gmm`),
+    // which changes the last bits of a fit: its digest is recorded per kernel.
+    let kernel = if cfg!(target_arch = "x86_64") && fma_e_step() {
+        "fma"
+    } else {
+        "no-fma"
+    };
+    let (model, gmm) = Tvlg::fit_warm(&data, &options, None).unwrap();
+    let gmm = gmm.expect("the default fit has a GMM prior");
+    let tag = format!("fit[{kernel}]");
+    put(out, &format!("{tag}/gmm mass"), &gmm.mass);
+    for (k, (mean, cov)) in gmm.means.iter().zip(&gmm.covariances).enumerate() {
+        put(out, &format!("{tag}/gmm mean{k}"), mean.as_slice());
+        put(out, &format!("{tag}/gmm cov{k}"), cov.as_slice());
+    }
+    put(out, &format!("{tag}/gmm loglik"), &[gmm.log_likelihood]);
+    for (t, step) in model.steps.iter().enumerate() {
+        put(out, &format!("{tag}/tvlg a{t}"), step.a.as_slice());
+        put(out, &format!("{tag}/tvlg b{t}"), step.b.as_slice());
+        put(out, &format!("{tag}/tvlg c{t}"), step.c.as_slice());
+        put(out, &format!("{tag}/tvlg sigma{t}"), step.sigma.as_slice());
+    }
+    let controller = FittedController::fit(&data, horizon, &options).unwrap();
+    for t in 0..controller.gains.len() {
+        put(
+            out,
+            &format!("{tag}/controller k{t}"),
+            controller.gains[t].as_slice(),
+        );
+        put(
+            out,
+            &format!("{tag}/controller b{t}"),
+            controller.biases[t].as_slice(),
+        );
+        put(
+            out,
+            &format!("{tag}/controller s{t}"),
+            controller.covariances[t].as_slice(),
+        );
+    }
+    let bench = Benchmark::resolve("cartpole").unwrap();
+    let policy = LinearGaussianPolicy {
+        gain,
+        bias: Vector::zeros(m),
+        log_std: Vector::from_element(m, 0.3f64.ln()),
+    };
+    // Tighter than CartPole's φ_safe, so that the loss and its gradient are not zero.
+    let safe = crate::spec::parse_property(
+        "-0.2 <= x <= 0.2 && -0.02 <= theta <= 0.02",
+        &bench.variables,
+    )
+    .unwrap();
+    let (rollout, loss, gradient) =
+        tvlg_gradient(&model, &policy, &s0_box(&bench), 5.0, horizon, &safe, None);
+    for (t, bx) in rollout.boxes.iter().enumerate() {
+        put(out, &format!("{tag}/rollout box{t}"), bx.lower.as_slice());
+        put(out, &format!("{tag}/rollout box{t}u"), bx.upper.as_slice());
+    }
+    put(out, &format!("{tag}/rollout loss"), &[loss.total]);
+    put(
+        out,
+        &format!("{tag}/rollout gradient"),
+        gradient.flat().as_slice(),
+    );
+}
+
+/// Whether `dynamics::gmm`'s E-step runs its fused multiply-add kernel on this CPU.
+fn fma_e_step() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// The section a line of [`reference_outputs`] belongs to: its case (`bench/deeppoly`,
+/// `fit[fma]/tvlg`, ...), with the random nets in groups of 25 (`nets025-049/dp`).
+fn reference_section(line: &str) -> String {
+    let case = line.split(' ').next().unwrap_or("");
+    if let Some(rest) = case.strip_prefix("net") {
+        if let Some((number, domain)) = rest.split_once('/') {
+            if let Ok(i) = number.parse::<usize>() {
+                let first = i / 25 * 25;
+                return format!("nets{first:03}-{:03}/{domain}", first + 24);
+            }
+        }
+    }
+    case.to_string()
+}
+
+/// `(section, SHA-256 of its lines)` in order of first appearance.
+fn reference_digests(outputs: &str) -> Vec<(String, String)> {
+    use sha2::{Digest, Sha256};
+    let mut sections: Vec<(String, Sha256)> = Vec::new();
+    for line in outputs.lines() {
+        let name = reference_section(line);
+        let i = match sections.iter().position(|(s, _)| *s == name) {
+            Some(i) => i,
+            None => {
+                sections.push((name, Sha256::new()));
+                sections.len() - 1
+            }
+        };
+        sections[i].1.update(line.as_bytes());
+        sections[i].1.update(b"\n");
+    }
+    sections
+        .into_iter()
+        .map(|(name, h)| {
+            let digest = h.finalize();
+            let hex: String = digest.iter().map(|b| format!("{b:02x}")).collect();
+            (name, hex)
+        })
+        .collect()
+}
+
+/// Symbolic rollouts (DeepPoly and DeepZ, linear and nonlinear dynamics, with and without an
+/// output clip), their losses and gradients, the transformers with their backward on 300 random
+/// nets, and a TVLG fit with its prior, controller and rollout gradient are bit-identical to the
+/// committed reference, and the same on 1 and 2 threads.
+///
+/// A change that alters any of these bits on purpose (new arithmetic, not only new speed)
+/// regenerates the reference with `MARVEL_BLESS=1 cargo test --release --lib reference_outputs`
+/// and says so in its commit. `MARVEL_DUMP=path` also writes the full values (2 MB) so that two
+/// builds can be compared line by line. The fit's digest is per E-step kernel (with and without
+/// fused multiply-adds); a CPU whose kernel has no recorded digest checks the rest.
+#[test]
+fn reference_outputs_are_bit_identical_to_the_committed_reference_on_one_and_two_threads() {
+    let on = |threads: usize| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(reference_outputs)
+    };
+    let outputs = on(1);
+    assert!(
+        outputs == on(2),
+        "the reference outputs differ between 1 and 2 threads"
+    );
+    if let Ok(path) = std::env::var("MARVEL_DUMP") {
+        std::fs::write(path, &outputs).unwrap();
+    }
+    let digests = reference_digests(&outputs);
+    let file =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/reference_outputs.txt");
+    let kernel_of = |name: &str| {
+        name.strip_prefix("fit[")
+            .and_then(|r| r.split_once(']'))
+            .map(|(k, _)| k.to_string())
+    };
+    if std::env::var_os("MARVEL_BLESS").is_some() {
+        // Keep the digests of the other fit kernel, which this CPU cannot recompute.
+        let old = std::fs::read_to_string(&file).unwrap_or_default();
+        let ours: Vec<Option<String>> = digests.iter().map(|(n, _)| kernel_of(n)).collect();
+        let mut text = String::from(
+            "# SHA-256 of each section of marvel's reference outputs (src/verify/tests.rs,\n\
+             # `reference_outputs`). Regenerate: MARVEL_BLESS=1 cargo test --release --lib reference_outputs\n",
+        );
+        for (name, hex) in &digests {
+            text.push_str(&format!("{name} {hex}\n"));
+        }
+        for line in old.lines().filter(|l| !l.starts_with('#')) {
+            let name = line.split(' ').next().unwrap_or("");
+            if let Some(k) = kernel_of(name) {
+                if !ours.contains(&Some(k)) {
+                    text.push_str(line);
+                    text.push('\n');
+                }
+            }
+        }
+        std::fs::write(&file, text).unwrap();
+        return;
+    }
+    let text = std::fs::read_to_string(&file).unwrap_or_else(|e| panic!("{}: {e}", file.display()));
+    let reference: Vec<(&str, &str)> = text
+        .lines()
+        .filter(|l| !l.starts_with('#') && !l.trim().is_empty())
+        .filter_map(|l| l.split_once(' '))
+        .collect();
+    let kernel = digests
+        .iter()
+        .find_map(|(n, _)| kernel_of(n))
+        .expect("the outputs have a fit section");
+    let recorded_kernel = reference
+        .iter()
+        .any(|(n, _)| kernel_of(n).as_deref() == Some(kernel.as_str()));
+    let mut problems = Vec::new();
+    for (name, hex) in &digests {
+        if kernel_of(name).is_some() && !recorded_kernel {
+            eprintln!("{name}: no reference digest for the `{kernel}` E-step kernel; not compared");
+            continue;
+        }
+        match reference.iter().find(|(n, _)| n == name) {
+            Some((_, h)) if h == hex => {}
+            Some(_) => problems.push(format!("{name}: changed")),
+            None => problems.push(format!("{name}: not in the reference")),
+        }
+    }
+    for (name, _) in &reference {
+        let other_kernel = kernel_of(name).is_some_and(|k| k != kernel);
+        if !other_kernel && !digests.iter().any(|(n, _)| n == name) {
+            problems.push(format!("{name}: in the reference but no longer computed"));
+        }
+    }
+    assert!(
+        problems.is_empty(),
+        "the reference outputs differ from {}:\n  {}",
+        file.display(),
+        problems.join("\n  ")
+    );
 }
