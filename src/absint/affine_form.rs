@@ -164,7 +164,7 @@ impl AffineForm {
 
     /// Widens the rounding term by `rel·max|value| + abs`, the error of the one f64 operation
     /// that computes this value concretely, so that the form contains the f64 result at every
-    /// concrete point and not only the exact one (see the README, "Floating-point scope").
+    /// concrete point and not only the exact one (see `docs/concepts.md`, "Floating-point soundness").
     fn with_concrete_error(mut self, rel: f64, abs: f64) -> AffineForm {
         if rel > 0.0 || abs > 0.0 {
             let mag = self.center.abs() + self.coeffs.iter().map(|a| a.abs()).sum::<f64>();

@@ -1,6 +1,6 @@
 //! Abstract domains for the closed loop: intervals, affine forms, zonotopes, DeepPoly and DeepZ.
 //!
-//! The shapes (see the README, "Abstract domains", for the full story):
+//! The shapes (`docs/concepts.md` and `docs/design.md` tell the full story):
 //!
 //! - [`Interval`] / [`IntervalBox`]: outward-rounded interval arithmetic; S0 and per-step boxes.
 //! - [`Zonotope`]: `{ c + G ε + δ : ε ∈ [−1, 1]^m, |δ| ≤ rounding }`. Column `j` of `G` is the

@@ -3,7 +3,7 @@
 //!
 //! A benchmark names the state and action variables, the dynamics (linear matrices or expression
 //! text with named constants), the action bounds, S0, φ_safe, optionally φ_reach, and the horizon
-//! T. The format is documented in the README ("Benchmark file format"); the shortest valid file is
+//! T. The format is documented in `docs/reference/benchmark.md`; the shortest valid file is
 //!
 //! ```toml
 //! name = "double-integrator"
@@ -41,7 +41,7 @@ pub const EMBEDDED: &[(&str, &str)] = &[
     ),
     ("cartpole", include_str!("../../benchmarks/cartpole.toml")),
     ("pendulum", include_str!("../../benchmarks/pendulum.toml")),
-    // Synthesis benchmarks (paper Table 1, ACC, single pendulum); see the README, "Benchmarks".
+    // Synthesis benchmarks (paper Table 1, ACC, single pendulum); see `docs/reference/benchmark.md`.
     (
         "magnetic-sup",
         include_str!("../../benchmarks/magnetic-sup.toml"),

@@ -1,5 +1,5 @@
 //! `marvel breakdown`: where a TVLG abstract safety loss comes from (the diagnostic behind the
-//! README's floor breakdowns). The loss of a policy under a model is recomputed with parts of
+//! loss breakdowns in `results/unknown/README.md`). The loss of a policy under a model is recomputed with parts of
 //! the widening switched off, per constrained variable, and the policy is run in the real
 //! environment:
 //!

@@ -767,7 +767,7 @@ pub struct FittedController {
     /// ([`FitOptions::held_out_noise`] of the fit). `None` in files written before it was
     /// recorded: their `S_t` is the in-sample estimate (before session 5) or the held-out one
     /// (session 5), which the file does not tell apart, so `marvel accuracy --controller
-    /// fitted` refuses them (README, "Model accuracy").
+    /// fitted` refuses them (`docs/reference/cli.md`, `marvel accuracy`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub held_out_noise: Option<bool>,
 }

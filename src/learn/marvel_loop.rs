@@ -578,7 +578,7 @@ pub fn fitted_lqr_policy(
 /// long as that model is shorter than the horizon, i.e. the previous LQR start's rollouts still
 /// fell: each refit sees longer rollouts near the set point. Both methods run the same
 /// iterations from the same seeds until then, so they still share the start. The count is our
-/// choice (measured on the double pendulum, README).
+/// choice (measured on the double pendulum, `results/unknown/README.md`).
 pub const LQR_START_ITERATIONS: usize = 5;
 
 /// What one iteration produced.

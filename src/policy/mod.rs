@@ -2,7 +2,7 @@
 //! the two trivial policies `Zero` and `Uniform`, optionally made Gaussian by a state-independent
 //! `log_std` (`a ~ N(mean(s), diag σ²)`, as in the paper's linear-Gaussian policies).
 //!
-//! Every policy has one JSON format (documented in the README, section "Policy files"):
+//! Every policy has one JSON format (documented in `docs/reference/policy.md`):
 //!
 //! ```json
 //! { "kind": "linear", "obs_dim": 2, "act_dim": 1,

@@ -2,7 +2,7 @@
 //! inequalities `a·s ≤ b` over named state variables, their text syntax, the concrete safety loss
 //! (Def. 4.5) and the abstract safety loss over an interval box (Def. 4.6) with its subgradient.
 //!
-//! Syntax (see the README, "Property syntax"):
+//! Syntax (documented in `docs/reference/syntax.md`):
 //!
 //! ```text
 //! property   := or

@@ -6,7 +6,7 @@
 //! symbolic rollout of every part from the certificate alone and confirms the claim only if
 //! (1) the benchmark text matches its hash, (2) the parts are a bisection partition of S0 that
 //! covers it exactly, (3) every recomputed part has loss 0 with the recorded `K`, and every
-//! recomputed box lies inside the recorded one. The format is documented in the README ("Certificate format").
+//! recomputed box lies inside the recorded one. The format is documented in `docs/reference/certificate.md`.
 //!
 //! A certificate is self-contained, so on its own it proves a claim about the benchmark text
 //! *it embeds*. Two checks tie that text to what the user means: a certificate that names a
