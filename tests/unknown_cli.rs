@@ -490,8 +490,8 @@ fn thrower_files_without_the_state_layout_or_the_controllers_noise_rule_are_refu
     let (ok, stdout, stderr) = accuracy(&["--model", &model, "--out", &out]);
     assert!(ok, "{stdout}{stderr}");
 
-    // A model without the field (session 5's or older): nothing in it tells the ball − goal
-    // state from the old one, so it is refused, naming the file, the field and how to mark it.
+    // A model without the field: nothing in it tells the ball − goal state (layout 2) from the
+    // ball x-y one (layout 1), so it is refused, naming the file, the field and how to mark it.
     let old = path("old.json");
     without_field(model.as_ref(), &["state_layout"], old.as_ref());
     let (ok, _, stderr) = accuracy(&["--model", &old, "--out", &out]);

@@ -4,8 +4,8 @@
 //! the same state) and a policy over the verification state (a run's `policy.json`,
 //! `model_policy.json`, `safe/iter-N/policy.json`) are matrices over a state vector. Their
 //! dimensions are checked on load, but a state whose coordinates change *meaning* at the same
-//! dimension (Thrower's coordinates 14–15: ball x-y until session 5's commit 01f0257, ball − goal
-//! x-y since) would be read silently as something else. So these files carry a `state_layout`
+//! dimension (Thrower's coordinates 14–15: ball x-y in layout 1, ball − goal x-y in layout 2)
+//! would be read silently as something else. So these files carry a `state_layout`
 //! field, compared on load with the layout of the benchmark they are used with:
 //!
 //! - a **MuJoCo task's** layout is `"<task>/<version>"` ([`TaskInfo::layout_version`]), e.g.
@@ -16,8 +16,8 @@
 //!   `cartpole-unknown`) is `"variables/<name>,<name>,..."`, its state variables in order: the
 //!   file defines its state, so its variable names are the layout.
 //!
-//! **Files without the field.** The field arrived after the ball − goal state (session 6, one
-//! session later), so a file without it may be over either Thrower layout. Where a file's
+//! **Files without the field.** marvel wrote Thrower files without the field for both layouts,
+//! so a file without it may be over either Thrower layout. Where a file's
 //! content shows which ([`Recorded::Shown`]), that decides: a run's `config.json` embeds its
 //! benchmark text, whose variable names at coordinates 14–15 were `ball_x`, `ball_y` (layout 1)
 //! and are `dx`, `dy` (layout 2) in the embedded `thrower.toml`; a policy or model of a run
@@ -223,10 +223,10 @@ mod tests {
         let info = find_task("thrower").unwrap();
         let thrower = StateLayout::of_task(info);
         assert_eq!(thrower.id, "thrower/2");
-        // Session 5's runs (ball − goal, before the field): their benchmark text says dx, dy.
+        // A layout-2 run without the field: its benchmark text says dx, dy.
         let shown = StateLayout::shown_by_variables(info, &thrower_variables("dx", "dy"));
         assert!(thrower.check("run/config.json", shown).is_ok());
-        // Session 4's: ball_x, ball_y.
+        // A layout-1 run: ball_x, ball_y.
         let shown = StateLayout::shown_by_variables(info, &thrower_variables("ball_x", "ball_y"));
         let e = thrower
             .check("run/config.json", shown)
@@ -262,7 +262,7 @@ mod tests {
 
     #[test]
     fn the_embedded_thrower_files_variables_show_the_current_layout() {
-        // A run started from it today records the field; one of session 5 only has its names.
+        // A run started from it records the field; one without the field is placed by its names.
         let b = crate::benchmark::mujoco::MujocoBenchmark::resolve("thrower").unwrap();
         match StateLayout::shown_by_variables(b.task, &b.variables) {
             Recorded::Shown { id, .. } => assert_eq!(id, StateLayout::of_task(b.task).id),

@@ -307,12 +307,12 @@ pub fn measure(args: &Args) -> anyhow::Result<AccuracyRun> {
 }
 
 /// Refuses a saved model whose fitted controller does not record how its action noise `S_t`
-/// was estimated (`controller.held_out_noise`, absent in files written before session 6). Such
-/// a file's `S_t` is either the in-sample estimate of sessions 1–4 (the fresh action error was
-/// 1.37 times it, against 1.12 times the held-out one, in the test
-/// `fitted_controller_held_out_noise_closes_most_of_the_gap_to_the_fresh_action_error`) or
-/// session 5's held-out one, and the file cannot tell which: a measurement with it could not be
-/// compared with one of a model fitted today, and would silently be optimistic. Refitting the
+/// was estimated (`controller.held_out_noise` missing). Such a file's `S_t` is either the
+/// in-sample estimate (the fresh action error is 1.37 times it, against 1.12 times the held-out
+/// one, in the test
+/// `fitted_controller_held_out_noise_closes_most_of_the_gap_to_the_fresh_action_error`) or the
+/// held-out one, and the file cannot tell which: a measurement with it could not be compared
+/// with one of a model fitted with the held-out estimate, and would silently be optimistic. Refitting the
 /// controller needs the model's own fit rollouts, which the file does not hold, so the user
 /// fits a new model (a warning would let the optimistic count through unnoticed).
 pub fn check_fitted_noise(fitted: &FittedController, file: &str) -> anyhow::Result<()> {

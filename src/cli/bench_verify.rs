@@ -211,7 +211,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
     }
     println!(
-        "reference (issue 3, PyTorch autodiff): linear 6.9 ms forward / 34.6 ms with gradient; \
+        "reference (PyTorch autodiff): linear 6.9 ms forward / 34.6 ms with gradient; \
          MLP DeepZ 33.7 ms / 177 ms"
     );
     Ok(())

@@ -764,10 +764,9 @@ pub struct FittedController {
     #[serde(default)]
     pub policy_sha256: Option<String>,
     /// Whether `S_t` was raised to the covariance of the leave-one-out action errors
-    /// ([`FitOptions::held_out_noise`] of the fit). `None` in files written before it was
-    /// recorded: their `S_t` is the in-sample estimate (before session 5) or the held-out one
-    /// (session 5), which the file does not tell apart, so `marvel accuracy --controller
-    /// fitted` refuses them (`docs/reference/cli.md`, `marvel accuracy`).
+    /// ([`FitOptions::held_out_noise`] of the fit). `None` in a file that does not record it:
+    /// its `S_t` may be the in-sample estimate or the held-out one, which the file does not tell
+    /// apart, so `marvel accuracy --controller fitted` refuses it (`docs/reference/cli.md`, `marvel accuracy`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub held_out_noise: Option<bool>,
 }

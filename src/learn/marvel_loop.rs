@@ -100,7 +100,7 @@ pub struct LoopRow {
     pub abstract_loss: f64,
     /// Mean shaped return of this iteration's rollouts.
     pub reward: f64,
-    /// Seconds since the start of the run (summed over resumed sessions).
+    /// Seconds since the start of the run (summed over its resumed parts).
     pub seconds: f64,
     pub sampling: f64,
     pub fitting: f64,
@@ -1170,8 +1170,8 @@ npg_step = 0.05
             Some("variables/x,v")
         );
 
-        // Thrower without the field: the run's benchmark text decides. Session 5's (dx, dy at
-        // coordinates 14-15, the ball − goal state) resumes; session 4's (ball_x, ball_y) is
+        // Thrower without the field: the run's benchmark text decides. A layout-2 run (dx, dy at
+        // coordinates 14-15, the ball − goal state) resumes; a layout-1 run (ball_x, ball_y) is
         // refused.
         let thrower = UnknownBenchmark::resolve("thrower").unwrap().unwrap();
         let dir = start(
@@ -1186,7 +1186,7 @@ npg_step = 0.05
         edit_config(&dir, |c| c.state_layout = None);
         let (config, _) = load(&dir).unwrap();
         assert!(benchmark_of(&config, &dir).is_ok());
-        let session4 = edit_config(&dir, |c| {
+        let layout1 = edit_config(&dir, |c| {
             c.benchmark_text = c
                 .benchmark_text
                 .replace("\"dx\", \"dy\"", "\"ball_x\", \"ball_y\"")
@@ -1203,7 +1203,7 @@ npg_step = 0.05
         );
         assert_eq!(
             std::fs::read_to_string(dir.path("config.json")).unwrap(),
-            session4
+            layout1
         );
     }
 

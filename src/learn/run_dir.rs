@@ -82,7 +82,7 @@ pub struct ProgressRow {
     /// Mean return of the deterministic policy.
     pub reward: f64,
     pub parts: usize,
-    /// Wall-clock seconds since the start of the run (summed over resumed sessions).
+    /// Wall-clock seconds since the start of the run (summed over its resumed parts).
     pub seconds: f64,
 }
 

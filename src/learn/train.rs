@@ -319,9 +319,9 @@ pub fn run(
             Method::Npg => {
                 // The baseline's abstract loss is measured as Marvel's is: the mean over a
                 // partition of S0 refined up to the same cap (the verifier's, which splits the
-                // worst part first). Over the unpartitioned S0 (session 2) the wrapping effect
-                // of one box dominated it: NPG's final Satellite policy had loss 1.4e4 on S0 as
-                // one box and 0.17 over 64 parts, so the numbers were not comparable with
+                // worst part first). Over the unpartitioned S0 the wrapping effect of one box
+                // dominates it: NPG's final Satellite policy has loss 1.4e4 on S0 as one box and
+                // 0.17 over 64 parts, so the numbers would not be comparable with
                 // Marvel's or the paper's. The loss is that of the mean policy, the policy the
                 // verifier would certify (the Gaussian noise is exploration only).
                 let e = verify(&ctx.benchmark, &policy, &ctx.options)?;
@@ -560,7 +560,7 @@ mod tests {
 
     #[test]
     fn mlps_started_from_the_lqr_gain_verify_magnetic_ptr_and_inver_pendulum() {
-        // From the random start neither verified within 3000 iterations (session 2); from the
+        // From the random start neither verified within 3000 iterations; from the
         // embedded LQR gain seeds 0-2 take 3 and 42-52 iterations.
         let tmp = tempfile::tempdir().unwrap();
         for (name, budget) in [("magnetic-ptr", 20), ("inver-pendulum", 150)] {

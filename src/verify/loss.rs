@@ -7,7 +7,7 @@
 //!
 //! Without φ_reach the loss is `Σ_{t=1..T} L_D(S_t, φ_safe)` (a pure safety benchmark: every step
 //! of the horizon is checked). A rollout satisfies the properties iff `L = 0` (Thm. 4.9).
-//! The safe loss is summed up to and including `T'` (the reading of Def. 4.8), so a part
+//! The safe loss is summed up to and including `T'` (marvel's reading of Def. 4.8), so a part
 //! is only counted verified if its return step is safe too.
 
 use super::step_boxes::BoxSequence;
