@@ -1,6 +1,6 @@
 //! Abstract domains for the closed loop: intervals, affine forms, zonotopes, DeepPoly and DeepZ.
 //!
-//! The shapes (see the README, "Abstract domains", for the full story):
+//! The shapes (`docs/concepts.md` and `docs/design.md` tell the full story):
 //!
 //! - [`Interval`] / [`IntervalBox`]: outward-rounded interval arithmetic; S0 and per-step boxes.
 //! - [`Zonotope`]: `{ c + G ε + δ : ε ∈ [−1, 1]^m, |δ| ≤ rounding }`. Column `j` of `G` is the
@@ -11,7 +11,7 @@
 //!   New symbols are drawn from a [`Symbols`] counter.
 //! - [`LinearBound`]: the min-range / DeepZ enclosure `f(x) ∈ λx + μ + β ε_new` of a scalar
 //!   function over `[l, u]`, with the partial derivatives of `λ, μ, β` in `(l, u)`.
-//! - [`deeppoly`] and [`deepz`]: MLP transformers from a state zonotope to an action zonotope
+//! - [`deeppoly`](mod@deeppoly) and [`deepz`](mod@deepz): MLP transformers from a state zonotope to an action zonotope
 //!   that shares the state's symbols.
 //!
 //! Gradients: every transformer has a forward that also returns what its backward needs, and a

@@ -1,5 +1,5 @@
 //! `marvel breakdown`: where a TVLG abstract safety loss comes from (the diagnostic behind the
-//! README's floor breakdowns). The loss of a policy under a model is recomputed with parts of
+//! loss breakdowns in `results/unknown/README.md`). The loss of a policy under a model is recomputed with parts of
 //! the widening switched off, per constrained variable, and the policy is run in the real
 //! environment:
 //!
@@ -36,7 +36,7 @@ use crate::verify::tvlg::{
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// An unknown-dynamics benchmark (a MuJoCo task's file or a file with a [tvlg] table).
+    /// An unknown-dynamics benchmark (a MuJoCo task's file or a file with a `[tvlg]` table).
     pub bench: String,
     /// The linear-Gaussian policy over the verification state (e.g. a run's policy.json).
     #[arg(long)]

@@ -15,7 +15,7 @@
 //!    loss `ℓ_D` with the gradient `g = ∇_θ ℓ_D` (`verify::tvlg`). If `ℓ_D = 0` over the whole
 //!    horizon (or up to a step inside φ_reach), `π_θ` and `G` go to the run's safe-policy list;
 //! 4. **update**: the KL-constrained step of Eq. 7 along `g` (Fisher from the sampled states,
-//!    `kl_step`; with a backtracking line search on the model, see [`eq7_step`]), then the off-policy NPG step on the *same* samples: the gradient of
+//!    `kl_step`; with a backtracking line search on the model, see `eq7_step`), then the off-policy NPG step on the *same* samples: the gradient of
 //!    `E[π_θ(a|s)/π_old(a|s) · Â(s, a)]` at the new θ, with GAE advantages `Â` of the old
 //!    samples, normalized to mjrl's step size `δ_n` under the Fisher at the new θ (Sec. 4.2.5).
 //!
@@ -100,7 +100,7 @@ pub struct LoopRow {
     pub abstract_loss: f64,
     /// Mean shaped return of this iteration's rollouts.
     pub reward: f64,
-    /// Seconds since the start of the run (summed over resumed sessions).
+    /// Seconds since the start of the run (summed over its resumed parts).
     pub seconds: f64,
     pub sampling: f64,
     pub fitting: f64,
@@ -578,7 +578,7 @@ pub fn fitted_lqr_policy(
 /// long as that model is shorter than the horizon, i.e. the previous LQR start's rollouts still
 /// fell: each refit sees longer rollouts near the set point. Both methods run the same
 /// iterations from the same seeds until then, so they still share the start. The count is our
-/// choice (measured on the double pendulum, README).
+/// choice (measured on the double pendulum, `results/unknown/README.md`).
 pub const LQR_START_ITERATIONS: usize = 5;
 
 /// What one iteration produced.
@@ -1170,8 +1170,8 @@ npg_step = 0.05
             Some("variables/x,v")
         );
 
-        // Thrower without the field: the run's benchmark text decides. Session 5's (dx, dy at
-        // coordinates 14-15, the ball − goal state) resumes; session 4's (ball_x, ball_y) is
+        // Thrower without the field: the run's benchmark text decides. A layout-2 run (dx, dy at
+        // coordinates 14-15, the ball − goal state) resumes; a layout-1 run (ball_x, ball_y) is
         // refused.
         let thrower = UnknownBenchmark::resolve("thrower").unwrap().unwrap();
         let dir = start(
@@ -1186,7 +1186,7 @@ npg_step = 0.05
         edit_config(&dir, |c| c.state_layout = None);
         let (config, _) = load(&dir).unwrap();
         assert!(benchmark_of(&config, &dir).is_ok());
-        let session4 = edit_config(&dir, |c| {
+        let layout1 = edit_config(&dir, |c| {
             c.benchmark_text = c
                 .benchmark_text
                 .replace("\"dx\", \"dy\"", "\"ball_x\", \"ball_y\"")
@@ -1203,7 +1203,7 @@ npg_step = 0.05
         );
         assert_eq!(
             std::fs::read_to_string(dir.path("config.json")).unwrap(),
-            session4
+            layout1
         );
     }
 
