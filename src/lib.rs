@@ -14,4 +14,5 @@ pub mod policy;
 pub mod rollout;
 pub mod sim;
 pub mod spec;
+pub mod sweep;
 pub mod verify;

@@ -40,12 +40,26 @@ enum Command {
     Breakdown(cli::breakdown::Args),
     /// Plot a TVLG symbolic rollout's bounds against real rollouts, per dimension (PNG).
     Plot(cli::plot::Args),
+    /// Benchmark sweeps from a sweep file: plan, run (locally or as a Slurm job array), status,
+    /// collect.
+    Sweep(cli::sweep::Args),
 }
 
 fn main() -> ExitCode {
     restore_default_sigpipe();
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Sweep(a) => {
+            return match cli::sweep::run(a) {
+                Ok(cli::sweep::RunEnd::Done) => ExitCode::SUCCESS,
+                Ok(cli::sweep::RunEnd::SomeFailed) => ExitCode::FAILURE,
+                Ok(cli::sweep::RunEnd::Interrupted) => ExitCode::from(130),
+                Err(e) => {
+                    eprintln!("marvel: error: {}", one_line(&e));
+                    ExitCode::FAILURE
+                }
+            }
+        }
         Command::Tasks(a) => cli::tasks::run(a),
         Command::Rollout(a) => cli::rollout::run(a),
         Command::Render(a) => cli::render::run(a),

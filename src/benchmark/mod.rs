@@ -20,6 +20,7 @@
 
 pub mod layout;
 pub mod mujoco;
+pub mod paper;
 
 use std::collections::BTreeMap;
 use std::path::Path;

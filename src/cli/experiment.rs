@@ -11,13 +11,7 @@ use super::accuracy::{
     measure, percent_with_ci, Args as AccuracyArgs, ControllerChoice, FitActions,
 };
 
-/// The paper's inaccuracy percentages (Sec. 5.2).
-pub const PAPER_INACCURACY: &[(&str, f64)] = &[
-    ("hopper", 0.37),
-    ("reacher", 0.0),
-    ("pusher", 1.17),
-    ("thrower", 0.007),
-];
+use crate::benchmark::paper::PAPER_INACCURACY;
 
 /// Experiments that reproduce a paper result.
 #[derive(Debug, clap::Args)]

@@ -13,89 +13,12 @@ use std::path::{Path, PathBuf};
 use anyhow::bail;
 use rayon::prelude::*;
 
+use crate::benchmark::paper::{PaperRow, PAPER};
 use crate::benchmark::Benchmark;
 use crate::cli::train::interrupt_flag;
 use crate::learn::plot::plot_losses;
 use crate::learn::run_dir::{write_atomic, Method, RunDir, RunState, Summary};
 use crate::learn::train::{load, run as run_training, start, Outcome, TrainSettings};
-
-/// A row of the paper's Table 1: benchmark, marvel name, paper dims, baseline AbsLoss, K, Iters.
-pub struct PaperRow {
-    pub paper_name: &'static str,
-    pub bench: &'static str,
-    pub dims: usize,
-    pub abs_loss: Option<f64>,
-    pub k: Option<usize>,
-    pub iters: usize,
-}
-
-/// The paper's published numbers (Table 1; ACC from Sec. 5.1, Fig. 4).
-pub const PAPER: &[PaperRow] = &[
-    PaperRow {
-        paper_name: "MagneticSup",
-        bench: "magnetic-sup",
-        dims: 2,
-        abs_loss: Some(33.78),
-        k: Some(1),
-        iters: 352,
-    },
-    PaperRow {
-        paper_name: "Pendulum",
-        bench: "lin-pendulum",
-        dims: 2,
-        abs_loss: Some(2.03),
-        k: Some(3),
-        iters: 400,
-    },
-    PaperRow {
-        paper_name: "Satellite",
-        bench: "satellite",
-        dims: 2,
-        abs_loss: Some(6.17),
-        k: Some(3),
-        iters: 224,
-    },
-    PaperRow {
-        paper_name: "Helicopter",
-        bench: "helicopter",
-        dims: 3,
-        abs_loss: Some(0.43),
-        k: Some(3),
-        iters: 574,
-    },
-    PaperRow {
-        paper_name: "MagneticPtr",
-        bench: "magnetic-ptr",
-        dims: 3,
-        abs_loss: Some(0.47),
-        k: Some(9),
-        iters: 859,
-    },
-    PaperRow {
-        paper_name: "InverPendulum",
-        bench: "inver-pendulum",
-        dims: 4,
-        abs_loss: Some(0.31),
-        k: Some(3),
-        iters: 1738,
-    },
-    PaperRow {
-        paper_name: "4CarPlatoon",
-        bench: "car-platoon-4",
-        dims: 8,
-        abs_loss: Some(1.33),
-        k: Some(10),
-        iters: 121,
-    },
-    PaperRow {
-        paper_name: "ACC",
-        bench: "acc",
-        dims: 6,
-        abs_loss: None,
-        k: None,
-        iters: 63,
-    },
-];
 
 #[derive(Debug, clap::Args)]
 pub struct Args {

@@ -15,6 +15,7 @@ pub mod experiment_unknown;
 pub mod plot;
 pub mod render;
 pub mod rollout;
+pub mod sweep;
 pub mod tasks;
 pub mod train;
 pub mod train_unknown;

@@ -117,6 +117,40 @@ pub fn interrupt_flag() -> Arc<AtomicBool> {
     .clone()
 }
 
+/// The checks `train` makes of its arguments before it creates anything: the benchmark resolves
+/// and the numbers are in range. `marvel sweep plan` runs them on every cell.
+pub fn check_args(args: &Args) -> anyhow::Result<()> {
+    if args.resume.is_some() {
+        return Ok(());
+    }
+    let name = args.bench.as_deref().unwrap_or(DEFAULT_BENCHMARK);
+    if UnknownBenchmark::resolve(name)?.is_some() {
+        return Ok(());
+    }
+    let bench = Benchmark::resolve(name)?;
+    crate::learn::unknown::check_uniform_width(
+        &crate::verify::s0_box(&bench),
+        &bench.variables,
+        name,
+    )?;
+    check_known_flags(args)
+}
+
+fn check_known_flags(args: &Args) -> anyhow::Result<()> {
+    if args.directions == 0 || args.nu.is_nan() || args.nu <= 0.0 {
+        bail!("--directions must be at least 1 and --nu positive");
+    }
+    if let Some(d) = args.npg_step_size {
+        if d.is_nan() || d <= 0.0 {
+            bail!("--npg-step-size must be positive");
+        }
+    }
+    if args.npg_episodes == Some(0) {
+        bail!("--npg-episodes must be at least 1");
+    }
+    Ok(())
+}
+
 pub fn run(args: Args) -> anyhow::Result<()> {
     // Unknown dynamics (a MuJoCo task, or a file with a [tvlg] table): the Marvel loop of Fig. 3.
     if let Some(dir) = &args.resume {
@@ -144,9 +178,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 &bench.variables,
                 name,
             )?;
-            if args.directions == 0 || args.nu.is_nan() || args.nu <= 0.0 {
-                bail!("--directions must be at least 1 and --nu positive");
-            }
+            check_known_flags(&args)?;
             let mut s = TrainSettings::new(args.method, args.seed, args.iters.unwrap_or(2000));
             s.gradient = match args.gradient {
                 GradientArg::WhiteBox => Gradient::WhiteBox,
@@ -161,15 +193,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             s.npg_every = args.npg_every;
             s.margin = args.margin;
             if let Some(d) = args.npg_step_size {
-                if d.is_nan() || d <= 0.0 {
-                    bail!("--npg-step-size must be positive");
-                }
                 s.npg.step_size = d;
             }
             if let Some(n) = args.npg_episodes {
-                if n == 0 {
-                    bail!("--npg-episodes must be at least 1");
-                }
                 s.npg.episodes = n;
             }
             s.domain = match args.domain {

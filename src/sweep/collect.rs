@@ -1,0 +1,548 @@
+//! Collecting a sweep: `results.csv` (one row per cell: the naming columns as in the sweep file,
+//! then the cell's state and its summary), `results.md` (a summary over seeds beside the paper's
+//! numbers, then every cell) and `plots/` (per benchmark: every seed and setting on one figure).
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use serde_json::Value;
+
+use crate::benchmark::paper;
+use crate::learn::run_dir::write_atomic;
+
+use super::file::same_key;
+use super::manifest::{Manifest, OutputKind};
+use super::runner::{cell_state, CellState};
+use super::SweepError;
+
+/// One collected row.
+#[derive(Debug, Clone)]
+pub struct Row {
+    pub index: usize,
+    pub name: String,
+    pub columns: Vec<(String, String)>,
+    pub state: CellState,
+    /// Summary fields, flattened (`a.b` for nested objects).
+    pub fields: BTreeMap<String, Value>,
+}
+
+impl Row {
+    fn column(&self, key: &str) -> Option<&str> {
+        self.columns
+            .iter()
+            .find(|(k, _)| same_key(k, key))
+            .map(|(_, v)| v.as_str())
+    }
+
+    fn number(&self, key: &str) -> Option<f64> {
+        self.fields.get(key).and_then(Value::as_f64)
+    }
+
+    fn flag(&self, key: &str) -> Option<bool> {
+        self.fields.get(key).and_then(Value::as_bool)
+    }
+}
+
+/// What `collect` wrote.
+#[derive(Debug, Clone)]
+pub struct Collected {
+    pub rows: Vec<Row>,
+    pub csv: PathBuf,
+    pub markdown: PathBuf,
+    pub plots: Vec<PathBuf>,
+}
+
+fn flatten(prefix: &str, v: &Value, out: &mut BTreeMap<String, Value>, order: &mut Vec<String>) {
+    match v {
+        Value::Object(map) => {
+            for (k, x) in map {
+                let key = if prefix.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{prefix}.{k}")
+                };
+                if prefix.is_empty() || !x.is_object() {
+                    flatten(&key, x, out, order);
+                } else {
+                    // Two levels at most; deeper values stay JSON text.
+                    out.insert(key.clone(), Value::String(x.to_string()));
+                    order.push(key);
+                }
+            }
+        }
+        other => {
+            if !order.iter().any(|k| k == prefix) {
+                order.push(prefix.to_string());
+            }
+            out.insert(prefix.to_string(), other.clone());
+        }
+    }
+}
+
+/// Reads every cell's state and summary.
+pub fn rows(dir: &Path) -> Result<(Manifest, Vec<Row>, Vec<String>), SweepError> {
+    let m = Manifest::read(dir)?;
+    let mut order: Vec<String> = Vec::new();
+    let mut rows = Vec::with_capacity(m.cells.len());
+    for cell in &m.cells {
+        let (state, status, _) = cell_state(&m, dir, cell)?;
+        let mut fields = BTreeMap::new();
+        let summary = match m.output_kind {
+            OutputKind::RunDir if state == CellState::Done => {
+                let path = m.output(dir, cell).join("summary.json");
+                let text = std::fs::read_to_string(&path)
+                    .map_err(|e| SweepError::dir(&path, e.to_string()))?;
+                Some(
+                    serde_json::from_str::<Value>(&text)
+                        .map_err(|e| SweepError::dir(&path, format!("corrupt summary: {e}")))?,
+                )
+            }
+            _ => status.as_ref().and_then(|s| s.summary.clone()),
+        };
+        if let Some(s) = &summary {
+            flatten("", s, &mut fields, &mut order);
+        }
+        if let Some(s) = &status {
+            if let Some(secs) = s.seconds {
+                fields.insert("wall_seconds".into(), Value::from(secs));
+            }
+            if let Some(e) = &s.error {
+                fields.insert("error".into(), Value::String(e.clone()));
+            }
+        }
+        rows.push(Row {
+            index: cell.index,
+            name: cell.name.clone(),
+            columns: m
+                .columns
+                .iter()
+                .map(|k| {
+                    let v = cell
+                        .columns
+                        .iter()
+                        .find(|(c, _)| same_key(c, k))
+                        .map(|(_, v)| v.to_string())
+                        .unwrap_or_default();
+                    (k.clone(), v)
+                })
+                .collect(),
+            state,
+            fields,
+        });
+    }
+    // Summary fields that repeat a naming column are left to the column.
+    order.retain(|k| !m.columns.iter().any(|c| same_key(c, k)));
+    for extra in ["wall_seconds", "error"] {
+        if rows.iter().any(|r| r.fields.contains_key(extra)) && !order.iter().any(|k| k == extra) {
+            order.push(extra.into());
+        }
+    }
+    Ok((m, rows, order))
+}
+
+fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n', '\r']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
+}
+
+fn text(v: Option<&Value>) -> String {
+    match v {
+        None | Some(Value::Null) => String::new(),
+        Some(Value::String(s)) => s.clone(),
+        Some(other) => other.to_string(),
+    }
+}
+
+/// Writes `results.csv`, `results.md` and `plots/` into `dir`.
+pub fn collect(dir: &Path) -> Result<Collected, SweepError> {
+    let (m, rows, fields) = rows(dir)?;
+    let mut csv = String::new();
+    let mut header: Vec<String> = m.columns.clone();
+    header.push("cell".into());
+    header.push("state".into());
+    header.extend(fields.iter().cloned());
+    csv.push_str(
+        &header
+            .iter()
+            .map(|h| csv_field(h))
+            .collect::<Vec<_>>()
+            .join(","),
+    );
+    csv.push('\n');
+    for r in &rows {
+        let mut line: Vec<String> = r.columns.iter().map(|(_, v)| csv_field(v)).collect();
+        line.push(csv_field(&r.name));
+        line.push(r.state.name().into());
+        line.extend(fields.iter().map(|k| csv_field(&text(r.fields.get(k)))));
+        csv.push_str(&line.join(","));
+        csv.push('\n');
+    }
+    let csv_path = dir.join("results.csv");
+    write_atomic(&csv_path, csv.as_bytes())
+        .map_err(|e| SweepError::dir(&csv_path, e.to_string()))?;
+
+    let md = markdown(&m, &rows, &fields);
+    let md_path = dir.join("results.md");
+    write_atomic(&md_path, md.as_bytes()).map_err(|e| SweepError::dir(&md_path, e.to_string()))?;
+
+    let plots = if m.output_kind == OutputKind::RunDir {
+        plot_runs(dir, &m, &rows)?
+    } else {
+        Vec::new()
+    };
+    Ok(Collected {
+        rows,
+        csv: csv_path,
+        markdown: md_path,
+        plots,
+    })
+}
+
+fn median(mut v: Vec<f64>) -> Option<f64> {
+    v.retain(|x| x.is_finite());
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    Some(if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    })
+}
+
+fn fmt_num(x: Option<f64>) -> String {
+    match x {
+        None => "–".into(),
+        Some(x) if x == x.round() && x.abs() < 1e9 => format!("{x:.0}"),
+        Some(x) if x.abs() >= 100.0 => format!("{x:.1}"),
+        Some(x) => format!("{x:.3}"),
+    }
+}
+
+fn markdown(m: &Manifest, rows: &[Row], fields: &[String]) -> String {
+    let mut md = String::new();
+    let _ = writeln!(md, "# Sweep `{}`: `marvel {}`\n", m.name, m.command);
+    if let Some(d) = &m.description {
+        let _ = writeln!(md, "{d}\n");
+    }
+    let count = |s: CellState| rows.iter().filter(|r| r.state == s).count();
+    let _ = writeln!(
+        md,
+        "Planned from `{}`: {} cells; {} done, {} failed, {} interrupted, {} running, {} pending.\n",
+        m.source,
+        rows.len(),
+        count(CellState::Done),
+        count(CellState::Failed),
+        count(CellState::Interrupted),
+        count(CellState::Running),
+        count(CellState::Pending)
+    );
+
+    // Groups: every naming column but the seed.
+    let group_keys: Vec<&String> = m.columns.iter().filter(|k| !same_key(k, "seed")).collect();
+    if m.columns.iter().any(|k| same_key(k, "seed")) && !group_keys.is_empty() {
+        let mut groups: Vec<(Vec<String>, Vec<&Row>)> = Vec::new();
+        for r in rows {
+            let key: Vec<String> = group_keys
+                .iter()
+                .map(|k| r.column(k).unwrap_or("").to_string())
+                .collect();
+            match groups.iter_mut().find(|(k, _)| *k == key) {
+                Some((_, members)) => members.push(r),
+                None => groups.push((key, vec![r])),
+            }
+        }
+        let _ = writeln!(md, "## Over seeds\n");
+        if m.command == "train" {
+            summary_train(&mut md, &group_keys, &groups);
+        } else {
+            summary_generic(&mut md, &group_keys, &groups, fields);
+        }
+    }
+
+    let _ = writeln!(md, "## Every cell\n");
+    let shown: Vec<&String> = fields
+        .iter()
+        .filter(|f| {
+            !matches!(
+                f.as_str(),
+                "benchmark" | "method" | "semantics" | "safe_iterations" | "scope"
+            ) && rows
+                .iter()
+                .any(|r| r.fields.get(*f).is_some_and(|v| !v.is_null()))
+        })
+        .take(12)
+        .collect();
+    let mut header: Vec<String> = m.columns.clone();
+    header.push("state".into());
+    header.extend(shown.iter().map(|s| s.to_string()));
+    let _ = writeln!(md, "| {} |", header.join(" | "));
+    let _ = writeln!(md, "|{}", "---|".repeat(header.len()));
+    for r in rows {
+        let mut cells: Vec<String> = r.columns.iter().map(|(_, v)| v.clone()).collect();
+        cells.push(r.state.name().into());
+        for f in &shown {
+            let v = r.fields.get(*f);
+            cells.push(match v {
+                Some(Value::Number(n)) => fmt_num(n.as_f64()),
+                other => text(other).replace('|', "\\|"),
+            });
+        }
+        let _ = writeln!(md, "| {} |", cells.join(" | "));
+    }
+    md
+}
+
+fn summary_train(md: &mut String, keys: &[&String], groups: &[(Vec<String>, Vec<&Row>)]) {
+    let bench_at = keys.iter().position(|k| same_key(k, "bench"));
+    let mut header: Vec<String> = keys.iter().map(|k| k.to_string()).collect();
+    header.extend(
+        [
+            "verified",
+            "median iterations",
+            "median seconds",
+            "max K",
+            "max parts",
+            "median best loss",
+            "paper iterations",
+            "paper K",
+        ]
+        .map(String::from),
+    );
+    let _ = writeln!(md, "| {} |", header.join(" | "));
+    let _ = writeln!(md, "|{}", "---|".repeat(header.len()));
+    for (key, members) in groups {
+        let done: Vec<&&Row> = members
+            .iter()
+            .filter(|r| r.state == CellState::Done)
+            .collect();
+        let verified: Vec<&&Row> = done
+            .iter()
+            .copied()
+            .filter(|r| r.flag("verified") == Some(true) || r.number("first_safe").is_some())
+            .collect();
+        let iterations = |r: &Row| r.number("first_safe").or_else(|| r.number("iterations"));
+        let med_iter = median(verified.iter().filter_map(|r| iterations(r)).collect());
+        let med_secs = median(
+            verified
+                .iter()
+                .filter_map(|r| r.number("seconds"))
+                .collect(),
+        );
+        let max_k = verified
+            .iter()
+            .filter_map(|r| r.number("k"))
+            .fold(None, |a: Option<f64>, x| Some(a.map_or(x, |a| a.max(x))));
+        let max_parts = verified
+            .iter()
+            .filter_map(|r| r.number("parts"))
+            .fold(None, |a: Option<f64>, x| Some(a.map_or(x, |a| a.max(x))));
+        let best = median(
+            done.iter()
+                .filter_map(|r| r.number("best_abstract_loss"))
+                .collect(),
+        );
+        let row = bench_at.and_then(|i| paper::table1_row(&key[i]));
+        let mut cells = key.clone();
+        cells.push(format!("{}/{}", verified.len(), members.len()));
+        cells.push(fmt_num(med_iter));
+        cells.push(fmt_num(med_secs));
+        cells.push(fmt_num(max_k));
+        cells.push(fmt_num(max_parts));
+        cells.push(fmt_num(best));
+        cells.push(row.map_or("–".into(), |p| p.iters.to_string()));
+        cells.push(row.and_then(|p| p.k).map_or("–".into(), |k| k.to_string()));
+        let _ = writeln!(md, "| {} |", cells.join(" | "));
+    }
+    let _ = writeln!(
+        md,
+        "\n\"verified\" counts cells whose policy was verified (zero abstract loss, for unknown dynamics with respect to the learned model); medians are over those cells. The paper's numbers are its Table 1 (ACC: Sec. 5.1).\n"
+    );
+}
+
+fn summary_generic(
+    md: &mut String,
+    keys: &[&String],
+    groups: &[(Vec<String>, Vec<&Row>)],
+    fields: &[String],
+) {
+    let numeric: Vec<&String> = fields
+        .iter()
+        .filter(|f| {
+            groups
+                .iter()
+                .flat_map(|(_, m)| m.iter())
+                .any(|r| r.fields.get(*f).is_some_and(Value::is_number))
+        })
+        .take(8)
+        .collect();
+    let bench_at = keys.iter().position(|k| same_key(k, "bench"));
+    let mut header: Vec<String> = keys.iter().map(|k| k.to_string()).collect();
+    header.push("done".into());
+    header.extend(numeric.iter().map(|f| format!("median {f}")));
+    header.push("paper % outside".into());
+    let _ = writeln!(md, "| {} |", header.join(" | "));
+    let _ = writeln!(md, "|{}", "---|".repeat(header.len()));
+    for (key, members) in groups {
+        let done: Vec<&&Row> = members
+            .iter()
+            .filter(|r| r.state == CellState::Done)
+            .collect();
+        let mut cells = key.clone();
+        cells.push(format!("{}/{}", done.len(), members.len()));
+        for f in &numeric {
+            cells.push(fmt_num(median(
+                done.iter().filter_map(|r| r.number(f)).collect(),
+            )));
+        }
+        let paper = bench_at.and_then(|i| paper::inaccuracy_percent(&key[i]));
+        cells.push(paper.map_or("–".into(), |p| format!("{p}")));
+        let _ = writeln!(md, "| {} |", cells.join(" | "));
+    }
+    md.push('\n');
+}
+
+/// A numeric column of a cell's `progress.csv`, by header name.
+fn progress_series(run: &Path, column: &str) -> Option<Vec<(f64, f64)>> {
+    let text = std::fs::read_to_string(run.join("progress.csv")).ok()?;
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next()?.split(',').collect();
+    let at = header.iter().position(|h| *h == column)?;
+    let x_at = header.iter().position(|h| *h == "iteration")?;
+    Some(
+        lines
+            .filter_map(|l| {
+                let f: Vec<&str> = l.split(',').collect();
+                let x = f.get(x_at)?.parse::<f64>().ok()?;
+                let y = match *f.get(at)? {
+                    "inf" => f64::INFINITY,
+                    s => s.parse::<f64>().ok()?,
+                };
+                Some((x, y))
+            })
+            .collect(),
+    )
+}
+
+fn plot_runs(dir: &Path, m: &Manifest, rows: &[Row]) -> Result<Vec<PathBuf>, SweepError> {
+    let plots = dir.join("plots");
+    std::fs::create_dir_all(&plots).map_err(|e| SweepError::dir(&plots, e.to_string()))?;
+    let mut benches: Vec<String> = Vec::new();
+    for r in rows {
+        let b = r.column("bench").unwrap_or("all").to_string();
+        if !benches.contains(&b) {
+            benches.push(b);
+        }
+    }
+    let mut written = Vec::new();
+    for bench in benches {
+        let members: Vec<&Row> = rows
+            .iter()
+            .filter(|r| r.column("bench").unwrap_or("all") == bench)
+            .collect();
+        let mut loss: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
+        let mut reward: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
+        for r in &members {
+            let run = dir.join(&m.cells[r.index].output);
+            let label: Vec<String> = r
+                .columns
+                .iter()
+                .filter(|(k, _)| !same_key(k, "bench"))
+                .map(|(k, v)| {
+                    if same_key(k, "seed") {
+                        format!("s{v}")
+                    } else {
+                        v.clone()
+                    }
+                })
+                .collect();
+            let label = if label.is_empty() {
+                r.name.clone()
+            } else {
+                label.join(" ")
+            };
+            if let Some(s) = progress_series(&run, "abstract_loss") {
+                loss.push((label.clone(), s));
+            }
+            if let Some(s) = progress_series(&run, "reward") {
+                reward.push((label, s));
+            }
+        }
+        let safe_name: String = bench
+            .chars()
+            .map(|c| {
+                if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
+                    c
+                } else {
+                    '_'
+                }
+            })
+            .collect();
+        if !loss.is_empty() {
+            let path = plots.join(format!("{safe_name}-loss.png"));
+            let series: Vec<(&str, &[(f64, f64)])> = loss
+                .iter()
+                .map(|(n, s)| (n.as_str(), s.as_slice()))
+                .collect();
+            crate::learn::plot::plot_losses(
+                &path,
+                &format!("{bench}: abstract safety loss"),
+                &series,
+            )
+            .map_err(|e| SweepError::dir(&path, e.to_string()))?;
+            written.push(path);
+        }
+        if !reward.is_empty() {
+            let path = plots.join(format!("{safe_name}-reward.png"));
+            let series: Vec<(&str, &[(f64, f64)])> = reward
+                .iter()
+                .map(|(n, s)| (n.as_str(), s.as_slice()))
+                .collect();
+            crate::learn::plot::plot_values(
+                &path,
+                &format!("{bench}: reward"),
+                "mean reward",
+                &series,
+            )
+            .map_err(|e| SweepError::dir(&path, e.to_string()))?;
+            written.push(path);
+        }
+    }
+    Ok(written)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn csv_fields_with_commas_and_quotes_are_quoted() {
+        assert_eq!(csv_field("a,b"), "\"a,b\"");
+        assert_eq!(csv_field("say \"x\""), "\"say \"\"x\"\"\"");
+        assert_eq!(csv_field("plain"), "plain");
+    }
+
+    #[test]
+    fn the_median_skips_non_finite_values() {
+        assert_eq!(median(vec![3.0, f64::NAN, 1.0, 2.0]), Some(2.0));
+        assert_eq!(median(vec![4.0, 1.0]), Some(2.5));
+        assert_eq!(median(vec![]), None);
+    }
+
+    #[test]
+    fn nested_summaries_flatten_to_dotted_keys() {
+        let v: Value = serde_json::json!({"a": 1, "b": {"c": 2, "d": {"e": 3}}});
+        let mut out = BTreeMap::new();
+        let mut order = Vec::new();
+        flatten("", &v, &mut out, &mut order);
+        assert_eq!(order, ["a", "b.c", "b.d"]);
+        assert_eq!(out["b.c"], Value::from(2));
+        assert_eq!(out["b.d"], Value::String("{\"e\":3}".into()));
+    }
+}
