@@ -33,7 +33,7 @@ enum Command {
     Bench(cli::bench::Args),
     /// Accuracy of a learned TVLG model on fresh rollouts of the real environment.
     Accuracy(cli::accuracy::Args),
-    /// Paper experiments: model accuracy (Sec. 5.2), Table 1 and ACC (Sec. 5.1).
+    /// A paper experiment (a sweep file embedded in marvel): plan, run and collect it.
     Experiment(cli::experiment::Args),
     /// Split a TVLG abstract safety loss into the mean boxes, the fitted noise and the policy
     /// noise, per variable, and run the policy in the real environment.
@@ -49,17 +49,8 @@ fn main() -> ExitCode {
     restore_default_sigpipe();
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Sweep(a) => {
-            return match cli::sweep::run(a) {
-                Ok(cli::sweep::RunEnd::Done) => ExitCode::SUCCESS,
-                Ok(cli::sweep::RunEnd::SomeFailed) => ExitCode::FAILURE,
-                Ok(cli::sweep::RunEnd::Interrupted) => ExitCode::from(130),
-                Err(e) => {
-                    eprintln!("marvel: error: {}", one_line(&e));
-                    ExitCode::FAILURE
-                }
-            }
-        }
+        Command::Sweep(a) => return sweep_exit(cli::sweep::run(a)),
+        Command::Experiment(a) => return sweep_exit(cli::experiment::run(a)),
         Command::Tasks(a) => cli::tasks::run(a),
         Command::Rollout(a) => cli::rollout::run(a),
         Command::Render(a) => cli::render::run(a),
@@ -69,12 +60,25 @@ fn main() -> ExitCode {
         Command::Benchmarks(a) => cli::benchmarks::run(a),
         Command::Bench(a) => cli::bench::run(a),
         Command::Accuracy(a) => cli::accuracy::run(a),
-        Command::Experiment(a) => cli::experiment::run(a),
         Command::Breakdown(a) => cli::breakdown::run(a),
         Command::Plot(a) => cli::plot::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("marvel: error: {}", one_line(&e));
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// The exit code of a sweep: 0 when every cell ran, 1 when one failed (or on an error), 130
+/// when interrupted.
+fn sweep_exit(result: anyhow::Result<cli::sweep::RunEnd>) -> ExitCode {
+    match result {
+        Ok(cli::sweep::RunEnd::Done) => ExitCode::SUCCESS,
+        Ok(cli::sweep::RunEnd::SomeFailed) => ExitCode::FAILURE,
+        Ok(cli::sweep::RunEnd::Interrupted) => ExitCode::from(130),
         Err(e) => {
             eprintln!("marvel: error: {}", one_line(&e));
             ExitCode::FAILURE

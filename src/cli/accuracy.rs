@@ -85,6 +85,34 @@ pub struct Args {
     /// The actions the fit regresses on (when no `--model` is given).
     #[arg(long, value_enum, default_value_t = FitActions::Sampled)]
     pub fit_actions: FitActions,
+    /// Print one JSON object (the counts with their 95 % intervals) instead of the report.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// The counts as JSON: states outside their box with the 95 % Clopper-Pearson interval, in
+/// percent, and the same per coordinate-sample.
+pub fn counts_json(c: &AccuracyCounts) -> serde_json::Value {
+    let percent = |k: u64, n: u64| {
+        let (lo, hi) = crate::accuracy::clopper_pearson(k, n, 0.95);
+        let rate = if n == 0 { 0.0 } else { k as f64 / n as f64 };
+        (100.0 * rate, 100.0 * lo, 100.0 * hi)
+    };
+    let (p, lo, hi) = percent(c.states_outside, c.states);
+    let (k, n) = c.coordinate_rate();
+    let (cp, clo, chi) = percent(k, n);
+    serde_json::json!({
+        "states": c.states,
+        "states_outside": c.states_outside,
+        "percent_outside": p,
+        "percent_outside_ci_low": lo,
+        "percent_outside_ci_high": hi,
+        "coordinate_samples": n,
+        "coordinate_samples_outside": k,
+        "percent_coordinates_outside": cp,
+        "percent_coordinates_outside_ci_low": clo,
+        "percent_coordinates_outside_ci_high": chi,
+    })
 }
 
 /// Everything one accuracy measurement produced.
@@ -377,27 +405,29 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let r = measure(&args)?;
     let info = r.bench.task;
     let c = &r.counts;
-    println!(
-        "{}: model from {} (horizon {}), symbolic rollout of {} steps at coverage n = {}; {} fresh rollouts",
-        r.bench.name,
-        args.model.as_ref().map_or_else(|| format!("{} fit rollouts", args.fit_rollouts), |p| p.display().to_string()),
-        r.model.horizon(),
-        r.rollout.boxes.len() - 1,
-        args.coverage,
-        r.fresh.n
-    );
-    if matches!(r.bench.s0, InitialSet::Reset) {
+    if !args.json {
         println!(
-            "S0: the hull of {} seeded resets (an estimate)",
-            crate::benchmark::mujoco::RESET_SAMPLES
+            "{}: model from {} (horizon {}), symbolic rollout of {} steps at coverage n = {}; {} fresh rollouts",
+            r.bench.name,
+            args.model.as_ref().map_or_else(|| format!("{} fit rollouts", args.fit_rollouts), |p| p.display().to_string()),
+            r.model.horizon(),
+            r.rollout.boxes.len() - 1,
+            args.coverage,
+            r.fresh.n
         );
+        if matches!(r.bench.s0, InitialSet::Reset) {
+            println!(
+                "S0: the hull of {} seeded resets (an estimate)",
+                crate::benchmark::mujoco::RESET_SAMPLES
+            );
+        }
+        print_counts(c, info.verif_coords, 28);
+        println!(
+            "time: sampling {:.2} s, fitting {:.2} s, symbolic rollout {:.4} s",
+            r.seconds_sampling, r.seconds_fitting, r.seconds_verifying
+        );
+        println!("bounds hold {}", r.rollout.semantics());
     }
-    print_counts(c, info.verif_coords, 28);
-    println!(
-        "time: sampling {:.2} s, fitting {:.2} s, symbolic rollout {:.4} s",
-        r.seconds_sampling, r.seconds_fitting, r.seconds_verifying
-    );
-    println!("bounds hold {}", r.rollout.semantics());
     let meta = AccuracyMeta {
         benchmark: r.bench.name.clone(),
         policy_file: r.policy_file.clone(),
@@ -413,7 +443,22 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         },
     };
     write_log(out, &r.fresh, &r.rollout, c, &meta)?;
-    println!("wrote {}", out_path.display());
+    if args.json {
+        let mut j = counts_json(c);
+        j["bench"] = r.bench.name.clone().into();
+        j["coverage"] = args.coverage.into();
+        j["fresh_rollouts"] = r.fresh.n.into();
+        j["fit_rollouts"] = meta.fit_rollouts.into();
+        j["model_horizon"] = r.model.horizon().into();
+        j["seconds_sampling"] = r.seconds_sampling.into();
+        j["seconds_fitting"] = r.seconds_fitting.into();
+        j["seconds_verifying"] = r.seconds_verifying.into();
+        j["bounds_hold"] = r.rollout.semantics().to_string().into();
+        j["output"] = out_path.display().to_string().into();
+        println!("{j}");
+    } else {
+        println!("wrote {}", out_path.display());
+    }
     Ok(())
 }
 

@@ -164,28 +164,30 @@ pub fn run(args: &super::accuracy::Args, bench: &UnknownBenchmark) -> anyhow::Re
         args.seed,
     )?;
     let c = &r.counts;
-    println!(
-        "{}: model from {} (horizon {}), symbolic rollout of {} steps at coverage n = {}; {} fresh rollouts",
-        bench.name,
-        args.model.as_ref().map_or_else(|| format!("{} fit rollouts", args.fit_rollouts), |p| p.display().to_string()),
-        r.model.horizon(),
-        r.rollout.boxes.len() - 1,
-        args.coverage,
-        r.fresh.batch.n
-    );
-    super::accuracy::print_counts(c, &bench.variables, 12);
     // The real environment's verdict, whatever the model says (a crash in ACC).
     let unsafe_rollouts = r.fresh.unsafe_rollouts();
-    println!(
-        "unsafe rollouts (the real state leaves phi_safe within {} steps): {}",
-        r.fresh.batch.horizon,
-        super::accuracy::percent_with_ci(unsafe_rollouts as u64, r.fresh.batch.n as u64)
-    );
-    println!(
-        "time: sampling {:.2} s, fitting {:.2} s",
-        r.seconds_sampling, r.seconds_fitting
-    );
-    println!("bounds hold {}", r.rollout.semantics());
+    if !args.json {
+        println!(
+            "{}: model from {} (horizon {}), symbolic rollout of {} steps at coverage n = {}; {} fresh rollouts",
+            bench.name,
+            args.model.as_ref().map_or_else(|| format!("{} fit rollouts", args.fit_rollouts), |p| p.display().to_string()),
+            r.model.horizon(),
+            r.rollout.boxes.len() - 1,
+            args.coverage,
+            r.fresh.batch.n
+        );
+        super::accuracy::print_counts(c, &bench.variables, 12);
+        println!(
+            "unsafe rollouts (the real state leaves phi_safe within {} steps): {}",
+            r.fresh.batch.horizon,
+            super::accuracy::percent_with_ci(unsafe_rollouts as u64, r.fresh.batch.n as u64)
+        );
+        println!(
+            "time: sampling {:.2} s, fitting {:.2} s",
+            r.seconds_sampling, r.seconds_fitting
+        );
+        println!("bounds hold {}", r.rollout.semantics());
+    }
     let meta = crate::accuracy::AccuracyMeta {
         benchmark: bench.name.clone(),
         policy_file: policy_name,
@@ -203,9 +205,26 @@ pub fn run(args: &super::accuracy::Args, bench: &UnknownBenchmark) -> anyhow::Re
     if let Some(p) = &args.save_model {
         // (clap refuses it with --model: only a model fitted here is saved.)
         r.model.save(p)?;
-        println!("wrote {}", p.display());
+        if !args.json {
+            println!("wrote {}", p.display());
+        }
     }
     crate::accuracy::write_log(out, &r.fresh.batch, &r.rollout, c, &meta)?;
-    println!("wrote {}", out_path.display());
+    if args.json {
+        let mut j = super::accuracy::counts_json(c);
+        j["bench"] = bench.name.clone().into();
+        j["coverage"] = args.coverage.into();
+        j["fresh_rollouts"] = r.fresh.batch.n.into();
+        j["fit_rollouts"] = meta.fit_rollouts.into();
+        j["model_horizon"] = r.model.horizon().into();
+        j["unsafe_rollouts"] = unsafe_rollouts.into();
+        j["seconds_sampling"] = r.seconds_sampling.into();
+        j["seconds_fitting"] = r.seconds_fitting.into();
+        j["bounds_hold"] = r.rollout.semantics().to_string().into();
+        j["output"] = out_path.display().to_string().into();
+        println!("{j}");
+    } else {
+        println!("wrote {}", out_path.display());
+    }
     Ok(())
 }

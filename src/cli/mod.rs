@@ -10,8 +10,6 @@ pub mod benchmarks;
 pub mod breakdown;
 pub mod check_certificate;
 pub mod experiment;
-pub mod experiment_table1;
-pub mod experiment_unknown;
 pub mod plot;
 pub mod render;
 pub mod rollout;

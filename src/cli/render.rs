@@ -51,6 +51,9 @@ pub struct Args {
     /// Use this MJCF file instead of the built-in model of the task.
     #[arg(long)]
     pub model: Option<PathBuf>,
+    /// Print one JSON object instead of the summary line.
+    #[arg(long)]
+    pub json: bool,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -129,6 +132,22 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     bar.finish_and_clear();
     let frames = video.frames();
     video.finish()?;
+    if args.json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "task": info.name,
+                "frames": frames,
+                "width": args.width,
+                "height": args.height,
+                "fps": args.fps,
+                "episodes": episode,
+                "env_steps": shown,
+                "output": target.display().to_string(),
+            })
+        );
+        return Ok(());
+    }
     println!(
         "{}: {} frames ({}x{}, {} fps) of {} episode(s), {} env steps; wrote {}",
         info.name,

@@ -39,6 +39,9 @@ pub struct Args {
     /// Use this MJCF file instead of the built-in model of the task.
     #[arg(long)]
     pub model: Option<PathBuf>,
+    /// Print one JSON object instead of the summary line.
+    #[arg(long)]
+    pub json: bool,
 }
 
 const GIB: f64 = 1024.0 * 1024.0 * 1024.0;
@@ -96,6 +99,24 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let terminated = batch.terminated.iter().filter(|&&b| b).count();
     let diverged = batch.diverged.iter().filter(|&&b| b).count();
     let mean_return = (0..batch.n).map(|i| batch.episode_return(i)).sum::<f64>() / batch.n as f64;
+    if args.json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "task": info.name,
+                "rollouts": batch.n,
+                "horizon": horizon,
+                "env_steps": batch.total_steps(),
+                "terminated": terminated,
+                "diverged": diverged,
+                "mean_return": mean_return,
+                "seconds": elapsed,
+                "threads": threads,
+                "output": args.out.display().to_string(),
+            })
+        );
+        return Ok(());
+    }
     println!(
         "{}: {} rollouts (horizon {}), {} env steps, {} terminated, {} diverged, mean return {:.3}; {:.2} s on {} threads; wrote {}",
         info.name,
