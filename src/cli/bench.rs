@@ -41,6 +41,8 @@ pub enum What {
     Tvlg(super::bench_tvlg::TvlgArgs),
     /// Symbolic rollout + loss, and + gradient, on the linearized cart-pole (release build).
     Verify(super::bench_verify::Args),
+    /// The sweep runner's overhead per cell against direct processes, and its use of the cores.
+    Sweep(super::bench_sweep::Args),
 }
 
 #[derive(Debug, clap::Args)]
@@ -71,6 +73,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         What::Rollout(a) => bench_rollout(a),
         What::Tvlg(a) => super::bench_tvlg::bench_tvlg(a),
         What::Verify(a) => super::bench_verify::run(a),
+        What::Sweep(a) => super::bench_sweep::run(a),
     }
 }
 
