@@ -47,6 +47,7 @@ enum Command {
 
 fn main() -> ExitCode {
     restore_default_sigpipe();
+    limit_threads_to_slurm_allocation();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Sweep(a) => return sweep_exit(cli::sweep::run(a)),
@@ -83,6 +84,19 @@ fn sweep_exit(result: anyhow::Result<cli::sweep::RunEnd>) -> ExitCode {
             eprintln!("marvel: error: {}", one_line(&e));
             ExitCode::FAILURE
         }
+    }
+}
+
+/// Inside a Slurm job a process may see every core of a shared node: the global thread pool
+/// then has `SLURM_CPUS_PER_TASK` threads, unless `RAYON_NUM_THREADS` says otherwise.
+fn limit_threads_to_slurm_allocation() {
+    if std::env::var_os("RAYON_NUM_THREADS").is_some() {
+        return;
+    }
+    if let Some(n) = cli::sweep::slurm_cpus_per_task() {
+        let _ = rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build_global();
     }
 }
 

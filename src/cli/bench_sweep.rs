@@ -74,7 +74,7 @@ fn measure(args: &Args, exe: &Path, tmp: &Path) -> anyhow::Result<()> {
     let spec = super::sweep::command_spec("train").context("train is a sweep command")?;
     let stop = AtomicBool::new(false);
     let quiet = |_: &crate::sweep::Manifest, _: runner::Event| {};
-    let cores = super::default_threads();
+    let cores = super::cores();
     let (mut direct_best, mut sweep_best, mut parallel_best) =
         (f64::INFINITY, f64::INFINITY, None::<(f64, f64)>);
     for round in 0..args.rounds {

@@ -274,7 +274,7 @@ pub fn run_cmd(a: RunArgs) -> anyhow::Result<RunEnd> {
     if a.jobs == Some(0) || a.threads == Some(0) {
         bail!("--jobs and --threads must be at least 1");
     }
-    let cores = super::default_threads();
+    let cores = super::cores();
     let threads =
         a.threads
             .or_else(slurm_cpus_per_task)
