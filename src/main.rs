@@ -33,19 +33,25 @@ enum Command {
     Bench(cli::bench::Args),
     /// Accuracy of a learned TVLG model on fresh rollouts of the real environment.
     Accuracy(cli::accuracy::Args),
-    /// Paper experiments: model accuracy (Sec. 5.2), Table 1 and ACC (Sec. 5.1).
+    /// A paper experiment (a sweep file embedded in marvel): plan, run and collect it.
     Experiment(cli::experiment::Args),
     /// Split a TVLG abstract safety loss into the mean boxes, the fitted noise and the policy
     /// noise, per variable, and run the policy in the real environment.
     Breakdown(cli::breakdown::Args),
     /// Plot a TVLG symbolic rollout's bounds against real rollouts, per dimension (PNG).
     Plot(cli::plot::Args),
+    /// Benchmark sweeps from a sweep file: plan, run (locally or as a Slurm job array), status,
+    /// collect.
+    Sweep(cli::sweep::Args),
 }
 
 fn main() -> ExitCode {
     restore_default_sigpipe();
+    limit_threads_to_slurm_allocation();
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Sweep(a) => return sweep_exit(cli::sweep::run(a)),
+        Command::Experiment(a) => return sweep_exit(cli::experiment::run(a)),
         Command::Tasks(a) => cli::tasks::run(a),
         Command::Rollout(a) => cli::rollout::run(a),
         Command::Render(a) => cli::render::run(a),
@@ -55,7 +61,6 @@ fn main() -> ExitCode {
         Command::Benchmarks(a) => cli::benchmarks::run(a),
         Command::Bench(a) => cli::bench::run(a),
         Command::Accuracy(a) => cli::accuracy::run(a),
-        Command::Experiment(a) => cli::experiment::run(a),
         Command::Breakdown(a) => cli::breakdown::run(a),
         Command::Plot(a) => cli::plot::run(a),
     };
@@ -65,6 +70,33 @@ fn main() -> ExitCode {
             eprintln!("marvel: error: {}", one_line(&e));
             ExitCode::FAILURE
         }
+    }
+}
+
+/// The exit code of a sweep: 0 when every cell ran, 1 when one failed (or on an error), 130
+/// when interrupted.
+fn sweep_exit(result: anyhow::Result<cli::sweep::RunEnd>) -> ExitCode {
+    match result {
+        Ok(cli::sweep::RunEnd::Done) => ExitCode::SUCCESS,
+        Ok(cli::sweep::RunEnd::SomeFailed) => ExitCode::FAILURE,
+        Ok(cli::sweep::RunEnd::Interrupted) => ExitCode::from(130),
+        Err(e) => {
+            eprintln!("marvel: error: {}", one_line(&e));
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// Inside a Slurm job a process may see every core of a shared node: the global thread pool
+/// then has `SLURM_CPUS_PER_TASK` threads, unless `RAYON_NUM_THREADS` says otherwise.
+fn limit_threads_to_slurm_allocation() {
+    if std::env::var_os("RAYON_NUM_THREADS").is_some() {
+        return;
+    }
+    if let Some(n) = cli::sweep::slurm_cpus_per_task() {
+        let _ = rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build_global();
     }
 }
 
