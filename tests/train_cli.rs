@@ -95,3 +95,57 @@ fn benchmarks_lists_every_table_1_system() {
         assert!(stdout.contains(name), "{name} missing from {stdout}");
     }
 }
+
+/// Every loss of a randomly initialised CartPole is infinite (recorded as f64::MAX); plotting
+/// that history once grew to 24 GB. Run under a 3 GB address-space cap, it finishes.
+#[test]
+fn train_with_every_loss_infinite_plots_within_a_memory_cap() {
+    use std::os::unix::process::CommandExt;
+    let tmp = tempfile::tempdir().unwrap();
+    let bench = tmp.path().join("cartpole-random.toml");
+    let text = marvel::benchmark::EMBEDDED
+        .iter()
+        .find(|(n, _)| *n == "cartpole")
+        .unwrap()
+        .1
+        .replace("init = \"lqr\"", "init = \"random\"");
+    assert!(text.contains("init = \"random\""));
+    std::fs::write(&bench, text).unwrap();
+    let run = tmp.path().join("run");
+    let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_marvel"));
+    cmd.args([
+        "train",
+        bench.to_str().unwrap(),
+        "--iters",
+        "3",
+        "--quiet",
+        "--out",
+    ])
+    .arg(&run);
+    // SAFETY: setrlimit is async-signal-safe and touches only the child.
+    unsafe {
+        cmd.pre_exec(|| {
+            let cap = libc::rlimit {
+                rlim_cur: 3 << 30,
+                rlim_max: 3 << 30,
+            };
+            if libc::setrlimit(libc::RLIMIT_AS, &cap) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+    let out = cmd.output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("best abstract loss inf (no finite bound at any iteration)"),
+        "{stdout}"
+    );
+    let png = std::fs::read(run.join("plots/loss.png")).unwrap();
+    assert_eq!(&png[1..4], b"PNG");
+}

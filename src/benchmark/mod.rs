@@ -207,7 +207,7 @@ impl Benchmark {
     pub fn resolve(spec: &str) -> Result<Benchmark, BenchmarkError> {
         let path = Path::new(spec);
         if path.is_file() {
-            let text = std::fs::read_to_string(path)
+            let text = crate::io::input::read_text(path, crate::io::input::BENCHMARK_FILE)
                 .map_err(|e| BenchmarkError::Read(spec.to_string(), e))?;
             return Benchmark::parse(&text, spec);
         }
@@ -528,6 +528,29 @@ fn hex(bytes: &[u8]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_benchmark_file_over_the_size_limit_is_refused_before_it_is_read() {
+        let tmp = tempfile::tempdir().unwrap();
+        let p = tmp.path().join("big.toml");
+        let limit = crate::io::input::BENCHMARK_FILE.limit;
+        let f = std::fs::File::create(&p).unwrap();
+        f.set_len(10 * limit).unwrap();
+        let started = std::time::Instant::now();
+        let e = Benchmark::resolve(p.to_str().unwrap())
+            .unwrap_err()
+            .to_string();
+        assert!(started.elapsed().as_secs_f64() < 1.0);
+        assert_eq!(
+            e,
+            format!(
+                "{}: cannot read benchmark file: the file is {} bytes, larger than the limit of \
+                 {limit} bytes for a benchmark file",
+                p.display(),
+                10 * limit
+            )
+        );
+    }
 
     #[test]
     fn every_embedded_benchmark_parses() {

@@ -120,7 +120,7 @@ impl MujocoBenchmark {
     pub fn resolve(spec: &str) -> Result<MujocoBenchmark, MujocoBenchmarkError> {
         let path = std::path::Path::new(spec);
         if path.is_file() {
-            let text = std::fs::read_to_string(path)
+            let text = crate::io::input::read_text(path, crate::io::input::BENCHMARK_FILE)
                 .map_err(|e| BenchmarkError::Read(spec.to_string(), e))?;
             return MujocoBenchmark::parse(&text, spec);
         }

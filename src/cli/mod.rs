@@ -49,7 +49,7 @@ pub fn load_policy(
                         info.name
                     )
                 })?;
-            let bytes = std::fs::read(p)
+            let bytes = crate::io::input::read_bytes(p, crate::io::input::POLICY_FILE)
                 .with_context(|| format!("cannot read policy file {}", p.display()))?;
             Ok((
                 policy,

@@ -233,12 +233,17 @@ fn print_summary(s: &Summary, dir: &RunDir) {
         );
     } else {
         println!(
-            "{} ({}, seed {}): not verified after {} iterations; best abstract loss {:.4}, reward {:.2}, {:.2} s",
+            "{} ({}, seed {}): not verified after {} iterations; best abstract loss {}, reward {:.2}, {:.2} s",
             s.benchmark,
             s.method.name(),
             s.seed,
             s.iterations,
-            s.best_abstract_loss,
+            // A run history records an infinite loss (no finite bound) as f64::MAX.
+            if s.best_abstract_loss < f64::MAX {
+                format!("{:.4}", s.best_abstract_loss)
+            } else {
+                "inf (no finite bound at any iteration)".to_string()
+            },
             s.final_reward,
             s.seconds
         );

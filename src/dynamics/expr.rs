@@ -39,18 +39,89 @@ pub struct Node {
     pub column: usize,
 }
 
-/// What a node's abstract forward saved for its backward.
+/// An affine form kept for a backward: only its nonzero coefficients. A node late in a long
+/// expression lives in a symbol space as wide as all the symbols created before it, yet has few
+/// nonzeros, so dense copies of every node's form would cost memory quadratic in the
+/// expression's size.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SparseForm {
+    center: f64,
+    rounding: f64,
+    /// The dense form's `coeffs.len()`.
+    len: usize,
+    /// `(symbol, coefficient)` for every coefficient that is not `+0.0`.
+    nonzeros: Vec<(usize, f64)>,
+}
+
+impl SparseForm {
+    pub fn of(f: &AffineForm) -> SparseForm {
+        SparseForm {
+            center: f.center,
+            rounding: f.rounding,
+            len: f.coeffs.len(),
+            nonzeros: f
+                .coeffs
+                .iter()
+                .enumerate()
+                .filter(|(_, a)| a.to_bits() != 0)
+                .map(|(j, a)| (j, *a))
+                .collect(),
+        }
+    }
+
+    /// The form exactly as it was (bit for bit).
+    pub fn to_dense(&self) -> AffineForm {
+        let mut coeffs = vec![0.0; self.len];
+        for &(j, a) in &self.nonzeros {
+            coeffs[j] = a;
+        }
+        AffineForm {
+            center: self.center,
+            coeffs,
+            rounding: self.rounding,
+        }
+    }
+}
+
+/// What a node's abstract forward saved for its backward: the nonlinear operations keep their
+/// arguments' forms (sparse); linear ones need nothing.
 #[derive(Debug, Clone, PartialEq)]
 pub enum NodeSaved {
     /// Nothing (linear operations).
     None,
-    /// A product by a constant argument (index `0` or `1` of the arguments): an exact scaling.
+    /// A product by a constant argument (index `0` or `1` of the arguments, value `factor`): an
+    /// exact scaling.
     Scaled {
         constant_arg: usize,
+        factor: f64,
     },
-    Product(ProductSaved),
-    Unary(UnarySaved),
-    Div(DivSaved),
+    Product {
+        saved: ProductSaved,
+        args: [SparseForm; 2],
+    },
+    Unary {
+        saved: UnarySaved,
+        arg: SparseForm,
+    },
+    Div {
+        recip: SparseForm,
+        recip_saved: UnarySaved,
+        product: ProductSaved,
+        args: [SparseForm; 2],
+    },
+}
+
+impl NodeSaved {
+    /// The argument forms the backward needs (none for a linear operation).
+    pub fn args(&self) -> Vec<AffineForm> {
+        match self {
+            NodeSaved::None | NodeSaved::Scaled { .. } => Vec::new(),
+            NodeSaved::Product { args, .. } | NodeSaved::Div { args, .. } => {
+                args.iter().map(SparseForm::to_dense).collect()
+            }
+            NodeSaved::Unary { arg, .. } => vec![arg.to_dense()],
+        }
+    }
 }
 
 /// The three meanings of an operator. Arguments are given in [`Op::args`] order.
@@ -64,6 +135,7 @@ pub enum Pass<'a> {
         out: &'a mut Option<(AffineForm, NodeSaved)>,
     },
     /// The backward of the abstract transformer: accumulates `arg_adjs[k] +=` from `out_adj`.
+    /// `args` are the forms [`NodeSaved::args`] kept (empty for a linear operation).
     Backward {
         args: &'a [&'a AffineForm],
         saved: &'a NodeSaved,
@@ -160,11 +232,24 @@ impl Op {
             (Op::Mul(..), Pass::Concrete { args, out }) => *out = args[0] * args[1],
             (Op::Mul(..), Pass::Abstract { args, symbols, out }) => {
                 *out = Some(match (as_constant(args[0]), as_constant(args[1])) {
-                    (_, Some(k)) => (args[0].scale(k), NodeSaved::Scaled { constant_arg: 1 }),
-                    (Some(k), None) => (args[1].scale(k), NodeSaved::Scaled { constant_arg: 0 }),
+                    (_, Some(k)) => (
+                        args[0].scale(k),
+                        NodeSaved::Scaled {
+                            constant_arg: 1,
+                            factor: k,
+                        },
+                    ),
+                    (Some(k), None) => (
+                        args[1].scale(k),
+                        NodeSaved::Scaled {
+                            constant_arg: 0,
+                            factor: k,
+                        },
+                    ),
                     (None, None) => {
                         let (f, saved) = args[0].mul(args[1], symbols);
-                        (f, NodeSaved::Product(saved))
+                        let args = [SparseForm::of(args[0]), SparseForm::of(args[1])];
+                        (f, NodeSaved::Product { saved, args })
                     }
                 })
             }
@@ -177,11 +262,13 @@ impl Op {
                     arg_adjs,
                 },
             ) => match saved {
-                NodeSaved::Scaled { constant_arg } => {
-                    let k = args[*constant_arg].center;
-                    arg_adjs[1 - constant_arg].add_scaled(k, out_adj);
+                NodeSaved::Scaled {
+                    constant_arg,
+                    factor,
+                } => {
+                    arg_adjs[1 - constant_arg].add_scaled(*factor, out_adj);
                 }
-                NodeSaved::Product(p) => {
+                NodeSaved::Product { saved: p, .. } => {
                     let (x_adj, y_adj) = arg_adjs.split_at_mut(1);
                     AffineForm::mul_backward(
                         args[0],
@@ -197,8 +284,14 @@ impl Op {
 
             (Op::Div(..), Pass::Concrete { args, out }) => *out = args[0] / args[1],
             (Op::Div(..), Pass::Abstract { args, symbols, out }) => {
-                let (f, saved) = args[0].div(args[1], symbols)?;
-                *out = Some((f, NodeSaved::Div(saved)));
+                let (f, d) = args[0].div(args[1], symbols)?;
+                let saved = NodeSaved::Div {
+                    recip: SparseForm::of(&d.recip),
+                    recip_saved: d.recip_saved,
+                    product: d.product,
+                    args: [SparseForm::of(args[0]), SparseForm::of(args[1])],
+                };
+                *out = Some((f, saved));
             }
             (
                 Op::Div(..),
@@ -209,12 +302,23 @@ impl Op {
                     arg_adjs,
                 },
             ) => {
-                if let NodeSaved::Div(d) = saved {
+                if let NodeSaved::Div {
+                    recip,
+                    recip_saved,
+                    product,
+                    ..
+                } = saved
+                {
+                    let d = DivSaved {
+                        recip: recip.to_dense(),
+                        recip_saved: *recip_saved,
+                        product: *product,
+                    };
                     let (x_adj, y_adj) = arg_adjs.split_at_mut(1);
                     AffineForm::div_backward(
                         args[0],
                         args[1],
-                        d,
+                        &d,
                         out_adj,
                         &mut x_adj[0],
                         &mut y_adj[0],
@@ -229,7 +333,8 @@ impl Op {
             (op, Pass::Abstract { args, symbols, out }) => {
                 if let Some(u) = op.unary_op() {
                     let (f, saved) = args[0].unary(u, symbols)?;
-                    *out = Some((f, NodeSaved::Unary(saved)));
+                    let arg = SparseForm::of(args[0]);
+                    *out = Some((f, NodeSaved::Unary { saved, arg }));
                 }
             }
             (
@@ -241,7 +346,7 @@ impl Op {
                     arg_adjs,
                 },
             ) => {
-                if let NodeSaved::Unary(u) = saved {
+                if let NodeSaved::Unary { saved: u, .. } = saved {
                     AffineForm::unary_backward(args[0], u, out_adj, &mut arg_adjs[0]);
                 }
             }
@@ -262,10 +367,10 @@ impl Op {
     }
 }
 
-/// What the backward of one abstract DAG evaluation needs: every node's form and saved state.
+/// What the backward of one abstract DAG evaluation needs: every node's saved state (its memory
+/// is proportional to the nonzeros of the nonlinear operations' arguments).
 #[derive(Debug, Clone, PartialEq)]
 pub struct ExprSaved {
-    pub forms: Vec<AffineForm>,
     pub saved: Vec<NodeSaved>,
 }
 
@@ -291,6 +396,21 @@ impl ExprDynamics {
             nodes,
             outputs,
         }
+    }
+
+    /// For each node, the index of the last node that uses it (`usize::MAX` for an output,
+    /// which lives to the end): its form can be dropped once that node is evaluated.
+    fn last_uses(&self) -> Vec<usize> {
+        let mut last = vec![0; self.nodes.len()];
+        for (k, node) in self.nodes.iter().enumerate() {
+            for a in node.op.args() {
+                last[a] = k;
+            }
+        }
+        for &o in &self.outputs {
+            last[o] = usize::MAX;
+        }
+        last
     }
 
     /// The error for node `node` failing in the abstract domain.
@@ -344,6 +464,7 @@ impl Dynamics for ExprDynamics {
     /// Evaluates the DAG on affine forms: inputs are the rows of the state and action zonotopes
     /// (shared symbols), new symbols are appended after the action's columns. A division whose
     /// divisor range contains 0 (or an overflowing `exp`) is an error naming the node's position.
+    /// A node's form is dropped after its last use, so only the live forms are dense.
     fn abstract_step(
         &self,
         state: &Zonotope,
@@ -353,6 +474,7 @@ impl Dynamics for ExprDynamics {
         let mut symbols = Symbols::new(state.num_generators().max(action.num_generators()));
         let mut forms: Vec<AffineForm> = Vec::with_capacity(self.nodes.len());
         let mut saved = Vec::with_capacity(self.nodes.len());
+        let last_uses = self.last_uses();
         for (k, node) in self.nodes.iter().enumerate() {
             let (form, s) = match node.op {
                 Op::Input(i) if i < n => (state.row(i), NodeSaved::None),
@@ -374,10 +496,19 @@ impl Dynamics for ExprDynamics {
             };
             forms.push(form);
             saved.push(s);
+            if last_uses[k] <= k {
+                // Never used (an intermediate or input no equation reads).
+                forms[k] = AffineForm::constant(0.0);
+            }
+            for a in node.op.args() {
+                if last_uses[a] == k {
+                    forms[a] = AffineForm::constant(0.0);
+                }
+            }
         }
         let rows: Vec<AffineForm> = self.outputs.iter().map(|&o| forms[o].clone()).collect();
         let z = Zonotope::from_rows(&rows, symbols.count());
-        Ok((z, ExprSaved { forms, saved }))
+        Ok((z, ExprSaved { saved }))
     }
 
     fn abstract_step_backward(
@@ -419,7 +550,8 @@ impl Dynamics for ExprDynamics {
                 }
                 ref op => {
                     let idx = op.args();
-                    let args: Vec<&AffineForm> = idx.iter().map(|&a| &saved.forms[a]).collect();
+                    let kept = saved.saved[k].args();
+                    let args: Vec<&AffineForm> = kept.iter().collect();
                     let mut arg_adjs = vec![FormAdjoint::default(); idx.len()];
                     let _ = op.run(Pass::Backward {
                         args: &args,
@@ -433,5 +565,95 @@ impl Dynamics for ExprDynamics {
                 }
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dynamics::expr_parse::MAX_NODES;
+    use crate::dynamics::parse_dynamics;
+    use crate::linalg::Vector;
+
+    fn names(v: &[&str]) -> Vec<String> {
+        v.iter().map(|s| s.to_string()).collect()
+    }
+
+    /// `theta' = theta + Σ_k c_k sin(theta) omega`, `omega' = omega + u`: every term creates new
+    /// noise symbols, so late nodes live in a wide symbol space.
+    fn long_expression(terms: usize) -> ExprDynamics {
+        let sum: Vec<String> = (0..terms)
+            .map(|k| format!("{}e-4 * sin(theta) * omega", k % 7 + 1))
+            .collect();
+        let text = format!("theta' = theta + {}\nomega' = omega + u", sum.join(" + "));
+        parse_dynamics(&text, &names(&["theta", "omega"]), &names(&["u"]), &[]).unwrap()
+    }
+
+    fn stored_coefficients(saved: &ExprSaved) -> usize {
+        let sparse = |f: &SparseForm| f.nonzeros.len();
+        saved
+            .saved
+            .iter()
+            .map(|s| match s {
+                NodeSaved::None | NodeSaved::Scaled { .. } => 0,
+                NodeSaved::Product { args, .. } => args.iter().map(sparse).sum(),
+                NodeSaved::Unary { arg, .. } => sparse(arg),
+                NodeSaved::Div { recip, args, .. } => {
+                    sparse(recip) + args.iter().map(sparse).sum::<usize>()
+                }
+            })
+            .sum()
+    }
+
+    fn boxes() -> (Zonotope, Zonotope) {
+        (
+            Zonotope::from_center_radius(
+                &Vector::from_vec(vec![0.1, -0.2]),
+                &Vector::from_vec(vec![0.01, 0.02]),
+            ),
+            Zonotope::from_center_radius(
+                &Vector::from_vec(vec![0.5]),
+                &Vector::from_vec(vec![0.1]),
+            ),
+        )
+    }
+
+    #[test]
+    fn the_saved_state_of_an_abstract_step_grows_linearly_with_the_expression() {
+        let (s, a) = boxes();
+        let (_, small) = long_expression(200).abstract_step(&s, &a).unwrap();
+        let (_, large) = long_expression(400).abstract_step(&s, &a).unwrap();
+        let (small, large) = (stored_coefficients(&small), stored_coefficients(&large));
+        // Dense copies of every node's form grew 4× for 2× the terms.
+        assert!(large <= 2 * small + 16, "{small} -> {large} coefficients");
+    }
+
+    #[test]
+    fn sparse_forms_give_back_the_dense_form_bit_for_bit() {
+        let f = AffineForm {
+            center: 1.5,
+            coeffs: vec![0.0, -0.0, 2.0, 0.0, f64::MIN_POSITIVE, 0.0],
+            rounding: 1e-17,
+        };
+        let back = SparseForm::of(&f).to_dense();
+        assert_eq!(back.center.to_bits(), f.center.to_bits());
+        assert_eq!(back.rounding.to_bits(), f.rounding.to_bits());
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&back.coeffs), bits(&f.coeffs));
+        assert_eq!(SparseForm::of(&f).nonzeros.len(), 3);
+    }
+
+    #[test]
+    fn an_expression_over_the_node_limit_is_an_error_at_its_position() {
+        // One addition per term.
+        let text = format!("x' = x{}", " + x".repeat(MAX_NODES));
+        let e = parse_dynamics(&text, &names(&["x"]), &names(&["u"]), &[])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains(&format!("more than {MAX_NODES} operations and constants")),
+            "{e}"
+        );
+        assert!(e.starts_with("line 1, column "), "{e}");
     }
 }

@@ -97,6 +97,11 @@ struct Parser<'a> {
 /// Deepest nesting accepted.
 const MAX_DEPTH: usize = 100;
 
+/// Most DAG nodes (inputs, constants and operations) an expression may have. The abstract step
+/// costs time in proportion to nodes × new noise symbols, so the limit keeps one step within
+/// seconds; the shipped benchmarks have under 100 nodes.
+pub const MAX_NODES: usize = 10_000;
+
 impl Parser<'_> {
     fn enter(&mut self) -> Result<(), DynamicsError> {
         self.depth += 1;
@@ -182,7 +187,13 @@ impl Parser<'_> {
         Ok(())
     }
 
-    fn push(&mut self, op: Op, token: usize) -> usize {
+    fn push(&mut self, op: Op, token: usize) -> Result<usize, DynamicsError> {
+        if self.nodes.len() >= MAX_NODES {
+            return Err(self.error_at(
+                token,
+                format!("the equations have more than {MAX_NODES} operations and constants"),
+            ));
+        }
         let t = &self.tokens[token];
         let (line, column) = (t.line, t.column);
         // Constant folding: an operation on constants is a constant.
@@ -208,7 +219,7 @@ impl Parser<'_> {
         } else {
             self.nodes.push(Node { op, line, column });
         }
-        self.nodes.len() - 1
+        Ok(self.nodes.len() - 1)
     }
 
     fn expr(&mut self) -> Result<usize, DynamicsError> {
@@ -217,10 +228,10 @@ impl Parser<'_> {
             let token = self.pos;
             if self.eat("+") {
                 let right = self.product()?;
-                left = self.push(Op::Add(left, right), token);
+                left = self.push(Op::Add(left, right), token)?;
             } else if self.eat("-") {
                 let right = self.product()?;
-                left = self.push(Op::Sub(left, right), token);
+                left = self.push(Op::Sub(left, right), token)?;
             } else {
                 return Ok(left);
             }
@@ -233,13 +244,13 @@ impl Parser<'_> {
             let token = self.pos;
             if self.eat("*") {
                 let right = self.unary()?;
-                left = self.push(Op::Mul(left, right), token);
+                left = self.push(Op::Mul(left, right), token)?;
             } else if self.eat("/") {
                 let right = self.unary()?;
                 if matches!(self.nodes[right].op, Op::Const(v) if v == 0.0) {
                     return Err(self.error_at(token, "division by the constant 0".into()));
                 }
-                left = self.push(Op::Div(left, right), token);
+                left = self.push(Op::Div(left, right), token)?;
             } else {
                 return Ok(left);
             }
@@ -252,7 +263,7 @@ impl Parser<'_> {
             self.enter()?;
             let inner = self.unary()?;
             self.depth -= 1;
-            return Ok(self.push(Op::Neg(inner), token));
+            return self.push(Op::Neg(inner), token);
         }
         self.power()
     }
@@ -264,7 +275,7 @@ impl Parser<'_> {
             match self.peek() {
                 Tok::Num(v) if *v == 2.0 => {
                     self.pos += 1;
-                    return Ok(self.push(Op::Square(base), token));
+                    return self.push(Op::Square(base), token);
                 }
                 _ => return Err(self.expected("the exponent 2 (only squares `^2` are supported)")),
             }
@@ -277,7 +288,7 @@ impl Parser<'_> {
         match self.peek().clone() {
             Tok::Num(v) => {
                 self.pos += 1;
-                Ok(self.push(Op::Const(v), token))
+                self.push(Op::Const(v), token)
             }
             Tok::Sym("(") => {
                 self.pos += 1;
@@ -312,7 +323,7 @@ impl Parser<'_> {
         }
         if let Some((_, v)) = self.constants.iter().find(|(c, _)| c == name) {
             let v = *v;
-            return Ok(self.push(Op::Const(v), token));
+            return self.push(Op::Const(v), token);
         }
         if is_function(name) {
             return Err(self.error_at(token, format!("function `{name}` needs `(`")));
@@ -382,7 +393,7 @@ impl Parser<'_> {
                 Op::Clip(args[0], lo, hi)
             }
         };
-        Ok(self.push(op, token))
+        self.push(op, token)
     }
 }
 

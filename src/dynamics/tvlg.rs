@@ -650,7 +650,8 @@ impl Tvlg {
             path: name.clone(),
             message,
         };
-        let text = std::fs::read_to_string(path).map_err(|e| err(format!("cannot read: {e}")))?;
+        let text = crate::io::input::read_text(path, crate::io::input::MODEL_FILE)
+            .map_err(|e| err(format!("cannot read: {e}")))?;
         let model: Tvlg = serde_json::from_str(&text).map_err(|e| {
             err(format!(
                 "line {}, column {}: {} (expected a TVLG model written by marvel)",

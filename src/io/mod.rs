@@ -4,6 +4,7 @@
 //! never clobbers a good one.
 
 pub mod hdf5_log;
+pub mod input;
 pub mod video;
 
 use std::path::{Path, PathBuf};

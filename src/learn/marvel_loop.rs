@@ -877,14 +877,18 @@ pub fn run(
     // A run written before the field existed, whose layout its benchmark text showed: recorded
     // from now on (written with the new budget; the files the run writes record it too).
     config.state_layout.get_or_insert_with(|| layout.id.clone());
-    if let Some(n) = iters {
+    // A run that stopped at its safe policy is complete whatever the budget: nothing continues,
+    // nothing is rewritten. Any other run continues up to a new budget above the iterations it
+    // has done.
+    let stopped_safe = config.settings.stop_when_safe && !state.safe_iterations.is_empty();
+    if let Some(n) = iters.filter(|_| !stopped_safe) {
         config.iters = n;
-        if state.done && state.iteration < n {
-            // A larger budget reopens a run that ended by its budget.
-            let stopped_safe = config.settings.stop_when_safe && !state.safe_iterations.is_empty();
-            state.done = stopped_safe;
-        }
         dir.write_json("config.json", &config)?;
+    }
+    // A larger budget reopens a run that ended by its budget (also when a run was stopped
+    // after the new budget was written, before its first new iteration).
+    if state.done && !stopped_safe && state.iteration < config.iters {
+        state.done = false;
     }
     let (n, m) = (bench.state_dim, bench.action_dim);
     anyhow::ensure!(

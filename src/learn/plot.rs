@@ -39,8 +39,51 @@ pub const COLORS: [RGBColor; 4] = [
     RGBColor(44, 160, 44),
 ];
 
-/// Plots each series `(name, [(iteration, loss)])` on a log-scale loss axis (a zero loss is
-/// drawn at the axis floor) and writes the PNG atomically.
+/// Largest magnitude an axis shows. Values beyond it (and infinities, and the `f64::MAX` a run
+/// history records for an infinite loss) are drawn at the axis edge: `plotters` loops without
+/// end or exhausts memory on a range that is not finite or spans hundreds of decades.
+pub const AXIS_LIMIT: f64 = 1e100;
+
+/// The log-scale range `lo..hi` for the positive values up to `AXIS_LIMIT` (smaller ones count
+/// as `1/AXIS_LIMIT`, larger ones are off-scale): at least one decade wide, `1e-3..1` when
+/// there is none.
+pub fn log_axis(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (floor, ceil) = (1.0 / AXIS_LIMIT, AXIS_LIMIT);
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for v in values.filter(|v| *v > 0.0 && *v <= ceil) {
+        let v = v.max(floor);
+        lo = lo.min(v);
+        hi = hi.max(v);
+    }
+    if !(lo.is_finite() && hi.is_finite()) {
+        return (1e-3, 1.0);
+    }
+    let (lo, hi) = ((lo / 2.0).max(floor), (hi * 2.0).min(ceil));
+    if hi < lo * 10.0 {
+        ((hi / 10.0).max(floor), (lo * 10.0).min(ceil))
+    } else {
+        (lo, hi)
+    }
+}
+
+/// The linear range `lo..hi` (5 % padding) for the values within `±AXIS_LIMIT` (others are
+/// off-scale); `0..1` when there is none.
+pub fn linear_axis(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for v in values.filter(|v| v.abs() <= AXIS_LIMIT) {
+        lo = lo.min(v);
+        hi = hi.max(v);
+    }
+    if !(lo.is_finite() && hi.is_finite()) {
+        return (0.0, 1.0);
+    }
+    let pad = ((hi - lo) * 0.05).max(1e-9 * hi.abs().max(1.0));
+    (lo - pad, hi + pad)
+}
+
+/// Plots each series `(name, [(iteration, loss)])` on a log-scale loss axis and writes the PNG
+/// atomically. A zero loss is drawn at the axis floor; an infinite (or off-scale) loss at its
+/// top; a NaN is left out.
 pub fn plot_losses(
     path: &Path,
     title: &str,
@@ -49,19 +92,8 @@ pub fn plot_losses(
     let (w, h) = (800u32, 500u32);
     let mut buffer = vec![0u8; (w * h * 3) as usize];
     let text = fonts();
-    let finite = || {
-        series
-            .iter()
-            .flat_map(|(_, p)| p.iter())
-            .filter(|(_, l)| l.is_finite() && *l > 0.0)
-    };
-    let max_x = series
-        .iter()
-        .flat_map(|(_, p)| p.iter())
-        .map(|(x, _)| *x)
-        .fold(1.0f64, f64::max);
-    let hi = finite().map(|(_, l)| *l).fold(1e-3f64, f64::max) * 2.0;
-    let lo = finite().map(|(_, l)| *l).fold(hi, f64::min).max(hi * 1e-9) / 2.0;
+    let max_x = x_axis_end(series);
+    let (lo, hi) = log_axis(series.iter().flat_map(|(_, p)| p.iter().map(|(_, l)| *l)));
     {
         let root = BitMapBackend::with_buffer(&mut buffer, (w, h)).into_drawing_area();
         root.fill(&WHITE)?;
@@ -82,11 +114,23 @@ pub fn plot_losses(
                 .draw()?;
         }
         draw_lines(&mut chart, series, text, |(x, l)| {
-            Some((x, if l.is_finite() { l.max(lo) } else { hi }))
+            (x.is_finite() && !l.is_nan()).then_some((x, l.clamp(lo, hi)))
         })?;
         root.present()?;
     }
     write_png(path, &buffer, w, h)
+}
+
+/// The end of the iteration axis: the largest finite iteration (at least 1, at most
+/// [`AXIS_LIMIT`]).
+fn x_axis_end(series: &[(&str, &[(f64, f64)])]) -> f64 {
+    series
+        .iter()
+        .flat_map(|(_, p)| p.iter())
+        .map(|(x, _)| *x)
+        .filter(|x| x.is_finite())
+        .fold(1.0f64, f64::max)
+        .min(AXIS_LIMIT)
 }
 
 /// Draws each series as a coloured line (points mapped by `point`, `None` dropped) and, with
@@ -135,7 +179,8 @@ pub fn write_png(path: &Path, buffer: &[u8], w: u32, h: u32) -> anyhow::Result<(
 }
 
 /// Plots each series `(name, [(iteration, value)])` on a linear axis labelled `y_desc` (e.g.
-/// the mean return per iteration, the paper's Fig. 5e); non-finite values are left out.
+/// the mean return per iteration, the paper's Fig. 5e); non-finite values are left out and
+/// off-scale ones drawn at the axis edge.
 pub fn plot_values(
     path: &Path,
     title: &str,
@@ -145,23 +190,8 @@ pub fn plot_values(
     let (w, h) = (800u32, 500u32);
     let mut buffer = vec![0u8; (w * h * 3) as usize];
     let text = fonts();
-    let finite: Vec<f64> = series
-        .iter()
-        .flat_map(|(_, p)| p.iter().map(|(_, v)| *v))
-        .filter(|v| v.is_finite())
-        .collect();
-    let max_x = series
-        .iter()
-        .flat_map(|(_, p)| p.iter())
-        .map(|(x, _)| *x)
-        .fold(1.0f64, f64::max);
-    let mut lo = finite.iter().copied().fold(f64::INFINITY, f64::min);
-    let mut hi = finite.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    if !lo.is_finite() || !hi.is_finite() {
-        (lo, hi) = (0.0, 1.0);
-    }
-    let pad = ((hi - lo) * 0.05).max(1e-9);
-    let (lo, hi) = (lo - pad, hi + pad);
+    let max_x = x_axis_end(series);
+    let (lo, hi) = linear_axis(series.iter().flat_map(|(_, p)| p.iter().map(|(_, v)| *v)));
     {
         let root = BitMapBackend::with_buffer(&mut buffer, (w, h)).into_drawing_area();
         root.fill(&WHITE)?;
@@ -182,9 +212,62 @@ pub fn plot_values(
                 .draw()?;
         }
         draw_lines(&mut chart, series, text, |(x, v)| {
-            v.is_finite().then_some((x, v))
+            (x.is_finite() && v.is_finite()).then_some((x, v.clamp(lo, hi)))
         })?;
         root.present()?;
     }
     write_png(path, &buffer, w, h)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn png_written(path: &Path) -> bool {
+        std::fs::read(path).is_ok_and(|b| b.len() > 8 && &b[1..4] == b"PNG")
+    }
+
+    /// A run whose every loss is infinite records `f64::MAX`; plotting it once grew to tens of
+    /// gigabytes inside `plotters`' log-axis key points.
+    #[test]
+    fn plot_losses_draws_a_history_of_infinite_losses_in_bounded_time() {
+        let tmp = tempfile::tempdir().unwrap();
+        let series: Vec<(f64, f64)> = vec![(0.0, f64::MAX), (1.0, f64::INFINITY), (2.0, f64::NAN)];
+        let out = tmp.path().join("loss.png");
+        plot_losses(&out, "t", &[("marvel", &series)]).unwrap();
+        assert!(png_written(&out));
+        let extreme: Vec<(f64, f64)> = vec![(0.0, 5e-324), (1.0, 1e308), (f64::INFINITY, 0.0)];
+        let out = tmp.path().join("extreme.png");
+        plot_losses(&out, "t", &[("marvel", &extreme)]).unwrap();
+        assert!(png_written(&out));
+    }
+
+    #[test]
+    fn plot_values_draws_values_whose_span_overflows() {
+        let tmp = tempfile::tempdir().unwrap();
+        let series: Vec<(f64, f64)> = vec![(0.0, -f64::MAX), (1.0, f64::MAX), (2.0, 1.0)];
+        let out = tmp.path().join("values.png");
+        plot_values(&out, "t", "return", &[("marvel", &series)]).unwrap();
+        assert!(png_written(&out));
+    }
+
+    #[test]
+    fn axes_are_finite_bounded_and_at_least_a_decade_wide() {
+        for values in [
+            vec![],
+            vec![f64::MAX, f64::INFINITY],
+            vec![5e-324, 1e308],
+            vec![1e-3],
+            vec![0.5, 0.6],
+        ] {
+            let (lo, hi) = log_axis(values.iter().copied());
+            assert!(lo > 0.0 && lo.is_finite() && hi.is_finite(), "{values:?}");
+            assert!(hi >= lo * 10.0 * (1.0 - 1e-12), "{values:?}: {lo}..{hi}");
+            assert!(lo >= 1.0 / AXIS_LIMIT && hi <= AXIS_LIMIT, "{values:?}");
+            let (lo, hi) = linear_axis(values.iter().map(|v| -v).chain(values.iter().copied()));
+            assert!(lo.is_finite() && hi.is_finite() && lo < hi, "{values:?}");
+            assert!((hi - lo).is_finite(), "{values:?}");
+        }
+        assert_eq!(log_axis([0.01, 1.0].into_iter()), (0.005, 2.0));
+    }
 }

@@ -228,10 +228,13 @@ impl RunDir {
     pub fn read_json<T: DeserializeOwned>(&self, name: &str) -> Result<T, RunDirError> {
         let path = self.path(name);
         let shown = path.display().to_string();
-        let text = std::fs::read_to_string(&path).map_err(|source| RunDirError::Read {
-            path: shown.clone(),
-            source,
-        })?;
+        let text =
+            crate::io::input::read_text(&path, crate::io::input::RUN_FILE).map_err(|source| {
+                RunDirError::Read {
+                    path: shown.clone(),
+                    source,
+                }
+            })?;
         serde_json::from_str(&text).map_err(|e| RunDirError::Corrupt {
             path: shown,
             line: e.line(),

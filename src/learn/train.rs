@@ -260,9 +260,16 @@ pub fn run(
     on_iteration: &mut dyn FnMut(&ProgressRow),
 ) -> anyhow::Result<(Outcome, RunState)> {
     let (mut config, mut state) = load(dir)?;
-    if let Some(n) = iters {
+    // A verified Marvel run is complete whatever the budget: nothing continues, nothing is
+    // rewritten. Any other run continues up to a new budget above the iterations it has done.
+    if let Some(n) = iters.filter(|_| state.verified_at.is_none()) {
         config.iters = n;
         dir.write_json("config.json", &config)?;
+    }
+    // A run that ended by its budget reopens when the budget is now larger (also when a run
+    // was stopped after the new budget was written, before its first new iteration).
+    if state.done && state.verified_at.is_none() && state.iteration < config.iters {
+        state.done = false;
     }
     let ctx = context(&config, dir)?;
     let mut policy = the_policy(&ctx, &config, Some(&state.theta))?;

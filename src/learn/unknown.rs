@@ -547,7 +547,7 @@ impl UnknownBenchmark {
             .iter()
             .find(|(n, _)| *n == spec);
         let (text, file) = if path.is_file() {
-            let text = std::fs::read_to_string(path)
+            let text = crate::io::input::read_text(path, crate::io::input::BENCHMARK_FILE)
                 .map_err(|e| BenchmarkError::Read(spec.to_string(), e))?;
             (text, spec.to_string())
         } else if let Some((name, text)) = embedded_mujoco {

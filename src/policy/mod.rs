@@ -170,10 +170,13 @@ impl Policy {
     /// the field (shape), and what was expected.
     pub fn load(path: &Path) -> Result<Policy, PolicyError> {
         let name = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| PolicyError::Read {
-            path: name.clone(),
-            source,
-        })?;
+        let text =
+            crate::io::input::read_text(path, crate::io::input::POLICY_FILE).map_err(|source| {
+                PolicyError::Read {
+                    path: name.clone(),
+                    source,
+                }
+            })?;
         Policy::from_json_str(&text, &name)
     }
 

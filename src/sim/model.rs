@@ -57,11 +57,14 @@ impl Model {
     /// message, prefixed with the file name.
     pub fn load(path: &Path) -> Result<Arc<Model>, SimError> {
         init()?;
-        // Checked here so a missing file gets the OS's words, not the XML parser's.
-        std::fs::File::open(path).map_err(|e| SimError::Load {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        })?;
+        // Checked here so a missing file gets the OS's words, not the XML parser's, and so
+        // the parser is never handed an over-large file or a stream.
+        std::fs::File::open(path)
+            .and_then(|_| crate::io::input::check_size(path, crate::io::input::MJCF_FILE))
+            .map_err(|e| SimError::Load {
+                path: path.to_path_buf(),
+                message: e.to_string(),
+            })?;
         let c_path =
             CString::new(path.as_os_str().as_encoded_bytes()).map_err(|_| SimError::Load {
                 path: path.to_path_buf(),

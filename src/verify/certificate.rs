@@ -182,8 +182,8 @@ impl Certificate {
     /// Reads a certificate file.
     pub fn load(path: &Path) -> Result<Certificate, CertificateError> {
         let name = path.display().to_string();
-        let text =
-            std::fs::read_to_string(path).map_err(|e| CertificateError::Read(name.clone(), e))?;
+        let text = crate::io::input::read_text(path, crate::io::input::CERTIFICATE_FILE)
+            .map_err(|e| CertificateError::Read(name.clone(), e))?;
         serde_json::from_str(&text).map_err(|e| CertificateError::Json {
             path: name,
             line: e.line(),
