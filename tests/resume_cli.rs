@@ -71,12 +71,12 @@ fn resume_continues(bench: &str, extra: &[&str], first: usize, total: usize) {
 
 #[test]
 fn resume_with_a_larger_budget_continues_a_finished_known_dynamics_marvel_run() {
-    resume_continues("pendulum", &[], 2, 4);
+    resume_continues("satellite", &[], 2, 4);
 }
 
 #[test]
 fn resume_with_a_larger_budget_continues_a_finished_npg_run() {
-    resume_continues("pendulum", &["--method", "npg"], 2, 3);
+    resume_continues("satellite", &["--method", "npg"], 2, 4);
 }
 
 #[test]

@@ -32,6 +32,14 @@ use serde::Deserialize;
 
 use crate::benchmark::Benchmark;
 
+/// Widest hidden layer of a trained MLP: the abstract transformers hold `width × width`
+/// matrices per layer and part, so a width of 10^6 would need terabytes.
+pub const MAX_HIDDEN_WIDTH: usize = 4096;
+/// Most hidden layers of a trained MLP.
+pub const MAX_HIDDEN_LAYERS: usize = 16;
+/// Largest cap on the partition of S0 (each part holds its own abstract rollout).
+pub const MAX_PARTS: usize = 1_000_000;
+
 /// The policy architecture trained on a benchmark.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum PolicyShape {
@@ -138,6 +146,16 @@ impl TrainingSpec {
                         "expected positive layer widths, e.g. [4, 4]".into(),
                     ));
                 }
+                if hidden.len() > MAX_HIDDEN_LAYERS || hidden.iter().any(|&w| w > MAX_HIDDEN_WIDTH)
+                {
+                    return Err(err(
+                        "hidden",
+                        format!(
+                            "expected at most {MAX_HIDDEN_LAYERS} layers of at most \
+                             {MAX_HIDDEN_WIDTH} units"
+                        ),
+                    ));
+                }
                 PolicyShape::Mlp { hidden }
             }
             other => {
@@ -190,6 +208,9 @@ impl TrainingSpec {
         let max_parts = match t.max_parts {
             None => 64,
             Some(0) => return Err(err("max_parts", "expected at least 1".into())),
+            Some(p) if p > MAX_PARTS => {
+                return Err(err("max_parts", format!("expected at most {MAX_PARTS}")))
+            }
             Some(p) => p,
         };
         let init = match t.init.as_deref().unwrap_or("random") {
@@ -249,6 +270,35 @@ B = [[0], [0.1]]
         assert_eq!(t.reward.state_weights, vec![1.0, 1.0]);
         assert_eq!(t.reward.action_weights, vec![0.0]);
         assert_eq!(t.max_parts, 64);
+    }
+
+    #[test]
+    fn policy_and_partition_sizes_beyond_their_limits_are_refused() {
+        for (field, line, message) in [
+            (
+                "hidden",
+                format!("hidden = [4, {}]", MAX_HIDDEN_WIDTH + 1),
+                "expected at most 16 layers of at most 4096 units",
+            ),
+            (
+                "hidden",
+                format!("hidden = {:?}", vec![4; MAX_HIDDEN_LAYERS + 1]),
+                "expected at most 16 layers of at most 4096 units",
+            ),
+            (
+                "max_parts",
+                format!("max_parts = {}", MAX_PARTS + 1),
+                "expected at most 1000000",
+            ),
+        ] {
+            let text = format!("{BASE}\n[training]\npolicy = \"mlp\"\n{line}\n");
+            let b = Benchmark::parse(&text, "di.toml").unwrap();
+            let e = TrainingSpec::of(&b).unwrap_err().to_string();
+            assert!(
+                e.contains(&format!("training.{field}`: {message}")),
+                "{line}: {e}"
+            );
+        }
     }
 
     #[test]

@@ -89,14 +89,35 @@ impl Model {
                 "the name is too long for MuJoCo's virtual file system".into(),
             ));
         }
+        let bytes = xml.as_bytes();
+        // MuJoCo raises a fatal error for an empty virtual file.
+        if bytes.is_empty() {
+            return Err(load_err("the model text is empty".into()));
+        }
+        if bytes.len() as u64 > crate::io::input::MJCF_FILE.limit {
+            return Err(load_err(format!(
+                "the model text is {} bytes, larger than the limit of {} bytes for a {}",
+                bytes.len(),
+                crate::io::input::MJCF_FILE.limit,
+                crate::io::input::MJCF_FILE.what
+            )));
+        }
         let mut vfs = zeroed_vfs();
         // SAFETY: a zeroed mjVFS is valid plain data; mj_defaultVFS initialises it.
         unsafe { ffi::mj_defaultVFS(&mut *vfs) };
-        let bytes = xml.as_bytes();
         // SAFETY: the VFS is initialised; the new file gets `bytes.len()` bytes of storage,
         // which we fill exactly.
         let result = unsafe {
-            let status = ffi::mj_makeEmptyFileVFS(&mut *vfs, c_name.as_ptr(), bytes.len() as i32);
+            let make = guarded(|| {
+                ffi::mj_makeEmptyFileVFS(&mut *vfs, c_name.as_ptr(), bytes.len() as i32)
+            });
+            let status = match make {
+                Ok(status) => status,
+                Err(e) => {
+                    ffi::mj_deleteVFS(&mut *vfs);
+                    return Err(load_err(e.to_string()));
+                }
+            };
             let index = ffi::mj_findFileVFS(&*vfs, c_name.as_ptr());
             if status != 0 || index < 0 {
                 Err(load_err(
@@ -274,5 +295,22 @@ impl std::fmt::Debug for Model {
             .field("nv", &self.nv())
             .field("nu", &self.nu())
             .finish()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Found by the fuzz run: MuJoCo's virtual file system raises a fatal error for an empty
+    /// file, which unwound out of `load_from_str` as an uncaught panic.
+    #[test]
+    fn empty_model_text_is_an_error_not_an_unwind() {
+        let e = Model::load_from_str("empty.xml", "")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("the model text is empty"), "{e}");
+        let ok = Model::load_from_str("tiny.xml", "<mujoco><worldbody/></mujoco>");
+        assert!(ok.is_ok());
     }
 }
