@@ -302,8 +302,8 @@ impl std::fmt::Debug for Model {
 mod tests {
     use super::*;
 
-    /// Found by the fuzz run: MuJoCo's virtual file system raises a fatal error for an empty
-    /// file, which unwound out of `load_from_str` as an uncaught panic.
+    /// MuJoCo's virtual file system raises a fatal error for an empty file: it must come back
+    /// as an error, not unwind out of `load_from_str` as an uncaught panic.
     #[test]
     fn empty_model_text_is_an_error_not_an_unwind() {
         let e = Model::load_from_str("empty.xml", "")
