@@ -57,11 +57,14 @@ impl Model {
     /// message, prefixed with the file name.
     pub fn load(path: &Path) -> Result<Arc<Model>, SimError> {
         init()?;
-        // Checked here so a missing file gets the OS's words, not the XML parser's.
-        std::fs::File::open(path).map_err(|e| SimError::Load {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        })?;
+        // Checked here so a missing file gets the OS's words, not the XML parser's, and so
+        // the parser is never handed an over-large file or a stream.
+        std::fs::File::open(path)
+            .and_then(|_| crate::io::input::check_size(path, crate::io::input::MJCF_FILE))
+            .map_err(|e| SimError::Load {
+                path: path.to_path_buf(),
+                message: e.to_string(),
+            })?;
         let c_path =
             CString::new(path.as_os_str().as_encoded_bytes()).map_err(|_| SimError::Load {
                 path: path.to_path_buf(),
@@ -86,14 +89,35 @@ impl Model {
                 "the name is too long for MuJoCo's virtual file system".into(),
             ));
         }
+        let bytes = xml.as_bytes();
+        // MuJoCo raises a fatal error for an empty virtual file.
+        if bytes.is_empty() {
+            return Err(load_err("the model text is empty".into()));
+        }
+        if bytes.len() as u64 > crate::io::input::MJCF_FILE.limit {
+            return Err(load_err(format!(
+                "the model text is {} bytes, larger than the limit of {} bytes for a {}",
+                bytes.len(),
+                crate::io::input::MJCF_FILE.limit,
+                crate::io::input::MJCF_FILE.what
+            )));
+        }
         let mut vfs = zeroed_vfs();
         // SAFETY: a zeroed mjVFS is valid plain data; mj_defaultVFS initialises it.
         unsafe { ffi::mj_defaultVFS(&mut *vfs) };
-        let bytes = xml.as_bytes();
         // SAFETY: the VFS is initialised; the new file gets `bytes.len()` bytes of storage,
         // which we fill exactly.
         let result = unsafe {
-            let status = ffi::mj_makeEmptyFileVFS(&mut *vfs, c_name.as_ptr(), bytes.len() as i32);
+            let make = guarded(|| {
+                ffi::mj_makeEmptyFileVFS(&mut *vfs, c_name.as_ptr(), bytes.len() as i32)
+            });
+            let status = match make {
+                Ok(status) => status,
+                Err(e) => {
+                    ffi::mj_deleteVFS(&mut *vfs);
+                    return Err(load_err(e.to_string()));
+                }
+            };
             let index = ffi::mj_findFileVFS(&*vfs, c_name.as_ptr());
             if status != 0 || index < 0 {
                 Err(load_err(
@@ -271,5 +295,22 @@ impl std::fmt::Debug for Model {
             .field("nv", &self.nv())
             .field("nu", &self.nu())
             .finish()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// MuJoCo's virtual file system raises a fatal error for an empty file: it must come back
+    /// as an error, not unwind out of `load_from_str` as an uncaught panic.
+    #[test]
+    fn empty_model_text_is_an_error_not_an_unwind() {
+        let e = Model::load_from_str("empty.xml", "")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("the model text is empty"), "{e}");
+        let ok = Model::load_from_str("tiny.xml", "<mujoco><worldbody/></mujoco>");
+        assert!(ok.is_ok());
     }
 }
