@@ -27,6 +27,16 @@ fn cartpole_unknown_reaches_zero_tvlg_loss_and_its_model_holds_fresh_rollouts() 
         stdout.contains("zero abstract loss at iteration"),
         "{stdout}"
     );
+    // The verdict names its scope: the learned model at its coverage, for all time (φ_reach = S0).
+    assert!(
+        stdout.contains(
+            "VERIFIED with respect to the learned TVLG model at coverage n = 5 (states within 5 \
+             standard deviations of their mean in every coordinate; not a proof about the real \
+             environment), for all time: every rollout from S0 stays safe and returns into S0 \
+             within K = "
+        ),
+        "{stdout}"
+    );
     let safe = std::fs::read_dir(run.join("safe"))
         .unwrap()
         .next()
@@ -35,7 +45,8 @@ fn cartpole_unknown_reaches_zero_tvlg_loss_and_its_model_holds_fresh_rollouts() 
         .path();
     let report = std::fs::read_to_string(safe.join("report.txt")).unwrap();
     assert!(
-        report.contains("inside φ_reach = S0") && report.contains("coverage n = 5"),
+        report.contains("inside φ_reach = S0")
+            && report.contains("VERIFIED with respect to the learned TVLG model at coverage n = 5"),
         "{report}"
     );
     let (policy, model) = (safe.join("policy.json"), safe.join("model.json"));

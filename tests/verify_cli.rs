@@ -44,7 +44,9 @@ fn verify_writes_a_certificate_that_check_certificate_confirms() {
     let (out, err) = text(&o);
     assert!(o.status.success(), "{out}{err}");
     assert!(
-        out.contains("verified: every rollout from S0 stays safe and returns into S0 within K = "),
+        out.contains(
+            "VERIFIED for all time: every rollout from S0 stays safe and returns into S0 within K = "
+        ),
         "{out}"
     );
     assert!(out.contains("mean loss 0"), "{out}");
@@ -63,7 +65,7 @@ fn verify_writes_a_certificate_that_check_certificate_confirms() {
     let (out, err) = text(&o);
     assert!(!o.status.success());
     assert!(
-        out.contains("refuted: part 0: the recomputed box of step 5"),
+        out.contains("refuted: field `parts[0].boxes[5]`: the recorded box of step 5 is not the recomputed one"),
         "{out}"
     );
     assert!(err.contains("refuted"), "{err}");
@@ -87,7 +89,7 @@ fn an_unsafe_policy_is_not_verified_and_exits_non_zero() {
         out.contains("not verified: mean abstract safety loss"),
         "{out}"
     );
-    assert!(!out.contains("\nverified"), "{out}");
+    assert!(!out.contains("VERIFIED"), "{out}");
     assert!(err.starts_with("marvel: error: not verified"), "{err}");
 }
 
@@ -122,7 +124,7 @@ equations = "x' = x + 0.1*v; v' = v + 0.1*u"
         let o = marvel(&["verify", f.to_str().unwrap(), "--policy", p2]);
         let (out, err) = text(&o);
         assert!(!o.status.success(), "{content}");
-        assert!(!out.contains("\nverified"), "{out}");
+        assert!(!out.contains("VERIFIED"), "{out}");
         assert!(
             err.contains(expected) || out.contains(expected),
             "expected `{expected}` in {out}{err}"
@@ -269,4 +271,254 @@ fn a_failed_verification_does_not_replace_a_good_certificate() {
         .filter(|e| e.file_name().to_string_lossy().contains(".tmp"))
         .collect();
     assert!(leftovers.is_empty(), "{leftovers:?}");
+}
+
+/// A linear policy that `marvel train cartpole` verified (inductively, K = 191).
+const CARTPOLE_VERIFIED: &str = r#"{ "kind": "linear", "obs_dim": 4, "act_dim": 1,
+  "gain": [[1.3106033402103572, 2.087245136677635, 30.20033151277139, 7.582295307328145]],
+  "bias": [0.0020587074410266318] }"#;
+const PENDULUM: &str = r#"{ "kind": "linear", "obs_dim": 2, "act_dim": 1,
+  "gain": [[-2.0, -1.0]], "bias": [0.0] }"#;
+const PENDULUM_GAUSSIAN: &str = r#"{ "kind": "linear", "obs_dim": 2, "act_dim": 1,
+  "gain": [[-2.0, -1.0]], "bias": [0.0], "log_std": [-1.0] }"#;
+
+/// `marvel verify BENCH --policy P --out CERT`; then `check-certificate CERT`: both outputs.
+fn verify_and_check(
+    dir: &Path,
+    bench: &str,
+    policy: &str,
+    name: &str,
+) -> (String, String, PathBuf) {
+    let p = write(dir, &format!("{name}.json"), policy);
+    let cert = dir.join(format!("{name}-cert.json"));
+    let o = marvel(&[
+        "verify",
+        bench,
+        "--policy",
+        p.to_str().unwrap(),
+        "--out",
+        cert.to_str().unwrap(),
+    ]);
+    let (verify_out, err) = text(&o);
+    assert!(o.status.success(), "{verify_out}{err}");
+    let o = marvel(&["check-certificate", cert.to_str().unwrap()]);
+    let (check_out, err) = text(&o);
+    assert!(o.status.success(), "{check_out}{err}");
+    (verify_out, check_out, cert)
+}
+
+fn verified_line(out: &str) -> &str {
+    out.lines()
+        .find(|l| l.starts_with("VERIFIED "))
+        .unwrap_or_else(|| panic!("no VERIFIED line in {out}"))
+}
+
+#[test]
+fn the_verified_line_states_for_all_time_on_cartpole_and_t_steps_on_pendulum() {
+    let dir = tempfile::tempdir().unwrap();
+    let (v, c, cert) = verify_and_check(dir.path(), "cartpole", CARTPOLE_VERIFIED, "cp");
+    let expected = "VERIFIED for all time: every rollout from S0 stays safe and returns into S0 \
+                    within K = 191 steps (an inductive invariant)";
+    assert_eq!(verified_line(&v), expected, "{v}");
+    assert_eq!(verified_line(&c), expected, "{c}");
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(cert).unwrap()).unwrap();
+    assert_eq!(
+        json["scope"],
+        serde_json::json!({"time": {"kind": "inductive", "k": 191}, "model": {"kind": "known"},
+                           "actions": "deterministic"})
+    );
+    let (v, c, cert) = verify_and_check(dir.path(), "pendulum", PENDULUM, "pend");
+    let expected = "VERIFIED for T = 100 steps only: every rollout from S0 is safe at steps \
+                    1..100; nothing is claimed after step 100";
+    assert_eq!(verified_line(&v), expected, "{v}");
+    assert_eq!(verified_line(&c), expected, "{c}");
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(cert).unwrap()).unwrap();
+    assert_eq!(
+        json["scope"]["time"],
+        serde_json::json!({"kind": "steps", "steps": 100})
+    );
+}
+
+#[test]
+fn a_gaussian_policy_is_verified_for_its_mean_action_and_says_so() {
+    let dir = tempfile::tempdir().unwrap();
+    let (v, c, cert) = verify_and_check(dir.path(), "pendulum", PENDULUM_GAUSSIAN, "g");
+    for out in [&v, &c] {
+        assert!(
+            verified_line(out).ends_with(
+                "; for the policy's mean action only (the Gaussian noise of its log_std is not covered)"
+            ),
+            "{out}"
+        );
+    }
+    let json = std::fs::read_to_string(&cert).unwrap();
+    let mut value: serde_json::Value = serde_json::from_str(&json).unwrap();
+    assert_eq!(value["scope"]["actions"], "mean");
+    // A certificate that hides it is refuted.
+    value["scope"]["actions"] = serde_json::json!("deterministic");
+    let bad = write(dir.path(), "hidden.json", &value.to_string());
+    let o = marvel(&["check-certificate", bad.to_str().unwrap()]);
+    let (out, _) = text(&o);
+    assert!(!o.status.success(), "{out}");
+    assert!(out.contains("refuted: field `scope`"), "{out}");
+}
+
+#[test]
+fn every_stated_field_of_a_certificate_is_compared_with_the_recomputation() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_, _, cert) = verify_and_check(dir.path(), "cartpole-linear", LQR, "lqr");
+    let good: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&cert).unwrap()).unwrap();
+    let k = good["max_k"].as_u64().unwrap();
+    let x = good["parts"][0]["boxes"][5]["lower"][1].as_f64().unwrap();
+    let tampered: Vec<(&str, Box<dyn Fn(&mut serde_json::Value)>)> = vec![
+        ("inductive", Box::new(|v| v["inductive"] = false.into())),
+        ("s0_safe", Box::new(|v| v["s0_safe"] = false.into())),
+        ("loss", Box::new(|v| v["loss"] = 0.25.into())),
+        ("loss", Box::new(|v| v["loss"] = serde_json::Value::Null)),
+        ("max_k", Box::new(move |v| v["max_k"] = (k + 1).into())),
+        ("max_k", Box::new(|v| v["max_k"] = serde_json::Value::Null)),
+        (
+            "scope",
+            Box::new(move |v| v["scope"]["time"]["k"] = (k - 1).into()),
+        ),
+        (
+            "scope",
+            Box::new(|v| v["scope"]["time"] = serde_json::json!({"kind": "steps", "steps": 200})),
+        ),
+        ("scope", Box::new(|v| v["scope"]["actions"] = "mean".into())),
+        (
+            "parts[0].loss",
+            Box::new(|v| v["parts"][0]["loss"] = 1e-300.into()),
+        ),
+        (
+            "parts[0].k",
+            Box::new(move |v| v["parts"][0]["k"] = (k + 3).into()),
+        ),
+        (
+            "parts[0].reached",
+            Box::new(|v| v["parts"][0]["reached"] = false.into()),
+        ),
+        (
+            "parts[0].failure",
+            Box::new(|v| v["parts"][0]["failure"] = "none".into()),
+        ),
+        (
+            "parts[0].boxes[5]",
+            // One bit lower: a box that still contains the recomputed one is not what it gives.
+            Box::new(move |v| {
+                v["parts"][0]["boxes"][5]["lower"][1] =
+                    f64::from_bits(x.to_bits() + if x < 0.0 { 1 } else { u64::MAX }).into()
+            }),
+        ),
+        (
+            "parts[0].boxes",
+            Box::new(|v| {
+                v["parts"][0]["boxes"].as_array_mut().unwrap().pop();
+            }),
+        ),
+        ("max_parts", Box::new(|v| v["max_parts"] = 0.into())),
+    ];
+    for (field, tamper) in &tampered {
+        let mut v = good.clone();
+        tamper(&mut v);
+        let bad = write(dir.path(), "tampered.json", &v.to_string());
+        let o = marvel(&["check-certificate", bad.to_str().unwrap()]);
+        let (out, err) = text(&o);
+        assert!(!o.status.success(), "{field}: {out}");
+        assert!(
+            out.contains(&format!("refuted: field `{field}`")),
+            "{field}: {out}"
+        );
+        assert!(!out.contains("VERIFIED"), "{field}: {out}");
+        assert!(err.contains("refuted"), "{field}: {err}");
+    }
+    // `verified: false` is not a claim to confirm.
+    let mut v = good.clone();
+    v["verified"] = false.into();
+    let bad = write(dir.path(), "tampered.json", &v.to_string());
+    let o = marvel(&["check-certificate", bad.to_str().unwrap()]);
+    let (out, _) = text(&o);
+    assert!(
+        !o.status.success()
+            && out.contains("refuted: the certificate does not claim the policy verified"),
+        "{out}"
+    );
+    // A certificate of the previous format, which stated no scope, is refused with a hint.
+    let mut v = good.clone();
+    v["format"] = "marvel-certificate/1".into();
+    v.as_object_mut().unwrap().remove("scope");
+    let old = write(dir.path(), "old.json", &v.to_string());
+    let o = marvel(&["check-certificate", old.to_str().unwrap()]);
+    let (_, err) = text(&o);
+    assert!(
+        !o.status.success() && err.contains("states no scope"),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_look_alike_of_a_built_in_benchmark_is_not_reported_as_the_built_in() {
+    let dir = tempfile::tempdir().unwrap();
+    let policy = write(dir.path(), "zero.json", ZERO_GAIN);
+    let fake = write(dir.path(), "cartpole-linear", FAKE_CARTPOLE);
+    let cert = dir.path().join("cert.json");
+    // A file at the path `cartpole-linear` is read as the file (it exists), and the report
+    // says it is not the built-in though its name is.
+    let o = Command::new(env!("CARGO_BIN_EXE_marvel"))
+        .current_dir(dir.path())
+        .args([
+            "verify",
+            "cartpole-linear",
+            "--policy",
+            "zero.json",
+            "--out",
+            "cert.json",
+        ])
+        .output()
+        .unwrap();
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "{out}{err}");
+    assert!(
+        out.starts_with("benchmark `cartpole-linear` (sha256 ")
+            && out.contains("NOT the built-in `cartpole-linear`: its text differs"),
+        "{out}"
+    );
+    assert!(!out.contains("built-in `cartpole-linear`,"), "{out}");
+    let o = marvel(&[
+        "check-certificate",
+        cert.to_str().unwrap(),
+        "--bench",
+        fake.to_str().unwrap(),
+        "--policy",
+        policy.to_str().unwrap(),
+    ]);
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "{out}{err}");
+    assert!(
+        out.starts_with("confirmed: benchmark `cartpole-linear` (sha256 ")
+            && out.contains("NOT the built-in"),
+        "{out}"
+    );
+    // A byte-for-byte copy of the built-in under another file name is the built-in.
+    let copy = write(
+        dir.path(),
+        "my-copy.toml",
+        include_str!("../benchmarks/cartpole-linear.toml"),
+    );
+    let lqr = write(dir.path(), "lqr.json", LQR);
+    let o = marvel(&[
+        "verify",
+        copy.to_str().unwrap(),
+        "--policy",
+        lqr.to_str().unwrap(),
+    ]);
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "{out}{err}");
+    assert!(
+        out.starts_with("benchmark built-in `cartpole-linear`,"),
+        "{out}"
+    );
 }

@@ -217,6 +217,36 @@ impl Benchmark {
         }
     }
 
+    /// The built-in benchmark this one is, recognised by its content: the name of the
+    /// [`EMBEDDED`] file whose text is exactly this benchmark's text. A file that only carries a
+    /// built-in's `name` is not that built-in.
+    pub fn builtin_name(&self) -> Option<&'static str> {
+        EMBEDDED
+            .iter()
+            .find(|(_, text)| *text == self.source_text)
+            .map(|(name, _)| *name)
+    }
+
+    /// How reports name this benchmark: "built-in `cartpole`" when its content is a built-in's,
+    /// else its name with the start of its SHA-256, and a warning when the name is a built-in's
+    /// but the content is not.
+    pub fn label(&self) -> String {
+        if let Some(name) = self.builtin_name() {
+            return format!("built-in `{name}`");
+        }
+        let hash = self.content_hash();
+        if EMBEDDED.iter().any(|(n, _)| *n == self.name) {
+            format!(
+                "`{}` (sha256 {}; NOT the built-in `{}`: its text differs)",
+                self.name,
+                &hash[..16],
+                self.name
+            )
+        } else {
+            format!("`{}` (sha256 {})", self.name, &hash[..16])
+        }
+    }
+
     /// SHA-256 of the file text, hex.
     pub fn content_hash(&self) -> String {
         hex(&Sha256::digest(self.source_text.as_bytes()))

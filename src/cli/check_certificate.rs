@@ -1,5 +1,7 @@
 //! `marvel check-certificate C`: recompute a certificate's proof from the certificate alone
-//! (it embeds the benchmark text and the policy) and confirm or refute it.
+//! (it embeds the benchmark text and the policy), compare every field it states with the
+//! recomputation, and confirm or refute it; a confirmed certificate's verdict is printed with
+//! its scope (docs/verdicts.md).
 //!
 //! With `--bench` and `--policy` it also confirms that the certificate is about exactly those
 //! files; without `--bench`, a certificate that names a built-in benchmark must embed marvel's
@@ -15,6 +17,14 @@ use anyhow::bail;
 use crate::benchmark::Benchmark;
 use crate::policy::Policy;
 use crate::verify::certificate::Certificate;
+use crate::verify::scope::verified_line;
+
+/// The embedded benchmark as reports name it (built-in only by content).
+fn benchmark_label(cert: &Certificate) -> String {
+    Benchmark::parse(&cert.benchmark.text, "<certificate benchmark>")
+        .map(|b| b.label())
+        .unwrap_or_else(|_| format!("`{}`", cert.benchmark.name))
+}
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -36,23 +46,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     match cert.check_with(bench.as_ref(), policy.as_ref()) {
         Ok(report) => {
             println!(
-                "confirmed: benchmark {}, {} part(s), recomputed from the certificate",
-                cert.benchmark.name, report.parts
+                "confirmed: benchmark {}, {} part(s), recomputed from the certificate; every \
+                 stated field matches",
+                benchmark_label(&cert),
+                report.parts
             );
             println!("benchmark sha256 {}", cert.benchmark.sha256);
             println!("policy    sha256 {}", cert.policy_sha256);
-            if report.inductive {
-                println!(
-                    "every rollout from S0 returns into S0 within K = {} steps, safe throughout \
-                     (safe for unbounded time)",
-                    report.max_k
-                );
-            } else {
-                println!(
-                    "every rollout from S0 is safe up to its step T' (at most {})",
-                    report.horizon
-                );
-            }
+            println!("{}", verified_line(&report.scope));
             if cert.marvel_version != env!("CARGO_PKG_VERSION") {
                 println!(
                     "note: written by marvel {}, checked by marvel {}",

@@ -17,6 +17,7 @@ use crate::learn::run_dir::{Method, RunDir, Summary};
 use crate::learn::train::{run as run_training, start, Outcome, TrainSettings};
 use crate::learn::unknown::UnknownBenchmark;
 use crate::policy::PolicyDomain;
+use crate::verify::scope::verified_line;
 
 /// The benchmark `marvel train` trains when none is named.
 pub const DEFAULT_BENCHMARK: &str = "cartpole";
@@ -216,15 +217,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 }
 
 fn print_summary(s: &Summary, dir: &RunDir) {
+    let name = s.benchmark_label.as_deref().unwrap_or(&s.benchmark);
     if s.verified {
+        let scope = s.scope.as_ref().map_or_else(
+            || "VERIFIED (scope not recorded by the marvel that wrote this run)".to_string(),
+            verified_line,
+        );
         println!(
-            "{} ({}, seed {}): VERIFIED after {} iterations, {} parts, K = {}, {:.2} s; certificate {} ({}); sampling check: {} violations in {} rollouts",
-            s.benchmark,
+            "{} ({}, seed {}): {scope}; after {} iterations, {} parts, {:.2} s; certificate {} ({}); sampling check: {} violations in {} rollouts",
+            name,
             s.method.name(),
             s.seed,
             s.iterations,
             s.parts,
-            s.k.map_or("-".to_string(), |k| k.to_string()),
             s.seconds,
             dir.path("certificate.json").display(),
             if s.certificate_confirmed { "re-checked: confirmed" } else { "re-check FAILED" },
@@ -234,7 +239,7 @@ fn print_summary(s: &Summary, dir: &RunDir) {
     } else {
         println!(
             "{} ({}, seed {}): not verified after {} iterations; best abstract loss {:.4}, reward {:.2}, {:.2} s",
-            s.benchmark,
+            name,
             s.method.name(),
             s.seed,
             s.iterations,

@@ -62,9 +62,12 @@ pub fn print_summary(s: &LoopSummary, dir: &RunDir) {
     let head = format!("{} ({}, seed {})", s.benchmark, s.method.name(), s.seed);
     match s.first_safe {
         Some(i) => println!(
-            "{head}: zero abstract loss at iteration {i} (safe policy in {}); it holds {}",
+            "{head}: zero abstract loss at iteration {i} (safe policy in {}): {}",
             dir.path(&format!("safe/iter-{i:05}")).display(),
-            s.semantics
+            s.first_safe_scope.as_ref().map_or_else(
+                || format!("it holds {}", s.semantics),
+                crate::verify::scope::verified_line
+            )
         ),
         None => println!(
             "{head}: no zero abstract loss in {} iterations; best loss {:.4e}, final {:.4e}",

@@ -1,5 +1,6 @@
 //! `marvel verify BENCH --policy P [--out cert.json]`: verify a policy on a known-dynamics
-//! benchmark, print the verdict and the loss, and write a certificate.
+//! benchmark, print the verdict with its scope (docs/verdicts.md) and the loss, and write a
+//! certificate.
 //!
 //! Exit status: 0 when verified; 1 when not verified or on an error (the message says which).
 
@@ -10,6 +11,7 @@ use anyhow::{bail, Context};
 use crate::benchmark::Benchmark;
 use crate::policy::{Policy, PolicyDomain};
 use crate::verify::certificate::Certificate;
+use crate::verify::scope::verified_line;
 use crate::verify::{verify, VerifyOptions, DEFAULT_ORDER};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -72,9 +74,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let v = verify(&bench, &policy, &options)?;
     println!(
-        "benchmark {} (sha256 {}), policy {} ({} parameters), domain {}, horizon {}",
-        bench.name,
-        &bench.content_hash()[..16],
+        "benchmark {}, policy {} ({} parameters), domain {}, horizon {}",
+        bench.label(),
         args.policy.display(),
         policy.num_params(),
         options.domain.name(),
@@ -91,21 +92,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Certificate::new(&bench, &policy, &options, &v).save(out)?;
         println!("certificate written to {}", out.display());
     }
-    if v.verified {
-        match v.max_k() {
-            Some(k) => println!(
-                "verified: every rollout from S0 stays safe and returns into S0 within K = {k} \
-                 steps (an inductive invariant: safe for unbounded time)"
-            ),
-            None if bench.reach.is_some() => println!(
-                "verified: every rollout from S0 stays safe until it reaches phi_reach (within {} steps)",
-                bench.horizon
-            ),
-            None => println!(
-                "verified: every rollout from S0 stays safe for the {} steps of the horizon",
-                bench.horizon
-            ),
-        }
+    if let Some(scope) = v.scope(&bench, &policy) {
+        println!("{}", verified_line(&scope));
         Ok(())
     } else {
         let reason = if !v.s0_safe {

@@ -68,6 +68,7 @@ use crate::learn::unknown::{LoopInit, LoopSettings, Samples, UnknownBenchmark};
 use crate::linalg::{Matrix, Vector};
 use crate::policy::{Policy, PolicyKind};
 use crate::verify::loss::RolloutLoss;
+use crate::verify::scope::{verified_line, Actions, Model, Scope, Time};
 use crate::verify::tvlg::{rollout_loss_gradient, semantics, LinearGaussianPolicy, PolicyGradient};
 
 /// Format tag of a Marvel-loop run's `config.json`.
@@ -136,6 +137,9 @@ pub struct LoopState {
     /// as an uninterrupted one. Absent in runs written before it existed (a cold start).
     #[serde(default)]
     pub prior_gmm: Option<Gmm>,
+    /// What the first zero loss covers (absent in runs written before it was recorded).
+    #[serde(default)]
+    pub first_safe_scope: Option<Scope>,
 }
 
 /// `summary.json` of a Marvel-loop run.
@@ -160,6 +164,9 @@ pub struct LoopSummary {
     pub coverage: f64,
     /// What a zero loss means.
     pub semantics: String,
+    /// The scope of the first zero loss (absent in runs written before it was recorded).
+    #[serde(default)]
+    pub first_safe_scope: Option<Scope>,
 }
 
 /// The settings a user chooses for a new run; `None` keeps the benchmark's `[tvlg]` value.
@@ -294,6 +301,7 @@ pub fn start(
         done: false,
         history: Vec::new(),
         prior_gmm: None,
+        first_safe_scope: None,
     };
     dir.write_json("config.json", &config)?;
     policy_file(&initial, &benchmark.state_layout()).save(&dir.path("policy.json"))?;
@@ -810,6 +818,27 @@ fn clamp_log_std(p: &mut LinearGaussianPolicy, floor: f64) {
     p.log_std.iter_mut().for_each(|l| *l = l.max(floor));
 }
 
+/// The scope of a zero TVLG loss: under the learned model at the run's coverage, with the
+/// policy's Gaussian noise inside the model's state distribution (Eq. 4), for all time when the
+/// boxes returned into φ_reach = S0, reach-avoid by `T'` for another φ_reach, else for the `T'`
+/// steps checked.
+pub fn learned_scope(bench: &UnknownBenchmark, coverage: f64, loss: &RolloutLoss) -> Scope {
+    let time = if loss.reached && bench.s0_is_reach() {
+        Time::Inductive { k: loss.t_prime }
+    } else if loss.reached && bench.reach.is_some() {
+        Time::ReachAvoid { k: loss.t_prime }
+    } else {
+        Time::Steps {
+            steps: loss.t_prime,
+        }
+    };
+    Scope {
+        time,
+        model: Model::Learned { coverage },
+        actions: Actions::NoiseInModel,
+    }
+}
+
 /// The report of a safe policy: what was shown and with respect to what.
 fn safe_report(
     bench: &UnknownBenchmark,
@@ -836,7 +865,7 @@ fn safe_report(
          The abstract safety loss of the policy policy.json under the TVLG model model.json \
          ({} steps, fitted from {} rollouts of this policy) is 0: every state of the symbolic \
          rollout from S0 satisfies φ_safe at steps 1..{}{reach}.\n\
-         This holds {}.\n\
+         {}.\n\
          It is not a proof about the real environment; measure how well the model covers it with\n\
            marvel accuracy {} --policy policy.json --model model.json --controller policy\n",
         config.benchmark,
@@ -845,7 +874,7 @@ fn safe_report(
         model.horizon(),
         config.settings.rollouts,
         loss.t_prime,
-        semantics(config.settings.coverage),
+        verified_line(&learned_scope(bench, config.settings.coverage, loss)),
         config.benchmark,
     )
 }
@@ -920,6 +949,10 @@ pub fn run(
                 &format!("{sub}/report.txt"),
                 &safe_report(&bench, &config, i, model, loss),
             )?;
+            if state.first_safe_scope.is_none() {
+                state.first_safe_scope =
+                    Some(learned_scope(&bench, config.settings.coverage, loss));
+            }
             state.safe_iterations.push(i);
         }
         if let Some(model) = &it.model {
@@ -985,6 +1018,7 @@ pub fn summary(config: &LoopConfig, state: &LoopState) -> LoopSummary {
         seconds_updating: sum(|r| r.updating),
         coverage: config.settings.coverage,
         semantics: semantics(config.settings.coverage),
+        first_safe_scope: state.first_safe_scope,
     }
 }
 

@@ -126,6 +126,13 @@ pub struct Summary {
     /// Concrete rollouts in the sampling check, and how many violated the property.
     pub sampled: usize,
     pub sample_violations: usize,
+    /// What the verdict covers, when verified (absent in summaries of older runs).
+    #[serde(default)]
+    pub scope: Option<crate::verify::Scope>,
+    /// How reports name the benchmark: built-in only when its text is a built-in's
+    /// ([`crate::benchmark::Benchmark::label`]); absent in summaries of older runs.
+    #[serde(default)]
+    pub benchmark_label: Option<String>,
 }
 
 /// A run-directory error naming the file and what is wrong.

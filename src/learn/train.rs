@@ -470,6 +470,8 @@ fn finish(
         certificate_confirmed,
         sampled,
         sample_violations,
+        scope: verification.scope(&ctx.benchmark, &policy),
+        benchmark_label: Some(ctx.benchmark.label()),
     })
 }
 

@@ -2,24 +2,36 @@
 //!
 //! A certificate holds everything needed to redo the proof: the benchmark file text (and its
 //! SHA-256), the policy (and the SHA-256 of its JSON text), the abstract-domain settings, the
-//! partition of S0, and per part its loss, `K = T'` and every step's box. `check` recomputes the
-//! symbolic rollout of every part from the certificate alone and confirms the claim only if
-//! (1) the benchmark text matches its hash, (2) the parts are a bisection partition of S0 that
-//! covers it exactly, (3) every recomputed part has loss 0 with the recorded `K`, and every
-//! recomputed box lies inside the recorded one. The format is documented in the README ("Certificate format").
+//! partition of S0, per part its loss, `K = T'` and every step's box, and the verdict's
+//! [`Scope`]. `check` recomputes the symbolic rollout of every part from the certificate's inputs
+//! (benchmark text, policy, domain, order, partition) and rebuilds the certificate those give;
+//! it confirms the claim only if (1) the benchmark text matches its hash, (2) the parts are a
+//! bisection partition of S0 that covers it exactly, (3) the recomputation verifies the policy,
+//! and (4) **every field the certificate states equals the recomputed one**: `verified`,
+//! `inductive`, `s0_safe`, `loss`, `max_k`, `scope`, `coverage`, the part count against
+//! `max_parts`, and per part `loss`, `k`, `reached`, `failure` and every box. A mismatch is
+//! refuted with the field named. The format is documented in the README ("Certificate format").
+//!
+//! **Floats are compared exactly.** The recomputation runs the same code on the same inputs, and
+//! marvel's abstract interpretation is deterministic and bit-identical across thread counts; the
+//! JSON writer and reader round-trip every f64 exactly (`float_roundtrip`). So a stated number
+//! that differs from the recomputed one in any bit is a statement the proof does not make, and
+//! is refuted; no tolerance is needed, and none could be justified.
 //!
 //! A certificate is self-contained, so on its own it proves a claim about the benchmark text
 //! *it embeds*. Two checks tie that text to what the user means: a certificate that names a
 //! built-in benchmark must embed exactly marvel's built-in text of that name (otherwise anyone
 //! could write an easy system under a famous name), and [`Certificate::check_with`] compares
-//! the embedded benchmark and policy with the files the user holds. Certificates of a learned
-//! (TVLG) model, which carry a coverage, are not re-checkable here and are refuted.
+//! the embedded benchmark and policy with the files the user holds. A benchmark is reported as
+//! a built-in only when its text is the built-in's ([`Benchmark::builtin_name`]). Certificates
+//! of a learned (TVLG) model, which carry a coverage, are not re-checkable here and are refuted.
 
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use super::{closed_loop, s0_box, Verification, VerifyOptions};
+use super::scope::Scope;
+use super::{closed_loop, s0_box, summarize, PartResult, Verification, VerifyOptions};
 use crate::absint::IntervalBox;
 use crate::benchmark::{Benchmark, EMBEDDED};
 use crate::io::AtomicOutput;
@@ -28,7 +40,10 @@ use crate::policy::{Policy, PolicyDomain};
 use crate::verify::loss::rollout_loss;
 
 /// Format tag of this certificate version.
-pub const FORMAT: &str = "marvel-certificate/1";
+pub const FORMAT: &str = "marvel-certificate/2";
+
+/// The previous format, which stated no scope; such a certificate is refused with a hint.
+const FORMAT_1: &str = "marvel-certificate/1";
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -83,6 +98,9 @@ pub struct Certificate {
     /// Mean loss over the parts (`null` if a part failed).
     pub loss: Option<f64>,
     pub max_k: Option<usize>,
+    /// What the verdict covers: time (inductive, T steps, reach-avoid by K), dynamics, and
+    /// whether only the mean action of a Gaussian policy was verified.
+    pub scope: Scope,
     pub parts: Vec<PartRecord>,
 }
 
@@ -98,6 +116,11 @@ pub enum CertificateError {
         column: usize,
         message: String,
     },
+    #[error(
+        "{0}: certificate format `{FORMAT_1}` states no scope of its verdict; verify the policy \
+         again with this marvel to get a `{FORMAT}` certificate"
+    )]
+    OldFormat(String),
     #[error("{0}: cannot write certificate: {1}")]
     Write(String, std::io::Error),
 }
@@ -128,6 +151,43 @@ fn finite_or_none(x: f64) -> Option<f64> {
     x.is_finite().then_some(x)
 }
 
+fn part_record(p: &PartResult) -> PartRecord {
+    let boxes = if p.boxes.iter().all(finite) {
+        p.boxes.iter().map(record).collect()
+    } else {
+        Vec::new()
+    };
+    PartRecord {
+        s0: record(&p.s0),
+        loss: p.loss.as_ref().and_then(|l| finite_or_none(l.total)),
+        k: p.loss.as_ref().map(|l| l.t_prime),
+        reached: p.loss.as_ref().is_some_and(|l| l.reached),
+        failure: p.failure.clone(),
+        boxes,
+    }
+}
+
+/// A value as its JSON text, for the messages that name a mismatch.
+fn json<T: Serialize>(v: &T) -> String {
+    serde_json::to_string(v).unwrap_or_else(|_| "?".to_string())
+}
+
+/// `field `name`: the certificate states X, the recomputation gives Y`, when they differ.
+fn compare<T: Serialize + PartialEq>(
+    problems: &mut Vec<String>,
+    field: &str,
+    stated: &T,
+    recomputed: &T,
+) {
+    if stated != recomputed {
+        problems.push(format!(
+            "field `{field}`: the certificate states {}, the recomputation gives {}",
+            json(stated),
+            json(recomputed)
+        ));
+    }
+}
+
 impl Certificate {
     /// The certificate of a verification run.
     pub fn new(
@@ -137,25 +197,7 @@ impl Certificate {
         v: &Verification,
     ) -> Certificate {
         let policy_text = policy.to_json_string();
-        let parts = v
-            .parts
-            .iter()
-            .map(|p| {
-                let boxes = if p.boxes.iter().all(finite) {
-                    p.boxes.iter().map(record).collect()
-                } else {
-                    Vec::new()
-                };
-                PartRecord {
-                    s0: record(&p.s0),
-                    loss: p.loss.as_ref().and_then(|l| finite_or_none(l.total)),
-                    k: p.loss.as_ref().map(|l| l.t_prime),
-                    reached: p.loss.as_ref().is_some_and(|l| l.reached),
-                    failure: p.failure.clone(),
-                    boxes,
-                }
-            })
-            .collect();
+        let parts = v.parts.iter().map(part_record).collect();
         Certificate {
             format: FORMAT.to_string(),
             marvel_version: env!("CARGO_PKG_VERSION").to_string(),
@@ -175,6 +217,9 @@ impl Certificate {
             s0_safe: v.s0_safe,
             loss: finite_or_none(v.loss),
             max_k: v.max_k(),
+            scope: v
+                .scope(benchmark, policy)
+                .unwrap_or_else(|| Scope::known(benchmark, policy, None)),
             parts,
         }
     }
@@ -184,16 +229,25 @@ impl Certificate {
         let name = path.display().to_string();
         let text =
             std::fs::read_to_string(path).map_err(|e| CertificateError::Read(name.clone(), e))?;
-        serde_json::from_str(&text).map_err(|e| CertificateError::Json {
-            path: name,
-            line: e.line(),
-            column: e.column(),
-            message: e
-                .to_string()
-                .split(" at line ")
-                .next()
-                .unwrap_or("")
-                .to_string(),
+        let old = || {
+            serde_json::from_str::<serde_json::Value>(&text)
+                .is_ok_and(|v| v.get("format").and_then(|f| f.as_str()) == Some(FORMAT_1))
+        };
+        serde_json::from_str(&text).map_err(|e| {
+            if old() {
+                return CertificateError::OldFormat(name.clone());
+            }
+            CertificateError::Json {
+                path: name,
+                line: e.line(),
+                column: e.column(),
+                message: e
+                    .to_string()
+                    .split(" at line ")
+                    .next()
+                    .unwrap_or("")
+                    .to_string(),
+            }
         })
     }
 
@@ -308,11 +362,30 @@ impl Certificate {
         {
             return Err(vec!["a part has the wrong dimension".to_string()]);
         }
+        if let Some((i, t, r)) = self.parts.iter().enumerate().find_map(|(i, p)| {
+            p.boxes
+                .iter()
+                .enumerate()
+                .find(|(_, r)| r.lower.len() != s0.dims() || r.upper.len() != s0.dims())
+                .map(|(t, r)| (i, t, r))
+        }) {
+            return Err(vec![format!(
+                "part {i}: recorded box of step {t} has lower/upper lengths {}/{}, expected the \
+                 state dimension {}",
+                r.lower.len(),
+                r.upper.len(),
+                s0.dims()
+            )]);
+        }
         if !covers(&s0, &parts) {
             problems.push("the parts are not a bisection partition covering S0".to_string());
         }
-        if benchmark.safe.box_loss(&benchmark.s0.0, &benchmark.s0.1) != 0.0 {
-            problems.push("S0 is not inside φ_safe".to_string());
+        if self.parts.len() > self.max_parts {
+            problems.push(format!(
+                "field `max_parts`: the certificate states at most {} parts but has {}",
+                self.max_parts,
+                self.parts.len()
+            ));
         }
         let options = VerifyOptions {
             domain,
@@ -323,70 +396,88 @@ impl Certificate {
             Ok(cl) => cl,
             Err(e) => return Err(vec![e.to_string()]),
         };
-        let mut max_k = 0;
-        for (i, (part, rec)) in parts.iter().zip(&self.parts).enumerate() {
-            let rollout =
+        let results: Vec<PartResult> = parts
+            .iter()
+            .map(|part| {
                 match cl.symbolic_rollout(part, benchmark.horizon, benchmark.reach.as_ref(), false)
                 {
-                    Ok(r) => r,
-                    Err(e) => {
-                        problems.push(format!("part {i}: {e}"));
-                        continue;
-                    }
-                };
-            let loss = rollout_loss(
-                &rollout.boxes,
-                benchmark.horizon,
-                &benchmark.safe,
-                benchmark.reach.as_ref(),
-            );
-            if loss.total != 0.0 {
-                problems.push(format!(
-                    "part {i}: recomputed loss is {} (not 0)",
-                    loss.total
-                ));
+                    Ok(rollout) => PartResult {
+                        s0: part.clone(),
+                        loss: Some(rollout_loss(
+                            &rollout.boxes,
+                            benchmark.horizon,
+                            &benchmark.safe,
+                            benchmark.reach.as_ref(),
+                        )),
+                        boxes: rollout.boxes.to_vec(),
+                        failure: None,
+                    },
+                    Err(e) => PartResult {
+                        s0: part.clone(),
+                        loss: None,
+                        boxes: Vec::new(),
+                        failure: Some(e.to_string()),
+                    },
+                }
+            })
+            .collect();
+        let v = summarize(&benchmark, results);
+        let recomputed = Certificate::new(&benchmark, &policy, &options, &v);
+        for (i, p) in v.parts.iter().enumerate() {
+            if let Some(f) = &p.failure {
+                problems.push(format!("part {i}: the recomputation failed: {f}"));
+            } else if let Some(l) = p.loss.as_ref().filter(|l| l.total != 0.0) {
+                problems.push(format!("part {i}: recomputed loss is {} (not 0)", l.total));
             }
-            if rec.k != Some(loss.t_prime) {
-                problems.push(format!(
-                    "part {i}: recorded K = {:?} but the recomputed rollout gives {}",
-                    rec.k, loss.t_prime
-                ));
-            }
-            if rec.boxes.len() != rollout.boxes.len() {
-                problems.push(format!(
-                    "part {i}: {} recorded boxes, {} recomputed",
-                    rec.boxes.len(),
-                    rollout.boxes.len()
-                ));
-            } else if let Some(t) = (0..rec.boxes.len()).find(|&t| {
-                rec.boxes[t].lower.len() != s0.dims() || rec.boxes[t].upper.len() != s0.dims()
-            }) {
-                let r = &rec.boxes[t];
-                problems.push(format!(
-                    "part {i}: recorded box of step {t} has lower/upper lengths {}/{}, expected the \
-                     state dimension {}",
-                    r.lower.len(),
-                    r.upper.len(),
-                    s0.dims()
-                ));
-            } else if let Some(t) = (0..rec.boxes.len())
-                .find(|&t| !to_box(&rec.boxes[t]).contains_box(&rollout.boxes.get(t)))
-            {
-                problems.push(format!(
-                    "part {i}: the recomputed box of step {t} is not inside the recorded one"
-                ));
-            }
-            max_k = max_k.max(loss.t_prime);
         }
+        if !v.s0_safe {
+            problems.push("S0 is not inside φ_safe".to_string());
+        }
+        self.compare_statements(&recomputed, &mut problems);
         if problems.is_empty() {
             Ok(CheckReport {
                 parts: parts.len(),
-                inductive: benchmark.reach_is_s0(),
-                max_k,
-                horizon: benchmark.horizon,
+                scope: recomputed.scope,
             })
         } else {
             Err(problems)
+        }
+    }
+
+    /// Every field this certificate states about the proof against `recomputed`, the
+    /// certificate the recomputation from this one's inputs gives.
+    fn compare_statements(&self, recomputed: &Certificate, problems: &mut Vec<String>) {
+        compare(problems, "verified", &self.verified, &recomputed.verified);
+        compare(
+            problems,
+            "inductive",
+            &self.inductive,
+            &recomputed.inductive,
+        );
+        compare(problems, "s0_safe", &self.s0_safe, &recomputed.s0_safe);
+        compare(problems, "loss", &self.loss, &recomputed.loss);
+        compare(problems, "max_k", &self.max_k, &recomputed.max_k);
+        compare(problems, "scope", &self.scope, &recomputed.scope);
+        for (i, (stated, rec)) in self.parts.iter().zip(&recomputed.parts).enumerate() {
+            let field = |name: &str| format!("parts[{i}].{name}");
+            compare(problems, &field("loss"), &stated.loss, &rec.loss);
+            compare(problems, &field("k"), &stated.k, &rec.k);
+            compare(problems, &field("reached"), &stated.reached, &rec.reached);
+            compare(problems, &field("failure"), &stated.failure, &rec.failure);
+            if stated.boxes.len() != rec.boxes.len() {
+                problems.push(format!(
+                    "field `parts[{i}].boxes`: the certificate states {} boxes, the recomputation \
+                     gives {}",
+                    stated.boxes.len(),
+                    rec.boxes.len()
+                ));
+            } else if let Some(t) = (0..rec.boxes.len()).find(|&t| stated.boxes[t] != rec.boxes[t])
+            {
+                problems.push(format!(
+                    "field `parts[{i}].boxes[{t}]`: the recorded box of step {t} is not the \
+                     recomputed one"
+                ));
+            }
         }
     }
 }
@@ -395,9 +486,8 @@ impl Certificate {
 #[derive(Debug, Clone, PartialEq)]
 pub struct CheckReport {
     pub parts: usize,
-    pub inductive: bool,
-    pub max_k: usize,
-    pub horizon: usize,
+    /// What the confirmed verdict covers (recomputed, equal to the stated one).
+    pub scope: Scope,
 }
 
 /// Whether `parts` is a partition of `b` by repeated midpoint bisection (exact, no volume

@@ -17,6 +17,7 @@ pub mod closed_loop;
 pub mod linear_loop;
 pub mod loss;
 pub mod partition;
+pub mod scope;
 pub mod step_boxes;
 pub mod tvlg;
 
@@ -29,6 +30,7 @@ use crate::policy::{Policy, PolicyDomain};
 
 pub use closed_loop::{ClosedLoop, SymbolicRollout, DEFAULT_ORDER};
 pub use loss::{rollout_loss, RolloutLoss};
+pub use scope::Scope;
 pub use step_boxes::{BoxSequence, StepBoxes};
 
 /// Why a verification could not be carried out.
@@ -110,6 +112,20 @@ impl Verification {
             .iter()
             .filter_map(|p| p.loss.as_ref().map(|l| l.t_prime))
             .max()
+    }
+
+    /// What the verdict covers, when verified: the time of [`scope::Time::of`] over the parts'
+    /// `T'`, the benchmark's own dynamics, and the policy's mean action if it is Gaussian.
+    pub fn scope(&self, benchmark: &Benchmark, policy: &Policy) -> Option<Scope> {
+        self.verified.then(|| {
+            Scope::known(
+                benchmark,
+                policy,
+                self.parts
+                    .iter()
+                    .filter_map(|p| p.loss.as_ref().map(|l| l.t_prime)),
+            )
+        })
     }
 
     /// The first failure message of a part, if any (e.g. an unboundable division).

@@ -406,8 +406,14 @@ fn certificate_round_trips_and_is_confirmed() {
     let loaded = certificate::Certificate::load(&path).unwrap();
     assert_eq!(loaded, cert);
     let report = loaded.check().unwrap();
-    assert!(report.inductive);
-    assert_eq!(Some(report.max_k), v.max_k());
+    assert!(report.scope.for_all_time());
+    assert_eq!(
+        report.scope.time,
+        scope::Time::Inductive {
+            k: v.max_k().unwrap()
+        }
+    );
+    assert_eq!(Some(report.scope), v.scope(&bench, &policy));
 }
 
 #[test]
