@@ -4,14 +4,14 @@
   as redistributed by OpenAI gym under its MIT licence notice). Written by the marvel project
   with gym's parameters.
 
-  Task: timestep 0.01, frame_skip 5 (dt = 0.05 s), Euler integrator, obs 11, act 1 in [-1, 1]
+  Task: timestep 0.01, frame_skip 5 (dt = 0.05 s), RK4 integrator, obs 11, act 1 in [-1, 1]
   (gear 500). Generalized coordinates: slider (cart x, [-1, 1] m), hinge (lower pole angle),
   hinge2 (upper pole angle relative to the lower one). The site "tip" marks the upper pole's end.
 -->
 <mujoco model="double_pendulum">
   <compiler inertiafromgeom="true"/>
   <!-- The tiny x gravity breaks the symmetry of the upright equilibrium, as in gym. -->
-  <option timestep="0.01" integrator="Euler" gravity="1e-5 0 -9.81"/>
+  <option timestep="0.01" integrator="RK4" gravity="1e-5 0 -9.81"/>
   <size nstack="3000"/>
 
   <default>

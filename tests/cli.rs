@@ -147,6 +147,29 @@ fn render_writes_a_video_and_png_frames() {
 }
 
 #[test]
+fn a_pusher_video_lasts_its_simulated_time() {
+    // 20 steps of 0.05 s = 1 s: at 30 fps the video has 1 + 30 frames (one step per frame
+    // would give 21 and play 1.5x too fast).
+    let dir = tempfile::tempdir().unwrap();
+    let video = dir.path().join("p.gif");
+    let o = marvel(&[
+        "render",
+        "pusher",
+        "--steps",
+        "20",
+        "--width",
+        "32",
+        "--height",
+        "24",
+        "--out",
+        video.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(out.contains("pusher: 31 frames (32x24, 30 fps)"), "{out}");
+}
+
+#[test]
 fn unknown_task_is_named_with_the_known_ones() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("x.h5");

@@ -365,6 +365,9 @@ fn a_gaussian_policy_is_verified_for_its_mean_action_and_says_so() {
     assert!(out.contains("refuted: field `scope`"), "{out}");
 }
 
+/// A change to a certificate's JSON.
+type Tamper = Box<dyn Fn(&mut serde_json::Value)>;
+
 #[test]
 fn every_stated_field_of_a_certificate_is_compared_with_the_recomputation() {
     let dir = tempfile::tempdir().unwrap();
@@ -373,7 +376,7 @@ fn every_stated_field_of_a_certificate_is_compared_with_the_recomputation() {
         serde_json::from_str(&std::fs::read_to_string(&cert).unwrap()).unwrap();
     let k = good["max_k"].as_u64().unwrap();
     let x = good["parts"][0]["boxes"][5]["lower"][1].as_f64().unwrap();
-    let tampered: Vec<(&str, Box<dyn Fn(&mut serde_json::Value)>)> = vec![
+    let tampered: Vec<(&str, Tamper)> = vec![
         ("inductive", Box::new(|v| v["inductive"] = false.into())),
         ("s0_safe", Box::new(|v| v["s0_safe"] = false.into())),
         ("loss", Box::new(|v| v["loss"] = 0.25.into())),

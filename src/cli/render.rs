@@ -3,8 +3,10 @@
 //! The video shows rollouts 0, 1, 2, ... of the given seed, exactly as `marvel rollout` with
 //! the same seed samples them, one after another until `--steps` environment steps have been
 //! shown (an episode that terminates is followed by the next one, as in a gym viewer loop).
-//! Frames are taken at the video's frame rate in simulated time, so the video plays in real
-//! time; the first state of every episode is always shown.
+//! Frames are taken at the video's frame rate in simulated time ([`FrameClock`]), so the video
+//! plays in real time for every task, also where a control step is longer than a frame (its
+//! state is then shown for as many frames as it lasts); the first state of every episode is
+//! always shown, with a tracking camera centered on its body.
 
 use std::path::PathBuf;
 
@@ -12,6 +14,7 @@ use anyhow::Context;
 
 use crate::env::mujoco::load_task_model;
 use crate::env::{Env, MujocoEnv};
+use crate::io::frame_clock::FrameClock;
 use crate::io::video::{write_png, VideoWriter};
 use crate::rollout::rollout_rng;
 use crate::sim::render::{RenderOptions, Renderer};
@@ -76,33 +79,40 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let (mut video, target) = VideoWriter::create(&args.out, args.width, args.height, args.fps)?;
     let mut env = MujocoEnv::new(info, model.clone())?;
-    let frame_period = 1.0 / args.fps;
+    let mut clock = FrameClock::new(args.fps);
     let mut obs = vec![0.0; info.obs_dim];
     let mut action = vec![0.0; info.act_dim];
     let bar = super::progress(steps as u64, "steps");
     let (mut shown, mut episode, mut frame_index) = (0usize, 0usize, 0usize);
+    // Renders the current state once and shows it for `count` frames.
     let mut emit = |renderer: &mut Renderer,
                     env: &mut MujocoEnv,
-                    video: &mut VideoWriter|
+                    video: &mut VideoWriter,
+                    count: usize|
      -> anyhow::Result<()> {
-        let rgb = renderer.render(env.data_mut())?;
-        if let Some(dir) = &args.frames {
-            write_png(
-                &dir.join(format!("frame_{frame_index:05}.png")),
-                args.width,
-                args.height,
-                rgb,
-            )?;
+        if count == 0 {
+            return Ok(());
         }
-        video.push(rgb)?;
-        frame_index += 1;
+        let rgb = renderer.render(env.data_mut())?;
+        for _ in 0..count {
+            if let Some(dir) = &args.frames {
+                write_png(
+                    &dir.join(format!("frame_{frame_index:05}.png")),
+                    args.width,
+                    args.height,
+                    rgb,
+                )?;
+            }
+            video.push(rgb)?;
+            frame_index += 1;
+        }
         Ok(())
     };
     while shown < steps {
         let mut rng = rollout_rng(args.seed, episode);
         env.reset(&mut rng)?;
-        emit(&mut renderer, &mut env, &mut video)?;
-        let mut next_frame_time = frame_period;
+        renderer.center_on_tracked_body(env.data_mut())?;
+        emit(&mut renderer, &mut env, &mut video, clock.start_episode())?;
         loop {
             env.observation(&mut obs);
             policy.sample_action(&obs, &mut rng, &mut action);
@@ -110,12 +120,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             shown += 1;
             bar.inc(1);
             let t = env.steps() as f64 * env.dt();
-            if t + 1e-9 >= next_frame_time {
-                emit(&mut renderer, &mut env, &mut video)?;
-                while next_frame_time <= t + 1e-9 {
-                    next_frame_time += frame_period;
-                }
-            }
+            emit(&mut renderer, &mut env, &mut video, clock.frames_at(t))?;
             if tr.terminated
                 || tr.diverged
                 || shown >= steps

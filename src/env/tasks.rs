@@ -128,12 +128,14 @@ pub static TASKS: [TaskInfo; 5] = [
         nq: 6,
         nv: 6,
         nu: 3,
+        // gym's Hopper camera (hopper_v3.py DEFAULT_CAMERA_CONFIG: distance 3, look-at height
+        // 1.15, elevation -20), tracking the torso from the side.
         camera: CameraSpec {
             track_body: Some("torso"),
-            lookat: [0.0, 0.0, 1.0],
+            lookat: [0.0, 0.0, 1.15],
             distance: 3.0,
             azimuth: 90.0,
-            elevation: -15.0,
+            elevation: -20.0,
         },
     },
     TaskInfo {
@@ -279,4 +281,95 @@ pub fn find_task(name: &str) -> Result<&'static TaskInfo, super::EnvError> {
             name: name.to_string(),
             known: TASKS.iter().map(|t| t.name).collect::<Vec<_>>().join(", "),
         })
+}
+
+#[cfg(test)]
+mod gym_physics {
+    use super::TASKS;
+    use crate::sim::model::{Integrator, Model};
+
+    /// gym's physics options per model file: `(file, integrator, timestep, gravity, solver
+    /// iterations, frame_skip)`. From gym's assets (openai/gym gym/envs/mujoco/assets: hopper.xml,
+    /// reacher.xml, pusher.xml, thrower.xml up to gym 0.22; inverted_double_pendulum.xml as in
+    /// Gymnasium) and the env classes' frame_skip. Where an XML leaves an option out, MuJoCo's
+    /// default applies: gravity (0, 0, -9.81), 100 solver iterations.
+    /// `(file, integrator, timestep, gravity, solver iterations, frame_skip)`.
+    type GymPhysics = (&'static str, Integrator, f64, [f64; 3], usize, usize);
+
+    const GYM: [GymPhysics; 5] = [
+        (
+            "hopper.xml",
+            Integrator::Rk4,
+            0.002,
+            [0.0, 0.0, -9.81],
+            100,
+            4,
+        ),
+        (
+            "reacher.xml",
+            Integrator::Rk4,
+            0.01,
+            [0.0, 0.0, -9.81],
+            100,
+            2,
+        ),
+        (
+            "pusher.xml",
+            Integrator::Euler,
+            0.01,
+            [0.0, 0.0, 0.0],
+            20,
+            5,
+        ),
+        (
+            "thrower.xml",
+            Integrator::Euler,
+            0.01,
+            [0.0, 0.0, -9.81],
+            20,
+            5,
+        ),
+        (
+            "double_pendulum.xml",
+            Integrator::Rk4,
+            0.01,
+            [1e-5, 0.0, -9.81],
+            100,
+            5,
+        ),
+    ];
+
+    #[test]
+    fn every_model_file_has_gyms_integrator_timestep_gravity_iterations_and_frame_skip() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models");
+        let mut files: Vec<String> = std::fs::read_dir(&dir)
+            .unwrap()
+            .filter_map(|e| e.ok())
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .filter(|n| n.ends_with(".xml"))
+            .collect();
+        files.sort();
+        let mut listed: Vec<String> = GYM.iter().map(|g| g.0.to_string()).collect();
+        listed.sort();
+        assert_eq!(
+            files, listed,
+            "every model in models/ needs a row of gym's values"
+        );
+        for (file, integrator, timestep, gravity, iterations, frame_skip) in GYM {
+            let model = Model::load(&dir.join(file)).unwrap();
+            let o = model.physics_options();
+            assert_eq!(o.integrator, integrator, "{file}: integrator");
+            assert_eq!(o.timestep, timestep, "{file}: timestep");
+            assert_eq!(o.gravity, gravity, "{file}: gravity");
+            assert_eq!(o.iterations, iterations, "{file}: solver iterations");
+            let task = TASKS.iter().find(|t| t.model_file == file).unwrap();
+            assert_eq!(task.frame_skip, frame_skip, "{file}: frame_skip");
+            // The text built into the binary is the file's.
+            assert_eq!(
+                task.model_xml,
+                std::fs::read_to_string(dir.join(file)).unwrap(),
+                "{file}"
+            );
+        }
+    }
 }

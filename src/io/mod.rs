@@ -3,6 +3,7 @@
 //! into place only when complete, so a failed or interrupted run leaves no partial file and
 //! never clobbers a good one.
 
+pub mod frame_clock;
 pub mod hdf5_log;
 pub mod video;
 

@@ -52,6 +52,27 @@ pub struct Model {
 unsafe impl Send for Model {}
 unsafe impl Sync for Model {}
 
+/// MuJoCo's numerical integrator (`mjtIntegrator`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Integrator {
+    Euler,
+    Rk4,
+    Implicit,
+    /// A value this MuJoCo version does not define.
+    Other(u32),
+}
+
+/// The physics options of a compiled model ([`Model::physics_options`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PhysicsOptions {
+    pub integrator: Integrator,
+    /// Seconds per physics step.
+    pub timestep: f64,
+    pub gravity: [f64; 3],
+    /// The constraint solver's maximum iterations (MuJoCo's default is 100).
+    pub iterations: usize,
+}
+
 impl Model {
     /// Loads and compiles the MJCF file at `path`. The loader's error text becomes the error
     /// message, prefixed with the file name.
@@ -188,6 +209,23 @@ impl Model {
     /// Physics timestep in seconds.
     pub fn timestep(&self) -> f64 {
         self.m().opt.timestep
+    }
+
+    /// The physics options of `<option>` that decide how the model integrates: integrator,
+    /// timestep, gravity and the constraint solver's iteration cap.
+    pub fn physics_options(&self) -> PhysicsOptions {
+        let opt = &self.m().opt;
+        PhysicsOptions {
+            integrator: match opt.integrator as u32 {
+                x if x == ffi::mjINT_EULER => Integrator::Euler,
+                x if x == ffi::mjINT_RK4 => Integrator::Rk4,
+                x if x == ffi::mjINT_IMPLICIT => Integrator::Implicit,
+                other => Integrator::Other(other),
+            },
+            timestep: opt.timestep,
+            gravity: opt.gravity,
+            iterations: opt.iterations.max(0) as usize,
+        }
     }
 
     /// Control range `[low, high]` of each actuator (`(-inf, inf)` when not ctrllimited).

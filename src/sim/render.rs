@@ -62,6 +62,8 @@ pub struct Renderer {
     context: Box<ffi::mjrContext>,
     option: Box<ffi::mjvOption>,
     camera: ffi::mjvCamera,
+    /// The tracked body's id, for [`Renderer::center_on_tracked_body`].
+    track_id: Option<usize>,
     viewport: ffi::mjrRect,
     bottom_up: Vec<u8>,
     rgb: Vec<u8>,
@@ -131,6 +133,7 @@ impl Renderer {
                 context: Box::new(std::mem::zeroed()),
                 option: Box::new(std::mem::zeroed()),
                 camera: std::mem::zeroed(),
+                track_id,
                 viewport: ffi::mjrRect {
                     left: 0,
                     bottom: 0,
@@ -170,6 +173,9 @@ impl Renderer {
             Some(id) => {
                 cam.type_ = ffi::mjCAMERA_TRACKING as i32;
                 cam.trackbodyid = id as i32;
+                // MuJoCo moves a tracking camera's look-at point a fifth of the way to the body
+                // per frame; it starts here, and `center_on_tracked_body` puts it on the body.
+                cam.lookat = camera.lookat;
             }
             None => {
                 cam.type_ = ffi::mjCAMERA_FREE as i32;
@@ -191,20 +197,43 @@ impl Renderer {
         self.viewport.height as usize
     }
 
-    /// Renders the current state of `data` and returns the image as RGB rows, top row first.
-    /// `data` must belong to the model the renderer was made for.
-    pub fn render(&mut self, data: &mut Data) -> Result<&[u8], SimError> {
+    fn check_data(&self, data: &Data) -> Result<(), SimError> {
         // SAFETY: the layouts of the private copy and the shared model are identical (same
         // compiled model), so `data` matches it.
         let same = unsafe {
             let (a, b) = (&*self.model.as_ptr(), &*data.model().raw());
             a.nq == b.nq && a.nv == b.nv && a.nbody == b.nbody && a.ngeom == b.ngeom
         };
-        if !same {
-            return Err(SimError::Invalid(
+        if same {
+            Ok(())
+        } else {
+            Err(SimError::Invalid(
                 "render: data belongs to another model".into(),
-            ));
+            ))
         }
+    }
+
+    /// Puts a tracking camera's look-at point on the tracked body's center of mass in `data`
+    /// (its subtree's, as MuJoCo tracks it). MuJoCo itself only moves the point a fifth of the
+    /// way per frame, so without this the first frames of an episode look at where the body was
+    /// (or at the starting point) and crop it. A fixed camera is left as it is.
+    pub fn center_on_tracked_body(&mut self, data: &mut Data) -> Result<(), SimError> {
+        self.check_data(data)?;
+        if let Some(id) = self.track_id {
+            // SAFETY: subtree_com holds 3 * nbody values and id < nbody (a body id of this
+            // model, checked at construction); the data matches the model (checked above).
+            unsafe {
+                let com = (*data.raw()).subtree_com.add(3 * id);
+                self.camera.lookat = [*com, *com.add(1), *com.add(2)];
+            }
+        }
+        Ok(())
+    }
+
+    /// Renders the current state of `data` and returns the image as RGB rows, top row first.
+    /// `data` must belong to the model the renderer was made for.
+    pub fn render(&mut self, data: &mut Data) -> Result<&[u8], SimError> {
+        self.check_data(data)?;
         let m = self.model.as_ptr();
         let d = data.raw();
         let (opt, cam, scene, context) = (
