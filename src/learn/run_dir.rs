@@ -162,22 +162,11 @@ pub struct RunDir {
     pub root: PathBuf,
 }
 
-/// Writes `bytes` to `path` through a temporary file in the same directory, renamed into place.
+/// Writes `bytes` to `path` through [`crate::io::AtomicOutput`].
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), RunDirError> {
-    let err = |source| RunDirError::Write {
+    crate::io::write_file(path, bytes).map_err(|e| RunDirError::Write {
         path: path.display().to_string(),
-        source,
-    };
-    let mut name = path
-        .file_name()
-        .map(|n| n.to_os_string())
-        .unwrap_or_default();
-    name.push(format!(".tmp{}", std::process::id()));
-    let tmp = path.with_file_name(name);
-    std::fs::write(&tmp, bytes).map_err(err)?;
-    std::fs::rename(&tmp, path).map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        err(e)
+        source: std::io::Error::other(e.message().to_string()),
     })
 }
 

@@ -201,18 +201,14 @@ impl Policy {
         serde_json::to_string_pretty(&file).unwrap_or_default()
     }
 
-    /// Writes the policy to `path` through a temporary file renamed into place, so a reader never
-    /// sees half a policy.
+    /// Writes the policy to `path` through [`crate::io::AtomicOutput`], so a reader never sees
+    /// half a policy.
     pub fn save(&self, path: &Path) -> Result<(), PolicyError> {
-        let err = |source| PolicyError::Write {
-            path: path.display().to_string(),
-            source,
-        };
-        let tmp = tmp_path(path);
-        std::fs::write(&tmp, self.to_json_string() + "\n").map_err(err)?;
-        std::fs::rename(&tmp, path).map_err(|e| {
-            let _ = std::fs::remove_file(&tmp);
-            err(e)
+        crate::io::write_file(path, (self.to_json_string() + "\n").as_bytes()).map_err(|e| {
+            PolicyError::Write {
+                path: path.display().to_string(),
+                source: std::io::Error::other(e.message().to_string()),
+            }
         })
     }
 
@@ -441,17 +437,6 @@ impl Policy {
             PolicyKind::Zero | PolicyKind::Uniform { .. } => {}
         }
     }
-}
-
-/// The file temporaries are written to before the rename: beside the target, so the rename stays
-/// on one file system.
-pub(crate) fn tmp_path(path: &Path) -> std::path::PathBuf {
-    let mut name = path
-        .file_name()
-        .map(|n| n.to_os_string())
-        .unwrap_or_default();
-    name.push(format!(".tmp{}", std::process::id()));
-    path.with_file_name(name)
 }
 
 /// serde_json appends " at line L column C"; the error already carries both as fields.
