@@ -4,6 +4,7 @@
 //! the path now; see [`AtomicOutput`].
 
 pub mod hdf5_log;
+pub mod mp4;
 pub mod video;
 
 use std::ffi::OsString;

@@ -1,6 +1,11 @@
 //! Videos from RGB frames: MP4 through the system `ffmpeg` (raw RGB piped to its stdin) when
 //! it is installed, else an animated GIF encoded in Rust (`gif` crate); and single PNG frames.
 //! Every file goes through [`AtomicOutput`].
+//!
+//! ffmpeg's failures are caught three ways: a write error on its input pipe (it stopped
+//! reading), a non-zero exit status, and a check of the finished file ([`super::mp4::check`]:
+//! complete box structure and the number of frames sent), since ffmpeg exits 0 on a full disk
+//! with a truncated file. On any of them the target is left as it was.
 
 use std::io::{BufWriter, Read, Write};
 use std::path::{Path, PathBuf};
@@ -19,10 +24,49 @@ pub fn ffmpeg_available() -> bool {
         .unwrap_or(false)
 }
 
+/// While ffmpeg reads frames from a pipe, SIGPIPE is ignored, so an encoder that dies makes the
+/// next write fail with an error marvel reports instead of ending marvel silently (`main`
+/// restores the default action for stdout's sake). The previous action comes back on drop.
+struct SigpipeIgnored {
+    previous: libc::sighandler_t,
+}
+
+impl SigpipeIgnored {
+    fn new() -> SigpipeIgnored {
+        // SAFETY: changes the disposition of SIGPIPE only; restored in Drop.
+        let previous = unsafe { libc::signal(libc::SIGPIPE, libc::SIG_IGN) };
+        SigpipeIgnored { previous }
+    }
+}
+
+impl Drop for SigpipeIgnored {
+    fn drop(&mut self) {
+        if self.previous != libc::SIG_ERR {
+            // SAFETY: puts back the disposition read in `new`.
+            unsafe {
+                libc::signal(libc::SIGPIPE, self.previous);
+            }
+        }
+    }
+}
+
+/// The first line ffmpeg wrote to its standard error, after it has exited.
+fn first_stderr_line(child: &mut Child) -> String {
+    let mut text = String::new();
+    if let Some(mut err) = child.stderr.take() {
+        let _ = err.read_to_string(&mut text);
+    }
+    text.lines()
+        .find(|l| !l.trim().is_empty())
+        .unwrap_or("no message")
+        .to_string()
+}
+
 enum Encoder {
     Ffmpeg {
         child: Child,
         stdin: Option<ChildStdin>,
+        _sigpipe: SigpipeIgnored,
     },
     Gif(Box<gif::Encoder<BufWriter<std::fs::File>>>),
 }
@@ -68,6 +112,7 @@ impl VideoWriter {
         };
         let out = AtomicOutput::new(&target)?;
         let encoder = if use_ffmpeg {
+            let sigpipe = SigpipeIgnored::new();
             let mut child = Command::new("ffmpeg")
                 .args([
                     "-hide_banner",
@@ -103,7 +148,11 @@ impl VideoWriter {
                 .spawn()
                 .map_err(|e| werr(&target, format!("cannot start ffmpeg: {e}")))?;
             let stdin = child.stdin.take();
-            Encoder::Ffmpeg { child, stdin }
+            Encoder::Ffmpeg {
+                child,
+                stdin,
+                _sigpipe: sigpipe,
+            }
         } else {
             if width > u16::MAX as usize || height > u16::MAX as usize {
                 return Err(werr(
@@ -146,12 +195,25 @@ impl VideoWriter {
             ));
         }
         match &mut self.encoder {
-            Encoder::Ffmpeg { stdin, .. } => {
+            Encoder::Ffmpeg { child, stdin, .. } => {
                 let pipe = stdin
                     .as_mut()
                     .ok_or_else(|| werr(&target, "ffmpeg's input is closed"))?;
-                pipe.write_all(rgb)
-                    .map_err(|e| werr(&target, format!("ffmpeg stopped reading frames: {e}")))?;
+                if let Err(e) = pipe.write_all(rgb) {
+                    *stdin = None;
+                    let status = child
+                        .wait()
+                        .map(|s| s.to_string())
+                        .unwrap_or_else(|w| w.to_string());
+                    let text = first_stderr_line(child);
+                    return Err(werr(
+                        &target,
+                        format!(
+                            "ffmpeg stopped reading frames after {} ({e}; {status}): {text}; the file was not changed",
+                            self.frames
+                        ),
+                    ));
+                }
             }
             Encoder::Gif(enc) => {
                 let mut frame =
@@ -174,17 +236,26 @@ impl VideoWriter {
     pub fn finish(self) -> Result<(), IoError> {
         let target = self.out.target().to_path_buf();
         match self.encoder {
-            Encoder::Ffmpeg { mut child, stdin } => {
+            Encoder::Ffmpeg {
+                mut child, stdin, ..
+            } => {
                 drop(stdin);
                 let status = child.wait().map_err(|e| werr(&target, e.to_string()))?;
                 if !status.success() {
-                    let mut text = String::new();
-                    if let Some(mut err) = child.stderr.take() {
-                        let _ = err.read_to_string(&mut text);
-                    }
-                    let text = text.lines().next().unwrap_or("no message").to_string();
-                    return Err(werr(&target, format!("ffmpeg failed ({status}): {text}")));
+                    let text = first_stderr_line(&mut child);
+                    return Err(werr(
+                        &target,
+                        format!("ffmpeg failed ({status}): {text}; the file was not changed"),
+                    ));
                 }
+                super::mp4::check(self.out.temp_path(), self.frames).map_err(|e| {
+                    werr(
+                        &target,
+                        format!(
+                            "ffmpeg exited successfully but its video is incomplete: {e}; the file was not changed"
+                        ),
+                    )
+                })?;
             }
             Encoder::Gif(enc) => {
                 let writer = enc.into_inner().map_err(|e| werr(&target, e.to_string()))?;
