@@ -10,6 +10,7 @@ pub mod io;
 pub mod kl_step;
 pub mod learn;
 pub mod linalg;
+pub mod numbers;
 pub mod policy;
 pub mod rollout;
 pub mod sim;

@@ -4,6 +4,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 use marvel::cli;
+use marvel::cli::Status;
 
 /// marvel: verification-based safe policy synthesis on MuJoCo and native control tasks.
 #[derive(Debug, Parser)]
@@ -42,25 +43,39 @@ enum Command {
     Plot(cli::plot::Args),
 }
 
+/// Exit status (docs/exit-codes.md): 0 done (and verified, for a command that verifies), 2 ran
+/// but not verified, 1 an error (a bad command line included), 128 + N stopped by signal N.
 fn main() -> ExitCode {
     restore_default_sigpipe();
-    let cli = Cli::parse();
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => {
+            // clap exits 2 on a usage error; 2 means "not verified" here.
+            let _ = e.print();
+            return if e.use_stderr() {
+                ExitCode::FAILURE
+            } else {
+                ExitCode::SUCCESS // --help, --version
+            };
+        }
+    };
+    let done = |r: anyhow::Result<()>| r.map(|()| Status::Done);
     let result = match cli.command {
-        Command::Tasks(a) => cli::tasks::run(a),
-        Command::Rollout(a) => cli::rollout::run(a),
-        Command::Render(a) => cli::render::run(a),
+        Command::Tasks(a) => done(cli::tasks::run(a)),
+        Command::Rollout(a) => done(cli::rollout::run(a)),
+        Command::Render(a) => done(cli::render::run(a)),
         Command::Verify(a) => cli::verify::run(a),
         Command::CheckCertificate(a) => cli::check_certificate::run(a),
         Command::Train(a) => cli::train::run(a),
-        Command::Benchmarks(a) => cli::benchmarks::run(a),
-        Command::Bench(a) => cli::bench::run(a),
-        Command::Accuracy(a) => cli::accuracy::run(a),
-        Command::Experiment(a) => cli::experiment::run(a),
-        Command::Breakdown(a) => cli::breakdown::run(a),
-        Command::Plot(a) => cli::plot::run(a),
+        Command::Benchmarks(a) => done(cli::benchmarks::run(a)),
+        Command::Bench(a) => done(cli::bench::run(a)),
+        Command::Accuracy(a) => done(cli::accuracy::run(a)),
+        Command::Experiment(a) => done(cli::experiment::run(a)),
+        Command::Breakdown(a) => done(cli::breakdown::run(a)),
+        Command::Plot(a) => done(cli::plot::run(a)),
     };
     match result {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(status) => ExitCode::from(status.exit_code()),
         Err(e) => {
             eprintln!("marvel: error: {}", one_line(&e));
             ExitCode::FAILURE

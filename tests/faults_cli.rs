@@ -117,7 +117,11 @@ fn rollout_keeps_mode_600_and_hard_links_and_removes_a_killed_runs_temporary() {
         std::fs::metadata(&other).unwrap(),
     );
     assert_eq!((a.ino(), a.nlink()), (b.ino(), 2));
-    assert_ne!(std::fs::read(&other).unwrap(), before, "both links see the new file");
+    assert_ne!(
+        std::fs::read(&other).unwrap(),
+        before,
+        "both links see the new file"
+    );
 }
 
 /// A fake `ffmpeg` that answers `-version`, swallows the frames, writes `body` to its output
@@ -205,8 +209,217 @@ fn an_encoder_that_stops_reading_is_an_error_not_a_silent_death() {
     // A frame larger than a pipe's buffer: the write itself fails.
     let o = render_with_path(bin.path(), &video, ("640", "480"));
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
-    assert!(stderr(&o).contains("stopped reading frames"), "{}", stderr(&o));
-    assert!(stderr(&o).contains("No space left on device"), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("stopped reading frames"),
+        "{}",
+        stderr(&o)
+    );
+    assert!(
+        stderr(&o).contains("No space left on device"),
+        "{}",
+        stderr(&o)
+    );
     assert_eq!(std::fs::read(&video).unwrap(), b"the old video");
     assert_eq!(entries(dir.path()), vec!["v.mp4"]);
+}
+
+#[test]
+fn bad_numbers_on_the_command_line_are_refused_naming_the_flag_before_any_output() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    let run_s = run.to_str().unwrap();
+    let cases: &[(&[&str], &str)] = &[
+        (
+            &["train", "--learning-rate", "nan", "--out", run_s],
+            "--learning-rate",
+        ),
+        (
+            &["train", "--learning-rate", "0", "--out", run_s],
+            "--learning-rate",
+        ),
+        (
+            &["train", "--max-parts", "0", "--out", run_s],
+            "--max-parts",
+        ),
+        (&["train", "--margin=-1", "--out", run_s], "--margin"),
+        (&["train", "--iters", "0", "--out", run_s], "--iters"),
+        (
+            &["train", "hopper", "--coverage", "inf", "--out", run_s],
+            "--coverage",
+        ),
+        (
+            &[
+                "verify",
+                "satellite",
+                "--policy",
+                "p.json",
+                "--max-parts",
+                "0",
+            ],
+            "--max-parts",
+        ),
+        (&["rollout", "reacher", "--n", "0", "--out", run_s], "--n"),
+        (
+            &["rollout", "reacher", "--threads", "0", "--out", run_s],
+            "--threads",
+        ),
+        (
+            &["render", "reacher", "--fps", "nan", "--out", run_s],
+            "--fps",
+        ),
+        (
+            &["render", "reacher", "--width", "0", "--out", run_s],
+            "--width",
+        ),
+    ];
+    for (args, flag) in cases {
+        let o = marvel(args);
+        assert_eq!(o.status.code(), Some(1), "{args:?}: {}", stderr(&o));
+        let e = stderr(&o);
+        assert!(e.contains(flag) && e.contains("expected"), "{args:?}: {e}");
+        assert!(
+            entries(dir.path()).is_empty(),
+            "{args:?} left {:?}",
+            entries(dir.path())
+        );
+    }
+}
+
+#[test]
+fn flags_of_the_other_kind_of_benchmark_are_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    let run_s = run.to_str().unwrap();
+    let o = marvel(&["train", "hopper", "--learning-rate", "0.1", "--out", run_s]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        stderr(&o).contains("--learning-rate does not apply"),
+        "{}",
+        stderr(&o)
+    );
+    let o = marvel(&[
+        "train",
+        "satellite",
+        "--coverage",
+        "3",
+        "--keep-going",
+        "--out",
+        run_s,
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        stderr(&o).contains("--coverage, --keep-going do not apply"),
+        "{}",
+        stderr(&o)
+    );
+    let o = marvel(&["train", "satellite", "--nu", "0.1", "--out", run_s]);
+    assert!(
+        stderr(&o).contains("--gradient black-box"),
+        "{}",
+        stderr(&o)
+    );
+    assert!(entries(dir.path()).is_empty());
+}
+
+#[test]
+fn diverging_weights_stop_the_run_naming_the_iteration_and_it_stays_readable() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    let run_s = run.to_str().unwrap();
+    let o = marvel(&[
+        "train",
+        "satellite",
+        "--learning-rate",
+        "1e308",
+        "--iters",
+        "5",
+        "--quiet",
+        "--out",
+        run_s,
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        stderr(&o).contains("iteration 0: the policy's parameters are no longer finite"),
+        "{}",
+        stderr(&o)
+    );
+    let state = std::fs::read_to_string(run.join("state.json")).unwrap();
+    let v: serde_json::Value = serde_json::from_str(&state).unwrap();
+    assert_eq!(v["iteration"], 0, "{state}");
+    assert!(v["theta"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .all(|x| x.as_f64().is_some_and(f64::is_finite)));
+    // Resuming reads the directory (and stops at the same step again, as it is deterministic).
+    let o = marvel(&["train", "--resume", run_s, "--quiet"]);
+    assert!(
+        stderr(&o).contains("iteration 0: the policy's parameters"),
+        "{}",
+        stderr(&o)
+    );
+}
+
+/// The iterations a run directory's state records.
+fn iterations_done(run: &Path) -> usize {
+    let Ok(text) = std::fs::read_to_string(run.join("state.json")) else {
+        return 0;
+    };
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap_or_default();
+    v["iteration"].as_u64().unwrap_or(0) as usize
+}
+
+#[test]
+fn sigint_sigterm_and_sighup_stop_training_resumably_with_128_plus_the_signal() {
+    for (signal, code) in [
+        (libc::SIGINT, 130),
+        (libc::SIGTERM, 143),
+        (libc::SIGHUP, 129),
+    ] {
+        let dir = tempfile::tempdir().unwrap();
+        let run = dir.path().join("run");
+        let run_s = run.to_str().unwrap();
+        // A learning rate this small never verifies: the run lasts until it is stopped.
+        let child = Command::new(env!("CARGO_BIN_EXE_marvel"))
+            .args([
+                "train",
+                "satellite",
+                "--learning-rate",
+                "1e-12",
+                "--iters",
+                "1000000",
+                "--quiet",
+                "--out",
+                run_s,
+            ])
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let started = std::time::Instant::now();
+        while iterations_done(&run) < 2 {
+            assert!(started.elapsed().as_secs() < 120, "the run did not start");
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+        // SAFETY: sending a signal to the child this test started.
+        assert_eq!(unsafe { libc::kill(child.id() as libc::pid_t, signal) }, 0);
+        let o = child.wait_with_output().unwrap();
+        assert_eq!(
+            o.status.code(),
+            Some(code),
+            "signal {signal}: {}",
+            stderr(&o)
+        );
+        let out = String::from_utf8_lossy(&o.stdout);
+        assert!(
+            out.contains(&format!("continue with: marvel train --resume {run_s}")),
+            "{out}"
+        );
+        let stopped_at = iterations_done(&run);
+        assert!(stopped_at >= 2);
+        let more = (stopped_at + 2).to_string();
+        let o = marvel(&["train", "--resume", run_s, "--iters", &more, "--quiet"]);
+        assert_eq!(o.status.code(), Some(2), "not verified: {}", stderr(&o));
+        assert_eq!(iterations_done(&run), stopped_at + 2);
+    }
 }

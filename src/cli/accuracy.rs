@@ -57,24 +57,24 @@ pub struct Args {
     #[arg(long)]
     pub model: Option<PathBuf>,
     /// Fresh rollouts to measure on.
-    #[arg(long, default_value_t = 1000)]
+    #[arg(long, value_parser = super::flags::at_least_one, default_value_t = 1000)]
     pub rollouts: usize,
     /// Rollouts to fit the model from (when no `--model` is given).
-    #[arg(long, default_value_t = 50)]
+    #[arg(long, value_parser = super::flags::at_least_two, default_value_t = 50)]
     pub fit_rollouts: usize,
     /// Coverage n: each step's box is widened by n·sqrt(diag Ω_t).
-    #[arg(long, default_value_t = DEFAULT_COVERAGE)]
+    #[arg(long, value_parser = super::flags::non_negative, default_value_t = DEFAULT_COVERAGE)]
     pub coverage: f64,
     #[arg(long, value_enum, default_value_t = ControllerChoice::Fitted)]
     pub controller: ControllerChoice,
     /// Steps (default: the benchmark's horizon).
-    #[arg(long)]
+    #[arg(long, value_parser = super::flags::at_least_one)]
     pub horizon: Option<usize>,
     /// Seed of the fit rollouts; the fresh rollouts use seed + 1.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Worker threads (default: all cores).
-    #[arg(long)]
+    #[arg(long, value_parser = super::flags::at_least_one)]
     pub threads: Option<usize>,
     /// HDF5 log (default: accuracy-<bench>.h5).
     #[arg(long)]

@@ -45,17 +45,17 @@ pub struct Args {
     #[arg(long)]
     pub model: PathBuf,
     /// Coverage n (default: the benchmark's `tvlg.coverage`).
-    #[arg(long)]
+    #[arg(long, value_parser = super::flags::non_negative)]
     pub coverage: Option<f64>,
     /// Real rollouts of the stochastic policy to sample.
-    #[arg(long, default_value_t = 200)]
+    #[arg(long, value_parser = super::flags::at_least_one, default_value_t = 200)]
     pub rollouts: usize,
     /// Also run the mean policy deterministically from S0's corners and uniform points
     /// (MuJoCo tasks whose verification state sets the simulator state).
     #[arg(long)]
     pub corners: bool,
     /// Uniform points in S0 for --corners.
-    #[arg(long, default_value_t = 2000)]
+    #[arg(long, value_parser = super::flags::at_least_one, default_value_t = 2000)]
     pub points: usize,
     /// Seed of the sampled rollouts and points.
     #[arg(long, default_value_t = 12345)]

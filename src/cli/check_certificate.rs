@@ -6,11 +6,9 @@
 //! built-in text of that name. The full SHA-256 of the benchmark and the policy are printed, so
 //! a user can compare them with their own files.
 //!
-//! Exit status: 0 when confirmed, 1 when refuted or unreadable.
+//! Exit status: 0 when confirmed, 2 when refuted, 1 when unreadable (docs/exit-codes.md).
 
 use std::path::PathBuf;
-
-use anyhow::bail;
 
 use crate::benchmark::Benchmark;
 use crate::policy::Policy;
@@ -29,7 +27,7 @@ pub struct Args {
     pub policy: Option<PathBuf>,
 }
 
-pub fn run(args: Args) -> anyhow::Result<()> {
+pub fn run(args: Args) -> anyhow::Result<super::Status> {
     let cert = Certificate::load(&args.certificate)?;
     let bench = args.bench.as_deref().map(Benchmark::resolve).transpose()?;
     let policy = args.policy.as_deref().map(Policy::load).transpose()?;
@@ -60,17 +58,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     env!("CARGO_PKG_VERSION")
                 );
             }
-            Ok(())
+            Ok(super::Status::Done)
         }
         Err(reasons) => {
             for r in &reasons {
                 println!("refuted: {r}");
             }
-            bail!(
-                "certificate {} refuted ({} problem(s))",
+            eprintln!(
+                "marvel: certificate {} refuted ({} problem(s))",
                 args.certificate.display(),
                 reasons.len()
-            )
+            );
+            Ok(super::Status::NotVerified)
         }
     }
 }

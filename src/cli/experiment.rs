@@ -44,15 +44,15 @@ pub struct ExperimentAccuracyArgs {
     /// A directory with `<task>.json` policies; tasks without one use the exploration policy.
     #[arg(long)]
     pub policy_dir: Option<PathBuf>,
-    #[arg(long, default_value_t = 1000)]
+    #[arg(long, value_parser = super::flags::at_least_one, default_value_t = 1000)]
     pub rollouts: usize,
-    #[arg(long, default_value_t = 50)]
+    #[arg(long, value_parser = super::flags::at_least_two, default_value_t = 50)]
     pub fit_rollouts: usize,
-    #[arg(long, default_value_t = crate::verify::tvlg::DEFAULT_COVERAGE)]
+    #[arg(long, value_parser = super::flags::non_negative, default_value_t = crate::verify::tvlg::DEFAULT_COVERAGE)]
     pub coverage: f64,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    #[arg(long)]
+    #[arg(long, value_parser = super::flags::at_least_one)]
     pub threads: Option<usize>,
     /// Only these tasks (comma-separated).
     #[arg(long, value_delimiter = ',')]

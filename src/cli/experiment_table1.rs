@@ -100,16 +100,16 @@ pub const PAPER: &[PaperRow] = &[
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Seeds per benchmark and method (0 .. K-1).
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, value_parser = super::flags::seed_count, default_value_t = 1)]
     pub seeds: u64,
     /// Output directory.
     #[arg(long, default_value = "experiments/table1")]
     pub out: PathBuf,
     /// Iteration budget of Marvel.
-    #[arg(long, default_value_t = 3000)]
+    #[arg(long, value_parser = super::flags::at_least_one, default_value_t = 3000)]
     pub iters: usize,
     /// Iterations of the NPG baseline.
-    #[arg(long, default_value_t = 300)]
+    #[arg(long, value_parser = super::flags::at_least_one, default_value_t = 300)]
     pub npg_iters: usize,
     /// Only these benchmarks (marvel names, comma-separated).
     #[arg(long, value_delimiter = ',')]
@@ -140,7 +140,7 @@ fn run_one(out: &Path, job: &Job) -> anyhow::Result<(Summary, RunState)> {
     };
     let (_, state) = load(&dir)?;
     if !state.done {
-        let (outcome, _) = run_training(&dir, Some(job.iters), &interrupt_flag(), &mut |_| {})?;
+        let (outcome, _) = run_training(&dir, Some(job.iters), interrupt_flag(), &mut |_| {})?;
         if outcome == Outcome::Interrupted {
             bail!("interrupted; re-run the same command to continue");
         }

@@ -19,15 +19,15 @@ pub struct Args {
     /// (cartpole-unknown).
     pub bench: String,
     /// Iteration budget of each method.
-    #[arg(long, default_value_t = 100)]
+    #[arg(long, value_parser = super::flags::at_least_one, default_value_t = 100)]
     pub iters: usize,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Rollouts per iteration (default: the benchmark's `tvlg.rollouts`).
-    #[arg(long)]
+    #[arg(long, value_parser = super::flags::at_least_two)]
     pub rollouts: Option<usize>,
     /// Coverage n (default: the benchmark's `tvlg.coverage`).
-    #[arg(long)]
+    #[arg(long, value_parser = super::flags::non_negative)]
     pub coverage: Option<f64>,
     /// Keep training Marvel after its first policy with zero loss (the curves then span the
     /// same budget).

@@ -12,9 +12,11 @@ pub mod check_certificate;
 pub mod experiment;
 pub mod experiment_table1;
 pub mod experiment_unknown;
+pub mod flags;
 pub mod plot;
 pub mod render;
 pub mod rollout;
+pub mod signals;
 pub mod tasks;
 pub mod train;
 pub mod train_unknown;
@@ -76,6 +78,37 @@ pub fn load_policy(
             ))
         }
     }
+}
+
+/// How a command ended, for the exit status (see `docs/exit-codes.md`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Status {
+    /// Done (and, for a command that verifies, verified): exit 0.
+    Done,
+    /// Ran to the end without a verified result (not verified, refuted, no safe policy): exit 2.
+    NotVerified,
+    /// Stopped by this signal after a completed iteration, resumable: exit 128 + signal.
+    Interrupted(i32),
+}
+
+impl Status {
+    pub fn exit_code(self) -> u8 {
+        match self {
+            Status::Done => 0,
+            Status::NotVerified => 2,
+            Status::Interrupted(signal) => signals::exit_code(signal),
+        }
+    }
+}
+
+/// The line an interrupted training prints: how far it got and the command that continues it.
+pub fn print_interrupted(dir: &crate::learn::run_dir::RunDir, iterations: usize) -> Status {
+    let signal = signals::received().unwrap_or(libc::SIGINT);
+    println!(
+        "interrupted after {iterations} iterations; continue with: marvel train --resume {}",
+        dir.root.display()
+    );
+    Status::Interrupted(signal)
 }
 
 /// A progress bar on stderr (hidden when stderr is not a terminal).

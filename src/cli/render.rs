@@ -31,16 +31,16 @@ pub struct Args {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Environment steps to show (default: the task's episode length).
-    #[arg(long)]
+    #[arg(long, value_parser = super::flags::at_least_one)]
     pub steps: Option<usize>,
     /// Image width in pixels.
-    #[arg(long, default_value_t = 640)]
+    #[arg(long, value_parser = super::flags::at_least_one, default_value_t = 640)]
     pub width: usize,
     /// Image height in pixels.
-    #[arg(long, default_value_t = 480)]
+    #[arg(long, value_parser = super::flags::at_least_one, default_value_t = 480)]
     pub height: usize,
     /// Frames per second (of simulated time).
-    #[arg(long, default_value_t = 30.0)]
+    #[arg(long, value_parser = super::flags::positive, default_value_t = 30.0)]
     pub fps: f64,
     /// Also write every frame as a PNG into this directory (created if missing).
     #[arg(long)]

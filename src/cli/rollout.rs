@@ -18,16 +18,16 @@ pub struct Args {
     #[arg(long)]
     pub policy: Option<PathBuf>,
     /// Number of rollouts.
-    #[arg(long, default_value_t = 100)]
+    #[arg(long, value_parser = super::flags::at_least_one, default_value_t = 100)]
     pub n: usize,
     /// Maximum steps per rollout (default: the task's episode length).
-    #[arg(long)]
+    #[arg(long, value_parser = super::flags::at_least_one)]
     pub horizon: Option<usize>,
     /// Seed; rollout i uses stream i of this seed, whatever the thread count.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Worker threads (default: all cores).
-    #[arg(long)]
+    #[arg(long, value_parser = super::flags::at_least_one)]
     pub threads: Option<usize>,
     /// Output HDF5 file.
     #[arg(long)]

@@ -4,12 +4,12 @@
 //! the current iteration and leaves a directory `--resume` continues from.
 
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, OnceLock};
+use std::sync::atomic::AtomicBool;
 
 use anyhow::bail;
 use indicatif::{ProgressBar, ProgressStyle};
 
+use super::Status;
 use crate::benchmark::Benchmark;
 use crate::learn::cegis::Gradient;
 use crate::learn::marvel_loop::{is_loop_dir, LoopStart};
@@ -46,7 +46,7 @@ pub struct Args {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Iteration budget (with --resume: the new budget).
-    #[arg(long)]
+    #[arg(long, value_parser = super::flags::at_least_one)]
     pub iters: Option<usize>,
     /// The run directory to create.
     #[arg(long, required_unless_present = "resume")]
@@ -54,72 +54,122 @@ pub struct Args {
     /// Continue the run in this directory.
     #[arg(long, conflicts_with_all = ["bench", "out"])]
     pub resume: Option<PathBuf>,
-    /// How Marvel gets the gradient of the abstract loss.
-    #[arg(long, value_enum, default_value_t = GradientArg::WhiteBox)]
-    pub gradient: GradientArg,
-    /// Random-search directions per iteration (black-box gradient).
-    #[arg(long, default_value_t = 8)]
-    pub directions: usize,
-    /// Random-search perturbation scale ν (black-box gradient).
-    #[arg(long, default_value_t = 0.01)]
-    pub nu: f64,
+    /// How Marvel gets the gradient of the abstract loss (default: white-box).
+    #[arg(long, value_enum)]
+    pub gradient: Option<GradientArg>,
+    /// Random-search directions per iteration (black-box gradient; default 8).
+    #[arg(long, value_parser = super::flags::at_least_one)]
+    pub directions: Option<usize>,
+    /// Random-search perturbation scale ν (black-box gradient; default 0.01).
+    #[arg(long, value_parser = super::flags::positive)]
+    pub nu: Option<f64>,
     /// Adam learning rate (default: the benchmark's `training.learning_rate`).
-    #[arg(long)]
+    #[arg(long, value_parser = super::flags::positive)]
     pub learning_rate: Option<f64>,
     /// Cap on the number of parts of S0 (default: the benchmark's `training.max_parts`).
-    #[arg(long)]
+    #[arg(long, value_parser = super::flags::at_least_one)]
     pub max_parts: Option<usize>,
     /// Iterations without 1 % improvement before the partition is refined (default: the
     /// benchmark's `training.patience`).
-    #[arg(long)]
+    #[arg(long, value_parser = super::flags::at_least_one)]
     pub patience: Option<usize>,
     /// Tightening δ of the training specification (default: the benchmark's `training.margin`).
-    #[arg(long)]
+    #[arg(long, value_parser = super::flags::non_negative)]
     pub margin: Option<f64>,
     /// Make every K-th Marvel iteration an NPG reward step.
-    #[arg(long)]
+    #[arg(long, value_parser = super::flags::at_least_one)]
     pub npg_every: Option<usize>,
     /// NPG's normalized step size δ (KL budget per step).
-    #[arg(long)]
+    #[arg(long, value_parser = super::flags::positive)]
     pub npg_step_size: Option<f64>,
     /// NPG episodes per iteration.
-    #[arg(long)]
+    #[arg(long, value_parser = super::flags::at_least_one)]
     pub npg_episodes: Option<usize>,
-    /// Abstract domain for MLP policies.
-    #[arg(long, value_enum, default_value_t = DomainArg::Deeppoly)]
-    pub domain: DomainArg,
+    /// Abstract domain for MLP policies (default: deeppoly).
+    #[arg(long, value_enum)]
+    pub domain: Option<DomainArg>,
     /// Hide the progress bar.
     #[arg(long)]
     pub quiet: bool,
     /// Unknown-dynamics benchmarks: the coverage n of the TVLG boxes (default: the
     /// benchmark's `tvlg.coverage`, 5).
-    #[arg(long)]
+    #[arg(long, value_parser = super::flags::non_negative)]
     pub coverage: Option<f64>,
     /// Unknown-dynamics benchmarks: rollouts per iteration (default: `tvlg.rollouts`, 50).
-    #[arg(long)]
+    #[arg(long, value_parser = super::flags::at_least_two)]
     pub rollouts: Option<usize>,
     /// Unknown-dynamics benchmarks: keep training after the first policy with zero loss.
     #[arg(long)]
     pub keep_going: bool,
 }
 
-/// The Ctrl-C flag, installed once per process.
-pub fn interrupt_flag() -> Arc<AtomicBool> {
-    static FLAG: OnceLock<Arc<AtomicBool>> = OnceLock::new();
-    FLAG.get_or_init(|| {
-        let flag = Arc::new(AtomicBool::new(false));
-        let f = flag.clone();
-        // Without a handler (e.g. one is already installed) Ctrl-C kills the process, which the
-        // atomic writes also survive.
-        let _ = ctrlc::set_handler(move || f.store(true, Ordering::SeqCst));
-        flag
-    })
-    .clone()
+impl Args {
+    /// The flags given that only a known-dynamics benchmark takes.
+    fn known_dynamics_flags(&self) -> Vec<&'static str> {
+        let given = [
+            ("--gradient", self.gradient.is_some()),
+            ("--directions", self.directions.is_some()),
+            ("--nu", self.nu.is_some()),
+            ("--learning-rate", self.learning_rate.is_some()),
+            ("--max-parts", self.max_parts.is_some()),
+            ("--patience", self.patience.is_some()),
+            ("--margin", self.margin.is_some()),
+            ("--npg-every", self.npg_every.is_some()),
+            ("--npg-step-size", self.npg_step_size.is_some()),
+            ("--npg-episodes", self.npg_episodes.is_some()),
+            ("--domain", self.domain.is_some()),
+        ];
+        given.iter().filter(|g| g.1).map(|g| g.0).collect()
+    }
+
+    /// The flags given that only an unknown-dynamics benchmark takes.
+    fn unknown_dynamics_flags(&self) -> Vec<&'static str> {
+        let given = [
+            ("--coverage", self.coverage.is_some()),
+            ("--rollouts", self.rollouts.is_some()),
+            ("--keep-going", self.keep_going),
+        ];
+        given.iter().filter(|g| g.1).map(|g| g.0).collect()
+    }
+
+    /// Refuses flags that do not apply: with `--resume` every setting is the run's own (only
+    /// `--iters` and `--quiet` apply); otherwise the flags of the other kind of benchmark.
+    fn check_applicable(&self, unknown_dynamics: bool, bench: &str) -> anyhow::Result<()> {
+        let (wrong, why) = if self.resume.is_some() {
+            let mut all = self.known_dynamics_flags();
+            all.extend(self.unknown_dynamics_flags());
+            (
+                all,
+                "a resumed run keeps the settings it was started with".to_string(),
+            )
+        } else if unknown_dynamics {
+            (
+                self.known_dynamics_flags(),
+                format!("{bench} has unknown dynamics (TVLG models), and these set the known-dynamics learner"),
+            )
+        } else {
+            (
+                self.unknown_dynamics_flags(),
+                format!("{bench} has known dynamics, and these set the unknown-dynamics loop"),
+            )
+        };
+        match wrong.as_slice() {
+            [] => Ok(()),
+            [one] => bail!("{one} does not apply here: {why}"),
+            many => bail!("{} do not apply here: {why}", many.join(", ")),
+        }
+    }
 }
 
-pub fn run(args: Args) -> anyhow::Result<()> {
+/// The flag SIGINT, SIGTERM and SIGHUP set (see [`super::signals`]).
+pub fn interrupt_flag() -> &'static AtomicBool {
+    super::signals::stop_flag()
+}
+
+pub fn run(args: Args) -> anyhow::Result<Status> {
     // Unknown dynamics (a MuJoCo task, or a file with a [tvlg] table): the Marvel loop of Fig. 3.
     if let Some(dir) = &args.resume {
+        args.check_applicable(false, "")?;
         let dir = RunDir::open(dir)?;
         if is_loop_dir(&dir) {
             return super::train_unknown::run_dir(&dir, args.iters, args.quiet);
@@ -127,6 +177,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     } else if let Some(out) = &args.out {
         let name = args.bench.as_deref().unwrap_or(DEFAULT_BENCHMARK);
         if let Some(bench) = UnknownBenchmark::resolve(name)? {
+            args.check_applicable(true, name)?;
             let mut s = LoopStart::new(args.method, args.seed, args.iters.unwrap_or(200));
             s.coverage = args.coverage;
             s.rollouts = args.rollouts;
@@ -139,20 +190,23 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         (None, Some(out)) => {
             let name = args.bench.as_deref().unwrap_or(DEFAULT_BENCHMARK);
             let bench = Benchmark::resolve(name)?;
+            args.check_applicable(false, name)?;
             crate::learn::unknown::check_uniform_width(
                 &crate::verify::s0_box(&bench),
                 &bench.variables,
                 name,
             )?;
-            if args.directions == 0 || args.nu.is_nan() || args.nu <= 0.0 {
-                bail!("--directions must be at least 1 and --nu positive");
-            }
             let mut s = TrainSettings::new(args.method, args.seed, args.iters.unwrap_or(2000));
-            s.gradient = match args.gradient {
-                GradientArg::WhiteBox => Gradient::WhiteBox,
+            s.gradient = match args.gradient.unwrap_or(GradientArg::WhiteBox) {
+                GradientArg::WhiteBox => {
+                    if args.directions.is_some() || args.nu.is_some() {
+                        bail!("--directions and --nu set the black-box gradient: give --gradient black-box");
+                    }
+                    Gradient::WhiteBox
+                }
                 GradientArg::BlackBox => Gradient::BlackBox {
-                    directions: args.directions,
-                    nu: args.nu,
+                    directions: args.directions.unwrap_or(8),
+                    nu: args.nu.unwrap_or(0.01),
                 },
             };
             s.learning_rate = args.learning_rate;
@@ -161,18 +215,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             s.npg_every = args.npg_every;
             s.margin = args.margin;
             if let Some(d) = args.npg_step_size {
-                if d.is_nan() || d <= 0.0 {
-                    bail!("--npg-step-size must be positive");
-                }
                 s.npg.step_size = d;
             }
             if let Some(n) = args.npg_episodes {
-                if n == 0 {
-                    bail!("--npg-episodes must be at least 1");
-                }
                 s.npg.episodes = n;
             }
-            s.domain = match args.domain {
+            s.domain = match args.domain.unwrap_or(DomainArg::Deeppoly) {
                 DomainArg::Deeppoly => PolicyDomain::DeepPoly,
                 DomainArg::Deepz => PolicyDomain::DeepZ,
             };
@@ -191,7 +239,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .unwrap_or_else(|_| ProgressStyle::default_spinner()),
     );
     bar.set_prefix(dir.root.display().to_string());
-    let (outcome, state) = run_training(&dir, iters, &stop, &mut |row| {
+    let (outcome, state) = run_training(&dir, iters, stop, &mut |row| {
         bar.set_position(row.iteration as u64 + 1);
         bar.set_message(format!(
             "loss {:.4e} parts {} reward {:.2}",
@@ -200,19 +248,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     })?;
     bar.finish_and_clear();
     match outcome {
-        Outcome::Interrupted => {
-            println!(
-                "interrupted after {} iterations; continue with: marvel train --resume {}",
-                state.iteration,
-                dir.root.display()
-            );
-            return Ok(());
-        }
+        Outcome::Interrupted => return Ok(super::print_interrupted(&dir, state.iteration)),
         Outcome::Verified | Outcome::BudgetUsed => {}
     }
     let summary: Summary = dir.read_json("summary.json")?;
     print_summary(&summary, &dir);
-    Ok(())
+    Ok(if summary.verified {
+        Status::Done
+    } else {
+        Status::NotVerified
+    })
 }
 
 fn print_summary(s: &Summary, dir: &RunDir) {

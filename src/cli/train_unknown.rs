@@ -17,13 +17,13 @@ pub fn start_and_run(
     settings: &LoopStart,
     out: &Path,
     quiet: bool,
-) -> anyhow::Result<()> {
+) -> anyhow::Result<super::Status> {
     let dir = start(bench, settings, out)?;
     run_dir(&dir, None, quiet)
 }
 
 /// Continues the run in `dir` (with a new budget `iters`).
-pub fn run_dir(dir: &RunDir, iters: Option<usize>, quiet: bool) -> anyhow::Result<()> {
+pub fn run_dir(dir: &RunDir, iters: Option<usize>, quiet: bool) -> anyhow::Result<super::Status> {
     let (config, _) = load(dir)?;
     let stop = super::train::interrupt_flag();
     let bar = if quiet {
@@ -36,7 +36,7 @@ pub fn run_dir(dir: &RunDir, iters: Option<usize>, quiet: bool) -> anyhow::Resul
             .unwrap_or_else(|_| ProgressStyle::default_spinner()),
     );
     bar.set_prefix(format!("{} ({})", dir.root.display(), config.method.name()));
-    let (outcome, state) = run(dir, iters, &stop, &mut |row| {
+    let (outcome, state) = run(dir, iters, stop, &mut |row| {
         bar.set_position(row.iteration as u64 + 1);
         bar.set_message(format!(
             "loss {:.4e} reward {:.2} (sample {:.2} s, fit {:.2} s, verify {:.3} s, update {:.3} s)",
@@ -45,16 +45,15 @@ pub fn run_dir(dir: &RunDir, iters: Option<usize>, quiet: bool) -> anyhow::Resul
     })?;
     bar.finish_and_clear();
     if outcome == Outcome::Interrupted {
-        println!(
-            "interrupted after {} iterations; continue with: marvel train --resume {}",
-            state.iteration,
-            dir.root.display()
-        );
-        return Ok(());
+        return Ok(super::print_interrupted(dir, state.iteration));
     }
     let summary: LoopSummary = dir.read_json("summary.json")?;
     print_summary(&summary, dir);
-    Ok(())
+    Ok(if summary.first_safe.is_some() {
+        super::Status::Done
+    } else {
+        super::Status::NotVerified
+    })
 }
 
 /// The summary in a few lines.

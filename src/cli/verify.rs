@@ -1,7 +1,7 @@
 //! `marvel verify BENCH --policy P [--out cert.json]`: verify a policy on a known-dynamics
 //! benchmark, print the verdict and the loss, and write a certificate.
 //!
-//! Exit status: 0 when verified; 1 when not verified or on an error (the message says which).
+//! Exit status: 0 when verified, 2 when not verified, 1 on an error (docs/exit-codes.md).
 
 use std::path::PathBuf;
 
@@ -35,14 +35,14 @@ pub struct Args {
     #[arg(long, value_enum, default_value_t = Domain::Deeppoly)]
     pub domain: Domain,
     /// Cap on the number of parts of S0 (input-space partitioning).
-    #[arg(long, default_value_t = 64)]
+    #[arg(long, value_parser = super::flags::at_least_one, default_value_t = 64)]
     pub max_parts: usize,
     /// Girard order ρ: at most n·ρ generators per step.
-    #[arg(long, default_value_t = DEFAULT_ORDER)]
+    #[arg(long, value_parser = super::flags::at_least_one, default_value_t = DEFAULT_ORDER)]
     pub order: usize,
 }
 
-pub fn run(args: Args) -> anyhow::Result<()> {
+pub fn run(args: Args) -> anyhow::Result<super::Status> {
     if args.max_parts == 0 {
         bail!("--max-parts must be at least 1");
     }
@@ -106,7 +106,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 bench.horizon
             ),
         }
-        Ok(())
+        Ok(super::Status::Done)
     } else {
         let reason = if !v.s0_safe {
             "S0 is not inside phi_safe".to_string()
@@ -119,6 +119,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         if let Some(out) = &args.out {
             println!("no certificate written to {}", out.display());
         }
-        bail!("not verified: {reason}")
+        Ok(super::Status::NotVerified)
     }
 }

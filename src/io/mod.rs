@@ -259,7 +259,8 @@ impl AtomicOutput {
                 }
                 file.sync_all().map_err(|e| write_err(e.to_string()))?;
                 drop(file);
-                std::fs::rename(&self.temp, &self.resolved).map_err(|e| write_err(e.to_string()))?;
+                std::fs::rename(&self.temp, &self.resolved)
+                    .map_err(|e| write_err(e.to_string()))?;
             }
             Placement::InPlaceLinked | Placement::InPlaceSpecial => {
                 let mut src = File::open(&self.temp).map_err(|e| write_err(e.to_string()))?;
@@ -438,7 +439,10 @@ mod tests {
         std::fs::write(out.temp_path(), b"new").unwrap();
         out.commit().unwrap();
         assert_eq!(std::fs::read(&b).unwrap(), b"new");
-        let (ma, mb) = (std::fs::metadata(&a).unwrap(), std::fs::metadata(&b).unwrap());
+        let (ma, mb) = (
+            std::fs::metadata(&a).unwrap(),
+            std::fs::metadata(&b).unwrap(),
+        );
         assert_eq!(ma.ino(), mb.ino());
         assert_eq!(ma.nlink(), 2);
         assert_eq!(names(dir.path()), vec!["a.h5", "b.h5"]);

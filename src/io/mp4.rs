@@ -112,9 +112,7 @@ pub fn check(path: &Path, frames: usize) -> Result<(), String> {
     }
     let samples = sample_count(&moov)?;
     if samples != frames as u64 {
-        return Err(format!(
-            "it holds {samples} frames, {frames} were encoded"
-        ));
+        return Err(format!("it holds {samples} frames, {frames} were encoded"));
     }
     Ok(())
 }

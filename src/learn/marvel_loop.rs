@@ -908,6 +908,15 @@ pub fn run(
             state.prior_gmm.as_ref(),
             i,
         )?;
+        if !crate::numbers::all_finite(&theta_of(&it.policy)) {
+            // Nothing of this iteration is written: the directory keeps the state after the
+            // last good iteration, which `--resume` continues from.
+            anyhow::bail!(
+                "{}: iteration {i}: the policy's parameters are no longer finite (the step diverged); \
+                 the run directory keeps the state after {i} iteration(s)",
+                dir.root.display()
+            );
+        }
         if let Some((model, loss)) = &it.safe {
             let sub = format!("safe/iter-{i:05}");
             std::fs::create_dir_all(dir.path(&sub)).map_err(|source| RunDirError::Write {

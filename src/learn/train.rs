@@ -356,7 +356,17 @@ pub fn run(
             state.verified_at = Some(i);
             outcome = Outcome::Verified;
         }
-        state.theta = policy.params().iter().copied().collect();
+        let theta: Vec<f64> = policy.params().iter().copied().collect();
+        if !crate::numbers::all_finite(&theta) {
+            // Nothing of this iteration is written: the directory keeps the state after the
+            // last good iteration, which `--resume` continues from.
+            anyhow::bail!(
+                "{}: iteration {i}: the policy's parameters are no longer finite (the step diverged); \
+                 the run directory keeps the state after {i} iteration(s); a smaller learning rate may help",
+                dir.root.display()
+            );
+        }
+        state.theta = theta;
         policy.save(&dir.path("policy.json"))?;
         dir.write_progress(&state.history)?;
         dir.write_json("state.json", &state)?;

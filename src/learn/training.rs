@@ -31,6 +31,7 @@
 use serde::Deserialize;
 
 use crate::benchmark::Benchmark;
+use crate::numbers;
 
 /// The policy architecture trained on a benchmark.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -160,8 +161,7 @@ impl TrainingSpec {
         };
         let nonneg = |v: Option<f64>, default: f64, field: &str| match v {
             None => Ok(default),
-            Some(x) if x.is_finite() && x >= 0.0 => Ok(x),
-            Some(x) => Err(err(field, format!("expected a number >= 0, found {x}"))),
+            Some(x) => numbers::non_negative(x).map_err(|m| err(field, m)),
         };
         let reward = RewardSpec {
             alive: match t.alive {
@@ -179,18 +179,11 @@ impl TrainingSpec {
         };
         let learning_rate = match t.learning_rate {
             None => 0.1,
-            Some(x) if x.is_finite() && x > 0.0 => x,
-            Some(x) => {
-                return Err(err(
-                    "learning_rate",
-                    format!("expected a number > 0, found {x}"),
-                ))
-            }
+            Some(x) => numbers::positive(x).map_err(|m| err("learning_rate", m))?,
         };
         let max_parts = match t.max_parts {
             None => 64,
-            Some(0) => return Err(err("max_parts", "expected at least 1".into())),
-            Some(p) => p,
+            Some(p) => numbers::at_least(p, 1).map_err(|m| err("max_parts", m))?,
         };
         let init = match t.init.as_deref().unwrap_or("random") {
             "random" => PolicyInit::Random,
@@ -218,8 +211,8 @@ impl TrainingSpec {
             margin: nonneg(t.margin, 0.02, "margin")?,
             max_parts,
             patience: match t.patience {
-                Some(0) => return Err(err("patience", "expected at least 1".into())),
-                p => p.unwrap_or(10),
+                None => 10,
+                Some(p) => numbers::at_least(p, 1).map_err(|m| err("patience", m))?,
             },
         })
     }

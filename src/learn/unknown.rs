@@ -295,26 +295,19 @@ fn read_settings(
     };
     let positive = |v: Option<f64>, default: f64, name: &str| match v {
         None => Ok(default),
-        Some(x) if x.is_finite() && x > 0.0 => Ok(x),
-        Some(x) => Err(field(name, format!("expected a number > 0, found {x}"))),
+        Some(x) => crate::numbers::positive(x).map_err(|m| field(name, m)),
     };
     let nonneg = |v: Option<f64>, default: f64, name: &str| match v {
         None => Ok(default),
-        Some(x) if x.is_finite() && x >= 0.0 => Ok(x),
-        Some(x) => Err(field(name, format!("expected a number >= 0, found {x}"))),
+        Some(x) => crate::numbers::non_negative(x).map_err(|m| field(name, m)),
     };
     let unit = |v: Option<f64>, default: f64, name: &str| match v {
         None => Ok(default),
-        Some(x) if (0.0..=1.0).contains(&x) => Ok(x),
-        Some(x) => Err(field(
-            name,
-            format!("expected a number in [0, 1], found {x}"),
-        )),
+        Some(x) => crate::numbers::unit_interval(x).map_err(|m| field(name, m)),
     };
     let rollouts = match table.rollouts {
         None => 50,
-        Some(n) if n >= 2 => n,
-        Some(n) => return Err(field("rollouts", format!("expected at least 2, found {n}"))),
+        Some(n) => crate::numbers::at_least(n, 2).map_err(|m| field("rollouts", m))?,
     };
     let initial_std = match table.initial_std {
         None => vec![1.0; action_dim],
