@@ -76,10 +76,16 @@ fn main() -> ExitCode {
     };
     match result {
         Ok(status) => ExitCode::from(status.exit_code()),
-        Err(e) => {
-            eprintln!("marvel: error: {}", one_line(&e));
-            ExitCode::FAILURE
-        }
+        Err(e) => match e.downcast_ref::<cli::Interrupted>() {
+            Some(i) => {
+                eprintln!("marvel: {i}");
+                ExitCode::from(Status::Interrupted(i.signal).exit_code())
+            }
+            None => {
+                eprintln!("marvel: error: {}", one_line(&e));
+                ExitCode::FAILURE
+            }
+        },
     }
 }
 

@@ -58,16 +58,18 @@ fn resuming_a_missing_or_corrupt_run_directory_is_a_one_line_error() {
     );
     assert_eq!(stderr.trim_end().lines().count(), 1, "{stderr}");
     let run = tmp.path().join("r");
-    let (ok, _, stderr) = marvel(&[
-        "train",
-        "satellite",
-        "--iters",
-        "2",
-        "--quiet",
-        "--out",
-        run.to_str().unwrap(),
-    ]);
-    assert!(ok, "{stderr}");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_marvel"))
+        .args(["train", "satellite", "--iters", "2", "--quiet", "--out"])
+        .arg(&run)
+        .output()
+        .unwrap();
+    // Two iterations do not verify: the run ends with status 2 (ran, not verified).
+    assert_eq!(
+        o.status.code(),
+        Some(2),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     std::fs::write(run.join("config.json"), "not json").unwrap();
     let (ok, _, stderr) = marvel(&["train", "--resume", run.to_str().unwrap()]);
     assert!(

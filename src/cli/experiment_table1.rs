@@ -142,7 +142,7 @@ fn run_one(out: &Path, job: &Job) -> anyhow::Result<(Summary, RunState)> {
     if !state.done {
         let (outcome, _) = run_training(&dir, Some(job.iters), interrupt_flag(), &mut |_| {})?;
         if outcome == Outcome::Interrupted {
-            bail!("interrupted; re-run the same command to continue");
+            return Err(crate::cli::Interrupted::now("re-run the same command to continue").into());
         }
     }
     let (_, state) = load(&dir)?;

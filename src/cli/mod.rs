@@ -101,6 +101,25 @@ impl Status {
     }
 }
 
+/// A command stopped by a signal deep inside (e.g. one run of an experiment): `main` exits with
+/// 128 + the signal and prints how to continue.
+#[derive(Debug, thiserror::Error)]
+#[error("interrupted: {how_to_continue}")]
+pub struct Interrupted {
+    pub signal: i32,
+    pub how_to_continue: String,
+}
+
+impl Interrupted {
+    /// The stop the signal handler recorded.
+    pub fn now(how_to_continue: &str) -> Interrupted {
+        Interrupted {
+            signal: signals::received().unwrap_or(libc::SIGINT),
+            how_to_continue: how_to_continue.to_string(),
+        }
+    }
+}
+
 /// The line an interrupted training prints: how far it got and the command that continues it.
 pub fn print_interrupted(dir: &crate::learn::run_dir::RunDir, iterations: usize) -> Status {
     let signal = signals::received().unwrap_or(libc::SIGINT);

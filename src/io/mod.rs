@@ -44,8 +44,8 @@ pub enum Placement {
     /// would split the link). Not atomic: a crash during that final copy can leave a partial
     /// file.
     InPlaceLinked,
-    /// The target is a character or block device, a FIFO or a socket (`--out /dev/null` as a
-    /// sink): the finished output is written into it, and the node itself is never replaced.
+    /// The target is a character or block device or a FIFO (`--out /dev/null` as a sink; a
+    /// socket is refused, as it cannot be opened): the finished output is written into it, and the node itself is never replaced.
     /// The temporary file lives in the system temporary directory.
     InPlaceSpecial,
 }
@@ -146,7 +146,7 @@ fn remove_stale_temps(dir: &Path, name: &str) {
 
 fn is_special(m: &Metadata) -> bool {
     let t = m.file_type();
-    t.is_char_device() || t.is_block_device() || t.is_fifo() || t.is_socket()
+    t.is_char_device() || t.is_block_device() || t.is_fifo()
 }
 
 /// Whether this process may write `path` (an existing file).
@@ -183,6 +183,11 @@ impl AtomicOutput {
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => (Placement::Rename, None),
             Err(e) => return Err(write_err(e.to_string())),
             Ok(m) if m.is_dir() => return Err(write_err("it is a directory".into())),
+            Ok(m) if m.file_type().is_socket() => {
+                return Err(write_err(
+                    "it is a socket (marvel writes files, devices and FIFOs)".into(),
+                ))
+            }
             Ok(m) if is_special(&m) => {
                 writable(&resolved).map_err(write_err)?;
                 (Placement::InPlaceSpecial, None)
@@ -351,6 +356,19 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let err = AtomicOutput::new(dir.path()).unwrap_err().to_string();
         assert!(err.contains("it is a directory"), "{err}");
+    }
+
+    #[test]
+    fn a_socket_is_refused_and_kept() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("sock");
+        let _listener = std::os::unix::net::UnixListener::bind(&path).unwrap();
+        let err = AtomicOutput::new(&path).unwrap_err().to_string();
+        assert!(err.contains("it is a socket"), "{err}");
+        assert!(std::fs::symlink_metadata(&path)
+            .unwrap()
+            .file_type()
+            .is_socket());
     }
 
     #[test]
