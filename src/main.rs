@@ -49,14 +49,21 @@ fn main() -> ExitCode {
     restore_default_sigpipe();
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,
+        // clap exits 2 on a usage error; 2 means "not verified" here, so marvel exits 1, with
+        // clap's first line (which names the flag and the problem) as its one-line error.
+        Err(e) if e.use_stderr() => {
+            let text = e.to_string();
+            let line = text.lines().find(|l| !l.trim().is_empty()).unwrap_or("");
+            eprintln!(
+                "marvel: error: {} (see --help)",
+                line.strip_prefix("error: ").unwrap_or(line)
+            );
+            return ExitCode::FAILURE;
+        }
         Err(e) => {
-            // clap exits 2 on a usage error; 2 means "not verified" here.
+            // --help, --version.
             let _ = e.print();
-            return if e.use_stderr() {
-                ExitCode::FAILURE
-            } else {
-                ExitCode::SUCCESS // --help, --version
-            };
+            return ExitCode::SUCCESS;
         }
     };
     let done = |r: anyhow::Result<()>| r.map(|()| Status::Done);

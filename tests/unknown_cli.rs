@@ -4,7 +4,7 @@
 //! trains for a few iterations; `marvel accuracy` counts the real rollouts that leave φ_safe.
 
 mod common;
-use common::marvel;
+use common::{marvel, marvel_ran};
 
 #[test]
 fn cartpole_unknown_reaches_zero_tvlg_loss_and_its_model_holds_fresh_rollouts() {
@@ -90,7 +90,7 @@ fn every_new_unknown_dynamics_benchmark_is_listed_and_trains_for_two_iterations(
         let run = tmp.path().join(name);
         for method in ["marvel", "npg"] {
             let out = run.join(method);
-            let (ok, stdout, stderr) = marvel(&[
+            let (ok, stdout, stderr) = marvel_ran(&[
                 "train",
                 name,
                 "--method",
@@ -414,7 +414,7 @@ fn accuracy_reports_a_native_files_own_error_not_the_mujoco_parsers() {
 /// model_policy.json are the last iteration's model and the policy it was fitted for).
 fn trained_double_pendulum(dir: &std::path::Path) -> std::path::PathBuf {
     let run = dir.join("run");
-    let (ok, stdout, stderr) = marvel(&[
+    let (ok, stdout, stderr) = marvel_ran(&[
         "train",
         "double-pendulum",
         "--iters",

@@ -88,7 +88,8 @@ fn an_unsafe_policy_is_not_verified_and_exits_non_zero() {
         "{out}"
     );
     assert!(!out.contains("\nverified"), "{out}");
-    assert!(err.starts_with("marvel: error: not verified"), "{err}");
+    assert_eq!(o.status.code(), Some(2), "ran, not verified");
+    assert!(err.starts_with("marvel: not verified"), "{err}");
 }
 
 #[test]

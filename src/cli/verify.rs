@@ -119,6 +119,7 @@ pub fn run(args: Args) -> anyhow::Result<super::Status> {
         if let Some(out) = &args.out {
             println!("no certificate written to {}", out.display());
         }
+        eprintln!("marvel: not verified: {reason}");
         Ok(super::Status::NotVerified)
     }
 }
