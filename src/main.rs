@@ -4,6 +4,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 use marvel::cli;
+use marvel::cli::Status;
 
 /// marvel: verification-based safe policy synthesis on MuJoCo and native control tasks.
 #[derive(Debug, Parser)]
@@ -45,45 +46,58 @@ enum Command {
     Sweep(cli::sweep::Args),
 }
 
+/// Exit status (docs/exit-codes.md): 0 done (and verified, for a command that verifies), 2 ran
+/// but not verified, 1 an error (a bad command line included), 128 + N stopped by signal N.
 fn main() -> ExitCode {
     restore_default_sigpipe();
     limit_threads_to_slurm_allocation();
-    let cli = Cli::parse();
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        // clap exits 2 on a usage error; 2 means "not verified" here, so marvel exits 1, with
+        // clap's first line (which names the flag and the problem) as its one-line error.
+        Err(e) if e.use_stderr() => {
+            let text = e.to_string();
+            let line = text.lines().find(|l| !l.trim().is_empty()).unwrap_or("");
+            eprintln!(
+                "marvel: error: {} (see --help)",
+                line.strip_prefix("error: ").unwrap_or(line)
+            );
+            return ExitCode::FAILURE;
+        }
+        Err(e) => {
+            // --help, --version.
+            let _ = e.print();
+            return ExitCode::SUCCESS;
+        }
+    };
+    let done = |r: anyhow::Result<()>| r.map(|()| Status::Done);
     let result = match cli.command {
-        Command::Sweep(a) => return sweep_exit(cli::sweep::run(a)),
-        Command::Experiment(a) => return sweep_exit(cli::experiment::run(a)),
-        Command::Tasks(a) => cli::tasks::run(a),
-        Command::Rollout(a) => cli::rollout::run(a),
-        Command::Render(a) => cli::render::run(a),
+        Command::Tasks(a) => done(cli::tasks::run(a)),
+        Command::Rollout(a) => done(cli::rollout::run(a)),
+        Command::Render(a) => done(cli::render::run(a)),
         Command::Verify(a) => cli::verify::run(a),
         Command::CheckCertificate(a) => cli::check_certificate::run(a),
         Command::Train(a) => cli::train::run(a),
-        Command::Benchmarks(a) => cli::benchmarks::run(a),
-        Command::Bench(a) => cli::bench::run(a),
-        Command::Accuracy(a) => cli::accuracy::run(a),
-        Command::Breakdown(a) => cli::breakdown::run(a),
-        Command::Plot(a) => cli::plot::run(a),
+        Command::Benchmarks(a) => done(cli::benchmarks::run(a)),
+        Command::Bench(a) => done(cli::bench::run(a)),
+        Command::Accuracy(a) => done(cli::accuracy::run(a)),
+        Command::Experiment(a) => cli::experiment::run(a),
+        Command::Sweep(a) => cli::sweep::run(a),
+        Command::Breakdown(a) => done(cli::breakdown::run(a)),
+        Command::Plot(a) => done(cli::plot::run(a)),
     };
     match result {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("marvel: error: {}", one_line(&e));
-            ExitCode::FAILURE
-        }
-    }
-}
-
-/// The exit code of a sweep: 0 when every cell ran, 1 when one failed (or on an error), 130
-/// when interrupted.
-fn sweep_exit(result: anyhow::Result<cli::sweep::RunEnd>) -> ExitCode {
-    match result {
-        Ok(cli::sweep::RunEnd::Done) => ExitCode::SUCCESS,
-        Ok(cli::sweep::RunEnd::SomeFailed) => ExitCode::FAILURE,
-        Ok(cli::sweep::RunEnd::Interrupted) => ExitCode::from(130),
-        Err(e) => {
-            eprintln!("marvel: error: {}", one_line(&e));
-            ExitCode::FAILURE
-        }
+        Ok(status) => ExitCode::from(status.exit_code()),
+        Err(e) => match e.downcast_ref::<cli::Interrupted>() {
+            Some(i) => {
+                eprintln!("marvel: {i}");
+                ExitCode::from(Status::Interrupted(i.signal).exit_code())
+            }
+            None => {
+                eprintln!("marvel: error: {}", one_line(&e));
+                ExitCode::FAILURE
+            }
+        },
     }
 }
 

@@ -8,7 +8,8 @@ use std::path::PathBuf;
 
 use anyhow::bail;
 
-use super::sweep::{collect_cmd, plan_cmd, run_cmd, CollectArgs, PlanArgs, RunArgs, RunEnd};
+use super::sweep::{collect_cmd, plan_cmd, run_cmd, CollectArgs, PlanArgs, RunArgs};
+use super::Status;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -29,7 +30,7 @@ pub struct Args {
     pub threads: Option<usize>,
 }
 
-pub fn run(args: Args) -> anyhow::Result<RunEnd> {
+pub fn run(args: Args) -> anyhow::Result<Status> {
     if args.list {
         for (name, text) in crate::sweep::experiments::EMBEDDED {
             let about = crate::sweep::SweepFile::parse(text, name)
@@ -38,7 +39,7 @@ pub fn run(args: Args) -> anyhow::Result<RunEnd> {
                 .unwrap_or_default();
             println!("{name:<10} experiments/{name}.toml  {about}");
         }
-        return Ok(RunEnd::Done);
+        return Ok(Status::Done);
     }
     let Some(name) = args.name else {
         bail!("name an experiment, or give --list");
@@ -57,12 +58,13 @@ pub fn run(args: Args) -> anyhow::Result<RunEnd> {
         out: dir.clone(),
         force: false,
     })?;
-    let end = run_cmd(RunArgs {
+    // Collected whatever happened to the cells, so the table shows every finished one.
+    let ran = run_cmd(RunArgs {
         dir: dir.clone(),
         index: None,
         jobs: args.jobs,
         threads: args.threads,
-    })?;
+    });
     collect_cmd(CollectArgs { dir })?;
-    Ok(end)
+    ran
 }

@@ -11,9 +11,11 @@ pub mod benchmarks;
 pub mod breakdown;
 pub mod check_certificate;
 pub mod experiment;
+pub mod flags;
 pub mod plot;
 pub mod render;
 pub mod rollout;
+pub mod signals;
 pub mod sweep;
 pub mod tasks;
 pub mod train;
@@ -76,6 +78,56 @@ pub fn load_policy(
             ))
         }
     }
+}
+
+/// How a command ended, for the exit status (see `docs/exit-codes.md`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Status {
+    /// Done (and, for a command that verifies, verified): exit 0.
+    Done,
+    /// Ran to the end without a verified result (not verified, refuted, no safe policy): exit 2.
+    NotVerified,
+    /// Stopped by this signal after a completed iteration, resumable: exit 128 + signal.
+    Interrupted(i32),
+}
+
+impl Status {
+    pub fn exit_code(self) -> u8 {
+        match self {
+            Status::Done => 0,
+            Status::NotVerified => 2,
+            Status::Interrupted(signal) => signals::exit_code(signal),
+        }
+    }
+}
+
+/// A command stopped by a signal deep inside (e.g. one run of an experiment): `main` exits with
+/// 128 + the signal and prints how to continue.
+#[derive(Debug, thiserror::Error)]
+#[error("interrupted: {how_to_continue}")]
+pub struct Interrupted {
+    pub signal: i32,
+    pub how_to_continue: String,
+}
+
+impl Interrupted {
+    /// The stop the signal handler recorded.
+    pub fn now(how_to_continue: &str) -> Interrupted {
+        Interrupted {
+            signal: signals::received().unwrap_or(libc::SIGINT),
+            how_to_continue: how_to_continue.to_string(),
+        }
+    }
+}
+
+/// The line an interrupted training prints: how far it got and the command that continues it.
+pub fn print_interrupted(dir: &crate::learn::run_dir::RunDir, iterations: usize) -> Status {
+    let signal = signals::received().unwrap_or(libc::SIGINT);
+    println!(
+        "interrupted after {iterations} iterations; continue with: marvel train --resume {}",
+        dir.root.display()
+    );
+    Status::Interrupted(signal)
 }
 
 /// A progress bar on stderr. When stderr is not a terminal (a Slurm log file, a pipe), the bar

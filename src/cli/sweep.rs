@@ -12,6 +12,8 @@ use crate::sweep::runner::{self, CellState, Event, RunOptions};
 use crate::sweep::slurm::{self, SubmitOptions};
 use crate::sweep::{collect, plan, Manifest, PlanOutcome};
 
+use super::{Interrupted, Status};
+
 /// The commands a sweep can run.
 pub const COMMANDS: &[&str] = &["train", "accuracy", "rollout", "render"];
 
@@ -161,20 +163,15 @@ pub struct CollectArgs {
     pub dir: PathBuf,
 }
 
-/// What `sweep run` ended with: everything ran, some cell failed, or it was interrupted.
-pub enum RunEnd {
-    Done,
-    SomeFailed,
-    Interrupted,
-}
-
-pub fn run(args: Args) -> anyhow::Result<RunEnd> {
+/// Exit status: 0 when every cell ran (verified or not: that is in the results), 1 when a cell
+/// failed or on an error, 128 + N when stopped by signal N.
+pub fn run(args: Args) -> anyhow::Result<Status> {
     match args.what {
-        What::Plan(a) => plan_cmd(a).map(|_| RunEnd::Done),
+        What::Plan(a) => plan_cmd(a).map(|_| Status::Done),
         What::Run(a) => run_cmd(a),
-        What::Submit(a) => submit_cmd(a).map(|_| RunEnd::Done),
-        What::Status(a) => status_cmd(a).map(|_| RunEnd::Done),
-        What::Collect(a) => collect_cmd(a).map(|_| RunEnd::Done),
+        What::Submit(a) => submit_cmd(a).map(|_| Status::Done),
+        What::Status(a) => status_cmd(a).map(|_| Status::Done),
+        What::Collect(a) => collect_cmd(a).map(|_| Status::Done),
     }
 }
 
@@ -263,7 +260,7 @@ pub fn slurm_cpus_per_task() -> Option<usize> {
         .filter(|&n| n >= 1)
 }
 
-pub fn run_cmd(a: RunArgs) -> anyhow::Result<RunEnd> {
+pub fn run_cmd(a: RunArgs) -> anyhow::Result<Status> {
     let m = Manifest::read(&a.dir)?;
     let spec = command_spec(&m.command).with_context(|| {
         format!(
@@ -301,7 +298,7 @@ pub fn run_cmd(a: RunArgs) -> anyhow::Result<RunEnd> {
         "sweep {}: {} cells of `marvel {}`, {jobs} at a time, {threads} thread(s) each",
         m.name, total, m.command
     );
-    let report = runner::run(&a.dir, &spec, &opts, &stop, &|m, e| match e {
+    let report = runner::run(&a.dir, &spec, &opts, stop, &|m, e| match e {
         Event::Started { cell, resumed } => eprintln!(
             "  start  {}{}",
             m.cells[cell].name,
@@ -348,21 +345,23 @@ pub fn run_cmd(a: RunArgs) -> anyhow::Result<RunEnd> {
         report.cell_seconds
     );
     if report.interrupted > 0 || stop.load(Ordering::SeqCst) {
-        println!(
-            "interrupted; continue with: marvel sweep run {}{}",
+        let how = format!(
+            "continue with: marvel sweep run {}{}",
             a.dir.display(),
             a.index.map_or(String::new(), |i| format!(" --index {i}"))
         );
-        return Ok(RunEnd::Interrupted);
+        println!("interrupted; {how}");
+        return Err(Interrupted::now(&how).into());
     }
     if report.failed > 0 {
-        println!(
-            "failed cells: see `marvel sweep status {}`; a later `sweep run` tries them again",
+        bail!(
+            "{} of {} cells failed; their errors: marvel sweep status {} (a later `sweep run` tries them again)",
+            report.failed,
+            total,
             a.dir.display()
         );
-        return Ok(RunEnd::SomeFailed);
     }
-    Ok(RunEnd::Done)
+    Ok(Status::Done)
 }
 
 pub fn submit_cmd(a: SubmitArgs) -> anyhow::Result<()> {
