@@ -4,7 +4,7 @@
 //! would have been.
 
 mod common;
-use common::marvel;
+use common::{marvel, marvel_ran};
 
 use std::path::Path;
 
@@ -36,14 +36,14 @@ fn resume_continues(bench: &str, extra: &[&str], first: usize, total: usize) {
         let mut args = vec!["train", bench, "--iters", &iters, "--quiet"];
         args.extend_from_slice(extra);
         args.extend_from_slice(&["--out", out.to_str().unwrap()]);
-        let (ok, stdout, stderr) = marvel(&args);
+        let (ok, stdout, stderr) = marvel_ran(&args);
         assert!(ok, "{bench}: {stdout}{stderr}");
     };
     train(&short, first);
     assert_eq!(state(&short)["done"], true, "{bench}");
     assert_eq!(state(&short)["iteration"], first, "{bench}");
     let total_s = total.to_string();
-    let (ok, stdout, stderr) = marvel(&[
+    let (ok, stdout, stderr) = marvel_ran(&[
         "train",
         "--resume",
         short.to_str().unwrap(),

@@ -139,9 +139,10 @@ fn train_with_every_loss_infinite_plots_within_a_memory_cap() {
     }
     let out = cmd.output().unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{stdout}{}",
+    assert_eq!(
+        out.status.code(),
+        Some(2),
+        "ran to its end, not verified: {stdout}{}",
         String::from_utf8_lossy(&out.stderr)
     );
     assert!(
