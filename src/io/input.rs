@@ -41,6 +41,11 @@ pub const MJCF_FILE: InputKind = InputKind {
     what: "MJCF model file",
     limit: 16 * MIB,
 };
+/// Sweep files (TOML): a grid of names and numbers; the shipped ones are under 1 KB.
+pub const SWEEP_FILE: InputKind = InputKind {
+    what: "sweep file",
+    limit: MIB,
+};
 /// A run directory's JSON files (configuration, state with its per-iteration history).
 pub const RUN_FILE: InputKind = InputKind {
     what: "run file",

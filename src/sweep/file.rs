@@ -30,8 +30,6 @@ use toml::Spanned;
 
 use super::SweepError;
 
-/// Largest sweep file read (bytes).
-pub const MAX_SWEEP_FILE_BYTES: u64 = 1 << 20;
 /// Largest number of cells a sweep file may expand to.
 pub const MAX_CELLS: usize = 100_000;
 
@@ -169,25 +167,14 @@ fn line_of(text: &str, offset: usize) -> usize {
 }
 
 impl SweepFile {
-    /// Reads and parses a sweep file; the file must be at most [`MAX_SWEEP_FILE_BYTES`].
+    /// Reads (within [`crate::io::input::SWEEP_FILE`]'s size limit) and parses a sweep file.
     pub fn read(path: &Path) -> Result<(SweepFile, String), SweepError> {
         let file = path.display().to_string();
-        let meta = std::fs::metadata(path).map_err(|e| SweepError::Read {
-            file: file.clone(),
-            message: e.to_string(),
-        })?;
-        if meta.len() > MAX_SWEEP_FILE_BYTES {
-            return Err(SweepError::Read {
-                file,
-                message: format!(
-                    "the file has {} bytes; a sweep file may have at most {MAX_SWEEP_FILE_BYTES}",
-                    meta.len()
-                ),
-            });
-        }
-        let text = std::fs::read_to_string(path).map_err(|e| SweepError::Read {
-            file: file.clone(),
-            message: e.to_string(),
+        let text = crate::io::input::read_text(path, crate::io::input::SWEEP_FILE).map_err(|e| {
+            SweepError::Read {
+                file: file.clone(),
+                message: e.to_string(),
+            }
         })?;
         let parsed = SweepFile::parse(&text, &file)?;
         Ok((parsed, text))
