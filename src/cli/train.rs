@@ -41,11 +41,12 @@ pub struct Args {
     /// Benchmark file (TOML) or embedded benchmark name (see `marvel benchmarks`); default
     /// cartpole.
     pub bench: Option<String>,
-    /// Marvel's CEGIS loop or the NPG baseline.
-    #[arg(long, value_enum, default_value_t = Method::Marvel)]
-    pub method: Method,
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
+    /// Marvel's CEGIS loop or the NPG baseline (default: marvel).
+    #[arg(long, value_enum)]
+    pub method: Option<Method>,
+    /// Seed of every random choice of the run (default 0).
+    #[arg(long)]
+    pub seed: Option<u64>,
     /// Iteration budget (with --resume: the new budget).
     #[arg(long, value_parser = super::flags::at_least_one)]
     pub iters: Option<usize>,
@@ -138,6 +139,12 @@ impl Args {
     fn check_applicable(&self, unknown_dynamics: bool, bench: &str) -> anyhow::Result<()> {
         let (wrong, why) = if self.resume.is_some() {
             let mut all = self.known_dynamics_flags();
+            if self.method.is_some() {
+                all.push("--method");
+            }
+            if self.seed.is_some() {
+                all.push("--seed");
+            }
             all.extend(self.unknown_dynamics_flags());
             (
                 all,
@@ -205,7 +212,11 @@ pub fn run(args: Args) -> anyhow::Result<Status> {
         let name = args.bench.as_deref().unwrap_or(DEFAULT_BENCHMARK);
         if let Some(bench) = UnknownBenchmark::resolve(name)? {
             args.check_applicable(true, name)?;
-            let mut s = LoopStart::new(args.method, args.seed, args.iters.unwrap_or(200));
+            let mut s = LoopStart::new(
+                args.method.unwrap_or(Method::Marvel),
+                args.seed.unwrap_or(0),
+                args.iters.unwrap_or(200),
+            );
             s.coverage = args.coverage;
             s.rollouts = args.rollouts;
             s.stop_when_safe = args.keep_going.then_some(false);
@@ -223,7 +234,11 @@ pub fn run(args: Args) -> anyhow::Result<Status> {
                 &bench.variables,
                 name,
             )?;
-            let mut s = TrainSettings::new(args.method, args.seed, args.iters.unwrap_or(2000));
+            let mut s = TrainSettings::new(
+                args.method.unwrap_or(Method::Marvel),
+                args.seed.unwrap_or(0),
+                args.iters.unwrap_or(2000),
+            );
             s.gradient = match args.gradient.unwrap_or(GradientArg::WhiteBox) {
                 GradientArg::WhiteBox => {
                     if args.directions.is_some() || args.nu.is_some() {
