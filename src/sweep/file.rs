@@ -170,12 +170,13 @@ impl SweepFile {
     /// Reads (within [`crate::io::input::SWEEP_FILE`]'s size limit) and parses a sweep file.
     pub fn read(path: &Path) -> Result<(SweepFile, String), SweepError> {
         let file = path.display().to_string();
-        let text = crate::io::input::read_text(path, crate::io::input::SWEEP_FILE).map_err(|e| {
-            SweepError::Read {
-                file: file.clone(),
-                message: e.to_string(),
-            }
-        })?;
+        let text =
+            crate::io::input::read_text(path, crate::io::input::SWEEP_FILE).map_err(|e| {
+                SweepError::Read {
+                    file: file.clone(),
+                    message: e.to_string(),
+                }
+            })?;
         let parsed = SweepFile::parse(&text, &file)?;
         Ok((parsed, text))
     }
