@@ -198,6 +198,28 @@ fn a_failed_cell_is_recorded_with_its_error_while_the_others_go_on_and_is_retrie
 }
 
 #[test]
+fn a_directory_with_other_files_can_be_planned_into_but_not_one_with_sweep_outputs() {
+    let tmp = tempfile::tempdir().unwrap();
+    let file = write(tmp.path(), "small.toml", SMALL);
+    let dir = tmp.path().join("results");
+    std::fs::create_dir(&dir).unwrap();
+    std::fs::write(dir.join("README.md"), "notes").unwrap();
+    let (ok, _, err) = marvel(&["sweep", "plan", s(&file), "--out", s(&dir)]);
+    assert!(ok, "{err}");
+    assert_eq!(
+        std::fs::read_to_string(dir.join("README.md")).unwrap(),
+        "notes"
+    );
+    let other = tmp.path().join("other");
+    std::fs::create_dir_all(other.join("runs")).unwrap();
+    let (ok, _, err) = marvel(&["sweep", "plan", s(&file), "--out", s(&other)]);
+    assert!(
+        !ok && err.contains("holds `runs` but no manifest.json"),
+        "{err}"
+    );
+}
+
+#[test]
 fn index_runs_exactly_one_cell() {
     let tmp = tempfile::tempdir().unwrap();
     let file = write(tmp.path(), "small.toml", SMALL);

@@ -236,16 +236,15 @@ pub fn plan(
             moved: moved.clone(),
         }
     } else {
-        if dir.is_dir()
-            && std::fs::read_dir(dir)
-                .map_err(|e| SweepError::dir(dir, e.to_string()))?
-                .next()
-                .is_some()
-        {
-            return Err(SweepError::dir(
-                dir,
-                "is not empty and has no manifest.json: plan into a new or empty directory",
-            ));
+        // A directory may hold other files (a README beside committed results), but not a
+        // sweep's own outputs without the manifest that says what they are.
+        for own in ["runs", "status", "logs", "results.csv", "sweep.toml"] {
+            if dir.join(own).exists() {
+                return Err(SweepError::dir(
+                    dir,
+                    format!("holds `{own}` but no manifest.json: plan into a new directory, or one without a sweep's outputs"),
+                ));
+            }
         }
         PlanOutcome::Created
     };
