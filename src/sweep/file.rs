@@ -74,7 +74,7 @@ pub struct Setting {
 #[derive(Debug, Clone, PartialEq)]
 pub struct CellSpec {
     pub settings: Vec<Setting>,
-    /// Where the cell comes from, for error messages: "the grid" or "[[cells]] entry 2".
+    /// Where the cell comes from, for error messages: "the grid" or `"[[cells]] entry 2"`.
     pub origin: String,
     /// How many leading settings name the cell (its grid values, or the keys its `[[cells]]`
     /// entry sets); options and overrides follow them.

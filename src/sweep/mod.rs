@@ -1,5 +1,5 @@
 //! Sweeps: many runs of one command over a grid of benchmarks × seeds × settings, planned from a
-//! sweep file ([`file`]) into a manifest ([`manifest`]), run locally in parallel or as a Slurm
+//! sweep file ([`mod@file`]) into a manifest ([`manifest`]), run locally in parallel or as a Slurm
 //! job array ([`runner`], [`slurm`]), and collected into one table with plots ([`collect`]).
 //!
 //! A sweep directory holds:
