@@ -484,33 +484,25 @@ fn plot_runs(dir: &Path, m: &Manifest, rows: &[Row]) -> Result<Vec<PathBuf>, Swe
                 }
             })
             .collect();
-        if !loss.is_empty() {
-            let path = plots.join(format!("{safe_name}-loss.png"));
-            let series: Vec<(&str, &[(f64, f64)])> = loss
+        type Draw = fn(&Path, &str, &[(&str, &[(f64, f64)])]) -> anyhow::Result<()>;
+        let losses: Draw = crate::learn::plot::plot_losses;
+        let rewards: Draw = |path, title, series| {
+            crate::learn::plot::plot_values(path, title, "mean reward", series)
+        };
+        for (what, title, curves, draw) in [
+            ("loss", "abstract safety loss", &loss, losses),
+            ("reward", "reward", &reward, rewards),
+        ] {
+            if curves.is_empty() {
+                continue;
+            }
+            let path = plots.join(format!("{safe_name}-{what}.png"));
+            let series: Vec<(&str, &[(f64, f64)])> = curves
                 .iter()
                 .map(|(n, s)| (n.as_str(), s.as_slice()))
                 .collect();
-            crate::learn::plot::plot_losses(
-                &path,
-                &format!("{bench}: abstract safety loss"),
-                &series,
-            )
-            .map_err(|e| SweepError::dir(&path, e.to_string()))?;
-            written.push(path);
-        }
-        if !reward.is_empty() {
-            let path = plots.join(format!("{safe_name}-reward.png"));
-            let series: Vec<(&str, &[(f64, f64)])> = reward
-                .iter()
-                .map(|(n, s)| (n.as_str(), s.as_slice()))
-                .collect();
-            crate::learn::plot::plot_values(
-                &path,
-                &format!("{bench}: reward"),
-                "mean reward",
-                &series,
-            )
-            .map_err(|e| SweepError::dir(&path, e.to_string()))?;
+            draw(&path, &format!("{bench}: {title}"), &series)
+                .map_err(|e| SweepError::dir(&path, e.to_string()))?;
             written.push(path);
         }
     }
