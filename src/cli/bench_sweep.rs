@@ -6,7 +6,8 @@
 //!   does the same work) run one at a time, first as N direct `marvel train` processes, then as
 //!   `sweep run --jobs 1`; the difference per cell is what the runner adds (locks, status
 //!   files, logs, process start-up is in both). Each measurement is repeated `--rounds` times,
-//!   alternating, and the best counts.
+//!   the two sides alternating which goes first, and the median counts. The runner's own
+//!   bookkeeping (time outside the cells' processes) is also read off the same run.
 //! * **parallel**: the same cells with `--jobs` equal to the cores and one thread each; the
 //!   wall time over the sum of the cells' own wall times (1/cores is perfect).
 
@@ -27,8 +28,8 @@ pub struct Args {
     /// NPG iterations per cell (the cell's length).
     #[arg(long, default_value_t = 20)]
     pub iters: usize,
-    /// Repetitions; the best counts.
-    #[arg(long, default_value_t = 3)]
+    /// Repetitions; the median counts.
+    #[arg(long, default_value_t = 5)]
     pub rounds: usize,
 }
 
@@ -73,97 +74,128 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 fn measure(args: &Args, exe: &Path, tmp: &Path) -> anyhow::Result<()> {
     let spec = super::sweep::command_spec("train").context("train is a sweep command")?;
     let stop = AtomicBool::new(false);
-    let quiet = |_: &crate::sweep::Manifest, _: runner::Event| {};
     let cores = super::cores();
-    let (mut direct_best, mut sweep_best, mut parallel_best) =
-        (f64::INFINITY, f64::INFINITY, None::<(f64, f64)>);
+    let mut rounds = Vec::with_capacity(args.rounds);
     for round in 0..args.rounds {
-        // Direct: the cells' own command lines, one process after another.
-        let dir = fresh_sweep(tmp, &format!("direct{round}"), args)?;
-        let m = crate::sweep::Manifest::read(&dir)?;
-        let clock = Instant::now();
-        for cell in &m.cells {
-            let full = crate::sweep::manifest::with_runner_args(
-                &cell.argv,
-                spec.runner_args(&dir.join(&cell.output), Some(1)),
-            );
-            let status = Command::new(exe)
-                .args(&full)
-                .env("RAYON_NUM_THREADS", "1")
-                .stdin(Stdio::null())
-                .stdout(Stdio::null())
-                .stderr(Stdio::null())
-                .status()?;
-            ensure!(
-                status.success() || status.code() == Some(2),
-                "a direct cell failed: {status}"
-            );
-        }
-        direct_best = direct_best.min(clock.elapsed().as_secs_f64());
-
-        // The runner, one cell at a time.
-        let dir = fresh_sweep(tmp, &format!("sweep{round}"), args)?;
-        let opts = RunOptions {
-            index: None,
-            jobs: 1,
-            threads: 1,
-            exe: exe.to_path_buf(),
+        // The two sides alternate which goes first, so a load that rises or falls during the
+        // run weighs on both alike.
+        let (direct, sweep) = if round % 2 == 0 {
+            let d = direct_cells(args, exe, tmp, &spec, round)?;
+            (d, sweep_cells(args, exe, tmp, &spec, &stop, round, 1)?)
+        } else {
+            let s = sweep_cells(args, exe, tmp, &spec, &stop, round, 1)?;
+            (direct_cells(args, exe, tmp, &spec, round)?, s)
         };
-        let r = runner::run(&dir, &spec, &opts, &stop, &quiet)?;
-        ensure!(
-            r.done == args.cells,
-            "the sweep ran {} of {} cells",
-            r.done,
-            args.cells
-        );
-        sweep_best = sweep_best.min(r.seconds);
-
-        // The runner with every core busy.
-        let dir = fresh_sweep(tmp, &format!("parallel{round}"), args)?;
-        let opts = RunOptions {
-            index: None,
-            jobs: cores,
-            threads: 1,
-            exe: exe.to_path_buf(),
-        };
-        let r = runner::run(&dir, &spec, &opts, &stop, &quiet)?;
-        ensure!(
-            r.done == args.cells,
-            "the sweep ran {} of {} cells",
-            r.done,
-            args.cells
-        );
-        let better = parallel_best.is_none_or(|(w, c)| r.seconds / r.cell_seconds < w / c);
-        if better {
-            parallel_best = Some((r.seconds, r.cell_seconds));
-        }
+        let parallel = sweep_cells(args, exe, tmp, &spec, &stop, round, cores)?;
+        rounds.push(Round {
+            direct,
+            sweep,
+            parallel,
+        });
     }
     let n = args.cells as f64;
-    let parallel_best = parallel_best.context("no round ran")?;
+    let median = |f: &dyn Fn(&Round) -> f64| {
+        let mut v: Vec<f64> = rounds.iter().map(f).collect();
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let direct = median(&|r| r.direct);
+    let sweep = median(&|r| r.sweep.seconds);
+    let paired = median(&|r| (r.sweep.seconds - r.direct) / n);
+    let bookkeeping = median(&|r| (r.sweep.seconds - r.sweep.cell_seconds) / n);
+    let wall_over_sum = median(&|r| r.parallel.seconds / r.parallel.cell_seconds);
     println!(
-        "{} cells of `marvel train magnetic-sup --method npg --iters {}`, best of {} rounds, {} cores",
+        "{} cells of `marvel train magnetic-sup --method npg --iters {}`, median of {} rounds, {} cores",
         args.cells, args.iters, args.rounds, cores
     );
     println!(
         "  direct processes, one at a time: {:.3} s ({:.1} ms per cell)",
-        direct_best,
-        1e3 * direct_best / n
+        direct,
+        1e3 * direct / n
     );
     println!(
         "  sweep run --jobs 1:              {:.3} s ({:.1} ms per cell); ratio {:.3}",
-        sweep_best,
-        1e3 * sweep_best / n,
-        sweep_best / direct_best
+        sweep,
+        1e3 * sweep / n,
+        sweep / direct
     );
     println!(
-        "  runner overhead per cell:        {:.1} ms (goal < 50 ms)",
-        1e3 * (sweep_best - direct_best) / n
+        "  runner overhead per cell:        {:.1} ms against direct processes (paired by round), {:.1} ms outside the cells' processes (goal < 50 ms)",
+        1e3 * paired,
+        1e3 * bookkeeping
     );
     println!(
-        "  sweep run --jobs {cores} --threads 1:   {:.3} s wall, {:.3} s in cells; wall / sum = {:.3} (goal <= 0.55 on 2 cores)",
-        parallel_best.0,
-        parallel_best.1,
-        parallel_best.0 / parallel_best.1
+        "  sweep run --jobs {cores} --threads 1:   wall / sum of the cells' times = {:.3} (goal <= 0.55 on 2 cores)",
+        wall_over_sum
     );
     Ok(())
+}
+
+/// One round's measurements.
+struct Round {
+    /// Wall time of the cells run as direct processes, one after another.
+    direct: f64,
+    /// The runner with one job.
+    sweep: runner::RunReport,
+    /// The runner with a job per core.
+    parallel: runner::RunReport,
+}
+
+/// The cells' own command lines, one process after another; the wall time.
+fn direct_cells(
+    args: &Args,
+    exe: &Path,
+    tmp: &Path,
+    spec: &crate::sweep::CommandSpec,
+    round: usize,
+) -> anyhow::Result<f64> {
+    let dir = fresh_sweep(tmp, &format!("direct{round}"), args)?;
+    let m = crate::sweep::Manifest::read(&dir)?;
+    let clock = Instant::now();
+    for cell in &m.cells {
+        let full = crate::sweep::manifest::with_runner_args(
+            &cell.argv,
+            spec.runner_args(&dir.join(&cell.output), Some(1)),
+        );
+        let status = Command::new(exe)
+            .args(&full)
+            .env("RAYON_NUM_THREADS", "1")
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .status()?;
+        ensure!(
+            status.success() || status.code() == Some(2),
+            "a direct cell failed: {status}"
+        );
+    }
+    Ok(clock.elapsed().as_secs_f64())
+}
+
+/// The same cells through the runner with `jobs` workers of one thread each.
+fn sweep_cells(
+    args: &Args,
+    exe: &Path,
+    tmp: &Path,
+    spec: &crate::sweep::CommandSpec,
+    stop: &AtomicBool,
+    round: usize,
+    jobs: usize,
+) -> anyhow::Result<runner::RunReport> {
+    let dir = fresh_sweep(tmp, &format!("sweep{round}-{jobs}"), args)?;
+    let opts = RunOptions {
+        index: None,
+        jobs,
+        threads: 1,
+        exe: exe.to_path_buf(),
+    };
+    let quiet = |_: &crate::sweep::Manifest, _: runner::Event| {};
+    let r = runner::run(&dir, spec, &opts, stop, &quiet)?;
+    ensure!(
+        r.done == args.cells,
+        "the sweep ran {} of {} cells",
+        r.done,
+        args.cells
+    );
+    Ok(r)
 }
