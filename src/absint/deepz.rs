@@ -1,7 +1,7 @@
 //! DeepZ (Singh et al. NeurIPS 2018): an MLP run layer by layer on zonotopes.
 //!
 //! Each dense layer is an exact [`Zonotope::affine_map`]; each tanh / ReLU layer is the
-//! elementwise enclosure of [`nonlinear`](super::nonlinear) (tanh slope `min(g'(l), g'(u))`,
+//! elementwise enclosure of its operator in [`ops`](super::ops) (tanh slope `min(g'(l), g'(u))`,
 //! ReLU the chord `u/(u − l)` in the mixed case), which appends one new symbol per neuron. The
 //! output shares the input's symbols: with m input columns and hidden nonlinear neurons
 //! `h_1 + … + h_k`, it has `m + Σ h_i` columns (`+ p` with the output clip), in that order.
@@ -9,11 +9,12 @@
 //! This is the cheaper, usually looser alternative to [`deeppoly`](mod@super::deeppoly); both take
 //! and return the same shapes so a closed loop can switch between them.
 
-use super::nonlinear::UnaryOp;
-use super::zonotope::{ElementwiseSaved, Zonotope, ZonotopeAdjoint};
-use super::{check_layers, AbsintError, LayerAdjoint};
+use super::network::{check_layers, Layer, LayerAdjoint};
+use super::ops::clip::clip_rows;
+use super::ops::{ElementwiseSaved, UnaryOp};
+use super::zonotope::{Zonotope, ZonotopeAdjoint};
+use super::AbsintError;
 use crate::linalg::Vector;
-use crate::policy::{Activation, Layer};
 
 /// What [`deepz`]'s backward needs: every intermediate zonotope and enclosure.
 #[derive(Debug, Clone)]
@@ -42,37 +43,6 @@ impl DeepZSaved {
             ops: Vec::new(),
         }
     }
-}
-
-/// The elementwise op of an activation (`None`: identity).
-pub(crate) fn activation_op(a: Activation) -> Option<UnaryOp> {
-    match a {
-        Activation::Tanh => Some(UnaryOp::Tanh),
-        Activation::Relu => Some(UnaryOp::Relu),
-        Activation::Linear => None,
-    }
-}
-
-/// Clips every row of `z` to `[low_i, high_i]` with the clip enclosure.
-pub(crate) fn clip_rows(
-    z: &Zonotope,
-    clip: &(Vector, Vector),
-) -> Result<(Zonotope, ElementwiseSaved), AbsintError> {
-    let (low, high) = clip;
-    if low.len() != z.dims() || high.len() != z.dims() {
-        return Err(AbsintError::DimensionMismatch {
-            what: "action clip bounds",
-            expected: z.dims(),
-            found: low.len().min(high.len()),
-        });
-    }
-    let ops: Vec<UnaryOp> = (0..z.dims())
-        .map(|i| UnaryOp::Clip {
-            lo: low[i],
-            hi: high[i],
-        })
-        .collect();
-    z.elementwise(&ops)
 }
 
 /// DeepZ image of the state zonotope `input` under the MLP `layers`, optionally clipped to
@@ -120,7 +90,7 @@ pub fn deepz_into(
         } else {
             unclipped.as_mut().unwrap_or(&mut *out)
         };
-        match activation_op(layer.activation) {
+        match layer.activation.op() {
             Some(op) => {
                 let x = &mut saved.pre[k];
                 Zonotope::affine_sum_into(&[(&layer.weight, x_in)], Some(&layer.bias), x);

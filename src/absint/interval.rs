@@ -1,13 +1,14 @@
 //! Interval arithmetic: scalar [`Interval`]s and axis-aligned [`IntervalBox`]es.
 //!
 //! Every operation rounds outward (one float below the lower, one above the upper round-to-nearest
-//! result; libm functions by [`LIBM_ULPS`] floats), so the result contains the exact real result
-//! for every real input in the operands.
+//! result; libm functions by [`LIBM_ULPS`](super::rounding::LIBM_ULPS) floats), so the result
+//! contains the exact real result for every real input in the operands. The nonlinear operations
+//! (products, quotients, `exp`, `tanh`, `sin`, …) are their operators' own, in
+//! [`ops`](super::ops).
 
-use super::rounding::{down, down_n, up, up_n, LIBM_ULPS};
+use super::rounding::{down, up};
 use super::AbsintError;
 use crate::linalg::Vector;
-use std::f64::consts::{FRAC_PI_2, PI, TAU};
 
 /// A closed interval `[lo, hi]` of reals (`lo ≤ hi`).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -80,45 +81,10 @@ impl Interval {
         Interval::new(down(self.lo - o.hi), up(self.hi - o.lo))
     }
 
-    /// Product, outward rounded (min/max of the four corner products).
-    pub fn mul(&self, o: &Interval) -> Interval {
-        let p = [
-            self.lo * o.lo,
-            self.lo * o.hi,
-            self.hi * o.lo,
-            self.hi * o.hi,
-        ];
-        let lo = p.iter().copied().fold(f64::INFINITY, f64::min);
-        let hi = p.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        Interval::new(down(lo), up(hi))
-    }
-
     /// Product with a scalar, outward rounded.
     pub fn scale(&self, s: f64) -> Interval {
         let (a, b) = (self.lo * s, self.hi * s);
         Interval::new(down(a.min(b)), up(a.max(b)))
-    }
-
-    /// Quotient; an error if the divisor contains zero.
-    pub fn div(&self, o: &Interval) -> Result<Interval, AbsintError> {
-        if o.contains_zero() {
-            return Err(AbsintError::DivisionByZeroRange { lo: o.lo, hi: o.hi });
-        }
-        let p = [
-            self.lo / o.lo,
-            self.lo / o.hi,
-            self.hi / o.lo,
-            self.hi / o.hi,
-        ];
-        let lo = p.iter().copied().fold(f64::INFINITY, f64::min);
-        let hi = p.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        Ok(Interval::new(down(lo), up(hi)))
-    }
-
-    /// `x²`, outward rounded (tight when the interval straddles zero).
-    pub fn square(&self) -> Interval {
-        let a = self.abs();
-        Interval::new(down(a.lo * a.lo).max(0.0), up(a.hi * a.hi))
     }
 
     /// `|x|` (exact).
@@ -131,58 +97,6 @@ impl Interval {
             Interval::new(0.0, (-self.lo).max(self.hi))
         }
     }
-
-    /// `exp(x)`, widened by the libm error.
-    pub fn exp(&self) -> Interval {
-        Interval::new(
-            down_n(self.lo.exp(), LIBM_ULPS).max(0.0),
-            up_n(self.hi.exp(), LIBM_ULPS),
-        )
-    }
-
-    /// `tanh(x)` (monotone), widened by the libm error and clamped to `[−1, 1]`.
-    pub fn tanh(&self) -> Interval {
-        Interval::new(
-            down_n(self.lo.tanh(), LIBM_ULPS).max(-1.0),
-            up_n(self.hi.tanh(), LIBM_ULPS).min(1.0),
-        )
-    }
-
-    /// `sin(x)`: endpoint values plus ±1 where a maximum `π/2 + 2kπ` or a minimum `−π/2 + 2kπ`
-    /// lies in the interval. The extremum test is widened by a relative 1e-12 so that a rounding
-    /// of `2kπ` can only add an extremum, never lose one.
-    pub fn sin(&self) -> Interval {
-        periodic_range(self, f64::sin, FRAC_PI_2)
-    }
-
-    /// `cos(x)`: like [`Interval::sin`], with maxima at `2kπ` and minima at `π + 2kπ`.
-    pub fn cos(&self) -> Interval {
-        periodic_range(self, f64::cos, 0.0)
-    }
-}
-
-/// Range of sin or cos (a shifted sine whose maxima sit at `max_at + 2kπ`) over `x`.
-fn periodic_range(x: &Interval, f: fn(f64) -> f64, max_at: f64) -> Interval {
-    if !(x.lo.is_finite() && x.hi.is_finite()) || x.width() >= TAU {
-        return Interval::new(-1.0, 1.0);
-    }
-    let (a, b) = (f(x.lo), f(x.hi));
-    let mut lo = down_n(a.min(b), LIBM_ULPS).max(-1.0);
-    let mut hi = up_n(a.max(b), LIBM_ULPS).min(1.0);
-    let slack = 1e-12 * (1.0 + x.lo.abs().max(x.hi.abs()));
-    if contains_periodic_point(x, max_at, slack) {
-        hi = 1.0;
-    }
-    if contains_periodic_point(x, max_at + PI, slack) {
-        lo = -1.0;
-    }
-    Interval::new(lo, hi)
-}
-
-/// Whether some `p + 2kπ` lies in `[lo − slack, hi + slack]`.
-fn contains_periodic_point(x: &Interval, p: f64, slack: f64) -> bool {
-    let k = ((x.lo - slack - p) / TAU).ceil();
-    p + k * TAU <= x.hi + slack
 }
 
 impl std::ops::Add for Interval {
@@ -334,46 +248,21 @@ mod tests {
     }
 
     #[test]
-    fn interval_operations_contain_every_sampled_result() {
+    fn linear_interval_operations_contain_every_sampled_result() {
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         for _ in 0..3000 {
             let a = random_interval(&mut rng);
             let b = random_interval(&mut rng);
-            let (sum, diff, prod) = (a + b, a - b, a * b);
-            let (s, c, t, e, sq, ab) = (a.sin(), a.cos(), a.tanh(), a.exp(), a.square(), a.abs());
-            let quot = b.div(&a);
+            let (sum, diff, neg, ab) = (a + b, a - b, -a, a.abs());
+            let s = rng.gen_range(-3.0..3.0);
+            let sc = a.scale(s);
             for _ in 0..20 {
                 let x = sample(&mut rng, &a);
                 let y = sample(&mut rng, &b);
-                assert!(sum.contains(x + y) && diff.contains(x - y) && prod.contains(x * y));
-                assert!(s.contains(x.sin()), "sin {x} in {a:?} -> {s:?}");
-                assert!(c.contains(x.cos()), "cos {x} in {a:?} -> {c:?}");
-                assert!(t.contains(x.tanh()) && e.contains(x.exp()));
-                assert!(sq.contains(x * x) && ab.contains(x.abs()));
-                match &quot {
-                    Ok(q) => assert!(q.contains(y / x)),
-                    Err(_) => assert!(a.contains_zero()),
-                }
+                assert!(sum.contains(x + y) && diff.contains(x - y) && neg.contains(-x));
+                assert!(ab.contains(x.abs()) && sc.contains(s * x));
             }
         }
-    }
-
-    #[test]
-    fn sin_and_cos_reach_their_extrema_inside_the_interval() {
-        let s = Interval::new(1.0, 2.0).sin();
-        assert_eq!(s.hi, 1.0);
-        assert!(s.lo <= 1f64.sin() && s.lo > 0.8);
-        let c = Interval::new(3.0, 3.5).cos();
-        assert_eq!(c.lo, -1.0);
-        assert_eq!(Interval::new(-0.1, 0.1).cos().hi, 1.0);
-        let narrow = Interval::new(0.2, 0.3).sin();
-        assert!(narrow.hi < 0.3 && narrow.lo > 0.19);
-    }
-
-    #[test]
-    fn division_by_an_interval_containing_zero_is_an_error() {
-        let r = Interval::new(1.0, 2.0).div(&Interval::new(-1.0, 1.0));
-        assert!(matches!(r, Err(AbsintError::DivisionByZeroRange { .. })));
     }
 
     #[test]

@@ -30,7 +30,12 @@ macro_rules! unrolled_for {
 }
 pub(crate) use unrolled_for;
 
-use super::zonotope::sign;
+/// `sign(x) ∈ {−1, 0, 1}` (0 at 0 and NaN, the subgradient the adjoints use for `|x|`),
+/// branch-free.
+#[inline]
+pub(crate) fn sign(x: f64) -> f64 {
+    f64::from(u8::from(x > 0.0)) - f64::from(u8::from(x < 0.0))
+}
 
 /// Whether the AVX copies of the kernels can run (the detection result is cached by `std`).
 #[inline(always)]

@@ -9,8 +9,11 @@
 //!   rounding error (it is not a symbol and is never differentiated).
 //! - [`AffineForm`]: one coordinate `c + Σ_j a_j ε_j + δ`, the unit of the dynamics expression DAG.
 //!   New symbols are drawn from a [`Symbols`] counter.
-//! - [`LinearBound`]: the min-range / DeepZ enclosure `f(x) ∈ λx + μ + β ε_new` of a scalar
-//!   function over `[l, u]`, with the partial derivatives of `λ, μ, β` in `(l, u)`.
+//! - [`ops`]: every nonlinear operator in one file each, with the same meanings side by side
+//!   (value, derivative, f64 error, interval range, the min-range / DeepZ enclosure
+//!   [`LinearBound`] `f(x) ∈ λx + μ + β ε_new` with its partial derivatives, DeepPoly lines for
+//!   the activations), and the transformers that apply them to zonotopes and affine forms.
+//! - [`network`]: the dense layers the network transformers consume.
 //! - [`deeppoly`](mod@deeppoly) and [`deepz`](mod@deepz): MLP transformers from a state zonotope to an action zonotope
 //!   that shares the state's symbols.
 //!
@@ -28,7 +31,8 @@ pub mod deeppoly;
 pub mod deepz;
 pub mod interval;
 mod kernels;
-pub mod nonlinear;
+pub mod network;
+pub mod ops;
 pub mod reduce;
 pub mod rounding;
 pub mod zonotope;
@@ -36,67 +40,17 @@ pub mod zonotope;
 #[cfg(test)]
 pub(crate) mod testutil;
 
-pub use affine_form::{AffineForm, FormAdjoint, ProductSaved, Symbols, UnarySaved};
+pub use affine_form::{AffineForm, FormAdjoint, Symbols};
 pub use deeppoly::{deeppoly, DeepPolySaved};
 pub use deepz::{deepz, DeepZSaved};
 
 pub use interval::{Interval, IntervalBox};
-pub use nonlinear::{LinearBound, UnaryOp};
+pub use network::{Activation, Layer, LayerAdjoint};
+pub use ops::division::DivSaved;
+pub use ops::product::ProductSaved;
+pub use ops::{ElementwiseSaved, LinearBound, ScalarOp, UnaryOp, UnarySaved};
 pub use reduce::Reduction;
-pub use zonotope::{ElementwiseSaved, Zonotope, ZonotopeAdjoint};
-
-/// The adjoint of one policy layer's parameters (`∂L/∂W`, `∂L/∂b`).
-#[derive(Debug, Clone, PartialEq)]
-pub struct LayerAdjoint {
-    pub weight: crate::linalg::Matrix,
-    pub bias: crate::linalg::Vector,
-}
-
-impl LayerAdjoint {
-    /// Zero adjoints shaped like `layers`.
-    pub fn zeros_like(layers: &[crate::policy::Layer]) -> Vec<LayerAdjoint> {
-        layers
-            .iter()
-            .map(|l| LayerAdjoint {
-                weight: crate::linalg::Matrix::zeros(l.weight.nrows(), l.weight.ncols()),
-                bias: crate::linalg::Vector::zeros(l.bias.len()),
-            })
-            .collect()
-    }
-}
-
-/// Checks that `layers` chain from `input_dim` (and is non-empty).
-pub(crate) fn check_layers(
-    layers: &[crate::policy::Layer],
-    input_dim: usize,
-) -> Result<(), AbsintError> {
-    if layers.is_empty() {
-        return Err(AbsintError::DimensionMismatch {
-            what: "network layers (count)",
-            expected: 1,
-            found: 0,
-        });
-    }
-    let mut d = input_dim;
-    for l in layers {
-        if l.weight.ncols() != d {
-            return Err(AbsintError::DimensionMismatch {
-                what: "layer input width",
-                expected: d,
-                found: l.weight.ncols(),
-            });
-        }
-        if l.bias.len() != l.weight.nrows() {
-            return Err(AbsintError::DimensionMismatch {
-                what: "layer bias length",
-                expected: l.weight.nrows(),
-                found: l.bias.len(),
-            });
-        }
-        d = l.weight.nrows();
-    }
-    Ok(())
-}
+pub use zonotope::{Zonotope, ZonotopeAdjoint};
 
 /// Why an abstract transformer could not produce a sound result.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

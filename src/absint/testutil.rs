@@ -1,8 +1,8 @@
 //! Test helpers: random sets and nets, double-double reference arithmetic, finite differences.
 
+use super::network::{Activation, Layer};
 use super::zonotope::{Zonotope, ZonotopeAdjoint};
 use crate::linalg::{Matrix, Vector};
-use crate::policy::{Activation, Layer};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 

@@ -21,10 +21,11 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
 
+use crate::absint::{Activation, Layer};
 use crate::benchmark::Benchmark;
 use crate::grad::rollout_loss_gradient;
 use crate::linalg::{Matrix, Vector};
-use crate::policy::{Activation, Layer, Policy, PolicyDomain};
+use crate::policy::{Policy, PolicyDomain};
 use crate::verify::loss::stopped_rollout_loss;
 use crate::verify::{closed_loop, s0_box, VerifyOptions};
 

@@ -1,13 +1,15 @@
 //! Nonlinear dynamics as an expression DAG parsed from text (`dynamics::parse_dynamics`).
 //!
-//! Every operator has ONE definition, [`Op`], whose methods give its meanings side by side:
+//! Every operator node has ONE definition, [`Op`], whose methods give its meanings side by side:
 //! the concrete value, the abstract (affine-form) transformer and that transformer's backward.
+//! The nonlinear ones are their operators' definitions in [`absint::ops`](crate::absint::ops)
+//! (the same the policies use); `Op` only maps a node to its operator.
 
 use super::{Dynamics, DynamicsError};
-use crate::absint::affine_form::DivSaved;
+use crate::absint::ops::{division, product};
 use crate::absint::{
-    AbsintError, AffineForm, FormAdjoint, ProductSaved, Symbols, UnaryOp, UnarySaved, Zonotope,
-    ZonotopeAdjoint,
+    AbsintError, AffineForm, DivSaved, FormAdjoint, ProductSaved, ScalarOp, Symbols, UnaryOp,
+    UnarySaved, Zonotope, ZonotopeAdjoint,
 };
 
 /// One node of the DAG. Arguments are indices of earlier nodes, so the node list is already in
@@ -229,7 +231,7 @@ impl Op {
                 },
             ) => arg_adjs[0].add_scaled(-1.0, out_adj),
 
-            (Op::Mul(..), Pass::Concrete { args, out }) => *out = args[0] * args[1],
+            (Op::Mul(..), Pass::Concrete { args, out }) => *out = product::eval(args[0], args[1]),
             (Op::Mul(..), Pass::Abstract { args, symbols, out }) => {
                 *out = Some(match (as_constant(args[0]), as_constant(args[1])) {
                     (_, Some(k)) => (
@@ -282,7 +284,7 @@ impl Op {
                 _ => {}
             },
 
-            (Op::Div(..), Pass::Concrete { args, out }) => *out = args[0] / args[1],
+            (Op::Div(..), Pass::Concrete { args, out }) => *out = division::eval(args[0], args[1]),
             (Op::Div(..), Pass::Abstract { args, symbols, out }) => {
                 let (f, d) = args[0].div(args[1], symbols)?;
                 let saved = NodeSaved::Div {

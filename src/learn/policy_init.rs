@@ -5,11 +5,12 @@ use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
+use crate::absint::{Activation, Layer};
 use crate::benchmark::Benchmark;
 use crate::dynamics::Dynamics;
 use crate::learn::training::PolicyShape;
 use crate::linalg::{Matrix, Vector};
-use crate::policy::{Activation, Layer, Policy, PolicyKind};
+use crate::policy::{Policy, PolicyKind};
 
 /// The initial policy: a linear policy gets mjrl's initialisation, gains `1e-2 · N(0, 1)` and a
 /// zero bias (so the start depends on the seed, as mjrl's does); an MLP gets

@@ -8,9 +8,10 @@
 
 use crate::absint::deeppoly::deeppoly_into;
 use crate::absint::deepz::deepz_into;
+use crate::absint::ops::clip::clip_rows;
 use crate::absint::{
     deeppoly, deepz, AbsintError, DeepPolySaved, DeepZSaved, ElementwiseSaved, LayerAdjoint,
-    UnaryOp, Zonotope, ZonotopeAdjoint,
+    Zonotope, ZonotopeAdjoint,
 };
 use crate::linalg::{Matrix, Vector};
 
@@ -273,19 +274,4 @@ impl Policy {
             _ => {}
         }
     }
-}
-
-/// Clips every row of `z` to `[low_i, high_i]` with the clip enclosure (one new symbol per row).
-pub fn clip_rows(
-    z: &Zonotope,
-    clip: &(Vector, Vector),
-) -> Result<(Zonotope, ElementwiseSaved), AbsintError> {
-    let (low, high) = clip;
-    let ops: Vec<UnaryOp> = (0..z.dims())
-        .map(|i| UnaryOp::Clip {
-            lo: low[i],
-            hi: high[i],
-        })
-        .collect();
-    z.elementwise(&ops)
 }

@@ -35,6 +35,7 @@ use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
+use crate::absint::{Activation, Layer};
 use crate::linalg::{Matrix, Vector};
 
 /// Errors from reading, checking or writing a policy file.
@@ -67,34 +68,6 @@ pub enum PolicyError {
     ObsDim { expected: usize, found: usize },
     #[error("policy produces actions of dimension {expected}, but the task takes {found}")]
     ActDim { expected: usize, found: usize },
-}
-
-/// Activation of an MLP layer.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Activation {
-    Tanh,
-    Relu,
-    Linear,
-}
-
-impl Activation {
-    /// Applies the activation to one pre-activation value.
-    pub fn apply(self, x: f64) -> f64 {
-        match self {
-            Activation::Tanh => x.tanh(),
-            Activation::Relu => x.max(0.0),
-            Activation::Linear => x,
-        }
-    }
-}
-
-/// One dense layer `y = act(W x + b)`.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Layer {
-    pub weight: Matrix,
-    pub bias: Vector,
-    pub activation: Activation,
 }
 
 /// The deterministic part of a policy.

@@ -18,12 +18,12 @@
 //! kernel of [`super::linear_loop`] (the same steps on flat buffers, bit-identical boxes) for as
 //! long as its steps are fused steps, and continues here from where the kernel stopped.
 
+use crate::absint::ops::clip::clip_rows;
 use crate::absint::rounding::{down, inflate, up};
 use crate::absint::zonotope::{set_columns, Scratch};
 use crate::absint::{ElementwiseSaved, IntervalBox, Reduction, Zonotope, ZonotopeAdjoint};
 use crate::dynamics::{Dynamics, SystemDynamics, SystemSaved};
 use crate::linalg::{Matrix, Vector};
-use crate::policy::abstract_forward::clip_rows;
 use crate::policy::{Policy, PolicyDomain, PolicyKind, PolicySaved};
 use crate::spec::Property;
 

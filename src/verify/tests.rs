@@ -4,10 +4,11 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::*;
+use crate::absint::{Activation, Layer};
 use crate::benchmark::Benchmark;
 use crate::grad::rollout_loss_gradient;
 use crate::linalg::{Matrix, Vector};
-use crate::policy::{Activation, Layer, Policy, PolicyDomain};
+use crate::policy::{Policy, PolicyDomain};
 
 /// LQR gain (Q = diag(100, 1, 1, 1), R = 1) of the Euler-discretized linear cart-pole.
 pub(crate) fn lqr_cartpole_linear() -> Policy {
