@@ -11,8 +11,8 @@
 //! reading, also reported per coordinate-sample).
 
 use crate::absint::IntervalBox;
-use crate::io::hdf5_log::{h5err, put_data, put_scalar, put_str};
 use crate::io::{AtomicOutput, IoError};
+use crate::rollout::hdf5_log::{h5err, put_data, put_scalar, put_str};
 use crate::rollout::Batch;
 use crate::verify::tvlg::TvlgRollout;
 

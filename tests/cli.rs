@@ -5,7 +5,7 @@
 use std::path::Path;
 use std::process::{Command, Output};
 
-use marvel::io::hdf5_log::read_batch;
+use marvel::rollout::hdf5_log::read_batch;
 
 fn marvel(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_marvel"))

@@ -22,10 +22,11 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Context};
 
 use crate::benchmark::Benchmark;
-use crate::grad::rollout_loss_gradient;
 use crate::linalg::{Matrix, Vector};
-use crate::policy::{Activation, Layer, Policy, PolicyDomain};
+use crate::policy::{Policy, PolicyDomain};
+use crate::verify::gradient::rollout_loss_gradient;
 use crate::verify::loss::stopped_rollout_loss;
+use crate::verify::workload::{mlp_like_gain, GAIN};
 use crate::verify::{closed_loop, s0_box, VerifyOptions};
 
 #[derive(Debug, clap::Args)]
@@ -41,10 +42,6 @@ pub struct Args {
     pub only: Option<String>,
 }
 
-/// LQR gain of the Euler cart-pole with Q = I, R = 1: stabilizing, but its box does not return
-/// into S0 within 200 steps, so the rollout runs the whole horizon with a positive loss.
-pub(crate) const GAIN: [f64; 4] = [0.953, 2.215, -31.255, -8.018];
-
 fn linear_policy() -> Policy {
     Policy::linear(Matrix::from_row_slice(1, 4, &GAIN), Vector::zeros(1))
 }
@@ -52,28 +49,6 @@ fn linear_policy() -> Policy {
 /// The benchmark's 2×(4×4) tanh MLP, [`mlp_like_gain`] of [`GAIN`].
 fn mlp_policy() -> Policy {
     mlp_like_gain(&GAIN)
-}
-
-/// A 2×(4×4) tanh MLP that acts like the linear gain `K` near the origin:
-/// `a = 10 K tanh(tanh(0.1 s))` (also the verifier tests' MLP).
-pub(crate) fn mlp_like_gain(gain: &[f64; 4]) -> Policy {
-    Policy::mlp(vec![
-        Layer {
-            weight: Matrix::identity(4, 4) * 0.1,
-            bias: Vector::zeros(4),
-            activation: Activation::Tanh,
-        },
-        Layer {
-            weight: Matrix::identity(4, 4),
-            bias: Vector::zeros(4),
-            activation: Activation::Tanh,
-        },
-        Layer {
-            weight: Matrix::from_row_slice(1, 4, gain) * 10.0,
-            bias: Vector::zeros(1),
-            activation: Activation::Linear,
-        },
-    ])
 }
 
 /// CPU time of the calling thread (excludes time the thread waits for a core, so that numbers

@@ -56,7 +56,7 @@ pub fn load_policy(
             Ok((
                 policy,
                 p.display().to_string(),
-                crate::io::hdf5_log::sha256_hex(&bytes),
+                crate::io::sha256_hex(&bytes),
             ))
         }
         None => {
@@ -74,7 +74,7 @@ pub fn load_policy(
             Ok((
                 policy,
                 "(uniform random over the action range)".into(),
-                crate::io::hdf5_log::sha256_hex(json.as_bytes()),
+                crate::io::sha256_hex(json.as_bytes()),
             ))
         }
     }

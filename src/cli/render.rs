@@ -14,10 +14,10 @@ use anyhow::Context;
 
 use crate::env::mujoco::load_task_model;
 use crate::env::{Env, MujocoEnv};
-use crate::io::frame_clock::FrameClock;
-use crate::io::video::{write_png, VideoWriter};
 use crate::rollout::rollout_rng;
 use crate::sim::render::{RenderOptions, Renderer};
+use crate::video::frame_clock::FrameClock;
+use crate::video::{write_png, VideoWriter};
 
 /// Render a policy's rollouts on a MuJoCo task to a video (MP4 with ffmpeg, else GIF).
 #[derive(Debug, clap::Args)]

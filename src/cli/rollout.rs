@@ -5,8 +5,8 @@ use std::time::Instant;
 
 use crate::env::mujoco::load_task_model;
 use crate::env::MujocoEnv;
-use crate::io::hdf5_log::{write_batch, BatchMeta};
 use crate::io::AtomicOutput;
+use crate::rollout::hdf5_log::{write_batch, BatchMeta};
 use crate::rollout::{sample, RolloutConfig};
 
 /// Sample rollouts of a policy on a MuJoCo task and write them to an HDF5 file.

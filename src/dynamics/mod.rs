@@ -1,7 +1,8 @@
 //! Environment dynamics `s' = F(s, a)` for known (deterministic) systems: linear systems and
 //! nonlinear systems written as expression text. Each has a concrete step, an abstract step on a
 //! zonotope (the state) and an action zonotope sharing its noise symbols, and the backward of the
-//! abstract step (adjoints of the inputs from the adjoint of the output), used by `grad`.
+//! abstract step (adjoints of the inputs from the adjoint of the output), used by the verifier's
+//! gradient.
 
 pub mod expr;
 mod expr_parse;
@@ -276,13 +277,34 @@ mod abstract_tests {
         v.iter().map(|s| s.to_string()).collect()
     }
 
-    /// The gym cart-pole equations of `benchmarks/cartpole.toml`.
+    /// The gym cart-pole equations of `benchmarks/cartpole.toml`, read from the file's TOML
+    /// directly (the benchmark reader sits above this module).
     fn cartpole() -> ExprDynamics {
-        let b = crate::benchmark::Benchmark::resolve("cartpole").unwrap();
-        match b.dynamics {
-            SystemDynamics::Expr(e) => e,
-            SystemDynamics::Linear(_) => panic!("cartpole is nonlinear"),
-        }
+        let file: toml::Table = include_str!("../../benchmarks/cartpole.toml")
+            .parse()
+            .unwrap();
+        let names = |key: &str| -> Vec<String> {
+            let list = file[key].as_array().unwrap();
+            list.iter()
+                .map(|v| v.as_str().unwrap().to_string())
+                .collect()
+        };
+        let dynamics = file["dynamics"].as_table().unwrap();
+        let mut constants: Vec<(String, f64)> = dynamics["constants"]
+            .as_table()
+            .unwrap()
+            .iter()
+            .map(|(k, v)| (k.clone(), v.as_float().unwrap()))
+            .collect();
+        constants.sort_by(|a, b| a.0.cmp(&b.0));
+        let equations = dynamics["equations"].as_str().unwrap();
+        parse_dynamics(
+            equations,
+            &names("variables"),
+            &names("actions"),
+            &constants,
+        )
+        .unwrap()
     }
 
     /// A random state zonotope (n × m) and an action zonotope over its symbols plus one more.

@@ -49,7 +49,6 @@ use serde::{Deserialize, Serialize};
 
 use super::gmm::{cholesky_with_jitter, symmetrize, Gmm, NiwPrior};
 use crate::linalg::{Matrix, Vector};
-use crate::rollout::Batch;
 
 /// One step of a TVLG model.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -195,26 +194,6 @@ impl<'a> Trajectories<'a> {
             actions,
             lengths: vec![horizon; n],
         })
-    }
-
-    /// The verification states and actions of a rollout batch. A diverged rollout's last
-    /// transition is left out.
-    pub fn from_batch(batch: &'a Batch) -> Trajectories<'a> {
-        let lengths = batch
-            .lengths
-            .iter()
-            .zip(&batch.diverged)
-            .map(|(&l, &d)| if d { l.saturating_sub(1) } else { l })
-            .collect();
-        Trajectories {
-            n: batch.n,
-            horizon: batch.horizon,
-            state_dim: batch.state_dim,
-            action_dim: batch.act_dim,
-            states: &batch.states,
-            actions: &batch.actions,
-            lengths,
-        }
     }
 
     /// State `t` of rollout `i`.

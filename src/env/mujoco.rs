@@ -859,3 +859,66 @@ mod tests {
         );
     }
 }
+
+/// The renderer on the tasks' models and cameras (`sim::render` sits below the tasks).
+#[cfg(test)]
+mod render_tests {
+    use super::*;
+    use crate::sim::render::{RenderOptions, Renderer};
+    use rand::SeedableRng;
+
+    /// Number of distinct colours and the fraction of pixels that differ from the most
+    /// common colour.
+    fn colour_stats(rgb: &[u8]) -> (usize, f64) {
+        let mut counts = std::collections::HashMap::new();
+        for px in rgb.chunks_exact(3) {
+            *counts.entry([px[0], px[1], px[2]]).or_insert(0usize) += 1;
+        }
+        let top = counts.values().copied().max().unwrap_or(0);
+        let total = rgb.len() / 3;
+        (counts.len(), 1.0 - top as f64 / total as f64)
+    }
+
+    #[test]
+    fn rendered_hopper_frame_is_not_blank_and_follows_the_robot() {
+        let mut env = MujocoEnv::make("hopper", None).unwrap();
+        env.reset(&mut rand_chacha::ChaCha8Rng::seed_from_u64(0))
+            .unwrap();
+        let opts = RenderOptions {
+            width: 160,
+            height: 120,
+            ..RenderOptions::default()
+        };
+        let model = env.data().model().clone();
+        let mut r = Renderer::new(&model, &opts, &env.info().camera).unwrap();
+        let first = r.render(env.data_mut()).unwrap().to_vec();
+        assert_eq!(first.len(), 160 * 120 * 3);
+        let (colours, off_background) = colour_stats(&first);
+        assert!(colours > 50, "a real scene has many colours, got {colours}");
+        assert!(
+            off_background > 0.2,
+            "only {off_background} of the image differs from one colour"
+        );
+
+        // Bend the thigh: the tracked robot's picture must change.
+        env.data_mut().qpos_mut()[3] = -1.2;
+        env.data_mut().forward().unwrap();
+        let bent = r.render(env.data_mut()).unwrap().to_vec();
+        let changed = first.iter().zip(&bent).filter(|(a, b)| a != b).count();
+        assert!(changed > 300, "only {changed} bytes changed");
+    }
+
+    #[test]
+    fn absurd_image_size_is_refused() {
+        let env = MujocoEnv::make("reacher", None).unwrap();
+        let opts = RenderOptions {
+            width: 0,
+            height: 10,
+            ..RenderOptions::default()
+        };
+        let err = Renderer::new(env.data().model(), &opts, &env.info().camera)
+            .err()
+            .unwrap();
+        assert!(err.to_string().contains("0x10"), "{err}");
+    }
+}

@@ -1,13 +1,11 @@
-//! Files marvel writes: HDF5 rollout logs ([`hdf5_log`]), videos and PNG frames ([`video`]),
-//! certificates, policies, run-directory files and plots, all through [`AtomicOutput`] (or
-//! [`write_file`] for bytes already in memory). How a target is replaced depends on what is at
-//! the path now; see [`AtomicOutput`].
+//! The file primitives every layer uses, at the bottom of the module graph: size-limited reads
+//! ([`input`]), the one output primitive [`AtomicOutput`] (or [`write_file`] for bytes already
+//! in memory) and the provenance hash [`sha256_hex`]. Certificates, policies, models, rollout
+//! logs, videos, run-directory files and plots are all written through [`AtomicOutput`]; the
+//! writers of each format live with what they write (`rollout::hdf5_log`, `video`). How a
+//! target is replaced depends on what is at the path now; see [`AtomicOutput`].
 
-pub mod frame_clock;
-pub mod hdf5_log;
 pub mod input;
-pub mod mp4;
-pub mod video;
 
 use std::ffi::OsString;
 use std::fs::{File, Metadata, OpenOptions};
@@ -296,6 +294,15 @@ impl Drop for AtomicOutput {
     }
 }
 
+/// Hex SHA-256 of some bytes: the provenance hash of a policy, benchmark or certificate text.
+pub fn sha256_hex(bytes: &[u8]) -> String {
+    use sha2::{Digest, Sha256};
+    Sha256::digest(bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
+}
+
 /// Writes `bytes` to `path` through [`AtomicOutput`].
 pub fn write_file(path: &Path, bytes: &[u8]) -> Result<(), IoError> {
     let out = AtomicOutput::new(path)?;
@@ -309,6 +316,14 @@ pub fn write_file(path: &Path, bytes: &[u8]) -> Result<(), IoError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn sha256_matches_a_known_vector() {
+        assert_eq!(
+            sha256_hex(b"abc"),
+            "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad"
+        );
+    }
 
     fn names(dir: &Path) -> Vec<String> {
         let mut v: Vec<String> = std::fs::read_dir(dir)

@@ -6,8 +6,9 @@
 //!    the number of threads), and the partition loss `1/N Σ_i L_i` (Sec. 4.1.2);
 //! 2. stops when every part has loss 0: the policy is verified (Thm. 4.9);
 //! 3. otherwise takes a gradient step on θ: white box (reverse mode through the abstract
-//!    transformers, `grad::rollout_loss_gradient`) by default, or the two-sided random-search
-//!    estimate (`grad::random_search_gradient`) with [`Gradient::BlackBox`];
+//!    transformers, `verify::gradient::rollout_loss_gradient`) by default, or the two-sided
+//!    random-search estimate (`verify::gradient::random_search_gradient`) with
+//!    [`Gradient::BlackBox`];
 //! 4. refines the partition where the loss stays high: when the partition loss has not improved
 //!    by 1 % for `patience` iterations, every part with a positive loss is bisected along
 //!    `argmax_i |∂L/∂r_i| r_i` (algorithms.md §7; the widest dimension in black-box mode), up to
@@ -37,10 +38,10 @@ use serde::{Deserialize, Serialize};
 
 use crate::absint::{IntervalBox, Zonotope};
 use crate::benchmark::Benchmark;
-use crate::grad::{random_search_gradient, rollout_loss_gradient};
 use crate::linalg::{Matrix, Vector};
 use crate::policy::Policy;
 use crate::spec::{Atom, Property};
+use crate::verify::gradient::{random_search_gradient, rollout_loss_gradient};
 use crate::verify::loss::rollout_loss;
 use crate::verify::partition::split_dimension;
 use crate::verify::{closed_loop, ClosedLoop, PartResult, StepBoxes, VerifyError, VerifyOptions};

@@ -195,7 +195,7 @@ impl Policy {
     /// Hex SHA-256 of [`Policy::to_json_string`]: identifies the parameters (certificates and
     /// fitted models record it, so a result can be tied to the policy it is about).
     pub fn content_hash(&self) -> String {
-        crate::io::hdf5_log::sha256_hex(self.to_json_string().as_bytes())
+        crate::io::sha256_hex(self.to_json_string().as_bytes())
     }
 
     pub fn to_json_string(&self) -> String {

@@ -11,8 +11,11 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
+use crate::dynamics::tvlg::Trajectories;
 use crate::env::{Env, EnvError};
 use crate::policy::Policy;
+
+pub mod hdf5_log;
 
 /// How many rollouts to sample, how long, from which seed, on how many threads.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -63,6 +66,30 @@ pub struct Batch {
     /// The simulation diverged (MuJoCo warning or non-finite action); the rollout ends at
     /// the diverging step, whose resulting state is not meaningful.
     pub diverged: Vec<bool>,
+}
+
+/// The fit's view of a batch lives with the batch, so that `dynamics` (below `rollout`) knows
+/// nothing of rollouts: [`Trajectories`] is plain arrays of states and actions.
+impl<'a> Trajectories<'a> {
+    /// The verification states and actions of a rollout batch. A diverged rollout's last
+    /// transition is left out.
+    pub fn from_batch(batch: &'a Batch) -> Trajectories<'a> {
+        let lengths = batch
+            .lengths
+            .iter()
+            .zip(&batch.diverged)
+            .map(|(&l, &d)| if d { l.saturating_sub(1) } else { l })
+            .collect();
+        Trajectories {
+            n: batch.n,
+            horizon: batch.horizon,
+            state_dim: batch.state_dim,
+            action_dim: batch.act_dim,
+            states: &batch.states,
+            actions: &batch.actions,
+            lengths,
+        }
+    }
 }
 
 impl Batch {

@@ -253,8 +253,8 @@ mod tests {
 
     #[test]
     fn mujoco_error_inside_the_engine_becomes_an_error_and_the_data_recovers_after_reset() {
-        let info = crate::env::find_task("hopper").unwrap();
-        let model = Model::load_from_str("hopper.xml", info.model_xml).unwrap();
+        let xml = include_str!("../../models/hopper.xml");
+        let model = Model::load_from_str("hopper.xml", xml).unwrap();
         let mut data = Data::new(model).unwrap();
         let d = data.raw();
         // Asking the engine's stack allocator for more than the stack holds makes MuJoCo call

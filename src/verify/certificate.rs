@@ -126,7 +126,7 @@ pub enum CertificateError {
 }
 
 fn sha256_hex(text: &str) -> String {
-    crate::io::hdf5_log::sha256_hex(text.as_bytes())
+    crate::io::sha256_hex(text.as_bytes())
 }
 
 fn record(b: &IntervalBox) -> BoxRecord {

@@ -10,7 +10,8 @@
 //! 5. `S_{t+1} = γ_I(Z_{t+1})`, the interval concretization (rounded outward).
 //!
 //! A linear policy `u = Kx + k` (without its own clip) on linear dynamics `x' = Ax + Bu + c` runs
-//! steps 1–3 as one map by `M = A + BK`, `d = Bk + c` ([`FusedLinear`]) whenever the actuator
+//! steps 1–3 as one map by `M = A + BK`, `d = Bk + c` ([`FusedLinear`], in [`super::step`] with
+//! the other pieces the fast path and the TVLG step share) whenever the actuator
 //! clip does not act: the same set up to rounding (the f64 errors of `M` and `d` enter the
 //! rounding term, so it is sound for the exact closed loop, and so does the worst-case error of
 //! the concrete two-stage f64 step `u = fl(Kx + k)`, `fl(c + Ax + Bu)`, so it is sound for the
@@ -28,40 +29,13 @@ use crate::policy::{Policy, PolicyDomain, PolicyKind, PolicySaved};
 use crate::spec::Property;
 
 use super::linear_loop::{LinearLoop, LinearLoopTape};
+use super::step::{symbolize_rounding, FusedLinear};
 use super::step_boxes::StepBoxes;
 use super::VerifyError;
 
 /// Default Girard order ρ: at most `n·ρ` generators after each step (algorithms.md §2 suggests
 /// ρ ≈ 20 for small n).
 pub const DEFAULT_ORDER: usize = 20;
-
-/// Relative size of a row's rounding term (w.r.t. `|c_i| + Σ_j |G_ij|`) above which the rounding
-/// terms become generators (step 4 of the module docs).
-pub const ROUNDING_TO_SYMBOLS: f64 = 1e-9;
-
-/// Turns the rounding terms of `z` into fresh generators if some row's term is large (see the
-/// module docs). Returns whether it did. The set is unchanged.
-pub fn symbolize_rounding(z: &mut Zonotope) -> bool {
-    let (n, m) = z.generators.shape();
-    let mut sums = Scratch::new(n);
-    let sums = sums.get();
-    z.abs_row_sums_into(sums);
-    let large = (0..n).any(|i| {
-        let mag = z.center[i].abs() + sums[i];
-        z.rounding[i] > ROUNDING_TO_SYMBOLS * mag
-    });
-    if !large {
-        return false;
-    }
-    // Growing in place (the same matrix as `resize_horizontally`) uses the spare capacity of
-    // a recycled buffer instead of reallocating.
-    set_columns(&mut z.generators, m + n);
-    for i in 0..n {
-        z.generators[(i, m + i)] = z.rounding[i];
-        z.rounding[i] = 0.0;
-    }
-    true
-}
 
 /// Most zonotopes kept in one thread's [`recycle_tape`] pool.
 const POOL_CAPACITY: usize = 4096;
@@ -263,65 +237,6 @@ pub struct GeneralMaps {
     /// The action fed to the dynamics.
     pub action: Zonotope,
     pub dynamics_saved: SystemSaved,
-}
-
-/// A linear policy `u = Kx + k` on linear dynamics `x' = Ax + Bu + c` as one affine map
-/// `x' = Mx + d`, `M = A + BK`, `d = Bk + c`, with entrywise bounds on the f64 errors of `M` and
-/// `d` (so [`Zonotope::affine_map_uncertain_into`] is sound for the exact closed loop).
-#[derive(Debug, Clone)]
-pub struct FusedLinear {
-    pub m: Matrix,
-    pub m_err: Matrix,
-    pub d: Vector,
-    pub d_err: Vector,
-    /// `B`, to chain `∂M`, `∂d` to `∂K = Bᵀ∂M`, `∂k = Bᵀ∂d`.
-    pub(super) b: Matrix,
-    /// `|A|`, `|B|`, `|K|`, `|k|`, `|c|`: for the error of the concrete two-stage step.
-    pub(super) abs_a: Matrix,
-    pub(super) abs_b: Matrix,
-    pub(super) abs_k: Matrix,
-    pub(super) abs_bias: Vector,
-    pub(super) abs_c: Vector,
-}
-
-impl FusedLinear {
-    /// Adds to `next.rounding` a bound on how far the f64 concrete step lands from the exact
-    /// fused map, for every concrete state `x` of `state`. The concrete step
-    /// ([`ClosedLoop::concrete_step`]) computes `u = fl(Kx + k)` (a dot product of `n + 1`
-    /// terms, off by `E_u ≤ γ_{n+1}(|k| + |K||x|)`) and then `x' = fl(c + Ax + Bu)` (`n + p + 1`
-    /// terms), so `|x' − ((A + BK)x + Bk + c)| ≤ |B|E_u + γ_{n+p+1}(|c| + |A||x| + |B||u|)`,
-    /// with `|x| ≤ |c_z| + Σ|G| + rounding` from the zonotope and `|u| ≤ |k| + |K||x| + E_u`.
-    fn add_concrete_error(&self, state: &Zonotope, next: &mut Zonotope) {
-        use crate::absint::rounding::{gamma, ETA};
-        use crate::absint::zonotope::Scratch;
-        let (n, p) = (self.abs_a.ncols(), self.abs_b.ncols());
-        let m = state.num_generators();
-        let mut x_s = Scratch::new(n);
-        let x = x_s.get();
-        let g = state.generators.as_slice();
-        for (j, xj) in x.iter_mut().enumerate() {
-            let s: f64 = (0..m).map(|k| g[k * n + j].abs()).sum();
-            *xj = inflate(state.center[j].abs() + s + state.rounding[j], m + 2);
-        }
-        let (gu, gx) = (gamma(n + 1), gamma(n + p + 1));
-        let mut eu_s = Scratch::new(p);
-        let mut u_s = Scratch::new(p);
-        let (eu, u) = (eu_s.get(), u_s.get());
-        for i in 0..p {
-            let t: f64 = self.abs_bias[i] + (0..n).map(|j| self.abs_k[(i, j)] * x[j]).sum::<f64>();
-            let t = inflate(t, 2 * n + 1);
-            eu[i] = up(gu * t + (n + 1) as f64 * ETA);
-            u[i] = up(t + eu[i]);
-        }
-        for r in 0..n {
-            let prop: f64 = (0..p).map(|i| self.abs_b[(r, i)] * eu[i]).sum();
-            let terms: f64 = self.abs_c[r]
-                + (0..n).map(|j| self.abs_a[(r, j)] * x[j]).sum::<f64>()
-                + (0..p).map(|i| self.abs_b[(r, i)] * u[i]).sum::<f64>();
-            let e = inflate(prop, 2 * p) + inflate(gx * inflate(terms, 2 * (n + p) + 1), 1);
-            next.rounding[r] = up(next.rounding[r] + up(e + (n + p + 1) as f64 * ETA));
-        }
-    }
 }
 
 /// A symbolic rollout: the boxes `S_0 … S_T'` (and, when taped, each step's saved state).

@@ -1,11 +1,12 @@
 //! The fused symbolic-rollout kernel of a linear policy `u = Kx + k` on linear dynamics
 //! `x' = Ax + Bu + c`: one pass per step over flat buffers.
 //!
-//! The reference step of such a loop ([`ClosedLoop::abstract_step`] with its
-//! [`FusedLinear`] map) builds the action zonotope `K Z + k` to check that the actuator clip
-//! does not act, maps `Z` by `M = A + BK` with the error bounds of `M` and `d = Bk + c`, adds
-//! the error bound of the concrete two-stage f64 step, turns large rounding terms into
-//! generators, and concretizes. At n = 4 that is a few hundred flops, and the reference spends
+//! The reference step of such a loop
+//! ([`ClosedLoop::abstract_step`](super::ClosedLoop::abstract_step) with its [`FusedLinear`]
+//! map, which the two share through [`super::step`]) builds the action zonotope `K Z + k` to
+//! check that the actuator clip does not act, maps `Z` by `M = A + BK` with the error bounds of
+//! `M` and `d = Bk + c`, adds the error bound of the concrete two-stage f64 step, turns large
+//! rounding terms into generators, and concretizes. At n = 4 that is a few hundred flops, and the reference spends
 //! several times more on the small objects around them (nalgebra matrices, scratch buffers,
 //! a `Vec` per box). This kernel does **the same floating-point operations in the same order**,
 //! on buffers reused from step to step: the row sums `Σ_j |G_ij|` of a state are computed once
@@ -17,8 +18,9 @@
 //! The kernel runs the rollout as long as its steps are the reference's fused steps. At the first
 //! step where the actuator clip would act, or where the Girard order reduction could be needed,
 //! it hands the state over to the general loop, which continues from there (see
-//! [`ClosedLoop::symbolic_rollout`]). Its tape ([`LinearLoopTape`]) keeps every state's center
-//! and generators in two flat buffers; `LinearLoop::backward` is the reverse sweep over them.
+//! [`ClosedLoop::symbolic_rollout`](super::ClosedLoop::symbolic_rollout)). Its tape
+//! ([`LinearLoopTape`]) keeps every state's center and generators in two flat buffers;
+//! `LinearLoop::backward` is the reverse sweep over them.
 //!
 //! The kernel is compiled for every state dimension n ≤ [`MAX_STATES`] and action dimension
 //! p ≤ [`MAX_ACTIONS`] (fixed-size arrays, unrolled loops); larger loops take the general path.
@@ -34,9 +36,7 @@ use crate::absint::{Zonotope, ZonotopeAdjoint};
 use crate::linalg::{Matrix, Vector};
 use crate::spec::CompiledProperty;
 
-#[cfg(doc)]
-use super::closed_loop::ClosedLoop;
-use super::closed_loop::{FusedLinear, ROUNDING_TO_SYMBOLS};
+use super::step::{FusedLinear, ROUNDING_TO_SYMBOLS};
 use super::step_boxes::StepBoxes;
 use super::VerifyError;
 

@@ -14,19 +14,22 @@
 
 pub mod certificate;
 pub mod closed_loop;
+pub mod gradient;
 pub mod linear_loop;
 pub mod loss;
 pub mod partition;
 pub mod scope;
+pub mod step;
 pub mod step_boxes;
 pub mod tvlg;
+pub mod workload;
 
 use crate::absint::{AbsintError, IntervalBox};
 use crate::benchmark::Benchmark;
 use crate::dynamics::DynamicsError;
-use crate::grad::rollout_loss_gradient;
 use crate::linalg::Vector;
 use crate::policy::{Policy, PolicyDomain};
+use gradient::rollout_loss_gradient;
 
 pub use closed_loop::{ClosedLoop, SymbolicRollout, DEFAULT_ORDER};
 pub use loss::{rollout_loss, RolloutLoss};

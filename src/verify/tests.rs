@@ -5,9 +5,9 @@ use rand_chacha::ChaCha8Rng;
 
 use super::*;
 use crate::benchmark::Benchmark;
-use crate::grad::rollout_loss_gradient;
 use crate::linalg::{Matrix, Vector};
 use crate::policy::{Activation, Layer, Policy, PolicyDomain};
+use crate::verify::gradient::rollout_loss_gradient;
 
 /// LQR gain (Q = diag(100, 1, 1, 1), R = 1) of the Euler-discretized linear cart-pole.
 pub(crate) fn lqr_cartpole_linear() -> Policy {
@@ -625,7 +625,7 @@ fn gradient_matches_finite_differences_nonlinear_system_linear_policy() {
 
 /// `a = 10 K tanh(tanh(0.1 s))` with the LQR gain: an MLP that acts like the LQR near 0.
 fn lqr_like_mlp() -> Policy {
-    crate::cli::bench_verify::mlp_like_gain(&[9.403, 9.534, -57.299, -14.788])
+    super::workload::mlp_like_gain(&[9.403, 9.534, -57.299, -14.788])
 }
 
 #[test]
@@ -1052,8 +1052,11 @@ fn linear_loop_kernel_gradient_equals_the_reference_on_random_systems() {
         let cl = sys.closed_loop();
         let n = sys.s0.dims();
         let safe = crate::spec::Property::from_box(&vec![-0.5; n], &vec![0.5; n]);
-        let run =
-            |kernel| crate::grad::rollout_loss_gradient_with(&cl, &sys.s0, 10, &safe, None, kernel);
+        let run = |kernel| {
+            crate::verify::gradient::rollout_loss_gradient_with(
+                &cl, &sys.s0, 10, &safe, None, kernel,
+            )
+        };
         let (Ok(fast), Ok(reference)) = (run(true), run(false)) else {
             continue;
         };
@@ -1123,7 +1126,7 @@ fn linear_loop_kernel_gradient_matches_finite_differences_with_and_without_hand_
 }
 
 /// Everything a rollout with its gradient computes, as bit patterns.
-fn gradient_bits(g: &crate::grad::RolloutGradient) -> Vec<u64> {
+fn gradient_bits(g: &crate::verify::gradient::RolloutGradient) -> Vec<u64> {
     let mut out = Vec::new();
     for t in 0..g.boxes.len() {
         out.extend(
@@ -1205,7 +1208,7 @@ fn a_taped_deeppoly_rollout_keeps_no_unreduced_zonotope_and_a_small_policy_state
     // results, and of the Girard reduction only its column map and the boxed signs.
     use crate::absint::deeppoly;
     let bench = Benchmark::resolve("cartpole-linear").unwrap();
-    let policy = crate::cli::bench_verify::mlp_like_gain(&crate::cli::bench_verify::GAIN);
+    let policy = super::workload::mlp_like_gain(&super::workload::GAIN);
     let cl = closed_loop(&bench, &policy, &VerifyOptions::default()).unwrap();
     let rollout = cl
         .symbolic_rollout(&s0_box(&bench), bench.horizon, None, true)
@@ -1263,7 +1266,7 @@ fn reference_outputs() -> String {
     };
     let mut cases: Vec<(String, Benchmark, Policy)> = Vec::new();
     let bench = Benchmark::resolve("cartpole-linear").unwrap();
-    let bench_mlp = crate::cli::bench_verify::mlp_like_gain(&crate::cli::bench_verify::GAIN);
+    let bench_mlp = super::workload::mlp_like_gain(&super::workload::GAIN);
     cases.push(("bench".into(), bench.clone(), bench_mlp));
     cases.push(("lqr-like".into(), bench.clone(), lqr_like_mlp()));
     for seed in 0..12u64 {

@@ -190,7 +190,7 @@ pub fn symbolic_rollout(
         );
         // The rounding term becomes fresh symbols when it is no longer negligible, so it
         // is carried by `M` with its cancellations (as `verify::closed_loop` does).
-        super::closed_loop::symbolize_rounding(&mut next);
+        super::step::symbolize_rounding(&mut next);
         zonotopes.push(next);
         let mut om = &step.sigma
             + &closed * &omegas[t] * closed.transpose()

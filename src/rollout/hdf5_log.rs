@@ -18,8 +18,8 @@ use std::str::FromStr;
 
 use hdf5::types::VarLenUnicode;
 
-use super::{AtomicOutput, IoError};
-use crate::rollout::Batch;
+use super::Batch;
+use crate::io::{AtomicOutput, IoError};
 
 /// Provenance written beside the data.
 #[derive(Debug, Clone, PartialEq)]
@@ -209,15 +209,6 @@ pub fn read_batch(path: &Path) -> Result<(Batch, BatchMeta), IoError> {
     Ok((batch, meta))
 }
 
-/// Hex SHA-256 of some bytes (the policy file's provenance hash).
-pub fn sha256_hex(bytes: &[u8]) -> String {
-    use sha2::{Digest, Sha256};
-    Sha256::digest(bytes)
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect()
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -250,7 +241,7 @@ mod tests {
         let b = small_batch();
         let meta = BatchMeta {
             policy_file: "p.json".into(),
-            policy_sha256: sha256_hex(b"{}"),
+            policy_sha256: crate::io::sha256_hex(b"{}"),
             state_coords: vec!["a".into(), "b".into()],
         };
         write_batch(AtomicOutput::new(&p).unwrap(), &b, &meta).unwrap();
@@ -261,14 +252,6 @@ mod tests {
             std::fs::read_dir(dir.path()).unwrap().count(),
             1,
             "no temporary left"
-        );
-    }
-
-    #[test]
-    fn sha256_matches_a_known_vector() {
-        assert_eq!(
-            sha256_hex(b"abc"),
-            "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad"
         );
     }
 }

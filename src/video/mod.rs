@@ -1,9 +1,10 @@
-//! Videos from RGB frames: MP4 through the system `ffmpeg` (raw RGB piped to its stdin) when
-//! it is installed, else an animated GIF encoded in Rust (`gif` crate); and single PNG frames.
-//! Every file goes through [`AtomicOutput`].
+//! Videos of trajectories from RGB frames: MP4 through the system `ffmpeg` (raw RGB piped to its
+//! stdin) when it is installed, else an animated GIF encoded in Rust (`gif` crate); and single
+//! PNG frames. Every file goes through [`AtomicOutput`]. [`frame_clock`] says which simulated
+//! state each frame shows.
 //!
 //! ffmpeg's failures are caught three ways: a write error on its input pipe (it stopped
-//! reading), a non-zero exit status, and a check of the finished file ([`super::mp4::check`]:
+//! reading), a non-zero exit status, and a check of the finished file ([`mp4::check`]:
 //! complete box structure and the number of frames sent), since ffmpeg exits 0 on a full disk
 //! with a truncated file. On any of them the target is left as it was.
 
@@ -11,7 +12,10 @@ use std::io::{BufWriter, Read, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Child, ChildStdin, Command, Stdio};
 
-use super::{AtomicOutput, IoError};
+use crate::io::{AtomicOutput, IoError};
+
+pub mod frame_clock;
+pub mod mp4;
 
 /// Whether an `ffmpeg` executable can be started.
 pub fn ffmpeg_available() -> bool {
@@ -248,7 +252,7 @@ impl VideoWriter {
                         format!("ffmpeg failed ({status}): {text}; the file was not changed"),
                     ));
                 }
-                super::mp4::check(self.out.temp_path(), self.frames).map_err(|e| {
+                mp4::check(self.out.temp_path(), self.frames).map_err(|e| {
                     werr(
                         &target,
                         format!(

@@ -1,4 +1,6 @@
-//! Gradients of the symbolic rollout safety loss (Sec. 4.1.3).
+//! Gradients of the symbolic rollout safety loss (Sec. 4.1.3). They live in `verify` because
+//! the verifier itself needs them (the partitioning of S0 follows `∂L/∂r`) and because the white
+//! box is the closed loop's own tape walked backwards.
 //!
 //! White box: [`rollout_loss_gradient`] runs the taped symbolic rollout, takes the loss's
 //! subgradient w.r.t. every step's box (`spec`), and walks the steps backwards, chaining the
@@ -12,12 +14,12 @@ pub mod random_search;
 
 pub use random_search::random_search_gradient;
 
+use super::closed_loop::{recycle_tape, ClosedLoop, StepAdjoints};
+use super::loss::{rollout_loss_flat_grad, RolloutLoss};
+use super::StepBoxes;
+use super::VerifyError;
 use crate::absint::{IntervalBox, Zonotope, ZonotopeAdjoint};
 use crate::spec::Property;
-use crate::verify::closed_loop::{recycle_tape, ClosedLoop, StepAdjoints};
-use crate::verify::loss::{rollout_loss_flat_grad, RolloutLoss};
-use crate::verify::StepBoxes;
-use crate::verify::VerifyError;
 
 /// The rollout loss of one S0 box with its gradients.
 #[derive(Debug, Clone)]
