@@ -4,7 +4,8 @@
 //! and the tests measure and check the same policies.
 
 use crate::linalg::{Matrix, Vector};
-use crate::policy::{Activation, Layer, Policy};
+use crate::absint::{Activation, Layer};
+use crate::policy::Policy;
 
 /// LQR gain of the Euler cart-pole with Q = I, R = 1: stabilizing, but its box does not return
 /// into S0 within 200 steps, so the rollout runs the whole horizon with a positive loss.
