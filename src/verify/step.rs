@@ -1,9 +1,9 @@
 //! The pieces of one closed-loop step that its three implementations share: the general step
-//! ([`super::closed_loop`]), the fused kernel of a linear policy on linear dynamics
-//! ([`super::linear_loop`]) and the TVLG step ([`super::tvlg`]). Each piece is defined once here
-//! and used by all of them: the fused map [`FusedLinear`] of a linear loop with the error bounds
-//! of its f64 computation, and the rule that turns large rounding terms into generators
-//! ([`symbolize_rounding`], [`ROUNDING_TO_SYMBOLS`]).
+//! ([`closed_loop`](mod@super::closed_loop)), the fused kernel of a linear policy on linear
+//! dynamics ([`super::linear_loop`]) and the TVLG step ([`super::tvlg`]). Each piece is defined
+//! once here: the fused map [`FusedLinear`] of a linear loop with the error bounds of its f64
+//! computation (general step and kernel), and the rule that turns large rounding terms into
+//! generators ([`symbolize_rounding`], [`ROUNDING_TO_SYMBOLS`]; all three).
 
 use crate::absint::rounding::{gamma, inflate, up, ETA};
 use crate::absint::zonotope::{set_columns, Scratch};
@@ -11,11 +11,12 @@ use crate::absint::Zonotope;
 use crate::linalg::{Matrix, Vector};
 
 /// Relative size of a row's rounding term (w.r.t. `|c_i| + Σ_j |G_ij|`) above which the rounding
-/// terms become generators (step 4 of [`super::closed_loop`]'s module docs).
+/// terms become generators (step 4 of [`closed_loop`](mod@super::closed_loop)'s module docs).
 pub const ROUNDING_TO_SYMBOLS: f64 = 1e-9;
 
 /// Turns the rounding terms of `z` into fresh generators if some row's term is large (see the
-/// docs of [`super::closed_loop`]). Returns whether it did. The set is unchanged.
+/// docs of [`closed_loop`](mod@super::closed_loop)). Returns whether it did. The set is
+/// unchanged.
 pub fn symbolize_rounding(z: &mut Zonotope) -> bool {
     let (n, m) = z.generators.shape();
     let mut sums = Scratch::new(n);
