@@ -297,7 +297,7 @@ fn breakdown_splits_a_double_pendulum_loss_and_runs_the_policy_from_s0s_corners(
 }
 
 #[test]
-fn plot_takes_a_runs_files_without_the_field_as_the_runs_and_refuses_another_layout() {
+fn plot_refuses_a_runs_policy_without_the_state_layout_or_of_another_layout() {
     let tmp = tempfile::tempdir().unwrap();
     let run = trained_double_pendulum(tmp.path());
     let plot = |out: &str| {
@@ -312,13 +312,23 @@ fn plot_takes_a_runs_files_without_the_field_as_the_runs_and_refuses_another_lay
         ])
     };
     let (policy, model) = (run.join("model_policy.json"), run.join("model.json"));
-    // As written before the field existed (its config.json too: the double pendulum's layout
-    // never changed).
-    for f in [&policy, &model, &run.join("config.json")] {
-        without_field(f, &["state_layout"], f);
-    }
     let (ok, stdout, stderr) = plot("a.png");
     assert!(ok, "{stdout}{stderr}");
+    for f in [&policy, &model] {
+        let kept = std::fs::read(f).unwrap();
+        without_field(f, &["state_layout"], f);
+        let (ok, _, stderr) = plot("c.png");
+        assert!(!ok);
+        assert!(
+            stderr.contains(&format!(
+                "{}: expected a `state_layout` field (\"double-pendulum/1\" for this benchmark)",
+                f.display()
+            )),
+            "{stderr}"
+        );
+        std::fs::write(f, kept).unwrap();
+    }
+    assert!(!tmp.path().join("c.png").exists());
     with_field(&policy, "state_layout", "pusher/1", &policy);
     let (ok, _, stderr) = plot("b.png");
     assert!(!ok);
@@ -330,7 +340,7 @@ fn plot_takes_a_runs_files_without_the_field_as_the_runs_and_refuses_another_lay
 }
 
 #[test]
-fn hopper_files_without_the_state_layout_load_and_a_policy_of_another_layout_is_refused() {
+fn hopper_files_without_the_state_layout_or_of_another_layout_are_refused() {
     let tmp = tempfile::tempdir().unwrap();
     let path = |name: &str| tmp.path().join(name).to_str().unwrap().to_string();
     let (model, out) = (path("model.json"), path("a.h5"));
@@ -352,17 +362,26 @@ fn hopper_files_without_the_state_layout_load_and_a_policy_of_another_layout_is_
     };
     let (ok, stdout, stderr) = accuracy(&["--save-model", &model]);
     assert!(ok, "{stdout}{stderr}");
-    // A current Hopper model without the field (as written before it existed) loads.
-    let old = path("old.json");
-    without_field(model.as_ref(), &["state_layout"], old.as_ref());
-    let (ok, stdout, stderr) = accuracy(&["--model", &old]);
+    let (ok, stdout, stderr) = accuracy(&["--model", &model]);
     assert!(ok, "{stdout}{stderr}");
+    // A model without the field is refused, naming the file and the field.
+    let bare = path("bare.json");
+    without_field(model.as_ref(), &["state_layout"], bare.as_ref());
+    let (ok, _, stderr) = accuracy(&["--model", &bare]);
+    assert!(!ok);
+    assert!(
+        stderr.contains(&format!(
+            "{bare}: expected a `state_layout` field (\"hopper/1\" for this benchmark)"
+        )),
+        "{stderr}"
+    );
     // --save-model saves what is fitted here: not with --model.
-    let (ok, _, stderr) = accuracy(&["--model", &old, "--save-model", &model]);
+    let (ok, _, stderr) = accuracy(&["--model", &model, "--save-model", &model]);
     assert!(!ok && stderr.contains("cannot be used with"), "{stderr}");
 
-    // --controller policy: a linear policy over the verification state without the field runs;
-    // one recording another task's layout is refused before anything is sampled.
+    // --controller policy: a linear policy over the verification state runs when it records
+    // the task's layout; one without the field, or recording another task's layout, is refused
+    // before anything is sampled.
     let policy = path("policy.json");
     let zeros = format!("[{}]", ["0.0"; 11].join(", "));
     let text = format!(
@@ -370,14 +389,22 @@ fn hopper_files_without_the_state_layout_load_and_a_policy_of_another_layout_is_
         [zeros.as_str(); 3].join(", ")
     );
     std::fs::write(&policy, &text).unwrap();
-    let (ok, stdout, stderr) = accuracy(&[
+    let with_policy = [
         "--model",
-        &old,
+        &model,
         "--controller",
         "policy",
         "--policy",
         &policy,
-    ]);
+    ];
+    let (ok, _, stderr) = accuracy(&with_policy);
+    assert!(!ok);
+    assert!(
+        stderr.contains(&format!("{policy}: expected a `state_layout` field")),
+        "{stderr}"
+    );
+    with_field(policy.as_ref(), "state_layout", "hopper/1", policy.as_ref());
+    let (ok, stdout, stderr) = accuracy(&with_policy);
     assert!(ok, "{stdout}{stderr}");
     with_field(policy.as_ref(), "state_layout", "pusher/1", policy.as_ref());
     let (ok, _, stderr) = accuracy(&["--controller", "policy", "--policy", &policy]);
@@ -456,7 +483,7 @@ fn with_field(path: &std::path::Path, key: &str, value: &str, out: &std::path::P
 }
 
 /// `path`'s JSON with the key path `keys` removed (e.g. `["controller", "held_out_noise"]`),
-/// written to `out`: a file as marvel wrote it before the field existed.
+/// written to `out`.
 fn without_field(path: &std::path::Path, keys: &[&str], out: &std::path::Path) {
     edit_json(path, out, |v| {
         let (last, parents) = keys.split_last().unwrap();
@@ -501,17 +528,15 @@ fn thrower_files_without_the_state_layout_or_the_controllers_noise_rule_are_refu
     let (ok, stdout, stderr) = accuracy(&["--model", &model, "--out", &out]);
     assert!(ok, "{stdout}{stderr}");
 
-    // A model without the field: nothing in it tells the ball − goal state (layout 2) from the
-    // ball x-y one (layout 1), so it is refused, naming the file, the field and how to mark it.
-    let old = path("old.json");
-    without_field(model.as_ref(), &["state_layout"], old.as_ref());
-    let (ok, _, stderr) = accuracy(&["--model", &old, "--out", &out]);
+    // A model without the field is refused, naming the file and the field.
+    let bare = path("bare.json");
+    without_field(model.as_ref(), &["state_layout"], bare.as_ref());
+    let (ok, _, stderr) = accuracy(&["--model", &bare, "--out", &out]);
     assert!(!ok);
     assert!(
         stderr.contains(&format!(
-            "{old}: field `state_layout` is missing and nothing in the file tells which verification state it is over"
-        )) && stderr.contains("add \"state_layout\": \"thrower/2\" to it")
-            && stderr.contains("ball - goal"),
+            "{bare}: expected a `state_layout` field (\"thrower/2\" for this benchmark)"
+        )),
         "{stderr}"
     );
     // A fitted controller that does not say how its S_t was estimated: refused.
@@ -524,9 +549,7 @@ fn thrower_files_without_the_state_layout_or_the_controllers_noise_rule_are_refu
     let (ok, _, stderr) = accuracy(&["--model", &in_sample, "--out", &out]);
     assert!(!ok);
     assert!(
-        stderr.contains(&format!(
-            "{in_sample}: field `controller.held_out_noise` is missing"
-        )),
+        stderr.contains(&in_sample) && stderr.contains("missing field `held_out_noise`"),
         "{stderr}"
     );
 
@@ -544,7 +567,7 @@ fn thrower_files_without_the_state_layout_or_the_controllers_noise_rule_are_refu
     let (ok, _, stderr) = accuracy(&["--policy", &policy, "--out", &out]);
     assert!(!ok);
     assert!(
-        stderr.contains(&format!("{policy}: field `state_layout` is missing")),
+        stderr.contains(&format!("{policy}: expected a `state_layout` field")),
         "{stderr}"
     );
 }

@@ -10,7 +10,7 @@ use std::time::Instant;
 use anyhow::Context;
 
 use crate::accuracy::{clopper_pearson, count_outside, write_log, AccuracyCounts, AccuracyMeta};
-use crate::benchmark::layout::{Recorded, StateLayout};
+use crate::benchmark::layout::StateLayout;
 use crate::benchmark::mujoco::{InitialSet, MujocoBenchmark};
 use crate::dynamics::tvlg::{FitOptions, FittedController, Trajectories, Tvlg};
 use crate::env::mujoco::load_task_model;
@@ -168,10 +168,7 @@ pub fn measure(args: &Args) -> anyhow::Result<AccuracyRun> {
         // The policy acts on the verification state in the symbolic rollout: it must be over
         // this task's layout (as a loop policy is checked in `accuracy_unknown`), checked
         // before anything is sampled.
-        StateLayout::of_task(info).check(
-            &policy_file,
-            Recorded::field_or(policy.state_layout.as_deref(), Recorded::Missing),
-        )?;
+        StateLayout::of_task(info).check(&policy_file, policy.state_layout.as_deref())?;
     }
     let horizon = args.horizon.unwrap_or(bench.horizon);
     anyhow::ensure!(horizon >= 1, "--horizon must be at least 1");
@@ -190,10 +187,8 @@ pub fn measure(args: &Args) -> anyhow::Result<AccuracyRun> {
         Some(path) => {
             let m = Tvlg::load(path)?;
             // The model is over the task's verification state (what `sample` records).
-            StateLayout::of_task(info).check(
-                &path.display().to_string(),
-                Recorded::field_or(m.state_layout.as_deref(), Recorded::Missing),
-            )?;
+            StateLayout::of_task(info)
+                .check(&path.display().to_string(), m.state_layout.as_deref())?;
             anyhow::ensure!(
                 m.state_dim == info.verif_dim && m.action_dim == info.act_dim,
                 "model {} has state_dim {} and action_dim {}, task {} has {} and {}",
@@ -285,9 +280,6 @@ pub fn measure(args: &Args) -> anyhow::Result<AccuracyRun> {
                     "marvel: warning: the model does not record which policy its controller was fitted to; the result assumes it was {policy_file}"
                 ),
             }
-            if let Some(path) = &args.model {
-                check_fitted_noise(fitted, &path.display().to_string())?;
-            }
             Controller::Fitted(fitted)
         }
         ControllerChoice::Policy => {
@@ -332,23 +324,6 @@ pub fn measure(args: &Args) -> anyhow::Result<AccuracyRun> {
         seconds_fitting,
         seconds_verifying,
     })
-}
-
-/// Refuses a saved model whose fitted controller does not record how its action noise `S_t`
-/// was estimated (`controller.held_out_noise` missing). Such a file's `S_t` is either the
-/// in-sample estimate (the fresh action error is 1.37 times it, against 1.12 times the held-out
-/// one, in the test
-/// `fitted_controller_held_out_noise_closes_most_of_the_gap_to_the_fresh_action_error`) or the
-/// held-out one, and the file cannot tell which: a measurement with it could not be compared
-/// with one of a model fitted with the held-out estimate, and would silently be optimistic. Refitting the
-/// controller needs the model's own fit rollouts, which the file does not hold, so the user
-/// fits a new model (a warning would let the optimistic count through unnoticed).
-pub fn check_fitted_noise(fitted: &FittedController, file: &str) -> anyhow::Result<()> {
-    anyhow::ensure!(
-        fitted.held_out_noise.is_some(),
-        "{file}: field `controller.held_out_noise` is missing: the model predates the fitted controller's held-out S_t (its S_t may be the in-sample estimate, narrower than the action error of fresh rollouts); fit a new model (omit --model, and add --save-model FILE to keep it) or use --controller policy with a linear policy"
-    );
-    Ok(())
 }
 
 /// `k / n` as a percentage with its 95 % Clopper–Pearson interval.

@@ -8,7 +8,6 @@ use std::time::Instant;
 
 use crate::absint::IntervalBox;
 use crate::accuracy::{count_outside, AccuracyCounts};
-use crate::benchmark::layout::Recorded;
 use crate::dynamics::tvlg::{FitOptions, Trajectories, Tvlg};
 use crate::learn::unknown::{Samples, UnknownBenchmark};
 use crate::policy::Policy;
@@ -24,15 +23,10 @@ pub struct UnknownAccuracy {
     pub seconds_fitting: f64,
 }
 
-/// Loads a model and checks it fits the benchmark: its layout (`otherwise`: what shows it
-/// where the file has no `state_layout`, `Recorded::Missing` for a loose file) and dimensions.
-pub fn load_model(
-    path: &Path,
-    bench: &UnknownBenchmark,
-    otherwise: Recorded,
-) -> anyhow::Result<Tvlg> {
+/// Loads a model and checks it fits the benchmark: its layout and dimensions.
+pub fn load_model(path: &Path, bench: &UnknownBenchmark) -> anyhow::Result<Tvlg> {
     let m = Tvlg::load(path)?;
-    bench.check_model_layout(&m, &path.display().to_string(), otherwise)?;
+    bench.check_model_layout(&m, &path.display().to_string())?;
     anyhow::ensure!(
         m.state_dim == bench.state_dim && m.action_dim == bench.action_dim,
         "model {} has state_dim {} and action_dim {}, benchmark {} has {} and {}",
@@ -144,11 +138,11 @@ pub fn run(args: &super::accuracy::Args, bench: &UnknownBenchmark) -> anyhow::Re
     let policy = Policy::load(policy_path)?;
     let policy_name = policy_path.display().to_string();
     // The policy acts on the benchmark's state (as in the Marvel loop).
-    bench.check_policy_layout(&policy, &policy_name, Recorded::Missing)?;
+    bench.check_policy_layout(&policy, &policy_name)?;
     let model = args
         .model
         .as_ref()
-        .map(|p| load_model(p, bench, Recorded::Missing))
+        .map(|p| load_model(p, bench))
         .transpose()?;
     let horizon = args.horizon.unwrap_or(bench.horizon);
     anyhow::ensure!(horizon >= 1, "--horizon must be at least 1");

@@ -22,7 +22,6 @@ use std::path::PathBuf;
 use anyhow::Context;
 use rand::{Rng, SeedableRng};
 
-use crate::benchmark::layout::Recorded;
 use crate::cli::accuracy_unknown::{linear_policy, load_model};
 use crate::dynamics::tvlg::Tvlg;
 use crate::env::{Env, MujocoEnv};
@@ -76,13 +75,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "--coverage must be a finite number >= 0, got {n}"
     );
     let policy = Policy::load(&args.policy)?;
-    bench.check_policy_layout(
-        &policy,
-        &args.policy.display().to_string(),
-        Recorded::Missing,
-    )?;
+    bench.check_policy_layout(&policy, &args.policy.display().to_string())?;
     let lg = linear_policy(&policy, &args.policy.display().to_string(), &bench)?;
-    let model = load_model(&args.model, &bench, Recorded::Missing)?;
+    let model = load_model(&args.model, &bench)?;
     let horizon = bench.horizon;
     println!(
         "K = {:?}, k = {:?}, sigma = {:?}; model horizon {} of {horizon}",

@@ -90,14 +90,8 @@ fn from_run(args: &Args, root: &Path) -> anyhow::Result<(AbstractionPlot, PathBu
         ),
     };
     let policy = Policy::load(&policy_path)?;
-    // Files of a run written before `state_layout` existed have the run's layout, which
-    // `benchmark_of` checked.
-    bench.check_policy_layout(
-        &policy,
-        &policy_path.display().to_string(),
-        bench.run_layout(),
-    )?;
-    let model = super::accuracy_unknown::load_model(&model_path, &bench, bench.run_layout())?;
+    bench.check_policy_layout(&policy, &policy_path.display().to_string())?;
+    let model = super::accuracy_unknown::load_model(&model_path, &bench)?;
     let r = super::accuracy_unknown::measure(
         &bench,
         &policy,

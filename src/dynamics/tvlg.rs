@@ -80,7 +80,8 @@ pub struct Tvlg {
     pub controller: Option<FittedController>,
     /// The layout of the state the model is over (`crate::benchmark::layout`, e.g.
     /// `"thrower/2"`), set by whoever fits the model for a benchmark and compared on load by
-    /// whoever uses it with one (`None`: not recorded, as in models written before it existed).
+    /// whoever uses it with one (`None`: a model fitted without a benchmark, which no
+    /// benchmark takes).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub state_layout: Option<String>,
 }
@@ -765,11 +766,9 @@ pub struct FittedController {
     #[serde(default)]
     pub policy_sha256: Option<String>,
     /// Whether `S_t` was raised to the covariance of the leave-one-out action errors
-    /// ([`FitOptions::held_out_noise`] of the fit). `None` in a file that does not record it:
-    /// its `S_t` may be the in-sample estimate or the held-out one, which the file does not tell
-    /// apart, so `marvel accuracy --controller fitted` refuses it (`docs/reference/cli.md`, `marvel accuracy`).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub held_out_noise: Option<bool>,
+    /// ([`FitOptions::held_out_noise`] of the fit): a measurement with an in-sample `S_t` is
+    /// not comparable with one of a held-out `S_t`, so every file says which.
+    pub held_out_noise: bool,
 }
 
 impl FittedController {
@@ -800,7 +799,7 @@ impl FittedController {
             biases: Vec::new(),
             covariances: Vec::new(),
             policy_sha256: None,
-            held_out_noise: Some(options.held_out_noise),
+            held_out_noise: options.held_out_noise,
         };
         for t in 0..horizon {
             let rollouts = data.at_step(t);

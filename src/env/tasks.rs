@@ -36,12 +36,8 @@ pub struct TaskInfo {
     /// Version of the verification-state layout (what each coordinate means), raised whenever
     /// `verif_coords` changes meaning. Files whose meaning depends on it (TVLG models, Marvel-loop
     /// runs, policies over the verification state) record `"<name>/<version>"` in their
-    /// `state_layout` field ([`crate::benchmark::layout`]); a file without the field was written
-    /// for layout 1.
+    /// `state_layout` field ([`crate::benchmark::layout`]).
     pub layout_version: u32,
-    /// What changed at `layout_version` (for the error that refuses an older file); `None`
-    /// while the version is 1.
-    pub layout_change: Option<&'static str>,
     /// Physics steps per environment step.
     pub frame_skip: usize,
     /// gym's `max_episode_steps` (the default rollout horizon).
@@ -122,7 +118,6 @@ pub static TASKS: [TaskInfo; 5] = [
             "qvel foot_joint",
         ],
         layout_version: 1,
-        layout_change: None,
         frame_skip: 4,
         max_episode_steps: 1000,
         nq: 6,
@@ -165,7 +160,6 @@ pub static TASKS: [TaskInfo; 5] = [
             "fingertip - target z",
         ],
         layout_version: 1,
-        layout_change: None,
         frame_skip: 2,
         max_episode_steps: 50,
         nq: 4,
@@ -190,7 +184,6 @@ pub static TASKS: [TaskInfo; 5] = [
         verif_dim: 20,
         verif_coords: &PUSHER_COORDS,
         layout_version: 1,
-        layout_change: None,
         frame_skip: 5,
         max_episode_steps: 100,
         nq: 11,
@@ -218,13 +211,10 @@ pub static TASKS: [TaskInfo; 5] = [
         // evaluated on a box whose goal side alone spans the random goal's 0.61, so no policy
         // could verify. The offset is a coordinate, so the box of the offset itself is what
         // φ_reach checks. The map from (ball, goal) is linear and invertible: a linear policy
-        // of this state is a linear policy of the old one.
+        // of this state is a linear policy of the (ball, goal) state.
         verif_dim: 19,
         verif_coords: &THROWER_COORDS,
         layout_version: 2,
-        layout_change: Some(
-            "coordinates 14-15 became ball - goal x-y (layout 1: ball x-y, with the goal at 17-18 as now)",
-        ),
         frame_skip: 5,
         max_episode_steps: 100,
         nq: 16,
@@ -256,7 +246,6 @@ pub static TASKS: [TaskInfo; 5] = [
             "qvel hinge2",
         ],
         layout_version: 1,
-        layout_change: None,
         frame_skip: 5,
         max_episode_steps: 1000,
         nq: 3,

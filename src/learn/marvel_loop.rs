@@ -55,7 +55,7 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
-use crate::benchmark::layout::{Recorded, StateLayout};
+use crate::benchmark::layout::StateLayout;
 use crate::dynamics::gmm::Gmm;
 use crate::dynamics::tvlg::{FitOptions, Trajectories, Tvlg};
 use crate::kl_step::{kl_constrained_step, mean_kl, FISHER_DAMPING};
@@ -87,10 +87,8 @@ pub struct LoopConfig {
     pub iters: usize,
     pub settings: LoopSettings,
     /// The layout of the state θ, the models and the policies of the run are over
-    /// (`crate::benchmark::layout`), checked against the benchmark text on resume (absent in
-    /// runs written before it existed: layout 1 of the task).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub state_layout: Option<String>,
+    /// (`crate::benchmark::layout`), checked against the benchmark text on resume.
+    pub state_layout: String,
 }
 
 /// One row of `progress.csv`.
@@ -239,13 +237,9 @@ pub fn benchmark_of(config: &LoopConfig, dir: &RunDir) -> anyhow::Result<Unknown
         .ok_or_else(|| anyhow::anyhow!("{source}: not an unknown-dynamics benchmark"))?;
     b.settings = config.settings.clone();
     // θ, the models and the policies of the run are over the state the run was started with.
-    // A run written before the field existed: its benchmark text's variable names may show it.
     b.state_layout().check(
         &dir.path("config.json").display().to_string(),
-        Recorded::field_or(
-            config.state_layout.as_deref(),
-            b.layout_shown_by_variables(),
-        ),
+        Some(&config.state_layout),
     )?;
     Ok(b)
 }
@@ -282,7 +276,7 @@ pub fn start(
         seed: settings.seed,
         iters: settings.iters,
         settings: loop_settings,
-        state_layout: Some(benchmark.state_layout().id),
+        state_layout: benchmark.state_layout().id,
     };
     let (n, m) = (benchmark.state_dim, benchmark.action_dim);
     // mjrl's initial linear policy: (almost) zero mean, the configured σ.
@@ -903,9 +897,6 @@ pub fn run(
     // Before anything is rewritten: a run of another state layout is refused as it is.
     let bench = benchmark_of(&config, dir)?;
     let layout = bench.state_layout();
-    // A run written before the field existed, whose layout its benchmark text showed: recorded
-    // from now on (written with the new budget; the files the run writes record it too).
-    config.state_layout.get_or_insert_with(|| layout.id.clone());
     // A run that stopped at its safe policy is complete whatever the budget: nothing continues,
     // nothing is rewritten. Any other run continues up to a new budget above the iterations it
     // has done.
@@ -1170,8 +1161,7 @@ npg_step = 0.05
         assert_eq!(csv.lines().count(), first + 2);
     }
 
-    /// `config.json` of `dir` edited by `edit` (e.g. its `state_layout` removed, as in runs
-    /// written before the field existed); returns the text written.
+    /// `config.json` of `dir` edited by `edit`; returns the text written.
     fn edit_config(dir: &RunDir, edit: impl FnOnce(&mut LoopConfig)) -> String {
         let (mut config, _) = load(dir).unwrap();
         edit(&mut config);
@@ -1180,7 +1170,8 @@ npg_step = 0.05
     }
 
     #[test]
-    fn a_resumed_run_of_another_state_layout_is_refused_before_anything_is_rewritten() {
+    fn a_resumed_run_of_another_state_layout_or_without_one_is_refused_before_anything_is_rewritten(
+    ) {
         let tmp = tempfile::tempdir().unwrap();
         let dir = start(
             &bench(),
@@ -1188,11 +1179,8 @@ npg_step = 0.05
             &tmp.path().join("native"),
         )
         .unwrap();
-        assert_eq!(
-            load(&dir).unwrap().0.state_layout.as_deref(),
-            Some("variables/x,v")
-        );
-        let other = edit_config(&dir, |c| c.state_layout = Some("variables/v,x".into()));
+        assert_eq!(load(&dir).unwrap().0.state_layout, "variables/x,v");
+        let other = edit_config(&dir, |c| c.state_layout = "variables/v,x".into());
         let e = run(&dir, Some(3), &never(), &mut |_| {})
             .unwrap_err()
             .to_string();
@@ -1206,20 +1194,23 @@ npg_step = 0.05
             other
         );
         assert_eq!(load(&dir).unwrap().1.iteration, 0);
-        // A native run written before the field existed still resumes, and records the field
-        // from then on.
-        edit_config(&dir, |c| c.state_layout = None);
-        let (config, _) = load(&dir).unwrap();
-        assert!(benchmark_of(&config, &dir).is_ok());
-        run(&dir, Some(1), &never(), &mut |_| {}).unwrap();
-        assert_eq!(
-            load(&dir).unwrap().0.state_layout.as_deref(),
-            Some("variables/x,v")
+        // A config.json without the field is refused, naming the file and the field.
+        let mut v: serde_json::Value = serde_json::from_str(&other).unwrap();
+        v.as_object_mut().unwrap().remove("state_layout");
+        let without = serde_json::to_string_pretty(&v).unwrap();
+        std::fs::write(dir.path("config.json"), &without).unwrap();
+        let e = run(&dir, Some(3), &never(), &mut |_| {})
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("config.json") && e.contains("missing field `state_layout`"),
+            "{e}"
         );
-
-        // Thrower without the field: the run's benchmark text decides. A layout-2 run (dx, dy at
-        // coordinates 14-15, the ball − goal state) resumes; a layout-1 run (ball_x, ball_y) is
-        // refused.
+        assert_eq!(
+            std::fs::read_to_string(dir.path("config.json")).unwrap(),
+            without
+        );
+        // Thrower runs record the task's current layout.
         let thrower = UnknownBenchmark::resolve("thrower").unwrap().unwrap();
         let dir = start(
             &thrower,
@@ -1228,30 +1219,8 @@ npg_step = 0.05
         )
         .unwrap();
         let (config, _) = load(&dir).unwrap();
-        assert_eq!(config.state_layout.as_deref(), Some("thrower/2"));
+        assert_eq!(config.state_layout, "thrower/2");
         assert!(benchmark_of(&config, &dir).is_ok());
-        edit_config(&dir, |c| c.state_layout = None);
-        let (config, _) = load(&dir).unwrap();
-        assert!(benchmark_of(&config, &dir).is_ok());
-        let layout1 = edit_config(&dir, |c| {
-            c.benchmark_text = c
-                .benchmark_text
-                .replace("\"dx\", \"dy\"", "\"ball_x\", \"ball_y\"")
-                .replace("<= dx <=", "<= ball_x - goal_x <=")
-                .replace("<= dy <=", "<= ball_y - goal_y <=")
-        });
-        let e = run(&dir, Some(2), &never(), &mut |_| {})
-            .unwrap_err()
-            .to_string();
-        assert!(
-            e.contains("config.json: field `state_layout` is missing and the file's layout, shown by its benchmark's variables 14, 15 (`ball_x`, `ball_y`), is \"thrower/1\", expected \"thrower/2\"")
-                && e.contains("ball - goal"),
-            "{e}"
-        );
-        assert_eq!(
-            std::fs::read_to_string(dir.path("config.json")).unwrap(),
-            layout1
-        );
     }
 
     #[test]

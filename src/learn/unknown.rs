@@ -63,7 +63,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::absint::IntervalBox;
-use crate::benchmark::layout::{LayoutError, Recorded, StateLayout};
+use crate::benchmark::layout::{LayoutError, StateLayout};
 use crate::benchmark::mujoco::{MujocoBenchmark, MujocoBenchmarkError};
 use crate::benchmark::{Benchmark, BenchmarkError};
 use crate::dynamics::tvlg::Tvlg;
@@ -482,54 +482,17 @@ impl UnknownBenchmark {
         }
     }
 
-    /// What this benchmark's own variable names show about the layout a file embedding its
-    /// text was written for (a run's `config.json` without `state_layout`;
-    /// [`StateLayout::shown_by_variables`]).
-    pub fn layout_shown_by_variables(&self) -> Recorded<'static> {
-        match &self.plant {
-            Plant::Mujoco { benchmark, .. } => {
-                StateLayout::shown_by_variables(benchmark.task, &self.variables)
-            }
-            Plant::Native { .. } => Recorded::Missing,
-        }
-    }
-
     /// Checks that a policy file fed this benchmark's state (a loop policy) was written for its
-    /// layout: a policy over the verification state records it (`state_layout`); without the
-    /// field, `otherwise` says what else shows its layout (e.g. the run directory it is in).
-    pub fn check_policy_layout(
-        &self,
-        policy: &Policy,
-        file: &str,
-        otherwise: Recorded,
-    ) -> Result<(), LayoutError> {
-        self.state_layout().check(
-            file,
-            Recorded::field_or(policy.state_layout.as_deref(), otherwise),
-        )
+    /// layout: a policy over the verification state records it (`state_layout`).
+    pub fn check_policy_layout(&self, policy: &Policy, file: &str) -> Result<(), LayoutError> {
+        self.state_layout()
+            .check(file, policy.state_layout.as_deref())
     }
 
-    /// Checks that a TVLG model was fitted over this benchmark's state layout (`otherwise` as
-    /// for [`Self::check_policy_layout`]).
-    pub fn check_model_layout(
-        &self,
-        model: &Tvlg,
-        file: &str,
-        otherwise: Recorded,
-    ) -> Result<(), LayoutError> {
-        self.state_layout().check(
-            file,
-            Recorded::field_or(model.state_layout.as_deref(), otherwise),
-        )
-    }
-
-    /// What shows the layout of a policy or model in a run directory of this benchmark whose
-    /// `config.json` passed [`crate::learn::marvel_loop::benchmark_of`]: the run's layout.
-    pub fn run_layout(&self) -> Recorded<'static> {
-        Recorded::Shown {
-            id: self.state_layout().id,
-            by: "the run directory's config.json".into(),
-        }
+    /// Checks that a TVLG model was fitted over this benchmark's state layout.
+    pub fn check_model_layout(&self, model: &Tvlg, file: &str) -> Result<(), LayoutError> {
+        self.state_layout()
+            .check(file, model.state_layout.as_deref())
     }
 
     /// `spec` (a file path, or an embedded name) as an unknown-dynamics benchmark, or

@@ -123,7 +123,7 @@ pub struct Policy {
     /// The layout of the verification state the policy's input is, for a policy over a
     /// benchmark's verification state (a Marvel-loop policy: `crate::benchmark::layout`, e.g.
     /// `"thrower/2"`); `None` for a policy over gym's observation or a known-dynamics benchmark's
-    /// state, and in files written before it existed.
+    /// state.
     pub state_layout: Option<String>,
 }
 
