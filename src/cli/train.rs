@@ -1,9 +1,12 @@
 //! `marvel train [BENCH] [--method marvel|npg] [--seed S] [--iters N] --out RUN_DIR` and
 //! `marvel train --resume RUN_DIR [--iters N]`: train a policy in a run directory (layout in
-//! `learn::run_dir`). Without BENCH it trains the embedded default, CartPole. Ctrl-C stops after
-//! the current iteration and leaves a directory `--resume` continues from.
+//! `learn::run_dir`, `learn::marvel_loop`). Without BENCH it trains the embedded default,
+//! CartPole. A known-dynamics benchmark runs Marvel's CEGIS loop or NPG (`learn::train`); an
+//! unknown-dynamics one (a MuJoCo task, or a file with a `[tvlg]` table) the Marvel loop of
+//! Fig. 3 or its NPG baseline (`learn::marvel_loop`). This module parses, calls and prints.
+//! Ctrl-C stops after the current iteration and leaves a directory `--resume` continues from.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 
 use anyhow::bail;
@@ -12,10 +15,10 @@ use indicatif::{ProgressBar, ProgressStyle};
 use super::Status;
 use crate::benchmark::Benchmark;
 use crate::learn::cegis::Gradient;
-use crate::learn::marvel_loop::{is_loop_dir, LoopStart};
+use crate::learn::marvel_loop::{self, is_loop_dir, LoopStart, LoopSummary};
 use crate::learn::run_dir::{Method, RunDir, Summary};
 use crate::learn::train::{run as run_training, start, Outcome, TrainSettings};
-use crate::learn::unknown::UnknownBenchmark;
+use crate::learn::unknown::{TrainBenchmark, UnknownBenchmark};
 use crate::policy::PolicyDomain;
 use crate::verify::scope::verified_line;
 
@@ -177,10 +180,10 @@ pub fn check_args(args: &Args) -> anyhow::Result<()> {
         return args.check_applicable(false, "");
     }
     let name = args.bench.as_deref().unwrap_or(DEFAULT_BENCHMARK);
-    if UnknownBenchmark::resolve(name)?.is_some() {
-        return args.check_applicable(true, name);
-    }
-    let bench = Benchmark::resolve(name)?;
+    let bench = match UnknownBenchmark::resolve_any(name)? {
+        TrainBenchmark::Unknown(_) => return args.check_applicable(true, name),
+        TrainBenchmark::Known(b) => b,
+    };
     args.check_applicable(false, name)?;
     crate::learn::unknown::check_uniform_width(
         &crate::verify::s0_box(&bench),
@@ -201,33 +204,34 @@ pub fn interrupt_flag() -> &'static AtomicBool {
 }
 
 pub fn run(args: Args) -> anyhow::Result<Status> {
-    // Unknown dynamics (a MuJoCo task, or a file with a [tvlg] table): the Marvel loop of Fig. 3.
-    if let Some(dir) = &args.resume {
-        args.check_applicable(false, "")?;
-        let dir = RunDir::open(dir)?;
-        if is_loop_dir(&dir) {
-            return super::train_unknown::run_dir(&dir, args.iters, args.quiet);
-        }
-    } else if let Some(out) = &args.out {
-        let name = args.bench.as_deref().unwrap_or(DEFAULT_BENCHMARK);
-        if let Some(bench) = UnknownBenchmark::resolve(name)? {
-            args.check_applicable(true, name)?;
-            let mut s = LoopStart::new(
-                args.method.unwrap_or(Method::Marvel),
-                args.seed.unwrap_or(0),
-                args.iters.unwrap_or(200),
-            );
-            s.coverage = args.coverage;
-            s.rollouts = args.rollouts;
-            s.stop_when_safe = args.keep_going.then_some(false);
-            return super::train_unknown::start_and_run(&bench, &s, out, args.quiet);
-        }
-    }
     let (dir, iters) = match (&args.resume, &args.out) {
-        (Some(dir), _) => (RunDir::open(dir)?, args.iters),
+        (Some(dir), _) => {
+            args.check_applicable(false, "")?;
+            let dir = RunDir::open(dir)?;
+            if is_loop_dir(&dir) {
+                return run_loop(&dir, args.iters, args.quiet);
+            }
+            (dir, args.iters)
+        }
         (None, Some(out)) => {
             let name = args.bench.as_deref().unwrap_or(DEFAULT_BENCHMARK);
-            let bench = Benchmark::resolve(name)?;
+            // The file is read and parsed once, whichever its dynamics.
+            let bench: Benchmark = match UnknownBenchmark::resolve_any(name)? {
+                TrainBenchmark::Unknown(bench) => {
+                    // Unknown dynamics: the Marvel loop of Fig. 3.
+                    args.check_applicable(true, name)?;
+                    let mut s = LoopStart::new(
+                        args.method.unwrap_or(Method::Marvel),
+                        args.seed.unwrap_or(0),
+                        args.iters.unwrap_or(200),
+                    );
+                    s.coverage = args.coverage;
+                    s.rollouts = args.rollouts;
+                    s.stop_when_safe = args.keep_going.then_some(false);
+                    return start_loop(&bench, &s, out, args.quiet);
+                }
+                TrainBenchmark::Known(b) => *b,
+            };
             args.check_applicable(false, name)?;
             crate::learn::unknown::check_uniform_width(
                 &crate::verify::s0_box(&bench),
@@ -280,8 +284,10 @@ pub fn run(args: Args) -> anyhow::Result<Status> {
         ProgressStyle::with_template("{spinner} {prefix} iteration {pos} {msg} [{elapsed}]")
             .unwrap_or_else(|_| ProgressStyle::default_spinner()),
     );
+    // Where stderr is not a terminal (a Slurm log), a plain line every few seconds instead.
+    let bar = crate::io::progress::with_plain_lines(bar, "training");
     bar.set_prefix(dir.root.display().to_string());
-    let (outcome, state) = run_training(&dir, iters, stop, &mut |row| {
+    let (outcome, state) = run_training(&dir, iters, stop, !args.quiet, &mut |row| {
         bar.set_position(row.iteration as u64 + 1);
         bar.set_message(format!(
             "loss {:.4e} parts {} reward {:.2}",
@@ -305,10 +311,10 @@ pub fn run(args: Args) -> anyhow::Result<Status> {
 fn print_summary(s: &Summary, dir: &RunDir) {
     let name = s.benchmark_label.as_deref().unwrap_or(&s.benchmark);
     if s.verified {
-        let scope = s.scope.as_ref().map_or_else(
-            || "VERIFIED (scope not recorded by the marvel that wrote this run)".to_string(),
-            verified_line,
-        );
+        let scope = s
+            .scope
+            .as_ref()
+            .map_or_else(|| "VERIFIED".to_string(), verified_line);
         println!(
             "{} ({}, seed {}): {scope}; after {} iterations, {} parts, {:.2} s; certificate {} ({}); sampling check: {} violations in {} rollouts",
             name,
@@ -339,4 +345,83 @@ fn print_summary(s: &Summary, dir: &RunDir) {
             s.seconds
         );
     }
+}
+
+/// Starts a new run of `bench` in `out` and runs it.
+fn start_loop(
+    bench: &UnknownBenchmark,
+    settings: &LoopStart,
+    out: &Path,
+    quiet: bool,
+) -> anyhow::Result<Status> {
+    let dir = marvel_loop::start(bench, settings, out)?;
+    run_loop(&dir, None, quiet)
+}
+
+/// Continues the run in `dir` (with a new budget `iters`).
+fn run_loop(dir: &RunDir, iters: Option<usize>, quiet: bool) -> anyhow::Result<Status> {
+    let (config, _) = marvel_loop::load(dir)?;
+    let stop = interrupt_flag();
+    let bar = if quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new_spinner()
+    };
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} {prefix} iteration {pos} {msg} [{elapsed}]")
+            .unwrap_or_else(|_| ProgressStyle::default_spinner()),
+    );
+    // Where stderr is not a terminal (a Slurm log), a plain line every few seconds instead.
+    let bar = crate::io::progress::with_plain_lines(bar, "training");
+    bar.set_prefix(format!("{} ({})", dir.root.display(), config.method.name()));
+    let (outcome, state) = marvel_loop::run(dir, iters, stop, &mut |row| {
+        bar.set_position(row.iteration as u64 + 1);
+        bar.set_message(format!(
+            "loss {:.4e} reward {:.2} (sample {:.2} s, fit {:.2} s, verify {:.3} s, update {:.3} s)",
+            row.abstract_loss, row.reward, row.sampling, row.fitting, row.verifying, row.updating
+        ));
+    })?;
+    bar.finish_and_clear();
+    if outcome == Outcome::Interrupted {
+        return Ok(super::print_interrupted(dir, state.iteration));
+    }
+    let summary: LoopSummary = dir.read_json("summary.json")?;
+    print_loop_summary(&summary, dir);
+    Ok(if summary.first_safe.is_some() {
+        Status::Done
+    } else {
+        Status::NotVerified
+    })
+}
+
+/// A Marvel-loop run's summary in a few lines.
+fn print_loop_summary(s: &LoopSummary, dir: &RunDir) {
+    let head = format!("{} ({}, seed {})", s.benchmark, s.method.name(), s.seed);
+    match s.first_safe {
+        Some(i) => println!(
+            "{head}: zero abstract loss at iteration {i} (safe policy in {}): {}",
+            dir.path(&format!("safe/iter-{i:05}")).display(),
+            s.first_safe_scope.as_ref().map_or_else(
+                || format!("it holds {}", s.semantics),
+                crate::verify::scope::verified_line
+            )
+        ),
+        None => println!(
+            "{head}: no zero abstract loss in {} iterations; best loss {:.4e}, final {:.4e}",
+            s.iterations, s.best_abstract_loss, s.final_abstract_loss
+        ),
+    }
+    let total = s.seconds_sampling + s.seconds_fitting + s.seconds_verifying + s.seconds_updating;
+    let pct = |x: f64| if total > 0.0 { 100.0 * x / total } else { 0.0 };
+    println!(
+        "{} iterations, {:.1} s: sampling {:.1} %, fitting {:.1} %, verifying {:.1} %, updating {:.1} %; reward final {:.2}, best {:.2}",
+        s.iterations,
+        s.seconds,
+        pct(s.seconds_sampling),
+        pct(s.seconds_fitting),
+        pct(s.seconds_verifying),
+        pct(s.seconds_updating),
+        s.final_reward,
+        s.best_reward
+    );
 }

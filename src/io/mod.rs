@@ -7,6 +7,7 @@ pub mod frame_clock;
 pub mod hdf5_log;
 pub mod input;
 pub mod mp4;
+pub mod progress;
 pub mod video;
 
 use std::ffi::OsString;

@@ -110,9 +110,7 @@ pub struct LoopRow {
     /// Mean KL(π_old ‖ π_new) over the sampled states, of this iteration's whole update.
     pub kl: f64,
     /// This iteration's sampled rollouts whose real state left φ_safe (or diverged): what the
-    /// real environment says of the sampled policy, whatever the model says (0 in runs written
-    /// before it was recorded).
-    #[serde(default)]
+    /// real environment says of the sampled policy, whatever the model says.
     pub unsafe_rollouts: usize,
 }
 
@@ -132,11 +130,9 @@ pub struct LoopState {
     pub history: Vec<LoopRow>,
     /// The GMM prior of the last fit: the next fit's EM starts from it (GPS does the same),
     /// which takes about a third of a cold fit's time. Kept here so a resumed run fits exactly
-    /// as an uninterrupted one. Absent in runs written before it existed (a cold start).
-    #[serde(default)]
+    /// as an uninterrupted one (`None` before the first fit: a cold start).
     pub prior_gmm: Option<Gmm>,
-    /// What the first zero loss covers (absent in runs written before it was recorded).
-    #[serde(default)]
+    /// What the first zero loss covers (`None` while there is none).
     pub first_safe_scope: Option<Scope>,
 }
 
@@ -162,8 +158,7 @@ pub struct LoopSummary {
     pub coverage: f64,
     /// What a zero loss means.
     pub semantics: String,
-    /// The scope of the first zero loss (absent in runs written before it was recorded).
-    #[serde(default)]
+    /// The scope of the first zero loss (`None` when there is none).
     pub first_safe_scope: Option<Scope>,
 }
 

@@ -126,12 +126,10 @@ pub struct Summary {
     /// Concrete rollouts in the sampling check, and how many violated the property.
     pub sampled: usize,
     pub sample_violations: usize,
-    /// What the verdict covers, when verified (absent in summaries of older runs).
-    #[serde(default)]
+    /// What the verdict covers (`None` when not verified).
     pub scope: Option<crate::verify::Scope>,
     /// How reports name the benchmark: built-in only when its text is a built-in's
-    /// ([`crate::benchmark::Benchmark::label`]); absent in summaries of older runs.
-    #[serde(default)]
+    /// ([`crate::benchmark::Benchmark::label`]).
     pub benchmark_label: Option<String>,
 }
 

@@ -252,11 +252,13 @@ pub fn load(dir: &RunDir) -> Result<(RunConfig, RunState), RunDirError> {
 }
 
 /// Continues the run in `dir` until it is verified, its budget (`iters`, or the configured one)
-/// is used up, or `stop` is set. `on_iteration` sees each progress row (for a progress bar).
+/// is used up, or `stop` is set. `on_iteration` sees each progress row (for a progress bar);
+/// with `show_progress` the final sampling check shows its own ([`crate::io::progress`]).
 pub fn run(
     dir: &RunDir,
     iters: Option<usize>,
     stop: &AtomicBool,
+    show_progress: bool,
     on_iteration: &mut dyn FnMut(&ProgressRow),
 ) -> anyhow::Result<(Outcome, RunState)> {
     let (mut config, mut state) = load(dir)?;
@@ -387,7 +389,7 @@ pub fn run(
         }
     }
     if !state.done {
-        let summary = finish(dir, &config, &ctx, &policy, &state)?;
+        let summary = finish(dir, &config, &ctx, &policy, &state, show_progress)?;
         state.done = true;
         dir.write_json("summary.json", &summary)?;
         dir.write_json("state.json", &state)?;
@@ -424,6 +426,7 @@ fn finish(
     ctx: &Context,
     policy: &Policy,
     state: &RunState,
+    show_progress: bool,
 ) -> anyhow::Result<Summary> {
     // The policy exactly as a reader of the JSON file sees it.
     let policy = Policy::from_json_str(&policy.to_json_string(), "policy.json")?;
@@ -463,7 +466,20 @@ fn finish(
         certificate_confirmed = Certificate::load(&dir.path("certificate.json"))?
             .check()
             .is_ok();
-        let check = sampling_check(&ctx.benchmark, &policy, &ctx.options, 100_000, config.seed)?;
+        let bar = if show_progress {
+            crate::io::progress::progress(SAMPLING_CHECK_ROLLOUTS as u64, "sampling check")
+        } else {
+            indicatif::ProgressBar::hidden()
+        };
+        let check = sampling_check(
+            &ctx.benchmark,
+            &policy,
+            &ctx.options,
+            SAMPLING_CHECK_ROLLOUTS,
+            config.seed,
+            &bar,
+        )?;
+        bar.finish_and_clear();
         sampled = check.0;
         sample_violations = check.1;
     }
@@ -492,17 +508,22 @@ fn finish(
     })
 }
 
+/// Rollouts of the sampling check at the end of a verified run.
+pub const SAMPLING_CHECK_ROLLOUTS: usize = 100_000;
+
 /// The sampling check: `n` initial states drawn uniformly from S0 (sample `i` from
 /// `rollout_rng(seed, i)`), each simulated concretely for T steps. A sample violates the
 /// property if it leaves φ_safe at a step `1..=T` before meeting φ_reach — when φ_reach is S0
 /// (an inductive proof of unbounded safety) every one of the T steps must be safe — or, with a
-/// φ_reach other than S0, never meets it within T. Returns `(n, violations)`.
+/// φ_reach other than S0, never meets it within T. Returns `(n, violations)`. `progress`
+/// counts the samples done (it does not change what is computed).
 pub fn sampling_check(
     benchmark: &Benchmark,
     policy: &Policy,
     options: &VerifyOptions,
     n: usize,
     seed: u64,
+    progress: &indicatif::ProgressBar,
 ) -> anyhow::Result<(usize, usize)> {
     let cl = closed_loop(benchmark, policy, options)?;
     let inductive = benchmark.reach_is_s0();
@@ -515,6 +536,7 @@ pub fn sampling_check(
     let violations: usize = (0..n)
         .into_par_iter()
         .map(|i| {
+            progress.inc(1);
             let mut rng = rollout_rng(seed ^ 0x5A5A_5A5A, i);
             let mut s: Vec<f64> = lo
                 .iter()
@@ -550,6 +572,10 @@ mod tests {
         AtomicBool::new(false)
     }
 
+    fn hidden() -> indicatif::ProgressBar {
+        indicatif::ProgressBar::hidden()
+    }
+
     #[test]
     fn marvel_verifies_the_satellite_quickly_and_the_policy_passes_the_sampling_check() {
         let tmp = tempfile::tempdir().unwrap();
@@ -560,7 +586,7 @@ mod tests {
             &out,
         )
         .unwrap();
-        let (outcome, state) = run(&dir, None, &never(), &mut |_| {}).unwrap();
+        let (outcome, state) = run(&dir, None, &never(), false, &mut |_| {}).unwrap();
         assert_eq!(outcome, Outcome::Verified);
         let summary: Summary = dir.read_json("summary.json").unwrap();
         assert!(summary.verified && summary.iterations < 400, "{summary:?}");
@@ -571,8 +597,15 @@ mod tests {
         let cert = Certificate::load(&dir.path("certificate.json")).unwrap();
         assert!(cert.check().is_ok());
         let verified = Policy::load(&dir.path("verified_policy.json")).unwrap();
-        let (n, bad) =
-            sampling_check(&satellite(), &verified, &VerifyOptions::default(), 1000, 7).unwrap();
+        let (n, bad) = sampling_check(
+            &satellite(),
+            &verified,
+            &VerifyOptions::default(),
+            1000,
+            7,
+            &hidden(),
+        )
+        .unwrap();
         assert_eq!((n, bad), (1000, 0));
         assert!(dir.path("plots/loss.png").is_file());
     }
@@ -591,7 +624,7 @@ mod tests {
                 &tmp.path().join(name),
             )
             .unwrap();
-            let (outcome, _) = run(&dir, None, &never(), &mut |_| {}).unwrap();
+            let (outcome, _) = run(&dir, None, &never(), false, &mut |_| {}).unwrap();
             assert_eq!(outcome, Outcome::Verified, "{name}");
             let summary: Summary = dir.read_json("summary.json").unwrap();
             assert!(summary.certificate_confirmed, "{name}");
@@ -606,9 +639,26 @@ mod tests {
             crate::linalg::Matrix::zeros(1, 2),
             crate::linalg::Vector::zeros(1),
         );
-        let (n, bad) = sampling_check(&b, &zero, &VerifyOptions::default(), 1000, 1).unwrap();
+        let (n, bad) =
+            sampling_check(&b, &zero, &VerifyOptions::default(), 1000, 1, &hidden()).unwrap();
         assert_eq!(n, 1000);
         assert!(bad > 500, "{bad}");
+    }
+
+    #[test]
+    fn the_sampling_check_counts_every_sample_on_its_progress_bar() {
+        let b = satellite();
+        let zero = Policy::linear(
+            crate::linalg::Matrix::zeros(1, 2),
+            crate::linalg::Vector::zeros(1),
+        );
+        let bar = indicatif::ProgressBar::hidden();
+        bar.set_length(300);
+        let plain =
+            sampling_check(&b, &zero, &VerifyOptions::default(), 300, 1, &hidden()).unwrap();
+        let counted = sampling_check(&b, &zero, &VerifyOptions::default(), 300, 1, &bar).unwrap();
+        assert_eq!(bar.position(), 300);
+        assert_eq!(plain, counted, "the bar does not change the result");
     }
 
     #[test]
@@ -631,7 +681,8 @@ B = [[1.0]]
             crate::linalg::Matrix::from_element(1, 1, -1e308),
             crate::linalg::Vector::zeros(1),
         );
-        let (n, bad) = sampling_check(&b, &policy, &VerifyOptions::default(), 10, 1).unwrap();
+        let (n, bad) =
+            sampling_check(&b, &policy, &VerifyOptions::default(), 10, 1, &hidden()).unwrap();
         assert_eq!((n, bad), (10, 10));
     }
 
@@ -650,7 +701,7 @@ B = [[1.0]]
                 &tmp.path().join(format!("a-{}", method.name())),
             )
             .unwrap();
-            let (_, whole) = run(&a, None, &never(), &mut |_| {}).unwrap();
+            let (_, whole) = run(&a, None, &never(), false, &mut |_| {}).unwrap();
             let b = start(
                 &satellite(),
                 &settings,
@@ -659,7 +710,7 @@ B = [[1.0]]
             .unwrap();
             // Ctrl-C during iteration 9: the run stops after it, with a consistent directory.
             let stop = AtomicBool::new(false);
-            let (outcome, part) = run(&b, None, &stop, &mut |row| {
+            let (outcome, part) = run(&b, None, &stop, false, &mut |row| {
                 if row.iteration == 9 {
                     stop.store(true, Ordering::SeqCst);
                 }
@@ -668,7 +719,8 @@ B = [[1.0]]
             assert_eq!(outcome, Outcome::Interrupted);
             assert_eq!(part.iteration, 10);
             let reopened = RunDir::open(&b.root).unwrap();
-            let (resumed_outcome, resumed) = run(&reopened, None, &never(), &mut |_| {}).unwrap();
+            let (resumed_outcome, resumed) =
+                run(&reopened, None, &never(), false, &mut |_| {}).unwrap();
             assert_ne!(resumed_outcome, Outcome::Interrupted);
             assert_eq!(bits(&whole), bits(&resumed), "{}", method.name());
             let losses = |s: &RunState| {
@@ -699,7 +751,7 @@ B = [[1.0]]
                     &out,
                 )
                 .unwrap();
-                run(&dir, None, &never(), &mut |_| {}).unwrap().1
+                run(&dir, None, &never(), false, &mut |_| {}).unwrap().1
             });
             results.push(bits(&state));
         }
@@ -724,7 +776,7 @@ B = [[1.0]]
             "{\"iteration\": 2, \"theta\": [1.0,",
         )
         .unwrap();
-        let e = run(&dir, None, &never(), &mut |_| {})
+        let e = run(&dir, None, &never(), false, &mut |_| {})
             .unwrap_err()
             .to_string();
         assert!(
@@ -732,7 +784,7 @@ B = [[1.0]]
             "{e}"
         );
         std::fs::remove_file(dir.path("state.json")).unwrap();
-        let e = run(&dir, None, &never(), &mut |_| {})
+        let e = run(&dir, None, &never(), false, &mut |_| {})
             .unwrap_err()
             .to_string();
         assert!(e.contains("state.json: cannot read"), "{e}");

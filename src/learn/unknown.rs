@@ -91,8 +91,7 @@ pub struct LoopSettings {
     pub stop_when_safe: bool,
     pub safety_weight: f64,
     pub unsafe_penalty: f64,
-    /// The policy the loop starts from (absent in runs written before it existed: zero).
-    #[serde(default)]
+    /// The policy the loop starts from.
     pub init: LoopInit,
     /// Std of the Gaussian disturbance `N(0, diag(σ²))` added to the state after every step of
     /// a natively simulated environment (empty: deterministic). The learner does not know it;
@@ -106,16 +105,13 @@ pub struct LoopSettings {
     pub process_noise_low: Vec<f64>,
     #[serde(default)]
     pub process_noise_high: Vec<f64>,
-    /// Where a MuJoCo rollout starts (absent in runs written before it existed: the task's
-    /// reset).
-    #[serde(default)]
+    /// Where a MuJoCo rollout starts.
     pub reset: ResetFrom,
-    /// `FitOptions::regularization` of every fit of the loop (absent in runs written before it
-    /// existed: GPS's 1e-6, the default). The conditional covariance of the fit carries a
+    /// `FitOptions::regularization` of every fit of the loop (GPS's 1e-6 when the benchmark
+    /// names none). The conditional covariance of the fit carries a
     /// floor of about this value on every coordinate's `Σ_t`, which a long horizon
     /// accumulates: at 1e-6, √Σ ≈ 1.5·10⁻³ per step (with the degrees-of-freedom factor), a
     /// ±0.075 box after 100 steps at n = 5 on a coordinate that never moves (Thrower's goal).
-    #[serde(default = "default_fit_regularization")]
     pub fit_regularization: f64,
 }
 
@@ -177,10 +173,22 @@ struct TvlgTable {
     fit_regularization: Option<f64>,
 }
 
-#[derive(Deserialize)]
-struct Outer {
-    #[serde(default)]
-    tvlg: Option<toml::Value>,
+/// A benchmark as `marvel train` takes it, its file read and parsed once: known dynamics, or
+/// unknown dynamics (a MuJoCo task, or a file with a `[tvlg]` table).
+#[derive(Debug, Clone)]
+pub enum TrainBenchmark {
+    Known(Box<Benchmark>),
+    Unknown(Box<UnknownBenchmark>),
+}
+
+impl TrainBenchmark {
+    /// The unknown-dynamics benchmark, if it is one.
+    pub fn unknown(self) -> Option<UnknownBenchmark> {
+        match self {
+            TrainBenchmark::Unknown(b) => Some(*b),
+            TrainBenchmark::Known(_) => None,
+        }
+    }
 }
 
 /// An unknown-dynamics benchmark-file error: the file, the field and what was expected.
@@ -273,7 +281,7 @@ impl Samples {
 }
 
 fn read_settings(
-    text: &str,
+    tvlg: Option<&toml::Value>,
     file: &str,
     (state_dim, action_dim): (usize, usize),
     required: bool,
@@ -284,12 +292,11 @@ fn read_settings(
         field: field.to_string(),
         message,
     };
-    // The file already parsed as a benchmark, so it is valid TOML.
-    let outer: Outer = toml::from_str(text).map_err(|e| field("*", e.message().to_string()))?;
-    let table: TvlgTable = match outer.tvlg {
+    let table: TvlgTable = match tvlg {
         None if required => return Ok(None),
         None => TvlgTable::default(),
         Some(v) => v
+            .clone()
             .try_into()
             .map_err(|e: toml::de::Error| field("*", e.message().to_string()))?,
     };
@@ -498,6 +505,12 @@ impl UnknownBenchmark {
     /// `spec` (a file path, or an embedded name) as an unknown-dynamics benchmark, or
     /// `Ok(None)` when it names a known-dynamics benchmark without a `[tvlg]` table.
     pub fn resolve(spec: &str) -> Result<Option<UnknownBenchmark>, UnknownError> {
+        Ok(UnknownBenchmark::resolve_any(spec)?.unknown())
+    }
+
+    /// `spec` (a file path, or an embedded name) read and parsed once, as the benchmark of
+    /// whichever dynamics it has.
+    pub fn resolve_any(spec: &str) -> Result<TrainBenchmark, UnknownError> {
         let path = std::path::Path::new(spec);
         let embedded_mujoco = crate::benchmark::mujoco::EMBEDDED_MUJOCO
             .iter()
@@ -514,21 +527,31 @@ impl UnknownBenchmark {
                 None => return Err(BenchmarkError::Unknown(spec.to_string()).into()),
             }
         };
-        UnknownBenchmark::parse(&text, &file)
+        UnknownBenchmark::parse_any(&text, &file)
     }
 
     /// Parses a file's text (`file` names it in errors); `Ok(None)` for a known-dynamics file
     /// without a `[tvlg]` table.
     pub fn parse(text: &str, file: &str) -> Result<Option<UnknownBenchmark>, UnknownError> {
-        // A file TOML cannot read (e.g. `1e400`) still goes to the parser of its kind, so that
+        Ok(UnknownBenchmark::parse_any(text, file)?.unknown())
+    }
+
+    /// Parses a file's text (`file` names it in errors) as the benchmark of whichever dynamics
+    /// it has.
+    pub fn parse_any(text: &str, file: &str) -> Result<TrainBenchmark, UnknownError> {
+        // The text is read as TOML once here; the `[tvlg]` table is taken from this reading. A
+        // file TOML cannot read (e.g. `1e400`) still goes to the parser of its kind, so that
         // the error is TOML's, with its line, and not the other parser's "unknown field".
-        let is_mujoco = toml::from_str::<toml::Table>(text)
-            .map(|t| t.contains_key("mujoco"))
-            .unwrap_or_else(|_| text.lines().any(|l| l.trim_start().starts_with("[mujoco]")));
+        let table = toml::from_str::<toml::Table>(text).ok();
+        let tvlg = table.as_ref().and_then(|t| t.get("tvlg"));
+        let is_mujoco = table.as_ref().map_or_else(
+            || text.lines().any(|l| l.trim_start().starts_with("[mujoco]")),
+            |t| t.contains_key("mujoco"),
+        );
         if is_mujoco {
             let b = MujocoBenchmark::parse(text, file)?;
             let (info, model) = load_task_model(b.task.name, None)?;
-            let Some(settings) = read_settings(text, file, (info.verif_dim, info.act_dim), false)?
+            let Some(settings) = read_settings(tvlg, file, (info.verif_dim, info.act_dim), false)?
             else {
                 return Err(UnknownError::NotUnknown(file.to_string()));
             };
@@ -553,7 +576,7 @@ impl UnknownBenchmark {
                 // never meet is an error in the file, not in a rollout of iteration 0.
                 check_s0_starts(&mut env, &s0, file, &b.variables)?;
             }
-            return Ok(Some(UnknownBenchmark {
+            return Ok(TrainBenchmark::Unknown(Box::new(UnknownBenchmark {
                 name: b.name.clone(),
                 source_text: text.to_string(),
                 source_file: file.to_string(),
@@ -569,12 +592,12 @@ impl UnknownBenchmark {
                     benchmark: Box::new(b),
                     model,
                 },
-            }));
+            })));
         }
         let b = Benchmark::parse(text, file)?;
-        let Some(settings) = read_settings(text, file, (b.state_dim(), b.action_dim()), true)?
+        let Some(settings) = read_settings(tvlg, file, (b.state_dim(), b.action_dim()), true)?
         else {
-            return Ok(None);
+            return Ok(TrainBenchmark::Known(Box::new(b)));
         };
         let spec = TrainingSpec::of(&b).map_err(|e| UnknownError::Field {
             file: file.to_string(),
@@ -584,7 +607,7 @@ impl UnknownBenchmark {
         // Every rollout of a native file starts uniformly in S0.
         let s0 = crate::verify::s0_box(&b);
         check_uniform_width(&s0, &b.variables, file)?;
-        Ok(Some(UnknownBenchmark {
+        Ok(TrainBenchmark::Unknown(Box::new(UnknownBenchmark {
             name: b.name.clone(),
             source_text: text.to_string(),
             source_file: file.to_string(),
@@ -600,7 +623,7 @@ impl UnknownBenchmark {
                 reward: spec.reward,
                 benchmark: Box::new(b),
             },
-        }))
+        })))
     }
 
     /// `n` rollouts of `policy` (over the verification state) to the full horizon, rollout `i`

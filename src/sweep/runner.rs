@@ -7,6 +7,16 @@
 //! id and Slurm job) so two runners on one directory never run the same cell; a lock whose
 //! runner has died on this host, or that a requeued Slurm task left, is taken over.
 //!
+//! **Why a process per cell.** A cell runs as `marvel COMMAND ARGS…`, the command a user would
+//! type, and that command calls the same library entry as it does from a shell (`marvel train`:
+//! `learn::train` or `learn::marvel_loop` in a run directory), so a cell's results are those of
+//! the command line. The process boundary isolates what a thread could not: each cell's memory
+//! (a MuJoCo model, a large HDF5 log) is returned to the system when it ends; SIGTERM from
+//! `scancel` reaches every cell and each stops after its current iteration; and every cell has
+//! its own rayon pool of `--threads` threads (`RAYON_NUM_THREADS`), so cells in parallel neither
+//! share nor oversubscribe one global pool. A cell's summary is read back from its output
+//! (`summary.json` of a run directory, or the one JSON line of a `--json` command).
+//!
 //! Exit codes of a cell's command: 0 done (and verified, for commands that verify), 2 ran but
 //! not verified, 1 error, 129/130/143 interrupted by SIGHUP/SIGINT/SIGTERM.
 
