@@ -138,7 +138,7 @@ fn accuracy_counts_the_real_rollouts_that_crash_in_acc() {
         std::fs::write(
             &policy,
             format!(
-                r#"{{"kind": "linear", "obs_dim": 2, "act_dim": 1, "gain": [[0.0, 0.0]], "bias": [{bias}], "log_std": [-3.0]}}"#
+                r#"{{"kind": "linear", "obs_dim": 2, "act_dim": 1, "gain": [[0.0, 0.0]], "bias": [{bias}], "log_std": [-3.0], "state_layout": "variables/x,v"}}"#
             ),
         )
         .unwrap();
@@ -252,7 +252,7 @@ fn breakdown_splits_a_double_pendulum_loss_and_runs_the_policy_from_s0s_corners(
     let wrong = tmp.path().join("wrong.json");
     std::fs::write(
         &wrong,
-        r#"{"kind": "linear", "obs_dim": 4, "act_dim": 1, "gain": [[0.0, 0.0, 0.0, 0.0]], "bias": [0.0], "log_std": [-1.0]}"#,
+        r#"{"kind": "linear", "obs_dim": 4, "act_dim": 1, "gain": [[0.0, 0.0, 0.0, 0.0]], "bias": [0.0], "log_std": [-1.0], "state_layout": "double-pendulum/1"}"#,
     )
     .unwrap();
     let (ok, _, stderr) = marvel(&[
