@@ -11,6 +11,7 @@ pub mod learn;
 pub mod linalg;
 pub mod numbers;
 pub mod policy;
+pub mod progress;
 pub mod rollout;
 pub mod sim;
 pub mod spec;

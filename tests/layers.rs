@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 /// The layers, lowest first; the modules of one layer do not use each other. The same list is
 /// written out in docs/design.md ("Layers, lowest first").
 const LAYERS: &[&[&str]] = &[
-    &["linalg", "numbers", "io"],
+    &["linalg", "numbers", "io", "progress"],
     &["absint"],
     &["spec"],
     &["dynamics"],
