@@ -1,5 +1,5 @@
 //! Generates the MuJoCo 2.2.2 FFI bindings from the vendored headers and links Debian's
-//! `libmujoco` and `libOSMesa`.
+//! `libmujoco`. (`libOSMesa` is loaded at run time by the renderer, through `osmesa-sys`.)
 //!
 //! Every imported function gets the `"C-unwind"` ABI: marvel's MuJoCo error handler unwinds out
 //! of MuJoCo with a Rust panic payload (see `src/sim/error.rs`), and unwinding through a foreign
@@ -15,7 +15,6 @@ fn main() {
     println!("cargo:rerun-if-changed=vendor-headers/mujoco");
     println!("cargo:rerun-if-changed=build.rs");
     println!("cargo:rustc-link-lib=dylib=mujoco");
-    println!("cargo:rustc-link-lib=dylib=OSMesa");
 
     let bindings = bindgen::Builder::default()
         .header(include.join("mujoco/mujoco.h").to_string_lossy())

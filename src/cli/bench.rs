@@ -43,6 +43,8 @@ pub enum What {
     Verify(super::bench_verify::Args),
     /// The sweep runner's overhead per cell against direct processes, and its use of the cores.
     Sweep(super::bench_sweep::Args),
+    /// Off-screen rendering speed (OSMesa): frames per second of `marvel render`'s renderer.
+    Render(super::bench_render::Args),
 }
 
 #[derive(Debug, clap::Args)]
@@ -74,6 +76,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         What::Tvlg(a) => super::bench_tvlg::bench_tvlg(a),
         What::Verify(a) => super::bench_verify::run(a),
         What::Sweep(a) => super::bench_sweep::run(a),
+        What::Render(a) => super::bench_render::run(a),
     }
 }
 

@@ -1,5 +1,5 @@
-//! Raw bindings: bindgen's output for the MuJoCo 2.2.2 headers, the process-global error and
-//! warning hooks, and the four OSMesa functions the renderer needs.
+//! Raw bindings: bindgen's output for the MuJoCo 2.2.2 headers and the process-global error and
+//! warning hooks. (OSMesa's come from the `osmesa-sys` crate, see `sim::render`.)
 #![allow(
     non_upper_case_globals,
     non_camel_case_types,
@@ -21,32 +21,4 @@ unsafe extern "C-unwind" {
     pub static mut mju_user_error: MessageHandler;
     /// Process-global warning hook; when null MuJoCo prints to stdout and MUJOCO_LOG.TXT.
     pub static mut mju_user_warning: MessageHandler;
-}
-
-/// Opaque OSMesa context.
-#[repr(C)]
-pub struct osmesa_context {
-    _private: [u8; 0],
-}
-pub type OSMesaContext = *mut osmesa_context;
-
-pub const OSMESA_RGBA: u32 = 0x1908; // GL_RGBA
-pub const GL_UNSIGNED_BYTE: u32 = 0x1401;
-
-unsafe extern "C" {
-    pub fn OSMesaCreateContextExt(
-        format: u32,
-        depth_bits: i32,
-        stencil_bits: i32,
-        accum_bits: i32,
-        sharelist: OSMesaContext,
-    ) -> OSMesaContext;
-    pub fn OSMesaMakeCurrent(
-        ctx: OSMesaContext,
-        buffer: *mut std::ffi::c_void,
-        kind: u32,
-        width: i32,
-        height: i32,
-    ) -> u8;
-    pub fn OSMesaDestroyContext(ctx: OSMesaContext);
 }

@@ -1,11 +1,17 @@
 //! Headless rendering: an OSMesa (software OpenGL) context, MuJoCo's abstract scene
 //! (`mjvScene`) and GPU context (`mjrContext`), read back as top-down RGB rows.
 //!
-//! Only libOSMesa is linked (no EGL/GLX): MuJoCo 2.2's GL loader probes EGL before OSMesa, so a
-//! process that also had libEGL loaded would pick the wrong platform. Works with no display and
-//! no GPU. A `Renderer` is bound to the thread that created it (it is neither `Send` nor `Sync`).
+//! OSMesa is bound through the `osmesa-sys` crate, which loads `libOSMesa.so` (Debian's
+//! libosmesa6-dev) when the first renderer is made, so marvel starts without it and only
+//! rendering needs it. The library is then made global (`RTLD_GLOBAL`) for MuJoCo 2.2's GL
+//! loader, which looks up the OSMesa entry points in the process; no EGL/GLX library is loaded
+//! (the loader probes EGL before OSMesa, so a process that also had libEGL loaded would pick
+//! the wrong platform). Works with no display and no GPU. A `Renderer` is bound to the thread
+//! that created it (it is neither `Send` nor `Sync`).
 
 use std::ptr::NonNull;
+
+use osmesa_sys::{OSMesaContext, OsMesa, OSMESA_RGBA};
 
 use super::data::Data;
 use super::error::{guarded, init, SimError};
@@ -51,9 +57,42 @@ pub struct CameraSpec {
 /// Largest image side OSMesa (llvmpipe) accepts.
 const MAX_SIDE: usize = 16384;
 
+/// OpenGL's `GL_UNSIGNED_BYTE`: one byte per colour channel.
+const GL_UNSIGNED_BYTE: u32 = 0x1401;
+
+/// The file name `osmesa-sys` opens.
+const OSMESA_LIBRARY: &std::ffi::CStr = c"libOSMesa.so";
+
+/// libOSMesa's entry points, loaded once per process, with the library made global for
+/// MuJoCo's GL loader.
+fn osmesa() -> Result<&'static OsMesa, SimError> {
+    let lib = OsMesa::try_loading().map_err(|e| {
+        SimError::Render(format!(
+            "cannot load libOSMesa.so for off-screen rendering ({e:?}); install libosmesa6-dev"
+        ))
+    })?;
+    // Re-opening the loaded library with RTLD_NOLOAD | RTLD_GLOBAL puts its symbols into the
+    // process's global scope (dlopen(3)); the handle is kept for the life of the process, as
+    // osmesa-sys keeps its own.
+    // SAFETY: a NUL-terminated name; with RTLD_NOLOAD nothing new is loaded or initialised.
+    let global = unsafe {
+        libc::dlopen(
+            OSMESA_LIBRARY.as_ptr(),
+            libc::RTLD_NOW | libc::RTLD_GLOBAL | libc::RTLD_NOLOAD,
+        )
+    };
+    if global.is_null() {
+        return Err(SimError::Render(
+            "libOSMesa.so is loaded but cannot be made global for MuJoCo's GL loader".into(),
+        ));
+    }
+    Ok(lib)
+}
+
 /// An off-screen renderer for one model.
 pub struct Renderer {
-    osmesa: ffi::OSMesaContext,
+    lib: &'static OsMesa,
+    osmesa: OSMesaContext,
     /// OSMesa's default framebuffer; must outlive the context.
     gl_buffer: Vec<u8>,
     /// A private copy of the model whose off-screen buffer size is set to the image size.
@@ -87,11 +126,11 @@ impl Renderer {
             Some(name) => Some(model.id(ObjKind::Body, name)?),
             None => None,
         };
+        let lib = osmesa()?;
         let mut gl_buffer = vec![0u8; w * h * 4];
         // SAFETY: plain constructor; a null result is handled.
-        let osmesa = unsafe {
-            ffi::OSMesaCreateContextExt(ffi::OSMESA_RGBA, 24, 8, 0, std::ptr::null_mut())
-        };
+        let osmesa =
+            unsafe { (lib.OSMesaCreateContextExt)(OSMESA_RGBA, 24, 8, 0, std::ptr::null_mut()) };
         if osmesa.is_null() {
             return Err(SimError::Render(
                 "OSMesaCreateContextExt failed (is libosmesa6 installed?)".into(),
@@ -99,24 +138,24 @@ impl Renderer {
         }
         // SAFETY: the buffer holds w*h RGBA bytes and is kept alive in the Renderer.
         let ok = unsafe {
-            ffi::OSMesaMakeCurrent(
+            (lib.OSMesaMakeCurrent)(
                 osmesa,
                 gl_buffer.as_mut_ptr().cast(),
-                ffi::GL_UNSIGNED_BYTE,
+                GL_UNSIGNED_BYTE,
                 w as i32,
                 h as i32,
             )
         };
         if ok == 0 {
             // SAFETY: the context was created above.
-            unsafe { ffi::OSMesaDestroyContext(osmesa) };
+            unsafe { (lib.OSMesaDestroyContext)(osmesa) };
             return Err(SimError::Render("OSMesaMakeCurrent failed".into()));
         }
         let model_copy = match model.copy_raw() {
             Ok(m) => m,
             Err(e) => {
                 // SAFETY: the context was created above.
-                unsafe { ffi::OSMesaDestroyContext(osmesa) };
+                unsafe { (lib.OSMesaDestroyContext)(osmesa) };
                 return Err(e);
             }
         };
@@ -126,6 +165,7 @@ impl Renderer {
             (*model_copy.as_ptr()).vis.global.offwidth = w as i32;
             (*model_copy.as_ptr()).vis.global.offheight = h as i32;
             let mut r = Renderer {
+                lib,
                 osmesa,
                 gl_buffer,
                 model: model_copy,
@@ -242,15 +282,20 @@ impl Renderer {
             &mut *self.scene as *mut ffi::mjvScene,
             &*self.context as *const ffi::mjrContext,
         );
-        let (viewport, osmesa, buf) = (self.viewport, self.osmesa, self.gl_buffer.as_ptr());
+        let (lib, viewport, osmesa, buf) = (
+            self.lib,
+            self.viewport,
+            self.osmesa,
+            self.gl_buffer.as_ptr(),
+        );
         let pixels = self.bottom_up.as_mut_ptr();
         // SAFETY: all pointers are owned by this renderer and valid; the pixel buffer holds
         // width*height*3 bytes, which is what mjr_readPixels writes.
         guarded(|| unsafe {
-            ffi::OSMesaMakeCurrent(
+            (lib.OSMesaMakeCurrent)(
                 osmesa,
                 buf as *mut std::ffi::c_void,
-                ffi::GL_UNSIGNED_BYTE,
+                GL_UNSIGNED_BYTE,
                 viewport.width,
                 viewport.height,
             );
@@ -285,17 +330,17 @@ impl Drop for Renderer {
         // SAFETY: everything was created by `new`; MuJoCo's free functions accept
         // default-initialised (never made) structs.
         unsafe {
-            ffi::OSMesaMakeCurrent(
+            (self.lib.OSMesaMakeCurrent)(
                 self.osmesa,
                 self.gl_buffer.as_mut_ptr().cast(),
-                ffi::GL_UNSIGNED_BYTE,
+                GL_UNSIGNED_BYTE,
                 self.viewport.width,
                 self.viewport.height,
             );
             ffi::mjr_freeContext(&mut *self.context);
             ffi::mjv_freeScene(&mut *self.scene);
             ffi::mj_deleteModel(self.model.as_ptr());
-            ffi::OSMesaDestroyContext(self.osmesa);
+            (self.lib.OSMesaDestroyContext)(self.osmesa);
         }
     }
 }
