@@ -256,6 +256,7 @@ pub fn bench_tvlg(a: TvlgArgs) -> anyhow::Result<()> {
     }
     let t_naive_iter = start.elapsed().as_secs_f64() / a.naive_iterations.max(1) as f64;
     let t_em_iter = t_em / em_iters as f64;
+    let kernels = dense_kernels(&gmm, n + m, a.rounds);
     // Verifying: one symbolic rollout with its gradient, for a linear-Gaussian policy on the
     // verification state (the exploration policy: zero gain).
     let policy = LinearGaussianPolicy {
@@ -325,6 +326,21 @@ pub fn bench_tvlg(a: TvlgArgs) -> anyhow::Result<()> {
         loss.total, horizon
     );
     println!("  Eq. 7 KL step       {t_update:>9.4} s");
+    for k in &kernels {
+        println!(
+            "  dense kernel: {:<44} faer {:>8.2} µs, {} {:>8.2} µs → faer takes {:.2}× the time; results {}",
+            k.name,
+            1e6 * k.faer,
+            k.other_name,
+            1e6 * k.other,
+            k.faer / k.other.max(1e-15),
+            if k.max_rel_diff == 0.0 {
+                "bit-identical".to_string()
+            } else {
+                format!("differ by up to {:.1e} relative", k.max_rel_diff)
+            }
+        );
+    }
     // The shares of one Marvel iteration: the first (cold fit) and the steady state (the fit
     // warm-started from the previous iteration's GMM, as the loop does).
     for (name, fit) in [
@@ -341,4 +357,115 @@ pub fn bench_tvlg(a: TvlgArgs) -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+/// One dense kernel timed both ways on the same inputs (seconds per call, best of the rounds).
+struct KernelTiming {
+    name: &'static str,
+    faer: f64,
+    other_name: &'static str,
+    other: f64,
+    /// Largest `|faer − other| / max|other|` over the outputs.
+    max_rel_diff: f64,
+}
+
+fn max_rel_diff(a: &[f64], b: &[f64]) -> f64 {
+    let scale = b
+        .iter()
+        .fold(0.0f64, |m, v| m.max(v.abs()))
+        .max(f64::MIN_POSITIVE);
+    a.iter()
+        .zip(b)
+        .fold(0.0f64, |m, (x, y)| m.max((x - y).abs() / scale))
+}
+
+/// Seconds per call of `f`, best of `rounds` rounds of `reps` calls.
+fn per_call(rounds: usize, reps: usize, mut f: impl FnMut()) -> f64 {
+    best_of(rounds, || {
+        for _ in 0..reps {
+            f();
+        }
+    })
+    .0 / reps as f64
+}
+
+/// The dense kernels of the fit at Hopper's sizes, each by faer and by what it replaced, on
+/// the same inputs: the E-step product of one block (the clusters' weights times 256 points'
+/// features, against the register-tiled kernel), the Cholesky factorisation of the fitted
+/// clusters' covariances (D × D, against nalgebra's), and one step's held-out solves (the
+/// `inputs × inputs` block with 51 right-hand sides at once, against nalgebra's, which solves
+/// them column by column).
+fn dense_kernels(gmm: &Gmm, inputs: usize, rounds: usize) -> Vec<KernelTiming> {
+    use crate::dynamics::gmm::{e_step_product, e_step_product_tiled};
+    use crate::linalg;
+    let k = gmm.mass.len();
+    let d = gmm.means[0].len();
+    let fd = d * (d + 1) / 2 + d;
+    let block = 256;
+    let wave = |i: usize, j: usize| ((i * 37 + j * 101) % 997) as f64 / 997.0 - 0.5;
+    let weights = Matrix::from_fn(k, fd, wave);
+    let features: Vec<f64> = (0..fd * block).map(|i| wave(i, i / fd)).collect();
+    let (mut a, mut b) = (vec![0.0; k * block], vec![0.0; k * block]);
+    let t_faer = per_call(rounds, 200, || {
+        e_step_product(&weights, &features, fd, &mut a)
+    });
+    let t_tiled = per_call(rounds, 200, || {
+        e_step_product_tiled(&weights, &features, fd, &mut b)
+    });
+    let mut out = vec![KernelTiming {
+        name: "E-step product (K × (S+D)) · ((S+D) × 256)",
+        faer: t_faer,
+        other_name: "register-tiled kernel",
+        other: t_tiled,
+        max_rel_diff: max_rel_diff(&a, &b),
+    }];
+    let covs = &gmm.covariances;
+    let mut diff = 0.0f64;
+    for c in covs {
+        if let (Some(f), Some(n)) = (
+            linalg::cholesky_lower(c),
+            nalgebra::Cholesky::new(c.clone()),
+        ) {
+            diff = diff.max(max_rel_diff(f.as_slice(), n.l().as_slice()));
+        }
+    }
+    let t_faer = per_call(rounds, 50, || {
+        for c in covs {
+            std::hint::black_box(linalg::cholesky_lower(c));
+        }
+    }) / covs.len() as f64;
+    let t_nal = per_call(rounds, 50, || {
+        for c in covs {
+            std::hint::black_box(nalgebra::Cholesky::new(c.clone()));
+        }
+    }) / covs.len() as f64;
+    out.push(KernelTiming {
+        name: "Cholesky factorisation (D × D)",
+        faer: t_faer,
+        other_name: "nalgebra",
+        other: t_nal,
+        max_rel_diff: diff,
+    });
+    let g = covs[0].view((0, 0), (inputs, inputs)).into_owned();
+    let rhs = Matrix::from_fn(inputs, 51, wave);
+    let l = crate::dynamics::gmm::cholesky_with_jitter(&g);
+    let chol = nalgebra::Cholesky::pack_dirty(l.clone());
+    let mut batched = rhs.clone();
+    let mut single = rhs.clone();
+    let t_faer = per_call(rounds, 500, || {
+        batched.copy_from(&rhs);
+        linalg::cholesky_solve_in_place(&l, &mut batched);
+    });
+    let t_nal = per_call(rounds, 500, || {
+        single.copy_from(&rhs);
+        chol.solve_mut(&mut single);
+    });
+    out.push(KernelTiming {
+        name: "held-out solves (inputs², 51 right-hand sides)",
+        faer: t_faer,
+        other_name: "nalgebra",
+        other: t_nal,
+        max_rel_diff: max_rel_diff(batched.as_slice(), single.as_slice()),
+    });
+    out
 }

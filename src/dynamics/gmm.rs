@@ -24,9 +24,10 @@
 //! A block's features `[ỹ_i ỹ_j (i ≤ j), ỹ]` (the points shifted by their mean, stored point
 //! by point) are built once in cache and serve both halves of the iteration:
 //! - the E-step's Mahalanobis distances to all K clusters are one product of the features with
-//!   the clusters' weights (from one Cholesky factorisation per cluster), computed by a
-//!   register-tiled kernel (6 points × 8 clusters, fused multiply-adds where the CPU has FMA;
-//!   `simd`);
+//!   the clusters' weights (from one Cholesky factorisation per cluster), computed by faer's
+//!   matrix product (`linalg::matmul_into`; fused multiply-adds where the CPU has FMA). On an
+//!   AVX2 + FMA machine its results are bit-identical to those of the register-tiled kernel of
+//!   `simd` (6 points × 8 clusters), and it is faster; `marvel bench tvlg` compares the two;
 //! - the M-step's weighted moments `Σ_i r_ik [q(ỹ_i), ỹ_i]` take each point only into the
 //!   clusters it has a responsibility of at least `RESP_FLOOR` = 1e-14 for (on Hopper 3 of 20
 //!   on average). This is the one approximation of the EM: the sums it leaves out weigh less
@@ -44,7 +45,7 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::linalg::{Matrix, Vector};
+use crate::linalg::{self, Matrix, Vector};
 
 /// Added to every initial cluster covariance (GPS).
 const INIT_COV_REG: f64 = 2e-6;
@@ -636,23 +637,30 @@ struct EStepParams {
 }
 
 /// `log π_k + log N(y_i | μ_k, Σ_k)` for a block's points (K × B, one column per point): one
-/// product.
+/// product ([`e_step_product`]).
 fn block_log_obs(params: &EStepParams, features: &[f64], fd: usize) -> Matrix {
     let k = params.weights.nrows();
-    let mut lo = Matrix::zeros(k, features.len() / fd);
-    simd::log_obs(
-        params.weights.as_slice(),
-        k,
-        features,
-        fd,
-        lo.as_mut_slice(),
-    );
+    let len = features.len() / fd;
+    let mut lo = Matrix::zeros(k, len);
+    e_step_product(&params.weights, features, fd, lo.as_mut_slice());
     for mut col in lo.column_iter_mut() {
         for ((v, c), base) in col.iter_mut().zip(&params.offset).zip(&params.base) {
             *v = base - 0.5 * (*v + c).max(0.0);
         }
     }
     lo
+}
+
+/// The E-step's product `out = W F` (K × B, column-major) of the clusters' weights `W`
+/// (K × (S + D)) with a block's features `F` ((S + D) × B, one column per point), by faer's
+/// matrix product.
+pub(crate) fn e_step_product(weights: &Matrix, features: &[f64], fd: usize, out: &mut [f64]) {
+    linalg::matmul_into(weights, features, features.len() / fd, out);
+}
+
+/// [`e_step_product`] by the register-tiled kernel of [`simd::log_obs`].
+pub(crate) fn e_step_product_tiled(weights: &Matrix, features: &[f64], fd: usize, out: &mut [f64]) {
+    simd::log_obs(weights.as_slice(), weights.nrows(), features, fd, out);
 }
 
 /// Responsibilities below this are left out of the M-step sums (the E-step and the
@@ -777,8 +785,9 @@ pub(crate) fn symmetrize(m: &mut Matrix) {
     }
 }
 
-/// The two inner loops of an EM pass, compiled twice: for AVX2 (chosen at run time when the
-/// CPU has it) and for the baseline target. Both versions do the same operations in the same
+/// The M-step's inner loops (and the E-step's register-tiled product, the baseline faer's is
+/// measured against), compiled twice: for AVX2 (chosen at run time when the CPU has it) and for
+/// the baseline target. Both versions do the same operations in the same
 /// order element by element (no fused multiply-add, no reassociation), so the results are
 /// bit-identical whichever runs; AVX2 only processes four elements per instruction instead of
 /// two.
@@ -1127,7 +1136,7 @@ mod tests {
     }
 
     #[test]
-    fn simd_kernels_match_the_plain_loops() {
+    fn e_step_products_and_m_step_sums_match_the_plain_loops() {
         let mut rng = ChaCha8Rng::seed_from_u64(13);
         let (k, fd, len) = (20, 350, 23);
         let mut draw = |n: usize| -> Vec<f64> {
@@ -1138,13 +1147,22 @@ mod tests {
         let (weights, features) = (draw(fd * k), draw(fd * len));
         let mut fast = vec![0.0; len * k];
         simd::log_obs(&weights, k, &features, fd, &mut fast);
+        // The E-step's product by faer, on the same operands.
+        let mut faer = vec![f64::NAN; len * k];
+        e_step_product(
+            &Matrix::from_column_slice(k, fd, &weights),
+            &features,
+            fd,
+            &mut faer,
+        );
         for i in 0..len {
             for kk in 0..k {
                 let want: f64 = (0..fd)
                     .map(|f| features[i * fd + f] * weights[f * k + kk])
                     .sum();
-                let got = fast[i * k + kk];
-                assert!((got - want).abs() < 1e-12 * fd as f64, "{got} vs {want}");
+                for got in [fast[i * k + kk], faer[i * k + kk]] {
+                    assert!((got - want).abs() < 1e-12 * fd as f64, "{got} vs {want}");
+                }
             }
         }
         // The M-step sums: bit-identical to one `+= r·x` per point, in list order.

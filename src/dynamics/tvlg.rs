@@ -405,14 +405,24 @@ pub fn held_out_residual_covariance(
     let m_in_out = big_m.view((0, p), (p, q)).into_owned();
     let delta_in = delta.rows(0, p).into_owned();
     let delta_out = delta.rows(p, q).into_owned();
-    let g_delta = chol.solve(&delta_in);
+    // `G⁻¹δ_in` and every point's `G⁻¹d_in`, as one solve with N + 1 right-hand sides (each
+    // column gets the same operations as a solve of its own, without a vector per point).
+    let mut rhs = Matrix::zeros(p, n_pts + 1);
+    rhs.column_mut(n_pts).copy_from(&delta_in);
+    for i in 0..n_pts {
+        for r in 0..p {
+            rhs[(r, i)] = points[(i, r)] - mu[r];
+        }
+    }
+    chol.solve_mut(&mut rhs);
+    let g_delta: Vector = rhs.column(n_pts).into_owned();
     let delta_g_delta = delta_in.dot(&g_delta);
     let mut acc = Matrix::zeros(q, q);
     for i in 0..n_pts {
         let dev = points.row(i).transpose() - &mu;
         let d_in = dev.rows(0, p).into_owned();
         let d_out = dev.rows(p, q);
-        let g_d = chol.solve(&d_in);
+        let g_d: Vector = rhs.column(i).into_owned();
         let (dgd, dg_delta) = (d_in.dot(&g_d), d_in.dot(&g_delta));
         // (G + U C Uᵀ)⁻¹ d = G⁻¹d − G⁻¹U (I + C UᵀG⁻¹U)⁻¹ C UᵀG⁻¹d, U = [d, δ],
         // C = [[−α, −β], [−β, 0]].
