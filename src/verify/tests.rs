@@ -1438,7 +1438,11 @@ fn reference_fit_outputs(out: &mut String, put: &dyn Fn(&mut String, &str, &[f64
     let options = FitOptions::default();
     // The E-step's product uses fused multiply-adds where the CPU has them (`dynamics::gmm`),
     // which changes the last bits of a fit: its digest is recorded per kernel.
-    let kernel = if cfg!(target_arch = "x86_64") && fma_e_step() {
+    // faer picks its kernels by the CPU's vector width at run time, so a CPU with AVX-512
+    // gets a digest of its own (not recorded here: this machine kind has none).
+    let kernel = if cfg!(target_arch = "x86_64") && avx512_e_step() {
+        "avx512"
+    } else if cfg!(target_arch = "x86_64") && fma_e_step() {
         "fma"
     } else {
         "no-fma"
@@ -1500,6 +1504,18 @@ fn reference_fit_outputs(out: &mut String, put: &dyn Fn(&mut String, &str, &[f64
         &format!("{tag}/rollout gradient"),
         gradient.flat().as_slice(),
     );
+}
+
+/// Whether faer may run AVX-512 kernels for `dynamics::gmm`'s E-step on this CPU.
+fn avx512_e_step() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx512f")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
 }
 
 /// Whether `dynamics::gmm`'s E-step runs its fused multiply-add kernel on this CPU.
