@@ -1,13 +1,12 @@
 //! marvel: verification-based safe policy synthesis.
 pub mod absint;
-pub mod accuracy;
 pub mod benchmark;
 pub mod cli;
 pub mod dynamics;
 pub mod env;
 pub mod grad;
 pub mod io;
-pub mod kl_step;
+pub mod jobs;
 pub mod learn;
 pub mod linalg;
 pub mod numbers;

@@ -138,7 +138,7 @@ fn accuracy_counts_the_real_rollouts_that_crash_in_acc() {
         std::fs::write(
             &policy,
             format!(
-                r#"{{"kind": "linear", "obs_dim": 2, "act_dim": 1, "gain": [[0.0, 0.0]], "bias": [{bias}], "log_std": [-3.0]}}"#
+                r#"{{"kind": "linear", "obs_dim": 2, "act_dim": 1, "gain": [[0.0, 0.0]], "bias": [{bias}], "log_std": [-3.0], "state_layout": "variables/x,v"}}"#
             ),
         )
         .unwrap();
@@ -297,7 +297,7 @@ fn breakdown_splits_a_double_pendulum_loss_and_runs_the_policy_from_s0s_corners(
 }
 
 #[test]
-fn plot_takes_a_runs_files_without_the_field_as_the_runs_and_refuses_another_layout() {
+fn plot_refuses_a_runs_policy_or_model_without_the_state_layout_or_of_another_layout() {
     let tmp = tempfile::tempdir().unwrap();
     let run = trained_double_pendulum(tmp.path());
     let plot = |out: &str| {
@@ -311,26 +311,36 @@ fn plot_takes_a_runs_files_without_the_field_as_the_runs_and_refuses_another_lay
             tmp.path().join(out).to_str().unwrap(),
         ])
     };
-    let (policy, model) = (run.join("model_policy.json"), run.join("model.json"));
-    // As written before the field existed (its config.json too: the double pendulum's layout
-    // never changed).
-    for f in [&policy, &model, &run.join("config.json")] {
-        without_field(f, &["state_layout"], f);
-    }
     let (ok, stdout, stderr) = plot("a.png");
     assert!(ok, "{stdout}{stderr}");
+    let (policy, model) = (run.join("model_policy.json"), run.join("model.json"));
+    for (f, out) in [(&policy, "b.png"), (&model, "c.png")] {
+        let original = std::fs::read(f).unwrap();
+        without_field(f, &["state_layout"], f);
+        let (ok, _, stderr) = plot(out);
+        assert!(!ok);
+        assert!(
+            stderr.contains(&format!(
+                "{}: field `state_layout` is missing: expected \"double-pendulum/1\"",
+                f.display()
+            )),
+            "{stderr}"
+        );
+        assert!(!tmp.path().join(out).exists());
+        std::fs::write(f, original).unwrap();
+    }
     with_field(&policy, "state_layout", "pusher/1", &policy);
-    let (ok, _, stderr) = plot("b.png");
+    let (ok, _, stderr) = plot("d.png");
     assert!(!ok);
     assert!(
         stderr.contains("model_policy.json: field `state_layout` is \"pusher/1\", expected \"double-pendulum/1\""),
         "{stderr}"
     );
-    assert!(!tmp.path().join("b.png").exists());
+    assert!(!tmp.path().join("d.png").exists());
 }
 
 #[test]
-fn hopper_files_without_the_state_layout_load_and_a_policy_of_another_layout_is_refused() {
+fn hopper_files_without_the_state_layout_or_of_another_layout_are_refused() {
     let tmp = tempfile::tempdir().unwrap();
     let path = |name: &str| tmp.path().join(name).to_str().unwrap().to_string();
     let (model, out) = (path("model.json"), path("a.h5"));
@@ -352,17 +362,25 @@ fn hopper_files_without_the_state_layout_load_and_a_policy_of_another_layout_is_
     };
     let (ok, stdout, stderr) = accuracy(&["--save-model", &model]);
     assert!(ok, "{stdout}{stderr}");
-    // A current Hopper model without the field (as written before it existed) loads.
+    let (ok, stdout, stderr) = accuracy(&["--model", &model]);
+    assert!(ok, "{stdout}{stderr}");
+    // A Hopper model without the field: refused, naming the file and the field.
     let old = path("old.json");
     without_field(model.as_ref(), &["state_layout"], old.as_ref());
-    let (ok, stdout, stderr) = accuracy(&["--model", &old]);
-    assert!(ok, "{stdout}{stderr}");
+    let (ok, _, stderr) = accuracy(&["--model", &old]);
+    assert!(!ok);
+    assert!(
+        stderr.contains(&format!(
+            "{old}: field `state_layout` is missing: expected \"hopper/1\""
+        )),
+        "{stderr}"
+    );
     // --save-model saves what is fitted here: not with --model.
-    let (ok, _, stderr) = accuracy(&["--model", &old, "--save-model", &model]);
+    let (ok, _, stderr) = accuracy(&["--model", &model, "--save-model", &model]);
     assert!(!ok && stderr.contains("cannot be used with"), "{stderr}");
 
-    // --controller policy: a linear policy over the verification state without the field runs;
-    // one recording another task's layout is refused before anything is sampled.
+    // --controller policy: a linear policy over the verification state needs the field; one
+    // recording another task's layout is refused before anything is sampled.
     let policy = path("policy.json");
     let zeros = format!("[{}]", ["0.0"; 11].join(", "));
     let text = format!(
@@ -370,14 +388,15 @@ fn hopper_files_without_the_state_layout_load_and_a_policy_of_another_layout_is_
         [zeros.as_str(); 3].join(", ")
     );
     std::fs::write(&policy, &text).unwrap();
-    let (ok, stdout, stderr) = accuracy(&[
-        "--model",
-        &old,
-        "--controller",
-        "policy",
-        "--policy",
-        &policy,
-    ]);
+    let with_policy = ["--controller", "policy", "--policy", &policy];
+    let (ok, _, stderr) = accuracy(&with_policy);
+    assert!(!ok);
+    assert!(
+        stderr.contains(&format!("{policy}: field `state_layout` is missing")),
+        "{stderr}"
+    );
+    with_field(policy.as_ref(), "state_layout", "hopper/1", policy.as_ref());
+    let (ok, stdout, stderr) = accuracy(&["--model", &model, "--controller", "policy", "--policy", &policy]);
     assert!(ok, "{stdout}{stderr}");
     with_field(policy.as_ref(), "state_layout", "pusher/1", policy.as_ref());
     let (ok, _, stderr) = accuracy(&["--controller", "policy", "--policy", &policy]);
@@ -501,17 +520,15 @@ fn thrower_files_without_the_state_layout_or_the_controllers_noise_rule_are_refu
     let (ok, stdout, stderr) = accuracy(&["--model", &model, "--out", &out]);
     assert!(ok, "{stdout}{stderr}");
 
-    // A model without the field: nothing in it tells the ball − goal state (layout 2) from the
-    // ball x-y one (layout 1), so it is refused, naming the file, the field and how to mark it.
+    // A model without the field: refused, naming the file, the field and the layout expected.
     let old = path("old.json");
     without_field(model.as_ref(), &["state_layout"], old.as_ref());
     let (ok, _, stderr) = accuracy(&["--model", &old, "--out", &out]);
     assert!(!ok);
     assert!(
         stderr.contains(&format!(
-            "{old}: field `state_layout` is missing and nothing in the file tells which verification state it is over"
-        )) && stderr.contains("add \"state_layout\": \"thrower/2\" to it")
-            && stderr.contains("ball - goal"),
+            "{old}: field `state_layout` is missing: expected \"thrower/2\""
+        )),
         "{stderr}"
     );
     // A fitted controller that does not say how its S_t was estimated: refused.

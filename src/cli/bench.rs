@@ -4,7 +4,7 @@
 //! Three measurements on the same model, each repeated `--rounds` times (the best round
 //! counts, which filters out interference from other processes on a shared machine):
 //!
-//! * **plain loop**: one thread, raw FFI: for each rollout of the batch, reset to the same
+//! * **plain loop**: one thread, raw FFI ([`crate::rollout::replay`]): for each rollout of the batch, reset to the same
 //!   initial state (untimed), then for each of its steps copy the batch's action into `ctrl`
 //!   and call `mj_step` `frame_skip` times (timed). The replay must end in the batch's final
 //!   states bit for bit, which proves the physics work is identical; nothing is recorded;
@@ -19,11 +19,11 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use crate::env::mujoco::load_task_model;
-use crate::env::{Env, MujocoEnv, TaskInfo};
+use crate::env::{MujocoEnv, TaskInfo};
 use crate::linalg::{Matrix, Vector};
 use crate::policy::Policy;
-use crate::rollout::{rollout_rng, sample, Batch, RolloutConfig};
-use crate::sim::ffi;
+use crate::rollout::replay::RawReplay;
+use crate::rollout::{sample, Batch, RolloutConfig};
 
 /// Benchmarks.
 #[derive(Debug, clap::Args)]
@@ -161,40 +161,27 @@ impl Times {
     }
 }
 
-/// The plain loop: raw `mj_step` on one thread replaying the batch's controls from the same
-/// initial states (the episode resets are marvel's, so the physics work is exactly the
-/// batch's; only the stepping loop is timed raw). Returns the seconds taken and whether every
-/// replayed episode ended in the batch's final state (it must: same start, same controls).
+/// The plain loop ([`RawReplay`]): raw `mj_step` on one thread replaying the batch's controls
+/// from the same initial states (the episode resets are marvel's, so the physics work is
+/// exactly the batch's; only the stepping loop is timed). Returns the seconds taken and whether
+/// every replayed episode ended in the batch's final state (it must: same start, same controls).
 fn plain_loop(
     env: &mut MujocoEnv,
     batch: &Batch,
     frame_skip: usize,
 ) -> anyhow::Result<(Times, bool)> {
-    let m = env.data().model().raw();
-    let mut state = vec![0.0; batch.state_dim];
+    let mut replay = RawReplay::new(env, batch, frame_skip).map_err(anyhow::Error::msg)?;
     let mut same = true;
     let mut secs = Times {
         wall: 0.0,
         cpu: 0.0,
     };
     for i in 0..batch.n {
-        env.reset(&mut rollout_rng(batch.seed, i))?;
-        let d = env.data_mut().raw();
+        replay.reset(i)?;
         let watch = Stopwatch::start();
-        for t in 0..batch.lengths[i] {
-            let a = batch.action(i, t);
-            // SAFETY: a valid model/data pair; ctrl has nu = act_dim entries (checked when
-            // the task's model was loaded).
-            unsafe {
-                std::ptr::copy_nonoverlapping(a.as_ptr(), (*d).ctrl, a.len());
-                for _ in 0..frame_skip {
-                    ffi::mj_step(m, d);
-                }
-            }
-        }
+        replay.step(i);
         secs = secs.add(watch.stop());
-        env.verification_state(&mut state);
-        same &= state.as_slice() == batch.state(i, batch.lengths[i]);
+        same &= replay.ends_as_recorded(i);
     }
     Ok((secs, same))
 }
@@ -207,7 +194,7 @@ fn bench_rollout(args: RolloutArgs) -> anyhow::Result<()> {
     let load_before = load_average();
     let (info, model) = load_task_model(&args.task, None)?;
     let policy = match &args.policy {
-        Some(_) => super::load_policy(args.policy.as_deref(), info, &model.ctrl_range())?.0,
+        Some(_) => crate::jobs::load_policy(args.policy.as_deref(), info, &model.ctrl_range())?.0,
         None => default_policy(info, &model.ctrl_range()),
     };
     let horizon = args.horizon.unwrap_or(info.max_episode_steps);

@@ -25,7 +25,7 @@ use crate::dynamics::gmm::Gmm;
 use crate::dynamics::tvlg::{FitOptions, Trajectories, Tvlg};
 use crate::env::mujoco::load_task_model;
 use crate::env::{Env, MujocoEnv};
-use crate::kl_step::kl_constrained_step;
+use crate::learn::kl_step::kl_constrained_step;
 use crate::linalg::{Matrix, Vector};
 use crate::rollout::rollout_rng;
 use crate::verify::tvlg::{rollout_loss_gradient, LinearGaussianPolicy, DEFAULT_COVERAGE};
@@ -169,7 +169,7 @@ pub fn bench_tvlg(a: TvlgArgs) -> anyhow::Result<()> {
     let (info, model) = load_task_model(bench.task.name, None)?;
     let (n, m, horizon) = (info.verif_dim, info.act_dim, a.horizon);
     let ctrl = model.ctrl_range();
-    let policy_obs = super::accuracy::exploration_policy(info.obs_dim, &ctrl);
+    let policy_obs = crate::jobs::accuracy::exploration_policy(info.obs_dim, &ctrl);
     // Sampling: every rollout runs all steps (termination ignored), in parallel.
     let sample_all = |seed: u64| -> anyhow::Result<(Vec<f64>, Vec<f64>)> {
         let per: Vec<anyhow::Result<(Vec<f64>, Vec<f64>)>> = (0..a.rollouts)

@@ -22,8 +22,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 use rand::{Rng, SeedableRng};
 
-use crate::benchmark::layout::Recorded;
-use crate::cli::accuracy_unknown::{linear_policy, load_model};
+use crate::jobs::accuracy::{linear_policy, load_loop_policy, load_model};
 use crate::dynamics::tvlg::Tvlg;
 use crate::env::{Env, MujocoEnv};
 use crate::learn::unknown::{Plant, UnknownBenchmark};
@@ -75,14 +74,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         n.is_finite() && n >= 0.0,
         "--coverage must be a finite number >= 0, got {n}"
     );
-    let policy = Policy::load(&args.policy)?;
-    bench.check_policy_layout(
-        &policy,
-        &args.policy.display().to_string(),
-        Recorded::Missing,
-    )?;
+    let policy = load_loop_policy(&args.policy, &bench)?;
     let lg = linear_policy(&policy, &args.policy.display().to_string(), &bench)?;
-    let model = load_model(&args.model, &bench, Recorded::Missing)?;
+    let model = load_model(&args.model, &bench)?;
     let horizon = bench.horizon;
     println!(
         "K = {:?}, k = {:?}, sigma = {:?}; model horizon {} of {horizon}",

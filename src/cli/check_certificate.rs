@@ -8,21 +8,14 @@
 //! built-in text of that name. The full SHA-256 of the benchmark and the policy are printed, so
 //! a user can compare them with their own files.
 //!
+//! The check is [`crate::jobs::verify::check`]; with `--json` its outcome is printed as one JSON
+//! object.
+//!
 //! Exit status: 0 when confirmed, 2 when refuted, 1 when unreadable (docs/exit-codes.md).
 
 use std::path::PathBuf;
 
-use crate::benchmark::Benchmark;
-use crate::policy::Policy;
-use crate::verify::certificate::Certificate;
-use crate::verify::scope::verified_line;
-
-/// The embedded benchmark as reports name it (built-in only by content).
-fn benchmark_label(cert: &Certificate) -> String {
-    Benchmark::parse(&cert.benchmark.text, "<certificate benchmark>")
-        .map(|b| b.label())
-        .unwrap_or_else(|_| format!("`{}`", cert.benchmark.name))
-}
+use crate::jobs::verify::CheckJob;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -35,42 +28,48 @@ pub struct Args {
     /// Also require that the certificate is about this policy JSON file (same parameters).
     #[arg(long)]
     pub policy: Option<PathBuf>,
+    /// Print one JSON object (confirmed or refuted, the scope, the SHA-256s) instead of the
+    /// report.
+    #[arg(long)]
+    pub json: bool,
 }
 
 pub fn run(args: Args) -> anyhow::Result<super::Status> {
-    let cert = Certificate::load(&args.certificate)?;
-    let bench = args.bench.as_deref().map(Benchmark::resolve).transpose()?;
-    let policy = args.policy.as_deref().map(Policy::load).transpose()?;
-    match cert.check_with(bench.as_ref(), policy.as_ref()) {
-        Ok(report) => {
+    let c = crate::jobs::verify::check(&CheckJob {
+        certificate: args.certificate,
+        bench: args.bench,
+        policy: args.policy,
+    })?;
+    if args.json {
+        super::print_json(&c)?;
+    } else if let (Some(parts), Some(verdict)) = (c.parts, &c.verdict) {
+        println!(
+            "confirmed: benchmark {}, {parts} part(s), recomputed from the certificate; every \
+             stated field matches",
+            c.benchmark
+        );
+        println!("benchmark sha256 {}", c.benchmark_sha256);
+        println!("policy    sha256 {}", c.policy_sha256);
+        println!("{verdict}");
+        if c.written_by != c.checked_by {
             println!(
-                "confirmed: benchmark {}, {} part(s), recomputed from the certificate; every \
-                 stated field matches",
-                benchmark_label(&cert),
-                report.parts
+                "note: written by marvel {}, checked by marvel {}",
+                c.written_by, c.checked_by
             );
-            println!("benchmark sha256 {}", cert.benchmark.sha256);
-            println!("policy    sha256 {}", cert.policy_sha256);
-            println!("{}", verified_line(&report.scope));
-            if cert.marvel_version != env!("CARGO_PKG_VERSION") {
-                println!(
-                    "note: written by marvel {}, checked by marvel {}",
-                    cert.marvel_version,
-                    env!("CARGO_PKG_VERSION")
-                );
-            }
-            Ok(super::Status::Done)
         }
-        Err(reasons) => {
-            for r in &reasons {
-                println!("refuted: {r}");
-            }
-            eprintln!(
-                "marvel: certificate {} refuted ({} problem(s))",
-                args.certificate.display(),
-                reasons.len()
-            );
-            Ok(super::Status::NotVerified)
+    } else {
+        for r in &c.problems {
+            println!("refuted: {r}");
         }
+    }
+    if c.confirmed {
+        Ok(super::Status::Done)
+    } else {
+        eprintln!(
+            "marvel: certificate {} refuted ({} problem(s))",
+            c.certificate,
+            c.problems.len()
+        );
+        Ok(super::Status::NotVerified)
     }
 }

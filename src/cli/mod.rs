@@ -1,8 +1,8 @@
-//! The `marvel` subcommands. Each module has a clap `Args` struct and a `run` function; the
+//! The `marvel` subcommands. Each module has a clap `Args` struct and a `run` function that
+//! calls the library (the one-shot jobs are [`crate::jobs`]) and prints what it returns; the
 //! binary only parses and dispatches.
 
 pub mod accuracy;
-pub mod accuracy_unknown;
 pub mod bench;
 pub mod bench_sweep;
 pub mod bench_tvlg;
@@ -22,63 +22,9 @@ pub mod train;
 pub mod train_unknown;
 pub mod verify;
 
-use std::path::Path;
+use std::sync::Mutex;
 
-use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
-
-use crate::env::TaskInfo;
-use crate::linalg::Vector;
-use crate::policy::{Policy, PolicyKind};
-
-/// The policy a command runs: the file given with `--policy`, or gym's `action_space.sample()`
-/// (uniform over the control range) when none is given. Returns the policy and its
-/// provenance: the file name and the SHA-256 of its bytes (of its JSON text for the default).
-pub fn load_policy(
-    path: Option<&Path>,
-    info: &TaskInfo,
-    ctrl_range: &[(f64, f64)],
-) -> anyhow::Result<(Policy, String, String)> {
-    match path {
-        Some(p) => {
-            let policy = Policy::load(p)?;
-            policy
-                .check_dims(info.obs_dim, info.act_dim)
-                .with_context(|| {
-                    format!(
-                        "policy file {} does not fit task {}",
-                        p.display(),
-                        info.name
-                    )
-                })?;
-            let bytes = crate::io::input::read_bytes(p, crate::io::input::POLICY_FILE)
-                .with_context(|| format!("cannot read policy file {}", p.display()))?;
-            Ok((
-                policy,
-                p.display().to_string(),
-                crate::io::hdf5_log::sha256_hex(&bytes),
-            ))
-        }
-        None => {
-            let low = Vector::from_iterator(ctrl_range.len(), ctrl_range.iter().map(|r| r.0));
-            let high = Vector::from_iterator(ctrl_range.len(), ctrl_range.iter().map(|r| r.1));
-            let policy = Policy {
-                obs_dim: info.obs_dim,
-                act_dim: info.act_dim,
-                kind: PolicyKind::Uniform { low, high },
-                action_clip: None,
-                log_std: None,
-                state_layout: None,
-            };
-            let json = policy.to_json_string();
-            Ok((
-                policy,
-                "(uniform random over the action range)".into(),
-                crate::io::hdf5_log::sha256_hex(json.as_bytes()),
-            ))
-        }
-    }
-}
 
 /// How a command ended, for the exit status (see `docs/exit-codes.md`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -138,6 +84,40 @@ pub fn progress(len: u64, what: &str) -> ProgressBar {
     ))
     .unwrap_or_else(|_| ProgressStyle::default_bar());
     with_plain_lines(ProgressBar::new(len).with_style(style), what)
+}
+
+/// A job's progress ([`crate::jobs::Progress`]) as [`progress`] bars on stderr, one per phase.
+#[derive(Default)]
+pub struct Bars(Mutex<Option<ProgressBar>>);
+
+impl Bars {
+    fn bar(&self) -> std::sync::MutexGuard<'_, Option<ProgressBar>> {
+        self.0.lock().unwrap_or_else(|e| e.into_inner())
+    }
+}
+
+impl crate::jobs::Progress for Bars {
+    fn begin(&self, what: &str, len: u64) {
+        if let Some(old) = self.bar().replace(progress(len, what)) {
+            old.finish_and_clear();
+        }
+    }
+    fn step(&self) {
+        if let Some(bar) = self.bar().as_ref() {
+            bar.inc(1);
+        }
+    }
+    fn end(&self) {
+        if let Some(bar) = self.bar().take() {
+            bar.finish_and_clear();
+        }
+    }
+}
+
+/// Prints a job's summary as one JSON object on one line (what `--json` prints).
+pub fn print_json<T: serde::Serialize>(summary: &T) -> anyhow::Result<()> {
+    println!("{}", serde_json::to_string(summary)?);
+    Ok(())
 }
 
 /// How often a plain progress line is printed when stderr is not a terminal.

@@ -18,7 +18,6 @@ use plotters::prelude::*;
 use crate::learn::marvel_loop::{benchmark_of, load};
 use crate::learn::plot::{fonts, write_png};
 use crate::learn::run_dir::RunDir;
-use crate::policy::Policy;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -89,16 +88,9 @@ fn from_run(args: &Args, root: &Path) -> anyhow::Result<(AbstractionPlot, PathBu
             ),
         ),
     };
-    let policy = Policy::load(&policy_path)?;
-    // Files of a run written before `state_layout` existed have the run's layout, which
-    // `benchmark_of` checked.
-    bench.check_policy_layout(
-        &policy,
-        &policy_path.display().to_string(),
-        bench.run_layout(),
-    )?;
-    let model = super::accuracy_unknown::load_model(&model_path, &bench, bench.run_layout())?;
-    let r = super::accuracy_unknown::measure(
+    let policy = crate::jobs::accuracy::load_loop_policy(&policy_path, &bench)?;
+    let model = crate::jobs::accuracy::load_model(&model_path, &bench)?;
+    let r = crate::jobs::accuracy::measure_as_loop(
         &bench,
         &policy,
         &policy_path.display().to_string(),
@@ -109,7 +101,7 @@ fn from_run(args: &Args, root: &Path) -> anyhow::Result<(AbstractionPlot, PathBu
         bench.horizon,
         args.seed,
     )?;
-    let b = &r.fresh.batch;
+    let b = &r.fresh;
     let rollouts = (0..b.n)
         .map(|i| {
             let len = if b.diverged[i] {

@@ -58,7 +58,7 @@ use serde::{Deserialize, Serialize};
 use crate::benchmark::layout::{Recorded, StateLayout};
 use crate::dynamics::gmm::Gmm;
 use crate::dynamics::tvlg::{FitOptions, Trajectories, Tvlg};
-use crate::kl_step::{kl_constrained_step, mean_kl, FISHER_DAMPING};
+use crate::learn::kl_step::{kl_constrained_step, mean_kl, FISHER_DAMPING};
 use crate::learn::native_env::Episode;
 use crate::learn::npg::{conjugate_gradient, discounted, gae, whiten, LinearBaseline};
 use crate::learn::plot::{plot_losses, plot_values};

@@ -2,6 +2,7 @@
 //! and the run directory both write to.
 
 pub mod cegis;
+pub mod kl_step;
 pub mod marvel_loop;
 pub mod native_env;
 pub mod npg;

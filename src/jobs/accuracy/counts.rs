@@ -1,7 +1,5 @@
-//! Model accuracy (paper Sec. 2.4, 5.2): a learned model is *accurate* on a real rollout's state
-//! when the state lies inside the interval concretization `γ_I^n` of the symbolic rollout at its
-//! step. We count the states of fresh real rollouts that fall outside, overall, per step and per
-//! coordinate, with exact (Clopper–Pearson) 95 % intervals, and log everything to HDF5.
+//! Counting real states outside a model's boxes, with exact (Clopper–Pearson) 95 % intervals,
+//! and the HDF5 log of a measurement.
 //!
 //! Which states count: steps `1..=min(length_i, H)` of every rollout `i` (`H` the symbolic
 //! rollout's horizon). Step 0 is S0 itself, not a model prediction. A diverged rollout's last
@@ -139,6 +137,50 @@ fn beta_cf(a: f64, b: f64, x: f64) -> f64 {
         }
     }
     h
+}
+
+/// The rates of [`AccuracyCounts`] as a measurement reports them: the states outside their box
+/// and the coordinate-samples outside theirs, each in percent with its 95 % Clopper–Pearson
+/// interval.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Rates {
+    pub states: u64,
+    pub states_outside: u64,
+    pub percent_outside: f64,
+    pub percent_outside_ci_low: f64,
+    pub percent_outside_ci_high: f64,
+    pub coordinate_samples: u64,
+    pub coordinate_samples_outside: u64,
+    pub percent_coordinates_outside: f64,
+    pub percent_coordinates_outside_ci_low: f64,
+    pub percent_coordinates_outside_ci_high: f64,
+}
+
+impl Rates {
+    pub fn of(c: &AccuracyCounts) -> Rates {
+        let (p, lo, hi) = percent(c.states_outside, c.states);
+        let (k, n) = c.coordinate_rate();
+        let (cp, clo, chi) = percent(k, n);
+        Rates {
+            states: c.states,
+            states_outside: c.states_outside,
+            percent_outside: p,
+            percent_outside_ci_low: lo,
+            percent_outside_ci_high: hi,
+            coordinate_samples: n,
+            coordinate_samples_outside: k,
+            percent_coordinates_outside: cp,
+            percent_coordinates_outside_ci_low: clo,
+            percent_coordinates_outside_ci_high: chi,
+        }
+    }
+}
+
+/// `k / n` in percent, with the bounds of its 95 % Clopper–Pearson interval in percent.
+pub fn percent(k: u64, n: u64) -> (f64, f64, f64) {
+    let (lo, hi) = clopper_pearson(k, n, 0.95);
+    let rate = if n == 0 { 0.0 } else { k as f64 / n as f64 };
+    (100.0 * rate, 100.0 * lo, 100.0 * hi)
 }
 
 /// The regularized incomplete beta function `I_x(a, b)`.
