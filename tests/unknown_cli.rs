@@ -252,7 +252,7 @@ fn breakdown_splits_a_double_pendulum_loss_and_runs_the_policy_from_s0s_corners(
     let wrong = tmp.path().join("wrong.json");
     std::fs::write(
         &wrong,
-        r#"{"kind": "linear", "obs_dim": 4, "act_dim": 1, "gain": [[0.0, 0.0, 0.0, 0.0]], "bias": [0.0], "log_std": [-1.0]}"#,
+        r#"{"kind": "linear", "obs_dim": 4, "act_dim": 1, "gain": [[0.0, 0.0, 0.0, 0.0]], "bias": [0.0], "log_std": [-1.0], "state_layout": "double-pendulum/1"}"#,
     )
     .unwrap();
     let (ok, _, stderr) = marvel(&[
@@ -396,7 +396,14 @@ fn hopper_files_without_the_state_layout_or_of_another_layout_are_refused() {
         "{stderr}"
     );
     with_field(policy.as_ref(), "state_layout", "hopper/1", policy.as_ref());
-    let (ok, stdout, stderr) = accuracy(&["--model", &model, "--controller", "policy", "--policy", &policy]);
+    let (ok, stdout, stderr) = accuracy(&[
+        "--model",
+        &model,
+        "--controller",
+        "policy",
+        "--policy",
+        &policy,
+    ]);
     assert!(ok, "{stdout}{stderr}");
     with_field(policy.as_ref(), "state_layout", "pusher/1", policy.as_ref());
     let (ok, _, stderr) = accuracy(&["--controller", "policy", "--policy", &policy]);

@@ -526,3 +526,108 @@ fn a_look_alike_of_a_built_in_benchmark_is_not_reported_as_the_built_in() {
         "{out}"
     );
 }
+
+/// The one JSON object `marvel ARGS --json` prints on stdout, and its exit code.
+fn json_of(args: &[&str]) -> (serde_json::Value, Option<i32>) {
+    let mut args = args.to_vec();
+    args.push("--json");
+    let o = marvel(&args);
+    let (out, err) = text(&o);
+    assert_eq!(
+        out.lines().count(),
+        1,
+        "one line of JSON expected: {out}{err}"
+    );
+    let v = serde_json::from_str(&out).unwrap_or_else(|e| panic!("{e}: {out}"));
+    (v, o.status.code())
+}
+
+#[test]
+fn verify_and_check_certificate_json_state_the_verdict_its_scope_and_the_hashes() {
+    let dir = tempfile::tempdir().unwrap();
+    let policy = write(dir.path(), "lqr.json", LQR);
+    let cert = dir.path().join("cert.json");
+    let (v, code) = json_of(&[
+        "verify",
+        "cartpole-linear",
+        "--policy",
+        policy.to_str().unwrap(),
+        "--out",
+        cert.to_str().unwrap(),
+    ]);
+    assert_eq!(code, Some(0), "{v}");
+    assert_eq!(v["verified"], true);
+    assert_eq!(v["benchmark"], "built-in `cartpole-linear`");
+    assert_eq!(v["policy"], policy.to_str().unwrap());
+    assert_eq!(v["parameters"], 5);
+    assert_eq!(v["domain"], "deeppoly");
+    assert_eq!(v["horizon"], 200);
+    assert_eq!(
+        (v["parts"].as_u64(), v["verified_parts"].as_u64()),
+        (Some(1), Some(1))
+    );
+    assert_eq!(v["loss"], 0.0);
+    assert_eq!(v["scope"]["time"]["kind"], "inductive");
+    assert!(
+        v["scope"]["time"]["k"].as_u64().is_some_and(|k| k > 0),
+        "{v}"
+    );
+    assert_eq!(v["scope"]["model"]["kind"], "known");
+    assert_eq!(v["scope"]["actions"], "deterministic");
+    assert!(
+        v["verdict"]
+            .as_str()
+            .unwrap()
+            .starts_with("VERIFIED for all time"),
+        "{v}"
+    );
+    assert!(v["reason"].is_null());
+    assert_eq!(v["certificate"], cert.to_str().unwrap());
+
+    let (c, code) = json_of(&["check-certificate", cert.to_str().unwrap()]);
+    assert_eq!(code, Some(0), "{c}");
+    assert_eq!(c["confirmed"], true);
+    assert_eq!(c["certificate"], cert.to_str().unwrap());
+    assert_eq!(c["benchmark"], "built-in `cartpole-linear`");
+    assert_eq!(c["parts"], 1);
+    assert_eq!(c["scope"], v["scope"]);
+    assert_eq!(c["verdict"], v["verdict"]);
+    assert_eq!(c["problems"], serde_json::json!([]));
+    let stated: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&cert).unwrap()).unwrap();
+    assert_eq!(c["benchmark_sha256"], stated["benchmark"]["sha256"]);
+    assert_eq!(c["policy_sha256"], stated["policy_sha256"]);
+    assert_eq!(c["written_by"], c["checked_by"]);
+
+    // Not verified: exit 2, the reason, no certificate; a tampered certificate: refuted, exit 2,
+    // with its problems.
+    let zero = write(dir.path(), "zero.json", ZERO_GAIN);
+    let (v, code) = json_of(&[
+        "verify",
+        "cartpole-linear",
+        "--policy",
+        zero.to_str().unwrap(),
+    ]);
+    assert_eq!(code, Some(2), "{v}");
+    assert_eq!(v["verified"], false);
+    assert!(v["scope"].is_null() && v["certificate"].is_null(), "{v}");
+    let reason = v["reason"].as_str().unwrap();
+    assert_eq!(v["verdict"], format!("not verified: {reason}"));
+    let mut tampered = stated.clone();
+    let x = stated["parts"][0]["boxes"][5]["upper"][0].as_f64().unwrap();
+    tampered["parts"][0]["boxes"][5]["upper"][0] = (x * 0.5).into();
+    let bad = write(dir.path(), "bad.json", &tampered.to_string());
+    let (c, code) = json_of(&["check-certificate", bad.to_str().unwrap()]);
+    assert_eq!(code, Some(2), "{c}");
+    assert_eq!(c["confirmed"], false);
+    assert!(
+        c["scope"].is_null() && c["parts"].is_null() && c["verdict"].is_null(),
+        "{c}"
+    );
+    assert!(
+        c["problems"][0]
+            .as_str()
+            .is_some_and(|p| p.starts_with("field `parts[0].boxes[5]`")),
+        "{c}"
+    );
+}

@@ -114,6 +114,113 @@ pub struct Benchmark {
     pub horizon: usize,
     /// The file text, embedded in certificates so they can be re-checked from themselves.
     pub source_text: String,
+    /// The `[training]` table (policy shape, reward), as parsed with the file; its fields are
+    /// read by `learn::TrainingSpec`.
+    pub training: Option<toml::Table>,
+    /// The `[tvlg]` table, as parsed with the file: it marks the dynamics as unknown to the
+    /// learner (they only simulate the environment) and holds the Marvel loop's settings, read
+    /// by `learn::unknown`.
+    pub tvlg: Option<toml::Table>,
+}
+
+/// A benchmark file's text parsed once as TOML: every reader of the file (the known-dynamics
+/// and the MuJoCo reader, and what they keep for `[training]` and `[tvlg]`) deserializes this
+/// one document, and its errors keep their line and column.
+pub struct Document<'t> {
+    text: &'t str,
+    file: String,
+    root: toml::Spanned<toml::de::DeTable<'t>>,
+}
+
+impl<'t> Document<'t> {
+    /// Parses `text` (`file` names it in errors).
+    pub fn parse(text: &'t str, file: &str) -> Result<Document<'t>, BenchmarkError> {
+        let root = toml::de::DeTable::parse(text).map_err(|e| toml_error(text, file, &e))?;
+        Ok(Document {
+            text,
+            file: file.to_string(),
+            root,
+        })
+    }
+
+    /// Whether the file is a MuJoCo benchmark (it has a `[mujoco]` table).
+    pub fn is_mujoco(&self) -> bool {
+        self.root.get_ref().keys().any(|k| k.get_ref() == "mujoco")
+    }
+
+    /// The file name errors give.
+    pub fn file(&self) -> &str {
+        &self.file
+    }
+
+    /// The file text.
+    pub fn text(&self) -> &'t str {
+        self.text
+    }
+
+    /// The document as `T` (a file format's raw struct).
+    pub(crate) fn deserialize<T: serde::de::DeserializeOwned>(self) -> Result<T, BenchmarkError> {
+        let (text, file) = (self.text, self.file);
+        T::deserialize(toml::de::Deserializer::from(self.root))
+            .map_err(|e| toml_error(text, &file, &e))
+    }
+}
+
+/// A TOML error as a benchmark-file error at its line and column.
+fn toml_error(text: &str, file: &str, e: &toml::de::Error) -> BenchmarkError {
+    let (line, column) = e.span().map(|s| line_col(text, s.start)).unwrap_or((1, 1));
+    BenchmarkError::Toml {
+        file: file.to_string(),
+        line,
+        column,
+        message: e.message().to_string(),
+    }
+}
+
+/// A benchmark file of either kind, read once.
+#[derive(Debug, Clone)]
+pub enum AnyBenchmark {
+    /// Known dynamics (a `[dynamics]` table).
+    Known(Box<Benchmark>),
+    /// A MuJoCo task (a `[mujoco]` table).
+    Mujoco(Box<mujoco::MujocoBenchmark>),
+}
+
+impl AnyBenchmark {
+    /// Parses a file of either kind (`file` names it in errors): its `[mujoco]` table decides
+    /// which reader checks it.
+    pub fn parse(text: &str, file: &str) -> Result<AnyBenchmark, mujoco::MujocoBenchmarkError> {
+        let doc = Document::parse(text, file)?;
+        Ok(if doc.is_mujoco() {
+            AnyBenchmark::Mujoco(Box::new(mujoco::MujocoBenchmark::from_document(doc)?))
+        } else {
+            AnyBenchmark::Known(Box::new(Benchmark::from_document(doc)?))
+        })
+    }
+
+    /// `spec` as a file path if such a file exists, else as the name of an embedded benchmark
+    /// of either kind; the file is read once.
+    pub fn resolve(spec: &str) -> Result<AnyBenchmark, mujoco::MujocoBenchmarkError> {
+        let (text, file) = source(spec)?;
+        AnyBenchmark::parse(&text, &file)
+    }
+}
+
+/// The text of `spec` and the name errors give it: the file at that path if there is one, else
+/// the embedded benchmark of that name (MuJoCo benchmarks first); `Unknown` for neither.
+pub fn source(spec: &str) -> Result<(String, String), BenchmarkError> {
+    let path = Path::new(spec);
+    if path.is_file() {
+        let text = crate::io::input::read_text(path, crate::io::input::BENCHMARK_FILE)
+            .map_err(|e| BenchmarkError::Read(spec.to_string(), e))?;
+        return Ok((text, spec.to_string()));
+    }
+    mujoco::EMBEDDED_MUJOCO
+        .iter()
+        .chain(EMBEDDED)
+        .find(|(n, _)| *n == spec)
+        .map(|(name, text)| (text.to_string(), format!("<embedded {name}>")))
+        .ok_or_else(|| BenchmarkError::Unknown(spec.to_string()))
 }
 
 /// A benchmark-file error: the file, the field (or line/column) and what was expected.
@@ -159,14 +266,11 @@ struct BenchmarkFile {
     #[serde(default)]
     reach: Option<PropertyField>,
     dynamics: DynamicsFile,
-    /// Training settings (policy shape, reward): read by `learn::TrainingSpec`, ignored here.
+    /// Kept on [`Benchmark::training`].
     #[serde(default)]
-    #[allow(dead_code)]
     training: Option<toml::Table>,
-    /// Marks the dynamics as unknown to the learner (they only simulate the environment) and
-    /// holds the TVLG loop's settings: read by `learn::unknown`, ignored here.
+    /// Kept on [`Benchmark::tvlg`].
     #[serde(default)]
-    #[allow(dead_code)]
     tvlg: Option<toml::Table>,
 }
 
@@ -255,15 +359,14 @@ impl Benchmark {
 
     /// Parses and checks a benchmark; `file` names it in errors.
     pub fn parse(text: &str, file: &str) -> Result<Benchmark, BenchmarkError> {
-        let raw: BenchmarkFile = toml::from_str(text).map_err(|e| {
-            let (line, column) = e.span().map(|s| line_col(text, s.start)).unwrap_or((1, 1));
-            BenchmarkError::Toml {
-                file: file.to_string(),
-                line,
-                column,
-                message: e.message().to_string(),
-            }
-        })?;
+        Benchmark::from_document(Document::parse(text, file)?)
+    }
+
+    /// Checks a parsed file as a known-dynamics benchmark.
+    pub fn from_document(doc: Document) -> Result<Benchmark, BenchmarkError> {
+        let (text, file) = (doc.text(), doc.file().to_string());
+        let file = file.as_str();
+        let raw: BenchmarkFile = doc.deserialize()?;
         let field = |field: &str, message: String| BenchmarkError::Field {
             file: file.to_string(),
             field: field.to_string(),
@@ -354,6 +457,8 @@ impl Benchmark {
             reach,
             horizon: raw.horizon,
             source_text: text.to_string(),
+            training: raw.training,
+            tvlg: raw.tvlg,
         })
     }
 
@@ -559,6 +664,46 @@ fn hex(bytes: &[u8]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_file_is_parsed_once_into_its_kind_with_its_extra_tables_kept() {
+        let hopper = mujoco::EMBEDDED_MUJOCO[0].1;
+        match AnyBenchmark::parse(hopper, "h.toml").unwrap() {
+            AnyBenchmark::Mujoco(b) => assert_eq!(b.task.name, "hopper"),
+            other => panic!("{other:?}"),
+        }
+        let (_, unknown) = EMBEDDED
+            .iter()
+            .find(|(n, _)| *n == "cartpole-unknown")
+            .unwrap();
+        match AnyBenchmark::parse(unknown, "c.toml").unwrap() {
+            AnyBenchmark::Known(b) => {
+                let tvlg = b.tvlg.as_ref().expect("the [tvlg] table is kept");
+                assert!(tvlg.contains_key("rollouts"), "{tvlg:?}");
+            }
+            other => panic!("{other:?}"),
+        }
+        let b = Benchmark::resolve("cartpole-linear").unwrap();
+        assert!(b.tvlg.is_none());
+        // Errors of either reader keep the line and column of the one parse.
+        let bad = hopper.replacen("horizon = ", "horizon = \"x\" #", 1);
+        let line = bad.lines().position(|l| l.starts_with("horizon")).unwrap() + 1;
+        let e = AnyBenchmark::parse(&bad, "h.toml").unwrap_err().to_string();
+        assert!(
+            e.starts_with(&format!("h.toml: line {line}, column 11")),
+            "{e}"
+        );
+        let e = AnyBenchmark::parse("name = 1e400", "x.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("x.toml: line 1, column "), "{e}");
+        assert!(matches!(
+            AnyBenchmark::resolve("no-such-benchmark"),
+            Err(mujoco::MujocoBenchmarkError::Format(
+                BenchmarkError::Unknown(_)
+            ))
+        ));
+    }
 
     #[test]
     fn a_benchmark_file_over_the_size_limit_is_refused_before_it_is_read() {

@@ -21,7 +21,7 @@
 use serde::Deserialize;
 
 use crate::absint::IntervalBox;
-use crate::benchmark::BenchmarkError;
+use crate::benchmark::{BenchmarkError, Document};
 use crate::env::{find_task, Env, MujocoEnv, TaskInfo};
 use crate::linalg::Vector;
 use crate::rollout::rollout_rng;
@@ -68,6 +68,9 @@ pub struct MujocoBenchmark {
     pub s0: InitialSet,
     pub safe: Property,
     pub reach: Option<Property>,
+    /// The `[tvlg]` table (the Marvel loop's settings), as parsed with the file; read by
+    /// `learn::unknown`.
+    pub tvlg: Option<toml::Table>,
 }
 
 /// A MuJoCo benchmark-file error: the file, the line/column or field, and what was expected.
@@ -96,9 +99,8 @@ struct File {
     #[serde(default)]
     reach: Option<String>,
     mujoco: MujocoTable,
-    /// The TVLG loop's settings: read by `learn::unknown`, ignored here.
+    /// Kept on [`MujocoBenchmark::tvlg`].
     #[serde(default)]
-    #[allow(dead_code)]
     tvlg: Option<toml::Table>,
 }
 
@@ -106,13 +108,6 @@ struct File {
 #[serde(deny_unknown_fields)]
 struct MujocoTable {
     task: String,
-}
-
-fn line_col(text: &str, offset: usize) -> (usize, usize) {
-    let before = &text[..offset.min(text.len())];
-    let line = before.matches('\n').count() + 1;
-    let column = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
-    (line, column)
 }
 
 impl MujocoBenchmark {
@@ -132,15 +127,14 @@ impl MujocoBenchmark {
 
     /// Parses and checks a file; `file` names it in errors.
     pub fn parse(text: &str, file: &str) -> Result<MujocoBenchmark, MujocoBenchmarkError> {
-        let raw: File = toml::from_str(text).map_err(|e| {
-            let (line, column) = e.span().map(|s| line_col(text, s.start)).unwrap_or((1, 1));
-            BenchmarkError::Toml {
-                file: file.to_string(),
-                line,
-                column,
-                message: e.message().to_string(),
-            }
-        })?;
+        MujocoBenchmark::from_document(Document::parse(text, file)?)
+    }
+
+    /// Checks a parsed file as a MuJoCo benchmark.
+    pub fn from_document(doc: Document) -> Result<MujocoBenchmark, MujocoBenchmarkError> {
+        let file = doc.file().to_string();
+        let file = file.as_str();
+        let raw: File = doc.deserialize()?;
         let field = |field: &str, message: String| {
             MujocoBenchmarkError::from(BenchmarkError::Field {
                 file: file.to_string(),
@@ -196,6 +190,7 @@ impl MujocoBenchmark {
             s0,
             safe,
             reach,
+            tvlg: raw.tvlg,
         })
     }
 

@@ -22,9 +22,9 @@ use std::path::PathBuf;
 use anyhow::Context;
 use rand::{Rng, SeedableRng};
 
-use crate::jobs::accuracy::{linear_policy, load_loop_policy, load_model};
 use crate::dynamics::tvlg::Tvlg;
 use crate::env::{Env, MujocoEnv};
+use crate::jobs::accuracy::{linear_policy, load_loop_policy, load_model};
 use crate::learn::unknown::{Plant, UnknownBenchmark};
 use crate::linalg::Vector;
 use crate::policy::Policy;

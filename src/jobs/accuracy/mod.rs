@@ -177,8 +177,7 @@ fn sampling(config: &AccuracyConfig) -> anyhow::Result<Sampling> {
         Ok(Some(bench)) => bench,
         // A known-dynamics file without [tvlg], or a name no reader knows: the MuJoCo reader's
         // error says what was expected.
-        Ok(None)
-        | Err(UnknownError::Benchmark(crate::benchmark::BenchmarkError::Unknown(_))) => {
+        Ok(None) | Err(UnknownError::Benchmark(crate::benchmark::BenchmarkError::Unknown(_))) => {
             MujocoBenchmark::resolve(&config.bench)?;
             anyhow::bail!("{}: not a MuJoCo benchmark", config.bench)
         }
@@ -207,7 +206,9 @@ fn sampling(config: &AccuracyConfig) -> anyhow::Result<Sampling> {
 /// Runs one measurement and writes its HDF5 log.
 pub fn run(config: &AccuracyConfig, progress: &dyn Progress) -> anyhow::Result<AccuracySummary> {
     match sampling(config)? {
-        Sampling::Reset { bench, model, s0 } => run_from_reset(config, &bench, model, &s0, progress),
+        Sampling::Reset { bench, model, s0 } => {
+            run_from_reset(config, &bench, model, &s0, progress)
+        }
         Sampling::Loop(bench) => run_as_loop(config, &bench),
     }
 }
@@ -347,7 +348,11 @@ fn run_from_reset(
         Some(path) => {
             let m = Tvlg::load(path)?;
             // The model is over the task's verification state (what `sample` records).
-            check_layout(&layout, &path.display().to_string(), m.state_layout.as_deref())?;
+            check_layout(
+                &layout,
+                &path.display().to_string(),
+                m.state_layout.as_deref(),
+            )?;
             anyhow::ensure!(
                 m.state_dim == info.verif_dim && m.action_dim == info.act_dim,
                 "model {} has state_dim {} and action_dim {}, task {} has {} and {}",
@@ -495,10 +500,7 @@ fn run_from_reset(
     if matches!(bench.s0, crate::benchmark::mujoco::InitialSet::Reset) {
         summary.s0_from_resets = Some(RESET_SAMPLES);
     }
-    summary.saved_model = config
-        .save_model
-        .clone()
-        .filter(|_| config.model.is_none());
+    summary.saved_model = config.save_model.clone().filter(|_| config.model.is_none());
     Ok(summary)
 }
 
@@ -608,7 +610,13 @@ pub fn measure_as_loop(
             bench.state_layout().stamp(m)
         }
     };
-    let rollout = symbolic_rollout(&model, Controller::Policy(&lg), &bench.s0, coverage, horizon);
+    let rollout = symbolic_rollout(
+        &model,
+        Controller::Policy(&lg),
+        &bench.s0,
+        coverage,
+        horizon,
+    );
     let clock = Instant::now();
     let fresh = bench.sample(policy, rollouts, seed.wrapping_add(1))?;
     seconds_sampling += clock.elapsed().as_secs_f64();
@@ -631,7 +639,12 @@ fn run_as_loop(
     config: &AccuracyConfig,
     bench: &UnknownBenchmark,
 ) -> anyhow::Result<AccuracySummary> {
-    let out = AtomicOutput::new(&config.out.clone().unwrap_or_else(|| default_out(&bench.name)))?;
+    let out = AtomicOutput::new(
+        &config
+            .out
+            .clone()
+            .unwrap_or_else(|| default_out(&bench.name)),
+    )?;
     check_config(config)?;
     let Some(policy_path) = &config.policy else {
         anyhow::bail!(
