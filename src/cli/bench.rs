@@ -4,9 +4,9 @@
 //! Three measurements on the same model, each repeated `--rounds` times (the best round
 //! counts, which filters out interference from other processes on a shared machine):
 //!
-//! * **plain loop**: one thread, raw FFI ([`crate::rollout::replay`]): for each rollout of the batch, reset to the same
-//!   initial state (untimed), then for each of its steps copy the batch's action into `ctrl`
-//!   and call `mj_step` `frame_skip` times (timed). The replay must end in the batch's final
+//! * **plain loop**: one thread, raw FFI ([`crate::rollout::replay`]): for each rollout of the
+//!   batch, reset to the same initial state (untimed), then for each of its steps copy the
+//!   batch's action into `ctrl` and call `mj_step` `frame_skip` times (timed). The replay must end in the batch's final
 //!   states bit for bit, which proves the physics work is identical; nothing is recorded;
 //! * **marvel, 1 thread**: `rollout::sample` with the policy evaluated, reset noise, rewards,
 //!   termination, divergence checks and the whole batch recorded;
