@@ -24,8 +24,8 @@ const LAYERS: &[&[&str]] = &[
     &["rollout", "video"],
     &["benchmark"],
     &["verify"],
-    &["accuracy", "kl_step"],
     &["learn"],
+    &["jobs"],
     &["sweep"],
     &["cli"],
 ];

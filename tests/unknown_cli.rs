@@ -297,7 +297,7 @@ fn breakdown_splits_a_double_pendulum_loss_and_runs_the_policy_from_s0s_corners(
 }
 
 #[test]
-fn plot_refuses_a_runs_policy_without_the_state_layout_or_of_another_layout() {
+fn plot_refuses_a_runs_policy_or_model_without_the_state_layout_or_of_another_layout() {
     let tmp = tempfile::tempdir().unwrap();
     let run = trained_double_pendulum(tmp.path());
     let plot = |out: &str| {
@@ -311,32 +311,32 @@ fn plot_refuses_a_runs_policy_without_the_state_layout_or_of_another_layout() {
             tmp.path().join(out).to_str().unwrap(),
         ])
     };
-    let (policy, model) = (run.join("model_policy.json"), run.join("model.json"));
     let (ok, stdout, stderr) = plot("a.png");
     assert!(ok, "{stdout}{stderr}");
-    for f in [&policy, &model] {
-        let kept = std::fs::read(f).unwrap();
+    let (policy, model) = (run.join("model_policy.json"), run.join("model.json"));
+    for (f, out) in [(&policy, "b.png"), (&model, "c.png")] {
+        let original = std::fs::read(f).unwrap();
         without_field(f, &["state_layout"], f);
-        let (ok, _, stderr) = plot("c.png");
+        let (ok, _, stderr) = plot(out);
         assert!(!ok);
         assert!(
             stderr.contains(&format!(
-                "{}: expected a `state_layout` field (\"double-pendulum/1\" for this benchmark)",
+                "{}: field `state_layout` is missing: expected \"double-pendulum/1\"",
                 f.display()
             )),
             "{stderr}"
         );
-        std::fs::write(f, kept).unwrap();
+        assert!(!tmp.path().join(out).exists());
+        std::fs::write(f, original).unwrap();
     }
-    assert!(!tmp.path().join("c.png").exists());
     with_field(&policy, "state_layout", "pusher/1", &policy);
-    let (ok, _, stderr) = plot("b.png");
+    let (ok, _, stderr) = plot("d.png");
     assert!(!ok);
     assert!(
         stderr.contains("model_policy.json: field `state_layout` is \"pusher/1\", expected \"double-pendulum/1\""),
         "{stderr}"
     );
-    assert!(!tmp.path().join("b.png").exists());
+    assert!(!tmp.path().join("d.png").exists());
 }
 
 #[test]
@@ -364,14 +364,14 @@ fn hopper_files_without_the_state_layout_or_of_another_layout_are_refused() {
     assert!(ok, "{stdout}{stderr}");
     let (ok, stdout, stderr) = accuracy(&["--model", &model]);
     assert!(ok, "{stdout}{stderr}");
-    // A model without the field is refused, naming the file and the field.
-    let bare = path("bare.json");
-    without_field(model.as_ref(), &["state_layout"], bare.as_ref());
-    let (ok, _, stderr) = accuracy(&["--model", &bare]);
+    // A Hopper model without the field: refused, naming the file and the field.
+    let old = path("old.json");
+    without_field(model.as_ref(), &["state_layout"], old.as_ref());
+    let (ok, _, stderr) = accuracy(&["--model", &old]);
     assert!(!ok);
     assert!(
         stderr.contains(&format!(
-            "{bare}: expected a `state_layout` field (\"hopper/1\" for this benchmark)"
+            "{old}: field `state_layout` is missing: expected \"hopper/1\""
         )),
         "{stderr}"
     );
@@ -379,9 +379,8 @@ fn hopper_files_without_the_state_layout_or_of_another_layout_are_refused() {
     let (ok, _, stderr) = accuracy(&["--model", &model, "--save-model", &model]);
     assert!(!ok && stderr.contains("cannot be used with"), "{stderr}");
 
-    // --controller policy: a linear policy over the verification state runs when it records
-    // the task's layout; one without the field, or recording another task's layout, is refused
-    // before anything is sampled.
+    // --controller policy: a linear policy over the verification state needs the field; one
+    // recording another task's layout is refused before anything is sampled.
     let policy = path("policy.json");
     let zeros = format!("[{}]", ["0.0"; 11].join(", "));
     let text = format!(
@@ -389,7 +388,15 @@ fn hopper_files_without_the_state_layout_or_of_another_layout_are_refused() {
         [zeros.as_str(); 3].join(", ")
     );
     std::fs::write(&policy, &text).unwrap();
-    let with_policy = [
+    let with_policy = ["--controller", "policy", "--policy", &policy];
+    let (ok, _, stderr) = accuracy(&with_policy);
+    assert!(!ok);
+    assert!(
+        stderr.contains(&format!("{policy}: field `state_layout` is missing")),
+        "{stderr}"
+    );
+    with_field(policy.as_ref(), "state_layout", "hopper/1", policy.as_ref());
+    let (ok, stdout, stderr) = accuracy(&[
         "--model",
         &model,
         "--controller",
@@ -528,14 +535,14 @@ fn thrower_files_without_the_state_layout_or_the_controllers_noise_rule_are_refu
     let (ok, stdout, stderr) = accuracy(&["--model", &model, "--out", &out]);
     assert!(ok, "{stdout}{stderr}");
 
-    // A model without the field is refused, naming the file and the field.
-    let bare = path("bare.json");
-    without_field(model.as_ref(), &["state_layout"], bare.as_ref());
-    let (ok, _, stderr) = accuracy(&["--model", &bare, "--out", &out]);
+    // A model without the field: refused, naming the file, the field and the layout expected.
+    let old = path("old.json");
+    without_field(model.as_ref(), &["state_layout"], old.as_ref());
+    let (ok, _, stderr) = accuracy(&["--model", &old, "--out", &out]);
     assert!(!ok);
     assert!(
         stderr.contains(&format!(
-            "{bare}: expected a `state_layout` field (\"thrower/2\" for this benchmark)"
+            "{old}: field `state_layout` is missing: expected \"thrower/2\""
         )),
         "{stderr}"
     );

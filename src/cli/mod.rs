@@ -1,8 +1,8 @@
-//! The `marvel` subcommands. Each module has a clap `Args` struct and a `run` function; the
+//! The `marvel` subcommands. Each module has a clap `Args` struct and a `run` function that
+//! calls the library (the one-shot jobs are [`crate::jobs`]) and prints what it returns; the
 //! binary only parses and dispatches.
 
 pub mod accuracy;
-pub mod accuracy_unknown;
 pub mod bench;
 pub mod bench_render;
 pub mod bench_sweep;
@@ -22,62 +22,9 @@ pub mod tasks;
 pub mod train;
 pub mod verify;
 
-use std::path::Path;
+use std::sync::Mutex;
 
-use anyhow::Context;
-
-use crate::env::TaskInfo;
-use crate::linalg::Vector;
-use crate::policy::{Policy, PolicyKind};
-
-/// The policy a command runs: the file given with `--policy`, or gym's `action_space.sample()`
-/// (uniform over the control range) when none is given. Returns the policy and its
-/// provenance: the file name and the SHA-256 of its bytes (of its JSON text for the default).
-pub fn load_policy(
-    path: Option<&Path>,
-    info: &TaskInfo,
-    ctrl_range: &[(f64, f64)],
-) -> anyhow::Result<(Policy, String, String)> {
-    match path {
-        Some(p) => {
-            let policy = Policy::load(p)?;
-            policy
-                .check_dims(info.obs_dim, info.act_dim)
-                .with_context(|| {
-                    format!(
-                        "policy file {} does not fit task {}",
-                        p.display(),
-                        info.name
-                    )
-                })?;
-            let bytes = crate::io::input::read_bytes(p, crate::io::input::POLICY_FILE)
-                .with_context(|| format!("cannot read policy file {}", p.display()))?;
-            Ok((
-                policy,
-                p.display().to_string(),
-                crate::io::sha256_hex(&bytes),
-            ))
-        }
-        None => {
-            let low = Vector::from_iterator(ctrl_range.len(), ctrl_range.iter().map(|r| r.0));
-            let high = Vector::from_iterator(ctrl_range.len(), ctrl_range.iter().map(|r| r.1));
-            let policy = Policy {
-                obs_dim: info.obs_dim,
-                act_dim: info.act_dim,
-                kind: PolicyKind::Uniform { low, high },
-                action_clip: None,
-                log_std: None,
-                state_layout: None,
-            };
-            let json = policy.to_json_string();
-            Ok((
-                policy,
-                "(uniform random over the action range)".into(),
-                crate::io::sha256_hex(json.as_bytes()),
-            ))
-        }
-    }
-}
+use indicatif::ProgressBar;
 
 /// How a command ended, for the exit status (see `docs/exit-codes.md`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -130,6 +77,41 @@ pub fn print_interrupted(dir: &crate::learn::run_dir::RunDir, iterations: usize)
 }
 
 pub use crate::progress::{progress, with_plain_lines, PLAIN_PROGRESS_EVERY};
+
+/// A job's progress ([`crate::jobs::Progress`]) as [`progress`] bars on stderr, one per phase.
+#[derive(Default)]
+pub struct Bars(Mutex<Option<ProgressBar>>);
+
+impl Bars {
+    fn bar(&self) -> std::sync::MutexGuard<'_, Option<ProgressBar>> {
+        self.0.lock().unwrap_or_else(|e| e.into_inner())
+    }
+}
+
+impl crate::jobs::Progress for Bars {
+    fn begin(&self, what: &str, len: u64) {
+        if let Some(old) = self.bar().replace(progress(len, what)) {
+            old.finish_and_clear();
+        }
+    }
+    fn step(&self) {
+        if let Some(bar) = self.bar().as_ref() {
+            bar.inc(1);
+        }
+    }
+    fn end(&self) {
+        if let Some(bar) = self.bar().take() {
+            bar.finish_and_clear();
+        }
+    }
+}
+
+/// Prints a job's summary as one JSON object on one line (what `--json` prints).
+pub fn print_json<T: serde::Serialize>(summary: &T) -> anyhow::Result<()> {
+    println!("{}", serde_json::to_string(summary)?);
+    Ok(())
+}
+
 
 /// The default thread count: Slurm's allocation (`SLURM_CPUS_PER_TASK`) inside a Slurm job,
 /// where the process may see every core of a shared node; otherwise all available cores.
