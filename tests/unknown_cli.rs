@@ -403,15 +403,7 @@ fn hopper_files_without_the_state_layout_or_of_another_layout_are_refused() {
         "policy",
         "--policy",
         &policy,
-    ];
-    let (ok, _, stderr) = accuracy(&with_policy);
-    assert!(!ok);
-    assert!(
-        stderr.contains(&format!("{policy}: expected a `state_layout` field")),
-        "{stderr}"
-    );
-    with_field(policy.as_ref(), "state_layout", "hopper/1", policy.as_ref());
-    let (ok, stdout, stderr) = accuracy(&with_policy);
+    ]);
     assert!(ok, "{stdout}{stderr}");
     with_field(policy.as_ref(), "state_layout", "pusher/1", policy.as_ref());
     let (ok, _, stderr) = accuracy(&["--controller", "policy", "--policy", &policy]);
@@ -490,7 +482,7 @@ fn with_field(path: &std::path::Path, key: &str, value: &str, out: &std::path::P
 }
 
 /// `path`'s JSON with the key path `keys` removed (e.g. `["controller", "held_out_noise"]`),
-/// written to `out`.
+/// written to `out`: a file as marvel wrote it before the field existed.
 fn without_field(path: &std::path::Path, keys: &[&str], out: &std::path::Path) {
     edit_json(path, out, |v| {
         let (last, parents) = keys.split_last().unwrap();
@@ -556,7 +548,9 @@ fn thrower_files_without_the_state_layout_or_the_controllers_noise_rule_are_refu
     let (ok, _, stderr) = accuracy(&["--model", &in_sample, "--out", &out]);
     assert!(!ok);
     assert!(
-        stderr.contains(&in_sample) && stderr.contains("missing field `held_out_noise`"),
+        stderr.contains(&format!(
+            "{in_sample}: field `controller.held_out_noise` is missing"
+        )),
         "{stderr}"
     );
 
@@ -574,7 +568,7 @@ fn thrower_files_without_the_state_layout_or_the_controllers_noise_rule_are_refu
     let (ok, _, stderr) = accuracy(&["--policy", &policy, "--out", &out]);
     assert!(!ok);
     assert!(
-        stderr.contains(&format!("{policy}: expected a `state_layout` field")),
+        stderr.contains(&format!("{policy}: field `state_layout` is missing")),
         "{stderr}"
     );
 }

@@ -44,7 +44,7 @@ pub enum LayoutError {
         found: String,
         expected: String,
     },
-    #[error("{file}: expected a `{FIELD}` field (\"{expected}\" for this benchmark): every model, Marvel-loop run and loop policy marvel writes names the verification state it is over; fit a new model or start a new run")]
+    #[error("{file}: field `{FIELD}` is missing: expected \"{expected}\", the verification state the file is over (every model, Marvel-loop run and loop policy marvel writes names it)")]
     Missing { file: String, expected: String },
 }
 
@@ -105,7 +105,7 @@ mod tests {
             let e = l.check("m.json", None).unwrap_err().to_string();
             assert_eq!(
                 e,
-                format!("m.json: expected a `state_layout` field (\"{}\" for this benchmark): every model, Marvel-loop run and loop policy marvel writes names the verification state it is over; fit a new model or start a new run", l.id)
+                format!("m.json: field `state_layout` is missing: expected \"{}\", the verification state the file is over (every model, Marvel-loop run and loop policy marvel writes names it)", l.id)
             );
         }
         let thrower = StateLayout::of_task(find_task("thrower").unwrap());

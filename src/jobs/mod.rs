@@ -16,7 +16,7 @@ use std::path::Path;
 
 use anyhow::Context;
 
-use crate::benchmark::layout::{Recorded, StateLayout, FIELD};
+use crate::benchmark::layout::StateLayout;
 use crate::env::TaskInfo;
 use crate::linalg::Vector;
 use crate::policy::{Policy, PolicyKind};
@@ -67,7 +67,7 @@ pub fn load_policy(
             Ok((
                 policy,
                 p.display().to_string(),
-                crate::io::hdf5_log::sha256_hex(&bytes),
+                crate::io::sha256_hex(&bytes),
             ))
         }
         None => {
@@ -85,7 +85,7 @@ pub fn load_policy(
             Ok((
                 policy,
                 "(uniform random over the action range)".into(),
-                crate::io::hdf5_log::sha256_hex(json.as_bytes()),
+                crate::io::sha256_hex(json.as_bytes()),
             ))
         }
     }
@@ -99,12 +99,6 @@ pub fn check_layout(
     file: &str,
     recorded: Option<&str>,
 ) -> anyhow::Result<()> {
-    let Some(found) = recorded else {
-        anyhow::bail!(
-            "{file}: field `{FIELD}` is missing: expected \"{}\", the verification state the file is over",
-            layout.id
-        );
-    };
-    layout.check(file, Recorded::Field(found))?;
+    layout.check(file, recorded)?;
     Ok(())
 }

@@ -8,7 +8,7 @@ use serde::Serialize;
 use super::{load_policy, Progress};
 use crate::env::mujoco::load_task_model;
 use crate::env::MujocoEnv;
-use crate::io::hdf5_log::{write_batch, BatchMeta};
+use crate::rollout::hdf5_log::{write_batch, BatchMeta};
 use crate::io::AtomicOutput;
 use crate::rollout::{sample, RolloutConfig};
 

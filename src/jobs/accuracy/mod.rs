@@ -447,9 +447,6 @@ fn run_from_reset(
                     "the model does not record which policy its controller was fitted to; the result assumes it was {policy_file}"
                 )),
             }
-            if let Some(path) = &config.model {
-                check_fitted_noise(fitted, &path.display().to_string())?;
-            }
             Controller::Fitted(fitted)
         }
         ControllerChoice::Policy => {
@@ -502,23 +499,6 @@ fn run_from_reset(
     }
     summary.saved_model = config.save_model.clone().filter(|_| config.model.is_none());
     Ok(summary)
-}
-
-/// Refuses a saved model whose fitted controller does not record how its action noise `S_t`
-/// was estimated (`controller.held_out_noise` missing). Such a file's `S_t` is either the
-/// in-sample estimate (the fresh action error is 1.37 times it, against 1.12 times the held-out
-/// one, in the test
-/// `fitted_controller_held_out_noise_closes_most_of_the_gap_to_the_fresh_action_error`) or the
-/// held-out one, and the file cannot tell which: a measurement with it could not be compared
-/// with one of a model fitted with the held-out estimate, and would silently be optimistic.
-/// Refitting the controller needs the model's own fit rollouts, which the file does not hold,
-/// so the user fits a new model (a warning would let the optimistic count through unnoticed).
-pub fn check_fitted_noise(fitted: &FittedController, file: &str) -> anyhow::Result<()> {
-    anyhow::ensure!(
-        fitted.held_out_noise.is_some(),
-        "{file}: field `controller.held_out_noise` is missing: the model's S_t may be the in-sample estimate, narrower than the action error of fresh rollouts; fit a new model (omit --model, and add --save-model FILE to keep it) or use --controller policy with a linear policy"
-    );
-    Ok(())
 }
 
 /// Loads a model and checks that it fits the benchmark: its `state_layout` and dimensions.
