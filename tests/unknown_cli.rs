@@ -538,7 +538,7 @@ fn thrower_files_without_the_state_layout_or_the_controllers_noise_rule_are_refu
         )),
         "{stderr}"
     );
-    // A fitted controller that does not say how its S_t was estimated: refused.
+    // A fitted controller that does not say how its S_t was estimated: refused when read.
     let in_sample = path("in-sample.json");
     without_field(
         model.as_ref(),
@@ -548,9 +548,8 @@ fn thrower_files_without_the_state_layout_or_the_controllers_noise_rule_are_refu
     let (ok, _, stderr) = accuracy(&["--model", &in_sample, "--out", &out]);
     assert!(!ok);
     assert!(
-        stderr.contains(&format!(
-            "{in_sample}: field `controller.held_out_noise` is missing"
-        )),
+        stderr.contains(&format!("{in_sample}: line 1, column"))
+            && stderr.contains("missing field `held_out_noise`"),
         "{stderr}"
     );
 
