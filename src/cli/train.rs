@@ -87,6 +87,9 @@ pub struct Args {
     /// NPG episodes per iteration.
     #[arg(long, value_parser = super::flags::at_least_one)]
     pub npg_episodes: Option<usize>,
+    /// Where the policy starts (default: the benchmark's `training.init`).
+    #[arg(long, value_enum)]
+    pub init: Option<crate::learn::training::PolicyInit>,
     /// Abstract domain for MLP policies (default: deeppoly).
     #[arg(long, value_enum)]
     pub domain: Option<DomainArg>,
@@ -120,6 +123,7 @@ impl Args {
             ("--npg-step-size", self.npg_step_size.is_some()),
             ("--npg-episodes", self.npg_episodes.is_some()),
             ("--domain", self.domain.is_some()),
+            ("--init", self.init.is_some()),
         ];
         given.iter().filter(|g| g.1).map(|g| g.0).collect()
     }
@@ -256,6 +260,7 @@ pub fn run(args: Args) -> anyhow::Result<Status> {
             s.patience = args.patience;
             s.npg_every = args.npg_every;
             s.margin = args.margin;
+            s.init = args.init;
             if let Some(d) = args.npg_step_size {
                 s.npg.step_size = d;
             }

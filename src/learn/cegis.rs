@@ -39,7 +39,7 @@ use crate::absint::{IntervalBox, Zonotope};
 use crate::benchmark::Benchmark;
 use crate::grad::{random_search_gradient, rollout_loss_gradient};
 use crate::linalg::{Matrix, Vector};
-use crate::policy::Policy;
+use crate::policy::{Policy, PolicyKind};
 use crate::spec::{Atom, Property};
 use crate::verify::loss::rollout_loss;
 use crate::verify::partition::split_dimension;
@@ -66,6 +66,74 @@ pub struct CegisConfig {
     pub npg_every: Option<usize>,
     /// δ of the tightened training specification (0: train on the true one).
     pub margin: f64,
+    /// Factor on Adam's step for the output layer ([`crate::learn::training::TrainingSpec`]'s
+    /// `output_scale`; 1: off).
+    #[serde(default = "one")]
+    pub output_scale: f64,
+    /// Train on the atoms divided by their slack ([`normalise_atoms`]).
+    #[serde(default)]
+    pub normalise_atoms: bool,
+    /// Descend `1/N Σ_i ln(1 + L_i)` over the parts instead of `1/N Σ_i L_i`
+    /// ([`log_part_weight`]).
+    #[serde(default)]
+    pub log_loss: bool,
+}
+
+/// The weight of a part's gradient when training descends `1/N Σ_i ln(1 + L_i)`:
+/// `∂ ln(1 + L_i) = ∂L_i / (1 + L_i)`. A surrogate for training only (it is 0 iff every `L_i` is):
+/// from a random start the parts' losses span orders of magnitude, and in the plain mean the
+/// worst part's gradient is all there is, while a part close to 0 (whose last violations decide
+/// the verdict) gets no say. The verdict never uses it.
+pub fn log_part_weight(train_loss: f64) -> f64 {
+    1.0 / (1.0 + train_loss.max(0.0))
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+/// `property` with every atom `a·s ≤ b` divided by its slack at `center`, `d = b − a·center`
+/// (left alone where `d ≤ 0` or is not finite): the same set, but its box loss is the violation
+/// in units of the distance from the center to the constraint. A surrogate for training only: with
+/// atoms of very different widths (4CarPlatoon's 0.35 to 2) the worst atom of the raw loss is
+/// the widest constraint's, whose gradient says least about the narrow ones. The verdict never
+/// uses it.
+pub fn normalise_atoms(property: &Property, center: &[f64]) -> Property {
+    match property {
+        Property::True => Property::True,
+        Property::Atom(a) => {
+            let at_center: f64 = a.coeffs.iter().zip(center).map(|(c, x)| c * x).sum();
+            let slack = a.bound - at_center;
+            if slack > 0.0 && slack.is_finite() {
+                Property::Atom(Atom {
+                    coeffs: a.coeffs.iter().map(|c| c / slack).collect(),
+                    bound: a.bound / slack,
+                })
+            } else {
+                property.clone()
+            }
+        }
+        Property::And(ps) => Property::And(ps.iter().map(|p| normalise_atoms(p, center)).collect()),
+        Property::Or(ps) => Property::Or(ps.iter().map(|p| normalise_atoms(p, center)).collect()),
+    }
+}
+
+/// The benchmark a run with `config` takes its gradient on: [`training_benchmark`] with its
+/// margin, then with [`normalise_atoms`] if asked.
+pub fn training_benchmark_of(benchmark: &Benchmark, config: &CegisConfig) -> Benchmark {
+    let mut b = training_benchmark(benchmark, config.margin);
+    if config.normalise_atoms {
+        let center: Vec<f64> = benchmark
+            .s0
+            .0
+            .iter()
+            .zip(&benchmark.s0.1)
+            .map(|(l, h)| 0.5 * (l + h))
+            .collect();
+        b.safe = normalise_atoms(&b.safe, &center);
+        b.reach = b.reach.as_ref().map(|r| normalise_atoms(r, &center));
+    }
+    b
 }
 
 /// `property` with every atom `a·s ≤ b` tightened to `a·s ≤ b − δ Σ_i |a_i| w_i`.
@@ -342,17 +410,24 @@ fn true_result(benchmark: &Benchmark, part: &IntervalBox, mut boxes: StepBoxes) 
     }
 }
 
-/// The mean training loss of `policy` over `parts` (the black-box objective); +∞ when a part
-/// fails.
+/// The mean training loss of `policy` over `parts` (the black-box objective; with `log` the mean
+/// of `ln(1 + L_i)`, see [`log_part_weight`]); +∞ when a part fails.
 fn partition_loss(
     benchmark: &Benchmark,
     train: &Benchmark,
     policy: &Policy,
     parts: &[IntervalBox],
     options: &VerifyOptions,
+    log: bool,
 ) -> f64 {
-    evaluate(benchmark, train, policy, parts, options, false)
-        .map_or(f64::INFINITY, |e| e.train_loss)
+    evaluate(benchmark, train, policy, parts, options, false).map_or(f64::INFINITY, |e| {
+        if log {
+            e.parts.iter().map(|p| p.train_loss.max(0.0).ln_1p()).sum::<f64>()
+                / e.parts.len().max(1) as f64
+        } else {
+            e.train_loss
+        }
+    })
 }
 
 /// What one CEGIS iteration found (before its step).
@@ -392,8 +467,15 @@ pub fn cegis_step(
         Gradient::WhiteBox => {
             let mut g = vec![0.0; p];
             for e in &evaluation.parts {
-                for (gi, ei) in g.iter_mut().zip(&e.theta_grad) {
-                    *gi += ei;
+                if config.log_loss {
+                    let w = log_part_weight(e.train_loss);
+                    for (gi, ei) in g.iter_mut().zip(&e.theta_grad) {
+                        *gi += w * ei;
+                    }
+                } else {
+                    for (gi, ei) in g.iter_mut().zip(&e.theta_grad) {
+                        *gi += ei;
+                    }
                 }
             }
             g.iter().map(|x| x / parts as f64).collect()
@@ -403,13 +485,15 @@ pub fn cegis_step(
             let mut probe = policy.clone();
             random_search_gradient(theta.as_slice(), nu, directions, &mut rng, |t| {
                 probe.set_params(t);
-                let l = partition_loss(benchmark, train, &probe, &boxes, options);
+                let l = partition_loss(benchmark, train, &probe, &boxes, options, config.log_loss);
                 // A perturbation whose abstraction fails counts as a very large loss.
                 Ok::<f64, VerifyError>(if l.is_finite() { l } else { 1e12 })
             })?
         }
     };
-    adam_step(policy, state, &grad, config.learning_rate * state.lr_scale);
+    let lr = config.learning_rate * state.lr_scale;
+    let step_scale = output_step_scale(policy, config.output_scale);
+    adam_step(policy, state, &grad, lr, step_scale.as_deref());
     // Refinement where the loss stays high.
     // A part whose very first step fails or saturates has no gradient: only splitting helps.
     let mut refine = evaluation.parts.iter().any(|e| e.saturated_at == Some(1));
@@ -478,8 +562,33 @@ pub fn cegis_step(
 /// The smallest factor the step-size control takes the learning rate down to.
 pub const MIN_LR_SCALE: f64 = 1.0 / 64.0;
 
-/// `θ ← θ − η · m̂ / (sqrt(v̂) + 1e-8)`; a non-finite gradient leaves θ unchanged.
-fn adam_step(policy: &mut Policy, state: &mut CegisState, grad: &[f64], lr: f64) {
+/// The per-parameter factor on Adam's step for an output scale `c` (`None` when `c = 1`): `c` on
+/// the output layer's weights and biases (every parameter of a linear policy), 1 elsewhere.
+fn output_step_scale(policy: &Policy, c: f64) -> Option<Vec<f64>> {
+    if c == 1.0 {
+        return None;
+    }
+    let p = policy.num_params();
+    let out = match &policy.kind {
+        PolicyKind::Mlp { layers } => layers
+            .last()
+            .map_or(0, |l| l.weight.len() + l.bias.len()),
+        _ => p,
+    };
+    let mut s = vec![1.0; p];
+    s[p - out..].iter_mut().for_each(|x| *x = c);
+    Some(s)
+}
+
+/// `θ ← θ − η · s ⊙ m̂ / (sqrt(v̂) + 1e-8)` (`s`: per-parameter factors, 1 without); a
+/// non-finite gradient leaves θ unchanged.
+fn adam_step(
+    policy: &mut Policy,
+    state: &mut CegisState,
+    grad: &[f64],
+    lr: f64,
+    scale: Option<&[f64]>,
+) {
     if grad.iter().any(|g| !g.is_finite()) {
         return;
     }
@@ -492,7 +601,11 @@ fn adam_step(policy: &mut Policy, state: &mut CegisState, grad: &[f64], lr: f64)
         state.adam_v[i] = b2 * state.adam_v[i] + (1.0 - b2) * grad[i] * grad[i];
         let m_hat = state.adam_m[i] / (1.0 - b1.powi(t));
         let v_hat = state.adam_v[i] / (1.0 - b2.powi(t));
-        theta[i] -= lr * m_hat / (v_hat.sqrt() + 1e-8);
+        let step = lr * m_hat / (v_hat.sqrt() + 1e-8);
+        theta[i] -= match scale {
+            Some(s) => s[i] * step,
+            None => step,
+        };
     }
     policy.set_params(theta.as_slice());
 }

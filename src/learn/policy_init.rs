@@ -58,6 +58,25 @@ pub fn initial_policy(
     }
 }
 
+/// Sets the output layer of `policy` to 0 (every parameter of a linear policy), so that it is the
+/// zero controller; an MLP's hidden layers keep their weights, and its output weights get a
+/// gradient from the first step on (`∂a/∂W_out` is the last hidden layer's activation).
+pub fn zero_output_layer(policy: &mut Policy) {
+    match &mut policy.kind {
+        PolicyKind::Linear { gain, bias } => {
+            gain.fill(0.0);
+            bias.fill(0.0);
+        }
+        PolicyKind::Mlp { layers } => {
+            if let Some(last) = layers.last_mut() {
+                last.weight.fill(0.0);
+                last.bias.fill(0.0);
+            }
+        }
+        PolicyKind::Zero | PolicyKind::Uniform { .. } => {}
+    }
+}
+
 /// The linear policy `u = −K (s − c)` with `K` the discrete-time LQR gain of the dynamics
 /// linearized at `c` (the center of S0) with action 0, for the cost `Σ_t |s_t − c|² + r |u_t|²`.
 /// The Jacobians come from central differences of the concrete step; the Riccati recursion

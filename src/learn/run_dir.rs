@@ -70,6 +70,9 @@ pub struct RunConfig {
     pub episode_steps: usize,
     /// Episodes of the deterministic policy per reward evaluation.
     pub reward_episodes: usize,
+    /// Where the policy started, when it overrides the benchmark's `training.init`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub init: Option<crate::learn::training::PolicyInit>,
 }
 
 /// One row of `progress.csv`.

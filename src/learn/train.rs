@@ -16,12 +16,12 @@ use rayon::prelude::*;
 
 use crate::benchmark::Benchmark;
 use crate::learn::cegis::{
-    cegis_step, evaluate, training_benchmark, CegisConfig, CegisState, Gradient,
+    cegis_step, evaluate, training_benchmark_of, CegisConfig, CegisState, Gradient,
 };
 use crate::learn::native_env::BenchmarkEnv;
 use crate::learn::npg::{initial_state, npg_step, NpgConfig};
 use crate::learn::plot::plot_losses;
-use crate::learn::policy_init::{embed_linear, initial_policy, lqr_policy};
+use crate::learn::policy_init::{embed_linear, initial_policy, lqr_policy, zero_output_layer};
 use crate::learn::run_dir::{
     Method, ProgressRow, RunConfig, RunDir, RunDirError, RunState, Summary, RUN_FORMAT,
 };
@@ -52,6 +52,8 @@ pub struct TrainSettings {
     pub margin: Option<f64>,
     pub npg: NpgConfig,
     pub domain: PolicyDomain,
+    /// Overrides the benchmark's `training.init`.
+    pub init: Option<PolicyInit>,
 }
 
 impl TrainSettings {
@@ -68,6 +70,7 @@ impl TrainSettings {
             margin: None,
             npg: NpgConfig::default(),
             domain: PolicyDomain::DeepPoly,
+            init: None,
         }
     }
 }
@@ -130,7 +133,7 @@ fn context(config: &RunConfig, dir: &RunDir) -> anyhow::Result<Context> {
         max_parts: config.cegis.max_parts,
     };
     Ok(Context {
-        train: training_benchmark(&benchmark, config.cegis.margin),
+        train: training_benchmark_of(&benchmark, &config.cegis),
         benchmark,
         spec,
         options,
@@ -145,7 +148,11 @@ fn the_policy(ctx: &Context, config: &RunConfig, theta: Option<&[f64]>) -> anyho
         ctx.benchmark.action_dim(),
         &mut rng,
     );
-    if ctx.spec.init == PolicyInit::Lqr {
+    let init = config.init.unwrap_or(ctx.spec.init);
+    if init == PolicyInit::Zero {
+        zero_output_layer(&mut policy);
+    }
+    if init == PolicyInit::Lqr {
         let lqr = lqr_policy(&ctx.benchmark, LQR_ACTION_WEIGHT).map_err(anyhow::Error::msg)?;
         match ctx.spec.policy {
             PolicyShape::Linear => {
@@ -196,12 +203,16 @@ pub fn start(
             patience: settings.patience.unwrap_or(spec.patience).max(1),
             npg_every: settings.npg_every.filter(|k| *k >= 2),
             margin: settings.margin.unwrap_or(spec.margin),
+            output_scale: spec.output_scale,
+            normalise_atoms: spec.normalise_atoms,
+            log_loss: spec.log_loss,
         },
         npg: settings.npg,
         domain: domain_name(settings.domain),
         order: DEFAULT_ORDER,
         episode_steps: benchmark.horizon,
         reward_episodes: 20,
+        init: settings.init,
     };
     let ctx = context(&config, &dir)?;
     let policy = the_policy(&ctx, &config, None)?;

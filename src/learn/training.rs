@@ -5,7 +5,8 @@
 //! [training]
 //! policy = "mlp"            # or "linear"
 //! hidden = [4, 4]           # tanh hidden layers of the MLP (paper Sec. 5.1: 4 x 4)
-//! init = "random"           # or "lqr": a linear policy starts from the LQR gain of the
+//! init = "random"           # or "zero" (output layer 0), or "lqr": a linear policy starts
+//!                           # from the LQR gain of the
 //!                           # dynamics linearized at S0's center (plus the seeded random gain);
 //!                           # an MLP starts as that gain through one tanh channel per action
 //!                           # (learn::policy_init::embed_linear)
@@ -22,13 +23,16 @@
 //! margin = 0.02             # tightening of the training specification (learn::cegis)
 //! max_parts = 64            # cap on the partition of S0
 //! patience = 10             # iterations without 1 % improvement before refining
+//! output_scale = 1.0        # factor on Adam's step for the output layer (a = c * f(s))
+//! normalise_atoms = false   # train on each atom's violation relative to its width
+//! log_loss = false          # descend the mean over parts of ln(1 + L_i)
 //! ```
 //!
 //! Every field is optional; the defaults are the ones above (`state_weights` 1 and `target` 0 per
 //! state variable, `action_weights` 0). The reward is shaped with a penalty for leaving φ_safe, as
 //! the paper does for both methods (Sec. 5): the concrete safety loss of Def. 4.5 measures how far.
 
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use crate::benchmark::Benchmark;
 use crate::numbers;
@@ -51,10 +55,15 @@ pub enum PolicyShape {
 }
 
 /// Where a learner's policy starts.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
 pub enum PolicyInit {
-    /// [`crate::learn::policy_init::initial_policy`] from the seed.
+    /// [`crate::learn::policy_init::initial_policy`] from the seed (mjrl's initialisation).
     Random,
+    /// The zero controller: [`PolicyInit::Random`] with the output layer (a linear policy's gain
+    /// and bias) set to 0, so every action starts at 0 and only the hidden layers depend on the
+    /// seed.
+    Zero,
     /// The LQR gain of the dynamics linearized at S0's center
     /// ([`crate::learn::policy_init::lqr_policy`]): a linear policy gets it plus the seeded random
     /// gain, an MLP gets it through one tanh channel per action
@@ -84,6 +93,16 @@ pub struct TrainingSpec {
     pub margin: f64,
     pub max_parts: usize,
     pub patience: usize,
+    /// Factor on Adam's step for the output layer's parameters (all of a linear policy's):
+    /// training `a = c · f_φ(s)` with `θ_out = c · φ_out`, since Adam's step does not depend on
+    /// the gradient's scale (1: off).
+    pub output_scale: f64,
+    /// Train on φ_safe and φ_reach with every atom divided by its slack at S0's center
+    /// ([`crate::learn::cegis::normalise_atoms`]; the sets are unchanged, the loss is counted in
+    /// units of each constraint's width).
+    pub normalise_atoms: bool,
+    /// Descend the mean of `ln(1 + L_i)` over the parts ([`crate::learn::cegis::log_part_weight`]).
+    pub log_loss: bool,
 }
 
 #[derive(Deserialize)]
@@ -109,6 +128,9 @@ struct TrainingFile {
     margin: Option<f64>,
     max_parts: Option<usize>,
     patience: Option<usize>,
+    output_scale: Option<f64>,
+    normalise_atoms: Option<bool>,
+    log_loss: Option<bool>,
 }
 
 /// A `[training]` error, naming the benchmark and the field.
@@ -118,6 +140,17 @@ pub struct TrainingError {
     pub benchmark: String,
     pub field: String,
     pub message: String,
+}
+
+impl PolicyInit {
+    /// The name used in benchmark files and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            PolicyInit::Random => "random",
+            PolicyInit::Zero => "zero",
+            PolicyInit::Lqr => "lqr",
+        }
+    }
 }
 
 impl TrainingSpec {
@@ -211,6 +244,7 @@ impl TrainingSpec {
         };
         let init = match t.init.as_deref().unwrap_or("random") {
             "random" => PolicyInit::Random,
+            "zero" => PolicyInit::Zero,
             "lqr" => match &policy {
                 PolicyShape::Mlp { hidden } if hidden.iter().any(|&w| w < m) => {
                     return Err(err(
@@ -223,7 +257,7 @@ impl TrainingSpec {
             other => {
                 return Err(err(
                     "init",
-                    format!("expected \"random\" or \"lqr\", found \"{other}\""),
+                    format!("expected \"random\", \"zero\" or \"lqr\", found \"{other}\""),
                 ))
             }
         };
@@ -238,6 +272,12 @@ impl TrainingSpec {
                 None => 10,
                 Some(p) => numbers::at_least(p, 1).map_err(|m| err("patience", m))?,
             },
+            output_scale: match t.output_scale {
+                None => 1.0,
+                Some(x) => numbers::positive(x).map_err(|m| err("output_scale", m))?,
+            },
+            normalise_atoms: t.normalise_atoms.unwrap_or(false),
+            log_loss: t.log_loss.unwrap_or(false),
         })
     }
 }
