@@ -643,4 +643,81 @@ mod tests {
         assert!(part.theta_grad.iter().all(|g| g.is_finite()));
         assert!(part.theta_grad.iter().any(|g| *g != 0.0));
     }
+
+    #[test]
+    fn normalised_atoms_keep_the_set_and_divide_each_violation_by_its_slack() {
+        // 4CarPlatoon: atoms of widths 0.35 to 2 around S0's center 0.
+        let b = Benchmark::resolve("car-platoon-4").unwrap();
+        let center = vec![0.0; b.state_dim()];
+        let n = normalise_atoms(&b.safe, &center);
+        let inside = (vec![-0.3; 7], vec![0.3; 7]);
+        assert_eq!(n.box_loss(&inside.0, &inside.1), 0.0);
+        assert_eq!(b.safe.box_loss(&inside.0, &inside.1), 0.0);
+        // x3 in [-0.4, 0.4] leaves -0.35 <= x3 <= 0.35 by 0.05: 0.05 / 0.35 normalised.
+        let mut out = inside.clone();
+        out.0[2] = -0.4;
+        out.1[2] = 0.4;
+        assert!((b.safe.box_loss(&out.0, &out.1) - 0.05).abs() < 1e-12);
+        assert!((n.box_loss(&out.0, &out.1) - 0.05 / 0.35).abs() < 1e-12);
+        // x1 in [-2.2, 2.2] leaves -2 <= x1 <= 2 by 0.2 (raw: the worst atom): 0.1 normalised,
+        // so the narrow x3 constraint is now the worst atom.
+        out.0[0] = -2.2;
+        out.1[0] = 2.2;
+        assert!((b.safe.box_loss(&out.0, &out.1) - 0.2).abs() < 1e-12);
+        assert!((n.box_loss(&out.0, &out.1) - 0.05 / 0.35).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_training_surrogates_leave_the_verdict_to_the_true_specification() {
+        // A policy that verifies on the true specification but not on the tightened and
+        // normalised one (or the other way round) must be judged on the true one: the verdict of
+        // `evaluate` is the same whatever the training benchmark.
+        let b = Benchmark::resolve("car-platoon-4").unwrap();
+        let config = CegisConfig {
+            gradient: Gradient::WhiteBox,
+            learning_rate: 0.1,
+            max_parts: 4,
+            patience: 10,
+            npg_every: None,
+            margin: 0.5,
+            output_scale: 10.0,
+            normalise_atoms: true,
+            log_loss: true,
+        };
+        let train = training_benchmark_of(&b, &config);
+        assert_ne!(train.safe, b.safe);
+        let policy = Policy::linear(
+            crate::linalg::Matrix::zeros(4, 7),
+            crate::linalg::Vector::zeros(4),
+        );
+        let opts = VerifyOptions::default();
+        let parts = [s0_box(&b)];
+        let surrogate = evaluate(&b, &train, &policy, &parts, &opts, false).unwrap();
+        let plain = evaluate(&b, &b, &policy, &parts, &opts, false).unwrap();
+        assert_eq!(surrogate.verified, plain.verified);
+        assert_eq!(surrogate.loss, plain.loss);
+    }
+
+    #[test]
+    fn the_output_scale_multiplies_only_the_output_layers_step() {
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let shape = crate::learn::training::PolicyShape::Mlp { hidden: vec![4, 4] };
+        let policy = crate::learn::policy_init::initial_policy(&shape, 3, 1, &mut rng);
+        assert_eq!(output_step_scale(&policy, 1.0), None);
+        let s = output_step_scale(&policy, 15.0).unwrap();
+        // 3x4+4 and 4x4+4 hidden parameters, then 4+1 output parameters.
+        assert_eq!(s.len(), 41);
+        assert!(s[..36].iter().all(|&x| x == 1.0));
+        assert!(s[36..].iter().all(|&x| x == 15.0));
+    }
+
+    #[test]
+    fn the_log_loss_weighs_a_part_by_one_over_one_plus_its_loss() {
+        assert_eq!(log_part_weight(0.0), 1.0);
+        assert_eq!(log_part_weight(3.0), 0.25);
+        // d/dL ln(1 + L) by central differences.
+        let (l, h) = (2.5f64, 1e-6);
+        let fd = ((l + h).ln_1p() - (l - h).ln_1p()) / (2.0 * h);
+        assert!((fd - log_part_weight(l)).abs() < 1e-8);
+    }
 }

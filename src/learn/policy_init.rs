@@ -467,4 +467,26 @@ B = [[0.0]]
             }
         }
     }
+
+    #[test]
+    fn a_zero_start_commands_no_action_anywhere() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let shape = PolicyShape::Mlp { hidden: vec![4, 4] };
+        let mut mlp = initial_policy(&shape, 3, 2, &mut rng);
+        let mut linear = initial_policy(&PolicyShape::Linear, 3, 2, &mut rng);
+        let act = |p: &Policy, s: &[f64]| {
+            let mut a = vec![0.0; 2];
+            p.mean_action(s, &mut a);
+            a
+        };
+        assert!(act(&mlp, &[0.5, -0.7, 0.2]).iter().any(|&a| a != 0.0));
+        zero_output_layer(&mut mlp);
+        zero_output_layer(&mut linear);
+        for s in [[0.5, -0.7, 0.2], [-1.0, 1.0, 3.0]] {
+            assert!(act(&mlp, &s).iter().all(|&a| a == 0.0));
+            assert!(act(&linear, &s).iter().all(|&a| a == 0.0));
+        }
+        // The hidden layers keep their seeded weights (the output weights get a gradient).
+        assert!(mlp.params().iter().any(|&x| x != 0.0));
+    }
 }

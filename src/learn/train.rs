@@ -183,7 +183,7 @@ pub fn start(
     settings: &TrainSettings,
     out: &std::path::Path,
 ) -> anyhow::Result<RunDir> {
-    let spec = TrainingSpec::of(benchmark)?;
+    let spec = TrainingSpec::of(benchmark)?.for_init(settings.init);
     if settings.iters == 0 {
         anyhow::bail!("--iters must be at least 1");
     }

@@ -103,6 +103,76 @@ pub struct TrainingSpec {
     pub normalise_atoms: bool,
     /// Descend the mean of `ln(1 + L_i)` over the parts ([`crate::learn::cegis::log_part_weight`]).
     pub log_loss: bool,
+    /// The `[training.random]` table: learner settings that replace the ones above when the
+    /// policy starts from `init = "random"` (chosen by the file or by `--init`), so that one file
+    /// carries the settings of both routes ([`TrainingSpec::for_init`]).
+    pub random: RouteSettings,
+}
+
+/// Learner settings of one route (`[training.random]`); `None`: the `[training]` value.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct RouteSettings {
+    pub learning_rate: Option<f64>,
+    pub margin: Option<f64>,
+    pub max_parts: Option<usize>,
+    pub patience: Option<usize>,
+    pub output_scale: Option<f64>,
+    pub normalise_atoms: Option<bool>,
+    pub log_loss: Option<bool>,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct RouteFile {
+    learning_rate: Option<f64>,
+    margin: Option<f64>,
+    max_parts: Option<usize>,
+    patience: Option<usize>,
+    output_scale: Option<f64>,
+    normalise_atoms: Option<bool>,
+    log_loss: Option<bool>,
+}
+
+/// Checks a route's settings; `err(field, message)` names the field.
+fn route_settings(
+    f: RouteFile,
+    err: &dyn Fn(&str, String) -> TrainingError,
+) -> Result<RouteSettings, TrainingError> {
+    let learning_rate = match f.learning_rate {
+        None => None,
+        Some(x) => Some(numbers::positive(x).map_err(|m| err("learning_rate", m))?),
+    };
+    let margin = match f.margin {
+        None => None,
+        Some(x) => Some(numbers::non_negative(x).map_err(|m| err("margin", m))?),
+    };
+    let max_parts = match f.max_parts {
+        None => None,
+        Some(p) => {
+            let p = numbers::at_least(p, 1).map_err(|m| err("max_parts", m))?;
+            if p > MAX_PARTS {
+                return Err(err("max_parts", format!("expected at most {MAX_PARTS}")));
+            }
+            Some(p)
+        }
+    };
+    let patience = match f.patience {
+        None => None,
+        Some(p) => Some(numbers::at_least(p, 1).map_err(|m| err("patience", m))?),
+    };
+    let output_scale = match f.output_scale {
+        None => None,
+        Some(x) => Some(numbers::positive(x).map_err(|m| err("output_scale", m))?),
+    };
+    Ok(RouteSettings {
+        learning_rate,
+        margin,
+        max_parts,
+        patience,
+        output_scale,
+        normalise_atoms: f.normalise_atoms,
+        log_loss: f.log_loss,
+    })
 }
 
 #[derive(Deserialize)]
@@ -131,6 +201,7 @@ struct TrainingFile {
     output_scale: Option<f64>,
     normalise_atoms: Option<bool>,
     log_loss: Option<bool>,
+    random: Option<RouteFile>,
 }
 
 /// A `[training]` error, naming the benchmark and the field.
@@ -163,7 +234,7 @@ impl TrainingSpec {
         };
         let outer: Outer = toml::from_str(&benchmark.source_text)
             .map_err(|e| err("*", e.message().to_string()))?;
-        let t = outer.training.unwrap_or_default();
+        let mut t = outer.training.unwrap_or_default();
         let (n, m) = (benchmark.state_dim(), benchmark.action_dim());
         let policy = match t.policy.as_deref().unwrap_or("mlp") {
             "linear" => {
@@ -228,20 +299,21 @@ impl TrainingSpec {
             unsafe_penalty: nonneg(t.unsafe_penalty, 100.0, "unsafe_penalty")?,
             terminate_unsafe: t.terminate_unsafe.unwrap_or(true),
         };
-        let learning_rate = match t.learning_rate {
-            None => 0.1,
-            Some(x) => numbers::positive(x).map_err(|m| err("learning_rate", m))?,
-        };
-        let max_parts = match t.max_parts {
-            None => 64,
-            Some(p) => {
-                let p = numbers::at_least(p, 1).map_err(|m| err("max_parts", m))?;
-                if p > MAX_PARTS {
-                    return Err(err("max_parts", format!("expected at most {MAX_PARTS}")));
-                }
-                p
-            }
-        };
+        let random = route_settings(t.random.take().unwrap_or_default(), &|field, message| {
+            err(&format!("random.{field}"), message)
+        })?;
+        let main = route_settings(
+            RouteFile {
+                learning_rate: t.learning_rate,
+                margin: t.margin,
+                max_parts: t.max_parts,
+                patience: t.patience,
+                output_scale: t.output_scale,
+                normalise_atoms: t.normalise_atoms,
+                log_loss: t.log_loss,
+            },
+            &err,
+        )?;
         let init = match t.init.as_deref().unwrap_or("random") {
             "random" => PolicyInit::Random,
             "zero" => PolicyInit::Zero,
@@ -265,20 +337,33 @@ impl TrainingSpec {
             policy,
             init,
             reward,
-            learning_rate,
-            margin: nonneg(t.margin, 0.02, "margin")?,
-            max_parts,
-            patience: match t.patience {
-                None => 10,
-                Some(p) => numbers::at_least(p, 1).map_err(|m| err("patience", m))?,
-            },
-            output_scale: match t.output_scale {
-                None => 1.0,
-                Some(x) => numbers::positive(x).map_err(|m| err("output_scale", m))?,
-            },
-            normalise_atoms: t.normalise_atoms.unwrap_or(false),
-            log_loss: t.log_loss.unwrap_or(false),
+            learning_rate: main.learning_rate.unwrap_or(0.1),
+            margin: main.margin.unwrap_or(0.02),
+            max_parts: main.max_parts.unwrap_or(64),
+            patience: main.patience.unwrap_or(10),
+            output_scale: main.output_scale.unwrap_or(1.0),
+            normalise_atoms: main.normalise_atoms.unwrap_or(false),
+            log_loss: main.log_loss.unwrap_or(false),
+            random,
         })
+    }
+
+    /// The spec of a run whose policy starts from `init` (`None`: the file's `init`): that
+    /// `init`, and for `random` the `[training.random]` settings in place of `[training]`'s.
+    pub fn for_init(&self, init: Option<PolicyInit>) -> TrainingSpec {
+        let mut spec = self.clone();
+        spec.init = init.unwrap_or(self.init);
+        if spec.init == PolicyInit::Random {
+            let r = &self.random;
+            spec.learning_rate = r.learning_rate.unwrap_or(spec.learning_rate);
+            spec.margin = r.margin.unwrap_or(spec.margin);
+            spec.max_parts = r.max_parts.unwrap_or(spec.max_parts);
+            spec.patience = r.patience.unwrap_or(spec.patience);
+            spec.output_scale = r.output_scale.unwrap_or(spec.output_scale);
+            spec.normalise_atoms = r.normalise_atoms.unwrap_or(spec.normalise_atoms);
+            spec.log_loss = r.log_loss.unwrap_or(spec.log_loss);
+        }
+        spec
     }
 }
 
@@ -381,5 +466,46 @@ B = [[0], [0.1]]
         }
         let acc = Benchmark::resolve("acc").unwrap();
         assert_eq!(TrainingSpec::of(&acc).unwrap().policy, PolicyShape::Linear);
+    }
+
+    #[test]
+    fn the_random_table_replaces_the_learner_settings_only_for_a_random_start() {
+        let text = format!(
+            "{BASE}\n[training]\ninit = \"lqr\"\nlearning_rate = 0.001\n\
+             [training.random]\nlearning_rate = 0.03\noutput_scale = 15.0\nlog_loss = true\n\
+             normalise_atoms = true\n"
+        );
+        let b = Benchmark::parse(&text, "di.toml").unwrap();
+        let t = TrainingSpec::of(&b).unwrap();
+        for spec in [t.for_init(None), t.for_init(Some(PolicyInit::Lqr))] {
+            assert_eq!(spec.init, PolicyInit::Lqr);
+            assert_eq!(spec.learning_rate, 0.001);
+            assert_eq!(spec.output_scale, 1.0);
+            assert!(!spec.log_loss && !spec.normalise_atoms);
+        }
+        let r = t.for_init(Some(PolicyInit::Random));
+        assert_eq!(r.init, PolicyInit::Random);
+        assert_eq!(r.learning_rate, 0.03);
+        assert_eq!(r.output_scale, 15.0);
+        assert!(r.log_loss && r.normalise_atoms);
+        // Settings the table leaves out keep the [training] value.
+        assert_eq!(r.patience, t.patience);
+        let z = t.for_init(Some(PolicyInit::Zero));
+        assert_eq!(z.learning_rate, 0.001);
+    }
+
+    #[test]
+    fn bad_fields_of_the_random_table_are_named() {
+        for (line, message) in [
+            ("learning_rate = -1.0", "training.random.learning_rate`"),
+            ("output_scale = 0.0", "training.random.output_scale`"),
+            ("max_parts = 0", "training.random.max_parts`"),
+            ("init = \"lqr\"", "unknown field `init`"),
+        ] {
+            let text = format!("{BASE}\n[training]\n[training.random]\n{line}\n");
+            let b = Benchmark::parse(&text, "di.toml").unwrap();
+            let e = TrainingSpec::of(&b).unwrap_err().to_string();
+            assert!(e.contains(message), "{line}: {e}");
+        }
     }
 }
