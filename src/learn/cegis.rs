@@ -422,7 +422,10 @@ fn partition_loss(
 ) -> f64 {
     evaluate(benchmark, train, policy, parts, options, false).map_or(f64::INFINITY, |e| {
         if log {
-            e.parts.iter().map(|p| p.train_loss.max(0.0).ln_1p()).sum::<f64>()
+            e.parts
+                .iter()
+                .map(|p| p.train_loss.max(0.0).ln_1p())
+                .sum::<f64>()
                 / e.parts.len().max(1) as f64
         } else {
             e.train_loss
@@ -570,9 +573,7 @@ fn output_step_scale(policy: &Policy, c: f64) -> Option<Vec<f64>> {
     }
     let p = policy.num_params();
     let out = match &policy.kind {
-        PolicyKind::Mlp { layers } => layers
-            .last()
-            .map_or(0, |l| l.weight.len() + l.bias.len()),
+        PolicyKind::Mlp { layers } => layers.last().map_or(0, |l| l.weight.len() + l.bias.len()),
         _ => p,
     };
     let mut s = vec![1.0; p];
