@@ -29,6 +29,12 @@
 //! too slow at the end or divergent at the start. Optionally every `npg_every`-th iteration is an
 //! NPG reward step instead (the alternation of the paper's Fig. 3), so that the verified policy
 //! also performs well.
+//!
+//! Surrogates of the loss for training only, each off by default (`[training]` fields, see
+//! [`crate::learn::training`]): the output layer's step scaled (`output_scale`), each atom counted
+//! relative to its width ([`normalise_atoms`]), and the mean of `ln(1 + L_i)` over the parts
+//! descended ([`log_part_weight`]). They change the gradient, never the verdict, which is always
+//! read from the boxes against the true specification.
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;

@@ -28,6 +28,11 @@
 //! log_loss = false          # descend the mean over parts of ln(1 + L_i)
 //! ```
 //!
+//! A `[training.random]` table (fields `learning_rate`, `margin`, `max_parts`, `patience`,
+//! `output_scale`, `normalise_atoms`, `log_loss`) replaces those settings for a run that starts
+//! from `init = "random"`, whether the file or `marvel train --init random` chose it: a benchmark
+//! whose default is the LQR start keeps the settings of both routes.
+//!
 //! Every field is optional; the defaults are the ones above (`state_weights` 1 and `target` 0 per
 //! state variable, `action_weights` 0). The reward is shaped with a penalty for leaving φ_safe, as
 //! the paper does for both methods (Sec. 5): the concrete safety loss of Def. 4.5 measures how far.
