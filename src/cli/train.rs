@@ -90,6 +90,9 @@ pub struct Args {
     /// NPG episodes per iteration.
     #[arg(long, value_parser = super::flags::at_least_one)]
     pub npg_episodes: Option<usize>,
+    /// Where the policy starts (default: the benchmark's `training.init`).
+    #[arg(long, value_enum)]
+    pub init: Option<crate::learn::training::PolicyInit>,
     /// Abstract domain for MLP policies (default: deeppoly).
     #[arg(long, value_enum)]
     pub domain: Option<DomainArg>,
@@ -123,6 +126,7 @@ impl Args {
             ("--npg-step-size", self.npg_step_size.is_some()),
             ("--npg-episodes", self.npg_episodes.is_some()),
             ("--domain", self.domain.is_some()),
+            ("--init", self.init.is_some()),
         ];
         given.iter().filter(|g| g.1).map(|g| g.0).collect()
     }
@@ -260,6 +264,7 @@ pub fn run(args: Args) -> anyhow::Result<Status> {
             s.patience = args.patience;
             s.npg_every = args.npg_every;
             s.margin = args.margin;
+            s.init = args.init;
             if let Some(d) = args.npg_step_size {
                 s.npg.step_size = d;
             }

@@ -59,6 +59,25 @@ pub fn initial_policy(
     }
 }
 
+/// Sets the output layer of `policy` to 0 (every parameter of a linear policy), so that it is the
+/// zero controller; an MLP's hidden layers keep their weights, and its output weights get a
+/// gradient from the first step on (`∂a/∂W_out` is the last hidden layer's activation).
+pub fn zero_output_layer(policy: &mut Policy) {
+    match &mut policy.kind {
+        PolicyKind::Linear { gain, bias } => {
+            gain.fill(0.0);
+            bias.fill(0.0);
+        }
+        PolicyKind::Mlp { layers } => {
+            if let Some(last) = layers.last_mut() {
+                last.weight.fill(0.0);
+                last.bias.fill(0.0);
+            }
+        }
+        PolicyKind::Zero | PolicyKind::Uniform { .. } => {}
+    }
+}
+
 /// The linear policy `u = −K (s − c)` with `K` the discrete-time LQR gain of the dynamics
 /// linearized at `c` (the center of S0) with action 0, for the cost `Σ_t |s_t − c|² + r |u_t|²`.
 /// The Jacobians come from central differences of the concrete step; the Riccati recursion
@@ -448,5 +467,27 @@ B = [[0.0]]
                 }
             }
         }
+    }
+
+    #[test]
+    fn a_zero_start_commands_no_action_anywhere() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let shape = PolicyShape::Mlp { hidden: vec![4, 4] };
+        let mut mlp = initial_policy(&shape, 3, 2, &mut rng);
+        let mut linear = initial_policy(&PolicyShape::Linear, 3, 2, &mut rng);
+        let act = |p: &Policy, s: &[f64]| {
+            let mut a = vec![0.0; 2];
+            p.mean_action(s, &mut a);
+            a
+        };
+        assert!(act(&mlp, &[0.5, -0.7, 0.2]).iter().any(|&a| a != 0.0));
+        zero_output_layer(&mut mlp);
+        zero_output_layer(&mut linear);
+        for s in [[0.5, -0.7, 0.2], [-1.0, 1.0, 3.0]] {
+            assert!(act(&mlp, &s).iter().all(|&a| a == 0.0));
+            assert!(act(&linear, &s).iter().all(|&a| a == 0.0));
+        }
+        // The hidden layers keep their seeded weights (the output weights get a gradient).
+        assert!(mlp.params().iter().any(|&x| x != 0.0));
     }
 }
