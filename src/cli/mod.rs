@@ -112,7 +112,6 @@ pub fn print_json<T: serde::Serialize>(summary: &T) -> anyhow::Result<()> {
     Ok(())
 }
 
-
 /// The default thread count: Slurm's allocation (`SLURM_CPUS_PER_TASK`) inside a Slurm job,
 /// where the process may see every core of a shared node; otherwise all available cores.
 pub fn default_threads() -> usize {

@@ -16,10 +16,10 @@ use serde::Serialize;
 use super::{load_policy, Progress};
 use crate::env::mujoco::load_task_model;
 use crate::env::{Env, MujocoEnv};
-use crate::video::frame_clock::FrameClock;
-use crate::video::{write_png, VideoWriter};
 use crate::rollout::rollout_rng;
 use crate::sim::render::{RenderOptions, Renderer};
+use crate::video::frame_clock::FrameClock;
+use crate::video::{write_png, VideoWriter};
 
 /// One video to render.
 #[derive(Debug, Clone)]

@@ -8,8 +8,8 @@ use serde::Serialize;
 use super::{load_policy, Progress};
 use crate::env::mujoco::load_task_model;
 use crate::env::MujocoEnv;
-use crate::rollout::hdf5_log::{write_batch, BatchMeta};
 use crate::io::AtomicOutput;
+use crate::rollout::hdf5_log::{write_batch, BatchMeta};
 use crate::rollout::{sample, RolloutConfig};
 
 /// One batch of rollouts to sample and log.

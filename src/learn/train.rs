@@ -273,7 +273,7 @@ pub fn run(
     on_iteration: &mut dyn FnMut(&ProgressRow),
 ) -> anyhow::Result<(Outcome, RunState)> {
     let (mut config, mut state) = load(dir)?;
-    // A verified Marvel run is complete whatever the budget: nothing continues, nothing is
+    // A verified run is complete whatever the budget: nothing continues, nothing is
     // rewritten. Any other run continues up to a new budget above the iterations it has done.
     if let Some(n) = iters.filter(|_| state.verified_at.is_none()) {
         config.iters = n;
@@ -344,15 +344,19 @@ pub fn run(
                 // 0.17 over 64 parts, so the numbers would not be comparable with
                 // Marvel's or the paper's. The loss is that of the mean policy, the policy the
                 // verifier would certify (the Gaussian noise is exploration only).
+                // A baseline policy that verifies ends the run as Marvel's does: it is the
+                // policy the run reports and certifies, not the one a further step makes.
                 let e = verify(&ctx.benchmark, &policy, &ctx.options)?;
                 let parts = e.parts.len();
-                npg_step(
-                    &env,
-                    &mut policy,
-                    &mut state.npg,
-                    &config.npg,
-                    mix(config.seed, i as u64),
-                );
+                if !e.verified {
+                    npg_step(
+                        &env,
+                        &mut policy,
+                        &mut state.npg,
+                        &config.npg,
+                        mix(config.seed, i as u64),
+                    );
+                }
                 (e.loss, parts, e.verified)
             }
         };
@@ -371,8 +375,9 @@ pub fn run(
         };
         state.history.push(row.clone());
         state.iteration += 1;
-        if verified && config.method == Method::Marvel {
-            // The loss at iteration i is 0: the policy after i steps is verified.
+        if verified {
+            // The loss at iteration i is 0: the policy after i steps is verified (for NPG too:
+            // the baseline's mean policy verified without verification feedback).
             state.verified_at = Some(i);
             outcome = Outcome::Verified;
         }
@@ -743,6 +748,33 @@ B = [[1.0]]
             assert_eq!(losses(&whole), losses(&resumed));
             assert_eq!(whole.cegis, resumed.cegis);
         }
+    }
+
+    #[test]
+    fn an_npg_run_whose_mean_policy_verifies_stops_there_with_that_policy_certified() {
+        // Helicopter's file starts from the LQR gain, which verifies at iteration 0: the baseline
+        // must report and certify that policy rather than step away from it for its whole budget.
+        let tmp = tempfile::tempdir().unwrap();
+        let b = Benchmark::resolve("helicopter").unwrap();
+        let dir = start(&b, &TrainSettings::new(Method::Npg, 0, 40), tmp.path()).unwrap();
+        let (outcome, state) = run(&dir, None, &never(), false, &mut |_| {}).unwrap();
+        assert_eq!(outcome, Outcome::Verified);
+        assert_eq!(state.verified_at, Some(0));
+        assert_eq!(state.iteration, 1);
+        let summary: Summary = serde_json::from_str(
+            &std::fs::read_to_string(tmp.path().join("summary.json")).unwrap(),
+        )
+        .unwrap();
+        assert!(summary.verified && summary.certificate_confirmed);
+        assert_eq!(summary.iterations, 0);
+        let verified = Policy::load(&tmp.path().join("verified_policy.json")).unwrap();
+        assert_eq!(verified.params(), the_start_policy(&dir));
+    }
+
+    fn the_start_policy(dir: &RunDir) -> crate::linalg::Vector {
+        let (config, _) = load(dir).unwrap();
+        let ctx = context(&config, dir).unwrap();
+        the_policy(&ctx, &config, None).unwrap().params()
     }
 
     #[test]

@@ -3,8 +3,8 @@
 //! cart-pole's LQR gain and a tanh MLP that acts like it. One definition, so that the benchmark
 //! and the tests measure and check the same policies.
 
-use crate::linalg::{Matrix, Vector};
 use crate::absint::{Activation, Layer};
+use crate::linalg::{Matrix, Vector};
 use crate::policy::Policy;
 
 /// LQR gain of the Euler cart-pole with Q = I, R = 1: stabilizing, but its box does not return
