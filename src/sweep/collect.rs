@@ -366,27 +366,52 @@ fn summary_train(md: &mut String, keys: &[&String], groups: &[(Vec<String>, Vec<
     );
 }
 
+/// The columns of an accuracy summary over seeds, in order: the share of states outside (the
+/// paper's Sec. 5.2 measure) with its 95 % Clopper–Pearson interval, then the counts behind it.
+const ACCURACY_COLUMNS: &[&str] = &[
+    "percent_outside",
+    "percent_outside_ci_low",
+    "percent_outside_ci_high",
+    "states",
+    "states_outside",
+    "model_horizon",
+    "percent_coordinates_outside",
+];
+
 fn summary_generic(
     md: &mut String,
     keys: &[&String],
     groups: &[(Vec<String>, Vec<&Row>)],
     fields: &[String],
 ) {
-    let numeric: Vec<&String> = fields
-        .iter()
-        .filter(|f| {
-            groups
-                .iter()
-                .flat_map(|(_, m)| m.iter())
-                .any(|r| r.fields.get(*f).is_some_and(Value::is_number))
-        })
-        .take(8)
-        .collect();
+    let is_numeric = |f: &String| {
+        groups
+            .iter()
+            .flat_map(|(_, m)| m.iter())
+            .any(|r| r.fields.get(f).is_some_and(Value::is_number))
+    };
+    // An accuracy summary leads with the paper's measure (the share of states with any
+    // coordinate outside its box) and its interval, with the paper's figure beside it; the
+    // per-coordinate share is a different, smaller number and must not stand next to it.
+    let accuracy = fields.iter().any(|f| f == "percent_outside");
+    let numeric: Vec<&String> = if accuracy {
+        ACCURACY_COLUMNS
+            .iter()
+            .filter_map(|c| fields.iter().find(|f| f.as_str() == *c))
+            .filter(|f| is_numeric(f))
+            .collect()
+    } else {
+        fields.iter().filter(|f| is_numeric(f)).take(8).collect()
+    };
     let bench_at = keys.iter().position(|k| same_key(k, "bench"));
     let mut header: Vec<String> = keys.iter().map(|k| k.to_string()).collect();
     header.push("done".into());
     header.extend(numeric.iter().map(|f| format!("median {f}")));
-    header.push("paper % outside".into());
+    // The paper's figure stands right after the measure it is compared with.
+    let paper_at = keys.len() + 2;
+    if accuracy {
+        header.insert(paper_at.min(header.len()), "paper % outside".into());
+    }
     let _ = writeln!(md, "| {} |", header.join(" | "));
     let _ = writeln!(md, "|{}", "---|".repeat(header.len()));
     for (key, members) in groups {
@@ -401,8 +426,13 @@ fn summary_generic(
                 done.iter().filter_map(|r| r.number(f)).collect(),
             )));
         }
-        let paper = bench_at.and_then(|i| paper::inaccuracy_percent(&key[i]));
-        cells.push(paper.map_or("–".into(), |p| format!("{p}")));
+        if accuracy {
+            let paper = bench_at.and_then(|i| paper::inaccuracy_percent(&key[i]));
+            cells.insert(
+                paper_at.min(cells.len()),
+                paper.map_or("–".into(), |p| format!("{p}")),
+            );
+        }
         let _ = writeln!(md, "| {} |", cells.join(" | "));
     }
     md.push('\n');
@@ -518,6 +548,52 @@ mod tests {
         assert_eq!(csv_field("a,b"), "\"a,b\"");
         assert_eq!(csv_field("say \"x\""), "\"say \"\"x\"\"\"");
         assert_eq!(csv_field("plain"), "plain");
+    }
+
+    #[test]
+    fn an_accuracy_summary_puts_the_papers_share_of_states_beside_ours_not_the_coordinate_share() {
+        let mut fields = BTreeMap::new();
+        // Alphabetical order puts the per-coordinate share first, as the flattened summary does.
+        for (k, v) in [
+            ("coordinate_samples", 441232.0),
+            ("percent_coordinates_outside", 0.024),
+            ("percent_outside", 0.249),
+            ("percent_outside_ci_high", 0.303),
+            ("percent_outside_ci_low", 0.203),
+            ("states", 40112.0),
+            ("states_outside", 100.0),
+        ] {
+            fields.insert(k.to_string(), serde_json::json!(v));
+        }
+        let row = Row {
+            index: 0,
+            name: "0000-hopper-0".into(),
+            columns: vec![("bench".into(), "hopper".into())],
+            state: CellState::Done,
+            fields: fields.clone(),
+        };
+        let bench = "bench".to_string();
+        let names: Vec<String> = fields.keys().cloned().collect();
+        let mut md = String::new();
+        summary_generic(
+            &mut md,
+            &[&bench],
+            &[(vec!["hopper".into()], vec![&row])],
+            &names,
+        );
+        let mut lines = md.lines();
+        let header = lines.next().unwrap();
+        assert!(
+            header.starts_with(
+                "| bench | done | median percent_outside | paper % outside | median percent_outside_ci_low | median percent_outside_ci_high |"
+            ),
+            "{header}"
+        );
+        let hopper = lines.nth(1).unwrap();
+        assert!(
+            hopper.starts_with("| hopper | 1/1 | 0.249 | 0.37 | 0.203 | 0.303 |"),
+            "{hopper}"
+        );
     }
 
     #[test]
