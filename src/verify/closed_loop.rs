@@ -48,7 +48,7 @@ thread_local! {
         const { std::cell::RefCell::new(Vec::new()) };
     /// The saved states of general steps (policy abstraction, actuator clip, dynamics) and of
     /// order reductions, for the same reuse: an MLP's DeepPoly or DeepZ state is dozens of small
-    /// matrices, whose allocation used to cost more than the arithmetic.
+    /// matrices, whose allocation would cost more than the arithmetic.
     // Boxed because `StepMaps::General` holds the box: pooling boxes keeps that allocation too.
     #[allow(clippy::vec_box)]
     static MAPS_POOL: std::cell::RefCell<Vec<Box<GeneralMaps>>> =
