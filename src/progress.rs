@@ -52,3 +52,18 @@ pub fn with_plain_lines(bar: ProgressBar, what: &str) -> ProgressBar {
     });
     bar
 }
+
+/// A spinner that counts iterations (`{prefix} iteration {pos} {msg}`), hidden when `quiet`;
+/// where stderr is not a terminal (a Slurm log), a plain line every few seconds instead.
+pub fn iteration_spinner(quiet: bool, what: &str) -> ProgressBar {
+    let bar = if quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new_spinner()
+    };
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} {prefix} iteration {pos} {msg} [{elapsed}]")
+            .unwrap_or_else(|_| ProgressStyle::default_spinner()),
+    );
+    with_plain_lines(bar, what)
+}

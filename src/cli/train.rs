@@ -10,7 +10,6 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 
 use anyhow::bail;
-use indicatif::{ProgressBar, ProgressStyle};
 
 use super::Status;
 use crate::benchmark::Benchmark;
@@ -280,17 +279,7 @@ pub fn run(args: Args) -> anyhow::Result<Status> {
         (None, None) => bail!("give --out RUN_DIR for a new run or --resume RUN_DIR"),
     };
     let stop = interrupt_flag();
-    let bar = if args.quiet {
-        ProgressBar::hidden()
-    } else {
-        ProgressBar::new_spinner()
-    };
-    bar.set_style(
-        ProgressStyle::with_template("{spinner} {prefix} iteration {pos} {msg} [{elapsed}]")
-            .unwrap_or_else(|_| ProgressStyle::default_spinner()),
-    );
-    // Where stderr is not a terminal (a Slurm log), a plain line every few seconds instead.
-    let bar = crate::progress::with_plain_lines(bar, "training");
+    let bar = crate::progress::iteration_spinner(args.quiet, "training");
     bar.set_prefix(dir.root.display().to_string());
     let (outcome, state) = run_training(&dir, iters, stop, !args.quiet, &mut |row| {
         bar.set_position(row.iteration as u64 + 1);
@@ -367,17 +356,7 @@ fn start_loop(
 fn run_loop(dir: &RunDir, iters: Option<usize>, quiet: bool) -> anyhow::Result<Status> {
     let (config, _) = marvel_loop::load(dir)?;
     let stop = interrupt_flag();
-    let bar = if quiet {
-        ProgressBar::hidden()
-    } else {
-        ProgressBar::new_spinner()
-    };
-    bar.set_style(
-        ProgressStyle::with_template("{spinner} {prefix} iteration {pos} {msg} [{elapsed}]")
-            .unwrap_or_else(|_| ProgressStyle::default_spinner()),
-    );
-    // Where stderr is not a terminal (a Slurm log), a plain line every few seconds instead.
-    let bar = crate::progress::with_plain_lines(bar, "training");
+    let bar = crate::progress::iteration_spinner(quiet, "training");
     bar.set_prefix(format!("{} ({})", dir.root.display(), config.method.name()));
     let (outcome, state) = marvel_loop::run(dir, iters, stop, &mut |row| {
         bar.set_position(row.iteration as u64 + 1);
