@@ -82,6 +82,26 @@ pub struct CellStatus {
     pub reused: bool,
 }
 
+impl CellStatus {
+    /// A record of an attempt on this host starting now, with nothing of its end known yet.
+    fn begun(state: CellState, attempts: u32, command: Vec<String>) -> CellStatus {
+        CellStatus {
+            state,
+            attempts,
+            host: hostname(),
+            started: now(),
+            finished: None,
+            seconds: None,
+            exit_code: None,
+            signal: None,
+            error: None,
+            summary: None,
+            command,
+            reused: false,
+        }
+    }
+}
+
 /// The lock of a cell being run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 struct Lock {
@@ -478,18 +498,13 @@ fn run_claimed(
                 dir,
                 &cell.name,
                 &CellStatus {
-                    state: CellState::Done,
-                    attempts: previous.as_ref().map_or(0, |s| s.attempts),
-                    host: hostname(),
-                    started: now(),
                     finished: Some(now()),
-                    seconds: None,
-                    exit_code: None,
-                    signal: None,
-                    error: None,
-                    summary: None,
-                    command: Vec::new(),
                     reused: true,
+                    ..CellStatus::begun(
+                        CellState::Done,
+                        previous.as_ref().map_or(0, |s| s.attempts),
+                        Vec::new(),
+                    )
                 },
             )?;
         }
@@ -554,21 +569,7 @@ fn run_claimed(
     let err_file =
         File::create(&err_path).map_err(|e| SweepError::dir(&err_path, e.to_string()))?;
     let attempts = previous.as_ref().map_or(0, |s| s.attempts) + 1;
-    let started = now();
-    let mut status = CellStatus {
-        state: CellState::Running,
-        attempts,
-        host: hostname(),
-        started,
-        finished: None,
-        seconds: None,
-        exit_code: None,
-        signal: None,
-        error: None,
-        summary: None,
-        command: argv.clone(),
-        reused: false,
-    };
+    let mut status = CellStatus::begun(CellState::Running, attempts, argv.clone());
     write_status(dir, &cell.name, &status)?;
     if stop.load(Ordering::SeqCst) {
         status.state = CellState::Interrupted;
@@ -662,18 +663,14 @@ fn fail_without_running(
     on_event: &(dyn Fn(&Manifest, Event) + Sync),
 ) -> Result<CellOutcome, SweepError> {
     let status = CellStatus {
-        state: CellState::Failed,
-        attempts: previous.map_or(0, |s| s.attempts) + 1,
-        host: hostname(),
-        started: now(),
         finished: Some(now()),
         seconds: Some(0.0),
-        exit_code: None,
-        signal: None,
         error: Some(error.clone()),
-        summary: None,
-        command: Vec::new(),
-        reused: false,
+        ..CellStatus::begun(
+            CellState::Failed,
+            previous.map_or(0, |s| s.attempts) + 1,
+            Vec::new(),
+        )
     };
     write_status(dir, &cell.name, &status)?;
     on_event(
