@@ -34,6 +34,8 @@ enum Command {
     Bench(cli::bench::Args),
     /// Accuracy of a learned TVLG model on fresh rollouts of the real environment.
     Accuracy(cli::accuracy::Args),
+    /// Write a policy in another format (ONNX) for deployment.
+    Export(cli::export::Args),
     /// A paper experiment (a sweep file embedded in marvel): plan, run and collect it.
     Experiment(cli::experiment::Args),
     /// Split a TVLG abstract safety loss into the mean boxes, the fitted noise and the policy
@@ -82,6 +84,7 @@ fn main() -> ExitCode {
         Command::Bench(a) => done(cli::bench::run(a)),
         Command::Accuracy(a) => done(cli::accuracy::run(a)),
         Command::Experiment(a) => cli::experiment::run(a),
+        Command::Export(a) => done(cli::export::run(a)),
         Command::Sweep(a) => cli::sweep::run(a),
         Command::Breakdown(a) => done(cli::breakdown::run(a)),
         Command::Plot(a) => done(cli::plot::run(a)),

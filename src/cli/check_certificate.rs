@@ -25,7 +25,7 @@ pub struct Args {
     /// name): its text must be the certificate's, byte for byte.
     #[arg(long)]
     pub bench: Option<String>,
-    /// Also require that the certificate is about this policy JSON file (same parameters).
+    /// Also require that the certificate is about this policy file, JSON or ONNX (same parameters).
     #[arg(long)]
     pub policy: Option<PathBuf>,
     /// Print one JSON object (confirmed or refuted, the scope, the SHA-256s) instead of the

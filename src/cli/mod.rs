@@ -12,6 +12,7 @@ pub mod benchmarks;
 pub mod breakdown;
 pub mod check_certificate;
 pub mod experiment;
+pub mod export;
 pub mod flags;
 pub mod plot;
 pub mod render;

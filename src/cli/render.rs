@@ -10,7 +10,7 @@ use crate::jobs::render::RenderJob;
 pub struct Args {
     /// Task name (see `marvel tasks`).
     pub task: String,
-    /// Policy JSON file; without it actions are uniform over the action range.
+    /// Policy file (JSON or ONNX); without it actions are uniform over the action range.
     #[arg(long)]
     pub policy: Option<PathBuf>,
     /// Output video: `.mp4` (needs ffmpeg; falls back to `.gif` without it) or `.gif`.

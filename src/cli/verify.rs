@@ -21,7 +21,7 @@ pub struct Args {
     /// Benchmark file (TOML) or the name of an embedded benchmark (cartpole-linear, cartpole,
     /// pendulum).
     pub bench: String,
-    /// Policy JSON file.
+    /// Policy file: marvel's JSON or an ONNX model (`.onnx`).
     #[arg(long)]
     pub policy: PathBuf,
     /// Write the certificate here when the policy is verified (written to a temporary name,

@@ -26,6 +26,7 @@
 //! `log_std` is not part of θ: it is exploration noise, handled by the learners.
 
 pub mod abstract_forward;
+pub mod onnx;
 
 pub use abstract_forward::{PolicyDomain, PolicySaved};
 
@@ -64,6 +65,8 @@ pub enum PolicyError {
         path: String,
         source: std::io::Error,
     },
+    #[error(transparent)]
+    Onnx(#[from] onnx::OnnxError),
     #[error("policy expects observations of dimension {expected}, but the task gives {found}")]
     ObsDim { expected: usize, found: usize },
     #[error("policy produces actions of dimension {expected}, but the task takes {found}")]
@@ -139,17 +142,42 @@ impl Policy {
         }
     }
 
-    /// Reads and checks a policy file. Errors name the file, the line and column (JSON syntax) or
-    /// the field (shape), and what was expected.
+    /// Reads and checks a policy file: marvel's JSON, or an ONNX model (by the extension
+    /// `.onnx` or by its content, [`onnx::is_onnx`]). Every command that takes a policy reads it
+    /// here. Errors name the file and the line and column (JSON syntax), the field (shape) or
+    /// the node and its operator (ONNX), and what was expected.
     pub fn load(path: &Path) -> Result<Policy, PolicyError> {
+        if onnx::is_onnx(path, &[]) {
+            return onnx::load(path);
+        }
         let name = path.display().to_string();
-        let text =
-            crate::io::input::read_text(path, crate::io::input::POLICY_FILE).map_err(|source| {
-                PolicyError::Read {
-                    path: name.clone(),
-                    source,
-                }
-            })?;
+        let read_error = |source| PolicyError::Read {
+            path: name.clone(),
+            source,
+        };
+        let bytes = crate::io::input::read_bytes(path, crate::io::input::POLICY_FILE)
+            .map_err(read_error)?;
+        if onnx::is_onnx(path, &bytes) {
+            if bytes.len() as u64 > onnx::ONNX_FILE.limit {
+                return Err(read_error(std::io::Error::other(format!(
+                    "the file is {} bytes, larger than the limit of {} bytes for an {}",
+                    bytes.len(),
+                    onnx::ONNX_FILE.limit,
+                    onnx::ONNX_FILE.what
+                ))));
+            }
+            return onnx::policy_from_bytes(&bytes, &name);
+        }
+        let text = String::from_utf8(bytes).map_err(|e| {
+            read_error(std::io::Error::new(
+                std::io::ErrorKind::InvalidData,
+                format!(
+                    "the policy file is neither JSON nor an ONNX model: not UTF-8 text \
+                     (invalid byte at offset {})",
+                    e.utf8_error().valid_up_to()
+                ),
+            ))
+        })?;
         Policy::from_json_str(&text, &name)
     }
 
