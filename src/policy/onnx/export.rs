@@ -70,7 +70,12 @@ pub fn model_from_policy(policy: &Policy, precision: Precision) -> Result<ModelP
             row_major(&layer.weight),
             precision,
         ));
-        initializers.push(tensor(&b, &[layer.bias.len()], layer.bias.iter().copied().collect(), precision));
+        initializers.push(tensor(
+            &b,
+            &[layer.bias.len()],
+            layer.bias.iter().copied().collect(),
+            precision,
+        ));
         let out = format!("layer{i}.linear");
         nodes.push(NodeProto {
             input: vec![current, w, b],
@@ -103,7 +108,12 @@ pub fn model_from_policy(policy: &Policy, precision: Precision) -> Result<ModelP
     }
     if let Some((low, high)) = &policy.action_clip {
         for (op, name, bound) in [("Max", "action_low", low), ("Min", "action_high", high)] {
-            initializers.push(tensor(name, &[bound.len()], bound.iter().copied().collect(), precision));
+            initializers.push(tensor(
+                name,
+                &[bound.len()],
+                bound.iter().copied().collect(),
+                precision,
+            ));
             let out = format!("clip.{}", op.to_lowercase());
             nodes.push(NodeProto {
                 input: vec![current, name.into()],

@@ -49,7 +49,9 @@ pub fn policy_from_model(model: &ModelProto, path: &str) -> Result<Policy, Polic
         .iter()
         .find(|o| o.domain.is_empty() || o.domain == "ai.onnx")
         .map(|o| o.version)
-        .ok_or_else(|| model_err("the model imports no version of the default ONNX operator set".into()))?;
+        .ok_or_else(|| {
+            model_err("the model imports no version of the default ONNX operator set".into())
+        })?;
     if opset < 7 {
         return Err(model_err(format!(
             "operator set version {opset}: expected 7 or later (Gemm's broadcasting of opset 7)"
@@ -63,7 +65,7 @@ pub fn policy_from_model(model: &ModelProto, path: &str) -> Result<Policy, Polic
     if !graph.sparse_initializer.is_empty() {
         return Err(model_err("sparse initializers are not supported".into()).into());
     }
-    let mut constants: HashMap<&str, &TensorProto> = graph
+    let constants: HashMap<&str, &TensorProto> = graph
         .initializer
         .iter()
         .map(|t| (t.name.as_str(), t))
@@ -91,6 +93,8 @@ pub fn policy_from_model(model: &ModelProto, path: &str) -> Result<Policy, Polic
     };
     let mut current: &str = input.name.as_str();
     let mut constant_nodes: HashMap<&str, Constant> = HashMap::new();
+    // The values computed so far (the observation and every node's output).
+    let mut computed: std::collections::HashSet<&str> = [current].into();
     for (index, node) in graph.node.iter().enumerate() {
         let err = |message: String| {
             PolicyError::from(OnnxError::Node {
@@ -115,7 +119,6 @@ pub fn policy_from_model(model: &ModelProto, path: &str) -> Result<Policy, Polic
         if node.op_type == "Constant" {
             let c = constant_node(node).map_err(err)?;
             constant_nodes.insert(node.output[0].as_str(), c);
-            constants.remove(node.output[0].as_str());
             continue;
         }
         // Which input is the chain's value, which are constants.
@@ -137,11 +140,18 @@ pub fn policy_from_model(model: &ModelProto, path: &str) -> Result<Policy, Polic
                     values: c.values.clone(),
                 }));
             } else if let Some(t) = constants.get(name.as_str()) {
-                consts.push(Some(decode_tensor(t).map_err(|m| err(format!("initializer `{name}`: {m}")))?));
+                consts.push(Some(
+                    decode_tensor(t).map_err(|m| err(format!("initializer `{name}`: {m}")))?,
+                ));
+            } else if computed.contains(name.as_str()) {
+                return Err(err(format!(
+                    "input `{name}` is computed earlier, not by the previous node (which gives \
+                     `{current}`): the graph is not a chain"
+                )));
             } else {
                 return Err(err(format!(
                     "input `{name}` is neither the output of the previous node (`{current}`) nor \
-                     an initializer: the graph is not a chain, or an initializer is missing"
+                     an initializer: an initializer is missing"
                 )));
             }
         }
@@ -153,6 +163,7 @@ pub fn policy_from_model(model: &ModelProto, path: &str) -> Result<Policy, Polic
         };
         chain.apply(node, data_at, consts, opset).map_err(err)?;
         current = node.output[0].as_str();
+        computed.insert(current);
     }
     let [output] = graph.output.as_slice() else {
         return Err(model_err(format!(
@@ -220,7 +231,9 @@ fn input_shape(input: &proto::ValueInfoProto, path: &str) -> Result<(usize, usiz
         }
     }
     match dims[dims.len() - 1].dim_value {
-        Some(n) if n > 0 && (n as u64) <= MAX_TENSOR_ELEMENTS as u64 => Ok((dims.len(), n as usize)),
+        Some(n) if n > 0 && (n as u64) <= MAX_TENSOR_ELEMENTS as u64 => {
+            Ok((dims.len(), n as usize))
+        }
         Some(n) => Err(err(format!("width {n}: expected a positive size"))),
         None => Err(err(
             "the observation width is dynamic: expected a fixed size".into(),
@@ -356,7 +369,10 @@ fn decode_tensor(t: &TensorProto) -> Result<Constant, String> {
         ));
     }
     if let Some(i) = values.iter().position(|v| !v.is_finite()) {
-        return Err(format!("element {i} is {}: expected finite numbers", values[i]));
+        return Err(format!(
+            "element {i} is {}: expected finite numbers",
+            values[i]
+        ));
     }
     Ok(Constant { dims, values })
 }
@@ -374,7 +390,9 @@ fn constant_node(node: &NodeProto) -> Result<Constant, String> {
         "value_float" => {
             let v = f64::from(attr.f);
             if !v.is_finite() {
-                return Err(format!("attribute `value_float` is {v}: expected a finite number"));
+                return Err(format!(
+                    "attribute `value_float` is {v}: expected a finite number"
+                ));
             }
             Ok(Constant {
                 dims: Vec::new(),
@@ -443,7 +461,9 @@ fn attr_float(node: &NodeProto, name: &str) -> Result<Option<f64>, String> {
             if v.is_finite() {
                 Ok(Some(v))
             } else {
-                Err(format!("attribute `{name}` is {v}: expected a finite number"))
+                Err(format!(
+                    "attribute `{name}` is {v}: expected a finite number"
+                ))
             }
         }
         Some(_) => Err(format!("attribute `{name}`: expected a float")),
@@ -624,7 +644,7 @@ impl Chain {
                     }
                     _ => {
                         return Err(
-                            "divides a constant by the observation: not an affine map".into(),
+                            "divides a constant by the observation: not an affine map".into()
                         )
                     }
                 }
@@ -642,8 +662,10 @@ impl Chain {
                         *b *= 0.5;
                         self.close(Activation::Tanh);
                         let w = self.width;
-                        self.pending =
-                            Some((Matrix::from_diagonal_element(w, w, 0.5), Vector::from_element(w, 0.5)));
+                        self.pending = Some((
+                            Matrix::from_diagonal_element(w, w, 0.5),
+                            Vector::from_element(w, 0.5),
+                        ));
                     }
                 }
                 Ok(())
@@ -654,7 +676,10 @@ impl Chain {
                 if self.rank == 2 && attr_int(node, "axis", 1)? == 1 {
                     Ok(())
                 } else {
-                    Err("only Flatten of a [batch, n] value with axis 1 (a no-op) is supported".into())
+                    Err(
+                        "only Flatten of a [batch, n] value with axis 1 (a no-op) is supported"
+                            .into(),
+                    )
                 }
             }
             "Clip" | "Max" | "Min" => {
@@ -677,8 +702,16 @@ impl Chain {
                                 Err(format!("bound of shape {:?}: expected a scalar", c.dims))
                             }
                         };
-                        low = consts.get_mut(1).and_then(Option::take).map(scalar).transpose()?;
-                        high = consts.get_mut(2).and_then(Option::take).map(scalar).transpose()?;
+                        low = consts
+                            .get_mut(1)
+                            .and_then(Option::take)
+                            .map(scalar)
+                            .transpose()?;
+                        high = consts
+                            .get_mut(2)
+                            .and_then(Option::take)
+                            .map(scalar)
+                            .transpose()?;
                     }
                 } else {
                     only_attributes(node, &[])?;

@@ -8,7 +8,9 @@ use crate::linalg::{Matrix, Vector};
 use crate::policy::PolicyKind;
 
 fn fixture(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/onnx").join(name)
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures/onnx")
+        .join(name)
 }
 
 fn error_of(name: &str) -> String {
@@ -35,7 +37,10 @@ fn fixtures_give_numpys_actions() {
             let mut got = vec![0.0; policy.act_dim];
             policy.mean_action(&o, &mut got);
             for (g, e) in got.iter().zip(&a) {
-                assert!((g - e).abs() <= 1e-12 * (1.0 + e.abs()), "{name}: {got:?} vs {a:?}");
+                assert!(
+                    (g - e).abs() <= 1e-12 * (1.0 + e.abs()),
+                    "{name}: {got:?} vs {a:?}"
+                );
             }
         }
     }
@@ -62,20 +67,26 @@ fn sigmoid_becomes_a_halved_tanh_layer_and_the_clip_the_action_clip() {
         panic!("expected an mlp")
     };
     let acts: Vec<Activation> = layers.iter().map(|l| l.activation).collect();
-    assert_eq!(acts, [Activation::Relu, Activation::Tanh, Activation::Linear]);
+    assert_eq!(
+        acts,
+        [Activation::Relu, Activation::Tanh, Activation::Linear]
+    );
     let (low, high) = policy.action_clip.clone().unwrap();
-    assert_eq!((low.as_slice(), high.as_slice()), (&[-1.0, -1.0][..], &[1.0, 1.0][..]));
+    assert_eq!(
+        (low.as_slice(), high.as_slice()),
+        (&[-1.0, -1.0][..], &[1.0, 1.0][..])
+    );
 }
 
 #[test]
 fn unsupported_cases_name_the_file_node_and_op() {
     let cases = [
         ("unsupported_op.onnx", "node 1 `softplus` (Softplus): operator `Softplus` is not supported"),
-        ("two_heads.onnx", "node 2 `critic_head` (Relu): does not take `action`"),
-        ("residual.onnx", "node 2 `residual` (Add): input `z` is neither the output of the previous node"),
+        ("two_heads.onnx", "node 2 `critic_head` (Relu): input `z` is computed earlier, not by the previous node (which gives `action`): the graph is not a chain"),
+        ("residual.onnx", "node 2 `residual` (Add): input `z` is computed earlier, not by the previous node (which gives `h`)"),
         ("int_tensor.onnx", "node 1 `int_add` (Add): initializer `offset`: element type 7 (int64)"),
         ("dynamic_shape.onnx", "input `obs`: the observation width is dynamic"),
-        ("missing_initializer.onnx", "node 1 `dense2` (Gemm): input `w_missing` is neither"),
+        ("missing_initializer.onnx", "node 1 `dense2` (Gemm): input `w_missing` is neither the output of the previous node (`z`) nor an initializer: an initializer is missing"),
     ];
     for (name, message) in cases {
         let e = error_of(name);
@@ -109,7 +120,9 @@ fn mlp_policy() -> Policy {
 }
 
 fn round_trip(policy: &Policy, precision: Precision) -> Policy {
-    let bytes = model_from_policy(policy, precision).unwrap().encode_to_vec();
+    let bytes = model_from_policy(policy, precision)
+        .unwrap()
+        .encode_to_vec();
     policy_from_bytes(&bytes, "<exported>").unwrap()
 }
 
@@ -117,7 +130,10 @@ fn round_trip(policy: &Policy, precision: Precision) -> Policy {
 fn float64_export_then_import_gives_the_same_policy_bit_for_bit() {
     let mlp = mlp_policy();
     assert_eq!(round_trip(&mlp, Precision::Double), mlp);
-    assert_eq!(round_trip(&mlp, Precision::Double).content_hash(), mlp.content_hash());
+    assert_eq!(
+        round_trip(&mlp, Precision::Double).content_hash(),
+        mlp.content_hash()
+    );
     let linear = Policy::linear(
         Matrix::from_row_slice(1, 3, &[0.1, 0.2, -0.3]),
         Vector::from_vec(vec![0.5]),
@@ -150,7 +166,9 @@ fn uniform_policy_is_not_exported() {
         low: Vector::from_vec(vec![-1.0]),
         high: Vector::from_vec(vec![1.0]),
     };
-    let e = model_from_policy(&p, Precision::Double).unwrap_err().to_string();
+    let e = model_from_policy(&p, Precision::Double)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("uniform random policy"), "{e}");
 }
 
@@ -163,7 +181,10 @@ fn json_is_still_read_and_non_protobuf_bytes_are_a_decode_error() {
     let junk = dir.path().join("junk.onnx");
     std::fs::write(&junk, b"\x08\x07\xff\xff\xff").unwrap();
     let e = Policy::load(&junk).unwrap_err().to_string();
-    assert!(e.contains("junk.onnx: not a valid ONNX model (protobuf)"), "{e}");
+    assert!(
+        e.contains("junk.onnx: not a valid ONNX model (protobuf)"),
+        "{e}"
+    );
     // The content decides when the extension does not: an ONNX model named .json.
     let renamed = dir.path().join("model.json");
     std::fs::copy(fixture("sb3_actor.onnx"), &renamed).unwrap();
@@ -232,7 +253,10 @@ fn a_one_sided_clip_and_a_node_after_a_clip_are_refused() {
         "action",
     );
     let e = policy_from_bytes(&bytes, "m").unwrap_err().to_string();
-    assert!(e.contains("node 1 `n_action` (Tanh): follows a Clip"), "{e}");
+    assert!(
+        e.contains("node 1 `n_action` (Tanh): follows a Clip"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -250,7 +274,10 @@ fn oversized_and_non_finite_tensors_are_refused() {
         "action",
     );
     let e = policy_from_bytes(&bytes, "m").unwrap_err().to_string();
-    assert!(e.contains("element 1 is NaN: expected finite numbers"), "{e}");
+    assert!(
+        e.contains("element 1 is NaN: expected finite numbers"),
+        "{e}"
+    );
 }
 
 #[test]
