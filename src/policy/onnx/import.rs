@@ -25,6 +25,11 @@ struct Constant {
     values: Vec<f64>,
 }
 
+/// The lower and upper bounds of the action clip, each once given.
+type ClipBounds = (Option<Vec<f64>>, Option<Vec<f64>>);
+/// An action clip `[low, high]`.
+type ActionClip = (Vec<f64>, Vec<f64>);
+
 /// Where the chain is: building layers, or in the final clip of the action.
 struct Chain {
     layers: Vec<Layer>,
@@ -35,7 +40,7 @@ struct Chain {
     /// Rank of the current value (1 or 2: `[n]` or `[batch, n]`).
     rank: usize,
     /// Once a clip node is seen: the lower and upper bounds so far.
-    clip: Option<(Option<Vec<f64>>, Option<Vec<f64>>)>,
+    clip: Option<ClipBounds>,
 }
 
 /// Builds the policy an ONNX model computes; `path` names the file in errors.
@@ -756,8 +761,7 @@ impl Chain {
     }
 
     /// The layers and the action clip.
-    #[allow(clippy::type_complexity)]
-    fn finish(mut self) -> Result<(Vec<Layer>, Option<(Vec<f64>, Vec<f64>)>), String> {
+    fn finish(mut self) -> Result<(Vec<Layer>, Option<ActionClip>), String> {
         match self.clip.take() {
             None => {
                 self.end_layers();
