@@ -180,12 +180,6 @@ fn route_settings(
     })
 }
 
-#[derive(Deserialize)]
-struct Outer {
-    #[serde(default)]
-    training: Option<TrainingFile>,
-}
-
 #[derive(Deserialize, Default)]
 #[serde(deny_unknown_fields)]
 struct TrainingFile {
@@ -230,16 +224,21 @@ impl PolicyInit {
 }
 
 impl TrainingSpec {
-    /// Reads `[training]` from the benchmark's file text.
+    /// Reads the `[training]` table the benchmark's file was parsed into (the file is not read
+    /// again).
     pub fn of(benchmark: &Benchmark) -> Result<TrainingSpec, TrainingError> {
         let err = |field: &str, message: String| TrainingError {
             benchmark: benchmark.name.clone(),
             field: field.to_string(),
             message,
         };
-        let outer: Outer = toml::from_str(&benchmark.source_text)
-            .map_err(|e| err("*", e.message().to_string()))?;
-        let mut t = outer.training.unwrap_or_default();
+        let mut t: TrainingFile = match &benchmark.training {
+            Some(table) => table
+                .clone()
+                .try_into()
+                .map_err(|e: toml::de::Error| err("*", e.message().to_string()))?,
+            None => TrainingFile::default(),
+        };
         let (n, m) = (benchmark.state_dim(), benchmark.action_dim());
         let policy = match t.policy.as_deref().unwrap_or("mlp") {
             "linear" => {
