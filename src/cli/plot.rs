@@ -61,9 +61,14 @@ fn from_run(args: &Args, root: &Path) -> anyhow::Result<(AbstractionPlot, PathBu
     let dir = RunDir::open(root)?;
     let (config, state) = load(&dir)?;
     let bench = benchmark_of(&config, &dir)?;
+    let safe_iterations = state
+        .learner
+        .unknown()
+        .map(|l| l.safe_iterations.clone())
+        .unwrap_or_default();
     let (policy_path, model_path, which) = match args
         .safe_iteration
-        .or_else(|| state.safe_iterations.first().copied())
+        .or_else(|| safe_iterations.first().copied())
     {
         Some(i) => {
             let sub = format!("safe/iter-{i:05}");
@@ -71,7 +76,7 @@ fn from_run(args: &Args, root: &Path) -> anyhow::Result<(AbstractionPlot, PathBu
                 dir.path(&sub).is_dir(),
                 "{}: no safe policy at iteration {i} (safe iterations: {:?})",
                 root.display(),
-                state.safe_iterations
+                safe_iterations
             );
             (
                 dir.path(&format!("{sub}/policy.json")),
@@ -97,7 +102,7 @@ fn from_run(args: &Args, root: &Path) -> anyhow::Result<(AbstractionPlot, PathBu
         Some(model),
         0,
         args.rollouts.max(1),
-        config.settings.coverage,
+        bench.settings.coverage,
         bench.horizon,
         args.seed,
     )?;
@@ -127,7 +132,7 @@ fn from_run(args: &Args, root: &Path) -> anyhow::Result<(AbstractionPlot, PathBu
             "{} ({}, {which}): TVLG bounds at n = {} vs {} real rollouts ({outside}/{total} states outside)",
             bench.name,
             config.method.name(),
-            config.settings.coverage,
+            bench.settings.coverage,
             b.n
         ),
         coords: bench.variables.clone(),

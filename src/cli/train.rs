@@ -1,6 +1,6 @@
 //! `marvel train [BENCH] [--method marvel|npg] [--seed S] [--iters N] --out RUN_DIR` and
 //! `marvel train --resume RUN_DIR [--iters N]`: train a policy in a run directory (layout in
-//! `learn::run_dir`, `learn::marvel_loop`). Without BENCH it trains the embedded default,
+//! `learn::run_dir`). Without BENCH it trains the embedded default,
 //! CartPole. A known-dynamics benchmark runs Marvel's CEGIS loop or NPG (`learn::train`); an
 //! unknown-dynamics one (a MuJoCo task, or a file with a `[tvlg]` table) the Marvel loop of
 //! Fig. 3 or its NPG baseline (`learn::marvel_loop`). This module parses, calls and prints.
@@ -14,8 +14,8 @@ use anyhow::bail;
 use super::Status;
 use crate::benchmark::Benchmark;
 use crate::learn::cegis::Gradient;
-use crate::learn::marvel_loop::{self, is_loop_dir, LoopStart, LoopSummary};
-use crate::learn::run_dir::{Method, RunDir, Summary};
+use crate::learn::marvel_loop::{self, LoopStart};
+use crate::learn::run_dir::{Method, ModelSummary, RunDir, TrainSummary};
 use crate::learn::train::{run as run_training, start, Outcome, TrainSettings};
 use crate::learn::unknown::{TrainBenchmark, UnknownBenchmark};
 use crate::policy::PolicyDomain;
@@ -211,7 +211,7 @@ pub fn run(args: Args) -> anyhow::Result<Status> {
         (Some(dir), _) => {
             args.check_applicable(false, "")?;
             let dir = RunDir::open(dir)?;
-            if is_loop_dir(&dir) {
+            if dir.read_config()?.is_unknown() {
                 return run_loop(&dir, args.iters, args.quiet);
             }
             (dir, args.iters)
@@ -293,7 +293,7 @@ pub fn run(args: Args) -> anyhow::Result<Status> {
         Outcome::Interrupted => return Ok(super::print_interrupted(&dir, state.iteration)),
         Outcome::Verified | Outcome::BudgetUsed => {}
     }
-    let summary: Summary = dir.read_json("summary.json")?;
+    let summary = dir.read_summary()?;
     print_summary(&summary, &dir);
     Ok(if summary.verified {
         Status::Done
@@ -302,7 +302,7 @@ pub fn run(args: Args) -> anyhow::Result<Status> {
     })
 }
 
-fn print_summary(s: &Summary, dir: &RunDir) {
+fn print_summary(s: &TrainSummary, dir: &RunDir) {
     let name = s.benchmark_label.as_deref().unwrap_or(&s.benchmark);
     if s.verified {
         let scope = s
@@ -360,18 +360,25 @@ fn run_loop(dir: &RunDir, iters: Option<usize>, quiet: bool) -> anyhow::Result<S
     bar.set_prefix(format!("{} ({})", dir.root.display(), config.method.name()));
     let (outcome, state) = marvel_loop::run(dir, iters, stop, &mut |row| {
         bar.set_position(row.iteration as u64 + 1);
+        let m = row.model.unwrap_or_default();
         bar.set_message(format!(
             "loss {:.4e} reward {:.2} (sample {:.2} s, fit {:.2} s, verify {:.3} s, update {:.3} s)",
-            row.abstract_loss, row.reward, row.sampling, row.fitting, row.verifying, row.updating
+            row.abstract_loss, row.reward, m.sampling, m.fitting, m.verifying, m.updating
         ));
     })?;
     bar.finish_and_clear();
     if outcome == Outcome::Interrupted {
         return Ok(super::print_interrupted(dir, state.iteration));
     }
-    let summary: LoopSummary = dir.read_json("summary.json")?;
-    print_loop_summary(&summary, dir);
-    Ok(if summary.first_safe.is_some() {
+    let summary = dir.read_summary()?;
+    let Some(model) = &summary.model else {
+        bail!(
+            "{}: expected the `model` part of an unknown-dynamics run",
+            dir.path("summary.json").display()
+        );
+    };
+    print_loop_summary(&summary, model, dir);
+    Ok(if model.first_safe.is_some() {
         Status::Done
     } else {
         Status::NotVerified
@@ -379,33 +386,33 @@ fn run_loop(dir: &RunDir, iters: Option<usize>, quiet: bool) -> anyhow::Result<S
 }
 
 /// A Marvel-loop run's summary in a few lines.
-fn print_loop_summary(s: &LoopSummary, dir: &RunDir) {
+fn print_loop_summary(s: &TrainSummary, m: &ModelSummary, dir: &RunDir) {
     let head = format!("{} ({}, seed {})", s.benchmark, s.method.name(), s.seed);
-    match s.first_safe {
+    match m.first_safe {
         Some(i) => println!(
             "{head}: zero abstract loss at iteration {i} (safe policy in {}): {}",
             dir.path(&format!("safe/iter-{i:05}")).display(),
-            s.first_safe_scope.as_ref().map_or_else(
-                || format!("it holds {}", s.semantics),
+            s.scope.as_ref().map_or_else(
+                || format!("it holds {}", m.semantics),
                 crate::verify::scope::verified_line
             )
         ),
         None => println!(
             "{head}: no zero abstract loss in {} iterations; best loss {:.4e}, final {:.4e}",
-            s.iterations, s.best_abstract_loss, s.final_abstract_loss
+            s.iterations, s.best_abstract_loss, m.final_abstract_loss
         ),
     }
-    let total = s.seconds_sampling + s.seconds_fitting + s.seconds_verifying + s.seconds_updating;
+    let total = m.seconds_sampling + m.seconds_fitting + m.seconds_verifying + m.seconds_updating;
     let pct = |x: f64| if total > 0.0 { 100.0 * x / total } else { 0.0 };
     println!(
         "{} iterations, {:.1} s: sampling {:.1} %, fitting {:.1} %, verifying {:.1} %, updating {:.1} %; reward final {:.2}, best {:.2}",
         s.iterations,
         s.seconds,
-        pct(s.seconds_sampling),
-        pct(s.seconds_fitting),
-        pct(s.seconds_verifying),
-        pct(s.seconds_updating),
+        pct(m.seconds_sampling),
+        pct(m.seconds_fitting),
+        pct(m.seconds_verifying),
+        pct(m.seconds_updating),
         s.final_reward,
-        s.best_reward
+        m.best_reward
     );
 }

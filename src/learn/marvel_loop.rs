@@ -36,13 +36,16 @@
 //! iteration, after the files it refers to: an interrupted and resumed run repeats exactly what
 //! an uninterrupted run does.
 //!
+//! The run directory is the one of every training run ([`super::run_dir`]); what this loop
+//! keeps in it beyond the shared files:
+//!
 //! ```text
 //! RUN_DIR/
-//!   config.json      format marvel-loop/1: method, seed, budget, [tvlg] settings, benchmark text,
-//!                    state_layout (checked on resume: crate::benchmark::layout)
-//!   state.json       θ, the value baseline, the history (for --resume)
-//!   progress.csv     iteration,abstract_loss,reward,seconds,sampling,fitting,verifying,updating,
-//!                    model_horizon,kl,unsafe_rollouts
+//!   config.json      dynamics.unknown: the [tvlg] settings and state_layout (checked on resume:
+//!                    crate::benchmark::layout)
+//!   state.json       learner.unknown: the value baseline, the safe iterations, the GMM prior
+//!   progress.csv     the model columns: sampling,fitting,verifying,updating,model_horizon,kl,
+//!                    unsafe_rollouts
 //!   policy.json      the current policy
 //!   model.json       the TVLG model of the last iteration, model_policy.json its policy
 //!   safe/iter-NNNNN/ policy.json, model.json, report.txt for every policy with zero loss
@@ -53,8 +56,6 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
-use serde::{Deserialize, Serialize};
-
 use crate::benchmark::layout::StateLayout;
 use crate::dynamics::gmm::Gmm;
 use crate::dynamics::tvlg::{FitOptions, Trajectories, Tvlg};
@@ -62,7 +63,11 @@ use crate::learn::kl_step::{kl_constrained_step, mean_kl, FISHER_DAMPING};
 use crate::learn::native_env::Episode;
 use crate::learn::npg::{conjugate_gradient, discounted, gae, whiten, LinearBaseline};
 use crate::learn::plot::{plot_losses, plot_values};
-use crate::learn::run_dir::{csv_loss, Method, RunDir, RunDirError};
+use crate::learn::run_dir::{
+    DynamicsConfig, LearnerState, Method, ModelProgress, ModelSummary, ProgressRow, RunDir,
+    RunDirError, TrainConfig, TrainState, TrainSummary, UnknownConfig, UnknownLearner,
+    TRAIN_FORMAT,
+};
 use crate::learn::train::{mix, Outcome};
 use crate::learn::unknown::{LoopInit, LoopSettings, Samples, UnknownBenchmark};
 use crate::linalg::{Matrix, Vector};
@@ -70,97 +75,6 @@ use crate::policy::{Policy, PolicyKind};
 use crate::verify::loss::RolloutLoss;
 use crate::verify::scope::{verified_line, Actions, Model, Scope, Time};
 use crate::verify::tvlg::{rollout_loss_gradient, semantics, LinearGaussianPolicy, PolicyGradient};
-
-/// Format tag of a Marvel-loop run's `config.json`.
-pub const LOOP_FORMAT: &str = "marvel-loop/1";
-
-/// `config.json` of a Marvel-loop run.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct LoopConfig {
-    pub format: String,
-    pub marvel_version: String,
-    pub benchmark: String,
-    pub benchmark_text: String,
-    pub method: Method,
-    pub seed: u64,
-    pub iters: usize,
-    pub settings: LoopSettings,
-    /// The layout of the state θ, the models and the policies of the run are over
-    /// (`crate::benchmark::layout`), checked against the benchmark text on resume.
-    pub state_layout: String,
-}
-
-/// One row of `progress.csv`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct LoopRow {
-    pub iteration: usize,
-    /// `ℓ_D` of the policy sampled at this iteration (f64::MAX: the fit failed).
-    pub abstract_loss: f64,
-    /// Mean shaped return of this iteration's rollouts.
-    pub reward: f64,
-    /// Seconds since the start of the run (summed over its resumed parts).
-    pub seconds: f64,
-    pub sampling: f64,
-    pub fitting: f64,
-    pub verifying: f64,
-    pub updating: f64,
-    /// Steps the fitted model covers.
-    pub model_horizon: usize,
-    /// Mean KL(π_old ‖ π_new) over the sampled states, of this iteration's whole update.
-    pub kl: f64,
-    /// This iteration's sampled rollouts whose real state left φ_safe (or diverged): what the
-    /// real environment says of the sampled policy, whatever the model says.
-    pub unsafe_rollouts: usize,
-}
-
-/// `state.json` of a Marvel-loop run.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct LoopState {
-    pub iteration: usize,
-    /// `K` (row-major), `k`, `log σ`.
-    pub theta: Vec<f64>,
-    pub baseline: LinearBaseline,
-    pub best_abstract_loss: f64,
-    /// Iterations whose policy had zero abstract loss (each has a `safe/iter-NNNNN/`).
-    pub safe_iterations: Vec<usize>,
-    pub seconds: f64,
-    pub done: bool,
-    pub history: Vec<LoopRow>,
-    /// The GMM prior of the last fit: the next fit's EM starts from it (GPS does the same),
-    /// which takes about a third of a cold fit's time. Kept here so a resumed run fits exactly
-    /// as an uninterrupted one (`None` before the first fit: a cold start).
-    pub prior_gmm: Option<Gmm>,
-    /// What the first zero loss covers (`None` while there is none).
-    pub first_safe_scope: Option<Scope>,
-}
-
-/// `summary.json` of a Marvel-loop run.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct LoopSummary {
-    pub benchmark: String,
-    pub method: Method,
-    pub seed: u64,
-    pub iterations: usize,
-    /// The first iteration whose policy had zero abstract loss.
-    pub first_safe: Option<usize>,
-    pub safe_iterations: Vec<usize>,
-    pub best_abstract_loss: f64,
-    pub final_abstract_loss: f64,
-    pub final_reward: f64,
-    pub best_reward: f64,
-    pub seconds: f64,
-    pub seconds_sampling: f64,
-    pub seconds_fitting: f64,
-    pub seconds_verifying: f64,
-    pub seconds_updating: f64,
-    pub coverage: f64,
-    /// What a zero loss means.
-    pub semantics: String,
-    /// The scope of the first zero loss (`None` when there is none).
-    pub first_safe_scope: Option<Scope>,
-}
 
 /// The settings a user chooses for a new run; `None` keeps the benchmark's `[tvlg]` value.
 #[derive(Debug, Clone)]
@@ -184,16 +98,6 @@ impl LoopStart {
             stop_when_safe: None,
         }
     }
-}
-
-/// Whether `dir` holds a Marvel-loop run (rather than a known-dynamics training run).
-pub fn is_loop_dir(dir: &RunDir) -> bool {
-    #[derive(Deserialize)]
-    struct Format {
-        format: String,
-    }
-    dir.read_json::<Format>("config.json")
-        .is_ok_and(|f| f.format == LOOP_FORMAT)
 }
 
 /// θ as the linear-Gaussian policy (K row-major, k, log σ).
@@ -226,15 +130,17 @@ pub fn policy_file(p: &LinearGaussianPolicy, layout: &StateLayout) -> Policy {
 }
 
 /// The benchmark of a run, rebuilt from its config.
-pub fn benchmark_of(config: &LoopConfig, dir: &RunDir) -> anyhow::Result<UnknownBenchmark> {
+/// Its `settings` are the run's (`dynamics.unknown.tvlg`).
+pub fn benchmark_of(config: &TrainConfig, dir: &RunDir) -> anyhow::Result<UnknownBenchmark> {
+    let unknown = config.unknown(dir)?;
     let source = format!("{} (benchmark text)", dir.path("config.json").display());
     let mut b = UnknownBenchmark::parse(&config.benchmark_text, &source)?
         .ok_or_else(|| anyhow::anyhow!("{source}: not an unknown-dynamics benchmark"))?;
-    b.settings = config.settings.clone();
+    b.settings = unknown.tvlg.clone();
     // θ, the models and the policies of the run are over the state the run was started with.
     b.state_layout().check(
         &dir.path("config.json").display().to_string(),
-        Some(&config.state_layout),
+        Some(&unknown.state_layout),
     )?;
     Ok(b)
 }
@@ -262,91 +168,53 @@ pub fn start(
         loop_settings.stop_when_safe = s;
     }
     let dir = RunDir::create(out)?;
-    let config = LoopConfig {
-        format: LOOP_FORMAT.to_string(),
+    let (n, m) = (benchmark.state_dim, benchmark.action_dim);
+    // mjrl's initial linear policy: (almost) zero mean, the configured σ.
+    let initial = LinearGaussianPolicy {
+        gain: Matrix::zeros(m, n),
+        bias: Vector::zeros(m),
+        log_std: Vector::from_iterator(m, loop_settings.initial_std.iter().map(|s| s.ln())),
+    };
+    let config = TrainConfig {
+        format: TRAIN_FORMAT.to_string(),
         marvel_version: env!("CARGO_PKG_VERSION").to_string(),
         benchmark: benchmark.name.clone(),
         benchmark_text: benchmark.source_text.clone(),
         method: settings.method,
         seed: settings.seed,
         iters: settings.iters,
-        settings: loop_settings,
-        state_layout: benchmark.state_layout().id,
+        dynamics: DynamicsConfig::Unknown(UnknownConfig {
+            tvlg: loop_settings,
+            state_layout: benchmark.state_layout().id,
+        }),
     };
-    let (n, m) = (benchmark.state_dim, benchmark.action_dim);
-    // mjrl's initial linear policy: (almost) zero mean, the configured σ.
-    let initial = LinearGaussianPolicy {
-        gain: Matrix::zeros(m, n),
-        bias: Vector::zeros(m),
-        log_std: Vector::from_iterator(m, config.settings.initial_std.iter().map(|s| s.ln())),
-    };
-    let state = LoopState {
+    let state = TrainState {
         iteration: 0,
         theta: theta_of(&initial),
-        baseline: LinearBaseline::default(),
         best_abstract_loss: f64::MAX,
-        safe_iterations: Vec::new(),
         seconds: 0.0,
         done: false,
         history: Vec::new(),
-        prior_gmm: None,
-        first_safe_scope: None,
+        learner: LearnerState::Unknown(UnknownLearner {
+            baseline: LinearBaseline::default(),
+            safe_iterations: Vec::new(),
+            prior_gmm: None,
+            first_safe_scope: None,
+        }),
     };
     dir.write_json("config.json", &config)?;
     policy_file(&initial, &benchmark.state_layout()).save(&dir.path("policy.json"))?;
-    write_progress(&dir, &[])?;
+    dir.write_progress(&[])?;
     dir.write_json("state.json", &state)?;
     Ok(dir)
 }
 
-/// Reads a run's configuration and state, with clear errors for a corrupt directory.
-pub fn load(dir: &RunDir) -> Result<(LoopConfig, LoopState), RunDirError> {
-    let config: LoopConfig = dir.read_json("config.json")?;
-    if config.format != LOOP_FORMAT {
-        return Err(RunDirError::Invalid {
-            path: dir.path("config.json").display().to_string(),
-            message: format!(
-                "format is \"{}\", expected \"{LOOP_FORMAT}\"",
-                config.format
-            ),
-        });
-    }
-    let state: LoopState = dir.read_json("state.json")?;
-    if state.history.len() != state.iteration {
-        return Err(RunDirError::Invalid {
-            path: dir.path("state.json").display().to_string(),
-            message: format!(
-                "{} progress rows for {} iterations",
-                state.history.len(),
-                state.iteration
-            ),
-        });
-    }
+/// Reads an unknown-dynamics run's configuration and state (of the one format, or converted
+/// from the per-route one), with clear errors for a corrupt or known-dynamics directory.
+pub fn load(dir: &RunDir) -> Result<(TrainConfig, TrainState), RunDirError> {
+    let (config, state) = dir.load()?;
+    config.unknown(dir)?;
     Ok((config, state))
-}
-
-/// `progress.csv` from the history.
-pub fn write_progress(dir: &RunDir, history: &[LoopRow]) -> Result<(), RunDirError> {
-    let mut csv = String::from(
-        "iteration,abstract_loss,reward,seconds,sampling,fitting,verifying,updating,model_horizon,kl,unsafe_rollouts\n",
-    );
-    for r in history {
-        csv.push_str(&format!(
-            "{},{},{},{:.3},{:.4},{:.4},{:.4},{:.4},{},{:.3e},{}\n",
-            r.iteration,
-            csv_loss(r.abstract_loss),
-            r.reward,
-            r.seconds,
-            r.sampling,
-            r.fitting,
-            r.verifying,
-            r.updating,
-            r.model_horizon,
-            r.kl,
-            r.unsafe_rollouts
-        ));
-    }
-    dir.write_text("progress.csv", &csv)
 }
 
 /// The states of the reward episodes the policy acted in (steps `t < episode_len`), one per row:
@@ -580,7 +448,7 @@ pub const LQR_START_ITERATIONS: usize = 5;
 
 /// What one iteration produced.
 struct IterationResult {
-    row: LoopRow,
+    row: ProgressRow,
     policy: LinearGaussianPolicy,
     baseline: LinearBaseline,
     safe: Option<(Tvlg, RolloutLoss)>,
@@ -589,16 +457,17 @@ struct IterationResult {
     prior_gmm: Option<Gmm>,
 }
 
-/// One iteration of Fig. 3 (or of the baseline) from `policy`.
+/// One iteration of Fig. 3 (or of the baseline) from `policy`, with the run's settings
+/// (`bench.settings`).
 fn iteration(
     bench: &UnknownBenchmark,
-    config: &LoopConfig,
+    config: &TrainConfig,
     policy: &LinearGaussianPolicy,
     baseline: &LinearBaseline,
     warm: Option<&Gmm>,
     i: usize,
 ) -> anyhow::Result<IterationResult> {
-    let s = &config.settings;
+    let s = &bench.settings;
     let seed = mix(config.seed, i as u64);
     let clock = Instant::now();
     let layout = bench.state_layout();
@@ -661,18 +530,21 @@ fn iteration(
             .map_err(|e| anyhow::anyhow!("init = \"lqr\": {e}"))?;
         let kl = mean_kl(policy, &lqr, &states);
         return Ok(IterationResult {
-            row: LoopRow {
+            row: ProgressRow {
                 iteration: i,
                 abstract_loss: abstract_loss_of(&verdict),
                 reward: finite_reward(samples.mean_return()),
+                parts: 1,
                 seconds: 0.0,
-                sampling,
-                fitting,
-                verifying,
-                updating: clock.elapsed().as_secs_f64(),
-                model_horizon: model.horizon(),
-                kl,
-                unsafe_rollouts: samples.unsafe_rollouts(),
+                model: Some(ModelProgress {
+                    sampling,
+                    fitting,
+                    verifying,
+                    updating: clock.elapsed().as_secs_f64(),
+                    model_horizon: model.horizon(),
+                    kl,
+                    unsafe_rollouts: samples.unsafe_rollouts(),
+                }),
             },
             policy: lqr,
             baseline: fitted_baseline(baseline, &eps, s.gamma),
@@ -706,18 +578,21 @@ fn iteration(
         _ => None,
     };
     Ok(IterationResult {
-        row: LoopRow {
+        row: ProgressRow {
             iteration: i,
             abstract_loss,
             reward: finite_reward(reward),
+            parts: 1,
             seconds: 0.0,
-            sampling,
-            fitting,
-            verifying,
-            updating,
-            model_horizon: model.as_ref().map_or(0, Tvlg::horizon),
-            kl,
-            unsafe_rollouts: samples.unsafe_rollouts(),
+            model: Some(ModelProgress {
+                sampling,
+                fitting,
+                verifying,
+                updating,
+                model_horizon: model.as_ref().map_or(0, Tvlg::horizon),
+                kl,
+                unsafe_rollouts: samples.unsafe_rollouts(),
+            }),
         },
         policy: next,
         baseline,
@@ -831,7 +706,7 @@ pub fn learned_scope(bench: &UnknownBenchmark, coverage: f64, loss: &RolloutLoss
 /// The report of a safe policy: what was shown and with respect to what.
 fn safe_report(
     bench: &UnknownBenchmark,
-    config: &LoopConfig,
+    config: &TrainConfig,
     i: usize,
     model: &Tvlg,
     loss: &RolloutLoss,
@@ -861,9 +736,9 @@ fn safe_report(
         config.method.name(),
         config.seed,
         model.horizon(),
-        config.settings.rollouts,
+        bench.settings.rollouts,
         loss.t_prime,
-        verified_line(&learned_scope(bench, config.settings.coverage, loss)),
+        verified_line(&learned_scope(bench, bench.settings.coverage, loss)),
         config.benchmark,
     )
 }
@@ -886,8 +761,8 @@ pub fn run(
     dir: &RunDir,
     iters: Option<usize>,
     stop: &AtomicBool,
-    on_iteration: &mut dyn FnMut(&LoopRow),
-) -> anyhow::Result<(Outcome, LoopState)> {
+    on_iteration: &mut dyn FnMut(&ProgressRow),
+) -> anyhow::Result<(Outcome, TrainState)> {
     let (mut config, mut state) = load(dir)?;
     // Before anything is rewritten: a run of another state layout is refused as it is.
     let bench = benchmark_of(&config, dir)?;
@@ -895,7 +770,14 @@ pub fn run(
     // A run that stopped at its safe policy is complete whatever the budget: nothing continues,
     // nothing is rewritten. Any other run continues up to a new budget above the iterations it
     // has done.
-    let stopped_safe = config.settings.stop_when_safe && !state.safe_iterations.is_empty();
+    let stop_when_safe = bench.settings.stop_when_safe;
+    let safe_found = |s: &TrainState| {
+        stop_when_safe
+            && s.learner
+                .unknown()
+                .is_some_and(|l| !l.safe_iterations.is_empty())
+    };
+    let stopped_safe = safe_found(&state);
     if let Some(n) = iters.filter(|_| !stopped_safe) {
         config.iters = n;
         dir.write_json("config.json", &config)?;
@@ -913,18 +795,19 @@ pub fn run(
         m * n + 2 * m,
         state.theta.len()
     );
-    let safe_found =
-        |s: &LoopState| config.settings.stop_when_safe && !s.safe_iterations.is_empty();
     while !state.done && !safe_found(&state) && state.iteration < config.iters {
         let started = Instant::now();
         let i = state.iteration;
         let policy = policy_of(&state.theta, n, m);
+        let Some(learner) = state.learner.unknown_mut() else {
+            return Err(dir.wrong_route("state.json", "unknown").into());
+        };
         let it = iteration(
             &bench,
             &config,
             &policy,
-            &state.baseline,
-            state.prior_gmm.as_ref(),
+            &learner.baseline,
+            learner.prior_gmm.as_ref(),
             i,
         )?;
         if !crate::numbers::all_finite(&theta_of(&it.policy)) {
@@ -948,11 +831,11 @@ pub fn run(
                 &format!("{sub}/report.txt"),
                 &safe_report(&bench, &config, i, model, loss),
             )?;
-            if state.first_safe_scope.is_none() {
-                state.first_safe_scope =
-                    Some(learned_scope(&bench, config.settings.coverage, loss));
+            if learner.first_safe_scope.is_none() {
+                learner.first_safe_scope =
+                    Some(learned_scope(&bench, bench.settings.coverage, loss));
             }
-            state.safe_iterations.push(i);
+            learner.safe_iterations.push(i);
         }
         if let Some(model) = &it.model {
             // The model with the policy whose rollouts it was fitted from (for `marvel plot`).
@@ -965,29 +848,33 @@ pub fn run(
         state.best_abstract_loss = state.best_abstract_loss.min(row.abstract_loss);
         state.history.push(row.clone());
         state.iteration += 1;
-        state.prior_gmm = it.prior_gmm;
+        learner.prior_gmm = it.prior_gmm;
         // A safe policy is kept as the run's policy: the step after it is not taken.
-        let keep = safe_found(&state);
+        let keep = stop_when_safe && !learner.safe_iterations.is_empty();
         if !keep {
+            learner.baseline = it.baseline;
             state.theta = theta_of(&it.policy);
-            state.baseline = it.baseline;
         }
         policy_file(&policy_of(&state.theta, n, m), &layout).save(&dir.path("policy.json"))?;
-        write_progress(dir, &state.history)?;
+        dir.write_progress(&state.history)?;
         dir.write_json("state.json", &state)?;
         on_iteration(&row);
         if stop.load(Ordering::SeqCst) && !safe_found(&state) && state.iteration < config.iters {
-            plot_run(dir, &config, &state);
+            plot_run(dir, &config, &bench, &state);
             return Ok((Outcome::Interrupted, state));
         }
     }
     if !state.done {
         state.done = true;
-        dir.write_json("summary.json", &summary(&config, &state))?;
+        dir.write_json("summary.json", &summary(&config, &bench, &state))?;
         dir.write_json("state.json", &state)?;
     }
-    plot_run(dir, &config, &state);
-    let outcome = if state.safe_iterations.is_empty() {
+    plot_run(dir, &config, &bench, &state);
+    let outcome = if state
+        .learner
+        .unknown()
+        .is_none_or(|l| l.safe_iterations.is_empty())
+    {
         Outcome::BudgetUsed
     } else {
         Outcome::Verified
@@ -995,29 +882,50 @@ pub fn run(
     Ok((outcome, state))
 }
 
-/// The outcome of a run from its state.
-pub fn summary(config: &LoopConfig, state: &LoopState) -> LoopSummary {
+/// The outcome of a run from its state (`bench` with the run's settings, [`benchmark_of`]).
+pub fn summary(config: &TrainConfig, bench: &UnknownBenchmark, state: &TrainState) -> TrainSummary {
     let h = &state.history;
-    let sum = |f: fn(&LoopRow) -> f64| h.iter().map(f).sum::<f64>();
-    LoopSummary {
+    let sum = |f: fn(&ModelProgress) -> f64| {
+        h.iter()
+            .filter_map(|r| r.model.as_ref())
+            .map(f)
+            .sum::<f64>()
+    };
+    let (safe_iterations, first_safe_scope) =
+        state.learner.unknown().map_or((Vec::new(), None), |l| {
+            (l.safe_iterations.clone(), l.first_safe_scope)
+        });
+    let first_safe = safe_iterations.first().copied();
+    let coverage = bench.settings.coverage;
+    TrainSummary {
         benchmark: config.benchmark.clone(),
         method: config.method,
         seed: config.seed,
+        dims: bench.state_dim,
+        verified: first_safe.is_some(),
         iterations: state.iteration,
-        first_safe: state.safe_iterations.first().copied(),
-        safe_iterations: state.safe_iterations.clone(),
+        k: None,
+        parts: 1,
         best_abstract_loss: state.best_abstract_loss,
-        final_abstract_loss: h.last().map_or(f64::MAX, |r| r.abstract_loss),
         final_reward: h.last().map_or(f64::MIN, |r| r.reward),
-        best_reward: h.iter().map(|r| r.reward).fold(f64::MIN, f64::max),
         seconds: state.seconds,
-        seconds_sampling: sum(|r| r.sampling),
-        seconds_fitting: sum(|r| r.fitting),
-        seconds_verifying: sum(|r| r.verifying),
-        seconds_updating: sum(|r| r.updating),
-        coverage: config.settings.coverage,
-        semantics: semantics(config.settings.coverage),
-        first_safe_scope: state.first_safe_scope,
+        certificate_confirmed: false,
+        sampled: 0,
+        sample_violations: 0,
+        scope: first_safe_scope,
+        benchmark_label: None,
+        model: Some(ModelSummary {
+            first_safe,
+            safe_iterations,
+            final_abstract_loss: h.last().map_or(f64::MAX, |r| r.abstract_loss),
+            best_reward: h.iter().map(|r| r.reward).fold(f64::MIN, f64::max),
+            seconds_sampling: sum(|m| m.sampling),
+            seconds_fitting: sum(|m| m.fitting),
+            seconds_verifying: sum(|m| m.verifying),
+            seconds_updating: sum(|m| m.updating),
+            coverage,
+            semantics: semantics(coverage),
+        }),
     }
 }
 
@@ -1025,7 +933,7 @@ pub fn summary(config: &LoopConfig, state: &LoopState) -> LoopSummary {
 pub type Curve = Vec<(f64, f64)>;
 
 /// `(iteration, abstract loss)` and `(iteration, reward)` of a history.
-pub fn curves(history: &[LoopRow]) -> (Curve, Curve) {
+pub fn curves(history: &[ProgressRow]) -> (Curve, Curve) {
     let loss = history
         .iter()
         .map(|r| {
@@ -1044,7 +952,7 @@ pub fn curves(history: &[LoopRow]) -> (Curve, Curve) {
     (loss, reward)
 }
 
-fn plot_run(dir: &RunDir, config: &LoopConfig, state: &LoopState) {
+fn plot_run(dir: &RunDir, config: &TrainConfig, bench: &UnknownBenchmark, state: &TrainState) {
     let (loss, reward) = curves(&state.history);
     let name = config.method.name();
     let what = format!("{} ({name}, seed {})", config.benchmark, config.seed);
@@ -1053,7 +961,7 @@ fn plot_run(dir: &RunDir, config: &LoopConfig, state: &LoopState) {
         &dir.path("plots/loss.png"),
         &format!(
             "{what}: TVLG abstract safety loss (n = {})",
-            config.settings.coverage
+            bench.settings.coverage
         ),
         &[(name, &loss)],
     );
@@ -1126,7 +1034,7 @@ npg_step = 0.05
         .unwrap();
         let (outcome, state) = run(&dir, None, &never(), &mut |_| {}).unwrap();
         assert_eq!(outcome, Outcome::Verified, "{:?}", state.history);
-        let first = state.safe_iterations[0];
+        let first = state.learner.unknown().unwrap().safe_iterations[0];
         assert!(state.history[0].abstract_loss > 0.0);
         assert_eq!(state.history[first].abstract_loss, 0.0);
         assert_eq!(state.iteration, first + 1, "stops at the first safe policy");
@@ -1146,20 +1054,24 @@ npg_step = 0.05
         let b = bench();
         let (_, loss, _) = rollout_loss_gradient(&model, &lg, &b.s0, 5.0, b.horizon, &b.safe, None);
         assert_eq!(loss.total, 0.0);
-        let summary: LoopSummary = dir.read_json("summary.json").unwrap();
-        assert_eq!(summary.first_safe, Some(first));
+        let summary = dir.read_summary().unwrap();
+        assert_eq!(summary.model.unwrap().first_safe, Some(first));
+        assert!(summary.verified);
         assert!(dir.path("plots/loss.png").is_file() && dir.path("plots/reward.png").is_file());
         let csv = std::fs::read_to_string(dir.path("progress.csv")).unwrap();
         assert!(csv.starts_with(
-            "iteration,abstract_loss,reward,seconds,sampling,fitting,verifying,updating"
+            "iteration,abstract_loss,reward,parts,seconds,sampling,fitting,verifying,updating"
         ));
         assert_eq!(csv.lines().count(), first + 2);
     }
 
     /// `config.json` of `dir` edited by `edit`; returns the text written.
-    fn edit_config(dir: &RunDir, edit: impl FnOnce(&mut LoopConfig)) -> String {
+    fn edit_config(dir: &RunDir, edit: impl FnOnce(&mut UnknownConfig)) -> String {
         let (mut config, _) = load(dir).unwrap();
-        edit(&mut config);
+        match &mut config.dynamics {
+            DynamicsConfig::Unknown(u) => edit(u),
+            DynamicsConfig::Known(_) => panic!("{config:?}"),
+        }
         dir.write_json("config.json", &config).unwrap();
         std::fs::read_to_string(dir.path("config.json")).unwrap()
     }
@@ -1174,7 +1086,8 @@ npg_step = 0.05
             &tmp.path().join("native"),
         )
         .unwrap();
-        assert_eq!(load(&dir).unwrap().0.state_layout, "variables/x,v");
+        let layout = |c: &TrainConfig| c.unknown(&dir).unwrap().state_layout.clone();
+        assert_eq!(layout(&load(&dir).unwrap().0), "variables/x,v");
         let other = edit_config(&dir, |c| c.state_layout = "variables/v,x".into());
         let e = run(&dir, Some(3), &never(), &mut |_| {})
             .unwrap_err()
@@ -1191,7 +1104,10 @@ npg_step = 0.05
         assert_eq!(load(&dir).unwrap().1.iteration, 0);
         // A config.json without the field is refused, naming the file and the field.
         let mut v: serde_json::Value = serde_json::from_str(&other).unwrap();
-        v.as_object_mut().unwrap().remove("state_layout");
+        v["dynamics"]["unknown"]
+            .as_object_mut()
+            .unwrap()
+            .remove("state_layout");
         let without = serde_json::to_string_pretty(&v).unwrap();
         std::fs::write(dir.path("config.json"), &without).unwrap();
         let e = run(&dir, Some(3), &never(), &mut |_| {})
@@ -1214,7 +1130,7 @@ npg_step = 0.05
         )
         .unwrap();
         let (config, _) = load(&dir).unwrap();
-        assert_eq!(config.state_layout, "thrower/2");
+        assert_eq!(config.unknown(&dir).unwrap().state_layout, "thrower/2");
         assert!(benchmark_of(&config, &dir).is_ok());
     }
 
@@ -1304,7 +1220,7 @@ npg_step = 0.05
             .unwrap();
             let (_, state) = run(&dir, None, &never(), &mut |_| {}).unwrap();
             assert!(
-                state.history[1].model_horizon < b.horizon,
+                state.history[1].model.unwrap().model_horizon < b.horizon,
                 "{:?}",
                 state.history
             );
@@ -1367,7 +1283,7 @@ npg_step = 0.05
         }
     }
 
-    fn bits(state: &LoopState) -> Vec<u64> {
+    fn bits(state: &TrainState) -> Vec<u64> {
         state.theta.iter().map(|x| x.to_bits()).collect()
     }
 
@@ -1402,14 +1318,14 @@ npg_step = 0.05
             let (_, resumed) =
                 run(&RunDir::open(&b.root).unwrap(), None, &never(), &mut |_| {}).unwrap();
             assert_eq!(bits(&whole), bits(&resumed), "{}", method.name());
-            let losses = |s: &LoopState| {
+            let losses = |s: &TrainState| {
                 s.history
                     .iter()
                     .map(|r| (r.abstract_loss.to_bits(), r.reward.to_bits()))
                     .collect::<Vec<_>>()
             };
             assert_eq!(losses(&whole), losses(&resumed));
-            assert_eq!(whole.baseline, resumed.baseline);
+            assert_eq!(whole.learner, resumed.learner);
         }
     }
 
@@ -1422,7 +1338,7 @@ npg_step = 0.05
             &tmp.path().join("r"),
         )
         .unwrap();
-        assert!(is_loop_dir(&dir));
+        assert!(dir.read_config().unwrap().is_unknown());
         std::fs::write(dir.path("state.json"), "{\"iteration\": 1,").unwrap();
         let e = run(&dir, None, &never(), &mut |_| {})
             .unwrap_err()

@@ -1,39 +1,52 @@
 //! The run directory of `marvel train`: everything a run needs to be inspected, plotted and
-//! resumed.
+//! resumed, in one format for known and unknown dynamics (docs/reference/run-directory.md).
 //!
 //! ```text
 //! RUN_DIR/
-//!   config.json            the run's settings and the benchmark file text (format marvel-run/1)
-//!   state.json             the learner's state after the last finished iteration (for --resume)
-//!   progress.csv           iteration,abstract_loss,reward,parts,seconds
+//!   config.json            TrainConfig: the run's settings and the benchmark file text
+//!                          (format marvel-train/1)
+//!   state.json             TrainState: the learner's state after the last finished iteration
+//!   progress.csv           ProgressRow per iteration (PROGRESS_HEADER)
 //!   policy.json            the current policy
-//!   verified_policy.json   the verified policy (Marvel, once the loss is 0)
-//!   certificate.json       its certificate (re-check: marvel check-certificate)
-//!   summary.json           the outcome (verified, iterations, K, seconds, best loss)
+//!   summary.json           TrainSummary: the outcome
 //!   plots/loss.png         abstract loss per iteration
+//!   known dynamics:   verified_policy.json, certificate.json (once the loss is 0)
+//!   unknown dynamics: model.json, model_policy.json, safe/iter-NNNNN/, plots/reward.png
 //! ```
+//!
+//! What the two routes share is one field of each file; what differs is one field holding an
+//! enum ([`DynamicsConfig`], [`LearnerState`]) or an optional part ([`ModelProgress`],
+//! [`ModelSummary`]). Directories of the two earlier per-route formats are read through
+//! [`legacy`], which converts them on load.
 //!
 //! Every file is written to a temporary name in the same directory and renamed into place, and
 //! `state.json` is written after the files it refers to, so a run killed at any moment leaves
 //! the state of its last finished iteration: `--resume` continues from there and reaches the
 //! same result as an uninterrupted run. Floats are written with serde_json's exact round trip.
 
+pub mod legacy;
+
 use std::path::{Path, PathBuf};
 
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
+use crate::dynamics::gmm::Gmm;
 use crate::learn::cegis::{CegisConfig, CegisState};
-use crate::learn::npg::{NpgConfig, NpgState};
+use crate::learn::npg::{LinearBaseline, NpgConfig, NpgState};
+use crate::learn::training::PolicyInit;
+use crate::learn::unknown::LoopSettings;
+use crate::verify::Scope;
 
 /// Format tag of `config.json`.
-pub const RUN_FORMAT: &str = "marvel-run/1";
+pub const TRAIN_FORMAT: &str = "marvel-train/1";
 
 /// Which learner a run uses.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum Method {
-    /// Marvel's CEGIS loop on the abstract safety loss.
+    /// Marvel: the CEGIS loop on the abstract safety loss (known dynamics), the loop of Fig. 3
+    /// with the Eq. 7 step (unknown dynamics).
     Marvel,
     /// The NPG baseline on the shaped reward.
     Npg,
@@ -51,7 +64,7 @@ impl Method {
 /// `config.json`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct RunConfig {
+pub struct TrainConfig {
     pub format: String,
     pub marvel_version: String,
     pub benchmark: String,
@@ -61,6 +74,24 @@ pub struct RunConfig {
     pub seed: u64,
     /// Iteration budget.
     pub iters: usize,
+    /// The settings of the route the benchmark's dynamics take.
+    pub dynamics: DynamicsConfig,
+}
+
+/// The route-specific settings of a run: `{"known": {...}}` or `{"unknown": {...}}`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase", deny_unknown_fields)]
+pub enum DynamicsConfig {
+    /// Known dynamics: Marvel's CEGIS loop or NPG on the benchmark's equations.
+    Known(KnownConfig),
+    /// Unknown dynamics: the Marvel loop on TVLG models fitted to sampled rollouts.
+    Unknown(UnknownConfig),
+}
+
+/// The settings of a known-dynamics run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct KnownConfig {
     pub cegis: CegisConfig,
     pub npg: NpgConfig,
     /// `"deeppoly"` or `"deepz"`.
@@ -72,51 +103,181 @@ pub struct RunConfig {
     pub reward_episodes: usize,
     /// Where the policy started, when it overrides the benchmark's `training.init`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub init: Option<crate::learn::training::PolicyInit>,
+    pub init: Option<PolicyInit>,
 }
 
-/// One row of `progress.csv`.
+/// The settings of an unknown-dynamics run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct UnknownConfig {
+    /// The loop's `[tvlg]` settings: model coverage n, rollouts per iteration, the KL steps.
+    pub tvlg: LoopSettings,
+    /// The layout of the state θ, the models and the policies of the run are over
+    /// (`crate::benchmark::layout`), checked against the benchmark text on resume.
+    pub state_layout: String,
+}
+
+impl TrainConfig {
+    /// The known-dynamics settings, or an error naming `config.json` of `dir`.
+    pub fn known(&self, dir: &RunDir) -> Result<&KnownConfig, RunDirError> {
+        match &self.dynamics {
+            DynamicsConfig::Known(k) => Ok(k),
+            DynamicsConfig::Unknown(_) => Err(dir.wrong_route("config.json", "known")),
+        }
+    }
+
+    /// The unknown-dynamics settings, or an error naming `config.json` of `dir`.
+    pub fn unknown(&self, dir: &RunDir) -> Result<&UnknownConfig, RunDirError> {
+        match &self.dynamics {
+            DynamicsConfig::Unknown(u) => Ok(u),
+            DynamicsConfig::Known(_) => Err(dir.wrong_route("config.json", "unknown")),
+        }
+    }
+
+    /// Whether the run trains on unknown dynamics.
+    pub fn is_unknown(&self) -> bool {
+        matches!(self.dynamics, DynamicsConfig::Unknown(_))
+    }
+}
+
+/// One row of `progress.csv` (and of the history in `state.json`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ProgressRow {
     pub iteration: usize,
-    /// The abstract safety loss before this iteration's step (Marvel: over the partition;
-    /// NPG: of the mean policy over the whole S0).
+    /// The abstract safety loss of this iteration's policy (known dynamics, Marvel: over the
+    /// partition; NPG: of the mean policy over the verifier's partition; unknown dynamics:
+    /// `ℓ_D` of the TVLG symbolic rollout). `f64::MAX`: no finite bound.
     pub abstract_loss: f64,
-    /// Mean return of the deterministic policy.
+    /// Mean return: of the deterministic policy (known dynamics), of this iteration's sampled
+    /// rollouts (unknown dynamics).
     pub reward: f64,
+    /// Parts of S0 the loss is over (unknown dynamics: 1, the box of S0).
     pub parts: usize,
     /// Wall-clock seconds since the start of the run (summed over its resumed parts).
     pub seconds: f64,
+    /// The phases of an unknown-dynamics iteration (`None` for known dynamics).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub model: Option<ModelProgress>,
 }
+
+/// What an unknown-dynamics iteration adds to its progress row.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelProgress {
+    /// Seconds of the iteration's phases.
+    pub sampling: f64,
+    pub fitting: f64,
+    pub verifying: f64,
+    pub updating: f64,
+    /// Steps the fitted model covers.
+    pub model_horizon: usize,
+    /// Mean KL(π_old ‖ π_new) over the sampled states, of this iteration's whole update.
+    pub kl: f64,
+    /// This iteration's sampled rollouts whose real state left φ_safe (or diverged): what the
+    /// real environment says of the sampled policy, whatever the model says.
+    pub unsafe_rollouts: usize,
+}
+
+/// The header of `progress.csv`; a known-dynamics run leaves the model columns empty.
+pub const PROGRESS_HEADER: &str = "iteration,abstract_loss,reward,parts,seconds,sampling,fitting,verifying,updating,model_horizon,kl,unsafe_rollouts";
 
 /// `state.json`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct RunState {
+pub struct TrainState {
     /// Iterations finished.
     pub iteration: usize,
-    /// The policy's θ after `iteration` iterations.
+    /// The policy's parameters after `iteration` iterations (unknown dynamics: `K` row-major,
+    /// `k`, `log σ` of the linear-Gaussian policy).
     pub theta: Vec<f64>,
-    pub cegis: CegisState,
-    pub npg: NpgState,
     pub best_abstract_loss: f64,
-    /// The iteration (1-based count of evaluations) at which the policy was verified.
-    pub verified_at: Option<usize>,
     pub seconds: f64,
     /// The run reached its end (verified, or the budget was used up).
     pub done: bool,
     pub history: Vec<ProgressRow>,
+    /// The route-specific state of the learner.
+    pub learner: LearnerState,
+}
+
+/// The route-specific learner state: `{"known": {...}}` or `{"unknown": {...}}`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase", deny_unknown_fields)]
+pub enum LearnerState {
+    Known(KnownLearner),
+    Unknown(UnknownLearner),
+}
+
+/// The state of the known-dynamics learners between iterations.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct KnownLearner {
+    pub cegis: CegisState,
+    pub npg: NpgState,
+    /// The iteration (1-based count of evaluations) at which the policy was verified.
+    pub verified_at: Option<usize>,
+}
+
+/// The state of the unknown-dynamics loop between iterations.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct UnknownLearner {
+    /// The NPG value baseline.
+    pub baseline: LinearBaseline,
+    /// Iterations whose policy had zero abstract loss (each has a `safe/iter-NNNNN/`).
+    pub safe_iterations: Vec<usize>,
+    /// The GMM prior of the last fit: the next fit's EM starts from it (GPS does the same),
+    /// which takes about a third of a cold fit's time. Kept here so a resumed run fits exactly
+    /// as an uninterrupted one (`None` before the first fit: a cold start).
+    pub prior_gmm: Option<Gmm>,
+    /// What the first zero loss covers (`None` while there is none).
+    pub first_safe_scope: Option<Scope>,
+}
+
+impl LearnerState {
+    pub fn known(&self) -> Option<&KnownLearner> {
+        match self {
+            LearnerState::Known(k) => Some(k),
+            LearnerState::Unknown(_) => None,
+        }
+    }
+
+    pub fn known_mut(&mut self) -> Option<&mut KnownLearner> {
+        match self {
+            LearnerState::Known(k) => Some(k),
+            LearnerState::Unknown(_) => None,
+        }
+    }
+
+    pub fn unknown(&self) -> Option<&UnknownLearner> {
+        match self {
+            LearnerState::Unknown(u) => Some(u),
+            LearnerState::Known(_) => None,
+        }
+    }
+
+    pub fn unknown_mut(&mut self) -> Option<&mut UnknownLearner> {
+        match self {
+            LearnerState::Unknown(u) => Some(u),
+            LearnerState::Known(_) => None,
+        }
+    }
 }
 
 /// `summary.json`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Summary {
+#[serde(deny_unknown_fields)]
+pub struct TrainSummary {
     pub benchmark: String,
     pub method: Method,
     pub seed: u64,
     pub dims: usize,
+    /// A verdict was reached, of the scope `scope` states: for known dynamics the policy is
+    /// verified on the benchmark's equations; for unknown dynamics a policy had zero loss with
+    /// respect to its learned TVLG model (`Model::Learned` in the scope).
     pub verified: bool,
-    /// Iterations until the policy was verified (Marvel) or run (NPG).
+    /// Known dynamics: iterations until the policy was verified (Marvel) or run (NPG);
+    /// unknown dynamics: iterations run.
     pub iterations: usize,
     /// `max K_i`: steps to return into S0 (inductive benchmarks only).
     pub k: Option<usize>,
@@ -124,16 +285,38 @@ pub struct Summary {
     pub best_abstract_loss: f64,
     pub final_reward: f64,
     pub seconds: f64,
-    /// `check-certificate` confirmed the certificate written by this run.
+    /// `check-certificate` confirmed the certificate written by this run (known dynamics).
     pub certificate_confirmed: bool,
     /// Concrete rollouts in the sampling check, and how many violated the property.
     pub sampled: usize,
     pub sample_violations: usize,
     /// What the verdict covers (`None` when not verified).
-    pub scope: Option<crate::verify::Scope>,
+    pub scope: Option<Scope>,
     /// How reports name the benchmark: built-in only when its text is a built-in's
     /// ([`crate::benchmark::Benchmark::label`]).
     pub benchmark_label: Option<String>,
+    /// What an unknown-dynamics run adds (`None` for known dynamics).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub model: Option<ModelSummary>,
+}
+
+/// The part of `summary.json` only an unknown-dynamics run has.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelSummary {
+    /// The first iteration whose policy had zero abstract loss.
+    pub first_safe: Option<usize>,
+    pub safe_iterations: Vec<usize>,
+    pub final_abstract_loss: f64,
+    pub best_reward: f64,
+    pub seconds_sampling: f64,
+    pub seconds_fitting: f64,
+    pub seconds_verifying: f64,
+    pub seconds_updating: f64,
+    /// The coverage n of the TVLG boxes.
+    pub coverage: f64,
+    /// What a zero loss means.
+    pub semantics: String,
 }
 
 /// A run-directory error naming the file and what is wrong.
@@ -249,20 +432,157 @@ impl RunDir {
         write_atomic(&self.path(name), text.as_bytes())
     }
 
-    /// `progress.csv` from the history.
+    /// `progress.csv` from the history: [`PROGRESS_HEADER`], one line per row.
     pub fn write_progress(&self, history: &[ProgressRow]) -> Result<(), RunDirError> {
-        let mut csv = String::from("iteration,abstract_loss,reward,parts,seconds\n");
+        let mut csv = String::from(PROGRESS_HEADER);
+        csv.push('\n');
         for r in history {
             csv.push_str(&format!(
-                "{},{},{},{},{:.3}\n",
+                "{},{},{},{},{:.3}",
                 r.iteration,
                 csv_loss(r.abstract_loss),
                 r.reward,
                 r.parts,
                 r.seconds
             ));
+            match &r.model {
+                Some(m) => csv.push_str(&format!(
+                    ",{:.4},{:.4},{:.4},{:.4},{},{:.3e},{}\n",
+                    m.sampling,
+                    m.fitting,
+                    m.verifying,
+                    m.updating,
+                    m.model_horizon,
+                    m.kl,
+                    m.unsafe_rollouts
+                )),
+                None => csv.push_str(",,,,,,,\n"),
+            }
         }
         self.write_text("progress.csv", &csv)
+    }
+
+    /// A JSON file of the run as an object (`name` names it in errors).
+    fn read_object(
+        &self,
+        name: &str,
+    ) -> Result<serde_json::Map<String, serde_json::Value>, RunDirError> {
+        match self.read_json::<serde_json::Value>(name)? {
+            serde_json::Value::Object(m) => Ok(m),
+            _ => Err(self.invalid(name, "expected a JSON object".into())),
+        }
+    }
+
+    /// `value` as `T`, or an error naming the file `name`.
+    fn typed<T: DeserializeOwned>(
+        &self,
+        name: &str,
+        value: serde_json::Map<String, serde_json::Value>,
+    ) -> Result<T, RunDirError> {
+        serde_json::from_value(serde_json::Value::Object(value))
+            .map_err(|e| self.invalid(name, format!("corrupt run file: {e}")))
+    }
+
+    fn invalid(&self, name: &str, message: String) -> RunDirError {
+        RunDirError::Invalid {
+            path: self.path(name).display().to_string(),
+            message,
+        }
+    }
+
+    /// The error of a file (`name`) that holds a run of the other route than `expected`.
+    pub fn wrong_route(&self, name: &str, expected: &str) -> RunDirError {
+        self.invalid(name, format!("expected a run on {expected} dynamics"))
+    }
+
+    /// `config.json`, of the one format or converted from a per-route one ([`legacy`]).
+    pub fn read_config(&self) -> Result<TrainConfig, RunDirError> {
+        let v = self.read_object("config.json")?;
+        let format = match v.get("format") {
+            Some(serde_json::Value::String(f)) => f.clone(),
+            _ => {
+                return Err(self.invalid(
+                    "config.json",
+                    format!("field `format`: expected a string, e.g. \"{TRAIN_FORMAT}\""),
+                ))
+            }
+        };
+        let v = if format == TRAIN_FORMAT {
+            v
+        } else {
+            legacy::config(v, &format).ok_or_else(|| {
+                self.invalid(
+                    "config.json",
+                    format!(
+                        "format is \"{format}\", expected \"{TRAIN_FORMAT}\" (or \"{}\", \"{}\", read by conversion)",
+                        legacy::KNOWN_FORMAT,
+                        legacy::UNKNOWN_FORMAT
+                    ),
+                )
+            })?
+        };
+        self.typed("config.json", v)
+    }
+
+    /// `state.json`, of the one format or converted from a per-route one ([`legacy`]).
+    pub fn read_state(&self) -> Result<TrainState, RunDirError> {
+        let v = legacy::state(self.read_object("state.json")?);
+        self.typed("state.json", v)
+    }
+
+    /// Reads a run's configuration and state, with clear errors for a missing or corrupt
+    /// directory or files of the two routes mixed.
+    pub fn load(&self) -> Result<(TrainConfig, TrainState), RunDirError> {
+        let config = self.read_config()?;
+        let state = self.read_state()?;
+        if config.is_unknown() != matches!(state.learner, LearnerState::Unknown(_)) {
+            let route = if config.is_unknown() {
+                "unknown"
+            } else {
+                "known"
+            };
+            return Err(self.wrong_route("state.json", route));
+        }
+        if state.history.len() != state.iteration {
+            return Err(self.invalid(
+                "state.json",
+                format!(
+                    "{} progress rows for {} iterations",
+                    state.history.len(),
+                    state.iteration
+                ),
+            ));
+        }
+        Ok((config, state))
+    }
+
+    /// `summary.json` as JSON in the one format (converted from a per-route one, [`legacy`]),
+    /// checked to be a [`TrainSummary`]. The fields are those of the file: a reader that
+    /// tabulates them (`marvel sweep collect`) sees no field the file does not have.
+    pub fn summary_json(&self) -> Result<serde_json::Value, RunDirError> {
+        Ok(serde_json::Value::Object(self.summary_object()?))
+    }
+
+    fn summary_object(&self) -> Result<serde_json::Map<String, serde_json::Value>, RunDirError> {
+        let v = legacy::summary(self.read_object("summary.json")?, || {
+            // A per-route unknown-dynamics summary has no state dimension: θ is K (m × n),
+            // k and log σ of the m actions.
+            let m = self
+                .read_config()
+                .ok()
+                .and_then(|c| c.unknown(self).ok().map(|u| u.tvlg.initial_std.len()))
+                .unwrap_or(1)
+                .max(1);
+            let theta = self.read_state().map(|s| s.theta.len()).unwrap_or(0);
+            theta.saturating_sub(2 * m) / m
+        });
+        self.typed::<TrainSummary>("summary.json", v.clone())?;
+        Ok(v)
+    }
+
+    /// `summary.json` (converted from a per-route format, [`legacy`]).
+    pub fn read_summary(&self) -> Result<TrainSummary, RunDirError> {
+        self.typed("summary.json", self.summary_object()?)
     }
 }
 
@@ -290,10 +610,7 @@ mod tests {
         let dir = RunDir::create(tmp.path()).unwrap();
         std::fs::write(dir.path("config.json"), "{\"format\": 3,").unwrap();
         let dir = RunDir::open(tmp.path()).unwrap();
-        let e = dir
-            .read_json::<RunConfig>("config.json")
-            .unwrap_err()
-            .to_string();
+        let e = dir.read_config().unwrap_err().to_string();
         assert!(e.contains("config.json: line 1, column"), "{e}");
         assert!(e.contains("corrupt run file"), "{e}");
         let e = RunDir::create(tmp.path()).unwrap_err().to_string();

@@ -23,7 +23,8 @@ use crate::learn::npg::{initial_state, npg_step, NpgConfig};
 use crate::learn::plot::plot_losses;
 use crate::learn::policy_init::{embed_linear, initial_policy, lqr_policy, zero_output_layer};
 use crate::learn::run_dir::{
-    Method, ProgressRow, RunConfig, RunDir, RunDirError, RunState, Summary, RUN_FORMAT,
+    DynamicsConfig, KnownConfig, KnownLearner, LearnerState, Method, ProgressRow, RunDir,
+    RunDirError, TrainConfig, TrainState, TrainSummary, TRAIN_FORMAT,
 };
 use crate::learn::training::{PolicyInit, PolicyShape, TrainingSpec};
 
@@ -114,7 +115,8 @@ fn parse_domain(name: &str, dir: &RunDir) -> Result<PolicyDomain, RunDirError> {
     }
 }
 
-/// Everything a run works with, rebuilt from `config.json`.
+/// Everything a run works with: the benchmark (parsed once from `config.json`'s text, or the
+/// one a new run was started with) and what its settings make of it.
 struct Context {
     benchmark: Benchmark,
     /// The benchmark with the tightened training specification.
@@ -123,24 +125,41 @@ struct Context {
     options: VerifyOptions,
 }
 
-fn context(config: &RunConfig, dir: &RunDir) -> anyhow::Result<Context> {
-    let source = format!("{} (benchmark text)", dir.path("config.json").display());
-    let benchmark = Benchmark::parse(&config.benchmark_text, &source)?;
-    let spec = TrainingSpec::of(&benchmark)?;
-    let options = VerifyOptions {
-        domain: parse_domain(&config.domain, dir)?,
-        order: config.order,
-        max_parts: config.cegis.max_parts,
-    };
-    Ok(Context {
-        train: training_benchmark_of(&benchmark, &config.cegis),
-        benchmark,
-        spec,
-        options,
-    })
+impl Context {
+    fn new(
+        benchmark: Benchmark,
+        spec: TrainingSpec,
+        known: &KnownConfig,
+        dir: &RunDir,
+    ) -> Result<Context, RunDirError> {
+        let options = VerifyOptions {
+            domain: parse_domain(&known.domain, dir)?,
+            order: known.order,
+            max_parts: known.cegis.max_parts,
+        };
+        Ok(Context {
+            train: training_benchmark_of(&benchmark, &known.cegis),
+            benchmark,
+            spec,
+            options,
+        })
+    }
+
+    /// The context of a run from its `config.json`.
+    fn of_run(config: &TrainConfig, known: &KnownConfig, dir: &RunDir) -> anyhow::Result<Context> {
+        let source = format!("{} (benchmark text)", dir.path("config.json").display());
+        let benchmark = Benchmark::parse(&config.benchmark_text, &source)?;
+        let spec = TrainingSpec::of(&benchmark)?;
+        Ok(Context::new(benchmark, spec, known, dir)?)
+    }
 }
 
-fn the_policy(ctx: &Context, config: &RunConfig, theta: Option<&[f64]>) -> anyhow::Result<Policy> {
+fn the_policy(
+    ctx: &Context,
+    config: &TrainConfig,
+    known: &KnownConfig,
+    theta: Option<&[f64]>,
+) -> anyhow::Result<Policy> {
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
     let mut policy = initial_policy(
         &ctx.spec.policy,
@@ -148,7 +167,7 @@ fn the_policy(ctx: &Context, config: &RunConfig, theta: Option<&[f64]>) -> anyho
         ctx.benchmark.action_dim(),
         &mut rng,
     );
-    let init = config.init.unwrap_or(ctx.spec.init);
+    let init = known.init.unwrap_or(ctx.spec.init);
     if init == PolicyInit::Zero {
         zero_output_layer(&mut policy);
     }
@@ -183,19 +202,13 @@ pub fn start(
     settings: &TrainSettings,
     out: &std::path::Path,
 ) -> anyhow::Result<RunDir> {
-    let spec = TrainingSpec::of(benchmark)?.for_init(settings.init);
+    let file_spec = TrainingSpec::of(benchmark)?;
+    let spec = file_spec.for_init(settings.init);
     if settings.iters == 0 {
         anyhow::bail!("--iters must be at least 1");
     }
     let dir = RunDir::create(out)?;
-    let config = RunConfig {
-        format: RUN_FORMAT.to_string(),
-        marvel_version: env!("CARGO_PKG_VERSION").to_string(),
-        benchmark: benchmark.name.clone(),
-        benchmark_text: benchmark.source_text.clone(),
-        method: settings.method,
-        seed: settings.seed,
-        iters: settings.iters,
+    let known = KnownConfig {
         cegis: CegisConfig {
             gradient: settings.gradient,
             learning_rate: settings.learning_rate.unwrap_or(spec.learning_rate),
@@ -214,23 +227,35 @@ pub fn start(
         reward_episodes: 20,
         init: settings.init,
     };
-    let ctx = context(&config, &dir)?;
-    let policy = the_policy(&ctx, &config, None)?;
+    let ctx = Context::new(benchmark.clone(), file_spec, &known, &dir)?;
+    let config = TrainConfig {
+        format: TRAIN_FORMAT.to_string(),
+        marvel_version: env!("CARGO_PKG_VERSION").to_string(),
+        benchmark: benchmark.name.clone(),
+        benchmark_text: benchmark.source_text.clone(),
+        method: settings.method,
+        seed: settings.seed,
+        iters: settings.iters,
+        dynamics: DynamicsConfig::Known(known.clone()),
+    };
+    let policy = the_policy(&ctx, &config, &known, None)?;
     let env = BenchmarkEnv {
         benchmark: &ctx.benchmark,
         reward: &ctx.spec.reward,
-        episode_steps: config.episode_steps,
+        episode_steps: known.episode_steps,
     };
-    let state = RunState {
+    let state = TrainState {
         iteration: 0,
         theta: policy.params().iter().copied().collect(),
-        cegis: CegisState::new(&ctx.benchmark, policy.num_params()),
-        npg: initial_state(&env),
         best_abstract_loss: f64::MAX,
-        verified_at: None,
         seconds: 0.0,
         done: false,
         history: Vec::new(),
+        learner: LearnerState::Known(KnownLearner {
+            cegis: CegisState::new(&ctx.benchmark, policy.num_params()),
+            npg: initial_state(&env),
+            verified_at: None,
+        }),
     };
     dir.write_json("config.json", &config)?;
     policy.save(&dir.path("policy.json"))?;
@@ -239,26 +264,11 @@ pub fn start(
     Ok(dir)
 }
 
-/// Reads a run's configuration and state, with clear errors for a missing or corrupt directory.
-pub fn load(dir: &RunDir) -> Result<(RunConfig, RunState), RunDirError> {
-    let config: RunConfig = dir.read_json("config.json")?;
-    if config.format != RUN_FORMAT {
-        return Err(RunDirError::Invalid {
-            path: dir.path("config.json").display().to_string(),
-            message: format!("format is \"{}\", expected \"{RUN_FORMAT}\"", config.format),
-        });
-    }
-    let state: RunState = dir.read_json("state.json")?;
-    if state.history.len() != state.iteration {
-        return Err(RunDirError::Invalid {
-            path: dir.path("state.json").display().to_string(),
-            message: format!(
-                "{} progress rows for {} iterations",
-                state.history.len(),
-                state.iteration
-            ),
-        });
-    }
+/// Reads a known-dynamics run's configuration and state (of the one format, or converted from
+/// the per-route one), with clear errors for a missing, corrupt or unknown-dynamics directory.
+pub fn load(dir: &RunDir) -> Result<(TrainConfig, TrainState), RunDirError> {
+    let (config, state) = dir.load()?;
+    config.known(dir)?;
     Ok((config, state))
 }
 
@@ -271,54 +281,59 @@ pub fn run(
     stop: &AtomicBool,
     show_progress: bool,
     on_iteration: &mut dyn FnMut(&ProgressRow),
-) -> anyhow::Result<(Outcome, RunState)> {
+) -> anyhow::Result<(Outcome, TrainState)> {
     let (mut config, mut state) = load(dir)?;
+    let verified_at = |s: &TrainState| s.learner.known().and_then(|l| l.verified_at);
     // A verified run is complete whatever the budget: nothing continues, nothing is
     // rewritten. Any other run continues up to a new budget above the iterations it has done.
-    if let Some(n) = iters.filter(|_| state.verified_at.is_none()) {
+    if let Some(n) = iters.filter(|_| verified_at(&state).is_none()) {
         config.iters = n;
         dir.write_json("config.json", &config)?;
     }
     // A run that ended by its budget reopens when the budget is now larger (also when a run
     // was stopped after the new budget was written, before its first new iteration).
-    if state.done && state.verified_at.is_none() && state.iteration < config.iters {
+    if state.done && verified_at(&state).is_none() && state.iteration < config.iters {
         state.done = false;
     }
-    let ctx = context(&config, dir)?;
-    let mut policy = the_policy(&ctx, &config, Some(&state.theta))?;
+    let known = config.known(dir)?;
+    let ctx = Context::of_run(&config, known, dir)?;
+    let mut policy = the_policy(&ctx, &config, known, Some(&state.theta))?;
     let env = BenchmarkEnv {
         benchmark: &ctx.benchmark,
         reward: &ctx.spec.reward,
-        episode_steps: config.episode_steps,
+        episode_steps: known.episode_steps,
     };
-    let mut outcome = if state.verified_at.is_some() {
+    let mut outcome = if verified_at(&state).is_some() {
         Outcome::Verified
     } else {
         Outcome::BudgetUsed
     };
-    while !state.done && state.verified_at.is_none() && state.iteration < config.iters {
+    while !state.done && verified_at(&state).is_none() && state.iteration < config.iters {
         let started = Instant::now();
         let i = state.iteration;
-        let reward = env.mean_return(&policy, config.reward_episodes, config.seed);
+        let Some(learner) = state.learner.known_mut() else {
+            return Err(dir.wrong_route("state.json", "known").into());
+        };
+        let reward = env.mean_return(&policy, known.reward_episodes, config.seed);
         let (loss, parts, verified) = match config.method {
             Method::Marvel => {
-                let npg_turn = config.cegis.npg_every.is_some_and(|k| i % k == k - 1);
+                let npg_turn = known.cegis.npg_every.is_some_and(|k| i % k == k - 1);
                 if npg_turn {
                     let e = evaluate(
                         &ctx.benchmark,
                         &ctx.train,
                         &policy,
-                        &state.cegis.boxes(),
+                        &learner.cegis.boxes(),
                         &ctx.options,
                         false,
                     )?;
-                    let parts = state.cegis.parts.len();
+                    let parts = learner.cegis.parts.len();
                     if !e.verified {
                         npg_step(
                             &env,
                             &mut policy,
-                            &mut state.npg,
-                            &config.npg,
+                            &mut learner.npg,
+                            &known.npg,
                             mix(config.seed, i as u64),
                         );
                     }
@@ -328,8 +343,8 @@ pub fn run(
                         &ctx.benchmark,
                         &ctx.train,
                         &mut policy,
-                        &mut state.cegis,
-                        &config.cegis,
+                        &mut learner.cegis,
+                        &known.cegis,
                         &ctx.options,
                         mix(config.seed, i as u64),
                     )?;
@@ -352,8 +367,8 @@ pub fn run(
                     npg_step(
                         &env,
                         &mut policy,
-                        &mut state.npg,
-                        &config.npg,
+                        &mut learner.npg,
+                        &known.npg,
                         mix(config.seed, i as u64),
                     );
                 }
@@ -372,13 +387,14 @@ pub fn run(
             reward: if reward.is_finite() { reward } else { f64::MIN },
             parts,
             seconds: state.seconds,
+            model: None,
         };
         state.history.push(row.clone());
         state.iteration += 1;
         if verified {
             // The loss at iteration i is 0: the policy after i steps is verified (for NPG too:
             // the baseline's mean policy verified without verification feedback).
-            state.verified_at = Some(i);
+            learner.verified_at = Some(i);
             outcome = Outcome::Verified;
         }
         let theta: Vec<f64> = policy.params().iter().copied().collect();
@@ -397,7 +413,7 @@ pub fn run(
         dir.write_json("state.json", &state)?;
         on_iteration(&row);
         if stop.load(Ordering::SeqCst)
-            && state.verified_at.is_none()
+            && verified_at(&state).is_none()
             && state.iteration < config.iters
         {
             plot_run(dir, &config, &state);
@@ -405,7 +421,7 @@ pub fn run(
         }
     }
     if !state.done {
-        let summary = finish(dir, &config, &ctx, &policy, &state, show_progress)?;
+        let summary = finish(dir, &config, known, &ctx, &policy, &state, show_progress)?;
         state.done = true;
         dir.write_json("summary.json", &summary)?;
         dir.write_json("state.json", &state)?;
@@ -414,7 +430,7 @@ pub fn run(
     Ok((outcome, state))
 }
 
-fn plot_run(dir: &RunDir, config: &RunConfig, state: &RunState) {
+fn plot_run(dir: &RunDir, config: &TrainConfig, state: &TrainState) {
     let points: Vec<(f64, f64)> = state
         .history
         .iter()
@@ -438,17 +454,22 @@ fn plot_run(dir: &RunDir, config: &RunConfig, state: &RunState) {
 /// `summary.json`.
 fn finish(
     dir: &RunDir,
-    config: &RunConfig,
+    config: &TrainConfig,
+    known: &KnownConfig,
     ctx: &Context,
     policy: &Policy,
-    state: &RunState,
+    state: &TrainState,
     show_progress: bool,
-) -> anyhow::Result<Summary> {
+) -> anyhow::Result<TrainSummary> {
+    let learner = state
+        .learner
+        .known()
+        .ok_or_else(|| dir.wrong_route("state.json", "known"))?;
     // The policy exactly as a reader of the JSON file sees it.
     let policy = Policy::from_json_str(&policy.to_json_string(), "policy.json")?;
     let (verification, parts) = match config.method {
         Method::Marvel => {
-            let boxes = state.cegis.boxes();
+            let boxes = learner.cegis.boxes();
             let e = evaluate(
                 &ctx.benchmark,
                 &ctx.benchmark,
@@ -499,28 +520,29 @@ fn finish(
         sampled = check.0;
         sample_violations = check.1;
     }
-    Ok(Summary {
+    Ok(TrainSummary {
         benchmark: config.benchmark.clone(),
         method: config.method,
         seed: config.seed,
         dims: ctx.benchmark.state_dim(),
         verified: verification.verified,
-        iterations: state.verified_at.unwrap_or(state.iteration),
+        iterations: learner.verified_at.unwrap_or(state.iteration),
         k: verification.max_k(),
         parts,
         best_abstract_loss: state.best_abstract_loss,
         final_reward: BenchmarkEnv {
             benchmark: &ctx.benchmark,
             reward: &ctx.spec.reward,
-            episode_steps: config.episode_steps,
+            episode_steps: known.episode_steps,
         }
-        .mean_return(&policy, config.reward_episodes, config.seed),
+        .mean_return(&policy, known.reward_episodes, config.seed),
         seconds: state.seconds,
         certificate_confirmed,
         sampled,
         sample_violations,
         scope: verification.scope(&ctx.benchmark, &policy),
         benchmark_label: Some(ctx.benchmark.label()),
+        model: None,
     })
 }
 
@@ -604,7 +626,7 @@ mod tests {
         .unwrap();
         let (outcome, state) = run(&dir, None, &never(), false, &mut |_| {}).unwrap();
         assert_eq!(outcome, Outcome::Verified);
-        let summary: Summary = dir.read_json("summary.json").unwrap();
+        let summary = dir.read_summary().unwrap();
         assert!(summary.verified && summary.iterations < 400, "{summary:?}");
         assert_eq!(state.history.last().unwrap().abstract_loss, 0.0);
         assert!(summary.certificate_confirmed);
@@ -642,7 +664,7 @@ mod tests {
             .unwrap();
             let (outcome, _) = run(&dir, None, &never(), false, &mut |_| {}).unwrap();
             assert_eq!(outcome, Outcome::Verified, "{name}");
-            let summary: Summary = dir.read_json("summary.json").unwrap();
+            let summary = dir.read_summary().unwrap();
             assert!(summary.certificate_confirmed, "{name}");
             assert_eq!((summary.sampled, summary.sample_violations), (100_000, 0));
         }
@@ -702,7 +724,7 @@ B = [[1.0]]
         assert_eq!((n, bad), (10, 10));
     }
 
-    fn bits(state: &RunState) -> Vec<u64> {
+    fn bits(state: &TrainState) -> Vec<u64> {
         state.theta.iter().map(|x| x.to_bits()).collect()
     }
 
@@ -739,14 +761,14 @@ B = [[1.0]]
                 run(&reopened, None, &never(), false, &mut |_| {}).unwrap();
             assert_ne!(resumed_outcome, Outcome::Interrupted);
             assert_eq!(bits(&whole), bits(&resumed), "{}", method.name());
-            let losses = |s: &RunState| {
+            let losses = |s: &TrainState| {
                 s.history
                     .iter()
                     .map(|r| r.abstract_loss.to_bits())
                     .collect::<Vec<_>>()
             };
             assert_eq!(losses(&whole), losses(&resumed));
-            assert_eq!(whole.cegis, resumed.cegis);
+            assert_eq!(whole.learner, resumed.learner);
         }
     }
 
@@ -759,12 +781,9 @@ B = [[1.0]]
         let dir = start(&b, &TrainSettings::new(Method::Npg, 0, 40), tmp.path()).unwrap();
         let (outcome, state) = run(&dir, None, &never(), false, &mut |_| {}).unwrap();
         assert_eq!(outcome, Outcome::Verified);
-        assert_eq!(state.verified_at, Some(0));
+        assert_eq!(state.learner.known().unwrap().verified_at, Some(0));
         assert_eq!(state.iteration, 1);
-        let summary: Summary = serde_json::from_str(
-            &std::fs::read_to_string(tmp.path().join("summary.json")).unwrap(),
-        )
-        .unwrap();
+        let summary = dir.read_summary().unwrap();
         assert!(summary.verified && summary.certificate_confirmed);
         assert_eq!(summary.iterations, 0);
         let verified = Policy::load(&tmp.path().join("verified_policy.json")).unwrap();
@@ -773,8 +792,9 @@ B = [[1.0]]
 
     fn the_start_policy(dir: &RunDir) -> crate::linalg::Vector {
         let (config, _) = load(dir).unwrap();
-        let ctx = context(&config, dir).unwrap();
-        the_policy(&ctx, &config, None).unwrap().params()
+        let known = config.known(dir).unwrap();
+        let ctx = Context::of_run(&config, known, dir).unwrap();
+        the_policy(&ctx, &config, known, None).unwrap().params()
     }
 
     #[test]

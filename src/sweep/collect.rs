@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use serde_json::Value;
 
 use crate::benchmark::paper;
-use crate::learn::run_dir::write_atomic;
+use crate::learn::run_dir::{write_atomic, RunDir};
 
 use super::file::same_key;
 use super::manifest::{Manifest, OutputKind};
@@ -90,13 +90,8 @@ pub fn rows(dir: &Path) -> Result<(Manifest, Vec<Row>, Vec<String>), SweepError>
         let mut fields = BTreeMap::new();
         let summary = match m.output_kind {
             OutputKind::RunDir if state == CellState::Done => {
-                let path = m.output(dir, cell).join("summary.json");
-                let text = std::fs::read_to_string(&path)
-                    .map_err(|e| SweepError::dir(&path, e.to_string()))?;
-                Some(
-                    serde_json::from_str::<Value>(&text)
-                        .map_err(|e| SweepError::dir(&path, format!("corrupt summary: {e}")))?,
-                )
+                // Either route's summary, of the one format or converted from a per-route one.
+                Some(RunDir::new(&m.output(dir, cell)).summary_json()?)
             }
             _ => status.as_ref().and_then(|s| s.summary.clone()),
         };

@@ -44,6 +44,9 @@ pub enum SweepError {
     Read { file: String, message: String },
     #[error("{path}: {message}")]
     Dir { path: String, message: String },
+    /// A cell's run directory (the error names the file).
+    #[error(transparent)]
+    Run(#[from] crate::learn::run_dir::RunDirError),
 }
 
 impl SweepError {
