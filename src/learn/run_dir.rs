@@ -16,15 +16,15 @@
 //!
 //! What the two routes share is one field of each file; what differs is one field holding an
 //! enum ([`DynamicsConfig`], [`LearnerState`]) or an optional part ([`ModelProgress`],
-//! [`ModelSummary`]). Directories of the two earlier per-route formats are read through
-//! [`legacy`], which converts them on load.
+//! [`ModelSummary`]). Directories of the per-route formats `marvel-run/1` and
+//! `marvel-loop/1` are read through [`per_route`], which converts them on load.
 //!
 //! Every file is written to a temporary name in the same directory and renamed into place, and
 //! `state.json` is written after the files it refers to, so a run killed at any moment leaves
 //! the state of its last finished iteration: `--resume` continues from there and reaches the
 //! same result as an uninterrupted run. Floats are written with serde_json's exact round trip.
 
-pub mod legacy;
+pub mod per_route;
 
 use std::path::{Path, PathBuf};
 
@@ -495,7 +495,7 @@ impl RunDir {
         self.invalid(name, format!("expected a run on {expected} dynamics"))
     }
 
-    /// `config.json`, of the one format or converted from a per-route one ([`legacy`]).
+    /// `config.json`, of the one format or converted from a per-route one ([`per_route`]).
     pub fn read_config(&self) -> Result<TrainConfig, RunDirError> {
         let v = self.read_object("config.json")?;
         let format = match v.get("format") {
@@ -510,13 +510,13 @@ impl RunDir {
         let v = if format == TRAIN_FORMAT {
             v
         } else {
-            legacy::config(v, &format).ok_or_else(|| {
+            per_route::config(v, &format).ok_or_else(|| {
                 self.invalid(
                     "config.json",
                     format!(
                         "format is \"{format}\", expected \"{TRAIN_FORMAT}\" (or \"{}\", \"{}\", read by conversion)",
-                        legacy::KNOWN_FORMAT,
-                        legacy::UNKNOWN_FORMAT
+                        per_route::KNOWN_FORMAT,
+                        per_route::UNKNOWN_FORMAT
                     ),
                 )
             })?
@@ -524,9 +524,9 @@ impl RunDir {
         self.typed("config.json", v)
     }
 
-    /// `state.json`, of the one format or converted from a per-route one ([`legacy`]).
+    /// `state.json`, of the one format or converted from a per-route one ([`per_route`]).
     pub fn read_state(&self) -> Result<TrainState, RunDirError> {
-        let v = legacy::state(self.read_object("state.json")?);
+        let v = per_route::state(self.read_object("state.json")?);
         self.typed("state.json", v)
     }
 
@@ -556,7 +556,7 @@ impl RunDir {
         Ok((config, state))
     }
 
-    /// `summary.json` as JSON in the one format (converted from a per-route one, [`legacy`]),
+    /// `summary.json` as JSON in the one format (converted from a per-route one, [`per_route`]),
     /// checked to be a [`TrainSummary`]. The fields are those of the file: a reader that
     /// tabulates them (`marvel sweep collect`) sees no field the file does not have.
     pub fn summary_json(&self) -> Result<serde_json::Value, RunDirError> {
@@ -564,7 +564,7 @@ impl RunDir {
     }
 
     fn summary_object(&self) -> Result<serde_json::Map<String, serde_json::Value>, RunDirError> {
-        let v = legacy::summary(self.read_object("summary.json")?, || {
+        let v = per_route::summary(self.read_object("summary.json")?, || {
             // A per-route unknown-dynamics summary has no state dimension: θ is K (m × n),
             // k and log σ of the m actions.
             let m = self
@@ -580,7 +580,7 @@ impl RunDir {
         Ok(v)
     }
 
-    /// `summary.json` (converted from a per-route format, [`legacy`]).
+    /// `summary.json` (converted from a per-route format, [`per_route`]).
     pub fn read_summary(&self) -> Result<TrainSummary, RunDirError> {
         self.typed("summary.json", self.summary_object()?)
     }
@@ -615,6 +615,37 @@ mod tests {
         assert!(e.contains("corrupt run file"), "{e}");
         let e = RunDir::create(tmp.path()).unwrap_err().to_string();
         assert!(e.contains("already holds a run"), "{e}");
+    }
+
+    #[test]
+    fn known_and_unknown_progress_rows_are_written_under_the_one_header() {
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = RunDir::create(tmp.path()).unwrap();
+        let row = |model| ProgressRow {
+            iteration: 0,
+            abstract_loss: f64::MAX,
+            reward: -1.5,
+            parts: 1,
+            seconds: 0.25,
+            model,
+        };
+        let unknown = ModelProgress {
+            model_horizon: 20,
+            unsafe_rollouts: 3,
+            ..ModelProgress::default()
+        };
+        dir.write_progress(&[row(None), row(Some(unknown))])
+            .unwrap();
+        let csv = std::fs::read_to_string(dir.path("progress.csv")).unwrap();
+        let lines: Vec<&str> = csv.lines().collect();
+        assert_eq!(lines[0], PROGRESS_HEADER);
+        assert_eq!(lines[1], "0,inf,-1.5,1,0.250,,,,,,,");
+        assert_eq!(
+            lines[2],
+            "0,inf,-1.5,1,0.250,0.0000,0.0000,0.0000,0.0000,20,0.000e0,3"
+        );
+        let columns = PROGRESS_HEADER.split(',').count();
+        assert!(lines.iter().all(|l| l.split(',').count() == columns));
     }
 
     #[test]
