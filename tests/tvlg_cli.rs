@@ -188,3 +188,82 @@ fn accuracy_fit_actions_applied_regresses_on_the_clipped_actions() {
     assert!(sampled > 4.0, "sampled: {sampled}");
     assert!(applied < 1.6, "applied: {applied}");
 }
+
+#[test]
+fn accuracy_controller_policy_without_a_policy_closes_the_loop_with_the_exploration_policy() {
+    // The exploration policy ignores the state, so it is a linear-Gaussian policy over the
+    // verification state as well: the symbolic rollout runs it exactly, with no fitted stand-in.
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("acc.h5");
+    let run = |controller: &str, out: &std::path::Path| {
+        marvel(&[
+            "accuracy",
+            "reacher",
+            "--controller",
+            controller,
+            "--rollouts",
+            "40",
+            "--fit-rollouts",
+            "8",
+            "--horizon",
+            "10",
+            "--threads",
+            "1",
+            "--json",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+    };
+    let o = run("policy", &out);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(j["states"], 400, "{j}");
+    // The tightness summary is there, over the 10 steps × 9 coordinates less the ones whose
+    // real states do not spread.
+    let pairs = j["tightness"]["pairs"].as_u64().unwrap();
+    assert!(pairs > 0 && pairs <= 90, "{j}");
+    assert!(j["tightness"]["median"].as_f64().unwrap() > 0.0, "{j}");
+    assert_eq!(j["tightness_per_coordinate"].as_array().unwrap().len(), 9);
+    assert!(out.is_file());
+    // The fitted controller's result differs from the exact policy's (another closed loop).
+    let fitted = dir.path().join("fitted.h5");
+    let f = run("fitted", &fitted);
+    assert!(f.status.success(), "{}", String::from_utf8_lossy(&f.stderr));
+    let jf: serde_json::Value = serde_json::from_slice(&f.stdout).unwrap();
+    assert_ne!(jf["tightness"], j["tightness"]);
+}
+
+#[test]
+fn accuracy_reports_tightness_in_its_text_and_its_log() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("acc.h5");
+    let o = marvel(&[
+        "accuracy",
+        "reacher",
+        "--rollouts",
+        "30",
+        "--fit-rollouts",
+        "8",
+        "--horizon",
+        "5",
+        "--threads",
+        "1",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        stdout.contains("tightness (box width / real [0.1 %, 99.9 %] range"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("tightness per dimension"), "{stdout}");
+    let f = hdf5::File::open(&out).unwrap();
+    let ratio: Vec<f64> = f.dataset("tightness").unwrap().read_raw().unwrap();
+    assert_eq!(ratio.len(), 6 * 9);
+    // Step 0 has no ratio; later steps have some.
+    assert!(ratio[..9].iter().all(|r| r.is_nan()));
+    assert!(ratio[9..].iter().any(|r| r.is_finite() && *r > 0.0));
+    let median: f64 = f.attr("tightness_median").unwrap().read_scalar().unwrap();
+    assert!(median.is_finite());
+}

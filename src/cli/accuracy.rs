@@ -150,7 +150,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(n) = r.s0_from_resets {
         println!("S0: the hull of {n} seeded resets (an estimate)");
     }
-    print_counts(&r.counts, &r.coords, if r.loop_sampled { 12 } else { 28 });
+    let width = if r.loop_sampled { 12 } else { 28 };
+    print_counts(&r.counts, &r.coords, width);
+    print_tightness(&r, width);
     if let Some(k) = r.unsafe_rollouts {
         println!(
             "unsafe rollouts (the real state leaves phi_safe within {} steps): {}",
@@ -174,6 +176,39 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     println!("wrote {}", r.output);
     Ok(())
+}
+
+/// `x` with three decimals, or `–` for none.
+fn ratio(x: Option<f64>) -> String {
+    x.map_or_else(|| "–".into(), |x| format!("{x:.3}"))
+}
+
+/// Prints the tightness of the boxes overall and per coordinate.
+fn print_tightness(r: &job::AccuracySummary, width: usize) {
+    println!(
+        "tightness (box width / real [0.1 %, 99.9 %] range; a well-fitted Gaussian model at n = 5 gives 1.62): median {}, 90th percentile {} over {} (step, coordinate) pairs",
+        ratio(r.tightness.median),
+        ratio(r.tightness.p90),
+        r.tightness.pairs
+    );
+    if r.tightness_steps_too_few_states > 0 || r.tightness_degenerate_pairs > 0 {
+        println!(
+            "  left out: {} steps with fewer than {} real states, {} pairs whose real states do not spread",
+            r.tightness_steps_too_few_states,
+            job::tightness::MIN_STATES,
+            r.tightness_degenerate_pairs
+        );
+    }
+    println!("tightness per dimension (median, 90th percentile over steps):");
+    for (j, c) in r.tightness_per_coordinate.iter().enumerate() {
+        println!(
+            "  {:>2} {:<width$} {} {}",
+            j,
+            c.coord,
+            ratio(c.stats.median),
+            ratio(c.stats.p90)
+        );
+    }
 }
 
 /// Prints the inaccuracy of `c` overall, per coordinate-sample, per dimension (`names`, padded

@@ -367,7 +367,8 @@ fn summary_train(md: &mut String, keys: &[&String], groups: &[(Vec<String>, Vec<
 }
 
 /// The columns of an accuracy summary over seeds, in order: the share of states outside (the
-/// paper's Sec. 5.2 measure) with its 95 % Clopper–Pearson interval, then the counts behind it.
+/// paper's Sec. 5.2 measure) with its 95 % Clopper–Pearson interval, then the counts behind it,
+/// then how tight the boxes are (box width over the real spread: median and 90th percentile).
 const ACCURACY_COLUMNS: &[&str] = &[
     "percent_outside",
     "percent_outside_ci_low",
@@ -376,6 +377,8 @@ const ACCURACY_COLUMNS: &[&str] = &[
     "states_outside",
     "model_horizon",
     "percent_coordinates_outside",
+    "tightness.median",
+    "tightness.p90",
 ];
 
 fn summary_generic(

@@ -14,6 +14,8 @@ use crate::rollout::hdf5_log::{h5err, put_data, put_scalar, put_str};
 use crate::rollout::Batch;
 use crate::verify::tvlg::TvlgRollout;
 
+use super::tightness::Tightness;
+
 /// Counts of states outside the boxes.
 #[derive(Debug, Clone, PartialEq)]
 pub struct AccuracyCounts {
@@ -254,6 +256,7 @@ pub fn write_log(
     batch: &Batch,
     rollout: &TvlgRollout,
     counts: &AccuracyCounts,
+    tightness: &Tightness,
     meta: &AccuracyMeta,
 ) -> Result<(), IoError> {
     let target = out.target().to_path_buf();
@@ -316,6 +319,35 @@ pub fn write_log(
             "per_dim_outside",
             &[d],
             &counts.per_dim_outside,
+            path,
+        )?;
+        let rows = |m: &[Vec<f64>]| -> Vec<f64> { m.iter().flatten().copied().collect() };
+        put_data(&file, "tightness", &[h, d], &rows(&tightness.ratio), path)?;
+        put_data(
+            &file,
+            "spread_low",
+            &[h, d],
+            &rows(&tightness.spread_low),
+            path,
+        )?;
+        put_data(
+            &file,
+            "spread_high",
+            &[h, d],
+            &rows(&tightness.spread_high),
+            path,
+        )?;
+        let nan = f64::NAN;
+        put_scalar(
+            &file,
+            "tightness_median",
+            tightness.overall.median.unwrap_or(nan),
+            path,
+        )?;
+        put_scalar(
+            &file,
+            "tightness_p90",
+            tightness.overall.p90.unwrap_or(nan),
             path,
         )?;
         put_scalar(&file, "coverage", rollout.coverage, path)?;

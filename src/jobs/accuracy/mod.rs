@@ -17,6 +17,7 @@
 //!   that differs from gym's observation. The linear-Gaussian policy closes the loop.
 
 pub mod counts;
+pub mod tightness;
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -28,6 +29,7 @@ use serde::Serialize;
 pub use counts::{
     clopper_pearson, count_outside, percent, write_log, AccuracyCounts, AccuracyMeta, Rates,
 };
+pub use tightness::{tightness, CoordinateTightness, RatioStats, Tightness};
 
 use super::{check_layout, load_policy, Progress};
 use crate::absint::IntervalBox;
@@ -97,6 +99,15 @@ pub struct AccuracySummary {
     #[serde(flatten)]
     pub rates: Rates,
     pub coverage: f64,
+    /// Box width over the real states' [0.1 %, 99.9 %] range, over every (step, coordinate)
+    /// pair ([`tightness`]).
+    pub tightness: RatioStats,
+    /// The same per coordinate, over its steps.
+    pub tightness_per_coordinate: Vec<CoordinateTightness>,
+    /// Steps without a tightness ratio for having fewer real states than
+    /// [`tightness::MIN_STATES`], and pairs without one for a real spread of zero.
+    pub tightness_steps_too_few_states: usize,
+    pub tightness_degenerate_pairs: usize,
     pub fresh_rollouts: usize,
     /// Rollouts the model was fitted from (0 for a loaded model).
     pub fit_rollouts: usize,
@@ -237,11 +248,24 @@ fn finish(
     meta: AccuracyMeta,
 ) -> anyhow::Result<AccuracySummary> {
     let output = out.target().display().to_string();
-    write_log(out, &m.fresh, &m.rollout, &m.counts, &meta)?;
+    let tight = tightness(&m.fresh, &m.rollout.boxes);
+    write_log(out, &m.fresh, &m.rollout, &m.counts, &tight, &meta)?;
     Ok(AccuracySummary {
         bench: meta.benchmark,
         rates: Rates::of(&m.counts),
         coverage: config.coverage,
+        tightness: tight.overall,
+        tightness_per_coordinate: meta
+            .state_coords
+            .iter()
+            .zip(&tight.per_coordinate)
+            .map(|(c, s)| CoordinateTightness {
+                coord: c.clone(),
+                stats: *s,
+            })
+            .collect(),
+        tightness_steps_too_few_states: tight.steps_too_few_states,
+        tightness_degenerate_pairs: tight.degenerate_pairs,
         fresh_rollouts: m.fresh.n,
         fit_rollouts: meta.fit_rollouts,
         model_horizon: m.model.horizon(),
@@ -333,7 +357,7 @@ fn run_from_reset(
         ),
     };
     let layout = StateLayout::of_task(info);
-    if config.controller == ControllerChoice::Policy {
+    if config.controller == ControllerChoice::Policy && config.policy.is_some() {
         // The policy acts on the verification state in the symbolic rollout: it must be over
         // this task's layout, checked before anything is sampled.
         check_layout(&layout, &policy_file, policy.state_layout.as_deref())?;
@@ -450,7 +474,16 @@ fn run_from_reset(
             Controller::Fitted(fitted)
         }
         ControllerChoice::Policy => {
-            linear = LinearGaussianPolicy::from_policy(&policy)
+            // The exploration policy ignores the state: over the verification state it is the
+            // same Gaussian, exactly.
+            let over_state;
+            let policy = if config.policy.is_none() {
+                over_state = exploration_policy(info.verif_dim, &model.ctrl_range());
+                &over_state
+            } else {
+                &policy
+            };
+            linear = LinearGaussianPolicy::from_policy(policy)
                 .map_err(|e| anyhow::anyhow!("{policy_file}: {e}"))?;
             anyhow::ensure!(
                 linear.gain.ncols() == info.verif_dim,
