@@ -45,6 +45,8 @@ pub enum What {
     Sweep(super::bench_sweep::Args),
     /// Off-screen rendering speed (OSMesa): frames per second of `marvel render`'s renderer.
     Render(super::bench_render::Args),
+    /// Rollout log size and write speed: the ragged, compressed layout against the padded one.
+    Log(super::bench_log::Args),
 }
 
 #[derive(Debug, clap::Args)]
@@ -77,6 +79,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         What::Verify(a) => super::bench_verify::run(a),
         What::Sweep(a) => super::bench_sweep::run(a),
         What::Render(a) => super::bench_render::run(a),
+        What::Log(a) => super::bench_log::run(a),
     }
 }
 

@@ -62,6 +62,28 @@ fn batch_bytes(n: usize, horizon: usize, per_state: usize, act_dim: usize) -> f6
         * ((horizon as f64 + 1.0) * per_state as f64 + horizon as f64 * (act_dim as f64 + 1.0))
 }
 
+/// MuJoCo's version as `major.minor.patch` (the library checked against the headers at load).
+fn mujoco_version() -> String {
+    // SAFETY: mj_version has no preconditions.
+    let v = unsafe { crate::sim::ffi::mj_version() };
+    format!("{}.{}.{}", v / 100, v / 10 % 10, v % 10)
+}
+
+/// The options that decide a batch's content, as one JSON object (the thread count is left
+/// out: a batch is the same on any number of threads).
+fn flags(job: &RolloutJob, horizon: usize) -> String {
+    serde_json::json!({
+        "task": job.task,
+        "policy": job.policy.as_ref().map(|p| p.display().to_string()),
+        "n": job.n,
+        "horizon": horizon,
+        "seed": job.seed,
+        "ignore_termination": job.ignore_termination,
+        "model": job.model.as_ref().map(|p| p.display().to_string()),
+    })
+    .to_string()
+}
+
 /// Samples the rollouts and writes the log.
 pub fn run(job: &RolloutJob, progress: &dyn Progress) -> anyhow::Result<RolloutSummary> {
     let (info, model) = load_task_model(&job.task, job.model.as_deref())?;
@@ -97,11 +119,23 @@ pub fn run(job: &RolloutJob, progress: &dyn Progress) -> anyhow::Result<RolloutS
     )?;
     progress.end();
     let seconds = start.elapsed().as_secs_f64();
-    let meta = BatchMeta {
-        policy_file,
-        policy_sha256,
-        state_coords: info.verif_coords.iter().map(|s| s.to_string()).collect(),
-    };
+    let meta =
+        BatchMeta {
+            policy_file,
+            policy_sha256,
+            state_coords: info.verif_coords.iter().map(|s| s.to_string()).collect(),
+            gym_id: info.gym_id.to_string(),
+            mjcf_file: model.path().display().to_string(),
+            mjcf_sha256: match &job.model {
+                Some(p) => crate::io::sha256_hex(&std::fs::read(p).map_err(|e| {
+                    anyhow::anyhow!("{}: cannot read the MJCF file: {e}", p.display())
+                })?),
+                None => crate::io::sha256_hex(info.model_xml.as_bytes()),
+            },
+            mujoco_version: mujoco_version(),
+            marvel_version: env!("CARGO_PKG_VERSION").to_string(),
+            flags: flags(job, horizon),
+        };
     write_batch(out, &batch, &meta)?;
     Ok(RolloutSummary {
         task: info.name.to_string(),
