@@ -89,6 +89,9 @@ pub struct Args {
     /// NPG episodes per iteration.
     #[arg(long, value_parser = super::flags::at_least_one)]
     pub npg_episodes: Option<usize>,
+    /// The NPG baseline: verify its mean policy every N-th iteration and at the last (default 1).
+    #[arg(long, value_parser = super::flags::at_least_one)]
+    pub npg_verify_every: Option<usize>,
     /// Where the policy starts (default: the benchmark's `training.init`).
     #[arg(long, value_enum)]
     pub init: Option<crate::learn::training::PolicyInit>,
@@ -124,6 +127,7 @@ impl Args {
             ("--npg-every", self.npg_every.is_some()),
             ("--npg-step-size", self.npg_step_size.is_some()),
             ("--npg-episodes", self.npg_episodes.is_some()),
+            ("--npg-verify-every", self.npg_verify_every.is_some()),
             ("--domain", self.domain.is_some()),
             ("--init", self.init.is_some()),
         ];
@@ -269,6 +273,9 @@ pub fn run(args: Args) -> anyhow::Result<Status> {
             }
             if let Some(n) = args.npg_episodes {
                 s.npg.episodes = n;
+            }
+            if let Some(n) = args.npg_verify_every {
+                s.npg.verify_every = n;
             }
             s.domain = match args.domain.unwrap_or(DomainArg::Deeppoly) {
                 DomainArg::Deeppoly => PolicyDomain::DeepPoly,

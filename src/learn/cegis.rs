@@ -34,8 +34,10 @@
 //! Surrogates of the loss for training only, each off by default (`[training]` fields, see
 //! [`crate::learn::training`]): the output layer's step scaled (`output_scale`), each atom counted
 //! relative to its width ([`normalise_atoms`]), and the mean of `ln(1 + L_i)` over the parts
-//! descended ([`log_part_weight`]). They change the gradient, never the verdict, which is always
-//! read from the boxes against the true specification.
+//! descended ([`log_part_weight`]), and a curriculum over the horizon (`horizon_start`, see
+//! [`CegisState::curriculum`]). They change the gradient, never the verdict, which is always
+//! read from the boxes against the true specification. A learner that is not verified after
+//! `restart_every` gradient steps starts again from a fresh random draw ([`restart`]).
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -84,6 +86,14 @@ pub struct CegisConfig {
     /// ([`log_part_weight`]).
     #[serde(default)]
     pub log_loss: bool,
+    /// The horizon curriculum's first training horizon ([`CegisState::curriculum`]; `None`:
+    /// train on the benchmark's horizon from the start).
+    #[serde(default)]
+    pub horizon_start: Option<usize>,
+    /// Re-draw the policy from the random initialisation after this many gradient steps
+    /// without a verified policy ([`restart`]; `None`: never).
+    #[serde(default)]
+    pub restart_every: Option<usize>,
 }
 
 /// The weight of a part's gradient when training descends `1/N Σ_i ln(1 + L_i)`:
@@ -190,6 +200,23 @@ pub struct CegisState {
     pub stall: usize,
     /// Factor on the learning rate: halved when the loss stalls and the partition is at its cap.
     pub lr_scale: f64,
+    /// The horizon curriculum's current training horizon (`None`: the benchmark's). While it is
+    /// shorter than the benchmark's horizon the gradient is taken on the safety loss of its
+    /// steps only (φ_reach left out), and the horizon doubles each time that loss is 0 over
+    /// every part, up to the benchmark's. Why: from a random start an unstable system
+    /// (CartPole's pole) leaves φ_safe early and its boxes saturate, and beyond the saturation
+    /// the loss is flat in θ; over a short horizon the boxes stay bounded and the whole loss has
+    /// a gradient. A part is decided within a shorter horizon only when its boxes return into
+    /// φ_reach in it (the verdict is then the benchmark's), and is undecided otherwise.
+    #[serde(default)]
+    pub curriculum: Option<usize>,
+    /// Whether the curriculum has been set up from the configuration (at the first iteration
+    /// and at every restart).
+    #[serde(default)]
+    pub curriculum_begun: bool,
+    /// How many times the policy was re-drawn ([`restart`]).
+    #[serde(default)]
+    pub restarts: u64,
 }
 
 impl CegisState {
@@ -202,6 +229,9 @@ impl CegisState {
             best_loss: f64::MAX,
             stall: 0,
             lr_scale: 1.0,
+            curriculum: None,
+            curriculum_begun: false,
+            restarts: 0,
         }
     }
 
@@ -254,10 +284,35 @@ pub fn evaluate(
     options: &VerifyOptions,
     with_gradient: bool,
 ) -> Result<Evaluation, VerifyError> {
+    evaluate_within(
+        benchmark,
+        train,
+        policy,
+        parts,
+        options,
+        with_gradient,
+        None,
+    )
+}
+
+/// [`evaluate`] with the training loss over the curriculum's `horizon` (`None`: `train`'s; see
+/// [`CegisState::curriculum`]). Below the benchmark's horizon a part whose boxes do not return
+/// into φ_reach within `horizon` is undecided (true loss +∞, not verified): only a return
+/// within the steps computed decides a part as the full horizon would.
+pub fn evaluate_within(
+    benchmark: &Benchmark,
+    train: &Benchmark,
+    policy: &Policy,
+    parts: &[IntervalBox],
+    options: &VerifyOptions,
+    with_gradient: bool,
+    horizon: Option<usize>,
+) -> Result<Evaluation, VerifyError> {
     let cl = closed_loop(benchmark, policy, options)?;
+    let horizon = horizon.filter(|&h| h < train.horizon);
     let evals: Vec<PartEval> = parts
         .par_iter()
-        .map(|part| evaluate_part(benchmark, train, &cl, part, with_gradient))
+        .map(|part| evaluate_part(benchmark, train, &cl, part, with_gradient, horizon))
         .collect();
     let loss = if evals.is_empty() {
         f64::INFINITY
@@ -279,7 +334,7 @@ pub fn evaluate(
     })
 }
 
-/// One part's evaluation (see [`evaluate`]); the training loss is saturated as
+/// One part's evaluation (see [`evaluate_within`]); the training loss is saturated as
 /// [`SATURATION`] describes.
 fn evaluate_part(
     benchmark: &Benchmark,
@@ -287,10 +342,39 @@ fn evaluate_part(
     cl: &ClosedLoop<'_>,
     part: &IntervalBox,
     with_gradient: bool,
+    curriculum: Option<usize>,
+) -> PartEval {
+    let mut e = evaluate_part_over(benchmark, train, cl, part, with_gradient, curriculum);
+    if let Some(h) = curriculum {
+        let returned = e.result.loss.as_ref().is_some_and(|l| l.reached);
+        if !returned && e.result.failure.is_none() {
+            e.result.loss = None;
+            e.result.failure = Some(format!(
+                "not decided within the training horizon of {h} steps"
+            ));
+        }
+    }
+    e
+}
+
+/// [`evaluate_part`] before an undecided part is marked: over `curriculum` steps (`None`:
+/// `train`'s horizon) and, with a curriculum, on the safety loss alone.
+fn evaluate_part_over(
+    benchmark: &Benchmark,
+    train: &Benchmark,
+    cl: &ClosedLoop<'_>,
+    part: &IntervalBox,
+    with_gradient: bool,
+    curriculum: Option<usize>,
 ) -> PartEval {
     let p = cl.policy.num_params();
-    let horizon = train.horizon;
-    let (safe, reach) = (&train.safe, train.reach.as_ref());
+    let horizon = curriculum.unwrap_or(train.horizon);
+    let safe = &train.safe;
+    let reach = if curriculum.is_some() {
+        None
+    } else {
+        train.reach.as_ref()
+    };
     let full = if with_gradient {
         rollout_loss_gradient(cl, part, horizon, safe, reach)
             .map(|g| (g.boxes, g.loss.total, g.theta, g.s0_radius))
@@ -426,8 +510,10 @@ fn partition_loss(
     parts: &[IntervalBox],
     options: &VerifyOptions,
     log: bool,
+    curriculum: Option<usize>,
 ) -> f64 {
-    evaluate(benchmark, train, policy, parts, options, false).map_or(f64::INFINITY, |e| {
+    let e = evaluate_within(benchmark, train, policy, parts, options, false, curriculum);
+    e.map_or(f64::INFINITY, |e| {
         if log {
             e.parts
                 .iter()
@@ -460,9 +546,20 @@ pub fn cegis_step(
     options: &VerifyOptions,
     rng_seed: u64,
 ) -> Result<CegisIteration, VerifyError> {
+    if config
+        .restart_every
+        .is_some_and(|n| state.adam_t >= n.max(1) as u64)
+    {
+        restart(benchmark, policy, state, rng_seed);
+    }
+    if !state.curriculum_begun {
+        state.curriculum = config.horizon_start.filter(|&h| h < train.horizon);
+        state.curriculum_begun = true;
+    }
+    let curriculum = state.curriculum;
     let boxes = state.boxes();
     let white = matches!(config.gradient, Gradient::WhiteBox);
-    let evaluation = evaluate(benchmark, train, policy, &boxes, options, white)?;
+    let evaluation = evaluate_within(benchmark, train, policy, &boxes, options, white, curriculum)?;
     let parts = boxes.len();
     if evaluation.verified {
         return Ok(CegisIteration {
@@ -470,6 +567,20 @@ pub fn cegis_step(
             parts,
             refined: false,
         });
+    }
+    if let Some(h) = curriculum {
+        if evaluation.train_loss == 0.0 {
+            // Safe over h steps on every part: the next stage of the curriculum (this
+            // iteration's gradient is 0).
+            state.curriculum = Some(2 * h).filter(|&h2| h2 < train.horizon);
+            state.best_loss = f64::MAX;
+            state.stall = 0;
+            return Ok(CegisIteration {
+                evaluation,
+                parts,
+                refined: false,
+            });
+        }
     }
     let theta = policy.params();
     let p = theta.len();
@@ -495,7 +606,15 @@ pub fn cegis_step(
             let mut probe = policy.clone();
             random_search_gradient(theta.as_slice(), nu, directions, &mut rng, |t| {
                 probe.set_params(t);
-                let l = partition_loss(benchmark, train, &probe, &boxes, options, config.log_loss);
+                let l = partition_loss(
+                    benchmark,
+                    train,
+                    &probe,
+                    &boxes,
+                    options,
+                    config.log_loss,
+                    curriculum,
+                );
                 // A perturbation whose abstraction fails counts as a very large loss.
                 Ok::<f64, VerifyError>(if l.is_finite() { l } else { 1e12 })
             })?
@@ -568,6 +687,24 @@ pub fn cegis_step(
         refined,
     })
 }
+
+/// Starts the learner again from a fresh draw of the random initialisation
+/// ([`crate::learn::policy_init::redraw`], seeded by `rng_seed`): Adam's moments, the partition
+/// (back to S0 as one part), the step-size control and the curriculum are reset. Why: from
+/// mjrl's start some seeds descend into "do nothing" (MagneticPtr: the MLP's output shrinks
+/// towards the zero controller, since with a loose abstraction a larger action widens the
+/// boxes), a local minimum of the abstract loss that neither the step-size control nor the
+/// partition leaves; another draw of the same class usually does not.
+pub fn restart(benchmark: &Benchmark, policy: &mut Policy, state: &mut CegisState, rng_seed: u64) {
+    let mut rng = ChaCha8Rng::seed_from_u64(rng_seed ^ RESTART_SALT);
+    crate::learn::policy_init::redraw(policy, &mut rng);
+    let restarts = state.restarts + 1;
+    *state = CegisState::new(benchmark, policy.num_params());
+    state.restarts = restarts;
+}
+
+/// Separates the seed of a restart's draw from the iteration's black-box directions.
+const RESTART_SALT: u64 = 0x5EED_0F_2E57_A27;
 
 /// The smallest factor the step-size control takes the learning rate down to.
 pub const MIN_LR_SCALE: f64 = 1.0 / 64.0;
@@ -691,6 +828,8 @@ mod tests {
             output_scale: 10.0,
             normalise_atoms: true,
             log_loss: true,
+            horizon_start: None,
+            restart_every: None,
         };
         let train = training_benchmark_of(&b, &config);
         assert_ne!(train.safe, b.safe);
@@ -717,6 +856,148 @@ mod tests {
         assert_eq!(s.len(), 41);
         assert!(s[..36].iter().all(|&x| x == 1.0));
         assert!(s[36..].iter().all(|&x| x == 15.0));
+    }
+
+    /// A linear CartPole policy verified on S0 as one part (K = 191): the LQR start after four
+    /// CEGIS iterations.
+    fn verified_cartpole_policy() -> Policy {
+        Policy::linear(
+            crate::linalg::Matrix::from_row_slice(
+                1,
+                4,
+                &[
+                    1.3106033402103572,
+                    2.087245136677635,
+                    30.20033151277139,
+                    7.582295307328145,
+                ],
+            ),
+            crate::linalg::Vector::from_vec(vec![0.0020587074410266318]),
+        )
+    }
+
+    #[test]
+    fn below_the_full_horizon_only_a_part_that_returns_into_phi_reach_is_decided() {
+        // A verified CartPole policy returns every box into S0 within the horizon, at step K.
+        let b = Benchmark::resolve("cartpole").unwrap();
+        let policy = verified_cartpole_policy();
+        let opts = VerifyOptions::default();
+        let parts = [s0_box(&b)];
+        let full = evaluate(&b, &b, &policy, &parts, &opts, false).unwrap();
+        assert!(full.verified);
+        let k = full.parts[0].result.loss.as_ref().unwrap().t_prime;
+        assert!(k > 1 && k < b.horizon, "{k}");
+        // Within K steps: the same verdict and loss as over the whole horizon.
+        let within = evaluate_within(&b, &b, &policy, &parts, &opts, false, Some(k)).unwrap();
+        assert!(within.verified);
+        assert_eq!(within.loss, full.loss);
+        // Below K the part is undecided: not verified, true loss +∞, although it is safe there.
+        let short = evaluate_within(&b, &b, &policy, &parts, &opts, false, Some(k - 1)).unwrap();
+        assert!(!short.verified && short.loss.is_infinite());
+        assert_eq!(short.train_loss, 0.0);
+        let why = short.parts[0].result.failure.as_deref().unwrap();
+        assert!(why.contains("training horizon"), "{why}");
+    }
+
+    #[test]
+    fn a_pure_safety_property_is_never_verified_below_its_horizon() {
+        // ACC (no φ_reach, safety for 50 steps): the zero controller is safe over 5 steps but
+        // that says nothing about the 50.
+        let b = Benchmark::resolve("acc").unwrap();
+        assert!(b.reach.is_none());
+        let policy = Policy::linear(
+            crate::linalg::Matrix::zeros(b.action_dim(), b.state_dim()),
+            crate::linalg::Vector::zeros(b.action_dim()),
+        );
+        let opts = VerifyOptions::default();
+        let parts = [s0_box(&b)];
+        let short = evaluate_within(&b, &b, &policy, &parts, &opts, false, Some(5)).unwrap();
+        assert!(!short.verified);
+        assert!(short.parts.iter().all(|p| !p.result.verified()));
+    }
+
+    #[test]
+    fn the_curriculum_doubles_the_training_horizon_once_its_safety_loss_is_zero() {
+        // A verified CartPole policy is safe over any prefix and returns into S0 at step K:
+        // each iteration below K is one stage of the curriculum, and the run is verified once
+        // the training horizon reaches K.
+        let b = Benchmark::resolve("cartpole").unwrap();
+        let mut policy = verified_cartpole_policy();
+        let opts = VerifyOptions::default();
+        let full = evaluate(&b, &b, &policy, &[s0_box(&b)], &opts, false).unwrap();
+        let k = full.parts[0].result.loss.as_ref().unwrap().t_prime;
+        let h0 = (k / 5).max(1);
+        let config = CegisConfig {
+            gradient: Gradient::WhiteBox,
+            learning_rate: 0.1,
+            max_parts: 4,
+            patience: 10,
+            npg_every: None,
+            margin: 0.0,
+            output_scale: 1.0,
+            normalise_atoms: false,
+            log_loss: false,
+            horizon_start: Some(h0),
+            restart_every: None,
+        };
+        let mut state = CegisState::new(&b, policy.num_params());
+        let before = policy.params();
+        let mut h = h0;
+        for i in 0..10 {
+            let it = cegis_step(&b, &b, &mut policy, &mut state, &config, &opts, i).unwrap();
+            if h >= k {
+                assert!(it.evaluation.verified, "{h} {k}");
+                break;
+            }
+            assert!(!it.evaluation.verified);
+            h *= 2;
+            assert_eq!(state.curriculum, Some(h).filter(|&h| h < b.horizon));
+        }
+        assert!(h >= k);
+        // A stage change takes no step.
+        assert_eq!(policy.params(), before);
+    }
+
+    #[test]
+    fn a_restart_redraws_the_policy_and_resets_the_learner_after_restart_every_steps() {
+        let b = Benchmark::resolve("magnetic-ptr").unwrap();
+        let shape = crate::learn::training::PolicyShape::Mlp { hidden: vec![4, 4] };
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let mut policy = crate::learn::policy_init::initial_policy(
+            &shape,
+            b.state_dim(),
+            b.action_dim(),
+            &mut rng,
+        );
+        let config = CegisConfig {
+            gradient: Gradient::WhiteBox,
+            learning_rate: 0.03,
+            max_parts: 64,
+            patience: 1,
+            npg_every: None,
+            margin: 0.02,
+            output_scale: 1.0,
+            normalise_atoms: false,
+            log_loss: false,
+            horizon_start: None,
+            restart_every: Some(3),
+        };
+        let opts = VerifyOptions::default();
+        let mut state = CegisState::new(&b, policy.num_params());
+        for i in 0..3 {
+            cegis_step(&b, &b, &mut policy, &mut state, &config, &opts, i).unwrap();
+        }
+        assert_eq!((state.adam_t, state.restarts), (3, 0));
+        let trained = policy.params();
+        // The fourth iteration starts from a fresh draw: one step on it, one part, one restart.
+        cegis_step(&b, &b, &mut policy, &mut state, &config, &opts, 3).unwrap();
+        assert_eq!((state.adam_t, state.restarts), (1, 1));
+        assert!(state.parts.len() <= 2);
+        let redrawn = policy.params();
+        assert_ne!(redrawn, trained);
+        // The draw is mjrl's initialisation (output weights about 1e-2) plus one step of 0.03.
+        let out = &redrawn.as_slice()[redrawn.len() - 5..redrawn.len() - 1];
+        assert!(out.iter().all(|w| w.abs() < 0.1), "{out:?}");
     }
 
     #[test]

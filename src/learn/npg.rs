@@ -29,6 +29,17 @@ pub struct NpgConfig {
     pub step_size: f64,
     pub damping: f64,
     pub min_log_std: f64,
+    /// The baseline's mean policy is verified (its abstract loss measured) every
+    /// `verify_every`-th iteration and at the last one: the verifier, not the NPG step, is what
+    /// a baseline iteration costs (a full partition of S0 per call). Between two measurements
+    /// the progress rows repeat the last measured loss, so the first verified iteration reported
+    /// is the first measured one (a multiple of `verify_every`). 1: every iteration.
+    #[serde(default = "every_iteration")]
+    pub verify_every: usize,
+}
+
+fn every_iteration() -> usize {
+    1
 }
 
 impl Default for NpgConfig {
@@ -40,6 +51,7 @@ impl Default for NpgConfig {
             step_size: 0.01,
             damping: 1e-4,
             min_log_std: -3.0,
+            verify_every: 1,
         }
     }
 }

@@ -59,6 +59,25 @@ pub fn initial_policy(
     }
 }
 
+/// A fresh draw of [`initial_policy`] for `policy`'s architecture, written into `policy`'s
+/// parameters (its clip, noise and layout stay): the restart of a learner that is stuck
+/// (`restart_every` of [`crate::learn::training::TrainingSpec`]). A policy without parameters
+/// is left as it is.
+pub fn redraw(policy: &mut Policy, rng: &mut ChaCha8Rng) {
+    let shape = match &policy.kind {
+        PolicyKind::Linear { .. } => PolicyShape::Linear,
+        PolicyKind::Mlp { layers } => PolicyShape::Mlp {
+            hidden: layers[..layers.len().saturating_sub(1)]
+                .iter()
+                .map(|l| l.bias.len())
+                .collect(),
+        },
+        PolicyKind::Zero | PolicyKind::Uniform { .. } => return,
+    };
+    let fresh = initial_policy(&shape, policy.obs_dim, policy.act_dim, rng);
+    policy.set_params(fresh.params().as_slice());
+}
+
 /// Sets the output layer of `policy` to 0 (every parameter of a linear policy), so that it is the
 /// zero controller; an MLP's hidden layers keep their weights, and its output weights get a
 /// gradient from the first step on (`∂a/∂W_out` is the last hidden layer's activation).

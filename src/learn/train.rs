@@ -206,6 +206,8 @@ pub fn start(
             output_scale: spec.output_scale,
             normalise_atoms: spec.normalise_atoms,
             log_loss: spec.log_loss,
+            horizon_start: spec.horizon_start,
+            restart_every: spec.restart_every,
         },
         npg: settings.npg,
         domain: domain_name(settings.domain),
@@ -346,9 +348,19 @@ pub fn run(
                 // verifier would certify (the Gaussian noise is exploration only).
                 // A baseline policy that verifies ends the run as Marvel's does: it is the
                 // policy the run reports and certifies, not the one a further step makes.
-                let e = verify(&ctx.benchmark, &policy, &ctx.options)?;
-                let parts = e.parts.len();
-                if !e.verified {
+                // Measured every `npg.verify_every`-th iteration and at the last; the rows
+                // between repeat the last measurement.
+                let every = config.npg.verify_every.max(1);
+                let measured = match state.history.last() {
+                    Some(_) if i % every != 0 && i + 1 < config.iters => None,
+                    _ => Some(verify(&ctx.benchmark, &policy, &ctx.options)?),
+                };
+                let (loss, parts, verified) = match (&measured, state.history.last()) {
+                    (Some(e), _) => (e.loss, e.parts.len(), e.verified),
+                    (None, Some(r)) => (r.abstract_loss, r.parts, false),
+                    (None, None) => (f64::INFINITY, 0, false),
+                };
+                if !verified {
                     npg_step(
                         &env,
                         &mut policy,
@@ -357,7 +369,7 @@ pub fn run(
                         mix(config.seed, i as u64),
                     );
                 }
-                (e.loss, parts, e.verified)
+                (loss, parts, verified)
             }
         };
         state.seconds += started.elapsed().as_secs_f64();

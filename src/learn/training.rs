@@ -26,10 +26,13 @@
 //! output_scale = 1.0        # factor on Adam's step for the output layer (a = c * f(s))
 //! normalise_atoms = false   # train on each atom's violation relative to its width
 //! log_loss = false          # descend the mean over parts of ln(1 + L_i)
+//! # horizon_start = 25      # horizon curriculum: train on the safety of the first 25 steps,
+//! #                         # double when that loss is 0, up to the benchmark's horizon
+//! # restart_every = 500     # re-draw the random initialisation after 500 unverified steps
 //! ```
 //!
 //! A `[training.random]` table (fields `learning_rate`, `margin`, `max_parts`, `patience`,
-//! `output_scale`, `normalise_atoms`, `log_loss`) replaces those settings for a run that starts
+//! `output_scale`, `normalise_atoms`, `log_loss`, `horizon_start`, `restart_every`) replaces those settings for a run that starts
 //! from `init = "random"`, whether the file or `marvel train --init random` chose it: a benchmark
 //! whose default is the LQR start keeps the settings of both routes.
 //!
@@ -108,6 +111,12 @@ pub struct TrainingSpec {
     pub normalise_atoms: bool,
     /// Descend the mean of `ln(1 + L_i)` over the parts ([`crate::learn::cegis::log_part_weight`]).
     pub log_loss: bool,
+    /// The horizon curriculum's first training horizon ([`crate::learn::cegis::CegisState`]'s
+    /// `curriculum`; `None`: off).
+    pub horizon_start: Option<usize>,
+    /// Gradient steps without a verified policy after which the policy is re-drawn from the
+    /// random initialisation ([`crate::learn::cegis::restart`]; `None`: never).
+    pub restart_every: Option<usize>,
     /// The `[training.random]` table: learner settings that replace the ones above when the
     /// policy starts from `init = "random"` (chosen by the file or by `--init`), so that one file
     /// carries the settings of both routes ([`TrainingSpec::for_init`]).
@@ -124,6 +133,8 @@ pub struct RouteSettings {
     pub output_scale: Option<f64>,
     pub normalise_atoms: Option<bool>,
     pub log_loss: Option<bool>,
+    pub horizon_start: Option<usize>,
+    pub restart_every: Option<usize>,
 }
 
 #[derive(Deserialize, Default)]
@@ -136,6 +147,8 @@ struct RouteFile {
     output_scale: Option<f64>,
     normalise_atoms: Option<bool>,
     log_loss: Option<bool>,
+    horizon_start: Option<usize>,
+    restart_every: Option<usize>,
 }
 
 /// Checks a route's settings; `err(field, message)` names the field.
@@ -169,6 +182,14 @@ fn route_settings(
         None => None,
         Some(x) => Some(numbers::positive(x).map_err(|m| err("output_scale", m))?),
     };
+    let horizon_start = match f.horizon_start {
+        None => None,
+        Some(h) => Some(numbers::at_least(h, 1).map_err(|m| err("horizon_start", m))?),
+    };
+    let restart_every = match f.restart_every {
+        None => None,
+        Some(n) => Some(numbers::at_least(n, 1).map_err(|m| err("restart_every", m))?),
+    };
     Ok(RouteSettings {
         learning_rate,
         margin,
@@ -177,6 +198,8 @@ fn route_settings(
         output_scale,
         normalise_atoms: f.normalise_atoms,
         log_loss: f.log_loss,
+        horizon_start,
+        restart_every,
     })
 }
 
@@ -206,6 +229,8 @@ struct TrainingFile {
     output_scale: Option<f64>,
     normalise_atoms: Option<bool>,
     log_loss: Option<bool>,
+    horizon_start: Option<usize>,
+    restart_every: Option<usize>,
     random: Option<RouteFile>,
 }
 
@@ -316,6 +341,8 @@ impl TrainingSpec {
                 output_scale: t.output_scale,
                 normalise_atoms: t.normalise_atoms,
                 log_loss: t.log_loss,
+                horizon_start: t.horizon_start,
+                restart_every: t.restart_every,
             },
             &err,
         )?;
@@ -349,6 +376,8 @@ impl TrainingSpec {
             output_scale: main.output_scale.unwrap_or(1.0),
             normalise_atoms: main.normalise_atoms.unwrap_or(false),
             log_loss: main.log_loss.unwrap_or(false),
+            horizon_start: main.horizon_start,
+            restart_every: main.restart_every,
             random,
         })
     }
@@ -367,6 +396,8 @@ impl TrainingSpec {
             spec.output_scale = r.output_scale.unwrap_or(spec.output_scale);
             spec.normalise_atoms = r.normalise_atoms.unwrap_or(spec.normalise_atoms);
             spec.log_loss = r.log_loss.unwrap_or(spec.log_loss);
+            spec.horizon_start = r.horizon_start.or(spec.horizon_start);
+            spec.restart_every = r.restart_every.or(spec.restart_every);
         }
         spec
     }
@@ -505,6 +536,8 @@ B = [[0], [0.1]]
             ("learning_rate = -1.0", "training.random.learning_rate`"),
             ("output_scale = 0.0", "training.random.output_scale`"),
             ("max_parts = 0", "training.random.max_parts`"),
+            ("horizon_start = 0", "training.random.horizon_start`"),
+            ("restart_every = 0", "training.random.restart_every`"),
             ("init = \"lqr\"", "unknown field `init`"),
         ] {
             let text = format!("{BASE}\n[training]\n[training.random]\n{line}\n");
@@ -512,5 +545,22 @@ B = [[0], [0.1]]
             let e = TrainingSpec::of(&b).unwrap_err().to_string();
             assert!(e.contains(message), "{line}: {e}");
         }
+    }
+
+    #[test]
+    fn the_curriculum_and_restarts_are_off_unless_a_table_sets_them() {
+        let b = Benchmark::parse(BASE, "di.toml").unwrap();
+        let t = TrainingSpec::of(&b)
+            .unwrap()
+            .for_init(Some(PolicyInit::Random));
+        assert_eq!((t.horizon_start, t.restart_every), (None, None));
+        let text = format!(
+            "{BASE}\n[training]\ninit = \"lqr\"\n[training.random]\nhorizon_start = 4\nrestart_every = 300\n"
+        );
+        let b = Benchmark::parse(&text, "di.toml").unwrap();
+        let t = TrainingSpec::of(&b).unwrap();
+        assert_eq!((t.horizon_start, t.restart_every), (None, None));
+        let r = t.for_init(Some(PolicyInit::Random));
+        assert_eq!((r.horizon_start, r.restart_every), (Some(4), Some(300)));
     }
 }
