@@ -704,7 +704,7 @@ pub fn restart(benchmark: &Benchmark, policy: &mut Policy, state: &mut CegisStat
 }
 
 /// Separates the seed of a restart's draw from the iteration's black-box directions.
-const RESTART_SALT: u64 = 0x5EED_0F_2E57_A27;
+const RESTART_SALT: u64 = 0x0005_EED0_F2E5_7A27;
 
 /// The smallest factor the step-size control takes the learning rate down to.
 pub const MIN_LR_SCALE: f64 = 1.0 / 64.0;
