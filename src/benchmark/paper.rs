@@ -1,5 +1,5 @@
-//! The paper's published numbers, to print beside ours: Table 1 (with ACC from Sec. 5.1) and the
-//! model-accuracy percentages of Sec. 5.2.
+//! The paper's published numbers, to print beside ours: Table 1 (with ACC from Sec. 5.1 and
+//! CartPole from Sec. 2) and the model-accuracy percentages of Sec. 5.2.
 
 /// A row of the paper's Table 1: benchmark, marvel name, paper dims, baseline AbsLoss, K, Iters.
 pub struct PaperRow {
@@ -11,7 +11,8 @@ pub struct PaperRow {
     pub iters: usize,
 }
 
-/// The paper's published numbers (Table 1; ACC from Sec. 5.1, Fig. 4).
+/// The paper's published numbers (Table 1; ACC from Sec. 5.1, Fig. 4; CartPole from Sec. 2,
+/// where the loss reaches zero at iteration 65).
 pub const PAPER: &[PaperRow] = &[
     PaperRow {
         paper_name: "MagneticSup",
@@ -76,6 +77,14 @@ pub const PAPER: &[PaperRow] = &[
         abs_loss: None,
         k: None,
         iters: 63,
+    },
+    PaperRow {
+        paper_name: "CartPole",
+        bench: "cartpole",
+        dims: 4,
+        abs_loss: None,
+        k: None,
+        iters: 65,
     },
 ];
 

@@ -365,7 +365,7 @@ pub fn run(
                 // policy the run reports and certifies, not the one a further step makes.
                 // Measured every `npg.verify_every`-th iteration and at the last; the rows
                 // between repeat the last measurement.
-                let every = config.npg.verify_every.max(1);
+                let every = known.npg.verify_every.max(1);
                 let measured = match state.history.last() {
                     Some(_) if i % every != 0 && i + 1 < config.iters => None,
                     _ => Some(verify(&ctx.benchmark, &policy, &ctx.options)?),
@@ -800,6 +800,40 @@ B = [[1.0]]
         assert_eq!(summary.iterations, 0);
         let verified = Policy::load(&tmp.path().join("verified_policy.json")).unwrap();
         assert_eq!(verified.params(), the_start_policy(&dir));
+    }
+
+    #[test]
+    fn an_npg_run_measured_every_fourth_iteration_repeats_each_measurement_until_the_next() {
+        // The same seed measured every iteration and every 4th: the NPG steps are the same, so
+        // the measured rows (0, 4, 8 and the last) agree, and the rows between repeat the last
+        // measurement.
+        let tmp = tempfile::tempdir().unwrap();
+        let mut histories = Vec::new();
+        for every in [1, 4] {
+            let mut settings = TrainSettings::new(Method::Npg, 3, 10);
+            settings.npg.verify_every = every;
+            let dir = start(
+                &satellite(),
+                &settings,
+                &tmp.path().join(format!("e{every}")),
+            )
+            .unwrap();
+            let (_, state) = run(&dir, None, &never(), false, &mut |_| {}).unwrap();
+            histories.push(state.history);
+        }
+        let (all, sparse) = (&histories[0], &histories[1]);
+        assert_eq!(all.len(), sparse.len());
+        let last = sparse.len() - 1;
+        for (i, row) in sparse.iter().enumerate() {
+            let measured_at = if i == last { i } else { i - i % 4 };
+            let expected = &all[measured_at];
+            assert_eq!(
+                (row.abstract_loss.to_bits(), row.parts),
+                (expected.abstract_loss.to_bits(), expected.parts),
+                "row {i}"
+            );
+        }
+        assert!(all.iter().any(|r| r.abstract_loss != all[0].abstract_loss));
     }
 
     fn the_start_policy(dir: &RunDir) -> crate::linalg::Vector {

@@ -10,6 +10,7 @@ use serde_json::Value;
 
 use crate::benchmark::paper;
 use crate::learn::run_dir::{write_atomic, RunDir};
+use crate::verify::scope::Scope;
 
 use super::file::same_key;
 use super::manifest::{Manifest, OutputKind};
@@ -25,6 +26,8 @@ pub struct Row {
     pub state: CellState,
     /// Summary fields, flattened (`a.b` for nested objects).
     pub fields: BTreeMap<String, Value>,
+    /// The verdict's scope in brief (see [`Scope::brief`]), when the summary states one.
+    pub scope: Option<String>,
 }
 
 impl Row {
@@ -62,16 +65,11 @@ fn flatten(prefix: &str, v: &Value, out: &mut BTreeMap<String, Value>, order: &m
                 } else {
                     format!("{prefix}.{k}")
                 };
-                if prefix.is_empty() || !x.is_object() {
-                    flatten(&key, x, out, order);
-                } else {
-                    // Two levels at most; deeper values stay JSON text.
-                    out.insert(key.clone(), Value::String(x.to_string()));
-                    order.push(key);
-                }
+                flatten(&key, x, out, order);
             }
         }
         other => {
+            // Each key once in the column order, whichever cell brought it first.
             if !order.iter().any(|k| k == prefix) {
                 order.push(prefix.to_string());
             }
@@ -98,6 +96,11 @@ pub fn rows(dir: &Path) -> Result<(Manifest, Vec<Row>, Vec<String>), SweepError>
         if let Some(s) = &summary {
             flatten("", s, &mut fields, &mut order);
         }
+        let scope = summary
+            .as_ref()
+            .and_then(|s| s.get("scope"))
+            .and_then(|v| serde_json::from_value::<Scope>(v.clone()).ok())
+            .map(|s| s.brief());
         if let Some(s) = &status {
             if let Some(secs) = s.seconds {
                 fields.insert("wall_seconds".into(), Value::from(secs));
@@ -124,6 +127,7 @@ pub fn rows(dir: &Path) -> Result<(Manifest, Vec<Row>, Vec<String>), SweepError>
                 .collect(),
             state,
             fields,
+            scope,
         });
     }
     // Summary fields that repeat a naming column are left to the column.
@@ -214,7 +218,10 @@ fn median(mut v: Vec<f64>) -> Option<f64> {
 fn fmt_num(x: Option<f64>) -> String {
     match x {
         None => "–".into(),
+        // A summary stores an unbounded loss as the largest f64 (JSON has no infinity).
+        Some(x) if x >= f64::MAX => "∞".into(),
         Some(x) if x == x.round() && x.abs() < 1e9 => format!("{x:.0}"),
+        Some(x) if x.abs() >= 1e6 => format!("{x:.3e}"),
         Some(x) if x.abs() >= 100.0 => format!("{x:.1}"),
         Some(x) => format!("{x:.3}"),
     }
@@ -268,15 +275,20 @@ fn markdown(m: &Manifest, rows: &[Row], fields: &[String]) -> String {
             !matches!(
                 f.as_str(),
                 "benchmark" | "method" | "semantics" | "safe_iterations" | "scope"
-            ) && rows
-                .iter()
-                .any(|r| r.fields.get(*f).is_some_and(|v| !v.is_null()))
+            ) && !f.starts_with("scope.")
+                && rows
+                    .iter()
+                    .any(|r| r.fields.get(*f).is_some_and(|v| !v.is_null()))
         })
         .take(12)
         .collect();
+    let with_scope = rows.iter().any(|r| r.scope.is_some());
     let mut header: Vec<String> = m.columns.clone();
     header.push("state".into());
     header.extend(shown.iter().map(|s| s.to_string()));
+    if with_scope {
+        header.push("scope".into());
+    }
     let _ = writeln!(md, "| {} |", header.join(" | "));
     let _ = writeln!(md, "|{}", "---|".repeat(header.len()));
     for r in rows {
@@ -288,6 +300,9 @@ fn markdown(m: &Manifest, rows: &[Row], fields: &[String]) -> String {
                 Some(Value::Number(n)) => fmt_num(n.as_f64()),
                 other => text(other).replace('|', "\\|"),
             });
+        }
+        if with_scope {
+            cells.push(r.scope.clone().unwrap_or_else(|| "–".into()));
         }
         let _ = writeln!(md, "| {} |", cells.join(" | "));
     }
@@ -307,6 +322,7 @@ fn summary_train(md: &mut String, keys: &[&String], groups: &[(Vec<String>, Vec<
             "median best loss",
             "paper iterations",
             "paper K",
+            "paper baseline loss",
         ]
         .map(String::from),
     );
@@ -353,11 +369,15 @@ fn summary_train(md: &mut String, keys: &[&String], groups: &[(Vec<String>, Vec<
         cells.push(fmt_num(best));
         cells.push(row.map_or("–".into(), |p| p.iters.to_string()));
         cells.push(row.and_then(|p| p.k).map_or("–".into(), |k| k.to_string()));
+        cells.push(
+            row.and_then(|p| p.abs_loss)
+                .map_or("–".into(), |l| l.to_string()),
+        );
         let _ = writeln!(md, "| {} |", cells.join(" | "));
     }
     let _ = writeln!(
         md,
-        "\n\"verified\" counts cells whose policy was verified (zero abstract loss, for unknown dynamics with respect to the learned model); medians are over those cells. The paper's numbers are its Table 1 (ACC: Sec. 5.1).\n"
+        "\n\"verified\" counts cells whose policy was verified (zero abstract loss, for unknown dynamics with respect to the learned model); medians are over those cells. The paper's numbers are its Table 1 (ACC: Sec. 5.1; CartPole: Sec. 2); its baseline loss is the best abstract safety loss NPG reached, to compare with our NPG rows' median best loss.\n"
     );
 }
 
@@ -569,6 +589,7 @@ mod tests {
             columns: vec![("bench".into(), "hopper".into())],
             state: CellState::Done,
             fields: fields.clone(),
+            scope: None,
         };
         let bench = "bench".to_string();
         let names: Vec<String> = fields.keys().cloned().collect();
@@ -607,8 +628,26 @@ mod tests {
         let mut out = BTreeMap::new();
         let mut order = Vec::new();
         flatten("", &v, &mut out, &mut order);
-        assert_eq!(order, ["a", "b.c", "b.d"]);
+        assert_eq!(order, ["a", "b.c", "b.d.e"]);
         assert_eq!(out["b.c"], Value::from(2));
-        assert_eq!(out["b.d"], Value::String("{\"e\":3}".into()));
+        assert_eq!(out["b.d.e"], Value::from(3));
+    }
+
+    #[test]
+    fn a_key_that_many_summaries_share_is_one_column() {
+        let mut order = Vec::new();
+        for k in [1, 2, 3] {
+            let v: Value = serde_json::json!({"scope": {"time": {"kind": "inductive", "k": k}}});
+            flatten("", &v, &mut BTreeMap::new(), &mut order);
+        }
+        assert_eq!(order, ["scope.time.k", "scope.time.kind"]);
+    }
+
+    #[test]
+    fn an_unbounded_loss_reads_as_infinity_and_large_values_in_scientific_notation() {
+        assert_eq!(fmt_num(Some(f64::MAX)), "∞");
+        assert_eq!(fmt_num(Some(1052308.9)), "1.052e6");
+        assert_eq!(fmt_num(Some(2_200_000.0)), "2200000");
+        assert_eq!(fmt_num(Some(0.25)), "0.250");
     }
 }

@@ -4,6 +4,10 @@
 /// `(name, sweep-file text)`.
 pub const EMBEDDED: &[(&str, &str)] = &[
     ("table1", include_str!("../../experiments/table1.toml")),
+    (
+        "table1-lqr",
+        include_str!("../../experiments/table1-lqr.toml"),
+    ),
     ("acc", include_str!("../../experiments/acc.toml")),
     ("cartpole", include_str!("../../experiments/cartpole.toml")),
     ("accuracy", include_str!("../../experiments/accuracy.toml")),

@@ -158,6 +158,28 @@ impl fmt::Display for Scope {
     }
 }
 
+impl Scope {
+    /// The scope in a few words, for a table cell: "all time (K = 12)", "T = 50 steps",
+    /// "reach by K = 30", then "; learned model n = 5" and "; mean action" where they apply.
+    /// The [`Display`](fmt::Display) form is the one a verdict prints.
+    pub fn brief(&self) -> String {
+        let mut s = match self.time {
+            Time::Inductive { k } => format!("all time (K = {k})"),
+            Time::Steps { steps } => format!("T = {steps} steps"),
+            Time::ReachAvoid { k } => format!("reach by K = {k}"),
+        };
+        if let Model::Learned { coverage } = self.model {
+            s.push_str(&format!("; learned model n = {coverage}"));
+        }
+        match self.actions {
+            Actions::Deterministic => {}
+            Actions::Mean => s.push_str("; mean action"),
+            Actions::NoiseInModel => s.push_str("; noise in model"),
+        }
+        s
+    }
+}
+
 /// The line that announces a verified result, the same everywhere.
 pub fn verified_line(scope: &Scope) -> String {
     format!("VERIFIED {scope}")
