@@ -100,7 +100,7 @@ pub struct AccuracySummary {
     pub rates: Rates,
     pub coverage: f64,
     /// Box width over the real states' [0.1 %, 99.9 %] range, over every (step, coordinate)
-    /// pair ([`tightness`]).
+    /// pair ([`tightness()`]; the module [`mod@tightness`] defines it).
     pub tightness: RatioStats,
     /// The same per coordinate, over its steps.
     pub tightness_per_coordinate: Vec<CoordinateTightness>,
