@@ -66,7 +66,6 @@ use crate::learn::plot::{plot_losses, plot_values};
 use crate::learn::run_dir::{
     DynamicsConfig, LearnerState, Method, ModelProgress, ModelSummary, ProgressRow, RunDir,
     RunDirError, TrainConfig, TrainState, TrainSummary, UnknownConfig, UnknownLearner,
-    TRAIN_FORMAT,
 };
 use crate::learn::train::{mix, Outcome};
 use crate::learn::unknown::{LoopInit, LoopSettings, Samples, UnknownBenchmark};
@@ -175,19 +174,17 @@ pub fn start(
         bias: Vector::zeros(m),
         log_std: Vector::from_iterator(m, loop_settings.initial_std.iter().map(|s| s.ln())),
     };
-    let config = TrainConfig {
-        format: TRAIN_FORMAT.to_string(),
-        marvel_version: env!("CARGO_PKG_VERSION").to_string(),
-        benchmark: benchmark.name.clone(),
-        benchmark_text: benchmark.source_text.clone(),
-        method: settings.method,
-        seed: settings.seed,
-        iters: settings.iters,
-        dynamics: DynamicsConfig::Unknown(UnknownConfig {
+    let config = TrainConfig::new(
+        &benchmark.name,
+        &benchmark.source_text,
+        settings.method,
+        settings.seed,
+        settings.iters,
+        DynamicsConfig::Unknown(UnknownConfig {
             tvlg: loop_settings,
             state_layout: benchmark.state_layout().id,
         }),
-    };
+    );
     let state = TrainState {
         iteration: 0,
         theta: theta_of(&initial),

@@ -118,6 +118,28 @@ pub struct UnknownConfig {
 }
 
 impl TrainConfig {
+    /// The configuration of a new run of this marvel version (`format` and `marvel_version`
+    /// filled in), either route's.
+    pub fn new(
+        benchmark: &str,
+        benchmark_text: &str,
+        method: Method,
+        seed: u64,
+        iters: usize,
+        dynamics: DynamicsConfig,
+    ) -> TrainConfig {
+        TrainConfig {
+            format: TRAIN_FORMAT.to_string(),
+            marvel_version: env!("CARGO_PKG_VERSION").to_string(),
+            benchmark: benchmark.to_string(),
+            benchmark_text: benchmark_text.to_string(),
+            method,
+            seed,
+            iters,
+            dynamics,
+        }
+    }
+
     /// The known-dynamics settings, or an error naming `config.json` of `dir`.
     pub fn known(&self, dir: &RunDir) -> Result<&KnownConfig, RunDirError> {
         match &self.dynamics {

@@ -24,7 +24,7 @@ use crate::learn::plot::plot_losses;
 use crate::learn::policy_init::{embed_linear, initial_policy, lqr_policy, zero_output_layer};
 use crate::learn::run_dir::{
     DynamicsConfig, KnownConfig, KnownLearner, LearnerState, Method, ProgressRow, RunDir,
-    RunDirError, TrainConfig, TrainState, TrainSummary, TRAIN_FORMAT,
+    RunDirError, TrainConfig, TrainState, TrainSummary,
 };
 use crate::learn::training::{PolicyInit, PolicyShape, TrainingSpec};
 
@@ -230,16 +230,14 @@ pub fn start(
         init: settings.init,
     };
     let ctx = Context::new(benchmark.clone(), file_spec, &known, &dir)?;
-    let config = TrainConfig {
-        format: TRAIN_FORMAT.to_string(),
-        marvel_version: env!("CARGO_PKG_VERSION").to_string(),
-        benchmark: benchmark.name.clone(),
-        benchmark_text: benchmark.source_text.clone(),
-        method: settings.method,
-        seed: settings.seed,
-        iters: settings.iters,
-        dynamics: DynamicsConfig::Known(known.clone()),
-    };
+    let config = TrainConfig::new(
+        &benchmark.name,
+        &benchmark.source_text,
+        settings.method,
+        settings.seed,
+        settings.iters,
+        DynamicsConfig::Known(known.clone()),
+    );
     let policy = the_policy(&ctx, &config, &known, None)?;
     let env = BenchmarkEnv {
         benchmark: &ctx.benchmark,
