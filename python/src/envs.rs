@@ -253,20 +253,16 @@ impl NativeVectorEnv {
             let work = |(i, ((slot, o), r)): (usize, ((&mut Slot, &mut [f64]), &mut StepOut))| {
                 f(i, slot, o, r)
             };
-            let items = slots
+            let mut items = slots
                 .iter_mut()
                 .zip(obs.chunks_mut(od))
                 .zip(out.iter_mut())
                 .enumerate();
             match pool {
-                None => items.map(work).collect::<Result<(), EnvError>>(),
-                Some(pool) => pool.install(|| {
-                    items
-                        .collect::<Vec<_>>()
-                        .into_par_iter()
-                        .map(work)
-                        .collect::<Result<(), EnvError>>()
-                }),
+                None => items.try_for_each(work),
+                Some(pool) => {
+                    pool.install(|| items.collect::<Vec<_>>().into_par_iter().try_for_each(work))
+                }
             }
         })
         .map_err(|e| to_py(e.into()))

@@ -58,7 +58,7 @@ impl Certificate {
     /// What the verdict covers (time, model, actions), as a dict; `None` when not verified.
     #[getter]
     fn scope<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        let value = serde_json::to_value(&self.summary.scope)
+        let value = serde_json::to_value(self.summary.scope)
             .map_err(|e| value_error(format!("scope: {e}")))?;
         json_to_py(py, &value)
     }
