@@ -122,3 +122,29 @@ def test_train_into_an_existing_run_directory_is_an_error(tmp_path):
     marvel.train("lin-pendulum", out, iters=1)
     with pytest.raises((ValueError, FileExistsError, RuntimeError), match="run"):
         marvel.train("lin-pendulum", out, iters=1)
+
+
+def test_ctrl_c_stops_a_training_after_an_iteration_and_leaves_it_resumable(tmp_path):
+    import signal
+    import sys
+    import time
+
+    out = tmp_path / "run"
+    script = (
+        "import marvel, sys\n"
+        f"marvel.train('lin-pendulum', {str(out)!r}, method='npg', iters=1000000)\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", script], stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 60
+    while not (out / "progress.csv").exists() or (out / "progress.csv").read_text().count("\n") < 3:
+        assert time.time() < deadline, "the training did not start"
+        assert proc.poll() is None, proc.stderr.read()
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode != 0
+    assert "KeyboardInterrupt" in err
+    state = json.loads((out / "state.json").read_text())
+    assert not state["done"] and state["iteration"] >= 1
+    summary = marvel.train(resume=out, iters=state["iteration"] + 1)
+    assert summary["iterations"] == state["iteration"] + 1
