@@ -1,5 +1,6 @@
 //! End-to-end: `marvel train` writes a verified policy whose certificate `marvel
-//! check-certificate` confirms; `--resume` of a missing or corrupt directory is a one-line error.
+//! check-certificate` confirms; `--resume` of a missing or corrupt directory is a one-line error;
+//! `--policy FILE` starts a run from a policy file (JSON or ONNX) of the benchmark's shape.
 
 mod common;
 use common::marvel;
@@ -151,4 +152,218 @@ fn train_with_every_loss_infinite_plots_within_a_memory_cap() {
     );
     let png = std::fs::read(run.join("plots/loss.png")).unwrap();
     assert_eq!(&png[1..4], b"PNG");
+}
+
+fn json(path: &std::path::Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+/// `state.json` without its timings: θ, the history (less `seconds`) and the learner.
+fn state_without_timings(run: &std::path::Path) -> serde_json::Value {
+    let mut state = json(&run.join("state.json"));
+    state.as_object_mut().unwrap().remove("seconds");
+    for row in state["history"].as_array_mut().unwrap() {
+        row.as_object_mut().unwrap().remove("seconds");
+    }
+    state
+}
+
+fn train(args: &[&str], out: &std::path::Path) -> (bool, String, String) {
+    let mut all = vec!["train"];
+    all.extend_from_slice(args);
+    all.extend_from_slice(&["--quiet", "--out", out.to_str().unwrap()]);
+    common::marvel_ran(&all)
+}
+
+#[test]
+fn a_start_from_a_verified_policy_or_its_onnx_twin_is_verified_at_iteration_0() {
+    let tmp = tempfile::tempdir().unwrap();
+    let first = tmp.path().join("first");
+    let (ok, _, stderr) = train(&["satellite", "--iters", "400"], &first);
+    assert!(ok, "{stderr}");
+    assert_eq!(json(&first.join("summary.json"))["verified"], true);
+    let verified = first.join("verified_policy.json");
+    let onnx = tmp.path().join("net.onnx");
+    let (ok, _, stderr) = marvel(&[
+        "export",
+        "onnx",
+        verified.to_str().unwrap(),
+        onnx.to_str().unwrap(),
+    ]);
+    assert!(ok, "{stderr}");
+    for (name, file) in [("json", &verified), ("onnx", &onnx)] {
+        let run = tmp.path().join(name);
+        let (ok, stdout, stderr) = train(
+            &[
+                "satellite",
+                "--iters",
+                "400",
+                "--policy",
+                file.to_str().unwrap(),
+            ],
+            &run,
+        );
+        assert!(
+            ok && stdout.contains("VERIFIED"),
+            "{name}: {stdout}{stderr}"
+        );
+        let summary = json(&run.join("summary.json"));
+        assert_eq!(summary["verified"], true, "{name}");
+        assert_eq!(summary["iterations"], 0, "{name}");
+        assert_eq!(summary["certificate_confirmed"], true, "{name}");
+        // config.json records the file and its hash; the run keeps the policy it started from.
+        let start = &json(&run.join("config.json"))["start_policy"];
+        let canonical = std::fs::canonicalize(file).unwrap();
+        assert_eq!(start["path"], canonical.to_str().unwrap(), "{name}");
+        assert_eq!(start["sha256"].as_str().unwrap().len(), 64, "{name}");
+        assert!(run.join("start_policy.json").is_file(), "{name}");
+    }
+}
+
+#[test]
+fn a_start_from_a_partially_trained_policy_continues_where_it_stopped() {
+    let tmp = tempfile::tempdir().unwrap();
+    // Four iterations in one run, and three followed by a new run from the third's policy: the
+    // new run's first loss is the four-iteration run's fourth (no part was split by then).
+    let whole = tmp.path().join("whole");
+    let (ok, _, stderr) = train(&["satellite", "--iters", "4"], &whole);
+    assert!(ok, "{stderr}");
+    let part = tmp.path().join("part");
+    let (ok, _, stderr) = train(&["satellite", "--iters", "3"], &part);
+    assert!(ok, "{stderr}");
+    let partial = part.join("policy.json");
+    let next = tmp.path().join("next");
+    let (ok, _, stderr) = train(
+        &[
+            "satellite",
+            "--iters",
+            "1",
+            "--policy",
+            partial.to_str().unwrap(),
+        ],
+        &next,
+    );
+    assert!(ok, "{stderr}");
+    let whole_rows = &json(&whole.join("state.json"))["history"];
+    let next_rows = &json(&next.join("state.json"))["history"];
+    assert_eq!(whole_rows[3]["parts"], 1);
+    assert_eq!(
+        next_rows[0]["abstract_loss"], whole_rows[3]["abstract_loss"],
+        "{next_rows} vs {whole_rows}"
+    );
+    // A fresh start is elsewhere: its first loss is the whole run's first.
+    assert_ne!(
+        whole_rows[0]["abstract_loss"],
+        whole_rows[3]["abstract_loss"]
+    );
+}
+
+#[test]
+fn a_start_policy_of_another_shape_is_refused_naming_the_file_and_the_benchmark() {
+    let tmp = tempfile::tempdir().unwrap();
+    let wide = tmp.path().join("wide.json");
+    std::fs::write(
+        &wide,
+        r#"{"kind": "linear", "obs_dim": 3, "act_dim": 1, "gain": [[0.0, 0.0, 0.0]], "bias": [0.0]}"#,
+    )
+    .unwrap();
+    let run = tmp.path().join("run");
+    let (ok, _, stderr) = marvel(&[
+        "train",
+        "satellite",
+        "--policy",
+        wide.to_str().unwrap(),
+        "--out",
+        run.to_str().unwrap(),
+    ]);
+    assert!(!ok);
+    assert!(
+        stderr.contains(&format!(
+            "{}: 3 inputs, benchmark `satellite` has 2 states",
+            wide.display()
+        )),
+        "{stderr}"
+    );
+    assert!(!run.exists(), "nothing is created for a refused start");
+    // Satellite trains a linear policy: an MLP of the right dimensions is refused too.
+    let mlp = tmp.path().join("mlp.json");
+    std::fs::write(
+        &mlp,
+        r#"{"kind": "mlp", "obs_dim": 2, "act_dim": 1, "layers": [
+            {"weight": [[0.1, 0.2], [0.3, 0.4]], "bias": [0, 0], "activation": "tanh"},
+            {"weight": [[1.0, -1.0]], "bias": [0.0], "activation": "linear"}]}"#,
+    )
+    .unwrap();
+    let (ok, _, stderr) = marvel(&[
+        "train",
+        "satellite",
+        "--policy",
+        mlp.to_str().unwrap(),
+        "--out",
+        run.to_str().unwrap(),
+    ]);
+    assert!(!ok);
+    assert!(
+        stderr
+            .contains("an MLP 2-2-1 (tanh, linear), benchmark `satellite` trains a linear policy"),
+        "{stderr}"
+    );
+    // --policy and --init both say where the policy starts.
+    let (ok, _, stderr) = marvel(&[
+        "train",
+        "satellite",
+        "--policy",
+        wide.to_str().unwrap(),
+        "--init",
+        "zero",
+        "--out",
+        run.to_str().unwrap(),
+    ]);
+    assert!(!ok && stderr.contains("cannot be used with"), "{stderr}");
+}
+
+#[test]
+fn a_resumed_run_started_from_a_policy_file_equals_an_uninterrupted_one() {
+    let tmp = tempfile::tempdir().unwrap();
+    let seed_run = tmp.path().join("seed");
+    let (ok, _, stderr) = train(&["satellite", "--iters", "2"], &seed_run);
+    assert!(ok, "{stderr}");
+    let start = tmp.path().join("start.json");
+    std::fs::copy(seed_run.join("policy.json"), &start).unwrap();
+    let s = start.to_str().unwrap();
+    let whole = tmp.path().join("whole");
+    let (ok, _, stderr) = train(
+        &["satellite", "--iters", "6", "--seed", "4", "--policy", s],
+        &whole,
+    );
+    assert!(ok, "{stderr}");
+    let split = tmp.path().join("split");
+    let (ok, _, stderr) = train(
+        &["satellite", "--iters", "3", "--seed", "4", "--policy", s],
+        &split,
+    );
+    assert!(ok, "{stderr}");
+    // A start file changed since the run began is detected on resume.
+    let original = std::fs::read(&start).unwrap();
+    std::fs::write(
+        &start,
+        r#"{"kind": "linear", "obs_dim": 2, "act_dim": 1, "gain": [[0.0, 0.0]], "bias": [0.0]}"#,
+    )
+    .unwrap();
+    let split_s = split.to_str().unwrap();
+    let (ok, _, stderr) = marvel(&["train", "--resume", split_s, "--iters", "6", "--quiet"]);
+    assert!(!ok, "{stderr}");
+    assert!(
+        stderr.contains("the policy file this run started from has changed"),
+        "{stderr}"
+    );
+    std::fs::write(&start, original).unwrap();
+    let (ok, _, stderr) =
+        common::marvel_ran(&["train", "--resume", split_s, "--iters", "6", "--quiet"]);
+    assert!(ok, "{stderr}");
+    assert_eq!(state_without_timings(&whole), state_without_timings(&split));
+    assert_eq!(
+        std::fs::read(whole.join("policy.json")).unwrap(),
+        std::fs::read(split.join("policy.json")).unwrap()
+    );
 }

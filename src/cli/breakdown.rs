@@ -1,37 +1,10 @@
-//! `marvel breakdown`: where a TVLG abstract safety loss comes from (the diagnostic behind the
-//! loss breakdowns in `results/unknown/README.md`). The loss of a policy under a model is recomputed with parts of
-//! the widening switched off, per constrained variable, and the policy is run in the real
-//! environment:
-//!
-//! - **mean boxes only**: coverage n = 0, the hull of the means (Eq. 5) alone;
-//! - **no Σ_t**: the fitted transition noise set to 0 (what is left widens by the policy noise);
-//! - **no policy noise**: σ = 0 (what is left widens by the fitted `Σ_t`);
-//! - **real**: `--rollouts` rollouts of the stochastic policy as the loop samples them: how many
-//!   leave φ_safe, how often the action lies outside the actuator limits;
-//! - `--corners` (MuJoCo tasks whose verification state sets the simulator state):
-//!   deterministic rollouts of the mean policy, actions clipped, from the 2^n corners of S0 and
-//!   `--points` uniform points in it. A corner that leaves φ_safe is a real counterexample: no
-//!   model can verify that policy.
-//!
-//! If the mean boxes alone carry most of the loss, the policy itself does not contract S0 into
-//! the property (a policy problem); if Σ_t does, the model's noise is (more data or a smaller
-//! coverage would help); a real counterexample ends the question.
+//! `marvel breakdown BENCH --policy P --model M`: where a TVLG abstract safety loss comes from
+//! (the job: [`crate::jobs::breakdown`]); prints the breakdown as text, or with `--json` as one
+//! JSON object.
 
 use std::path::PathBuf;
 
-use anyhow::Context;
-use rand::{Rng, SeedableRng};
-
-use crate::dynamics::tvlg::Tvlg;
-use crate::env::{Env, MujocoEnv};
-use crate::jobs::accuracy::{linear_policy, load_loop_policy, load_model};
-use crate::learn::unknown::{Plant, UnknownBenchmark};
-use crate::linalg::Vector;
-use crate::policy::Policy;
-use crate::spec::Property;
-use crate::verify::tvlg::{
-    symbolic_rollout, tvlg_rollout_loss, Controller, LinearGaussianPolicy, TvlgRollout,
-};
+use crate::jobs::breakdown::{Breakdown, BreakdownJob, LossParts};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -59,218 +32,74 @@ pub struct Args {
     /// Seed of the sampled rollouts and points.
     #[arg(long, default_value_t = 12345)]
     pub seed: u64,
+    /// Print one JSON object instead of the report.
+    #[arg(long)]
+    pub json: bool,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let bench = UnknownBenchmark::resolve(&args.bench)?.ok_or_else(|| {
-        anyhow::anyhow!(
-            "{}: not an unknown-dynamics benchmark (a MuJoCo task or a file with a [tvlg] table)",
-            args.bench
-        )
+    let b = crate::jobs::breakdown::run(&BreakdownJob {
+        bench: args.bench,
+        policy: args.policy,
+        model: args.model,
+        coverage: args.coverage,
+        rollouts: args.rollouts,
+        corners: args.corners.then_some(args.points),
+        seed: args.seed,
     })?;
-    anyhow::ensure!(args.rollouts >= 1, "--rollouts must be at least 1");
-    let n = args.coverage.unwrap_or(bench.settings.coverage);
-    anyhow::ensure!(
-        n.is_finite() && n >= 0.0,
-        "--coverage must be a finite number >= 0, got {n}"
-    );
-    let policy = load_loop_policy(&args.policy, &bench)?;
-    let lg = linear_policy(&policy, &args.policy.display().to_string(), &bench)?;
-    let model = load_model(&args.model, &bench)?;
-    let horizon = bench.horizon;
-    println!(
-        "K = {:?}, k = {:?}, sigma = {:?}; model horizon {} of {horizon}",
-        lg.gain.as_slice(),
-        lg.bias.as_slice(),
-        lg.log_std.map(f64::exp).as_slice(),
-        model.horizon()
-    );
-
-    let loss = |m: &Tvlg, p: &LinearGaussianPolicy, coverage: f64, prop: &Property| {
-        let ro = symbolic_rollout(m, Controller::Policy(p), &bench.s0, coverage, horizon);
-        (
-            tvlg_rollout_loss(&ro, horizon, prop, bench.reach.as_ref()).total,
-            ro,
-        )
-    };
-    let mut no_sigma = model.clone();
-    no_sigma.steps.iter_mut().for_each(|s| s.sigma.fill(0.0));
-    let mut deterministic = lg.clone();
-    deterministic.log_std.fill(f64::NEG_INFINITY);
-    let parts = |prop: &Property| {
-        [
-            loss(&model, &lg, n, prop).0,
-            loss(&model, &lg, 0.0, prop).0,
-            loss(&no_sigma, &lg, n, prop).0,
-            loss(&model, &deterministic, n, prop).0,
-        ]
-    };
-    let [full, mean, sigma0, noise0] = parts(&bench.safe);
-    println!(
-        "loss {full:.4} (n = {n}): mean boxes only {mean:.4}, no Sigma_t {sigma0:.4}, no policy noise {noise0:.4}"
-    );
-    // Per variable: the atoms of φ_safe that constrain it.
-    let mut atoms = Vec::new();
-    conjuncts(&bench.safe, &mut atoms);
-    for (i, v) in bench.variables.iter().enumerate() {
-        let mine: Vec<Property> = atoms
-            .iter()
-            .filter(
-                |a| matches!(a, Property::Atom(at) if at.coeffs.get(i).is_some_and(|c| *c != 0.0)),
-            )
-            .cloned()
-            .collect();
-        if !mine.is_empty() {
-            let [f, m, s, p] = parts(&Property::And(mine));
-            println!(
-                "  {v}: {f:.4}; mean boxes only {m:.4}, no Sigma_t {s:.4}, no policy noise {p:.4}"
-            );
-        }
+    if args.json {
+        return super::print_json(&b);
     }
-    print_boxes(&bench, &loss(&model, &lg, n, &bench.safe).1, n);
-    println!("{}", real(&bench, &policy, args.rollouts, args.seed)?);
-    if args.corners {
-        println!("{}", corners(&bench, &lg, args.points, args.seed)?);
-    }
+    print_report(&b);
     Ok(())
 }
 
-/// The conjuncts of a property (an atom or disjunction is one conjunct).
-fn conjuncts(p: &Property, out: &mut Vec<Property>) {
-    match p {
-        Property::And(v) => v.iter().for_each(|q| conjuncts(q, out)),
-        q => out.push(q.clone()),
+fn print_report(b: &Breakdown) {
+    println!(
+        "K = {:?}, k = {:?}, sigma = {:?}; model horizon {} of {}",
+        b.gain, b.bias, b.sigma, b.model_horizon, b.horizon
+    );
+    let LossParts {
+        full,
+        mean_boxes_only: mean,
+        no_sigma_t: sigma0,
+        no_policy_noise: noise0,
+    } = b.loss;
+    println!(
+        "loss {full:.4} (n = {}): mean boxes only {mean:.4}, no Sigma_t {sigma0:.4}, no policy noise {noise0:.4}",
+        b.coverage
+    );
+    for v in &b.per_variable {
+        let l = v.loss;
+        println!(
+            "  {}: {:.4}; mean boxes only {:.4}, no Sigma_t {:.4}, no policy noise {:.4}",
+            v.variable, l.full, l.mean_boxes_only, l.no_sigma_t, l.no_policy_noise
+        );
     }
-}
-
-/// The mean box and the n·σ widening per variable, at the first steps and every tenth.
-fn print_boxes(bench: &UnknownBenchmark, ro: &TvlgRollout, n: f64) {
-    let steps = ro.boxes.len();
-    for t in (0..steps.min(8)).chain((10..steps).step_by(10)) {
-        let b = &ro.mean_boxes[t];
-        let cells: Vec<String> = bench
+    for step in &b.boxes {
+        let cells: Vec<String> = step
             .variables
             .iter()
-            .enumerate()
-            .map(|(i, v)| {
+            .map(|c| {
                 format!(
-                    "{v} [{:.3}, {:.3}] ±{:.3}",
-                    b.lower[i],
-                    b.upper[i],
-                    n * ro.std[t][i]
+                    "{} [{:.3}, {:.3}] ±{:.3}",
+                    c.variable, c.lower, c.upper, c.widening
                 )
             })
             .collect();
-        println!("  t = {t}: {}", cells.join(", "));
+        println!("  t = {}: {}", step.t, cells.join(", "));
     }
-}
-
-/// `count` rollouts as the loop samples them.
-fn real(
-    bench: &UnknownBenchmark,
-    policy: &Policy,
-    count: usize,
-    seed: u64,
-) -> anyhow::Result<String> {
-    let s = bench.sample(policy, count, seed)?;
-    let left = s.unsafe_rollouts();
-    let mean_len = s.episode_len.iter().sum::<usize>() as f64 / count as f64;
-    let saturated = match bench.action_limits() {
-        Some((lo, hi)) => {
-            let m = s.batch.act_dim;
-            let outside = s
-                .batch
-                .actions
-                .iter()
-                .enumerate()
-                .filter(|(k, a)| **a < lo[k % m] || **a > hi[k % m])
-                .count();
-            100.0 * outside as f64 / s.batch.actions.len().max(1) as f64
-        }
-        None => 0.0,
-    };
-    Ok(format!(
-        "real: {left}/{count} rollouts leave phi_safe (mean safe length {mean_len:.1} steps), \
-         {saturated:.1} % of the sampled actions outside the actuator limits, mean return {:.1}",
-        s.mean_return()
-    ))
-}
-
-/// Deterministic rollouts of the mean policy from S0's corners and uniform points.
-fn corners(
-    bench: &UnknownBenchmark,
-    p: &LinearGaussianPolicy,
-    points: usize,
-    seed: u64,
-) -> anyhow::Result<String> {
-    let Plant::Mujoco { benchmark, model } = &bench.plant else {
-        anyhow::bail!("--corners: {} is not a MuJoCo benchmark", bench.name);
-    };
-    let mut env = MujocoEnv::new(benchmark.task, model.clone())?;
-    let limits = bench.action_limits();
-    let dim = bench.state_dim;
-    anyhow::ensure!(
-        dim <= 12,
-        "--corners: S0 has 2^{dim} corners, too many (at most 12 dimensions)"
+    let r = &b.real;
+    println!(
+        "real: {}/{} rollouts leave phi_safe (mean safe length {:.1} steps), \
+         {:.1} % of the sampled actions outside the actuator limits, mean return {:.1}",
+        r.left_safe, r.rollouts, r.mean_safe_length, r.saturated_percent, r.mean_return
     );
-    crate::learn::unknown::check_uniform_width(&bench.s0, &bench.variables, &bench.source_file)?;
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    let corner_count = 1usize << dim;
-    let (mut bad_corners, mut bad_points) = (0, 0);
-    for k in 0..corner_count + points {
-        let start: Vec<f64> = (0..dim)
-            .map(|i| {
-                let (l, h) = (bench.s0.lower[i], bench.s0.upper[i]);
-                if k < corner_count {
-                    if (k >> i) & 1 == 1 {
-                        h
-                    } else {
-                        l
-                    }
-                } else if h > l {
-                    rng.gen_range(l..=h)
-                } else {
-                    l
-                }
-            })
-            .collect();
-        env.reset(&mut rng)?;
-        env.set_verification_state(&start).with_context(|| {
-            format!(
-                "--corners: the verification state of {} does not set its simulator state",
-                bench.name
-            )
-        })??;
-        let mut s = vec![0.0; dim];
-        let mut safe = true;
-        for _ in 0..bench.horizon {
-            env.verification_state(&mut s);
-            let mut u = &p.gain * Vector::from_column_slice(&s) + &p.bias;
-            if let Some((lo, hi)) = &limits {
-                for (j, a) in u.iter_mut().enumerate() {
-                    *a = a.max(lo[j]).min(hi[j]);
-                }
-            }
-            if env.step(u.as_slice())?.diverged {
-                safe = false;
-                break;
-            }
-            env.verification_state(&mut s);
-            if !bench.safe.holds(&s) {
-                safe = false;
-                break;
-            }
-        }
-        if !safe {
-            if k < corner_count {
-                bad_corners += 1;
-            } else {
-                bad_points += 1;
-            }
-        }
+    if let Some(c) = &b.corners {
+        println!(
+            "deterministic real rollouts leaving phi_safe: {}/{} corners of S0, \
+             {}/{} uniform points in S0",
+            c.bad_corners, c.corners, c.bad_points, c.points
+        );
     }
-    Ok(format!(
-        "deterministic real rollouts leaving phi_safe: {bad_corners}/{corner_count} corners of S0, \
-         {bad_points}/{points} uniform points in S0"
-    ))
 }

@@ -6,17 +6,17 @@
 //! Fig. 3 or its NPG baseline (`learn::marvel_loop`). This module parses, calls and prints.
 //! Ctrl-C stops after the current iteration and leaves a directory `--resume` continues from.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
 
 use anyhow::bail;
 
 use super::Status;
-use crate::benchmark::Benchmark;
+use crate::jobs::train as job;
 use crate::learn::cegis::Gradient;
-use crate::learn::marvel_loop::{self, LoopStart};
-use crate::learn::run_dir::{Method, ModelSummary, RunDir, TrainSummary};
-use crate::learn::train::{run as run_training, start, Outcome, TrainSettings};
+use crate::learn::marvel_loop;
+use crate::learn::run_dir::{Method, ModelSummary, ProgressRow, RunDir, TrainSummary};
+use crate::learn::train::{Outcome, RouteSettings, TrainSettings};
 use crate::learn::unknown::{TrainBenchmark, UnknownBenchmark};
 use crate::policy::PolicyDomain;
 use crate::verify::scope::verified_line;
@@ -56,8 +56,12 @@ pub struct Args {
     #[arg(long, required_unless_present = "resume")]
     pub out: Option<PathBuf>,
     /// Continue the run in this directory.
-    #[arg(long, conflicts_with_all = ["bench", "out"])]
+    #[arg(long, conflicts_with_all = ["bench", "out", "policy"])]
     pub resume: Option<PathBuf>,
+    /// Start from this policy file (marvel's JSON or ONNX) instead of `--init`: of the
+    /// benchmark's policy class and shape (unknown dynamics: a linear policy, the mean gain).
+    #[arg(long, conflicts_with = "init")]
+    pub policy: Option<PathBuf>,
     /// How Marvel gets the gradient of the abstract loss (default: white-box).
     #[arg(long, value_enum)]
     pub gradient: Option<GradientArg>,
@@ -186,6 +190,10 @@ pub fn check_args(args: &Args) -> anyhow::Result<()> {
     if args.resume.is_some() {
         return args.check_applicable(false, "");
     }
+    if let Some(policy) = &args.policy {
+        // The file must read as a policy; its shape is checked against the benchmark at start.
+        crate::policy::Policy::load(policy)?;
+    }
     let name = args.bench.as_deref().unwrap_or(DEFAULT_BENCHMARK);
     let bench = match UnknownBenchmark::resolve_any(name)? {
         TrainBenchmark::Unknown(_) => return args.check_applicable(true, name),
@@ -210,47 +218,23 @@ pub fn interrupt_flag() -> &'static AtomicBool {
     super::signals::stop_flag()
 }
 
-pub fn run(args: Args) -> anyhow::Result<Status> {
-    let (dir, iters) = match (&args.resume, &args.out) {
-        (Some(dir), _) => {
-            args.check_applicable(false, "")?;
-            let dir = RunDir::open(dir)?;
-            if dir.read_config()?.is_unknown() {
-                return run_loop(&dir, args.iters, args.quiet);
-            }
-            (dir, args.iters)
+/// The settings of a new run of `bench` from the flags (checked by [`check_args`] first).
+fn settings_of(args: &Args, bench: &TrainBenchmark) -> anyhow::Result<TrainSettings> {
+    let mut s = TrainSettings::for_benchmark(
+        bench,
+        args.method.unwrap_or(Method::Marvel),
+        args.seed.unwrap_or(0),
+        args.iters,
+    );
+    s.policy = args.policy.clone();
+    match &mut s.route {
+        RouteSettings::Unknown(u) => {
+            u.coverage = args.coverage;
+            u.rollouts = args.rollouts;
+            u.stop_when_safe = args.keep_going.then_some(false);
         }
-        (None, Some(out)) => {
-            let name = args.bench.as_deref().unwrap_or(DEFAULT_BENCHMARK);
-            // The file is read and parsed once, whichever its dynamics.
-            let bench: Benchmark = match UnknownBenchmark::resolve_any(name)? {
-                TrainBenchmark::Unknown(bench) => {
-                    // Unknown dynamics: the Marvel loop of Fig. 3.
-                    args.check_applicable(true, name)?;
-                    let mut s = LoopStart::new(
-                        args.method.unwrap_or(Method::Marvel),
-                        args.seed.unwrap_or(0),
-                        args.iters.unwrap_or(200),
-                    );
-                    s.coverage = args.coverage;
-                    s.rollouts = args.rollouts;
-                    s.stop_when_safe = args.keep_going.then_some(false);
-                    return start_loop(&bench, &s, out, args.quiet);
-                }
-                TrainBenchmark::Known(b) => *b,
-            };
-            args.check_applicable(false, name)?;
-            crate::learn::unknown::check_uniform_width(
-                &crate::verify::s0_box(&bench),
-                &bench.variables,
-                name,
-            )?;
-            let mut s = TrainSettings::new(
-                args.method.unwrap_or(Method::Marvel),
-                args.seed.unwrap_or(0),
-                args.iters.unwrap_or(2000),
-            );
-            s.gradient = match args.gradient.unwrap_or(GradientArg::WhiteBox) {
+        RouteSettings::Known(k) => {
+            k.gradient = match args.gradient.unwrap_or(GradientArg::WhiteBox) {
                 GradientArg::WhiteBox => {
                     if args.directions.is_some() || args.nu.is_some() {
                         bail!("--directions and --nu set the black-box gradient: give --gradient black-box");
@@ -262,33 +246,63 @@ pub fn run(args: Args) -> anyhow::Result<Status> {
                     nu: args.nu.unwrap_or(0.01),
                 },
             };
-            s.learning_rate = args.learning_rate;
-            s.max_parts = args.max_parts;
-            s.patience = args.patience;
-            s.npg_every = args.npg_every;
-            s.margin = args.margin;
-            s.init = args.init;
+            k.learning_rate = args.learning_rate;
+            k.max_parts = args.max_parts;
+            k.patience = args.patience;
+            k.npg_every = args.npg_every;
+            k.margin = args.margin;
+            k.init = args.init;
             if let Some(d) = args.npg_step_size {
-                s.npg.step_size = d;
+                k.npg.step_size = d;
             }
             if let Some(n) = args.npg_episodes {
-                s.npg.episodes = n;
+                k.npg.episodes = n;
             }
             if let Some(n) = args.npg_verify_every {
-                s.npg.verify_every = n;
+                k.npg.verify_every = n;
             }
-            s.domain = match args.domain.unwrap_or(DomainArg::Deeppoly) {
+            k.domain = match args.domain.unwrap_or(DomainArg::Deeppoly) {
                 DomainArg::Deeppoly => PolicyDomain::DeepPoly,
                 DomainArg::Deepz => PolicyDomain::DeepZ,
             };
-            (start(&bench, &s, out)?, None)
+        }
+    }
+    Ok(s)
+}
+
+pub fn run(args: Args) -> anyhow::Result<Status> {
+    let (dir, iters) = match (&args.resume, &args.out) {
+        (Some(dir), _) => {
+            args.check_applicable(false, "")?;
+            (RunDir::open(dir)?, args.iters)
+        }
+        (None, Some(out)) => {
+            let name = args.bench.as_deref().unwrap_or(DEFAULT_BENCHMARK);
+            // The file is read and parsed once, whichever its dynamics.
+            let bench = job::resolve(name)?;
+            match &bench {
+                TrainBenchmark::Unknown(_) => args.check_applicable(true, name)?,
+                TrainBenchmark::Known(b) => {
+                    args.check_applicable(false, name)?;
+                    crate::learn::unknown::check_uniform_width(
+                        &crate::verify::s0_box(b),
+                        &b.variables,
+                        name,
+                    )?;
+                }
+            }
+            let settings = settings_of(&args, &bench)?;
+            (job::start(&bench, &settings, out)?, None)
         }
         (None, None) => bail!("give --out RUN_DIR for a new run or --resume RUN_DIR"),
     };
+    if dir.read_config()?.is_unknown() {
+        return run_loop(&dir, iters, args.quiet);
+    }
     let stop = interrupt_flag();
     let bar = crate::progress::iteration_spinner(args.quiet, "training");
     bar.set_prefix(dir.root.display().to_string());
-    let (outcome, state) = run_training(&dir, iters, stop, !args.quiet, &mut |row| {
+    let (outcome, iteration) = job::run(&dir, iters, stop, !args.quiet, &mut |row| {
         bar.set_position(row.iteration as u64 + 1);
         bar.set_message(format!(
             "loss {:.4e} parts {} reward {:.2}",
@@ -297,7 +311,7 @@ pub fn run(args: Args) -> anyhow::Result<Status> {
     })?;
     bar.finish_and_clear();
     match outcome {
-        Outcome::Interrupted => return Ok(super::print_interrupted(&dir, state.iteration)),
+        Outcome::Interrupted => return Ok(super::print_interrupted(&dir, iteration)),
         Outcome::Verified | Outcome::BudgetUsed => {}
     }
     let summary = dir.read_summary()?;
@@ -348,24 +362,13 @@ fn print_summary(s: &TrainSummary, dir: &RunDir) {
     }
 }
 
-/// Starts a new run of `bench` in `out` and runs it.
-fn start_loop(
-    bench: &UnknownBenchmark,
-    settings: &LoopStart,
-    out: &Path,
-    quiet: bool,
-) -> anyhow::Result<Status> {
-    let dir = marvel_loop::start(bench, settings, out)?;
-    run_loop(&dir, None, quiet)
-}
-
 /// Continues the run in `dir` (with a new budget `iters`).
 fn run_loop(dir: &RunDir, iters: Option<usize>, quiet: bool) -> anyhow::Result<Status> {
     let (config, _) = marvel_loop::load(dir)?;
     let stop = interrupt_flag();
     let bar = crate::progress::iteration_spinner(quiet, "training");
     bar.set_prefix(format!("{} ({})", dir.root.display(), config.method.name()));
-    let (outcome, state) = marvel_loop::run(dir, iters, stop, &mut |row| {
+    let (outcome, iteration) = job::run(dir, iters, stop, !quiet, &mut |row: &ProgressRow| {
         bar.set_position(row.iteration as u64 + 1);
         let m = row.model.unwrap_or_default();
         bar.set_message(format!(
@@ -375,7 +378,7 @@ fn run_loop(dir: &RunDir, iters: Option<usize>, quiet: bool) -> anyhow::Result<S
     })?;
     bar.finish_and_clear();
     if outcome == Outcome::Interrupted {
-        return Ok(super::print_interrupted(dir, state.iteration));
+        return Ok(super::print_interrupted(dir, iteration));
     }
     let summary = dir.read_summary()?;
     let Some(model) = &summary.model else {

@@ -1,15 +1,18 @@
-//! The one-shot jobs: [`verify`] (and the re-check of a certificate), [`accuracy`], [`rollout`]
-//! and [`render`]. Each job kind is one entry, `run`, that takes a typed configuration and
-//! returns a typed summary; `marvel <command>` builds the configuration from its flags and
-//! prints the summary (as text, or with `--json` as one JSON object: every summary is
-//! `Serialize`), and a sweep's cells run those same commands. Training, the other job kind, is
-//! [`crate::learn::train`].
+//! The jobs: [`train`] (either route, in a run directory), [`verify`] (and the re-check of a
+//! certificate), [`accuracy`], [`rollout`], [`render`], [`breakdown`] and [`plot`]. Each job
+//! kind is one entry that takes a typed configuration and returns a typed summary; `marvel
+//! <command>` builds the configuration from its flags and prints the summary (as text, or with
+//! `--json` as one JSON object: every summary is `Serialize`), a sweep's cells run those same
+//! commands, and the Python module calls the entries directly.
 //!
 //! A job reports how far it is through [`Progress`]; it prints nothing itself.
 
 pub mod accuracy;
+pub mod breakdown;
+pub mod plot;
 pub mod render;
 pub mod rollout;
+pub mod train;
 pub mod verify;
 
 use std::path::Path;

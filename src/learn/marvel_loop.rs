@@ -67,37 +67,13 @@ use crate::learn::run_dir::{
     DynamicsConfig, LearnerState, Method, ModelProgress, ModelSummary, ProgressRow, RunDir,
     RunDirError, TrainConfig, TrainState, TrainSummary, UnknownConfig, UnknownLearner,
 };
-use crate::learn::train::{mix, Outcome};
+use crate::learn::train::{mix, Outcome, TrainSettings};
 use crate::learn::unknown::{LoopInit, LoopSettings, Samples, UnknownBenchmark};
 use crate::linalg::{Matrix, Vector};
 use crate::policy::{Policy, PolicyKind};
 use crate::verify::loss::RolloutLoss;
 use crate::verify::scope::{verified_line, Actions, Model, Scope, Time};
 use crate::verify::tvlg::{rollout_loss_gradient, semantics, LinearGaussianPolicy, PolicyGradient};
-
-/// The settings a user chooses for a new run; `None` keeps the benchmark's `[tvlg]` value.
-#[derive(Debug, Clone)]
-pub struct LoopStart {
-    pub method: Method,
-    pub seed: u64,
-    pub iters: usize,
-    pub coverage: Option<f64>,
-    pub rollouts: Option<usize>,
-    pub stop_when_safe: Option<bool>,
-}
-
-impl LoopStart {
-    pub fn new(method: Method, seed: u64, iters: usize) -> LoopStart {
-        LoopStart {
-            method,
-            seed,
-            iters,
-            coverage: None,
-            rollouts: None,
-            stop_when_safe: None,
-        }
-    }
-}
 
 /// θ as the linear-Gaussian policy (K row-major, k, log σ).
 pub fn policy_of(theta: &[f64], n: usize, m: usize) -> LinearGaussianPolicy {
@@ -147,34 +123,56 @@ pub fn benchmark_of(config: &TrainConfig, dir: &RunDir) -> anyhow::Result<Unknow
 /// Starts a new run in `out`: writes `config.json`, the initial `state.json` and `policy.json`.
 pub fn start(
     benchmark: &UnknownBenchmark,
-    settings: &LoopStart,
+    settings: &TrainSettings,
     out: &std::path::Path,
 ) -> anyhow::Result<RunDir> {
+    let Some(route) = settings.unknown_part() else {
+        anyhow::bail!(
+            "benchmark `{}` has unknown dynamics (TVLG models), and the settings are for the \
+             known-dynamics learner",
+            benchmark.name
+        );
+    };
     anyhow::ensure!(settings.iters >= 1, "--iters must be at least 1");
     let mut loop_settings = benchmark.settings.clone();
-    if let Some(c) = settings.coverage {
+    if let Some(c) = route.coverage {
         anyhow::ensure!(
             c.is_finite() && c >= 0.0,
             "--coverage must be a finite number >= 0, got {c}"
         );
         loop_settings.coverage = c;
     }
-    if let Some(r) = settings.rollouts {
+    if let Some(r) = route.rollouts {
         anyhow::ensure!(r >= 2, "--rollouts must be at least 2, got {r}");
         loop_settings.rollouts = r;
     }
-    if let Some(s) = settings.stop_when_safe {
+    if let Some(s) = route.stop_when_safe {
         loop_settings.stop_when_safe = s;
     }
-    let dir = RunDir::create(out)?;
     let (n, m) = (benchmark.state_dim, benchmark.action_dim);
     // mjrl's initial linear policy: (almost) zero mean, the configured σ.
-    let initial = LinearGaussianPolicy {
+    let mut initial = LinearGaussianPolicy {
         gain: Matrix::zeros(m, n),
         bias: Vector::zeros(m),
         log_std: Vector::from_iterator(m, loop_settings.initial_std.iter().map(|s| s.ln())),
     };
-    let config = TrainConfig::new(
+    let from_file = match &settings.policy {
+        Some(path) => {
+            let (file, record) = crate::learn::start_policy::read(path)?;
+            let (gain, bias, log_std) = crate::learn::start_policy::unknown_start(
+                &file,
+                &path.display().to_string(),
+                benchmark,
+            )?;
+            initial.gain = gain;
+            initial.bias = bias;
+            initial.log_std = log_std.unwrap_or(initial.log_std);
+            Some(record)
+        }
+        None => None,
+    };
+    let dir = RunDir::create(out)?;
+    let mut config = TrainConfig::new(
         &benchmark.name,
         &benchmark.source_text,
         settings.method,
@@ -185,6 +183,7 @@ pub fn start(
             state_layout: benchmark.state_layout().id,
         }),
     );
+    config.start_policy = from_file;
     let state = TrainState {
         iteration: 0,
         theta: theta_of(&initial),
@@ -200,7 +199,11 @@ pub fn start(
         }),
     };
     dir.write_json("config.json", &config)?;
-    policy_file(&initial, &benchmark.state_layout()).save(&dir.path("policy.json"))?;
+    let policy = policy_file(&initial, &benchmark.state_layout());
+    if config.start_policy.is_some() {
+        policy.save(&dir.path(crate::learn::train::START_POLICY_FILE))?;
+    }
+    policy.save(&dir.path("policy.json"))?;
     dir.write_progress(&[])?;
     dir.write_json("state.json", &state)?;
     Ok(dir)
@@ -1025,7 +1028,7 @@ npg_step = 0.05
         let tmp = tempfile::tempdir().unwrap();
         let dir = start(
             &bench(),
-            &LoopStart::new(Method::Marvel, 1, 40),
+            &TrainSettings::unknown(Method::Marvel, 1, 40),
             &tmp.path().join("run"),
         )
         .unwrap();
@@ -1079,7 +1082,7 @@ npg_step = 0.05
         let tmp = tempfile::tempdir().unwrap();
         let dir = start(
             &bench(),
-            &LoopStart::new(Method::Marvel, 0, 1),
+            &TrainSettings::unknown(Method::Marvel, 0, 1),
             &tmp.path().join("native"),
         )
         .unwrap();
@@ -1122,7 +1125,7 @@ npg_step = 0.05
         let thrower = UnknownBenchmark::resolve("thrower").unwrap().unwrap();
         let dir = start(
             &thrower,
-            &LoopStart::new(Method::Marvel, 0, 1),
+            &TrainSettings::unknown(Method::Marvel, 0, 1),
             &tmp.path().join("thrower"),
         )
         .unwrap();
@@ -1138,8 +1141,8 @@ npg_step = 0.05
         let tmp = tempfile::tempdir().unwrap();
         let mut means = Vec::new();
         for method in [Method::Marvel, Method::Npg] {
-            let mut s = LoopStart::new(method, 2, 12);
-            s.stop_when_safe = Some(false);
+            let mut s = TrainSettings::unknown(method, 2, 12);
+            s.unknown_part_mut().unwrap().stop_when_safe = Some(false);
             let dir = start(&bench(), &s, &tmp.path().join(method.name())).unwrap();
             let (_, state) = run(&dir, None, &never(), &mut |_| {}).unwrap();
             let tail: Vec<f64> = state.history[4..].iter().map(|r| r.abstract_loss).collect();
@@ -1160,8 +1163,8 @@ npg_step = 0.05
         let tmp = tempfile::tempdir().unwrap();
         let mut theta1 = Vec::new();
         for method in [Method::Marvel, Method::Npg] {
-            let mut s = LoopStart::new(method, 4, 2);
-            s.stop_when_safe = Some(false);
+            let mut s = TrainSettings::unknown(method, 4, 2);
+            s.unknown_part_mut().unwrap().stop_when_safe = Some(false);
             let dir = start(&b, &s, &tmp.path().join(method.name())).unwrap();
             let (_, state) = run(&dir, None, &never(), &mut |_| {}).unwrap();
             let (zero, lqr) = (
@@ -1174,8 +1177,12 @@ npg_step = 0.05
                 state.history
             );
             let (_, first) = {
-                let dir =
-                    start(&b, &LoopStart::new(method, 4, 1), &tmp.path().join("one")).unwrap();
+                let dir = start(
+                    &b,
+                    &TrainSettings::unknown(method, 4, 1),
+                    &tmp.path().join("one"),
+                )
+                .unwrap();
                 let out = run(&dir, None, &never(), &mut |_| {}).unwrap();
                 std::fs::remove_dir_all(tmp.path().join("one")).unwrap();
                 out
@@ -1211,7 +1218,7 @@ npg_step = 0.05
         for method in [Method::Marvel, Method::Npg] {
             let dir = start(
                 &b,
-                &LoopStart::new(method, 0, 2),
+                &TrainSettings::unknown(method, 0, 2),
                 &tmp.path().join(method.name()),
             )
             .unwrap();
@@ -1260,7 +1267,7 @@ npg_step = 0.05
         let tmp = tempfile::tempdir().unwrap();
         let dir = start(
             &b,
-            &LoopStart::new(Method::Marvel, 0, 1),
+            &TrainSettings::unknown(Method::Marvel, 0, 1),
             &tmp.path().join("run"),
         )
         .unwrap();
@@ -1288,8 +1295,8 @@ npg_step = 0.05
     fn an_interrupted_and_resumed_loop_ends_like_an_uninterrupted_one() {
         let tmp = tempfile::tempdir().unwrap();
         for method in [Method::Marvel, Method::Npg] {
-            let mut settings = LoopStart::new(method, 3, 8);
-            settings.stop_when_safe = Some(false);
+            let mut settings = TrainSettings::unknown(method, 3, 8);
+            settings.unknown_part_mut().unwrap().stop_when_safe = Some(false);
             let a = start(
                 &bench(),
                 &settings,
@@ -1331,7 +1338,7 @@ npg_step = 0.05
         let tmp = tempfile::tempdir().unwrap();
         let dir = start(
             &bench(),
-            &LoopStart::new(Method::Npg, 0, 1),
+            &TrainSettings::unknown(Method::Npg, 0, 1),
             &tmp.path().join("r"),
         )
         .unwrap();

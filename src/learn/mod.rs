@@ -9,6 +9,7 @@ pub mod npg;
 pub mod plot;
 pub mod policy_init;
 pub mod run_dir;
+pub mod start_policy;
 pub mod train;
 pub mod training;
 pub mod unknown;

@@ -76,6 +76,9 @@ pub struct TrainConfig {
     pub iters: usize,
     /// The settings of the route the benchmark's dynamics take.
     pub dynamics: DynamicsConfig,
+    /// The policy file the run started from (`None`: the route's own start).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub start_policy: Option<crate::learn::start_policy::PolicyStart>,
 }
 
 /// The route-specific settings of a run: `{"known": {...}}` or `{"unknown": {...}}`.
@@ -137,6 +140,7 @@ impl TrainConfig {
             seed,
             iters,
             dynamics,
+            start_policy: None,
         }
     }
 

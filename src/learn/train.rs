@@ -6,6 +6,7 @@
 //! directions) and the reward evaluation from the seed alone, so a resumed run repeats exactly
 //! what an uninterrupted run would have done, whatever the number of threads.
 
+use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
@@ -35,12 +36,35 @@ use crate::rollout::rollout_rng;
 use crate::verify::certificate::Certificate;
 use crate::verify::{closed_loop, summarize, verify, VerifyOptions, DEFAULT_ORDER};
 
-/// The settings a user chooses for a new run (the rest comes from the benchmark).
+/// The settings a user chooses for a new run of either route (the rest comes from the
+/// benchmark): what both routes share are fields of this type, what one route alone takes is
+/// the field [`TrainSettings::route`]. `marvel train`, the sweep runner (through it) and
+/// [`crate::jobs::train`] start every run from one of these.
 #[derive(Debug, Clone)]
 pub struct TrainSettings {
     pub method: Method,
     pub seed: u64,
+    /// Iteration budget.
     pub iters: usize,
+    /// A policy file (marvel's JSON or ONNX) the run starts from instead of the route's own
+    /// start (known dynamics: `training.init`; unknown dynamics: the zero-mean Gaussian).
+    pub policy: Option<PathBuf>,
+    /// The settings of the route the benchmark's dynamics take.
+    pub route: RouteSettings,
+}
+
+/// The route-specific part of [`TrainSettings`].
+#[derive(Debug, Clone)]
+pub enum RouteSettings {
+    /// Known dynamics: Marvel's CEGIS loop or NPG on the benchmark's equations.
+    Known(KnownSettings),
+    /// Unknown dynamics: the Marvel loop on TVLG models fitted to sampled rollouts.
+    Unknown(UnknownSettings),
+}
+
+/// The settings of the known-dynamics learners; `None` takes the benchmark's `[training]` value.
+#[derive(Debug, Clone)]
+pub struct KnownSettings {
     pub gradient: Gradient,
     /// Overrides the benchmark's `training.learning_rate`.
     pub learning_rate: Option<f64>,
@@ -53,16 +77,13 @@ pub struct TrainSettings {
     pub margin: Option<f64>,
     pub npg: NpgConfig,
     pub domain: PolicyDomain,
-    /// Overrides the benchmark's `training.init`.
+    /// Overrides the benchmark's `training.init` (excludes [`TrainSettings::policy`]).
     pub init: Option<PolicyInit>,
 }
 
-impl TrainSettings {
-    pub fn new(method: Method, seed: u64, iters: usize) -> TrainSettings {
-        TrainSettings {
-            method,
-            seed,
-            iters,
+impl Default for KnownSettings {
+    fn default() -> KnownSettings {
+        KnownSettings {
             gradient: Gradient::WhiteBox,
             learning_rate: None,
             max_parts: None,
@@ -72,6 +93,96 @@ impl TrainSettings {
             npg: NpgConfig::default(),
             domain: PolicyDomain::DeepPoly,
             init: None,
+        }
+    }
+}
+
+/// The settings of the unknown-dynamics loop; `None` takes the benchmark's `[tvlg]` value.
+#[derive(Debug, Clone, Default)]
+pub struct UnknownSettings {
+    /// Overrides `tvlg.coverage` (the n of the TVLG boxes).
+    pub coverage: Option<f64>,
+    /// Overrides `tvlg.rollouts` (rollouts per iteration).
+    pub rollouts: Option<usize>,
+    /// Overrides `tvlg.stop_when_safe`.
+    pub stop_when_safe: Option<bool>,
+}
+
+/// The iteration budget of a known-dynamics run when none is given.
+pub const KNOWN_DEFAULT_ITERS: usize = 2000;
+/// The iteration budget of an unknown-dynamics run when none is given.
+pub const UNKNOWN_DEFAULT_ITERS: usize = 200;
+
+impl TrainSettings {
+    /// A known-dynamics run with the benchmark's `[training]` settings.
+    pub fn known(method: Method, seed: u64, iters: usize) -> TrainSettings {
+        TrainSettings {
+            method,
+            seed,
+            iters,
+            policy: None,
+            route: RouteSettings::Known(KnownSettings::default()),
+        }
+    }
+
+    /// An unknown-dynamics run with the benchmark's `[tvlg]` settings.
+    pub fn unknown(method: Method, seed: u64, iters: usize) -> TrainSettings {
+        TrainSettings {
+            method,
+            seed,
+            iters,
+            policy: None,
+            route: RouteSettings::Unknown(UnknownSettings::default()),
+        }
+    }
+
+    /// The known-dynamics part, if the settings are for that route.
+    pub fn known_part(&self) -> Option<&KnownSettings> {
+        match &self.route {
+            RouteSettings::Known(k) => Some(k),
+            RouteSettings::Unknown(_) => None,
+        }
+    }
+
+    /// The known-dynamics part, mutable.
+    pub fn known_part_mut(&mut self) -> Option<&mut KnownSettings> {
+        match &mut self.route {
+            RouteSettings::Known(k) => Some(k),
+            RouteSettings::Unknown(_) => None,
+        }
+    }
+
+    /// The unknown-dynamics part, if the settings are for that route.
+    pub fn unknown_part(&self) -> Option<&UnknownSettings> {
+        match &self.route {
+            RouteSettings::Unknown(u) => Some(u),
+            RouteSettings::Known(_) => None,
+        }
+    }
+
+    /// Settings with the defaults of `bench`'s route: its `[training]` or `[tvlg]` settings and
+    /// the route's iteration budget when `iters` is `None`.
+    pub fn for_benchmark(
+        bench: &crate::learn::unknown::TrainBenchmark,
+        method: Method,
+        seed: u64,
+        iters: Option<usize>,
+    ) -> TrainSettings {
+        match bench {
+            crate::learn::unknown::TrainBenchmark::Known(_) => {
+                TrainSettings::known(method, seed, iters.unwrap_or(KNOWN_DEFAULT_ITERS))
+            }
+            crate::learn::unknown::TrainBenchmark::Unknown(_) => {
+                TrainSettings::unknown(method, seed, iters.unwrap_or(UNKNOWN_DEFAULT_ITERS))
+            }
+        }
+    }
+
+    /// The unknown-dynamics part, mutable.
+    pub fn unknown_part_mut(&mut self) -> Option<&mut UnknownSettings> {
+        match &mut self.route {
+            RouteSettings::Unknown(u) => Some(u),
+            RouteSettings::Known(_) => None,
         }
     }
 }
@@ -196,41 +307,57 @@ fn the_policy(
     Ok(policy)
 }
 
-/// Starts a new run in `dir`: writes `config.json`, the initial `state.json` and `policy.json`.
+/// Starts a new run in `dir`: writes `config.json`, the initial `state.json` and `policy.json`
+/// (and `start_policy.json` when the run starts from a policy file).
 pub fn start(
     benchmark: &Benchmark,
     settings: &TrainSettings,
     out: &std::path::Path,
 ) -> anyhow::Result<RunDir> {
+    let Some(route) = settings.known_part() else {
+        anyhow::bail!(
+            "benchmark `{}` has known dynamics, and the settings are for the unknown-dynamics loop",
+            benchmark.name
+        );
+    };
+    if settings.policy.is_some() && route.init.is_some() {
+        anyhow::bail!("--policy and --init both set where the policy starts: give one");
+    }
     let file_spec = TrainingSpec::of(benchmark)?;
-    let spec = file_spec.for_init(settings.init);
+    let spec = file_spec.for_init(route.init);
     if settings.iters == 0 {
         anyhow::bail!("--iters must be at least 1");
     }
-    let dir = RunDir::create(out)?;
     let known = KnownConfig {
         cegis: CegisConfig {
-            gradient: settings.gradient,
-            learning_rate: settings.learning_rate.unwrap_or(spec.learning_rate),
-            max_parts: settings.max_parts.unwrap_or(spec.max_parts),
-            patience: settings.patience.unwrap_or(spec.patience).max(1),
-            npg_every: settings.npg_every.filter(|k| *k >= 2),
-            margin: settings.margin.unwrap_or(spec.margin),
+            gradient: route.gradient,
+            learning_rate: route.learning_rate.unwrap_or(spec.learning_rate),
+            max_parts: route.max_parts.unwrap_or(spec.max_parts),
+            patience: route.patience.unwrap_or(spec.patience).max(1),
+            npg_every: route.npg_every.filter(|k| *k >= 2),
+            margin: route.margin.unwrap_or(spec.margin),
             output_scale: spec.output_scale,
             normalise_atoms: spec.normalise_atoms,
             log_loss: spec.log_loss,
             horizon_start: spec.horizon_start,
             restart_every: spec.restart_every,
         },
-        npg: settings.npg,
-        domain: domain_name(settings.domain),
+        npg: route.npg,
+        domain: domain_name(route.domain),
         order: DEFAULT_ORDER,
         episode_steps: benchmark.horizon,
         reward_episodes: 20,
-        init: settings.init,
+        init: route.init,
     };
-    let ctx = Context::new(benchmark.clone(), file_spec, &known, &dir)?;
-    let config = TrainConfig::new(
+    // The policy file is read and checked before anything is created.
+    let from_file = settings
+        .policy
+        .as_deref()
+        .map(crate::learn::start_policy::read)
+        .transpose()?;
+    // Nothing is created before every check has passed.
+    let ctx = Context::new(benchmark.clone(), file_spec, &known, &RunDir::new(out))?;
+    let mut config = TrainConfig::new(
         &benchmark.name,
         &benchmark.source_text,
         settings.method,
@@ -238,7 +365,14 @@ pub fn start(
         settings.iters,
         DynamicsConfig::Known(known.clone()),
     );
-    let policy = the_policy(&ctx, &config, &known, None)?;
+    let mut policy = the_policy(&ctx, &config, &known, None)?;
+    if let (Some((file, record)), Some(path)) = (&from_file, &settings.policy) {
+        let source = path.display().to_string();
+        let theta = crate::learn::start_policy::known_theta(file, &source, benchmark, &policy)?;
+        policy.set_params(theta.as_slice());
+        config.start_policy = Some(record.clone());
+    }
+    let dir = RunDir::create(out)?;
     let env = BenchmarkEnv {
         benchmark: &ctx.benchmark,
         reward: &ctx.spec.reward,
@@ -258,11 +392,18 @@ pub fn start(
         }),
     };
     dir.write_json("config.json", &config)?;
+    if config.start_policy.is_some() {
+        policy.save(&dir.path(START_POLICY_FILE))?;
+    }
     policy.save(&dir.path("policy.json"))?;
     dir.write_progress(&[])?;
     dir.write_json("state.json", &state)?;
     Ok(dir)
 }
+
+/// The policy a run started from a policy file starts with, as the learner took it (in
+/// marvel's JSON, whatever the file's format).
+pub const START_POLICY_FILE: &str = "start_policy.json";
 
 /// Reads a known-dynamics run's configuration and state (of the one format, or converted from
 /// the per-route one), with clear errors for a missing, corrupt or unknown-dynamics directory.
@@ -630,7 +771,7 @@ mod tests {
         let out = tmp.path().join("run");
         let dir = start(
             &satellite(),
-            &TrainSettings::new(Method::Marvel, 0, 400),
+            &TrainSettings::known(Method::Marvel, 0, 400),
             &out,
         )
         .unwrap();
@@ -668,7 +809,7 @@ mod tests {
             assert_eq!(TrainingSpec::of(&b).unwrap().init, PolicyInit::Lqr);
             let dir = start(
                 &b,
-                &TrainSettings::new(Method::Marvel, 1, budget),
+                &TrainSettings::known(Method::Marvel, 1, budget),
                 &tmp.path().join(name),
             )
             .unwrap();
@@ -742,7 +883,7 @@ B = [[1.0]]
     fn an_interrupted_and_resumed_run_ends_with_the_same_policy_as_an_uninterrupted_one() {
         let tmp = tempfile::tempdir().unwrap();
         for method in [Method::Marvel, Method::Npg] {
-            let settings = TrainSettings::new(method, 3, 25);
+            let settings = TrainSettings::known(method, 3, 25);
             let a = start(
                 &satellite(),
                 &settings,
@@ -788,7 +929,7 @@ B = [[1.0]]
         // must report and certify that policy rather than step away from it for its whole budget.
         let tmp = tempfile::tempdir().unwrap();
         let b = Benchmark::resolve("helicopter").unwrap();
-        let dir = start(&b, &TrainSettings::new(Method::Npg, 0, 40), tmp.path()).unwrap();
+        let dir = start(&b, &TrainSettings::known(Method::Npg, 0, 40), tmp.path()).unwrap();
         let (outcome, state) = run(&dir, None, &never(), false, &mut |_| {}).unwrap();
         assert_eq!(outcome, Outcome::Verified);
         assert_eq!(state.learner.known().unwrap().verified_at, Some(0));
@@ -808,8 +949,8 @@ B = [[1.0]]
         let tmp = tempfile::tempdir().unwrap();
         let mut histories = Vec::new();
         for every in [1, 4] {
-            let mut settings = TrainSettings::new(Method::Npg, 3, 10);
-            settings.npg.verify_every = every;
+            let mut settings = TrainSettings::known(Method::Npg, 3, 10);
+            settings.known_part_mut().unwrap().npg.verify_every = every;
             let dir = start(
                 &satellite(),
                 &settings,
@@ -854,7 +995,7 @@ B = [[1.0]]
             let state = pool.install(|| {
                 let dir = start(
                     &satellite(),
-                    &TrainSettings::new(Method::Marvel, 5, 30),
+                    &TrainSettings::known(Method::Marvel, 5, 30),
                     &out,
                 )
                 .unwrap();
@@ -874,7 +1015,7 @@ B = [[1.0]]
         assert!(e.contains("missing: not a run directory"), "{e}");
         let dir = start(
             &satellite(),
-            &TrainSettings::new(Method::Marvel, 0, 5),
+            &TrainSettings::known(Method::Marvel, 0, 5),
             &tmp.path().join("r"),
         )
         .unwrap();
