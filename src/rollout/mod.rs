@@ -5,6 +5,7 @@
 //! and each writes only its own rows of the batch, so the batch is bit-identical whatever the
 //! number of threads and however rayon splits the work.
 
+pub mod dataset;
 pub mod replay;
 
 use std::sync::atomic::{AtomicBool, Ordering};
