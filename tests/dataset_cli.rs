@@ -235,24 +235,24 @@ fn the_default_minari_root_is_minari_datasets_path_and_root_overrides_it() {
             "minari",
             log.to_str().unwrap(),
             "--dataset-id",
-            "a/b-v1",
+            "ns/b-v1",
         ],
         Some(&env_root),
     ));
-    assert!(env_root.join("a/b-v1/data/metadata.json").is_file());
+    assert!(env_root.join("ns/b-v1/data/metadata.json").is_file());
     ok(&marvel(
         &[
             "export",
             "minari",
             log.to_str().unwrap(),
             "--dataset-id",
-            "a/b-v1",
+            "ns/b-v1",
             "--root",
             flag_root.to_str().unwrap(),
         ],
         Some(&env_root),
     ));
-    assert!(flag_root.join("a/b-v1/data/main_data.hdf5").is_file());
+    assert!(flag_root.join("ns/b-v1/data/main_data.hdf5").is_file());
 }
 
 #[test]
@@ -267,7 +267,7 @@ fn bad_inputs_get_errors_naming_the_file_or_field() {
             "minari",
             missing.to_str().unwrap(),
             "--dataset-id",
-            "a/b-v0",
+            "ns/b-v0",
             "--root",
             r,
         ],
@@ -296,7 +296,7 @@ fn bad_inputs_get_errors_naming_the_file_or_field() {
             "minari",
             text.to_str().unwrap(),
             "--dataset-id",
-            "a/b-v0",
+            "ns/b-v0",
             "--root",
             r,
         ],
@@ -327,27 +327,43 @@ fn bad_inputs_get_errors_naming_the_file_or_field() {
 
     let log = rollout(dir.path(), "reacher", "2", "5");
     let l = log.to_str().unwrap();
-    for bad in ["b-v0", "a/b", "a/b-vx", "a/b c-v0"] {
+    for bad in ["b-v0", "ns/b", "ns/b-vx", "ns/b c-v0", "n/b-v0"] {
         let e = err(&marvel(
             &["export", "minari", l, "--dataset-id", bad, "--root", r],
             None,
         ));
         assert!(e.contains("--dataset-id") && e.contains(bad), "{e}");
     }
-    assert!(!root.join("a").exists(), "nothing written for a bad id");
+    assert!(!root.join("ns").exists(), "nothing written for a bad id");
 
     ok(&marvel(
-        &["export", "minari", l, "--dataset-id", "a/b-v0", "--root", r],
+        &[
+            "export",
+            "minari",
+            l,
+            "--dataset-id",
+            "ns/b-v0",
+            "--root",
+            r,
+        ],
         None,
     ));
-    let meta = root.join("a/b-v0/data/metadata.json");
+    let meta = root.join("ns/b-v0/data/metadata.json");
     let before = std::fs::read(&meta).unwrap();
     let e = err(&marvel(
-        &["export", "minari", l, "--dataset-id", "a/b-v0", "--root", r],
+        &[
+            "export",
+            "minari",
+            l,
+            "--dataset-id",
+            "ns/b-v0",
+            "--root",
+            r,
+        ],
         None,
     ));
     assert!(
-        e.contains("a/b-v0") && e.contains("already exists") && e.contains("--force"),
+        e.contains("ns/b-v0") && e.contains("already exists") && e.contains("--force"),
         "{e}"
     );
     assert_eq!(
@@ -361,7 +377,7 @@ fn bad_inputs_get_errors_naming_the_file_or_field() {
             "minari",
             l,
             "--dataset-id",
-            "a/b-v0",
+            "ns/b-v0",
             "--root",
             r,
             "--force",

@@ -47,6 +47,9 @@ pub enum What {
     Render(super::bench_render::Args),
     /// Rollout log size and write speed: the ragged, compressed layout against the padded one.
     Log(super::bench_log::Args),
+    /// The whole `marvel rollout` process against gymnasium's Python loop on the same tasks,
+    /// per thread, with each side's bare mj_step loop (needs .venv from .ci/install-deps).
+    Gym(super::bench_gym::Args),
 }
 
 #[derive(Debug, clap::Args)]
@@ -80,6 +83,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         What::Sweep(a) => super::bench_sweep::run(a),
         What::Render(a) => super::bench_render::run(a),
         What::Log(a) => super::bench_log::run(a),
+        What::Gym(a) => super::bench_gym::run(a),
     }
 }
 
@@ -102,7 +106,7 @@ fn default_policy(info: &TaskInfo, ctrl_range: &[(f64, f64)]) -> Policy {
 }
 
 /// The 1-minute load average (other processes compete for the cores on a shared machine).
-fn load_average() -> String {
+pub(super) fn load_average() -> String {
     std::fs::read_to_string("/proc/loadavg")
         .ok()
         .and_then(|s| s.split_whitespace().next().map(str::to_string))

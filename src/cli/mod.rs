@@ -4,6 +4,7 @@
 
 pub mod accuracy;
 pub mod bench;
+pub mod bench_gym;
 pub mod bench_log;
 pub mod bench_render;
 pub mod bench_sweep;
