@@ -13,6 +13,7 @@ takes one from ``self.np_random``.
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import gymnasium
@@ -25,11 +26,16 @@ from marvel import _native
 NAMESPACE = "marvel"
 
 
+@functools.lru_cache(maxsize=None)
+def _tasks() -> tuple:
+    return tuple(_native.tasks())
+
+
 def _task(name: str) -> dict:
-    for t in _native.tasks():
+    for t in _tasks():
         if t["name"] == name:
             return t
-    known = ", ".join(t["name"] for t in _native.tasks())
+    known = ", ".join(t["name"] for t in _tasks())
     raise ValueError(f"unknown task {name!r}; known tasks: {known}")
 
 
@@ -107,7 +113,7 @@ def register_envs() -> list[str]:
     ids. Each id has the task's ``max_episode_steps`` and a vector entry point
     (``gymnasium.make_vec`` builds a :class:`marvel.vector.MarvelVectorEnv`)."""
     ids = []
-    for t in _native.tasks():
+    for t in _tasks():
         env_id = f"{NAMESPACE}/{t['gym_id']}"
         if env_id not in gymnasium.registry:
             gymnasium.register(
