@@ -9,10 +9,8 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
-use rand::Rng;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use rayon::prelude::*;
 
 use crate::benchmark::Benchmark;
 use crate::learn::cegis::{
@@ -31,9 +29,8 @@ use crate::learn::training::{PolicyInit, PolicyShape, TrainingSpec};
 /// `r` of the LQR cost `Σ |s|² + r |u|²` of `init = "lqr"`.
 pub const LQR_ACTION_WEIGHT: f64 = 1.0;
 use crate::policy::{Policy, PolicyDomain};
-use crate::rollout::rollout_rng;
 use crate::verify::certificate::Certificate;
-use crate::verify::{closed_loop, summarize, verify, VerifyOptions, DEFAULT_ORDER};
+use crate::verify::{summarize, verify, VerifyOptions, DEFAULT_ORDER};
 
 /// The settings a user chooses for a new run (the rest comes from the benchmark).
 #[derive(Debug, Clone)]
@@ -559,54 +556,7 @@ fn finish(
 /// Rollouts of the sampling check at the end of a verified run.
 pub const SAMPLING_CHECK_ROLLOUTS: usize = 100_000;
 
-/// The sampling check: `n` initial states drawn uniformly from S0 (sample `i` from
-/// `rollout_rng(seed, i)`), each simulated concretely for T steps. A sample violates the
-/// property if it leaves φ_safe at a step `1..=T` before meeting φ_reach — when φ_reach is S0
-/// (an inductive proof of unbounded safety) every one of the T steps must be safe — or, with a
-/// φ_reach other than S0, never meets it within T. Returns `(n, violations)`. `progress`
-/// counts the samples done (it does not change what is computed).
-pub fn sampling_check(
-    benchmark: &Benchmark,
-    policy: &Policy,
-    options: &VerifyOptions,
-    n: usize,
-    seed: u64,
-    progress: &indicatif::ProgressBar,
-) -> anyhow::Result<(usize, usize)> {
-    let cl = closed_loop(benchmark, policy, options)?;
-    let inductive = benchmark.reach_is_s0();
-    let reach = if inductive {
-        None
-    } else {
-        benchmark.reach.as_ref()
-    };
-    let (lo, hi) = &benchmark.s0;
-    let violations: usize = (0..n)
-        .into_par_iter()
-        .map(|i| {
-            progress.inc(1);
-            let mut rng = rollout_rng(seed ^ 0x5A5A_5A5A, i);
-            let mut s: Vec<f64> = lo
-                .iter()
-                .zip(hi)
-                .map(|(&l, &h)| if h > l { rng.gen_range(l..=h) } else { l })
-                .collect();
-            let mut next = vec![0.0; s.len()];
-            for _ in 0..benchmark.horizon {
-                cl.concrete_step(&s, &mut next);
-                std::mem::swap(&mut s, &mut next);
-                if !benchmark.safe.holds(&s) {
-                    return 1;
-                }
-                if reach.is_some_and(|r| r.holds(&s)) {
-                    return 0;
-                }
-            }
-            usize::from(reach.is_some())
-        })
-        .sum();
-    Ok((n, violations))
-}
+pub use crate::verify::sampling::sampling_check;
 
 #[cfg(test)]
 mod tests {

@@ -18,6 +18,7 @@ pub mod gradient;
 pub mod linear_loop;
 pub mod loss;
 pub mod partition;
+pub mod sampling;
 pub mod scope;
 pub mod step;
 pub mod step_boxes;
