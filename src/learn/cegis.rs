@@ -94,6 +94,19 @@ pub struct CegisConfig {
     /// without a verified policy ([`restart`]; `None`: never).
     #[serde(default)]
     pub restart_every: Option<usize>,
+    /// Adam's `(β₁, β₂)` (the decay of the gradient's first and second moment; default
+    /// `(0.9, 0.999)`). A smaller β₁ lets the step follow the current gradient sooner where the
+    /// loss surface turns (the abstract loss's worst atom and step change from one iteration to
+    /// the next).
+    #[serde(default = "default_adam_betas")]
+    pub adam_betas: (f64, f64),
+}
+
+/// Adam's usual `(β₁, β₂)`.
+pub const DEFAULT_ADAM_BETAS: (f64, f64) = (0.9, 0.999);
+
+fn default_adam_betas() -> (f64, f64) {
+    DEFAULT_ADAM_BETAS
 }
 
 /// The weight of a part's gradient when training descends `1/N Σ_i ln(1 + L_i)`:
@@ -622,7 +635,14 @@ pub fn cegis_step(
     };
     let lr = config.learning_rate * state.lr_scale;
     let step_scale = output_step_scale(policy, config.output_scale);
-    adam_step(policy, state, &grad, lr, step_scale.as_deref());
+    adam_step(
+        policy,
+        state,
+        &grad,
+        lr,
+        step_scale.as_deref(),
+        config.adam_betas,
+    );
     // Refinement where the loss stays high.
     // A part whose very first step fails or saturates has no gradient: only splitting helps.
     let mut refine = evaluation.parts.iter().any(|e| e.saturated_at == Some(1));
@@ -725,7 +745,8 @@ fn output_step_scale(policy: &Policy, c: f64) -> Option<Vec<f64>> {
     Some(s)
 }
 
-/// `θ ← θ − η · s ⊙ m̂ / (sqrt(v̂) + 1e-8)` (`s`: per-parameter factors, 1 without); a
+/// `θ ← θ − η · s ⊙ m̂ / (sqrt(v̂) + 1e-8)` with the moments' decays `(β₁, β₂)` (`s`:
+/// per-parameter factors, 1 without); a
 /// non-finite gradient leaves θ unchanged.
 fn adam_step(
     policy: &mut Policy,
@@ -733,11 +754,11 @@ fn adam_step(
     grad: &[f64],
     lr: f64,
     scale: Option<&[f64]>,
+    (b1, b2): (f64, f64),
 ) {
     if grad.iter().any(|g| !g.is_finite()) {
         return;
     }
-    let (b1, b2) = (0.9f64, 0.999f64);
     state.adam_t += 1;
     let t = state.adam_t as i32;
     let mut theta = policy.params();
@@ -830,6 +851,7 @@ mod tests {
             log_loss: true,
             horizon_start: None,
             restart_every: None,
+            adam_betas: DEFAULT_ADAM_BETAS,
         };
         let train = training_benchmark_of(&b, &config);
         assert_ne!(train.safe, b.safe);
@@ -939,6 +961,7 @@ mod tests {
             log_loss: false,
             horizon_start: Some(h0),
             restart_every: None,
+            adam_betas: DEFAULT_ADAM_BETAS,
         };
         let mut state = CegisState::new(&b, policy.num_params());
         let before = policy.params();
@@ -981,6 +1004,7 @@ mod tests {
             log_loss: false,
             horizon_start: None,
             restart_every: Some(3),
+            adam_betas: DEFAULT_ADAM_BETAS,
         };
         let opts = VerifyOptions::default();
         let mut state = CegisState::new(&b, policy.num_params());
@@ -1008,5 +1032,30 @@ mod tests {
         let (l, h) = (2.5f64, 1e-6);
         let fd = ((l + h).ln_1p() - (l - h).ln_1p()) / (2.0 * h);
         assert!((fd - log_part_weight(l)).abs() < 1e-8);
+    }
+
+    #[test]
+    fn with_beta1_zero_adams_step_follows_the_current_gradient_only() {
+        // Two steps, the second gradient opposite to the first: with the usual β₁ = 0.9 the
+        // momentum of the first nearly cancels the second step (about a twentieth of the
+        // first's length); with β₁ = 0 the second step is a full step against the new gradient.
+        let run = |betas: (f64, f64)| {
+            let mut policy = Policy::linear(
+                crate::linalg::Matrix::zeros(1, 1),
+                crate::linalg::Vector::zeros(1),
+            );
+            let b = Benchmark::resolve("acc").unwrap();
+            let mut state = CegisState::new(&b, policy.num_params());
+            adam_step(&mut policy, &mut state, &[1.0, 1.0], 0.1, None, betas);
+            let first = policy.params()[0];
+            adam_step(&mut policy, &mut state, &[-1.0, -1.0], 0.1, None, betas);
+            (first, policy.params()[0] - first)
+        };
+        let (first, second) = run(DEFAULT_ADAM_BETAS);
+        assert!((first + 0.1).abs() < 1e-6, "{first}");
+        assert!(second > 0.0 && second < 0.01, "{second}");
+        let (first, second) = run((0.0, 0.999));
+        assert!((first + 0.1).abs() < 1e-6, "{first}");
+        assert!((second - 0.1).abs() < 1e-6, "{second}");
     }
 }

@@ -218,6 +218,7 @@ pub fn start(
             log_loss: spec.log_loss,
             horizon_start: spec.horizon_start,
             restart_every: spec.restart_every,
+            adam_betas: spec.adam_betas,
         },
         npg: settings.npg,
         domain: domain_name(settings.domain),

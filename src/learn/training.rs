@@ -29,10 +29,13 @@
 //! # horizon_start = 25      # horizon curriculum: train on the safety of the first 25 steps,
 //! #                         # double when that loss is 0, up to the benchmark's horizon
 //! # restart_every = 500     # re-draw the random initialisation after 500 unverified steps
+//! adam_beta1 = 0.9          # Adam's decay of the gradient's mean (momentum)
+//! adam_beta2 = 0.999        # Adam's decay of the gradient's second moment
 //! ```
 //!
 //! A `[training.random]` table (fields `learning_rate`, `margin`, `max_parts`, `patience`,
-//! `output_scale`, `normalise_atoms`, `log_loss`, `horizon_start`, `restart_every`) replaces those settings for a run that starts
+//! `output_scale`, `normalise_atoms`, `log_loss`, `horizon_start`, `restart_every`,
+//! `adam_beta1`, `adam_beta2`) replaces those settings for a run that starts
 //! from `init = "random"`, whether the file or `marvel train --init random` chose it: a benchmark
 //! whose default is the LQR start keeps the settings of both routes.
 //!
@@ -117,6 +120,9 @@ pub struct TrainingSpec {
     /// Gradient steps without a verified policy after which the policy is re-drawn from the
     /// random initialisation ([`crate::learn::cegis::restart`]; `None`: never).
     pub restart_every: Option<usize>,
+    /// Adam's `(β₁, β₂)` ([`crate::learn::cegis::CegisConfig`]'s `adam_betas`; default
+    /// `(0.9, 0.999)`), each in `[0, 1)`.
+    pub adam_betas: (f64, f64),
     /// The `[training.random]` table: learner settings that replace the ones above when the
     /// policy starts from `init = "random"` (chosen by the file or by `--init`), so that one file
     /// carries the settings of both routes ([`TrainingSpec::for_init`]).
@@ -135,6 +141,8 @@ pub struct RouteSettings {
     pub log_loss: Option<bool>,
     pub horizon_start: Option<usize>,
     pub restart_every: Option<usize>,
+    pub adam_beta1: Option<f64>,
+    pub adam_beta2: Option<f64>,
 }
 
 #[derive(Deserialize, Default)]
@@ -149,6 +157,8 @@ struct RouteFile {
     log_loss: Option<bool>,
     horizon_start: Option<usize>,
     restart_every: Option<usize>,
+    adam_beta1: Option<f64>,
+    adam_beta2: Option<f64>,
 }
 
 /// Checks a route's settings; `err(field, message)` names the field.
@@ -190,6 +200,15 @@ fn route_settings(
         None => None,
         Some(n) => Some(numbers::at_least(n, 1).map_err(|m| err("restart_every", m))?),
     };
+    let beta = |b: Option<f64>, field: &str| match b {
+        Some(x) if !(0.0..1.0).contains(&x) => Err(err(
+            field,
+            format!("expected a number in [0, 1), found {x}"),
+        )),
+        b => Ok(b),
+    };
+    let adam_beta1 = beta(f.adam_beta1, "adam_beta1")?;
+    let adam_beta2 = beta(f.adam_beta2, "adam_beta2")?;
     Ok(RouteSettings {
         learning_rate,
         margin,
@@ -200,6 +219,8 @@ fn route_settings(
         log_loss: f.log_loss,
         horizon_start,
         restart_every,
+        adam_beta1,
+        adam_beta2,
     })
 }
 
@@ -225,6 +246,8 @@ struct TrainingFile {
     log_loss: Option<bool>,
     horizon_start: Option<usize>,
     restart_every: Option<usize>,
+    adam_beta1: Option<f64>,
+    adam_beta2: Option<f64>,
     random: Option<RouteFile>,
 }
 
@@ -342,6 +365,8 @@ impl TrainingSpec {
                 log_loss: t.log_loss,
                 horizon_start: t.horizon_start,
                 restart_every: t.restart_every,
+                adam_beta1: t.adam_beta1,
+                adam_beta2: t.adam_beta2,
             },
             &err,
         )?;
@@ -377,6 +402,12 @@ impl TrainingSpec {
             log_loss: main.log_loss.unwrap_or(false),
             horizon_start: main.horizon_start,
             restart_every: main.restart_every,
+            adam_betas: (
+                main.adam_beta1
+                    .unwrap_or(crate::learn::cegis::DEFAULT_ADAM_BETAS.0),
+                main.adam_beta2
+                    .unwrap_or(crate::learn::cegis::DEFAULT_ADAM_BETAS.1),
+            ),
             random,
         })
     }
@@ -397,6 +428,10 @@ impl TrainingSpec {
             spec.log_loss = r.log_loss.unwrap_or(spec.log_loss);
             spec.horizon_start = r.horizon_start.or(spec.horizon_start);
             spec.restart_every = r.restart_every.or(spec.restart_every);
+            spec.adam_betas = (
+                r.adam_beta1.unwrap_or(spec.adam_betas.0),
+                r.adam_beta2.unwrap_or(spec.adam_betas.1),
+            );
         }
         spec
     }
@@ -537,6 +572,14 @@ B = [[0], [0.1]]
             ("max_parts = 0", "training.random.max_parts`"),
             ("horizon_start = 0", "training.random.horizon_start`"),
             ("restart_every = 0", "training.random.restart_every`"),
+            (
+                "adam_beta1 = 1.0",
+                "training.random.adam_beta1`: expected a number in [0, 1)",
+            ),
+            (
+                "adam_beta2 = -0.1",
+                "training.random.adam_beta2`: expected a number in [0, 1)",
+            ),
             ("init = \"lqr\"", "unknown field `init`"),
         ] {
             let text = format!("{BASE}\n[training]\n[training.random]\n{line}\n");
@@ -561,5 +604,23 @@ B = [[0], [0.1]]
         assert_eq!((t.horizon_start, t.restart_every), (None, None));
         let r = t.for_init(Some(PolicyInit::Random));
         assert_eq!((r.horizon_start, r.restart_every), (Some(4), Some(300)));
+    }
+
+    #[test]
+    fn adams_betas_default_to_adams_and_the_random_table_may_replace_them() {
+        let b = Benchmark::parse(BASE, "di.toml").unwrap();
+        let t = TrainingSpec::of(&b).unwrap();
+        assert_eq!(t.adam_betas, (0.9, 0.999));
+        assert_eq!(
+            t.for_init(Some(PolicyInit::Random)).adam_betas,
+            (0.9, 0.999)
+        );
+        let text = format!(
+            "{BASE}\n[training]\ninit = \"lqr\"\nadam_beta2 = 0.99\n[training.random]\nadam_beta1 = 0.5\n"
+        );
+        let b = Benchmark::parse(&text, "di.toml").unwrap();
+        let t = TrainingSpec::of(&b).unwrap();
+        assert_eq!(t.for_init(None).adam_betas, (0.9, 0.99));
+        assert_eq!(t.for_init(Some(PolicyInit::Random)).adam_betas, (0.5, 0.99));
     }
 }
