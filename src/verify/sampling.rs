@@ -160,8 +160,8 @@ impl Tape {
 
     /// `ExprDynamics::step` on `values` (resized to the node count).
     fn run(&self, state: &[f64], action: &[f64], values: &mut [f64], next: &mut [f64]) {
-        for k in 0..self.instrs.len() {
-            values[k] = match self.instrs[k] {
+        for (k, instr) in self.instrs.iter().enumerate() {
+            values[k] = match *instr {
                 Instr::State(i) => state[i],
                 Instr::Action(i) => action[i],
                 Instr::Const(v) => v,
