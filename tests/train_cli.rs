@@ -191,11 +191,16 @@ fn a_start_from_a_verified_policy_or_its_onnx_twin_is_verified_at_iteration_0() 
         onnx.to_str().unwrap(),
     ]);
     assert!(ok, "{stderr}");
+    // The NPG baseline measures its start with the verifier's own partition of S0, so the
+    // verified start is verified at iteration 0. (Marvel's CEGIS loop starts over S0 as one part
+    // and refines it again, reaching the same verdict after some iterations.)
     for (name, file) in [("json", &verified), ("onnx", &onnx)] {
         let run = tmp.path().join(name);
         let (ok, stdout, stderr) = train(
             &[
                 "satellite",
+                "--method",
+                "npg",
                 "--iters",
                 "400",
                 "--policy",
@@ -285,7 +290,7 @@ fn a_start_policy_of_another_shape_is_refused_naming_the_file_and_the_benchmark(
         "{stderr}"
     );
     assert!(!run.exists(), "nothing is created for a refused start");
-    // Satellite trains a linear policy: an MLP of the right dimensions is refused too.
+    // Satellite trains a 2-4-4-1 MLP: an MLP of other widths is refused too.
     let mlp = tmp.path().join("mlp.json");
     std::fs::write(
         &mlp,
@@ -305,7 +310,7 @@ fn a_start_policy_of_another_shape_is_refused_naming_the_file_and_the_benchmark(
     assert!(!ok);
     assert!(
         stderr
-            .contains("an MLP 2-2-1 (tanh, linear), benchmark `satellite` trains a linear policy"),
+            .contains("an MLP 2-2-1 (tanh, linear), benchmark `satellite` trains an MLP 2-4-4-1 (tanh, tanh, linear)"),
         "{stderr}"
     );
     // --policy and --init both say where the policy starts.
