@@ -95,9 +95,31 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
 }
 
+/// A rollout log read for export.
+struct Log {
+    batch: Batch,
+    meta: BatchMeta,
+    /// The action range of the task's model.
+    action_range: Vec<(f64, f64)>,
+    /// SHA-256 of the file's bytes.
+    sha256: String,
+}
+
+impl Log {
+    fn source<'a>(&'a self, path: &'a Path) -> Source<'a> {
+        Source {
+            batch: &self.batch,
+            meta: &self.meta,
+            log: path,
+            log_sha256: self.sha256.clone(),
+            action_range: self.action_range.clone(),
+        }
+    }
+}
+
 /// Reads a rollout log and the action range of its task's model (the model file the batch was
 /// sampled with when the log names one that is still there, else the task's built-in model).
-fn read_log(path: &Path) -> anyhow::Result<(Batch, BatchMeta, Vec<(f64, f64)>, String)> {
+fn read_log(path: &Path) -> anyhow::Result<Log> {
     if !path.is_file() {
         anyhow::bail!(
             "{}: no such rollout log (write one with marvel rollout TASK --out FILE)",
@@ -121,7 +143,12 @@ fn read_log(path: &Path) -> anyhow::Result<(Batch, BatchMeta, Vec<(f64, f64)>, S
         batch.act_dim,
         range.len()
     );
-    Ok((batch, meta, range, crate::io::sha256_hex(&bytes)))
+    Ok(Log {
+        batch,
+        meta,
+        action_range: range,
+        sha256: crate::io::sha256_hex(&bytes),
+    })
 }
 
 fn run_minari(args: MinariArgs) -> anyhow::Result<()> {
@@ -133,14 +160,8 @@ fn run_minari(args: MinariArgs) -> anyhow::Result<()> {
         Some(r) => r,
         None => minari::default_root().map_err(anyhow::Error::msg)?,
     };
-    let (batch, meta, action_range, log_sha256) = read_log(&args.log)?;
-    let source = Source {
-        batch: &batch,
-        meta: &meta,
-        log: &args.log,
-        log_sha256,
-        action_range,
-    };
+    let log = read_log(&args.log)?;
+    let source = log.source(&args.log);
     let who = Authorship {
         author: args.author,
         author_email: args.author_email,
@@ -163,15 +184,9 @@ fn run_minari(args: MinariArgs) -> anyhow::Result<()> {
 }
 
 fn run_d4rl(args: D4rlArgs) -> anyhow::Result<()> {
-    let (batch, meta, action_range, log_sha256) = read_log(&args.log)?;
+    let log = read_log(&args.log)?;
     let out = AtomicOutput::new(&args.out)?;
-    let source = Source {
-        batch: &batch,
-        meta: &meta,
-        log: &args.log,
-        log_sha256,
-        action_range,
-    };
+    let source = log.source(&args.log);
     let w = d4rl::write(&source, out)?;
     println!(
         "wrote {}: D4RL layout, {} episodes, {} transitions{}",
