@@ -126,7 +126,8 @@ fn read_log(path: &Path) -> anyhow::Result<Log> {
             path.display()
         );
     }
-    let bytes = std::fs::read(path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    let sha256 =
+        crate::io::sha256_file(path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     let (batch, meta) = read_batch(path)
         .map_err(|e| anyhow::anyhow!("{e} (expected a rollout log written by marvel rollout)"))?;
     let model = serde_json::from_str::<serde_json::Value>(&meta.flags)
@@ -147,7 +148,7 @@ fn read_log(path: &Path) -> anyhow::Result<Log> {
         batch,
         meta,
         action_range: range,
-        sha256: crate::io::sha256_hex(&bytes),
+        sha256,
     })
 }
 

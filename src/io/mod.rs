@@ -303,6 +303,28 @@ pub fn sha256_hex(bytes: &[u8]) -> String {
         .collect()
 }
 
+/// The SHA-256 of a file's contents, read in 1 MiB blocks (so hashing a large log costs no more
+/// memory than one block).
+pub fn sha256_file(path: &Path) -> std::io::Result<String> {
+    use sha2::{Digest, Sha256};
+    use std::io::Read;
+    let mut file = std::fs::File::open(path)?;
+    let mut hasher = Sha256::new();
+    let mut block = vec![0u8; 1 << 20];
+    loop {
+        let n = file.read(&mut block)?;
+        if n == 0 {
+            break;
+        }
+        hasher.update(&block[..n]);
+    }
+    Ok(hasher
+        .finalize()
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect())
+}
+
 /// Writes `bytes` to `path` through [`AtomicOutput`].
 pub fn write_file(path: &Path, bytes: &[u8]) -> Result<(), IoError> {
     let out = AtomicOutput::new(path)?;
@@ -323,6 +345,16 @@ mod tests {
             sha256_hex(b"abc"),
             "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad"
         );
+    }
+
+    #[test]
+    fn a_file_hashed_in_blocks_has_the_hash_of_its_whole_contents() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("log.h5");
+        // Longer than one block, not a multiple of it.
+        let bytes: Vec<u8> = (0..(3 << 20) + 17).map(|i| (i * 31 % 251) as u8).collect();
+        std::fs::write(&path, &bytes).unwrap();
+        assert_eq!(sha256_file(&path).unwrap(), sha256_hex(&bytes));
     }
 
     fn names(dir: &Path) -> Vec<String> {
