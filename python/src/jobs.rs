@@ -8,12 +8,12 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 
 use marvel::jobs::rollout::RolloutJob;
+use marvel::jobs::train as train_job;
 use marvel::jobs::verify::{VerifyJob, VerifySummary};
 use marvel::jobs::NoProgress;
-use marvel::learn::marvel_loop::{self, LoopStart};
 use marvel::learn::run_dir::{Method, RunDir};
-use marvel::learn::train::{self as training, Outcome, TrainSettings};
-use marvel::learn::unknown::{TrainBenchmark, UnknownBenchmark};
+use marvel::learn::train::{Outcome, TrainSettings};
+use marvel::learn::unknown::TrainBenchmark;
 use marvel::policy::PolicyDomain;
 use marvel::verify::scope::Time;
 use marvel::verify::{VerifyOptions, DEFAULT_ORDER};
@@ -308,33 +308,22 @@ pub fn train<'py>(
     };
     let bench = bench.to_string();
     let summary = run_detached(py, move |stop| {
-        let (dir, unknown, budget) = match &resume {
-            Some(dir) => {
-                let dir = RunDir::open(dir)?;
-                let unknown = dir.read_config()?.is_unknown();
-                (dir, unknown, iters)
-            }
-            None => match UnknownBenchmark::resolve_any(&bench)? {
-                TrainBenchmark::Unknown(b) => {
-                    let s = LoopStart::new(method, seed, iters.unwrap_or(200));
-                    (marvel_loop::start(&b, &s, &target)?, true, None)
-                }
-                TrainBenchmark::Known(b) => {
+        let (dir, budget) = match &resume {
+            Some(dir) => (RunDir::open(dir)?, iters),
+            None => {
+                let b = train_job::resolve(&bench)?;
+                if let TrainBenchmark::Known(k) = &b {
                     marvel::learn::unknown::check_uniform_width(
-                        &marvel::verify::s0_box(&b),
-                        &b.variables,
+                        &marvel::verify::s0_box(k),
+                        &k.variables,
                         &bench,
                     )?;
-                    let s = TrainSettings::new(method, seed, iters.unwrap_or(2000));
-                    (training::start(&b, &s, &target)?, false, None)
                 }
-            },
+                let s = TrainSettings::for_benchmark(&b, method, seed, iters);
+                (train_job::start(&b, &s, &target)?, None)
+            }
         };
-        let outcome = if unknown {
-            marvel_loop::run(&dir, budget, stop, &mut |_| {})?.0
-        } else {
-            training::run(&dir, budget, stop, false, &mut |_| {})?.0
-        };
+        let (outcome, _) = train_job::run(&dir, budget, stop, false, &mut |_| {})?;
         if outcome == Outcome::Interrupted {
             anyhow::bail!(
                 "interrupted; continue with marvel.train(resume={:?})",

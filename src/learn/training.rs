@@ -65,20 +65,22 @@ pub enum PolicyShape {
     Mlp { hidden: Vec<usize> },
 }
 
-/// Where a learner's policy starts.
+/// Where a learner's policy starts. The variants' doc comments are `marvel train --help`'s text;
+/// the code is [`crate::learn::policy_init::initial_policy`] (random, zero),
+/// [`crate::learn::policy_init::lqr_policy`] and [`crate::learn::policy_init::embed_linear`]
+/// (lqr).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum PolicyInit {
-    /// [`crate::learn::policy_init::initial_policy`] from the seed (mjrl's initialisation).
+    /// mjrl's random initialisation of the benchmark's policy class, drawn from the seed.
     Random,
-    /// The zero controller: [`PolicyInit::Random`] with the output layer (a linear policy's gain
-    /// and bias) set to 0, so every action starts at 0 and only the hidden layers depend on the
-    /// seed.
+    /// The zero controller: the random initialisation with the output layer (a linear policy's
+    /// gain and bias) set to 0, so every action starts at 0 and only the hidden layers depend on
+    /// the seed.
     Zero,
-    /// The LQR gain of the dynamics linearized at S0's center
-    /// ([`crate::learn::policy_init::lqr_policy`]): a linear policy gets it plus the seeded random
-    /// gain, an MLP gets it through one tanh channel per action
-    /// ([`crate::learn::policy_init::embed_linear`]) beside its seeded random units.
+    /// The LQR gain of the dynamics linearized at S0's center: a linear policy gets it plus the
+    /// seeded random gain, an MLP gets it through one tanh channel per action beside its seeded
+    /// random units.
     Lqr,
 }
 

@@ -268,7 +268,8 @@ impl<'a> ConcreteLoop<'a> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::learn::training::PolicyShape;
+    use crate::absint::network::Layer;
+    use crate::linalg::{Matrix, Vector};
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
 
@@ -310,22 +311,29 @@ mod tests {
             .collect()
     }
 
+    /// A seeded 4×4 tanh MLP of `b`'s shape (uniform weights in ±1/√fan_in, the output layer
+    /// times `out_scale`, so large scales drive the actions into the actuator limits).
     fn mlp(b: &Benchmark, seed: u64, out_scale: f64) -> Policy {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let shape = PolicyShape::Mlp { hidden: vec![4, 4] };
-        let mut p = crate::learn::policy_init::initial_policy(
-            &shape,
-            b.state_dim(),
-            b.action_dim(),
-            &mut rng,
-        );
-        let mut theta = p.params();
-        let len = theta.len();
-        theta.as_mut_slice()[len - 5 * b.action_dim()..]
-            .iter_mut()
-            .for_each(|x| *x *= out_scale);
-        p.set_params(theta.as_slice());
-        p
+        let widths = [b.state_dim(), 4, 4, b.action_dim()];
+        let layers = (0..3)
+            .map(|k| {
+                let (fan_in, fan_out) = (widths[k], widths[k + 1]);
+                let scale = (1.0 / fan_in as f64).sqrt() * if k == 2 { out_scale } else { 1.0 };
+                Layer {
+                    weight: Matrix::from_fn(fan_out, fan_in, |_, _| {
+                        scale * rng.gen_range(-1.0..1.0)
+                    }),
+                    bias: Vector::from_fn(fan_out, |_, _| 0.1 * rng.gen_range(-1.0..1.0)),
+                    activation: if k == 2 {
+                        Activation::Linear
+                    } else {
+                        Activation::Tanh
+                    },
+                }
+            })
+            .collect();
+        Policy::mlp(layers)
     }
 
     #[test]
