@@ -55,7 +55,7 @@ pub struct Args {
     /// Pin this process and its children to this core (as `taskset -c N`).
     #[arg(long)]
     pub cpu: Option<usize>,
-    /// The Python with gymnasium[mujoco] (default: .venv/bin/python here, else in the source
+    /// The Python with `gymnasium[mujoco]` (default: .venv/bin/python here, else in the source
     /// tree marvel was built from; `.ci/install-deps` makes it).
     #[arg(long)]
     pub python: Option<PathBuf>,

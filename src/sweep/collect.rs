@@ -309,6 +309,13 @@ fn markdown(m: &Manifest, rows: &[Row], fields: &[String]) -> String {
     md
 }
 
+/// The first iteration at zero loss of an unknown-dynamics run (its summary's
+/// `model.first_safe`; `first_safe` in summaries written before the model part was nested).
+fn first_zero(r: &Row) -> Option<f64> {
+    r.number("model.first_safe")
+        .or_else(|| r.number("first_safe"))
+}
+
 fn summary_train(md: &mut String, keys: &[&String], groups: &[(Vec<String>, Vec<&Row>)]) {
     let bench_at = keys.iter().position(|k| same_key(k, "bench"));
     let mut header: Vec<String> = keys.iter().map(|k| k.to_string()).collect();
@@ -336,9 +343,11 @@ fn summary_train(md: &mut String, keys: &[&String], groups: &[(Vec<String>, Vec<
         let verified: Vec<&&Row> = done
             .iter()
             .copied()
-            .filter(|r| r.flag("verified") == Some(true) || r.number("first_safe").is_some())
+            .filter(|r| r.flag("verified") == Some(true) || first_zero(r).is_some())
             .collect();
-        let iterations = |r: &Row| r.number("first_safe").or_else(|| r.number("iterations"));
+        // A known-dynamics run stops when verified, so its iterations are the count to verified;
+        // an unknown-dynamics run may keep going after its first zero loss (`--keep-going`).
+        let iterations = |r: &Row| first_zero(r).or_else(|| r.number("iterations"));
         let med_iter = median(verified.iter().filter_map(|r| iterations(r)).collect());
         let med_secs = median(
             verified
@@ -348,7 +357,7 @@ fn summary_train(md: &mut String, keys: &[&String], groups: &[(Vec<String>, Vec<
         );
         let max_k = verified
             .iter()
-            .filter_map(|r| r.number("k"))
+            .filter_map(|r| r.number("k").or_else(|| r.number("scope.time.k")))
             .fold(None, |a: Option<f64>, x| Some(a.map_or(x, |a| a.max(x))));
         let max_parts = verified
             .iter()
@@ -612,6 +621,45 @@ mod tests {
         assert!(
             hopper.starts_with("| hopper | 1/1 | 0.249 | 0.37 | 0.203 | 0.303 |"),
             "{hopper}"
+        );
+    }
+
+    #[test]
+    fn an_unknown_dynamics_row_counts_iterations_to_its_first_zero_loss_not_its_budget() {
+        let cell = |seed: &str, first_safe: f64| Row {
+            index: 0,
+            name: format!("cartpole-unknown-{seed}"),
+            columns: vec![
+                ("bench".into(), "cartpole-unknown".into()),
+                ("seed".into(), seed.into()),
+            ],
+            state: CellState::Done,
+            fields: [
+                ("iterations", serde_json::json!(65)),
+                ("verified", serde_json::json!(true)),
+                ("model.first_safe", serde_json::json!(first_safe)),
+                ("scope.time.k", serde_json::json!(195)),
+            ]
+            .into_iter()
+            .map(|(k, v)| (k.to_string(), v))
+            .collect(),
+            scope: None,
+        };
+        let (a, b, c) = (cell("0", 10.0), cell("1", 8.0), cell("2", 11.0));
+        let bench = "bench".to_string();
+        let mut md = String::new();
+        summary_train(
+            &mut md,
+            &[&bench],
+            &[(vec!["cartpole-unknown".into()], vec![&a, &b, &c])],
+        );
+        let line = md
+            .lines()
+            .find(|l| l.starts_with("| cartpole-unknown |"))
+            .unwrap();
+        assert!(
+            line.starts_with("| cartpole-unknown | 3/3 | 10 | – | 195 |"),
+            "{line}"
         );
     }
 

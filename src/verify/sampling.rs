@@ -84,6 +84,10 @@ pub fn sampling_check(
     Ok((n, violations))
 }
 
+/// One MLP layer laid out for in-place evaluation: `(row-major weights, bias, activation,
+/// inputs)`.
+type FlatLayer = (Vec<f64>, Vec<f64>, Activation, usize);
+
 /// The concrete closed loop `s' = F(s, clip(π(s)))` of a [`ClosedLoop`] without allocations:
 /// the MLP's layers row-major and evaluated in place, the dynamics' expression DAG as a flat
 /// list of operations over a reused value buffer. Every operation is the one
@@ -92,7 +96,7 @@ pub struct ConcreteLoop<'a> {
     cl: &'a ClosedLoop<'a>,
     /// The MLP's layers as `(row-major weights, bias, activation, inputs)`; `None` for the other
     /// policy kinds (which [`Policy::mean_action`] evaluates without allocating).
-    layers: Option<Vec<(Vec<f64>, Vec<f64>, Activation, usize)>>,
+    layers: Option<Vec<FlatLayer>>,
     /// The expression dynamics' nodes; `None` for linear dynamics (whose step does not
     /// allocate).
     tape: Option<Tape>,
