@@ -880,23 +880,7 @@ mod tests {
         assert!(s[36..].iter().all(|&x| x == 15.0));
     }
 
-    /// A linear CartPole policy verified on S0 as one part (K = 191): the LQR start after four
-    /// CEGIS iterations.
-    fn verified_cartpole_policy() -> Policy {
-        Policy::linear(
-            crate::linalg::Matrix::from_row_slice(
-                1,
-                4,
-                &[
-                    1.3106033402103572,
-                    2.087245136677635,
-                    30.20033151277139,
-                    7.582295307328145,
-                ],
-            ),
-            crate::linalg::Vector::from_vec(vec![0.0020587074410266318]),
-        )
-    }
+    use crate::verify::workload::verified_cartpole_policy;
 
     #[test]
     fn below_the_full_horizon_only_a_part_that_returns_into_phi_reach_is_decided() {

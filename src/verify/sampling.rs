@@ -408,19 +408,7 @@ mod tests {
     #[ignore]
     fn sampling_speed() {
         let b = Benchmark::resolve("cartpole").unwrap();
-        let policy = Policy::linear(
-            crate::linalg::Matrix::from_row_slice(
-                1,
-                4,
-                &[
-                    1.3106033402103572,
-                    2.087245136677635,
-                    30.20033151277139,
-                    7.582295307328145,
-                ],
-            ),
-            crate::linalg::Vector::from_vec(vec![0.0020587074410266318]),
-        );
+        let policy = crate::verify::workload::verified_cartpole_policy();
         let n: usize = std::env::var("SAMPLES")
             .ok()
             .and_then(|s| s.parse().ok())

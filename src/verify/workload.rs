@@ -32,3 +32,22 @@ pub fn mlp_like_gain(gain: &[f64; 4]) -> Policy {
         },
     ])
 }
+
+/// A linear CartPole policy verified on S0 as one part (K = 191): the LQR start after four CEGIS
+/// iterations. The fixture of the tests that need a verified policy of the default benchmark.
+#[cfg(test)]
+pub(crate) fn verified_cartpole_policy() -> Policy {
+    Policy::linear(
+        Matrix::from_row_slice(
+            1,
+            4,
+            &[
+                1.3106033402103572,
+                2.087245136677635,
+                30.20033151277139,
+                7.582295307328145,
+            ],
+        ),
+        Vector::from_vec(vec![0.0020587074410266318]),
+    )
+}
