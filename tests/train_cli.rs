@@ -191,16 +191,20 @@ fn a_start_from_a_verified_policy_or_its_onnx_twin_is_verified_at_iteration_0() 
         onnx.to_str().unwrap(),
     ]);
     assert!(ok, "{stderr}");
-    // The NPG baseline measures its start with the verifier's own partition of S0, so the
-    // verified start is verified at iteration 0. (Marvel's CEGIS loop starts over S0 as one part
-    // and refines it again, reaching the same verdict after some iterations.)
-    for (name, file) in [("json", &verified), ("onnx", &onnx)] {
-        let run = tmp.path().join(name);
+    // Both learners measure a start that verifies on the verifier's own partition of S0, so
+    // the verified start (JSON or ONNX) is verified at iteration 0 by either method.
+    let starts = [("json", &verified), ("onnx", &onnx)];
+    for ((name, file), method) in starts
+        .iter()
+        .flat_map(|s| ["marvel", "npg"].map(move |m| (*s, m)))
+    {
+        let name = format!("{name}-{method}");
+        let run = tmp.path().join(&name);
         let (ok, stdout, stderr) = train(
             &[
                 "satellite",
                 "--method",
-                "npg",
+                method,
                 "--iters",
                 "400",
                 "--policy",

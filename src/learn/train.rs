@@ -376,6 +376,10 @@ pub fn start(
         reward: &ctx.spec.reward,
         episode_steps: known.episode_steps,
     };
+    let mut cegis = CegisState::new(&ctx.benchmark, policy.num_params());
+    if config.start_policy.is_some() && settings.method == Method::Marvel {
+        seed_verified_partition(&mut cegis, &ctx, &policy);
+    }
     let state = TrainState {
         iteration: 0,
         theta: policy.params().iter().copied().collect(),
@@ -384,7 +388,7 @@ pub fn start(
         done: false,
         history: Vec::new(),
         learner: LearnerState::Known(KnownLearner {
-            cegis: CegisState::new(&ctx.benchmark, policy.num_params()),
+            cegis,
             npg: initial_state(&env),
             verified_at: None,
         }),
@@ -397,6 +401,36 @@ pub fn start(
     dir.write_progress(&[])?;
     dir.write_json("state.json", &state)?;
     Ok(dir)
+}
+
+/// Starts CEGIS from a given policy that already verifies where the verifier found it safe: on
+/// the partition of S0 that `marvel verify` finds for it (up to the run's `max_parts`), at the
+/// full horizon. Why: such a run is then verified at iteration 0, instead of training a safe
+/// policy again over S0 as one part (and over the curriculum's short horizons, where a part
+/// whose return time exceeds the horizon stays undecided). The partition only decides where
+/// the loss is evaluated; the verdict is the symbolic rollout of every part either way, so
+/// this cannot make a verdict wrong. A policy that does not verify starts as any start does
+/// (S0 as one part), so a run continued from a partly trained policy goes on as that policy's
+/// run would have.
+fn seed_verified_partition(cegis: &mut CegisState, ctx: &Context, policy: &Policy) {
+    let Ok(v) = verify(&ctx.benchmark, policy, &ctx.options) else {
+        return;
+    };
+    if !v.verified {
+        return;
+    }
+    cegis.parts = v
+        .parts
+        .iter()
+        .map(|p| {
+            (
+                p.s0.lower.as_slice().to_vec(),
+                p.s0.upper.as_slice().to_vec(),
+            )
+        })
+        .collect();
+    cegis.curriculum = None;
+    cegis.curriculum_begun = true;
 }
 
 /// The policy a run started from a policy file starts with, as the learner took it (in
