@@ -170,6 +170,30 @@ fn sweep_file_errors_name_the_file_line_and_key_and_leave_no_directory() {
 }
 
 #[test]
+fn a_start_policy_of_the_wrong_shape_is_refused_at_plan_time_naming_the_file_and_benchmark() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("sw");
+    let wide = write(
+        tmp.path(),
+        "wide.json",
+        r#"{"kind": "linear", "obs_dim": 3, "act_dim": 1, "gain": [[0.0, 0.0, 0.0]], "bias": [0.0]}"#,
+    );
+    let text = SMALL.replace(
+        "iters = 30",
+        &format!("iters = 30\npolicy = {:?}", s(&wide)),
+    );
+    let file = write(tmp.path(), "bad.toml", &text);
+    let (ok, _, err) = marvel(&["sweep", "plan", s(&file), "--out", s(&dir)]);
+    assert!(!ok);
+    assert!(err.contains("bad.toml:"), "{err}");
+    assert!(
+        err.contains(&format!("{}: 3 inputs, benchmark `", wide.display())),
+        "{err}"
+    );
+    assert!(!dir.exists(), "a directory was left behind");
+}
+
+#[test]
 fn a_failed_cell_is_recorded_with_its_error_while_the_others_go_on_and_is_retried_later() {
     let tmp = tempfile::tempdir().unwrap();
     let bench = tmp.path().join("mine.toml");

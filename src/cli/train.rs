@@ -190,12 +190,12 @@ pub fn check_args(args: &Args) -> anyhow::Result<()> {
     if args.resume.is_some() {
         return args.check_applicable(false, "");
     }
-    if let Some(policy) = &args.policy {
-        // The file must read as a policy; its shape is checked against the benchmark at start.
-        crate::policy::Policy::load(policy)?;
-    }
     let name = args.bench.as_deref().unwrap_or(DEFAULT_BENCHMARK);
-    let bench = match UnknownBenchmark::resolve_any(name)? {
+    let train_bench = UnknownBenchmark::resolve_any(name)?;
+    if let Some(policy) = &args.policy {
+        crate::learn::start_policy::check(policy, &train_bench)?;
+    }
+    let bench = match train_bench {
         TrainBenchmark::Unknown(_) => return args.check_applicable(true, name),
         TrainBenchmark::Known(b) => b,
     };

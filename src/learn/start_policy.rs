@@ -119,6 +119,31 @@ fn check_dims(
     Ok(())
 }
 
+/// Whether the policy file at `path` is a start `bench`'s learner accepts, with the checks and
+/// errors of [`known_theta`] and [`unknown_start`], but without creating anything. Why:
+/// `marvel sweep plan` checks every cell's start policy against that cell's benchmark, so a
+/// sweep does not fail cell by cell, hours in, on a policy of the wrong shape.
+pub fn check(path: &Path, bench: &crate::learn::unknown::TrainBenchmark) -> anyhow::Result<()> {
+    use crate::learn::unknown::TrainBenchmark;
+    let file = Policy::load(path)?;
+    let source = path.display().to_string();
+    match bench {
+        TrainBenchmark::Unknown(b) => unknown_start(&file, &source, b).map(|_| ()),
+        TrainBenchmark::Known(b) => {
+            let spec = crate::learn::training::TrainingSpec::of(b)?;
+            // The learned policy's shape does not depend on the draw.
+            let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(0);
+            let learned = crate::learn::policy_init::initial_policy(
+                &spec.policy,
+                b.state_dim(),
+                b.action_dim(),
+                &mut rng,
+            );
+            known_theta(&file, &source, b, &learned).map(|_| ())
+        }
+    }
+}
+
 /// Known dynamics: the parameters θ the run starts from, given the policy the learner trains
 /// (`learned`, the benchmark's `[training]` policy class and shape). Accepted: a policy of the
 /// same class and shape (an MLP: the same widths and activations), and, for an MLP benchmark, a
