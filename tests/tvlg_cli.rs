@@ -267,3 +267,95 @@ fn accuracy_reports_tightness_in_its_text_and_its_log() {
     let median: f64 = f.attr("tightness_median").unwrap().read_scalar().unwrap();
     assert!(median.is_finite());
 }
+
+/// `marvel accuracy reacher --json` with a short fit and the extra flags, as parsed JSON.
+fn accuracy_json(dir: &std::path::Path, name: &str, extra: &[&str]) -> serde_json::Value {
+    let out = dir.join(format!("{name}.h5"));
+    let mut args = vec![
+        "accuracy",
+        "reacher",
+        "--rollouts",
+        "20",
+        "--fit-rollouts",
+        "30",
+        "--horizon",
+        "8",
+        "--threads",
+        "1",
+        "--json",
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    let o = marvel(&args);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    serde_json::from_slice(&o.stdout).unwrap()
+}
+
+#[test]
+fn accuracy_fit_flags_reach_the_fit_and_the_summary_records_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let base = accuracy_json(dir.path(), "base", &[]);
+    assert_eq!(base["fit"]["prior"]["strength"], 1.0);
+    assert_eq!(base["fit"]["prior"]["max_clusters"], 20);
+    assert_eq!(base["fit"]["regularization"], 1e-6);
+    assert_eq!(base["fit"]["held_out_noise"], true);
+    assert_eq!(base["fit"]["residual_dof_correction"], true);
+    let changed = accuracy_json(
+        dir.path(),
+        "changed",
+        &[
+            "--prior-strength",
+            "0",
+            "--fit-regularization",
+            "1e-3",
+            "--no-held-out-noise",
+            "--no-dof-correction",
+        ],
+    );
+    assert!(changed["fit"]["prior"].is_null(), "{}", changed["fit"]);
+    assert_eq!(changed["fit"]["regularization"], 1e-3);
+    assert_eq!(changed["fit"]["held_out_noise"], false);
+    assert_eq!(changed["fit"]["residual_dof_correction"], false);
+    // A regulariser of 1e-3 floors every Σ_t at about 1e-3: boxes far wider than the default's.
+    let tight = |j: &serde_json::Value| j["tightness"]["median"].as_f64().unwrap();
+    assert!(tight(&changed) > tight(&base), "{changed} vs {base}");
+    let strong = accuracy_json(
+        dir.path(),
+        "strong",
+        &["--prior-strength", "10", "--prior-clusters", "4"],
+    );
+    assert_eq!(strong["fit"]["prior"]["strength"], 10.0);
+    assert_eq!(strong["fit"]["prior"]["max_clusters"], 4);
+}
+
+#[test]
+fn accuracy_bad_fit_choices_get_one_line_errors_naming_the_flag_and_no_output() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("acc.h5");
+    let out = out.to_str().unwrap();
+    for (flag, value, needle) in [
+        ("--prior-strength", "-1", "--prior-strength"),
+        ("--prior-strength", "inf", "--prior-strength"),
+        ("--prior-clusters", "1", "--prior-clusters"),
+        ("--fit-regularization", "0", "--fit-regularization"),
+        ("--fit-regularization", "nan", "--fit-regularization"),
+    ] {
+        let arg = format!("{flag}={value}");
+        let o = marvel(&["accuracy", "reacher", &arg, "--out", out]);
+        assert_one_line_error(&o, &[needle]);
+        assert!(!std::path::Path::new(out).exists());
+    }
+    // The fit's choices do not apply to a loaded model.
+    let o = marvel(&[
+        "accuracy",
+        "reacher",
+        "--model",
+        "m.json",
+        "--prior-strength",
+        "2",
+        "--out",
+        out,
+    ]);
+    assert_one_line_error(&o, &["--prior-strength", "--model"]);
+}

@@ -70,6 +70,24 @@ pub struct Args {
     /// The actions the fit regresses on (when no `--model` is given).
     #[arg(long, value_enum, default_value_t = FitActions::Sampled)]
     pub fit_actions: FitActions,
+    /// Strength of the fit's GMM prior (GPS's and VELM's 1): its pseudo-counts `m` and `n₀`
+    /// scale with it. 0 fits every step by least squares plus the regulariser alone.
+    #[arg(long, value_parser = super::flags::non_negative, default_value_t = 1.0, conflicts_with = "model")]
+    pub prior_strength: f64,
+    /// Clusters of the GMM prior at most (VELM's 20).
+    #[arg(long, value_parser = super::flags::at_least_two, default_value_t = 20, conflicts_with = "model")]
+    pub prior_clusters: usize,
+    /// The regulariser added to the `[x, u]` block of each step's joint covariance (GPS's
+    /// sig_reg; default: the benchmark's `[tvlg] fit_regularization`, 1e-6 unless it names one).
+    #[arg(long, value_parser = super::flags::positive, conflicts_with = "model")]
+    pub fit_regularization: Option<f64>,
+    /// Keep each step's in-sample Σ_t: do not raise it to the covariance of the fit's
+    /// leave-one-out errors.
+    #[arg(long, conflicts_with = "model")]
+    pub no_held_out_noise: bool,
+    /// Do not scale each step's Σ_t by the degrees-of-freedom factor N_t/(N_t − p).
+    #[arg(long, conflicts_with = "model")]
+    pub no_dof_correction: bool,
     /// Print one JSON object (the counts with their 95 % intervals) instead of the report.
     #[arg(long)]
     pub json: bool,
@@ -110,6 +128,13 @@ impl Args {
             out: self.out.clone(),
             save_model: self.save_model.clone(),
             fit_actions: self.fit_actions.into(),
+            fit: job::FitChoices {
+                prior_strength: self.prior_strength,
+                prior_clusters: self.prior_clusters,
+                regularization: self.fit_regularization,
+                held_out_noise: !self.no_held_out_noise,
+                residual_dof_correction: !self.no_dof_correction,
+            },
         }
     }
 }
@@ -146,6 +171,24 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         r.symbolic_steps,
         r.coverage,
         r.fresh_rollouts
+    );
+    let f = &r.fit;
+    println!(
+        "fit: prior {}, regularization {:e}, held-out Σ_t {}, degrees-of-freedom factor {}",
+        f.prior.map_or_else(
+            || "none".to_string(),
+            |p| format!(
+                "strength {} (at most {} clusters)",
+                p.strength, p.max_clusters
+            )
+        ),
+        f.regularization,
+        if f.held_out_noise { "on" } else { "off" },
+        if f.residual_dof_correction {
+            "on"
+        } else {
+            "off"
+        }
     );
     if let Some(n) = r.s0_from_resets {
         println!("S0: the hull of {n} seeded resets (an estimate)");

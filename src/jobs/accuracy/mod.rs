@@ -35,7 +35,7 @@ use super::{check_layout, load_policy, Progress};
 use crate::absint::IntervalBox;
 use crate::benchmark::layout::StateLayout;
 use crate::benchmark::mujoco::{MujocoBenchmark, RESET_SAMPLES};
-use crate::dynamics::tvlg::{FitOptions, FittedController, Trajectories, Tvlg};
+use crate::dynamics::tvlg::{FitOptions, FittedController, PriorOptions, Trajectories, Tvlg};
 use crate::env::MujocoEnv;
 use crate::io::AtomicOutput;
 use crate::learn::unknown::{Plant, ResetFrom, UnknownBenchmark, UnknownError};
@@ -89,6 +89,81 @@ pub struct AccuracyConfig {
     /// Where to save the model fitted here (not with `model`).
     pub save_model: Option<PathBuf>,
     pub fit_actions: FitActions,
+    /// How the model is fitted (when no `model` is given).
+    pub fit: FitChoices,
+}
+
+/// The choices of a TVLG fit that move the model's accuracy and tightness
+/// ([`crate::dynamics::tvlg`]'s module docs define each): the defaults are
+/// [`FitOptions::default`]'s, the regulariser the benchmark's `[tvlg] fit_regularization`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FitChoices {
+    /// `PriorOptions::strength` of the GMM prior; 0 fits every step by least squares plus the
+    /// regulariser alone (the prior's formulas at strength 0, without fitting the mixture).
+    pub prior_strength: f64,
+    /// `PriorOptions::max_clusters` of the GMM prior.
+    pub prior_clusters: usize,
+    /// `FitOptions::regularization`; `None`: the benchmark's `[tvlg] fit_regularization`.
+    pub regularization: Option<f64>,
+    /// `FitOptions::held_out_noise`: raise each `Σ_t` to the leave-one-out error covariance.
+    pub held_out_noise: bool,
+    /// `FitOptions::residual_dof_correction`: scale each `Σ_t` by `N_t/(N_t − p)`.
+    pub residual_dof_correction: bool,
+}
+
+impl Default for FitChoices {
+    fn default() -> FitChoices {
+        let d = FitOptions::default();
+        let prior = d.prior.unwrap_or_default();
+        FitChoices {
+            prior_strength: prior.strength,
+            prior_clusters: prior.max_clusters,
+            regularization: None,
+            held_out_noise: d.held_out_noise,
+            residual_dof_correction: d.residual_dof_correction,
+        }
+    }
+}
+
+impl FitChoices {
+    /// The fit's options, seeded with `seed`, with `bench_regularization` (the benchmark's
+    /// `[tvlg] fit_regularization`) unless a regulariser was chosen.
+    pub fn options(&self, seed: u64, bench_regularization: f64) -> FitOptions {
+        let d = FitOptions::default();
+        FitOptions {
+            prior: (self.prior_strength > 0.0).then(|| PriorOptions {
+                strength: self.prior_strength,
+                max_clusters: self.prior_clusters,
+                ..d.prior.unwrap_or_default()
+            }),
+            regularization: self.regularization.unwrap_or(bench_regularization),
+            seed,
+            held_out_noise: self.held_out_noise,
+            residual_dof_correction: self.residual_dof_correction,
+            ..d
+        }
+    }
+
+    /// Checks the values a user can pass, naming the flag.
+    pub fn check(&self) -> anyhow::Result<()> {
+        anyhow::ensure!(
+            self.prior_strength.is_finite() && self.prior_strength >= 0.0,
+            "--prior-strength must be a finite number >= 0, got {}",
+            self.prior_strength
+        );
+        anyhow::ensure!(
+            self.prior_clusters >= 2,
+            "--prior-clusters must be at least 2, got {}",
+            self.prior_clusters
+        );
+        if let Some(r) = self.regularization {
+            anyhow::ensure!(
+                r.is_finite() && r > 0.0,
+                "--fit-regularization must be a finite number > 0, got {r}"
+            );
+        }
+        Ok(())
+    }
 }
 
 /// What a measurement found: the fields of `marvel accuracy --json`, and (not serialized) what
@@ -112,6 +187,8 @@ pub struct AccuracySummary {
     /// Rollouts the model was fitted from (0 for a loaded model).
     pub fit_rollouts: usize,
     pub model_horizon: usize,
+    /// How the model was fitted (a loaded model: as its file records).
+    pub fit: FitOptions,
     /// Fresh rollouts that left φ_safe (sampled as the Marvel loop samples them).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub unsafe_rollouts: Option<usize>,
@@ -174,6 +251,8 @@ enum Sampling {
         bench: Box<MujocoBenchmark>,
         model: Arc<Model>,
         s0: IntervalBox,
+        /// The file's `[tvlg] fit_regularization`.
+        regularization: f64,
     },
     Loop(Box<UnknownBenchmark>),
 }
@@ -211,15 +290,19 @@ fn sampling(config: &AccuracyConfig) -> anyhow::Result<Sampling> {
         bench: benchmark.clone(),
         model: model.clone(),
         s0: bench.s0.clone(),
+        regularization: bench.settings.fit_regularization,
     })
 }
 
 /// Runs one measurement and writes its HDF5 log.
 pub fn run(config: &AccuracyConfig, progress: &dyn Progress) -> anyhow::Result<AccuracySummary> {
     match sampling(config)? {
-        Sampling::Reset { bench, model, s0 } => {
-            run_from_reset(config, &bench, model, &s0, progress)
-        }
+        Sampling::Reset {
+            bench,
+            model,
+            s0,
+            regularization,
+        } => run_from_reset(config, &bench, model, &s0, regularization, progress),
         Sampling::Loop(bench) => run_as_loop(config, &bench),
     }
 }
@@ -237,7 +320,7 @@ fn check_config(config: &AccuracyConfig) -> anyhow::Result<()> {
         config.coverage
     );
     anyhow::ensure!(config.threads >= 1, "--threads must be at least 1");
-    Ok(())
+    config.fit.check()
 }
 
 /// Writes the log and puts the summary together.
@@ -269,6 +352,7 @@ fn finish(
         fresh_rollouts: m.fresh.n,
         fit_rollouts: meta.fit_rollouts,
         model_horizon: m.model.horizon(),
+        fit: m.model.fit,
         unsafe_rollouts: m.unsafe_rollouts,
         seconds_sampling: m.seconds_sampling,
         seconds_fitting: m.seconds_fitting,
@@ -336,6 +420,7 @@ fn run_from_reset(
     bench: &MujocoBenchmark,
     model: Arc<Model>,
     s0: &IntervalBox,
+    bench_regularization: f64,
     progress: &dyn Progress,
 ) -> anyhow::Result<AccuracySummary> {
     // Reserve the output first: an unwritable path fails before any sampling.
@@ -433,10 +518,7 @@ fn run_from_reset(
             }
             let mut m = Tvlg::fit(
                 &data,
-                &FitOptions {
-                    seed: config.seed,
-                    ..FitOptions::default()
-                },
+                &config.fit.options(config.seed, bench_regularization),
             )
             .with_context(|| format!("fitting a TVLG model of {}", info.name))?;
             let mut fitted = FittedController::fit(&data, m.horizon(), &m.fit)
@@ -600,6 +682,34 @@ pub fn measure_as_loop(
     horizon: usize,
     seed: u64,
 ) -> anyhow::Result<Measurement> {
+    measure_as_loop_with(
+        bench,
+        policy,
+        policy_name,
+        model,
+        fit_rollouts,
+        rollouts,
+        coverage,
+        horizon,
+        seed,
+        &FitChoices::default(),
+    )
+}
+
+/// [`measure_as_loop`] with the fit's choices (when `model` is `None`).
+#[allow(clippy::too_many_arguments)]
+pub fn measure_as_loop_with(
+    bench: &UnknownBenchmark,
+    policy: &Policy,
+    policy_name: &str,
+    model: Option<Tvlg>,
+    fit_rollouts: usize,
+    rollouts: usize,
+    coverage: f64,
+    horizon: usize,
+    seed: u64,
+    fit: &FitChoices,
+) -> anyhow::Result<Measurement> {
     let lg = linear_policy(policy, policy_name, bench)?;
     let (mut seconds_sampling, mut seconds_fitting) = (0.0, 0.0);
     let model = match model {
@@ -607,17 +717,13 @@ pub fn measure_as_loop(
         None => {
             anyhow::ensure!(fit_rollouts >= 1, "--fit-rollouts must be at least 1");
             let clock = Instant::now();
-            let fit = bench.sample(policy, fit_rollouts, seed)?;
+            let samples = bench.sample(policy, fit_rollouts, seed)?;
             seconds_sampling += clock.elapsed().as_secs_f64();
             let clock = Instant::now();
             let m = Tvlg::fit(
-                &Trajectories::from_batch(&fit.batch),
-                &FitOptions {
-                    seed,
-                    // The loop's fit: the file's regulariser, not the default.
-                    regularization: bench.settings.fit_regularization,
-                    ..FitOptions::default()
-                },
+                &Trajectories::from_batch(&samples.batch),
+                // The loop's fit: the file's regulariser unless another was chosen.
+                &fit.options(seed, bench.settings.fit_regularization),
             )?;
             seconds_fitting = clock.elapsed().as_secs_f64();
             bench.state_layout().stamp(m)
@@ -675,7 +781,7 @@ fn run_as_loop(
         .transpose()?;
     let horizon = config.horizon.unwrap_or(bench.horizon);
     anyhow::ensure!(horizon >= 1, "--horizon must be at least 1");
-    let m = measure_as_loop(
+    let m = measure_as_loop_with(
         bench,
         &policy,
         &policy_name,
@@ -685,6 +791,7 @@ fn run_as_loop(
         config.coverage,
         horizon,
         config.seed,
+        &config.fit,
     )?;
     let saved_model = match &config.save_model {
         Some(p) if config.model.is_none() => {
