@@ -12,8 +12,10 @@
 //!   terminated or truncated, observations, actions and rewards kept in lists; only the loop
 //!   is timed (not the interpreter, imports or `gym.make`), which favours gymnasium;
 //! * **bare physics** on both sides: the same number of environment steps of `frame_skip`
-//!   `mj_step` calls with random controls, reset every (marvel's mean episode length) steps (marvel's MuJoCo 2.2 through the FFI here, pip's
-//!   MuJoCo in the Python process), so the physics and the wrapper cost separate.
+//!   `mj_step` calls with random controls, reset every (marvel's mean episode length) steps
+//!   (marvel's MuJoCo 2.2 through the FFI here, reset as `marvel rollout` resets, with
+//!   `Data::reset`; pip's MuJoCo and its `mj_resetData` in the Python process), so the physics
+//!   and the wrapper cost separate.
 //!
 //! The best round of each counts. `--cpu N` pins this process and its children to one core.
 
@@ -216,12 +218,12 @@ fn marvel_bare(task: &str, steps: usize, seed: u64, reset_every: usize) -> anyho
     let d = env.data_mut().raw();
     let (start, cpu) = (Instant::now(), thread_cpu());
     for t in 0..steps {
+        if t % reset_every == 0 {
+            env.data_mut().reset()?;
+        }
         // SAFETY: a valid model/data pair; `ctrl` has `nu` entries and each row of `controls`
         // has `nu`.
         unsafe {
-            if t % reset_every == 0 {
-                ffi::mj_resetData(m, d);
-            }
             std::ptr::copy_nonoverlapping(controls[t * nu..].as_ptr(), (*d).ctrl, nu);
             for _ in 0..info.frame_skip {
                 ffi::mj_step(m, d);

@@ -828,6 +828,78 @@ mod tests {
     }
 
     #[test]
+    fn resets_give_the_trajectories_of_mj_reset_data_on_every_task() {
+        // `fast` resets only with `Data::reset`; `full` clears its data with `mj_resetData`
+        // before each reset (so its reset starts from mj_resetData's buffer). Same seeds,
+        // same actions: every step must agree bit for bit, over episodes that terminate,
+        // diverge and run to the end.
+        for info in TASKS.iter() {
+            let mut fast = MujocoEnv::make(info.name, None).unwrap();
+            let mut full = MujocoEnv::make(info.name, None).unwrap();
+            let (mut rng_fast, mut rng_full) =
+                (ChaCha8Rng::seed_from_u64(21), ChaCha8Rng::seed_from_u64(21));
+            let mut actions = ChaCha8Rng::seed_from_u64(22);
+            let range = fast.data().model().ctrl_range();
+            let (od, sd) = (info.obs_dim, info.verif_dim);
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            let (mut ended_by_rule, mut diverged) = (0, 0);
+            for episode in 0..6 {
+                full.data_mut().reset_full().unwrap();
+                fast.reset(&mut rng_fast).unwrap();
+                full.reset(&mut rng_full).unwrap();
+                for t in 0..info.max_episode_steps.min(200) {
+                    if episode == 3 && t == 2 {
+                        fast.data_mut().qvel_mut()[0] = 1e300;
+                        full.data_mut().qvel_mut()[0] = 1e300;
+                    }
+                    let a: Vec<f64> = range
+                        .iter()
+                        .map(|&(lo, hi)| actions.gen_range(lo..=hi))
+                        .collect();
+                    let (x, y) = (fast.step(&a).unwrap(), full.step(&a).unwrap());
+                    let label = format!("{} episode {episode} step {t}", info.name);
+                    assert_eq!(x.reward.to_bits(), y.reward.to_bits(), "{label}");
+                    assert_eq!(
+                        (x.terminated, x.diverged),
+                        (y.terminated, y.diverged),
+                        "{label}"
+                    );
+                    assert_eq!(
+                        bits(fast.data().qpos()),
+                        bits(full.data().qpos()),
+                        "{label}"
+                    );
+                    assert_eq!(
+                        bits(fast.data().qvel()),
+                        bits(full.data().qvel()),
+                        "{label}"
+                    );
+                    let (mut o1, mut o2, mut s1, mut s2) =
+                        (vec![0.0; od], vec![0.0; od], vec![0.0; sd], vec![0.0; sd]);
+                    fast.observation(&mut o1);
+                    full.observation(&mut o2);
+                    fast.verification_state(&mut s1);
+                    full.verification_state(&mut s2);
+                    assert_eq!(bits(&o1), bits(&o2), "{label}");
+                    assert_eq!(bits(&s1), bits(&s2), "{label}");
+                    if x.diverged {
+                        diverged += 1;
+                        break;
+                    }
+                    if x.terminated {
+                        ended_by_rule += 1;
+                        break;
+                    }
+                }
+            }
+            assert_eq!(diverged, 1, "{}: the blown-up episode diverged", info.name);
+            if matches!(info.kind, TaskKind::Hopper | TaskKind::DoublePendulum) {
+                assert!(ended_by_rule > 0, "{}: some episode terminated", info.name);
+            }
+        }
+    }
+
+    #[test]
     fn non_finite_action_marks_the_step_diverged() {
         let mut env = MujocoEnv::make("hopper", None).unwrap();
         env.reset(&mut ChaCha8Rng::seed_from_u64(0)).unwrap();

@@ -25,6 +25,26 @@ pub struct Data {
     seen: [i32; ffi::mjNWARNING as usize],
     /// Set when a MuJoCo error interrupted a call: the data must be reset before further use.
     needs_reset: bool,
+    /// Where the constraint matrix's two `njmax × njmax` blocks lie in the data buffer (`None`
+    /// when the buffer is not laid out as expected: then every reset is `mj_resetData`).
+    square: Option<SquareBlocks>,
+}
+
+/// Byte offsets in the data buffer of `efc_AR_colind` (int) and `efc_AR` (f64), the two
+/// `njmax × njmax` arrays that make up most of MuJoCo 2.2's data buffer (3 MB of Pusher's with
+/// the default `njmax` of 500).
+///
+/// MuJoCo writes them only as `nefc × nefc` blocks (row `r` of the dense or the uncompressed
+/// sparse layout at `r * nefc`, see `mj_projectConstraint`), after `mj_makeConstraint` has
+/// raised `maxuse_efc` to `nefc`. So after any stretch of steps since a reset, the entries past
+/// the first `maxuse_efc²` are still the zeros the reset left: zeroing those first entries and
+/// the rest of the buffer restores exactly the buffer `mj_resetData` makes, without writing the
+/// megabytes it would.
+#[derive(Debug, Clone, Copy)]
+struct SquareBlocks {
+    colind: usize,
+    ar: usize,
+    njmax: usize,
 }
 
 // SAFETY: an mjData is owned exclusively by this value; MuJoCo has no thread affinity.
@@ -52,9 +72,25 @@ impl Data {
             ptr,
             seen: [0; ffi::mjNWARNING as usize],
             needs_reset: false,
+            square: None,
         };
-        data.reset()?;
+        data.square = data.square_blocks();
+        data.reset_full()?;
         Ok(data)
+    }
+
+    /// The layout of the two square blocks, checked: both inside the buffer, in order, apart.
+    fn square_blocks(&self) -> Option<SquareBlocks> {
+        let d = self.d();
+        // SAFETY: a valid model.
+        let njmax = usize::try_from(unsafe { (*self.model.raw()).njmax }).ok()?;
+        let (buffer, nbuffer) = (d.buffer as usize, usize::try_from(d.nbuffer).ok()?);
+        let colind = (d.efc_AR_colind as usize).checked_sub(buffer)?;
+        let ar = (d.efc_AR as usize).checked_sub(buffer)?;
+        let cells = njmax.checked_mul(njmax)?;
+        let laid_out = colind.checked_add(cells.checked_mul(4)?)? <= ar
+            && ar.checked_add(cells.checked_mul(8)?)? <= nbuffer;
+        laid_out.then_some(SquareBlocks { colind, ar, njmax })
     }
 
     /// The model this data belongs to.
@@ -72,8 +108,26 @@ impl Data {
         unsafe { self.ptr.as_ref() }
     }
 
-    /// `mj_resetData`: back to `qpos0`, zero velocity, zero controls, cleared warnings.
+    /// Back to `qpos0`, zero velocity, zero controls, cleared warnings: the data `mj_resetData`
+    /// makes, byte for byte (header and buffer), without rewriting the parts of the buffer no
+    /// step has touched since the last reset (see [`SquareBlocks`]). After an interrupted call,
+    /// or with an unexpected buffer layout, it is `mj_resetData` itself.
     pub fn reset(&mut self) -> Result<(), SimError> {
+        match self.square {
+            Some(blocks) if !self.needs_reset => {
+                // SAFETY: a valid, exclusively owned model/data pair, whose buffer layout
+                // `square_blocks` checked.
+                unsafe { self.reset_in_place(blocks) };
+                take_last_warning();
+                self.sync_warning_counters();
+                Ok(())
+            }
+            _ => self.reset_full(),
+        }
+    }
+
+    /// `mj_resetData` itself (it clears the whole data buffer).
+    pub fn reset_full(&mut self) -> Result<(), SimError> {
         let (m, d) = (self.model.raw(), self.ptr.as_ptr());
         // SAFETY: valid model/data pair.
         guarded(|| unsafe { ffi::mj_resetData(m, d) })?;
@@ -81,6 +135,71 @@ impl Data {
         take_last_warning();
         self.sync_warning_counters();
         Ok(())
+    }
+
+    /// What MuJoCo 2.2.2's `mj_resetData` does (engine_io.c, `_resetData` with debug value 0),
+    /// with the buffer's `memset` narrowed to what a step can have written.
+    ///
+    /// # Safety
+    /// `blocks` must describe this data's buffer, and no MuJoCo call may have been interrupted
+    /// since the last reset.
+    unsafe fn reset_in_place(&mut self, blocks: SquareBlocks) {
+        let m = &*self.model.raw();
+        let d = &mut *self.ptr.as_ptr();
+        // The header.
+        d.pstack = 0;
+        d.maxuse_stack = 0;
+        d.maxuse_con = 0;
+        let used = usize::try_from(d.maxuse_efc).unwrap_or(0).min(blocks.njmax);
+        d.maxuse_efc = 0;
+        std::ptr::write_bytes(d.warning.as_mut_ptr(), 0, d.warning.len());
+        std::ptr::write_bytes(d.timer.as_mut_ptr(), 0, d.timer.len());
+        std::ptr::write_bytes(d.solver.as_mut_ptr(), 0, d.solver.len());
+        d.solver_iter = 0;
+        d.solver_nnz = 0;
+        d.solver_fwdinv = [0.0; 2];
+        d.ne = 0;
+        d.nf = 0;
+        d.nefc = 0;
+        d.ncon = 0;
+        d.time = 0.0;
+        d.energy = [0.0; 2];
+        // The buffer: all zeros, the square blocks only where a step can have written them.
+        let buffer = d.buffer.cast::<u8>();
+        let nbuffer = d.nbuffer as usize;
+        let cells = blocks.njmax * blocks.njmax;
+        let (colind_end, ar_end) = (blocks.colind + 4 * cells, blocks.ar + 8 * cells);
+        std::ptr::write_bytes(buffer, 0, blocks.colind);
+        std::ptr::write_bytes(buffer.add(blocks.colind), 0, 4 * used * used);
+        std::ptr::write_bytes(buffer.add(colind_end), 0, blocks.ar - colind_end);
+        std::ptr::write_bytes(buffer.add(blocks.ar), 0, 8 * used * used);
+        std::ptr::write_bytes(buffer.add(ar_end), 0, nbuffer - ar_end);
+        // qpos = qpos0; the mocap bodies at their model poses.
+        if !m.qpos0.is_null() {
+            std::ptr::copy_nonoverlapping(m.qpos0, d.qpos, m.nq as usize);
+        }
+        if !m.body_mocapid.is_null() {
+            for i in 0..m.nbody as usize {
+                let id = *m.body_mocapid.add(i);
+                if id >= 0 {
+                    let id = id as usize;
+                    std::ptr::copy_nonoverlapping(
+                        m.body_pos.add(3 * i),
+                        d.mocap_pos.add(3 * id),
+                        3,
+                    );
+                    std::ptr::copy_nonoverlapping(
+                        m.body_quat.add(4 * i),
+                        d.mocap_quat.add(4 * id),
+                        4,
+                    );
+                }
+            }
+        } else {
+            for i in 0..m.nmocap as usize {
+                *d.mocap_quat.add(4 * i) = 1.0;
+            }
+        }
     }
 
     /// `mj_forward`: recomputes positions, velocities and forces for the current state
@@ -267,5 +386,91 @@ mod tests {
         data.reset().unwrap();
         assert_eq!(data.step().unwrap(), StepStatus::Ok);
         assert!(data.time() > 0.0);
+    }
+
+    /// Resets `data` with [`Data::reset`] and a copy of it with `mj_resetData`; asserts that
+    /// both have the same header and buffer, byte for byte. Returns the constraint rows the
+    /// steps before had used at most.
+    fn reset_and_compare_with_mj_reset_data(data: &mut Data, label: &str) -> i32 {
+        let m = data.model().raw();
+        // SAFETY: a valid model/data pair; mj_copyData allocates the twin.
+        let twin = unsafe { ffi::mj_copyData(std::ptr::null_mut(), m, data.raw()) };
+        assert!(!twin.is_null());
+        // SAFETY: valid and exclusively owned.
+        let used = unsafe { (*data.raw()).maxuse_efc };
+        data.reset().unwrap();
+        // SAFETY: a valid pair.
+        unsafe { ffi::mj_resetData(m, twin) };
+        // SAFETY: both valid; the header is the struct up to `buffer`, the buffer `nbuffer`
+        // bytes.
+        unsafe {
+            let (a, b) = (&*data.raw(), &*twin);
+            let head = std::mem::offset_of!(ffi::mjData, buffer);
+            let bytes = |d: &ffi::mjData| {
+                let p = (d as *const ffi::mjData).cast::<u8>();
+                std::slice::from_raw_parts(p, head)
+            };
+            assert!(bytes(a) == bytes(b), "{label}: header differs");
+            let buffer = |d: &ffi::mjData| {
+                std::slice::from_raw_parts(d.buffer.cast::<u8>(), d.nbuffer as usize)
+            };
+            assert_eq!(a.nbuffer, b.nbuffer);
+            let first = buffer(a).iter().zip(buffer(b)).position(|(x, y)| x != y);
+            assert_eq!(first, None, "{label}: buffer differs at byte {first:?}");
+            ffi::mj_deleteData(twin);
+        }
+        used
+    }
+
+    #[test]
+    fn reset_leaves_the_data_of_mj_reset_data_byte_for_byte_on_every_model() {
+        let models = [
+            ("hopper.xml", include_str!("../../models/hopper.xml")),
+            ("reacher.xml", include_str!("../../models/reacher.xml")),
+            ("pusher.xml", include_str!("../../models/pusher.xml")),
+            ("thrower.xml", include_str!("../../models/thrower.xml")),
+            (
+                "double_pendulum.xml",
+                include_str!("../../models/double_pendulum.xml"),
+            ),
+        ];
+        for (name, xml) in models {
+            let model = Model::load_from_str(name, xml).unwrap();
+            let mut data = Data::new(model.clone()).unwrap();
+            assert!(
+                data.square.is_some(),
+                "{name}: the buffer layout is recognised"
+            );
+            reset_and_compare_with_mj_reset_data(&mut data, &format!("{name} fresh"));
+            let nu = model.nu();
+            let mut most_rows = 0;
+            // A cheap deterministic sequence of controls in [-1, 1]: the arms swing and hit
+            // things, the hopper falls over.
+            let mut x = 0x9e37_79b9_7f4a_7c15u64;
+            for episode in 0..4 {
+                for t in 0..300 {
+                    let ctrl: Vec<f64> = (0..nu)
+                        .map(|_| {
+                            x = x
+                                .wrapping_mul(6364136223846793005)
+                                .wrapping_add(1442695040888963407);
+                            (x >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+                        })
+                        .collect();
+                    data.set_ctrl(&ctrl).unwrap();
+                    if episode == 2 && t == 100 {
+                        // Diverge: MuJoCo warns and resets the data inside the step; the
+                        // episode goes on from there.
+                        data.qvel_mut()[0] = 1e300;
+                    }
+                    data.step().unwrap();
+                }
+                let label = format!("{name} after episode {episode}");
+                most_rows = most_rows.max(reset_and_compare_with_mj_reset_data(&mut data, &label));
+            }
+            if name != "double_pendulum.xml" && name != "reacher.xml" {
+                assert!(most_rows > 0, "{name}: the steps made constraints");
+            }
+        }
     }
 }
