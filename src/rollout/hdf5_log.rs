@@ -35,8 +35,8 @@ pub const LAYOUT_NAME: &str = "marvel rollouts (ragged, by offsets)";
 /// Rows per chunk of a compressed dataset (about 90 KB for Hopper's 11 states).
 const CHUNK_ROWS: usize = 1024;
 
-/// Deflate level: 4 compresses within a few percent of 9 at a fraction of its time.
-const DEFLATE_LEVEL: u8 = 4;
+/// Deflate level of the compressed byte planes (see [`COMPRESSED_PLANES`]): deflate's fastest.
+const DEFLATE_LEVEL: u8 = 1;
 
 /// Provenance written beside the data.
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -162,14 +162,16 @@ fn put_str_list(
 }
 
 /// Writes a chunked, shuffled and deflated dataset of `rows` rows of `cols` values (`cols = 0`:
-/// a 1-D dataset), with the attributes `columns` and `units` when given.
+/// a 1-D dataset) taken from `segments` one after the other, with the attributes `columns` and
+/// `units` when given. The chunks are made here and written as they are stored
+/// ([`Chunk::deflate`]), so HDF5 copies and compresses nothing.
 #[allow(clippy::too_many_arguments)]
 fn put_table(
     file: &hdf5::File,
     name: &str,
     rows: usize,
     cols: usize,
-    data: &[f64],
+    segments: &[&[f64]],
     columns: &[String],
     units: &[String],
     path: &Path,
@@ -190,11 +192,56 @@ fn put_table(
     } else {
         builder.shape([rows, cols]).create(name)
     }
-    .and_then(|d| {
-        d.write_raw(data)?;
-        Ok(d)
-    })
     .map_err(h5err(path))?;
+    if rows > 0 {
+        let width = cols.max(1);
+        let mut chunk = Chunk::new(chunk_rows * width);
+        let mut pieces = segments.iter().copied().filter(|s| !s.is_empty());
+        let mut piece: &[f64] = pieces.next().unwrap_or(&[]);
+        for first_row in (0..rows).step_by(chunk_rows) {
+            // Fill the chunk with the next rows (an edge chunk is stored whole, zero-padded).
+            let mut filled = 0;
+            let wanted = (rows - first_row).min(chunk_rows) * width;
+            while filled < wanted {
+                if piece.is_empty() {
+                    piece = pieces.next().ok_or_else(|| IoError::Write {
+                        path: path.to_path_buf(),
+                        message: format!("dataset {name}: fewer values than {rows} rows"),
+                    })?;
+                }
+                let take = piece.len().min(wanted - filled);
+                chunk.values[filled..filled + take].copy_from_slice(&piece[..take]);
+                filled += take;
+                piece = &piece[take..];
+            }
+            chunk.values[filled..].fill(0.0);
+            let stored = chunk.deflate().map_err(|message| IoError::Write {
+                path: path.to_path_buf(),
+                message: format!("dataset {name}: {message}"),
+            })?;
+            let offset = [first_row as u64, 0];
+            // SAFETY: a valid dataset id; `offset` has the dataset's rank (1 or 2) entries
+            // or more; `stored` is a complete filtered chunk of `stored.len()` bytes.
+            let status = hdf5::sync::sync(|| unsafe {
+                H5Dwrite_chunk(
+                    ds.id(),
+                    H5P_DEFAULT,
+                    0,
+                    offset.as_ptr(),
+                    stored.len(),
+                    stored.as_ptr().cast(),
+                )
+            });
+            if status < 0 {
+                return Err(IoError::Write {
+                    path: path.to_path_buf(),
+                    message: format!(
+                        "dataset {name}: HDF5 could not write the chunk at row {first_row}"
+                    ),
+                });
+            }
+        }
+    }
     if !columns.is_empty() {
         put_str_list(&ds, "columns", columns, path)?;
     }
@@ -204,20 +251,129 @@ fn put_table(
     Ok(())
 }
 
-/// The rows of rollout `i` (`0..rows(i)`) of a padded `[N, stride, width]` array, back to back.
+/// HDF5's default property list.
+const H5P_DEFAULT: i64 = 0;
+
+unsafe extern "C" {
+    /// HDF5 1.10.3+: writes one chunk as stored (already filtered; `filters` is the mask of the
+    /// filters skipped, 0 for none).
+    fn H5Dwrite_chunk(
+        dset_id: i64,
+        dxpl_id: i64,
+        filters: u32,
+        offset: *const u64,
+        data_size: usize,
+        buf: *const std::ffi::c_void,
+    ) -> i32;
+}
+
+/// One chunk's values and the buffers that turn them into the bytes HDF5 stores for the
+/// shuffle and deflate filters.
+struct Chunk {
+    values: Vec<f64>,
+    shuffled: Vec<u8>,
+    stored: Vec<u8>,
+    compressor: flate2::Compress,
+}
+
+/// Of each value's 8 little-endian bytes, how many (the most significant: sign, exponent and
+/// the top mantissa bits) go through deflate's compressor; the others are kept as deflate's
+/// stored blocks. Physics states' low mantissa bytes are noise that deflate cannot shrink
+/// (measured on Pusher: the whole chunk at level 4 to 0.78 of its size for 13 µs a step, the
+/// top two byte planes at level 1 to 0.87 for 1.5 µs).
+const COMPRESSED_PLANES: usize = 2;
+
+impl Chunk {
+    fn new(len: usize) -> Chunk {
+        Chunk {
+            values: vec![0.0; len],
+            shuffled: vec![0; 8 * len],
+            stored: Vec::new(),
+            compressor: flate2::Compress::new(
+                flate2::Compression::new(DEFLATE_LEVEL.into()),
+                false,
+            ),
+        }
+    }
+
+    /// The chunk as HDF5's filters store it: shuffled (byte `p` of every value, for `p` = 0 to
+    /// 7, as the shuffle filter orders them), then one zlib stream (what the deflate filter
+    /// inflates) of stored blocks for the low byte planes and a compressed block run for the
+    /// top [`COMPRESSED_PLANES`].
+    fn deflate(&mut self) -> Result<&[u8], String> {
+        let n = self.values.len();
+        for (i, v) in self.values.iter().enumerate() {
+            for (p, byte) in v.to_le_bytes().into_iter().enumerate() {
+                self.shuffled[p * n + i] = byte;
+            }
+        }
+        let split = (8 - COMPRESSED_PLANES) * n;
+        let (low, high) = self.shuffled.split_at(split);
+        let out = &mut self.stored;
+        out.clear();
+        out.reserve(self.shuffled.len() + self.shuffled.len() / 16 + 64);
+        // zlib header: deflate with a 32 KiB window, no dictionary (0x7801 is a multiple of 31).
+        out.extend_from_slice(&[0x78, 0x01]);
+        for block in low.chunks(usize::from(u16::MAX)) {
+            // A stored block, not the last: its 3 header bits (BFINAL 0, BTYPE 00) padded to a
+            // byte, then LEN and its one's complement, little-endian.
+            let len = block.len() as u16;
+            out.push(0);
+            out.extend_from_slice(&len.to_le_bytes());
+            out.extend_from_slice(&(!len).to_le_bytes());
+            out.extend_from_slice(block);
+        }
+        // The compressed blocks start on the byte boundary where the stored ones end; the
+        // last of them is final.
+        self.compressor.reset();
+        loop {
+            let consumed = self.compressor.total_in() as usize;
+            let status = self
+                .compressor
+                .compress_vec(&high[consumed..], out, flate2::FlushCompress::Finish)
+                .map_err(|e| format!("deflate: {e}"))?;
+            if status == flate2::Status::StreamEnd {
+                break;
+            }
+            out.reserve(high.len() / 4 + 64);
+        }
+        out.extend_from_slice(&adler32(&self.shuffled).to_be_bytes());
+        Ok(&self.stored)
+    }
+}
+
+/// zlib's checksum of the uncompressed bytes (RFC 1950).
+fn adler32(bytes: &[u8]) -> u32 {
+    const MOD: u32 = 65521;
+    // The largest run of bytes whose sums cannot overflow 32 bits before the modulo.
+    const RUN: usize = 5552;
+    let (mut a, mut b) = (1u32, 0u32);
+    for run in bytes.chunks(RUN) {
+        for &x in run {
+            a += u32::from(x);
+            b += a;
+        }
+        a %= MOD;
+        b %= MOD;
+    }
+    (b << 16) | a
+}
+
+/// The rows of rollout `i` (`0..rows(i)`) of a padded `[N, stride, width]` array, as one slice
+/// per rollout.
 fn ragged(
     data: &[f64],
     n: usize,
     stride: usize,
     width: usize,
     rows: impl Fn(usize) -> usize,
-) -> Vec<f64> {
-    let mut out = Vec::new();
-    for i in 0..n {
-        let at = i * stride * width;
-        out.extend_from_slice(&data[at..at + rows(i) * width]);
-    }
-    out
+) -> Vec<&[f64]> {
+    (0..n)
+        .map(|i| {
+            let at = i * stride * width;
+            &data[at..at + rows(i) * width]
+        })
+        .collect()
 }
 
 /// Writes `batch` to `out` (already reserved, see [`AtomicOutput::new`]) in the ragged layout
@@ -661,6 +817,79 @@ mod tests {
         assert_eq!(attr("flags"), r#"{"n":3}"#);
         let version: u64 = f.attr("layout_version").unwrap().read_scalar().unwrap();
         assert_eq!(version, LAYOUT_VERSION);
+    }
+
+    #[test]
+    fn chunks_made_here_read_back_bit_for_bit_through_hdf5s_filters() {
+        // Several chunks per table, an edge chunk, low byte planes longer than one stored
+        // block (1024 rows x 11 values x 6 planes > 65535 bytes), and values whose bytes are
+        // anything: NaN, infinities, -0, subnormals, noise.
+        let (n, t, sd, od, ad) = (3, 1500, 11, 4, 3);
+        let lengths = vec![1500, 700, 1];
+        let mut x = 0x2545_f491_4f6c_dd1du64;
+        let mut value = |k: usize| -> f64 {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            match k % 97 {
+                0 => f64::NAN,
+                1 => f64::NEG_INFINITY,
+                2 => -0.0,
+                3 => f64::MIN_POSITIVE / 3.0,
+                4 => f64::from_bits(x),
+                _ => (x >> 11) as f64 / (1u64 << 53) as f64 - 0.5,
+            }
+        };
+        let mut padded = |stride: usize, w: usize| {
+            (0..n * stride * w).map(&mut value).collect::<Vec<f64>>()
+        };
+        let b = Batch {
+            task: "hopper".into(),
+            n,
+            horizon: t,
+            seed: 7,
+            state_dim: sd,
+            obs_dim: od,
+            act_dim: ad,
+            states: padded(t + 1, sd),
+            observations: padded(t + 1, od),
+            actions: padded(t, ad),
+            rewards: padded(t, 1),
+            lengths: lengths.clone(),
+            terminated: vec![false; n],
+            diverged: vec![false; n],
+        };
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("b.h5");
+        write_batch(AtomicOutput::new(&p).unwrap(), &b, &meta()).unwrap();
+        let (r, _) = read_batch(&p).unwrap();
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        for i in 0..n {
+            for k in 0..=lengths[i] {
+                assert_eq!(bits(r.state(i, k)), bits(b.state(i, k)), "state {i} {k}");
+                assert_eq!(bits(r.observation(i, k)), bits(b.observation(i, k)));
+            }
+            for k in 0..lengths[i] {
+                assert_eq!(bits(r.action(i, k)), bits(b.action(i, k)), "action {i} {k}");
+                assert_eq!(r.reward(i, k).to_bits(), b.reward(i, k).to_bits());
+            }
+        }
+        let f = hdf5::File::open(&p).unwrap();
+        assert_eq!(f.dataset("states").unwrap().num_chunks(), Some(3));
+    }
+
+    #[test]
+    fn adler32_is_zlibs_checksum() {
+        assert_eq!(adler32(b""), 1);
+        assert_eq!(adler32(b"Wikipedia"), 0x11e6_0398);
+        // Past one run of 5552 bytes, where the sums are reduced.
+        let long: Vec<u8> = (0..20_000u32).map(|i| (i * 7 % 251) as u8).collect();
+        let (mut a, mut b) = (1u64, 0u64);
+        for &x in &long {
+            a = (a + u64::from(x)) % 65521;
+            b = (b + a) % 65521;
+        }
+        assert_eq!(adler32(&long), ((b << 16) | a) as u32);
     }
 
     #[test]
