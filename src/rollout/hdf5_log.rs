@@ -840,9 +840,8 @@ mod tests {
                 _ => (x >> 11) as f64 / (1u64 << 53) as f64 - 0.5,
             }
         };
-        let mut padded = |stride: usize, w: usize| {
-            (0..n * stride * w).map(&mut value).collect::<Vec<f64>>()
-        };
+        let mut padded =
+            |stride: usize, w: usize| (0..n * stride * w).map(&mut value).collect::<Vec<f64>>();
         let b = Batch {
             task: "hopper".into(),
             n,
@@ -864,12 +863,12 @@ mod tests {
         write_batch(AtomicOutput::new(&p).unwrap(), &b, &meta()).unwrap();
         let (r, _) = read_batch(&p).unwrap();
         let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-        for i in 0..n {
-            for k in 0..=lengths[i] {
+        for (i, &length) in lengths.iter().enumerate() {
+            for k in 0..=length {
                 assert_eq!(bits(r.state(i, k)), bits(b.state(i, k)), "state {i} {k}");
                 assert_eq!(bits(r.observation(i, k)), bits(b.observation(i, k)));
             }
-            for k in 0..lengths[i] {
+            for k in 0..length {
                 assert_eq!(bits(r.action(i, k)), bits(b.action(i, k)), "action {i} {k}");
                 assert_eq!(r.reward(i, k).to_bits(), b.reward(i, k).to_bits());
             }

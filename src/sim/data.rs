@@ -110,8 +110,10 @@ impl Data {
 
     /// Back to `qpos0`, zero velocity, zero controls, cleared warnings: the data `mj_resetData`
     /// makes, byte for byte (header and buffer), without rewriting the parts of the buffer no
-    /// step has touched since the last reset (see [`SquareBlocks`]). After an interrupted call,
-    /// or with an unexpected buffer layout, it is `mj_resetData` itself.
+    /// step has touched since the last reset: of the constraint matrix's two `njmax × njmax`
+    /// arrays (most of the buffer), only the first `maxuse_efc²` entries, the only ones a step
+    /// writes. After an interrupted call, or with an unexpected buffer layout, it is
+    /// `mj_resetData` itself.
     pub fn reset(&mut self) -> Result<(), SimError> {
         match self.square {
             Some(blocks) if !self.needs_reset => {
