@@ -14,6 +14,8 @@
 //! the exact closed-form mean KL on the same states is at most δ, and [`KlStep::kl`] reports
 //! the KL achieved: the trust region of Eq. 7 is a bound, not an approximation.
 
+use serde::{Deserialize, Serialize};
+
 use crate::dynamics::gmm::cholesky_with_jitter;
 use crate::linalg::{Matrix, Vector};
 use crate::verify::tvlg::{LinearGaussianPolicy, PolicyGradient};
@@ -140,6 +142,93 @@ pub fn kl_constrained_step(
     unchanged
 }
 
+/// The trust-region settings of the loop's steps (`[tvlg]` `rollback`, `step_shrink`,
+/// `step_grow`, `step_scale_min`, `step_scale_max`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrustSettings {
+    /// On a rejected step, restart from the best policy so far instead of the rejected one.
+    pub rollback: bool,
+    /// The factor on the step scale after a rejected step (in (0, 1]).
+    pub shrink: f64,
+    /// The factor on the step scale after an accepted step (>= 1).
+    pub grow: f64,
+    /// The bounds of the step scale.
+    pub min_scale: f64,
+    pub max_scale: f64,
+}
+
+impl TrustSettings {
+    /// Whether the acceptance test changes anything: a rollback, or a scale that can move.
+    pub fn active(&self) -> bool {
+        self.rollback || self.shrink != 1.0 || self.grow != 1.0
+    }
+}
+
+/// Whether the step that led to a policy is kept.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Verdict {
+    /// Its verified loss is not above the best so far: it is the new best.
+    Accepted,
+    /// Its verified loss is above the best so far.
+    Rejected,
+}
+
+/// The trust region of the loop with the standard acceptance test of trust-region methods: a
+/// step is kept when the verified loss of the policy it led to (under the model fitted from that
+/// policy's own rollouts) is not above the lowest so far, and the step scale then grows;
+/// otherwise the scale shrinks and, with `rollback`, the next step starts again from the best
+/// policy (GPS/MDGPS adapt their step multiplier the same way). The scale multiplies both the
+/// Eq. 7 bound `δ` and the NPG step `δ_n`. Kept in the run's state, so a resumed run decides as
+/// an uninterrupted one.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrustRegion {
+    /// The factor on `kl_step` and `npg_step` of the next step.
+    pub scale: f64,
+    /// θ (K row-major, k, log σ) of the policy with the lowest verified loss so far.
+    pub best_theta: Vec<f64>,
+    /// Its verified loss (`f64::MAX` while no model covered the horizon).
+    pub best_loss: f64,
+    /// The iteration it was sampled at.
+    pub best_iteration: usize,
+}
+
+impl TrustRegion {
+    /// The trust region before the first iteration: scale 1, the start policy as the best.
+    pub fn new(theta: Vec<f64>) -> Self {
+        TrustRegion {
+            scale: 1.0,
+            best_theta: theta,
+            best_loss: f64::MAX,
+            best_iteration: 0,
+        }
+    }
+
+    /// The acceptance test of the policy `theta` sampled at `iteration` with verified loss
+    /// `loss` (`f64::MAX` for none): accepted when `loss` is not above the best so far (it
+    /// becomes the best, the scale grows), else rejected (the scale shrinks; the best is kept).
+    /// A loss that is not a number counts as no loss.
+    pub fn judge(
+        &mut self,
+        theta: &[f64],
+        loss: f64,
+        iteration: usize,
+        settings: &TrustSettings,
+    ) -> Verdict {
+        let loss = if loss.is_nan() { f64::MAX } else { loss };
+        if loss <= self.best_loss {
+            self.best_theta = theta.to_vec();
+            self.best_loss = loss;
+            self.best_iteration = iteration;
+            self.scale = (self.scale * settings.grow).min(settings.max_scale);
+            Verdict::Accepted
+        } else {
+            self.scale = (self.scale * settings.shrink).max(settings.min_scale);
+            Verdict::Rejected
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -232,5 +321,65 @@ mod tests {
                 after.total
             );
         }
+    }
+
+    fn trust(rollback: bool) -> TrustSettings {
+        TrustSettings {
+            rollback,
+            shrink: 0.5,
+            grow: 2.0,
+            min_scale: 0.1,
+            max_scale: 4.0,
+        }
+    }
+
+    #[test]
+    fn a_worse_step_is_rejected_the_scale_shrinks_and_the_best_policy_is_kept() {
+        let s = trust(true);
+        let mut tr = TrustRegion::new(vec![0.0, 0.0]);
+        // No model yet (every loss f64::MAX): not worse, accepted.
+        assert_eq!(tr.judge(&[0.0, 0.0], f64::MAX, 0, &s), Verdict::Accepted);
+        assert_eq!(tr.judge(&[1.0, 0.0], 5.0, 1, &s), Verdict::Accepted);
+        assert_eq!((tr.best_loss, tr.best_iteration, tr.scale), (5.0, 1, 4.0));
+        // Worse: rejected, the scale halves, the best stays the policy of iteration 1.
+        assert_eq!(tr.judge(&[2.0, 0.0], 7.0, 2, &s), Verdict::Rejected);
+        assert_eq!(tr.scale, 2.0);
+        assert_eq!(tr.best_theta, vec![1.0, 0.0]);
+        assert_eq!((tr.best_loss, tr.best_iteration), (5.0, 1));
+        // No loss at all (the fit failed) or NaN is worse than a finite one.
+        assert_eq!(tr.judge(&[3.0, 0.0], f64::MAX, 3, &s), Verdict::Rejected);
+        assert_eq!(tr.judge(&[3.0, 0.0], f64::NAN, 4, &s), Verdict::Rejected);
+        assert_eq!(tr.judge(&[3.0, 0.0], 9.0, 5, &s), Verdict::Rejected);
+        assert_eq!(tr.scale, 0.25);
+        assert_eq!(tr.judge(&[3.0, 0.0], 9.0, 6, &s), Verdict::Rejected);
+        assert_eq!(tr.scale, 0.125);
+        assert_eq!(tr.judge(&[3.0, 0.0], 9.0, 7, &s), Verdict::Rejected);
+        assert_eq!(tr.scale, 0.1, "bounded below");
+        assert_eq!(tr.best_theta, vec![1.0, 0.0]);
+        // An equal loss is not worse: accepted, the best moves, the scale grows again.
+        assert_eq!(tr.judge(&[4.0, 0.0], 5.0, 8, &s), Verdict::Accepted);
+        assert_eq!(tr.best_theta, vec![4.0, 0.0]);
+        assert_eq!(tr.scale, 0.2);
+        assert_eq!(tr.judge(&[5.0, 0.0], 0.0, 9, &s), Verdict::Accepted);
+        assert_eq!((tr.best_loss, tr.best_iteration), (0.0, 9));
+    }
+
+    #[test]
+    fn trust_settings_of_scale_one_without_rollback_change_nothing() {
+        let off = TrustSettings {
+            rollback: false,
+            shrink: 1.0,
+            grow: 1.0,
+            min_scale: 0.01,
+            max_scale: 1.0,
+        };
+        assert!(!off.active());
+        assert!(TrustSettings {
+            rollback: true,
+            ..off
+        }
+        .active());
+        assert!(TrustSettings { shrink: 0.5, ..off }.active());
+        assert!(TrustSettings { grow: 1.5, ..off }.active());
     }
 }

@@ -59,7 +59,7 @@ use std::time::Instant;
 use crate::benchmark::layout::StateLayout;
 use crate::dynamics::gmm::Gmm;
 use crate::dynamics::tvlg::{FitOptions, Trajectories, Tvlg};
-use crate::learn::kl_step::{kl_constrained_step, mean_kl, FISHER_DAMPING};
+use crate::learn::kl_step::{kl_constrained_step, mean_kl, TrustRegion, Verdict, FISHER_DAMPING};
 use crate::learn::native_env::Episode;
 use crate::learn::npg::{conjugate_gradient, discounted, gae, whiten, LinearBaseline};
 use crate::learn::plot::{plot_losses, plot_values};
@@ -171,6 +171,8 @@ pub fn start(
         }
         None => None,
     };
+    let trust_region = (settings.method == Method::Marvel && loop_settings.trust().active())
+        .then(|| TrustRegion::new(theta_of(&initial)));
     let dir = RunDir::create(out)?;
     let mut config = TrainConfig::new(
         &benchmark.name,
@@ -196,6 +198,7 @@ pub fn start(
             safe_iterations: Vec::new(),
             prior_gmm: None,
             first_safe_scope: None,
+            trust_region,
         }),
     };
     dir.write_json("config.json", &config)?;
@@ -280,6 +283,7 @@ fn off_policy_npg_step(
     episodes: &[Episode],
     baseline: &LinearBaseline,
     settings: &LoopSettings,
+    npg_step: f64,
     fisher_states: &Matrix,
 ) -> (LinearGaussianPolicy, f64) {
     let (m, n) = current.gain.shape();
@@ -343,7 +347,7 @@ fn off_policy_npg_step(
     if !(quad.is_finite() && quad > 0.0) {
         return (current.clone(), max_weight);
     }
-    let alpha = (settings.npg_step / quad).sqrt();
+    let alpha = (npg_step / quad).sqrt();
     let mut next = current.clone();
     for j in 0..m {
         for l in 0..n {
@@ -455,6 +459,20 @@ struct IterationResult {
     model: Option<Tvlg>,
     /// The fit's GMM, the warm start of the next fit.
     prior_gmm: Option<Gmm>,
+    /// The policy the rollouts were sampled from (the policy itself, or with its σ raised to
+    /// `explore_std`).
+    sampled: LinearGaussianPolicy,
+    /// The trust region after this iteration's acceptance test.
+    trust_region: Option<TrustRegion>,
+}
+
+/// The sampling policy of `policy`: its σ raised to `explore_std` where that is larger.
+pub fn sampling_policy(policy: &LinearGaussianPolicy, explore_std: &[f64]) -> LinearGaussianPolicy {
+    let mut p = policy.clone();
+    for (l, e) in p.log_std.iter_mut().zip(explore_std) {
+        *l = l.max(e.ln());
+    }
+    p
 }
 
 /// One iteration of Fig. 3 (or of the baseline) from `policy`, with the run's settings
@@ -465,13 +483,15 @@ fn iteration(
     policy: &LinearGaussianPolicy,
     baseline: &LinearBaseline,
     warm: Option<&Gmm>,
+    trust: Option<&TrustRegion>,
     i: usize,
 ) -> anyhow::Result<IterationResult> {
     let s = &bench.settings;
     let seed = mix(config.seed, i as u64);
     let clock = Instant::now();
     let layout = bench.state_layout();
-    let samples = bench.sample(&policy_file(policy, &layout), s.rollouts, seed)?;
+    let sampled = sampling_policy(policy, &s.explore_std);
+    let samples = bench.sample(&policy_file(&sampled, &layout), s.rollouts, seed)?;
     let sampling = clock.elapsed().as_secs_f64();
 
     let clock = Instant::now();
@@ -517,6 +537,11 @@ fn iteration(
     let clock = Instant::now();
     let states = acted_states(&samples);
     let eps = episodes(&samples);
+    // The acceptance test of the step that led to `policy`.
+    let mut trust = trust.cloned();
+    let verdict_of_step = trust
+        .as_mut()
+        .map(|t| t.judge(&theta_of(policy), abstract_loss_of(&verdict), i, &s.trust()));
     // The LQR start: at iteration 0, and again while the start's own rollouts still fall
     // before T (its model is shorter than T), for at most LQR_START_ITERATIONS iterations.
     let refit = i > 0
@@ -554,20 +579,65 @@ fn iteration(
             },
             model: Some(model.clone()),
             prior_gmm,
+            sampled,
+            trust_region: trust,
         });
     }
-    let mut current = policy.clone();
+    let scale = trust.as_ref().map_or(1.0, |t| t.scale);
+    // The policy the step starts from: this iteration's, or after a rejected step with
+    // `rollback` the best so far, whose loss and gradient are then taken under this model.
+    let best = match (&trust, verdict_of_step) {
+        (Some(t), Some(Verdict::Rejected)) if s.rollback => {
+            Some(policy_of(&t.best_theta, bench.state_dim, bench.action_dim))
+        }
+        _ => None,
+    };
+    let base = best.as_ref().unwrap_or(policy);
+    let mut current = base.clone();
     if config.method == Method::Marvel {
         if let (Some((loss, grad, _)), Some(model)) = (&verdict, &model) {
-            current = eq7_step(bench, model, policy, grad, &states, s, covered_loss(loss));
+            let rebased = best.as_ref().map(|b| {
+                let (_, loss, grad) = rollout_loss_gradient(
+                    model,
+                    b,
+                    &bench.s0,
+                    s.coverage,
+                    bench.horizon,
+                    &bench.safe,
+                    bench.reach.as_ref(),
+                );
+                (loss, grad)
+            });
+            let (loss, grad) = match &rebased {
+                Some((loss, grad)) => (loss, grad),
+                None => (loss, grad),
+            };
+            current = eq7_step(
+                bench,
+                model,
+                base,
+                grad,
+                &states,
+                s,
+                s.kl_step * scale,
+                covered_loss(loss),
+            );
         }
     }
-    let (mut next, _) = off_policy_npg_step(policy, &current, &eps, baseline, s, &states);
+    let (mut next, _) = off_policy_npg_step(
+        &sampled,
+        &current,
+        &eps,
+        baseline,
+        s,
+        s.npg_step * scale,
+        &states,
+    );
     clamp_log_std(&mut next, s.min_log_std);
     if !theta_of(&next).iter().all(|x| x.is_finite()) {
         next = current;
     }
-    let kl = mean_kl(policy, &next, &states);
+    let kl = mean_kl(base, &next, &states);
     let baseline = fitted_baseline(baseline, &eps, s.gamma);
     let updating = clock.elapsed().as_secs_f64();
 
@@ -599,6 +669,8 @@ fn iteration(
         safe,
         model,
         prior_gmm,
+        sampled,
+        trust_region: trust,
     })
 }
 
@@ -647,9 +719,10 @@ fn eq7_step(
     grad: &crate::verify::tvlg::PolicyGradient,
     states: &Matrix,
     s: &LoopSettings,
+    delta: f64,
     loss_before: f64,
 ) -> LinearGaussianPolicy {
-    let full = kl_constrained_step(policy, grad, states, s.kl_step).policy;
+    let full = kl_constrained_step(policy, grad, states, delta).policy;
     let mut best = (loss_before, policy.clone());
     for alpha in LINE_SEARCH {
         let mut p = LinearGaussianPolicy {
@@ -727,7 +800,7 @@ fn safe_report(
     format!(
         "benchmark {} ({} method, seed {}), iteration {i}\n\
          The abstract safety loss of the policy policy.json under the TVLG model model.json \
-         ({} steps, fitted from {} rollouts of this policy) is 0: every state of the symbolic \
+         ({} steps, fitted from {} rollouts of this policy{}) is 0: every state of the symbolic \
          rollout from S0 satisfies φ_safe at steps 1..{}{reach}.\n\
          {}.\n\
          It is not a proof about the real environment; measure how well the model covers it with\n\
@@ -737,6 +810,15 @@ fn safe_report(
         config.seed,
         model.horizon(),
         bench.settings.rollouts,
+        if bench.settings.explore_std.is_empty() {
+            String::new()
+        } else {
+            format!(
+                " with its σ raised to at least explore_std = {:?} (model_policy.json of the \
+                 iteration)",
+                bench.settings.explore_std
+            )
+        },
         loss.t_prime,
         verified_line(&learned_scope(bench, bench.settings.coverage, loss)),
         config.benchmark,
@@ -808,6 +890,7 @@ pub fn run(
             &policy,
             &learner.baseline,
             learner.prior_gmm.as_ref(),
+            learner.trust_region.as_ref(),
             i,
         )?;
         if !crate::numbers::all_finite(&theta_of(&it.policy)) {
@@ -839,7 +922,7 @@ pub fn run(
         }
         if let Some(model) = &it.model {
             // The model with the policy whose rollouts it was fitted from (for `marvel plot`).
-            policy_file(&policy, &layout).save(&dir.path("model_policy.json"))?;
+            policy_file(&it.sampled, &layout).save(&dir.path("model_policy.json"))?;
             model.save(&dir.path("model.json"))?;
         }
         state.seconds += started.elapsed().as_secs_f64();
@@ -849,6 +932,7 @@ pub fn run(
         state.history.push(row.clone());
         state.iteration += 1;
         learner.prior_gmm = it.prior_gmm;
+        learner.trust_region = it.trust_region;
         // A safe policy is kept as the run's policy: the step after it is not taken.
         let keep = stop_when_safe && !learner.safe_iterations.is_empty();
         if !keep {
@@ -1331,6 +1415,84 @@ npg_step = 0.05
             assert_eq!(losses(&whole), losses(&resumed));
             assert_eq!(whole.learner, resumed.learner);
         }
+    }
+
+    /// The unstable system with the acceptance test, the adaptive scale and the exploration σ.
+    fn trusted_bench() -> UnknownBenchmark {
+        let text = UNSTABLE.replace(
+            "[tvlg]\n",
+            "[tvlg]\nrollback = true\nstep_shrink = 0.5\nstep_grow = 2.0\nstep_scale_max = 4.0\n\
+             explore_std = [0.5]\n",
+        );
+        UnknownBenchmark::parse(&text, "unstable.toml")
+            .unwrap()
+            .unwrap()
+    }
+
+    #[test]
+    fn a_resumed_run_with_the_trust_region_ends_like_an_uninterrupted_one() {
+        let tmp = tempfile::tempdir().unwrap();
+        let mut settings = TrainSettings::unknown(Method::Marvel, 3, 10);
+        settings.unknown_part_mut().unwrap().stop_when_safe = Some(false);
+        let a = start(&trusted_bench(), &settings, &tmp.path().join("a")).unwrap();
+        let (_, whole) = run(&a, None, &never(), &mut |_| {}).unwrap();
+        let b = start(&trusted_bench(), &settings, &tmp.path().join("b")).unwrap();
+        let stop = AtomicBool::new(false);
+        let (outcome, _) = run(&b, None, &stop, &mut |row| {
+            if row.iteration == 4 {
+                stop.store(true, Ordering::SeqCst);
+            }
+        })
+        .unwrap();
+        assert_eq!(outcome, Outcome::Interrupted);
+        let (_, resumed) =
+            run(&RunDir::open(&b.root).unwrap(), None, &never(), &mut |_| {}).unwrap();
+        assert_eq!(bits(&whole), bits(&resumed));
+        assert_eq!(whole.learner, resumed.learner);
+        let tr = whole
+            .learner
+            .unknown()
+            .unwrap()
+            .trust_region
+            .clone()
+            .unwrap();
+        // The best is the lowest verified loss of the run, at the iteration it was sampled.
+        let lowest = whole
+            .history
+            .iter()
+            .map(|r| r.abstract_loss)
+            .fold(f64::MAX, f64::min);
+        assert_eq!(tr.best_loss, lowest);
+        assert_eq!(whole.history[tr.best_iteration].abstract_loss, lowest);
+        assert!(tr.scale >= 0.01 && tr.scale <= 4.0, "{tr:?}");
+    }
+
+    #[test]
+    fn the_rollouts_are_sampled_with_the_exploration_sigma_and_the_policy_keeps_its_own() {
+        let tmp = tempfile::tempdir().unwrap();
+        let mut b = trusted_bench();
+        b.settings.initial_std = vec![0.1];
+        let dir = start(
+            &b,
+            &TrainSettings::unknown(Method::Marvel, 0, 1),
+            &tmp.path().join("run"),
+        )
+        .unwrap();
+        run(&dir, None, &never(), &mut |_| {}).unwrap();
+        let sampled = Policy::load(&dir.path("model_policy.json")).unwrap();
+        assert_eq!(sampled.log_std.unwrap()[0], 0.5f64.ln());
+        let policy = Policy::load(&dir.path("policy.json")).unwrap();
+        assert!(policy.log_std.unwrap()[0] < 0.5f64.ln());
+        // Without explore_std the rollouts are the policy's own.
+        assert_eq!(
+            sampling_policy(&policy_of(&[1.0, 2.0, 0.0, -1.0], 2, 1), &[]),
+            policy_of(&[1.0, 2.0, 0.0, -1.0], 2, 1)
+        );
+        assert_eq!(
+            sampling_policy(&policy_of(&[1.0, 2.0, 0.0, 0.0], 2, 1), &[0.5]).log_std[0],
+            0.0,
+            "a larger σ is kept"
+        );
     }
 
     #[test]

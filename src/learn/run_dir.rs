@@ -258,6 +258,10 @@ pub struct UnknownLearner {
     pub prior_gmm: Option<Gmm>,
     /// What the first zero loss covers (`None` while there is none).
     pub first_safe_scope: Option<Scope>,
+    /// The trust region of the steps with its best policy so far, when the run's `[tvlg]`
+    /// settings ask for the acceptance test (`learn::kl_step::TrustRegion`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub trust_region: Option<crate::learn::kl_step::TrustRegion>,
 }
 
 impl LearnerState {

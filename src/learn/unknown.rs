@@ -36,6 +36,16 @@
 //! # file is read, at least 10 of 10 000 seeded draws must lie in S0, or the error names the
 //! # file, `s0`, and the variable that fell outside most often).
 //! reset = "task"
+//! # The acceptance test of the steps (learn::kl_step::TrustRegion): a step is accepted when
+//! # the verified loss of the policy it led to (under the model of that policy's own rollouts)
+//! # is not above the best so far. The step scale multiplies kl_step and npg_step.
+//! rollback = false       # after a rejected step, step again from the best policy so far
+//! step_shrink = 1.0      # the scale's factor after a rejected step, in (0, 1]
+//! step_grow = 1.0        # the scale's factor after an accepted step, >= 1
+//! step_scale_min = 0.01  # the bounds of the scale (it starts at 1)
+//! step_scale_max = 1.0
+//! explore_std = []       # the least σ of the SAMPLING policy per action (empty: the policy's
+//!                        # own σ); the verified, stepped and stored policy keeps its σ
 //! fit_regularization = 1e-6  # GPS's sig_reg, added to the [x, u] block of each step's joint
 //!                        # covariance before conditioning (dynamics::tvlg); it is also a floor
 //!                        # of about fit_regularization on each coordinate's Σ_t (the
@@ -113,6 +123,48 @@ pub struct LoopSettings {
     /// accumulates: at 1e-6, √Σ ≈ 1.5·10⁻³ per step (with the degrees-of-freedom factor), a
     /// ±0.075 box after 100 steps at n = 5 on a coordinate that never moves (Thrower's goal).
     pub fit_regularization: f64,
+    /// The acceptance test of the loop's steps (`learn::kl_step::TrustRegion`): on a step whose
+    /// policy's verified loss is above the best so far, the next step starts from the best
+    /// policy again.
+    #[serde(default)]
+    pub rollback: bool,
+    /// The factor on the step scale (of `kl_step` and `npg_step`) after a rejected step.
+    #[serde(default = "one")]
+    pub step_shrink: f64,
+    /// The factor on the step scale after an accepted step.
+    #[serde(default = "one")]
+    pub step_grow: f64,
+    /// The bounds of the step scale.
+    #[serde(default = "default_step_scale_min")]
+    pub step_scale_min: f64,
+    #[serde(default = "one")]
+    pub step_scale_max: f64,
+    /// The least σ of the sampling (exploration) policy per action: the rollouts are sampled
+    /// with `max(σ, explore_std)`, while the policy that is verified, stepped and stored keeps
+    /// its own σ (empty: the rollouts are sampled from the policy itself).
+    #[serde(default)]
+    pub explore_std: Vec<f64>,
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+fn default_step_scale_min() -> f64 {
+    0.01
+}
+
+impl LoopSettings {
+    /// The trust-region settings of the loop's steps.
+    pub fn trust(&self) -> crate::learn::kl_step::TrustSettings {
+        crate::learn::kl_step::TrustSettings {
+            rollback: self.rollback,
+            shrink: self.step_shrink,
+            grow: self.step_grow,
+            min_scale: self.step_scale_min,
+            max_scale: self.step_scale_max,
+        }
+    }
 }
 
 /// GPS's `sig_reg` (`FitOptions::default().regularization`).
@@ -171,6 +223,12 @@ struct TvlgTable {
     process_noise_high: Option<Vec<f64>>,
     reset: Option<String>,
     fit_regularization: Option<f64>,
+    rollback: Option<bool>,
+    step_shrink: Option<f64>,
+    step_grow: Option<f64>,
+    step_scale_min: Option<f64>,
+    step_scale_max: Option<f64>,
+    explore_std: Option<Vec<f64>>,
 }
 
 /// A benchmark as `marvel train` takes it, its file read and parsed once: known dynamics, or
@@ -415,7 +473,60 @@ fn read_settings(
             ))
         }
     };
+    let step_shrink = match table.step_shrink {
+        None => 1.0,
+        Some(x) if x > 0.0 && x <= 1.0 => x,
+        Some(x) => {
+            return Err(field(
+                "step_shrink",
+                format!("expected a number in (0, 1], found {x}"),
+            ))
+        }
+    };
+    let step_grow = match table.step_grow {
+        None => 1.0,
+        Some(x) if x.is_finite() && x >= 1.0 => x,
+        Some(x) => {
+            return Err(field(
+                "step_grow",
+                format!("expected a finite number >= 1, found {x}"),
+            ))
+        }
+    };
+    let step_scale_min = positive(table.step_scale_min, 0.01, "step_scale_min")?;
+    let step_scale_max = positive(table.step_scale_max, 1.0, "step_scale_max")?;
+    if !(step_scale_min <= 1.0 && 1.0 <= step_scale_max) {
+        return Err(field(
+            "step_scale_min",
+            format!(
+                "expected step_scale_min <= 1 <= step_scale_max (the scale starts at 1), found \
+                 {step_scale_min} and {step_scale_max}"
+            ),
+        ));
+    }
+    let explore_std = match table.explore_std {
+        None => Vec::new(),
+        Some(v) if v.len() != action_dim => {
+            return Err(field(
+                "explore_std",
+                format!(
+                    "expected {action_dim} numbers (one per action), found {}",
+                    v.len()
+                ),
+            ))
+        }
+        Some(v) if v.iter().any(|x| !(x.is_finite() && *x > 0.0)) => {
+            return Err(field("explore_std", "expected numbers > 0".into()))
+        }
+        Some(v) => v,
+    };
     Ok(Some(LoopSettings {
+        rollback: table.rollback.unwrap_or(false),
+        step_shrink,
+        step_grow,
+        step_scale_min,
+        step_scale_max,
+        explore_std,
         reset,
         fit_regularization: positive(
             table.fit_regularization,
