@@ -612,3 +612,37 @@ fn an_s0_no_start_can_meet_is_refused_with_the_file_field_and_variable_before_an
     // either); the run directory's assert above is the one this check is for.
     assert!(!h5.exists());
 }
+
+/// The embedded CartPole-unknown starts from mjrl's zero policy (no gain solved from a model
+/// or the equations) and reaches zero loss within the paper's 65 iterations on another seed
+/// than the first test's, ending at that policy.
+#[test]
+fn cartpole_unknown_reaches_zero_loss_from_the_zero_policy_on_seed_one() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("cp1");
+    let (ok, stdout, stderr) = marvel(&[
+        "train",
+        "cartpole-unknown",
+        "--seed",
+        "1",
+        "--iters",
+        "65",
+        "--quiet",
+        "--out",
+        run.to_str().unwrap(),
+    ]);
+    assert!(ok, "{stdout}{stderr}");
+    assert!(
+        stdout.contains("zero abstract loss at iteration"),
+        "{stdout}"
+    );
+    let config: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("config.json")).unwrap()).unwrap();
+    assert_eq!(config["dynamics"]["unknown"]["tvlg"]["init"], "zero");
+    // Iteration 0 samples the zero policy: every rollout falls, the model is shorter than T.
+    let csv = std::fs::read_to_string(run.join("progress.csv")).unwrap();
+    let rows: Vec<&str> = csv.lines().skip(1).collect();
+    assert!(rows[0].starts_with("0,inf,"), "{csv}");
+    assert!(rows.last().unwrap().split(',').nth(1) == Some("0"), "{csv}");
+    assert!(rows.len() <= 65, "{csv}");
+}

@@ -18,6 +18,14 @@
 //!    `kl_step`; with a backtracking line search on the model, see `eq7_step`), then the off-policy NPG step on the *same* samples: the gradient of
 //!    `E[π_θ(a|s)/π_old(a|s) · Â(s, a)]` at the new θ, with GAE advantages `Â` of the old
 //!    samples, normalized to mjrl's step size `δ_n` under the Fisher at the new θ (Sec. 4.2.5).
+//!    With the `[tvlg]` trust region ([`TrustRegion`]; off by default) the verified loss of step 3
+//!    first judges the step that led to `π_θ`: not above the best so far, it is accepted and the
+//!    scale of `kl_step` and `npg_step` grows (`step_grow`); otherwise the scale shrinks
+//!    (`step_shrink`) and, with `rollback`, both steps start from the best policy so far, its
+//!    loss gradient taken under this iteration's model. With `explore_std`, step 1 samples the
+//!    policy with its σ raised to at least that (the model's `model_policy.json`); steps 3 and 4
+//!    act on `π_θ` with its own σ, and the NPG step's importance weights are against the
+//!    sampling policy.
 //!
 //! `--method npg` does the same iterations without the Eq. 7 step (so its NPG step is on-policy,
 //! every importance weight 1): it still fits a model and computes `ℓ_D`, only to report it
@@ -32,7 +40,7 @@
 //! sampled at i (the stochastic policy, as mjrl logs it): no extra rollouts are spent on it.
 //!
 //! **Resume.** Every draw of iteration i is seeded from `(seed, i)` alone, the GMM's too, and the
-//! learner's state (θ, the value baseline) is written with exact float round trips after every
+//! learner's state (θ, the value baseline, the trust region) is written with exact float round trips after every
 //! iteration, after the files it refers to: an interrupted and resumed run repeats exactly what
 //! an uninterrupted run does.
 //!
@@ -43,11 +51,13 @@
 //! RUN_DIR/
 //!   config.json      dynamics.unknown: the [tvlg] settings and state_layout (checked on resume:
 //!                    crate::benchmark::layout)
-//!   state.json       learner.unknown: the value baseline, the safe iterations, the GMM prior
+//!   state.json       learner.unknown: the value baseline, the safe iterations, the GMM prior,
+//!                    the trust region (scale, best policy and its loss) when it is on
 //!   progress.csv     the model columns: sampling,fitting,verifying,updating,model_horizon,kl,
 //!                    unsafe_rollouts
 //!   policy.json      the current policy
-//!   model.json       the TVLG model of the last iteration, model_policy.json its policy
+//!   model.json       the TVLG model of the last iteration, model_policy.json the policy its
+//!                    rollouts were sampled from
 //!   safe/iter-NNNNN/ policy.json, model.json, report.txt for every policy with zero loss
 //!   summary.json     the outcome
 //!   plots/loss.png, plots/reward.png
@@ -283,7 +293,6 @@ fn off_policy_npg_step(
     episodes: &[Episode],
     baseline: &LinearBaseline,
     settings: &LoopSettings,
-    npg_step: f64,
     fisher_states: &Matrix,
 ) -> (LinearGaussianPolicy, f64) {
     let (m, n) = current.gain.shape();
@@ -347,7 +356,7 @@ fn off_policy_npg_step(
     if !(quad.is_finite() && quad > 0.0) {
         return (current.clone(), max_weight);
     }
-    let alpha = (npg_step / quad).sqrt();
+    let alpha = (settings.npg_step / quad).sqrt();
     let mut next = current.clone();
     for j in 0..m {
         for l in 0..n {
@@ -583,7 +592,12 @@ fn iteration(
             trust_region: trust,
         });
     }
-    let scale = trust.as_ref().map_or(1.0, |t| t.scale);
+    // The settings of this step: `kl_step` and `npg_step` times the trust region's scale.
+    let mut scaled = s.clone();
+    if let Some(t) = &trust {
+        scaled.kl_step *= t.scale;
+        scaled.npg_step *= t.scale;
+    }
     // The policy the step starts from: this iteration's, or after a rejected step with
     // `rollback` the best so far, whose loss and gradient are then taken under this model.
     let best = match (&trust, verdict_of_step) {
@@ -618,21 +632,12 @@ fn iteration(
                 base,
                 grad,
                 &states,
-                s,
-                s.kl_step * scale,
+                &scaled,
                 covered_loss(loss),
             );
         }
     }
-    let (mut next, _) = off_policy_npg_step(
-        &sampled,
-        &current,
-        &eps,
-        baseline,
-        s,
-        s.npg_step * scale,
-        &states,
-    );
+    let (mut next, _) = off_policy_npg_step(&sampled, &current, &eps, baseline, &scaled, &states);
     clamp_log_std(&mut next, s.min_log_std);
     if !theta_of(&next).iter().all(|x| x.is_finite()) {
         next = current;
@@ -719,10 +724,9 @@ fn eq7_step(
     grad: &crate::verify::tvlg::PolicyGradient,
     states: &Matrix,
     s: &LoopSettings,
-    delta: f64,
     loss_before: f64,
 ) -> LinearGaussianPolicy {
-    let full = kl_constrained_step(policy, grad, states, delta).policy;
+    let full = kl_constrained_step(policy, grad, states, s.kl_step).policy;
     let mut best = (loss_before, policy.clone());
     for alpha in LINE_SEARCH {
         let mut p = LinearGaussianPolicy {

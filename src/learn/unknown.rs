@@ -1208,12 +1208,12 @@ mod tests {
             e.contains("c.toml: field `tvlg.rollouts`: expected at least 2"),
             "{e}"
         );
-        let text = base.replace("initial_std = [1.0]", "initial_std = [1.0, 2.0]");
+        let text = base.replace("initial_std = [3.0]", "initial_std = [1.0, 2.0]");
         let e = UnknownBenchmark::parse(&text, "c.toml")
             .unwrap_err()
             .to_string();
         assert!(e.contains("`tvlg.initial_std`: expected 1 numbers"), "{e}");
-        let text = base.replace("kl_step = 0.02", "kl_stepp = 0.02");
+        let text = base.replace("kl_step = 0.1", "kl_stepp = 0.1");
         let e = UnknownBenchmark::parse(&text, "c.toml")
             .unwrap_err()
             .to_string();
