@@ -84,7 +84,7 @@ pub fn policy_of(theta: &[f64], n: usize, m: usize) -> LinearGaussianPolicy {
     }
 }
 
-fn theta_of(p: &LinearGaussianPolicy) -> Vec<f64> {
+pub(crate) fn theta_of(p: &LinearGaussianPolicy) -> Vec<f64> {
     let mut v: Vec<f64> = Vec::with_capacity(p.gain.len() + 2 * p.bias.len());
     for i in 0..p.gain.nrows() {
         for j in 0..p.gain.ncols() {
@@ -196,6 +196,7 @@ pub fn start(
             safe_iterations: Vec::new(),
             prior_gmm: None,
             first_safe_scope: None,
+            parts: Vec::new(),
         }),
     };
     dir.write_json("config.json", &config)?;
@@ -447,19 +448,21 @@ pub fn fitted_lqr_policy(
 pub const LQR_START_ITERATIONS: usize = 5;
 
 /// What one iteration produced.
-struct IterationResult {
-    row: ProgressRow,
-    policy: LinearGaussianPolicy,
-    baseline: LinearBaseline,
-    safe: Option<(Tvlg, RolloutLoss)>,
-    model: Option<Tvlg>,
+pub(crate) struct IterationResult {
+    pub(crate) row: ProgressRow,
+    pub(crate) policy: LinearGaussianPolicy,
+    pub(crate) baseline: LinearBaseline,
+    pub(crate) safe: Option<(Tvlg, RolloutLoss)>,
+    pub(crate) model: Option<Tvlg>,
     /// The fit's GMM, the warm start of the next fit.
-    prior_gmm: Option<Gmm>,
+    pub(crate) prior_gmm: Option<Gmm>,
+    /// The sampled rollouts' initial states (where a part of S0 may be split).
+    pub(crate) starts: Vec<Vec<f64>>,
 }
 
 /// One iteration of Fig. 3 (or of the baseline) from `policy`, with the run's settings
 /// (`bench.settings`).
-fn iteration(
+pub(crate) fn iteration(
     bench: &UnknownBenchmark,
     config: &TrainConfig,
     policy: &LinearGaussianPolicy,
@@ -472,6 +475,9 @@ fn iteration(
     let clock = Instant::now();
     let layout = bench.state_layout();
     let samples = bench.sample(&policy_file(policy, &layout), s.rollouts, seed)?;
+    let starts: Vec<Vec<f64>> = (0..samples.batch.n)
+        .map(|r| samples.batch.state(r, 0).to_vec())
+        .collect();
     let sampling = clock.elapsed().as_secs_f64();
 
     let clock = Instant::now();
@@ -554,6 +560,7 @@ fn iteration(
             },
             model: Some(model.clone()),
             prior_gmm,
+            starts,
         });
     }
     let mut current = policy.clone();
@@ -599,6 +606,7 @@ fn iteration(
         safe,
         model,
         prior_gmm,
+        starts,
     })
 }
 
@@ -704,7 +712,7 @@ pub fn learned_scope(bench: &UnknownBenchmark, coverage: f64, loss: &RolloutLoss
 }
 
 /// The report of a safe policy: what was shown and with respect to what.
-fn safe_report(
+pub(crate) fn safe_report(
     bench: &UnknownBenchmark,
     config: &TrainConfig,
     i: usize,
@@ -795,6 +803,9 @@ pub fn run(
         m * n + 2 * m,
         state.theta.len()
     );
+    if bench.settings.max_parts > 1 {
+        return super::unknown_parts::run(dir, &config, state, &bench, stop, on_iteration);
+    }
     while !state.done && !safe_found(&state) && state.iteration < config.iters {
         let started = Instant::now();
         let i = state.iteration;
@@ -952,7 +963,12 @@ pub fn curves(history: &[ProgressRow]) -> (Curve, Curve) {
     (loss, reward)
 }
 
-fn plot_run(dir: &RunDir, config: &TrainConfig, bench: &UnknownBenchmark, state: &TrainState) {
+pub(crate) fn plot_run(
+    dir: &RunDir,
+    config: &TrainConfig,
+    bench: &UnknownBenchmark,
+    state: &TrainState,
+) {
     let (loss, reward) = curves(&state.history);
     let name = config.method.name();
     let what = format!("{} ({name}, seed {})", config.benchmark, config.seed);

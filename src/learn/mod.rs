@@ -13,6 +13,7 @@ pub mod start_policy;
 pub mod train;
 pub mod training;
 pub mod unknown;
+pub mod unknown_parts;
 
 pub use native_env::{BenchmarkEnv, Episode};
 pub use training::{PolicyShape, RewardSpec, TrainingSpec};

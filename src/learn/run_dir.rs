@@ -258,6 +258,10 @@ pub struct UnknownLearner {
     pub prior_gmm: Option<Gmm>,
     /// What the first zero loss covers (`None` while there is none).
     pub first_safe_scope: Option<Scope>,
+    /// The parts of S0 and each part's learner, with `[tvlg] max_parts` above 1
+    /// (`learn::unknown_parts`); empty otherwise.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub parts: Vec<crate::learn::unknown_parts::PartLearner>,
 }
 
 impl LearnerState {

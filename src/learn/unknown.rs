@@ -41,6 +41,11 @@
 //!                        # of about fit_regularization on each coordinate's Σ_t (the
 //!                        # conditional variance of a coordinate the inputs predict exactly is
 //!                        # var·λ/(var + λ) ≈ λ), whatever the coordinate's units
+//! max_parts = 1          # input-space partitioning (learn::unknown_parts): up to this many
+//!                        # parts of S0, each with its own policy, rollouts (starting in it)
+//!                        # and TVLG model; 1: one model over S0
+//! split_patience = 3     # a part whose loss stays positive for this many iterations without
+//!                        # a 1 % improvement is bisected (while parts < max_parts)
 //! # MuJoCo files only (a known-dynamics file shapes its reward in [training]):
 //! safety_weight = 10.0   # reward − safety_weight·L(s', φ_safe)
 //! unsafe_penalty = 100.0 # and − unsafe_penalty at the first step that leaves φ_safe
@@ -113,6 +118,36 @@ pub struct LoopSettings {
     /// accumulates: at 1e-6, √Σ ≈ 1.5·10⁻³ per step (with the degrees-of-freedom factor), a
     /// ±0.075 box after 100 steps at n = 5 on a coordinate that never moves (Thrower's goal).
     pub fit_regularization: f64,
+    /// Input-space partitioning of S0 (`learn::unknown_parts`): the cap on the number of parts,
+    /// each with its own policy, rollouts and TVLG model. 1 (the default): one model over S0.
+    #[serde(default = "one_part", skip_serializing_if = "is_one_part")]
+    pub max_parts: usize,
+    /// Iterations a part's loss may stay positive without a 1 % improvement of its best before
+    /// the part is bisected (while there are fewer than `max_parts` parts).
+    #[serde(
+        default = "default_split_patience",
+        skip_serializing_if = "is_default_split_patience"
+    )]
+    pub split_patience: usize,
+}
+
+fn one_part() -> usize {
+    1
+}
+
+fn is_one_part(n: &usize) -> bool {
+    *n == 1
+}
+
+/// `split_patience` when the file names none.
+pub const DEFAULT_SPLIT_PATIENCE: usize = 3;
+
+fn default_split_patience() -> usize {
+    DEFAULT_SPLIT_PATIENCE
+}
+
+fn is_default_split_patience(n: &usize) -> bool {
+    *n == DEFAULT_SPLIT_PATIENCE
 }
 
 /// GPS's `sig_reg` (`FitOptions::default().regularization`).
@@ -171,6 +206,8 @@ struct TvlgTable {
     process_noise_high: Option<Vec<f64>>,
     reset: Option<String>,
     fit_regularization: Option<f64>,
+    max_parts: Option<usize>,
+    split_patience: Option<usize>,
 }
 
 /// A benchmark as `marvel train` takes it, its file read and parsed once: known dynamics, or
@@ -247,6 +284,9 @@ pub struct UnknownBenchmark {
     pub reach: Option<Property>,
     pub settings: LoopSettings,
     pub plant: Plant,
+    /// Task resets (`reset = "task"`) outside S0 are drawn again, so that every rollout starts
+    /// in S0: set for a part of S0 ([`UnknownBenchmark::restricted`]), off for S0 itself.
+    pub reject_outside_s0: bool,
 }
 
 /// A batch of rollouts to the full horizon, with each rollout's reward episode.
@@ -415,7 +455,13 @@ fn read_settings(
             ))
         }
     };
+    let max_parts = match table.max_parts {
+        None => 1,
+        Some(n) => crate::numbers::at_least(n, 1).map_err(|m| field("max_parts", m))?,
+    };
     Ok(Some(LoopSettings {
+        max_parts,
+        split_patience: table.split_patience.unwrap_or(DEFAULT_SPLIT_PATIENCE),
         reset,
         fit_regularization: positive(
             table.fit_regularization,
@@ -592,6 +638,7 @@ impl UnknownBenchmark {
                     benchmark: Box::new(b),
                     model,
                 },
+                reject_outside_s0: false,
             })));
         }
         let b = Benchmark::parse(text, file)?;
@@ -623,7 +670,24 @@ impl UnknownBenchmark {
                 reward: spec.reward,
                 benchmark: Box::new(b),
             },
+            reject_outside_s0: false,
         })))
+    }
+
+    /// The benchmark with S0 replaced by `part` (a box inside S0), whose rollouts all start in
+    /// `part`: a natively simulated file and `reset = "s0"` draw uniformly from it, and
+    /// `reset = "task"` draws the task's reset again until its verification state lies in it.
+    pub fn restricted(&self, part: &IntervalBox) -> UnknownBenchmark {
+        let mut b = self.clone();
+        b.s0 = part.clone();
+        b.reject_outside_s0 = true;
+        if let Plant::Native { benchmark, .. } = &mut b.plant {
+            benchmark.s0 = (
+                part.lower.iter().copied().collect(),
+                part.upper.iter().copied().collect(),
+            );
+        }
+        b
     }
 
     /// `n` rollouts of `policy` (over the verification state) to the full horizon, rollout `i`
@@ -642,17 +706,21 @@ impl UnknownBenchmark {
             Plant::Mujoco { benchmark, model } => {
                 let info = benchmark.task;
                 let view = state_feedback_info(info);
-                let start = (self.settings.reset == ResetFrom::S0).then_some(StartBox {
+                let start_box = StartBox {
                     s0: &self.s0,
                     file: &self.source_file,
                     variables: &self.variables,
-                });
+                };
+                let start = (self.settings.reset == ResetFrom::S0).then_some(start_box);
+                let within = (self.settings.reset == ResetFrom::Task && self.reject_outside_s0)
+                    .then_some(start_box);
                 sample(
                     || {
                         Ok(StateFeedback {
                             env: MujocoEnv::new(info, model.clone())?,
                             info: view,
                             start,
+                            within,
                         })
                     },
                     policy,
@@ -870,6 +938,9 @@ struct StateFeedback<'a> {
     /// `reset = "s0"`: the box every rollout starts in, uniformly, with the benchmark's file and
     /// variable names for the error when no draw lands in it.
     start: Option<StartBox<'a>>,
+    /// `reset = "task"` restricted to a box (a part of S0): the task's reset is drawn again
+    /// until its verification state lies in the box.
+    within: Option<StartBox<'a>>,
 }
 
 /// The S0 box of a `reset = "s0"` start and what an error about it names.
@@ -1007,6 +1078,55 @@ fn check_s0_starts(
     Ok(())
 }
 
+/// Rejection sampling of the task's own reset against a box (a part of S0): up to
+/// [`START_TRIES`] resets (the first is already done), the first whose verification state lies
+/// in the box (closed, no slack: the part's claim covers the box) is kept. An error naming the
+/// file and the box when none does.
+fn reset_within(
+    env: &mut MujocoEnv,
+    within: StartBox<'_>,
+    rng: &mut dyn rand::RngCore,
+) -> Result<(), EnvError> {
+    let b = within.s0;
+    let mut got = vec![0.0; b.lower.len()];
+    for draw in 0..START_TRIES {
+        if draw > 0 {
+            env.reset(rng)?;
+        }
+        env.verification_state(&mut got);
+        if got
+            .iter()
+            .enumerate()
+            .all(|(i, &x)| b.lower[i] <= x && x <= b.upper[i])
+        {
+            return Ok(());
+        }
+    }
+    Err(EnvError::StartOutsideS0 {
+        file: within.file.to_string(),
+        detail: format!(
+            "none of {START_TRIES} task resets has its verification state in the part {}",
+            describe_box(b, within.variables)
+        ),
+    })
+}
+
+/// `lo <= name <= hi` for the variables of a box that are not a single value.
+pub fn describe_box(b: &IntervalBox, variables: &[String]) -> String {
+    let atoms: Vec<String> = (0..b.lower.len())
+        .filter(|&i| b.lower[i] < b.upper[i])
+        .map(|i| {
+            format!(
+                "{} <= {} <= {}",
+                b.lower[i],
+                variables.get(i).map_or("?", |v| v.as_str()),
+                b.upper[i]
+            )
+        })
+        .collect();
+    atoms.join(" && ")
+}
+
 /// The task's description with `obs_dim = verif_dim` (one per task, made once).
 fn state_feedback_info(info: &'static TaskInfo) -> &'static TaskInfo {
     static VIEWS: OnceLock<Vec<TaskInfo>> = OnceLock::new();
@@ -1028,6 +1148,9 @@ impl Env for StateFeedback<'_> {
     }
     fn reset(&mut self, rng: &mut dyn rand::RngCore) -> Result<(), EnvError> {
         self.env.reset(rng)?;
+        if let Some(within) = self.within {
+            return reset_within(&mut self.env, within, rng);
+        }
         let Some(start) = self.start else {
             return Ok(());
         };

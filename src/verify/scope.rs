@@ -37,6 +37,10 @@ pub enum Model {
     /// `coverage` standard deviations of their mean in every coordinate, under the model, not
     /// the real environment.
     Learned { coverage: f64 },
+    /// S0 split into `parts` boxes, each with its own policy and the TVLG model learned from
+    /// rollouts starting in it: the claim for a start is the one of its part's policy under its
+    /// part's model at `coverage`, not about the real environment.
+    LearnedParts { coverage: f64, parts: usize },
 }
 
 /// Which actions of the policy the claim covers.
@@ -142,6 +146,15 @@ impl fmt::Display for Scope {
                  about the real environment), "
             )?;
         }
+        if let Model::LearnedParts { coverage, parts } = self.model {
+            write!(
+                f,
+                "with respect to the learned TVLG models of {parts} parts of S0 at coverage \
+                 n = {coverage} (each start under its part's policy and the model fitted from \
+                 that part's rollouts, states within {coverage} standard deviations of their mean \
+                 in every coordinate; not a proof about the real environment), "
+            )?;
+        }
         write!(f, "{}", self.time)?;
         match self.actions {
             Actions::Deterministic => Ok(()),
@@ -170,6 +183,9 @@ impl Scope {
         };
         if let Model::Learned { coverage } = self.model {
             s.push_str(&format!("; learned model n = {coverage}"));
+        }
+        if let Model::LearnedParts { coverage, parts } = self.model {
+            s.push_str(&format!("; learned models of {parts} parts n = {coverage}"));
         }
         match self.actions {
             Actions::Deterministic => {}
