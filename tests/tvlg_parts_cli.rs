@@ -213,9 +213,12 @@ fn partitioning_is_off_by_default_and_a_bad_max_parts_is_a_field_error() {
         "{config}"
     );
     assert!(!run.join("partition.json").exists() && !run.join("parts").exists());
-    assert!(!std::fs::read_to_string(run.join("state.json"))
-        .unwrap()
-        .contains("\"parts\""));
+    let state = json(&run.join("state.json"));
+    assert!(
+        state["learner"]["unknown"].is_object()
+            && state["learner"]["unknown"].get("parts").is_none(),
+        "{state}"
+    );
     let bad = bench_file(tmp.path(), "max_parts = 0\n");
     let (ok, stdout, stderr) = marvel(&[
         "train",
