@@ -349,6 +349,9 @@ fn partition_file(
     }
 }
 
+/// What a part's split decision needs: its sampled starts, its model and the policy sampled.
+type SplitInput = (Vec<Vec<f64>>, Option<Tvlg>, LinearGaussianPolicy);
+
 /// The partitioned loop: continues the run in `dir` (its budget already settled by
 /// [`super::marvel_loop::run`]) until every part is verified, the budget is used or `stop` is
 /// set.
@@ -414,8 +417,7 @@ pub(crate) fn run(
         };
         let counted = learner.parts.len();
         // What each part's split decision needs: its box, starts, model and sampled policy.
-        let mut fitted: Vec<Option<(Vec<Vec<f64>>, Option<Tvlg>, LinearGaussianPolicy)>> =
-            Vec::with_capacity(counted);
+        let mut fitted: Vec<Option<SplitInput>> = Vec::with_capacity(counted);
         for part in learner.parts.iter_mut() {
             if part.safe.is_some() {
                 fitted.push(None);
