@@ -94,7 +94,7 @@ pub fn policy_of(theta: &[f64], n: usize, m: usize) -> LinearGaussianPolicy {
     }
 }
 
-fn theta_of(p: &LinearGaussianPolicy) -> Vec<f64> {
+pub(crate) fn theta_of(p: &LinearGaussianPolicy) -> Vec<f64> {
     let mut v: Vec<f64> = Vec::with_capacity(p.gain.len() + 2 * p.bias.len());
     for i in 0..p.gain.nrows() {
         for j in 0..p.gain.ncols() {
@@ -209,6 +209,7 @@ pub fn start(
             prior_gmm: None,
             first_safe_scope: None,
             trust_region,
+            parts: Vec::new(),
         }),
     };
     dir.write_json("config.json", &config)?;
@@ -460,19 +461,21 @@ pub fn fitted_lqr_policy(
 pub const LQR_START_ITERATIONS: usize = 5;
 
 /// What one iteration produced.
-struct IterationResult {
-    row: ProgressRow,
-    policy: LinearGaussianPolicy,
-    baseline: LinearBaseline,
-    safe: Option<(Tvlg, RolloutLoss)>,
-    model: Option<Tvlg>,
+pub(crate) struct IterationResult {
+    pub(crate) row: ProgressRow,
+    pub(crate) policy: LinearGaussianPolicy,
+    pub(crate) baseline: LinearBaseline,
+    pub(crate) safe: Option<(Tvlg, RolloutLoss)>,
+    pub(crate) model: Option<Tvlg>,
     /// The fit's GMM, the warm start of the next fit.
-    prior_gmm: Option<Gmm>,
+    pub(crate) prior_gmm: Option<Gmm>,
     /// The policy the rollouts were sampled from (the policy itself, or with its σ raised to
     /// `explore_std`).
-    sampled: LinearGaussianPolicy,
+    pub(crate) sampled: LinearGaussianPolicy,
     /// The trust region after this iteration's acceptance test.
-    trust_region: Option<TrustRegion>,
+    pub(crate) trust_region: Option<TrustRegion>,
+    /// The sampled rollouts' initial states (where a part of S0 may be split).
+    pub(crate) starts: Vec<Vec<f64>>,
 }
 
 /// The sampling policy of `policy`: its σ raised to `explore_std` where that is larger.
@@ -486,7 +489,7 @@ pub fn sampling_policy(policy: &LinearGaussianPolicy, explore_std: &[f64]) -> Li
 
 /// One iteration of Fig. 3 (or of the baseline) from `policy`, with the run's settings
 /// (`bench.settings`).
-fn iteration(
+pub(crate) fn iteration(
     bench: &UnknownBenchmark,
     config: &TrainConfig,
     policy: &LinearGaussianPolicy,
@@ -501,6 +504,9 @@ fn iteration(
     let layout = bench.state_layout();
     let sampled = sampling_policy(policy, &s.explore_std);
     let samples = bench.sample(&policy_file(&sampled, &layout), s.rollouts, seed)?;
+    let starts: Vec<Vec<f64>> = (0..samples.batch.n)
+        .map(|r| samples.batch.state(r, 0).to_vec())
+        .collect();
     let sampling = clock.elapsed().as_secs_f64();
 
     let clock = Instant::now();
@@ -590,6 +596,7 @@ fn iteration(
             prior_gmm,
             sampled,
             trust_region: trust,
+            starts,
         });
     }
     // The settings of this step: `kl_step` and `npg_step` times the trust region's scale.
@@ -676,6 +683,7 @@ fn iteration(
         prior_gmm,
         sampled,
         trust_region: trust,
+        starts,
     })
 }
 
@@ -781,7 +789,7 @@ pub fn learned_scope(bench: &UnknownBenchmark, coverage: f64, loss: &RolloutLoss
 }
 
 /// The report of a safe policy: what was shown and with respect to what.
-fn safe_report(
+pub(crate) fn safe_report(
     bench: &UnknownBenchmark,
     config: &TrainConfig,
     i: usize,
@@ -881,6 +889,9 @@ pub fn run(
         m * n + 2 * m,
         state.theta.len()
     );
+    if bench.settings.max_parts > 1 {
+        return super::unknown_parts::run(dir, &config, state, &bench, stop, on_iteration);
+    }
     while !state.done && !safe_found(&state) && state.iteration < config.iters {
         let started = Instant::now();
         let i = state.iteration;
@@ -1040,7 +1051,12 @@ pub fn curves(history: &[ProgressRow]) -> (Curve, Curve) {
     (loss, reward)
 }
 
-fn plot_run(dir: &RunDir, config: &TrainConfig, bench: &UnknownBenchmark, state: &TrainState) {
+pub(crate) fn plot_run(
+    dir: &RunDir,
+    config: &TrainConfig,
+    bench: &UnknownBenchmark,
+    state: &TrainState,
+) {
     let (loss, reward) = curves(&state.history);
     let name = config.method.name();
     let what = format!("{} ({name}, seed {})", config.benchmark, config.seed);

@@ -262,6 +262,10 @@ pub struct UnknownLearner {
     /// settings ask for the acceptance test (`learn::kl_step::TrustRegion`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub trust_region: Option<crate::learn::kl_step::TrustRegion>,
+    /// The parts of S0 and each part's learner, with `[tvlg] max_parts` above 1
+    /// (`learn::unknown_parts`); empty otherwise.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub parts: Vec<crate::learn::unknown_parts::PartLearner>,
 }
 
 impl LearnerState {
